@@ -1,0 +1,1 @@
+"""Sub-commands of `rhino`, one module each, each with `register(subparsers)`."""

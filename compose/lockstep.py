@@ -1,0 +1,146 @@
+"""The in-process lockstep deployment behind `rhino simulate` (DESIGN §3, §7).
+
+Every node of the deployment runs in one process on one InMemoryBus and a SimClock. Time jumps to
+the next instant a periodic handler is due; at each instant every node handles what waits on its
+topics, in deployment order, round after round until nothing is left, and only then does time move
+on. Same seed, same messages, same results: faster than real time and reproducible.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+from compose.deployment import Deployment, ServiceSpec, load_deployment
+from shared.bus import InMemoryBus
+from shared.clock import SimClock
+from shared.config import Settings
+from shared.node import Node
+
+log = logging.getLogger("rhino.lockstep")
+
+
+def _import(path: str) -> Any:
+    mod, _, attr = path.partition(":")
+    return getattr(importlib.import_module(mod), attr)
+
+
+def node_settings(spec: ServiceSpec, overrides: dict[str, Any], env: dict[str, str] | None = None) -> Settings:
+    """The settings a service's node would get from the supervisor, with `overrides` applied."""
+    factory = _import(spec.node)
+    cls = getattr(importlib.import_module(factory.__module__), "SETTINGS", Settings)
+    allowed = {k: v for k, v in overrides.items() if k in cls.model_fields}
+    return cls.from_env(dict(os.environ if env is None else env), side=spec.host, **allowed)
+
+
+class Lockstep:
+    """Steps a set of nodes on one in-memory bus and a simulated clock."""
+
+    def __init__(self, nodes: list[Node], bus: InMemoryBus, clock: SimClock, max_rounds: int = 64) -> None:
+        self.nodes = nodes
+        self.bus = bus
+        self.clock = clock
+        self.max_rounds = max_rounds
+        self.unsettled = 0
+        self.instants = 0
+
+    @classmethod
+    def from_deployment(cls, deployment: Deployment | None = None, overrides: dict[str, Any] | None = None,
+                        only: list[str] | None = None, env: dict[str, str] | None = None) -> Lockstep:
+        dep = deployment or load_deployment()
+        clock = SimClock()
+        bus = InMemoryBus(clock=clock)
+        nodes = []
+        for spec in dep.ordered():
+            if only is not None and spec.name not in only:
+                continue
+            settings = node_settings(spec, overrides or {}, env)
+            nodes.append(_import(spec.node)(bus, clock, settings))
+        return cls(nodes, bus, clock)
+
+    def node(self, name: str) -> Node:
+        for n in self.nodes:
+            if n.name == name:
+                return n
+        raise KeyError(name)
+
+    async def start(self) -> None:
+        for n in self.nodes:
+            await n.start_lockstep()
+        await self.settle()
+
+    async def stop(self) -> None:
+        for n in reversed(self.nodes):
+            n.running = False
+            await n.teardown()
+
+    async def settle(self) -> int:
+        """Let every node handle what is waiting at the current instant; returns the handler calls."""
+        total = 0
+        for _ in range(self.max_rounds):
+            n = 0
+            for node in self.nodes:
+                n += await node.step()
+            total += n
+            if n == 0:
+                return total
+        self.unsettled += 1
+        log.warning("t=%.3f: messages still flowing after %d rounds", self.clock.now(), self.max_rounds)
+        return total
+
+    async def run_until(self, t_end: float, progress: Callable[[float], None] | None = None,
+                        progress_every: float = 1.0) -> None:
+        """Advance simulated time to t_end, instant by instant."""
+        next_report = self.clock.now() + progress_every
+        while True:
+            t = min((n.next_due() for n in self.nodes), default=math.inf)
+            if t > t_end:
+                if self.clock.now() < t_end:
+                    self.clock.advance_to(t_end)
+                    await self.settle()
+                break
+            if t > self.clock.now():
+                self.clock.advance_to(t)
+            self.instants += 1
+            await self.settle()
+            if progress is not None and self.clock.now() >= next_report:
+                progress(self.clock.now())
+                next_report += progress_every
+        if progress is not None:
+            progress(self.clock.now())
+
+    async def run_for(self, seconds: float, **kw: Any) -> None:
+        await self.run_until(self.clock.now() + seconds, **kw)
+
+
+class ProgressBar:
+    """Simulated time on a terminal: a bar, the simulated minutes and the speed-up over real time."""
+
+    def __init__(self, total_s: float, stream=sys.stderr, width: int = 30) -> None:
+        self.total = total_s
+        self.stream = stream
+        self.width = width
+        self.t0 = time.monotonic()
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self._last_line = -1.0
+
+    def __call__(self, t: float) -> None:
+        frac = min(1.0, t / self.total) if self.total > 0 else 1.0
+        wall = time.monotonic() - self.t0
+        speed = t / wall if wall > 0 else 0.0
+        text = f"{t / 60:6.2f}/{self.total / 60:.2f} simulated min  {speed:6.1f}x real time"
+        if self.tty:
+            n = int(frac * self.width)
+            self.stream.write(f"\r[{'#' * n}{'.' * (self.width - n)}] {text}")
+            if frac >= 1.0:
+                self.stream.write("\n")
+            self.stream.flush()
+        elif t - self._last_line >= max(60.0, self.total / 10) or frac >= 1.0:
+            self._last_line = t
+            print(text, file=self.stream, flush=True)

@@ -1,0 +1,88 @@
+"""The bus codec: msgpack with numpy arrays as raw little-endian bytes plus dtype and shape (DESIGN §4)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import struct
+
+import msgpack
+import numpy as np
+
+_EXT_ARRAY = 1
+_EXT_SCALAR = 2
+
+
+class CodecError(ValueError):
+    """Bytes that are not a message this codec wrote, or a value it cannot carry."""
+
+
+def _pack_array(a: np.ndarray) -> bytes:
+    if a.dtype.kind not in "biufc":
+        raise CodecError(f"cannot encode arrays of dtype {a.dtype} (only bool and numeric dtypes)")
+    le = a.dtype.newbyteorder("<") if a.dtype.byteorder not in ("|", "<", "=") else a.dtype
+    if le.byteorder == "=" and not np.little_endian:  # pragma: no cover - big-endian hosts
+        le = a.dtype.newbyteorder("<")
+    # payload: dtype string length, dtype string, ndim, shape as int64s, then the raw bytes
+    ds = le.str.encode()
+    head = struct.pack(f"<B{len(ds)}sB{a.ndim}q", len(ds), ds, a.ndim, *a.shape)
+    return head + np.ascontiguousarray(a, dtype=le).tobytes()
+
+
+def _default(obj: Any) -> Any:
+    if isinstance(obj, np.ndarray):
+        return msgpack.ExtType(_EXT_ARRAY, _pack_array(obj))
+    if isinstance(obj, np.generic):
+        return msgpack.ExtType(_EXT_SCALAR, _pack_array(np.asarray(obj)))
+    if hasattr(obj, "model_dump"):
+        return obj.model_dump()
+    if isinstance(obj, (set, frozenset)):
+        return sorted(obj)
+    raise CodecError(f"cannot encode a value of type {type(obj).__name__}")
+
+
+def _unpack_array(data: bytes) -> np.ndarray:
+    try:
+        n_ds = data[0]
+        dtype = np.dtype(data[1:1 + n_ds].decode())
+        ndim = data[1 + n_ds]
+        off = 2 + n_ds
+        shape = struct.unpack_from(f"<{ndim}q", data, off)
+    except (IndexError, struct.error, TypeError, UnicodeDecodeError) as e:
+        raise CodecError(f"bad array header: {e}") from e
+    off += 8 * ndim
+    n = 1
+    for d in shape:
+        n *= d
+    if dtype.kind not in "biufc" or any(d < 0 for d in shape) or len(data) - off != n * dtype.itemsize:
+        raise CodecError(f"array payload of {len(data) - off} bytes does not match {dtype} {shape}")
+    # frombuffer is read-only and shares the message's bytes; a copy keeps arrays writable and owned
+    return np.frombuffer(data, dtype=dtype, offset=off, count=n).reshape(shape).copy()
+
+
+def _ext_hook(code: int, data: bytes) -> Any:
+    if code == _EXT_ARRAY:
+        return _unpack_array(data)
+    if code == _EXT_SCALAR:
+        return _unpack_array(data)[()]
+    raise CodecError(f"unknown msgpack extension type {code}")
+
+
+def encode(obj: Any) -> bytes:
+    """Serialise a message (pydantic model, dict, list, scalars, numpy arrays) to bytes."""
+    try:
+        return msgpack.packb(obj, default=_default, use_bin_type=True, strict_types=False)
+    except CodecError:
+        raise
+    except (TypeError, ValueError, OverflowError) as e:
+        raise CodecError(str(e)) from e
+
+
+def decode(data: bytes) -> Any:
+    """The inverse of encode; raises CodecError on bytes it cannot read."""
+    try:
+        return msgpack.unpackb(data, ext_hook=_ext_hook, raw=False, strict_map_key=False)
+    except CodecError:
+        raise
+    except (msgpack.ExtraData, msgpack.FormatError, msgpack.StackError, ValueError, TypeError) as e:
+        raise CodecError(f"undecodable message: {e}") from e

@@ -1,0 +1,299 @@
+"""Every message schema of the system, in one module (DESIGN §4).
+
+Topics are Redis streams named `<area>.<what>`; `TOPICS` maps each topic to its schema so that the
+bus can validate what it carries. Numeric arrays travel as raw little-endian bytes with dtype and
+shape (shared.codec), never as JSON lists; over HTTP (JSON) they become lists. Every message
+carries `t` (the clock time its data was produced, s), `seq` (per topic and source) and `source`.
+Units: metres, radians, seconds, m/s, rad/s.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, GetCoreSchemaHandler, GetJsonSchemaHandler
+from pydantic_core import core_schema
+
+
+class _NDArray:
+    """Pydantic annotation for a numpy array of a fixed dtype (and optionally ndim)."""
+
+    def __init__(self, dtype: Any, ndim: int | None = None) -> None:
+        self.dtype = np.dtype(dtype)
+        self.ndim = ndim
+
+    def _validate(self, value: Any) -> np.ndarray:
+        if isinstance(value, np.ndarray) and value.dtype == self.dtype:
+            arr = value
+        else:
+            try:
+                src = np.asarray(value)
+            except (ValueError, TypeError) as e:
+                raise ValueError(f"expected an array of {self.dtype}: {e}") from e
+            if src.dtype.kind not in "biuf" and src.size:
+                raise ValueError(f"expected a numeric array of {self.dtype}, got {src.dtype}")
+            if src.dtype.kind == "f" and self.dtype.kind in "iub":
+                raise ValueError(f"expected integers ({self.dtype}), got floats")
+            arr = src.astype(self.dtype)
+        if self.ndim is not None and arr.ndim != self.ndim:
+            raise ValueError(f"expected a {self.ndim}-d array, got shape {arr.shape}")
+        return arr
+
+    def __get_pydantic_core_schema__(self, source: Any, handler: GetCoreSchemaHandler):
+        return core_schema.no_info_plain_validator_function(
+            self._validate,
+            serialization=core_schema.plain_serializer_function_ser_schema(
+                lambda a, info: a.tolist() if info.mode == "json" else a, info_arg=True),
+        )
+
+    def __get_pydantic_json_schema__(self, schema: Any, handler: GetJsonSchemaHandler) -> dict:
+        kind = "integer" if self.dtype.kind in "iu" else ("boolean" if self.dtype.kind == "b" else "number")
+        out: dict = {"type": "array", "items": {"type": kind}}
+        if self.ndim and self.ndim > 1:
+            out = {"type": "array", "items": out}
+        return out
+
+
+F32 = Annotated[np.ndarray, _NDArray(np.float32, 1)]
+F64 = Annotated[np.ndarray, _NDArray(np.float64, 1)]
+F32_2D = Annotated[np.ndarray, _NDArray(np.float32, 2)]
+F64_2D = Annotated[np.ndarray, _NDArray(np.float64, 2)]
+U8 = Annotated[np.ndarray, _NDArray(np.uint8, 1)]
+U16 = Annotated[np.ndarray, _NDArray(np.uint16, 1)]
+I64 = Annotated[np.ndarray, _NDArray(np.int64, 1)]
+BOOL = Annotated[np.ndarray, _NDArray(np.bool_, 1)]
+
+
+class Message(BaseModel):
+    """Fields every message carries."""
+
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
+
+    t: float = Field(description="clock time the data was produced, s")
+    seq: int = Field(0, ge=0, description="sequence number per topic and source")
+    source: str = Field("", description="node that produced the message")
+
+
+class Pose(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    x: float
+    y: float
+    theta: float
+
+
+# --- the simulator's hardware interface (the firmware's raw topics on the on-board bus) -------------
+
+class MotorCommand(Message):
+    """hw.motor: set-points for the synchro drive's translation and rotation motors."""
+    v: float
+    w: float
+
+
+class EncoderTicks(Message):
+    """hw.encoders: cumulative encoder counts of the translation and rotation motors."""
+    trans_ticks: int
+    rot_ticks: int
+
+
+class RawLaserFrame(Message):
+    """hw.laser: one 180° device's frame, ranges in millimetres (beam j at start + (j + 0.5) * step)."""
+    device: Literal["front", "rear"]
+    ranges_mm: U16
+    start_angle: float
+    step: float
+    max_range_mm: int
+
+
+class RawRangeFrame(Message):
+    """hw.sonar / hw.ir: one reading per transducer, metres."""
+    ranges: F32
+
+
+class RawBumpers(Message):
+    """hw.bumpers: which bumper segments are pressed."""
+    pressed: BOOL
+
+
+# --- drivers ---------------------------------------------------------------------------------------
+
+class Odometry(Message):
+    """odom: the base's dead-reckoned pose in its odometry frame and its measured velocities."""
+    x: float
+    y: float
+    theta: float
+    v: float
+    w: float
+
+
+class LaserScan(Message):
+    """laser.scan: the merged 360° scan, robot frame, with the odometry pose at the time of the scan."""
+    ranges: F32
+    angle_min: float
+    angle_increment: float
+    range_min: float
+    range_max: float
+    odom: Pose
+
+
+class RangeScan(Message):
+    """sonar / ir: a ring of range readings with their directions in the robot frame."""
+    ranges: F32
+    angles: F32
+    range_min: float
+    range_max: float
+    cone: float = 0.0
+    odom: Pose | None = None
+
+
+class Tactile(Message):
+    """tactile: pressed bumper segments and their directions in the robot frame."""
+    pressed: BOOL
+    angles: F32
+
+
+class VelocityCommand(Message):
+    """base.cmd: translational and rotational velocity wanted now."""
+    v: float = Field(ge=-5.0, le=5.0)
+    w: float = Field(ge=-10.0, le=10.0)
+
+
+class BaseState(Message):
+    """base.state: what the base is doing and why."""
+    v: float
+    w: float
+    cmd_v: float
+    cmd_w: float
+    stopped_by: Literal["", "watchdog", "bumper", "limit"] = ""
+    cmd_age: float = 0.0
+    bumpers: BOOL
+
+
+# --- the simulator's ground truth (tests, benchmarks and statistics only) ------------------------
+
+class Contact(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    t: float
+    what: str              # wall | exhibit | glass | plate | person | stool
+    id: str
+    speed: float           # relative normal speed at impact, m/s
+    x: float
+    y: float
+
+
+class HazardEntry(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    t: float
+    id: str
+    x: float
+    y: float
+
+
+class Truth(Message):
+    """sim.truth: where everything really is. No robot module may read it."""
+    pose: Pose
+    v: float
+    w: float
+    visitors: F64_2D       # (N, 2) positions
+    behaviours: list[str]
+    stools: F64_2D         # (S, 2)
+    contacts: list[Contact] = []
+    hazards: list[HazardEntry] = []
+    distance: float = 0.0  # odometer of the real robot, m
+
+
+# --- localization (§3.1) ---------------------------------------------------------------------------
+
+class Belief(Message):
+    """localize.belief: a summary of P(ξ) after every update."""
+    pose: Pose                     # most likely pose
+    mean: Pose
+    cov: F64_2D                    # 3x3, (x, y, theta)
+    entropy: float
+    updated_cells: int
+    hypotheses: F64_2D             # (K, 4): x, y, theta, weight
+    scan_seq: int = -1
+    reinitialized: bool = False
+    filter: str = ""
+    status: str = "ok"
+
+
+class BeamLabels(Message):
+    """localize.beams: per-beam classification of one scan (0 used, 1 filtered, 2 unexpected obstacle)."""
+    scan_seq: int
+    pose: Pose
+    ranges: F32
+    angles: F32
+    labels: U8
+
+
+# --- mapping (§3.2) ------------------------------------------------------------------------------
+
+class MapUpdate(Message):
+    """map.update: the changed region of the integrated map, cells [iy0:iy1, ix0:ix1]."""
+    ix0: int
+    iy0: int
+    ix1: int
+    iy1: int
+    cells: F32_2D
+    resolution: float
+    origin_x: float
+    origin_y: float
+    nx: int
+    ny: int
+    full: bool = False
+
+
+# --- planning (§4.2) ------------------------------------------------------------------------------
+
+class PlanPath(Message):
+    """plan.path: the current path to the nearest goal."""
+    state: Literal["ok", "unreachable", "no_goal", "no_map", "no_pose", "stale_map", "arrived"]
+    points: F64_2D                 # (N, 2) world coordinates, from the robot to the goal
+    goal: Pose | None = None
+    cost: float = float("inf")
+    converged: bool = False
+    direction: float | None = None  # world angle of the first step, rad
+
+
+# --- collision avoidance (§4.1) ------------------------------------------------------------------
+
+class ColliState(Message):
+    """colli.state: the chosen velocity, the dynamic window and the evaluated velocity space."""
+    v: float
+    w: float
+    mode: str
+    window: F64                    # v_min, v_max, w_min, w_max
+    v_grid: F64
+    w_grid: F64
+    score: F32_2D                  # (len(v_grid), len(w_grid)); NaN where a hard constraint rules it out
+    reason: str = ""
+    target: Pose | None = None
+
+
+TOPICS: dict[str, type[Message]] = {
+    "hw.motor": MotorCommand,
+    "hw.encoders": EncoderTicks,
+    "hw.laser": RawLaserFrame,
+    "hw.sonar": RawRangeFrame,
+    "hw.ir": RawRangeFrame,
+    "hw.bumpers": RawBumpers,
+    "odom": Odometry,
+    "laser.scan": LaserScan,
+    "sonar": RangeScan,
+    "ir": RangeScan,
+    "tactile": Tactile,
+    "base.cmd": VelocityCommand,
+    "base.state": BaseState,
+    "sim.truth": Truth,
+    "localize.belief": Belief,
+    "localize.beams": BeamLabels,
+    "map.update": MapUpdate,
+    "plan.path": PlanPath,
+    "colli.state": ColliState,
+}
+
+
+def schema_for(topic: str) -> type[Message] | None:
+    """The schema of a topic, or None for topics without one (they carry plain dicts)."""
+    return TOPICS.get(topic)

@@ -1,0 +1,39 @@
+"""Fixtures shared by every test: a real Redis server (the embedded one, or RHINO_TEST_REDIS)."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+
+@pytest.fixture(scope="session")
+def redis_server_url(tmp_path_factory):
+    """URL (without db number) of a real Redis for the whole session."""
+    url = os.environ.get("RHINO_TEST_REDIS")
+    if url:
+        yield url.rstrip("/")
+        return
+    from compose.redis_server import start_redis_server
+
+    server = start_redis_server(tmp_path_factory.mktemp("redis"))
+    yield server.url
+    server.stop()
+
+
+@pytest.fixture
+def redis_url(redis_server_url):
+    """A freshly flushed database on the real Redis, as a URL with db number."""
+    import redis
+
+    url = f"{redis_server_url}/9"
+    client = redis.Redis.from_url(url)
+    client.flushdb()
+    client.close()
+    return url
