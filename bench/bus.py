@@ -1,9 +1,9 @@
 """Bus benchmark: publish-then-read round trip of a laser-sized message over RedisBus and InMemoryBus.
 
 The message is a LaserScan (360 float32 ranges + header). Round trip = from the publish call until
-a subscriber on its own connection, waiting in a blocking read, holds the decoded message. Throughput = one publisher and one
-subscriber process at once, each batching as a real node does under load (publish_many pipelines,
-reads take what has arrived). Medians over repeated runs.
+a subscriber on its own connection, waiting in a blocking read, holds the decoded message.
+Throughput = one publisher and one subscriber process at once, each batching as a real node
+does under load (publish_many pipelines, reads take what has arrived). Medians over repeated runs.
 Last line: one JSON object.
 """
 

@@ -121,7 +121,7 @@ class GridSpec:
 
     @staticmethod
     def covering(x_min: float, y_min: float, x_max: float, y_max: float, resolution: float,
-                 margin: float = 0.0) -> "GridSpec":
+                 margin: float = 0.0) -> GridSpec:
         """The smallest grid at `resolution` that covers the box, widened by `margin` on every side."""
         x0, y0 = x_min - margin, y_min - margin
         nx = int(math.ceil((x_max + margin - x0) / resolution - 1e-9))

@@ -242,16 +242,14 @@ class Node:
         self.log.info("%s started: reads %s, %d periodic handlers", self.name, self.topics or "nothing",
                       len(self._periodics))
 
-    async def stop(self) -> None:
+    async def stop(self, timeout: float = 5.0) -> None:
+        """Cancel every handler task and wait for them (at most `timeout`), then tear down."""
         for t in self._tasks:
             t.cancel()
-        for t in self._tasks:
-            try:
-                await t
-            except asyncio.CancelledError:
-                pass
-            except Exception:  # a task that already died was logged when it did
-                pass
+        if self._tasks:
+            done, pending = await asyncio.wait(self._tasks, timeout=timeout)
+            for t in pending:
+                self.log.error("%s: task %s did not stop within %.1f s", self.name, t.get_name(), timeout)
         self._tasks.clear()
         if self.running:
             self.running = False

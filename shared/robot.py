@@ -77,6 +77,15 @@ class BumperSpec:
 
 
 @dataclass(frozen=True)
+class EncoderSpec:
+    """Nominal calibration of the drive's encoders: what the robot's software believes a tick is."""
+
+    ticks_per_m: float = 10000.0      # translation motor: 1 tick = 0.1 mm
+    ticks_per_rad: float = 10000.0    # rotation motor: 1 tick = 0.1 mrad
+    rate_hz: float = 20.0             # how often the firmware reports the counts
+
+
+@dataclass(frozen=True)
 class RobotProfile:
     """A B21-like synchro-drive robot: the body, its torque limits and its sensors (DESIGN §6)."""
 
@@ -90,6 +99,7 @@ class RobotProfile:
     sonar: SonarSpec = field(default_factory=SonarSpec)
     infrared: InfraredSpec = field(default_factory=InfraredSpec)
     bumpers: BumperSpec = field(default_factory=BumperSpec)
+    encoders: EncoderSpec = field(default_factory=EncoderSpec)
 
     def braking_distance(self, v: float) -> float:
         """Distance needed to stop from speed v at the torque limit."""

@@ -105,7 +105,10 @@ def create_service(name: str, settings: Settings, make_node: NodeFactory,
             log.info("%s stopping", name)
             await node.stop()
             if bus is None:
-                await the_bus.close()
+                try:
+                    await asyncio.wait_for(the_bus.close(), timeout=3.0)
+                except TimeoutError:
+                    log.error("%s: closing the bus connection timed out", name)
             app.state.node = None
 
     app = FastAPI(title=f"rhino {name}", description=description, lifespan=lifespan, version="0.1.0")

@@ -1,0 +1,1 @@
+"""The simulated museum: world, robot dynamics, people, sensors and cameras (DESIGN §6)."""

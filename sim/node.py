@@ -1,0 +1,190 @@
+"""sim node: steps the world and serves the robot's hardware interface on the on-board bus (DESIGN §6).
+
+In: `hw.motor` (set-points for the synchro drive). Out, as the robot's firmware would send them:
+`hw.encoders` (cumulative ticks), `hw.laser` (two raw 180° frames per scan), `hw.sonar`, `hw.ir`,
+`hw.bumpers`. Ground truth goes to `sim.truth` only, for tests, benchmarks and statistics.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import ClassVar, Literal
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from shared.bus import Bus
+from shared.clock import Clock
+from shared.config import Settings
+from shared.messages import (
+    Contact,
+    EncoderTicks,
+    HazardEntry,
+    MotorCommand,
+    Pose,
+    RawBumpers,
+    RawLaserFrame,
+    RawRangeFrame,
+    Truth,
+)
+from shared.museum import load_museum, museum_path, static_segments
+from shared.node import Node, on, periodic
+from shared.robot import DEFAULT_ROBOT
+from sim.sensors import Infrared, Laser, Sonar
+from sim.visitors import BEHAVIOURS
+from sim.world import World
+
+
+class SimSettings(Settings):
+    env_prefix: ClassVar[str] = "RHINO_SIM_"
+    side: Literal["onboard", "offboard"] = "onboard"
+    visitors: int = Field(12, ge=0, le=300, description="number of visitors in the museum")
+    mix: dict[str, float] = Field(default_factory=lambda: {"wander": 0.85, "follow": 0.1, "crowd": 0.05},
+                                  description="behaviour -> fraction of the visitors")
+    step_hz: float = Field(50.0, ge=20, le=500, description="physics steps per simulated second")
+    truth_hz: float = Field(10.0, gt=0, le=100)
+    start: list[float] | None = Field(None, description="robot start pose [x, y, theta]; default: home")
+
+    @field_validator("mix")
+    @classmethod
+    def _mix(cls, v: dict[str, float]) -> dict[str, float]:
+        return validate_mix(v)
+
+
+SETTINGS = SimSettings
+
+
+def validate_mix(mix: dict[str, float]) -> dict[str, float]:
+    unknown = sorted(set(mix) - set(BEHAVIOURS))
+    if unknown:
+        raise ValueError(f"behaviours among {sorted(BEHAVIOURS)} (unknown: {unknown})")
+    if any(not (math.isfinite(f) and f >= 0) for f in mix.values()) or sum(mix.values()) <= 0:
+        raise ValueError("non-negative fractions with a positive sum")
+    return dict(mix)
+
+
+class SimNode(Node):
+    name = "sim"
+
+    def __init__(self, bus: Bus, clock: Clock, settings: SimSettings | None = None) -> None:
+        super().__init__(bus, clock)
+        self.settings = s = settings or SimSettings()
+        self.robot = DEFAULT_ROBOT
+        self.museum = load_museum(museum_path(s.museum))
+        self.world = World(self.museum, self.robot, seed=s.seed, visitors=s.visitors, mix=s.mix,
+                           dt=1.0 / s.step_hz)
+        if s.start is not None:
+            self.world.kidnap(*s.start)
+        self.segs, self.seg_cls = static_segments(self.museum)
+        self.laser = Laser(self.robot.laser)
+        self.sonar = Sonar(self.robot.sonar, self.robot.radius)
+        self.ir = Infrared(self.robot.infrared, self.robot.radius)
+        root = np.random.SeedSequence([s.seed, 0x5E45])
+        self.rng_laser, self.rng_sonar, self.rng_ir = (np.random.default_rng(c) for c in root.spawn(3))
+        self.step_period = 1.0 / s.step_hz
+        self.t0: float | None = None
+        self._next = {"encoders": 0.0, "laser": 0.0, "sonar": 0.0, "ir": 0.0, "truth": 0.0, "bumpers": 0.0}
+        self._periods = {"encoders": 1.0 / self.robot.encoders.rate_hz, "laser": 1.0 / self.robot.laser.rate_hz,
+                         "sonar": 1.0 / self.robot.sonar.rate_hz, "ir": 1.0 / self.robot.infrared.rate_hz,
+                         "truth": 1.0 / s.truth_hz, "bumpers": 0.2}
+        self._contacts: list[dict] = []
+        self._hazards: list[dict] = []
+        self._bumpers = np.zeros(self.robot.bumpers.count, dtype=bool)
+        self.last_truth: Truth | None = None
+        self.steps = 0
+
+    async def setup(self) -> None:
+        self.t0 = self.clock.now()
+
+    @on("hw.motor")
+    def on_motor(self, msg: MotorCommand) -> None:
+        self.world.set_motor(msg.v, msg.w)
+
+    def world_time(self) -> float:
+        return self.clock.now() - (self.t0 or 0.0)
+
+    @periodic("step_period")
+    async def tick(self) -> None:
+        """Advance the world to the clock (at most a few steps when behind) and emit what is due."""
+        target = self.world_time()
+        n = 0
+        while self.world.t < target - 0.5 * self.world.dt and n < 5:
+            self.world.step()
+            n += 1
+            self.steps += 1
+        self._contacts += self.world.pop_contacts()
+        self._hazards += self.world.pop_hazards()
+        now = self.clock.now()
+        due = [k for k, t in self._next.items() if now >= t - 1e-9]
+        for k in due:
+            self._next[k] = max(self._next[k] + self._periods[k], now)
+        if "encoders" in due:
+            trans, rot = self.world.encoder_ticks()
+            await self.publish("hw.encoders", EncoderTicks(t=now, trans_ticks=int(trans), rot_ticks=int(rot)))
+        pressed = np.asarray(self.world.bumpers(), dtype=bool)
+        if "bumpers" in due or not np.array_equal(pressed, self._bumpers):
+            self._bumpers = pressed.copy()
+            await self.publish("hw.bumpers", RawBumpers(t=now, pressed=pressed))
+        if {"laser", "sonar", "ir"} & set(due):
+            pose = self.world.truth()["pose"]
+            circles, circ_cls = self.world.geometry()[:2]
+            if "laser" in due:
+                front, rear = self.laser.scan(pose, self.segs, self.seg_cls, circles, circ_cls, self.rng_laser)
+                step = math.pi / self.robot.laser.beams_per_device
+                for dev, frame, start in (("front", front, -math.pi / 2), ("rear", rear, math.pi / 2)):
+                    await self.publish("hw.laser", RawLaserFrame(t=now, device=dev, ranges_mm=frame,
+                                                                 start_angle=start, step=step,
+                                                                 max_range_mm=self.laser.max_mm))
+            if "sonar" in due:
+                r = self.sonar.scan(pose, self.segs, self.seg_cls, circles, circ_cls, self.rng_sonar)
+                await self.publish("hw.sonar", RawRangeFrame(t=now, ranges=r))
+            if "ir" in due:
+                r = self.ir.scan(pose, self.segs, self.seg_cls, circles, circ_cls, self.rng_ir)
+                await self.publish("hw.ir", RawRangeFrame(t=now, ranges=r))
+        if "truth" in due:
+            await self.publish("sim.truth", self.truth_message())
+
+    def truth_message(self) -> Truth:
+        tr = self.world.truth()
+        t0 = self.t0 or 0.0
+        contacts = [Contact(t=c["t"] + t0, what=c["what"], id=str(c["id"]), speed=c["speed"], x=c["x"], y=c["y"])
+                    for c in self._contacts]
+        hazards = [HazardEntry(t=h["t"] + t0, id=str(h["id"]), x=h["x"], y=h["y"]) for h in self._hazards]
+        self._contacts, self._hazards = [], []
+        msg = Truth(t=self.clock.now(), pose=Pose(x=tr["x"], y=tr["y"], theta=tr["theta"]), v=tr["v"], w=tr["w"],
+                    visitors=np.asarray(tr["visitors"], dtype=np.float64).reshape(-1, 2),
+                    behaviours=list(tr["behaviours"]),
+                    stools=np.asarray(tr["stools"], dtype=np.float64).reshape(-1, 2),
+                    contacts=contacts, hazards=hazards, distance=tr["odometer"])
+        self.last_truth = msg
+        return msg
+
+    def truth_now(self) -> dict:
+        """The world as it is this instant (for GET /truth), with every contact and hazard entry so far."""
+        tr = self.world.truth()
+        t0 = self.t0 or 0.0
+        return {"t": self.clock.now(), "pose": {"x": tr["x"], "y": tr["y"], "theta": tr["theta"]},
+                "v": tr["v"], "w": tr["w"], "distance": tr["odometer"],
+                "visitors": np.asarray(tr["visitors"]).reshape(-1, 2).tolist(), "behaviours": list(tr["behaviours"]),
+                "stools": np.asarray(tr["stools"]).reshape(-1, 2).tolist(),
+                "contacts": [{**c, "t": c["t"] + t0} for c in self.world.all_contacts],
+                "hazards": [{**h, "t": h["t"] + t0} for h in self.world.all_hazards]}
+
+    def figures(self) -> dict:
+        return {"world_t": self.world.t, "steps": self.steps, "visitors": len(self.world.truth()["behaviours"]),
+                "contacts": len(self.world.all_contacts), "hazard_entries": len(self.world.all_hazards)}
+
+    def report(self) -> dict:
+        r = super().report()
+        tr = self.world.truth()
+        by_what: dict[str, int] = {}
+        for c in self.world.all_contacts:
+            by_what[c["what"]] = by_what.get(c["what"], 0) + 1
+        r.update({"steps": self.steps, "distance_m": round(float(tr["odometer"]), 6),
+                  "final_pose": [round(float(tr[k]), 6) for k in ("x", "y", "theta")],
+                  "contacts": dict(sorted(by_what.items())), "hazard_entries": len(self.world.all_hazards)})
+        return r
+
+
+def make_node(bus: Bus, clock: Clock, settings: SimSettings | None = None) -> SimNode:
+    return SimNode(bus, clock, settings)
