@@ -20,6 +20,17 @@ from typing import Any, NoReturn
 import numpy as np
 
 from shared.geometry import GridSpec, normalize_angle
+from shared.polygons import (  # noqa: F401  (re-exported: the loader's users import them from here)
+    distance_to_segments,
+    even_odd,
+    orient,
+    points_in_polygon,
+    polygon_edges,
+    polyline_segments,
+    segment_distance,
+    self_intersection,
+    signed_area,
+)
 from shared.robot import DEFAULT_ROBOT
 
 # Obstacle classes of `static_segments`, shared with the simulator's ray caster (sim/kernels.py).
@@ -134,105 +145,6 @@ class CadMap:
         return self.solid.astype(np.float32)
 
 
-# --------------------------------------------------------------------------------------------------
-# Plane geometry on arrays (polygons are (N, 2), closed implicitly; segments are (M, 4) x0 y0 x1 y1)
-# --------------------------------------------------------------------------------------------------
-
-def signed_area(polygon: np.ndarray) -> float:
-    """Shoelace area: positive for a counter-clockwise polygon."""
-    x, y = polygon[:, 0], polygon[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
-
-
-def polygon_edges(polygon: np.ndarray) -> np.ndarray:
-    """The edges of a closed polygon as segments (N, 4), in vertex order."""
-    p = np.asarray(polygon, dtype=np.float64)
-    return np.hstack([p, np.roll(p, -1, axis=0)])
-
-
-def polyline_segments(points: np.ndarray) -> np.ndarray:
-    """The segments (N - 1, 4) of an open polyline."""
-    p = np.asarray(points, dtype=np.float64)
-    return np.hstack([p[:-1], p[1:]])
-
-
-def points_in_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """Crossing-number rule for many points at once: bool (K,); points on an edge may go either way."""
-    return _even_odd(np.asarray(points, dtype=np.float64).reshape(-1, 2), polygon_edges(polygon))
-
-
-def _even_odd(points: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """Even-odd rule over any set of closed rings given as edges: a ray to +x crosses an odd number."""
-    px, py = points[:, 0:1], points[:, 1:2]
-    x0, y0, x1, y1 = (edges[:, k][None, :] for k in range(4))
-    straddles = (y0 > py) != (y1 > py)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x_cross = x0 + (py - y0) * (x1 - x0) / (y1 - y0)
-    return (np.count_nonzero(straddles & (px < x_cross), axis=1) % 2) == 1
-
-
-def distance_to_segments(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """Euclidean distance (K, M) from every point to every segment."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    px, py = pts[:, 0:1], pts[:, 1:2]
-    x0, y0, x1, y1 = (segments[:, k][None, :] for k in range(4))
-    return _segment_distance(px, py, x0, y0, x1, y1)
-
-
-def _segment_distance(px, py, x0, y0, x1, y1):
-    """Broadcasting distance from points to segments (a zero-length segment is a point)."""
-    dx, dy = x1 - x0, y1 - y0
-    len2 = dx * dx + dy * dy
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = np.where(len2 > 0.0, ((px - x0) * dx + (py - y0) * dy) / len2, 0.0)
-    u = np.clip(u, 0.0, 1.0)
-    return np.hypot(px - (x0 + u * dx), py - (y0 + u * dy))
-
-
-def _segments_touch(a: np.ndarray, b: np.ndarray, eps: float = 1e-12) -> np.ndarray:
-    """Whether segments a[k] and b[k] share at least one point (closed segments, collinear overlap too)."""
-    def on_segment(p, q, r):
-        # r is collinear with p-q: does it lie within the segment's box?
-        lo, hi = np.minimum(p, q) - eps, np.maximum(p, q) + eps
-        return np.all((lo <= r) & (r <= hi), axis=-1)
-
-    p1, p2, q1, q2 = a[..., 0:2], a[..., 2:4], b[..., 0:2], b[..., 2:4]
-    o1, o2, o3, o4 = _orient(p1, p2, q1), _orient(p1, p2, q2), _orient(q1, q2, p1), _orient(q1, q2, p2)
-    proper = (o1 * o2 < 0) & (o3 * o4 < 0)
-    touch = (((np.abs(o1) <= eps) & on_segment(p1, p2, q1))
-             | ((np.abs(o2) <= eps) & on_segment(p1, p2, q2))
-             | ((np.abs(o3) <= eps) & on_segment(q1, q2, p1))
-             | ((np.abs(o4) <= eps) & on_segment(q1, q2, p2)))
-    return proper | touch
-
-
-def _orient(p: np.ndarray, q: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Twice the signed area of triangles (p, q, s): > 0 when s lies left of p -> q."""
-    u, v = q - p, s - p
-    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-
-
-def _self_intersection(polygon: np.ndarray) -> tuple[int, int] | None:
-    """The first pair of edges (i, j) of a polygon that cross, touch or fold back onto each other."""
-    edges = polygon_edges(polygon)
-    n = len(edges)
-    i, j = np.triu_indices(n, k=1)
-    adjacent = (j == i + 1) | ((i == 0) & (j == n - 1))
-    bad = np.zeros(len(i), dtype=bool)
-    far = ~adjacent
-    bad[far] = _segments_touch(edges[i[far]], edges[j[far]])
-    # Adjacent edges share a vertex; they are bad only if they fold back along one line (a spike).
-    d = edges[:, 2:4] - edges[:, 0:2]
-    ia, ja = i[adjacent], j[adjacent]
-    first, second = np.where(ja == ia + 1, ia, ja), np.where(ja == ia + 1, ja, ia)
-    cross = d[first, 0] * d[second, 1] - d[first, 1] * d[second, 0]
-    dot = (d[first] * d[second]).sum(axis=1)
-    scale = np.linalg.norm(d[first], axis=1) * np.linalg.norm(d[second], axis=1)
-    bad[adjacent] = (np.abs(cross) <= 1e-12 * scale) & (dot < 0)
-    hits = np.flatnonzero(bad)
-    return (int(i[hits[0]]), int(j[hits[0]])) if len(hits) else None
-
-
 def _thicken_polyline(points: np.ndarray, half: float) -> list[np.ndarray]:
     """The outline of a wall: its polyline thickened by `half` on each side, with mitred corners.
 
@@ -292,7 +204,7 @@ class _Solid:
         """Signed distance (K,) from points to the solid: negative inside."""
         edges = self.edges
         d = distance_to_segments(points, edges).min(axis=1)
-        d = np.where(_even_odd(points, edges), -d, d)
+        d = np.where(even_odd(points, edges), -d, d)
         if len(self.centre):
             d = np.minimum(d, distance_to_segments(points, self.centre).min(axis=1) - self.half)
         return d
@@ -386,7 +298,7 @@ def _mark_near_segment(grid: GridSpec, seg: np.ndarray, half: float, out: np.nda
     if ix0 >= ix1 or iy0 >= iy1:
         return
     xs, ys = grid.cell_to_world(np.arange(ix0, ix1), np.arange(iy0, iy1))
-    out[iy0:iy1, ix0:ix1] |= _segment_distance(xs[None, :], ys[:, None], x0, y0, x1, y1) <= half
+    out[iy0:iy1, ix0:ix1] |= segment_distance(xs[None, :], ys[:, None], x0, y0, x1, y1) <= half
 
 
 def _fill_even_odd(xs: np.ndarray, ys: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -570,7 +482,7 @@ class _Reader:
             pts = self.points(value, path, 3, "a polygon")
             if len(pts) > 3 and np.array_equal(pts[0], pts[-1]):
                 pts = pts[:-1]     # a closing vertex repeated; polygons close implicitly
-        crossing = _self_intersection(pts)
+        crossing = self_intersection(pts)
         if crossing is not None:
             i, j = crossing
             self.fail(path, "a simple polygon (edges meet only at shared corners)",
@@ -889,8 +801,8 @@ def _overlaps(a: np.ndarray, b: np.ndarray) -> bool:
     ea, eb = polygon_edges(a), polygon_edges(b)
     i, j = np.meshgrid(np.arange(len(ea)), np.arange(len(eb)), indexing="ij")
     p1, p2, q1, q2 = ea[i.ravel(), 0:2], ea[i.ravel(), 2:4], eb[j.ravel(), 0:2], eb[j.ravel(), 2:4]
-    if ((_orient(p1, p2, q1) * _orient(p1, p2, q2) < 0)
-            & (_orient(q1, q2, p1) * _orient(q1, q2, p2) < 0)).any():
+    if ((orient(p1, p2, q1) * orient(p1, p2, q2) < 0)
+            & (orient(q1, q2, p1) * orient(q1, q2, p2) < 0)).any():
         return True
     # Same outline or edges lying on each other: probe a lattice of a's interior.
     (x0, y0), (x1, y1) = a.min(axis=0), a.max(axis=0)
