@@ -5,8 +5,11 @@ Scenes: the default museum's static segments (`shared.museum.static_segments`) a
 robot at random free poses. The grid-accelerated caster (what `sim.sensors.Laser` uses) is timed
 against the brute-force kernel, measured in the same run, and the once-per-scan prefilter too.
 JIT compilation is warmed up first; each figure is the median of repeated timed runs.
-Part (a), the whole simulator's real-time factor (`sim_realtime_factor_50_visitors`), is to come.
-Last line of stdout: one JSON object.
+Part (a): the whole simulator (the sim node: pymunk world, 50 visitors of mixed behaviour, both
+lasers, sonar, infrared, bumpers, encoders, ground truth, every message encoded onto an in-memory
+bus) in simulated time: simulated seconds per wall second, median of repeated runs; the same world
+stepped without sensors or bus is measured beside it, so the sensors' share shows.
+Last line of stdout: one JSON object with exactly the issue's keys; the details go to stderr.
 """
 
 from __future__ import annotations
@@ -177,10 +180,51 @@ def bench_laser_scans_per_s() -> dict:
     }
 
 
+def bench_realtime_factor(sim_seconds: float = 60.0, repeats: int = 5) -> dict:
+    """Part (a): simulated seconds per wall second of the sim node with 50 visitors and all sensors."""
+    import asyncio
+
+    from compose.lockstep import Lockstep
+    from shared.bus import InMemoryBus
+    from shared.clock import SimClock
+    from sim.node import SimNode, SimSettings
+
+    mix = {"wander": 0.6, "follow": 0.1, "crowd": 0.1, "block": 0.1, "herd": 0.1}
+
+    async def run(seed: int, seconds: float) -> tuple[float, float]:
+        clock = SimClock()
+        bus = InMemoryBus(clock=clock, maxlen=200)
+        node = SimNode(bus, clock, SimSettings(seed=seed, visitors=N_VISITORS, mix=mix))
+        node.world.set_motor(0.4, 0.1)     # the robot circles, so sensors see a changing scene
+        ls = Lockstep([node], bus, clock)
+        await ls.start()
+        t0 = time.perf_counter()
+        await ls.run_for(seconds)
+        full = seconds / (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        n = int(seconds / node.world.dt)
+        for _ in range(n):
+            node.world.step()
+        physics = seconds / (time.perf_counter() - t0)
+        return full, physics
+
+    asyncio.run(run(0, 5.0))    # warm-up: JIT kernels, flow fields
+    fulls, phys = [], []
+    for r in range(repeats):
+        f, p = asyncio.run(run(r + 1, sim_seconds))
+        fulls.append(f)
+        phys.append(p)
+        log(f"(a) run {r + 1}/{repeats}: whole simulator {f:6.1f}x real time, physics alone {p:6.1f}x")
+    return {"sim_realtime_factor_50_visitors": round(statistics.median(fulls), 1),
+            "physics_only_realtime_factor_50_visitors": round(statistics.median(phys), 1)}
+
+
 def main() -> None:
-    results: dict = {}
-    results.update(bench_laser_scans_per_s())
-    print(json.dumps(results))
+    a = bench_realtime_factor()
+    b = bench_laser_scans_per_s()
+    log("details: " + json.dumps({**a, **b}))
+    print(json.dumps({"sim_realtime_factor_50_visitors": a["sim_realtime_factor_50_visitors"],
+                      "laser_scans_per_s": b["laser_scans_per_s"]}))
 
 
 if __name__ == "__main__":

@@ -76,10 +76,10 @@ def routes(app: FastAPI) -> None:
 
     @app.post("/stools/move", tags=["sim"])
     async def move_stool(req: StoolMove, node: SimDep) -> dict:
+        if req.id not in node.world.stool_ids:
+            raise NotFound(f"no stool {req.id!r}; stools are {list(node.world.stool_ids)}")
         try:
             node.world.move_stool(req.id, req.x, req.y)
-        except KeyError:
-            raise NotFound(f"no stool {req.id!r}; stools are {[s.id for s in node.museum.stools]}") from None
         except ValueError as e:
             raise InvalidInput(str(e)) from None
         return {"id": req.id, "x": req.x, "y": req.y}
