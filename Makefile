@@ -40,7 +40,7 @@ test: $(TESTSTAMP) /usr/bin/chromium
 lint: $(TESTSTAMP)
 	$(BIN)/python -m ruff check .
 
-bench: $(STAMP)
+bench: $(TESTSTAMP)
 	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b | tail -1; done
 
 clean:

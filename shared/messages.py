@@ -215,16 +215,24 @@ class Belief(Message):
     scan_seq: int = -1
     reinitialized: bool = False
     filter: str = ""
-    status: str = "ok"
+    status: str = "ok"             # tracking | global | relocalizing | reinitialized | reset
+    residual: float = 0.0          # probability mass outside the K hypotheses
+    active_cells: int = 0          # states above the selective-update threshold (§3.1.5)
+    sensor: str = ""               # laser | sonar: what the update incorporated
 
 
 class BeamLabels(Message):
-    """localize.beams: per-beam classification of one scan (0 used, 1 filtered, 2 unexpected obstacle)."""
+    """localize.beams: per-beam classification of one scan (0 used, 1 filtered, 2 unexpected obstacle,
+    3 not considered: a beam subset for speed). `angles` are robot-frame; `pose` is the most likely pose."""
     scan_seq: int
     pose: Pose
     ranges: F32
     angles: F32
     labels: U8
+    used: BOOL = Field(default_factory=lambda: np.zeros(0, dtype=np.bool_))          # incorporated
+    entropy_gain: F32 = Field(default_factory=lambda: np.zeros(0, dtype=np.float32))  # ΔH, nats; NaN: not computed
+    p_short: F32 = Field(default_factory=lambda: np.zeros(0, dtype=np.float32))       # shorter than the map allows
+    sensor: str = "laser"
 
 
 # --- mapping (§3.2) ------------------------------------------------------------------------------
@@ -242,18 +250,35 @@ class MapUpdate(Message):
     nx: int
     ny: int
     full: bool = False
+    version: int = 0               # counts the integrated map's published changes
+    changed_cells: int = 0         # cells in the region whose value changed by more than the threshold
 
 
 # --- planning (§4.2) ------------------------------------------------------------------------------
 
 class PlanPath(Message):
     """plan.path: the current path to the nearest goal."""
-    state: Literal["ok", "unreachable", "no_goal", "no_map", "no_pose", "stale_map", "arrived"]
+    state: Literal["ok", "unreachable", "no_goal", "no_map", "no_pose", "stale_map", "arrived", "planning",
+                   "invalid_goal"]
     points: F64_2D                 # (N, 2) world coordinates, from the robot to the goal
     goal: Pose | None = None
     cost: float = float("inf")
     converged: bool = False
     direction: float | None = None  # world angle of the first step, rad
+    goals: list[Pose] = []         # every goal of the request; `goal` is the one the path leads to
+    label: str = ""                # the request's label (PlanGoal.label or POST /goal), echoed
+    start: Pose | None = None      # the pose the path was planned from (localize.belief)
+    reason: str = ""               # why the state is not "ok", in words
+    map_source: Literal["cad", "map"] = "cad"   # CAD map until the first map.update, then the integrated map
+    map_t: float | None = None     # t of the last map.update applied
+    sweeps: int = 0                # value iteration sweeps since the goals were set
+
+
+class PlanGoal(Message):
+    """plan.goal: where the planner should lead (one or more poses; the nearest wins); no goals = stop."""
+    goals: list[Pose] = []
+    tolerance: float = Field(0.3, gt=0, le=10, description="arrived when this close to a goal, m")
+    label: str = ""
 
 
 # --- collision avoidance (§4.1) ------------------------------------------------------------------
@@ -268,7 +293,19 @@ class ColliState(Message):
     w_grid: F64
     score: F32_2D                  # (len(v_grid), len(w_grid)); NaN where a hard constraint rules it out
     reason: str = ""
-    target: Pose | None = None
+    target: Pose | None = None     # the target point in the robot frame (theta: its bearing)
+    window_v: F64 = Field(default_factory=lambda: np.zeros(0))     # the grid evaluated inside the window
+    window_w: F64 = Field(default_factory=lambda: np.zeros(0))
+    window_score: F32_2D = Field(default_factory=lambda: np.zeros((0, 0), np.float32))
+    obstacles: F32_2D = Field(default_factory=lambda: np.zeros((0, 2), np.float32))  # (N, 2) robot frame
+    obstacle_kind: U8 = Field(default_factory=lambda: np.zeros(0, np.uint8))  # laser sonar ir tactile virtual boundary
+    virtual_angles: F32 = Field(default_factory=lambda: np.zeros(0, np.float32))   # robot frame, rad
+    virtual_ranges: F32 = Field(default_factory=lambda: np.zeros(0, np.float32))   # o* to unseen solids (eq. 24)
+    virtual_boundary: F32 = Field(default_factory=lambda: np.zeros(0, np.float32))  # o* to the boundary
+    virtual_sensors: bool = True   # False: the purely sensor-based DWA
+    v_limit: float = 0.0           # the speed limit this cycle (mode, people, goal)
+    clearance: float = 0.0         # free arc length of the chosen velocity, m
+    people_dist: float | None = None  # from the rim to the nearest person ahead, m
 
 
 TOPICS: dict[str, type[Message]] = {
@@ -290,6 +327,7 @@ TOPICS: dict[str, type[Message]] = {
     "localize.beams": BeamLabels,
     "map.update": MapUpdate,
     "plan.path": PlanPath,
+    "plan.goal": PlanGoal,
     "colli.state": ColliState,
 }
 

@@ -1,0 +1,571 @@
+"""The motion planner of §4.2: value iteration over the integrated occupancy map, any-time, with selective
+reset (step 4) and a bounding box (step 5), steepest descent (step 3) and clearance post-processing
+(Fig. 20), plus the cost between poses for the task planner.
+
+Cost model: a step into cell n costs its length (resolution, or sqrt(2) * resolution diagonally) times
+(1 + alpha * P(n)), so free paths cost their geometric length and uncertain cells are avoided (§4.2:
+"the cost for traversing a grid cell is proportional to its occupancy value"). Cells whose centre lies
+closer than the robot's radius to an occupied cell (P > threshold, taken as a square) are impassable:
+the configuration space of a circular robot. V(x) is the cost from x to the nearest goal; inf means
+no path (or, before convergence, none found yet).
+
+Pure: arrays and dataclasses in, arrays out; no bus, no clock. The hot loops are in kernels.py.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.plan import kernels
+from shared.geometry import GridSpec
+from shared.polygons import points_in_polygon
+from shared.robot import DEFAULT_ROBOT
+
+SQRT2 = math.sqrt(2.0)
+
+
+# --- errors ----------------------------------------------------------------------------------------
+
+class PlanError(ValueError):
+    """Base of the planner's typed errors; `code` is stable (it becomes the HTTP error code)."""
+
+    code = "plan_error"
+
+
+class OutsideMap(PlanError):
+    code = "outside_map"
+
+
+class OutsideBoundary(PlanError):
+    code = "outside_boundary"
+
+
+class GoalOccupied(PlanError):
+    code = "goal_occupied"
+
+
+class InvalidGoal(PlanError):
+    code = "invalid_goal"
+
+
+class InvalidMap(PlanError):
+    """A map update that does not fit the planner's grid or holds no probabilities."""
+
+    code = "invalid_map"
+
+
+# --- boxes -----------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Box:
+    """An inclusive box of cells [x0..x1] x [y0..y1]; empty when x0 > x1 or y0 > y1."""
+
+    x0: int = 1
+    y0: int = 1
+    x1: int = 0
+    y1: int = 0
+
+    @property
+    def empty(self) -> bool:
+        return self.x0 > self.x1 or self.y0 > self.y1
+
+    @property
+    def cells(self) -> int:
+        return 0 if self.empty else (self.x1 - self.x0 + 1) * (self.y1 - self.y0 + 1)
+
+    def union(self, o: Box) -> Box:
+        if self.empty:
+            return o
+        if o.empty:
+            return self
+        return Box(min(self.x0, o.x0), min(self.y0, o.y0), max(self.x1, o.x1), max(self.y1, o.y1))
+
+    def grow(self, k: int, nx: int, ny: int) -> Box:
+        if self.empty:
+            return self
+        return Box(max(self.x0 - k, 0), max(self.y0 - k, 0), min(self.x1 + k, nx - 1), min(self.y1 + k, ny - 1))
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.x0, self.y0, self.x1, self.y1], dtype=np.int64)
+
+    @staticmethod
+    def of_mask(mask: np.ndarray, ox: int = 0, oy: int = 0) -> Box:
+        """The box around the True cells of a mask whose cell [0, 0] is (ox, oy)."""
+        rows = np.flatnonzero(mask.any(axis=1))
+        if rows.size == 0:
+            return Box()
+        cols = np.flatnonzero(mask.any(axis=0))
+        return Box(ox + int(cols[0]), oy + int(rows[0]), ox + int(cols[-1]), oy + int(rows[-1]))
+
+    def slices(self) -> tuple[slice, slice]:
+        return slice(self.y0, self.y1 + 1), slice(self.x0, self.x1 + 1)
+
+
+# --- parameters ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PlannerParams:
+    """Parameters of the planner (units in the comments)."""
+
+    robot_radius: float = DEFAULT_ROBOT.radius   # m; closer than this to an occupied cell is impassable
+    alpha: float = 20.0                # cost per metre = 1 + alpha * P(occupied)
+    occupied_threshold: float = 0.6    # P above this is an obstacle for the configuration space
+    clearance: float = 0.6             # m; the side clearance post-processing tries to give the path
+    deadband: float = 0.02             # changes of P smaller than this do not change the costs
+    path_spacing: float = 0.25         # m; published points are at most this far apart
+    escape_radius: float = 0.45        # m; a robot inside the C-space obstacle plans from the nearest free cell
+    max_reset_fraction: float = 0.1    # a selective reset larger than this part of the grid starts over instead
+
+    def __post_init__(self) -> None:
+        checks = [(self.robot_radius > 0, "robot_radius > 0"), (self.alpha >= 0, "alpha >= 0"),
+                  (0 < self.occupied_threshold < 1, "0 < occupied_threshold < 1"),
+                  (self.clearance >= self.robot_radius, "clearance >= robot_radius"),
+                  (0 <= self.deadband < 0.5, "0 <= deadband < 0.5"), (self.path_spacing > 0, "path_spacing > 0"),
+                  (self.escape_radius >= 0, "escape_radius >= 0"),
+                  (0 < self.max_reset_fraction <= 1, "0 < max_reset_fraction <= 1")]
+        for ok, what in checks:
+            if not (ok and all(math.isfinite(v) for v in (self.robot_radius, self.alpha, self.clearance))):
+                raise ValueError(f"PlannerParams: expected {what}")
+
+
+# --- the cost map ----------------------------------------------------------------------------------
+
+class CostMap:
+    """The integrated map as step costs: P, clearance, passable cells, c (axis step) and cd (diagonal)."""
+
+    def __init__(self, grid: GridSpec, occupancy: np.ndarray, params: PlannerParams | None = None) -> None:
+        self.grid = grid
+        self.params = params or PlannerParams()
+        p = self.params
+        self.cap = p.clearance + grid.resolution                       # clearance is only needed up to here
+        self.reach = int(math.ceil(self.cap / grid.resolution + 0.5))  # cells within which it can change
+        self.P = _check_cells(occupancy, grid.shape).copy()
+        self.occupied = (self.P > p.occupied_threshold).astype(np.uint8)
+        self.clearance = np.empty(grid.shape, dtype=np.float64)
+        kernels.clearance_window(self.occupied, 0, 0, grid.nx - 1, grid.ny - 1, self.reach, grid.resolution,
+                                 self.cap, self.clearance)
+        self.c = np.empty(grid.shape, dtype=np.float64)
+        self.cd = np.empty(grid.shape, dtype=np.float64)
+        self._costs(Box(0, 0, grid.nx - 1, grid.ny - 1))
+        self.version = 0
+
+    @property
+    def passable(self) -> np.ndarray:
+        return np.isfinite(self.c)
+
+    def cost_per_m(self) -> np.ndarray:
+        """Cost per metre of travel in each cell (inf where impassable)."""
+        return self.c / self.grid.resolution
+
+    def _costs(self, box: Box) -> None:
+        ys, xs = box.slices()
+        p = self.params
+        per_m = 1.0 + p.alpha * self.P[ys, xs].astype(np.float64)
+        c = self.grid.resolution * per_m
+        c[self.clearance[ys, xs] < p.robot_radius] = np.inf
+        self.c[ys, xs] = c
+        self.cd[ys, xs] = SQRT2 * c
+
+    def update(self, ix0: int, iy0: int, ix1: int, iy1: int, cells: np.ndarray) -> Box:
+        """Apply the integrated map's cells [iy0:iy1, ix0:ix1]; returns the box of cells whose step cost
+        changed (empty if none). Raises InvalidMap for a region off the grid or cells that are no
+        probabilities."""
+        g = self.grid
+        if not (0 <= ix0 < ix1 <= g.nx and 0 <= iy0 < iy1 <= g.ny):
+            raise InvalidMap(f"region [{ix0}:{ix1}] x [{iy0}:{iy1}] is not inside the {g.nx} x {g.ny} grid")
+        cells = _check_cells(cells, (iy1 - iy0, ix1 - ix0))
+        p = self.params
+        old = self.P[iy0:iy1, ix0:ix1]
+        occ_new = cells > p.occupied_threshold
+        flips = occ_new != self.occupied[iy0:iy1, ix0:ix1].astype(bool)
+        moved = (np.abs(cells - old) > p.deadband) | flips
+        changed = Box.of_mask(moved, ix0, iy0)
+        if changed.empty:
+            return changed
+        old[moved] = cells[moved]
+        region = changed
+        flip_box = Box.of_mask(flips, ix0, iy0)
+        if not flip_box.empty:
+            self.occupied[iy0:iy1, ix0:ix1] = occ_new
+            near = flip_box.grow(self.reach, g.nx, g.ny)
+            kernels.clearance_window(self.occupied, near.x0, near.y0, near.x1, near.y1, self.reach,
+                                     g.resolution, self.cap, self.clearance)
+            region = region.union(near)
+        ys, xs = region.slices()
+        before = self.c[ys, xs].copy()
+        self._costs(region)
+        self.version += 1
+        return Box.of_mask(before != self.c[ys, xs], region.x0, region.y0)
+
+    def replace(self, occupancy: np.ndarray) -> Box:
+        """A whole new map on the same grid (a full map.update): only what changed is re-planned."""
+        g = self.grid
+        return self.update(0, 0, g.nx, g.ny, occupancy)
+
+
+def _check_cells(cells: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    a = np.asarray(cells)
+    if a.shape != tuple(shape):
+        raise InvalidMap(f"expected cells of shape {tuple(shape)}, got {a.shape}")
+    if a.dtype.kind not in "biuf":
+        raise InvalidMap(f"expected occupancy probabilities, got dtype {a.dtype}")
+    a = a.astype(np.float32, copy=False)
+    if a.size and not (np.isfinite(a).all() and a.min() >= 0.0 and a.max() <= 1.0):
+        raise InvalidMap("expected occupancy probabilities in [0, 1], got values outside it (or NaN)")
+    return a
+
+
+# --- the value function ----------------------------------------------------------------------------
+
+@dataclass
+class IterationStats:
+    sweeps: int = 0
+    touched: int = 0          # cells visited by sweeps (bounding box, step 5)
+    changed: int = 0
+    reset: int = 0            # values reset by step 4
+    reset_checked: int = 0
+
+    def as_dict(self) -> dict:
+        return dict(vars(self))
+
+
+class ValueFunction:
+    """V over a cost map for a set of goal cells (§4.2 steps 1, 2, 4, 5)."""
+
+    def __init__(self, costmap: CostMap, goal_cells: list[tuple[int, int]]) -> None:
+        self.costmap = costmap
+        g = costmap.grid
+        self.goal_cells = list(goal_cells)
+        self.is_goal = np.zeros(g.shape, dtype=np.bool_)
+        for ix, iy in self.goal_cells:
+            self.is_goal[iy, ix] = True
+        self.V = np.empty(g.shape, dtype=np.float64)
+        self.stats = IterationStats()
+        self._box = np.zeros(4, dtype=np.int64)
+        self._dir = np.ones(1, dtype=np.int64)
+        self._queued: np.ndarray | None = None
+        self._stack: np.ndarray | None = None
+        self.restarts = 0
+        self.initialize()
+
+    @property
+    def converged(self) -> bool:
+        return bool(self._box[0] > self._box[2] or self._box[1] > self._box[3])
+
+    @property
+    def pending(self) -> Box:
+        """Cells whose value may still change."""
+        return Box(*(int(v) for v in self._box))
+
+    def initialize(self) -> None:
+        """Step 1: 0 at the goals, inf everywhere else."""
+        self.V.fill(np.inf)
+        box = Box()
+        g = self.costmap.grid
+        for ix, iy in self.goal_cells:
+            self.V[iy, ix] = 0.0
+            box = box.union(Box(ix, iy, ix, iy))
+        self._set_box(box.grow(1, g.nx, g.ny))
+        self._dir[0] = 1
+        self.stats = IterationStats()
+
+    def _set_box(self, box: Box) -> None:
+        self._box[:] = box.as_array() if not box.empty else (1, 1, 0, 0)
+
+    def iterate(self, max_sweeps: int = 1_000_000) -> bool:
+        """Steps 2 and 5: Gauss-Seidel sweeps over the bounding box until nothing changes (or the budget)."""
+        cm = self.costmap
+        st = np.zeros(3, dtype=np.int64)
+        done = kernels.iterate(self.V, cm.c, cm.cd, self._box, self._dir, int(max_sweeps), st)
+        self.stats.sweeps += int(st[0])
+        self.stats.touched += int(st[1])
+        self.stats.changed += int(st[2])
+        return bool(done)
+
+    def selective_reset(self, changed: Box, max_fraction: float = 0.1) -> Box:
+        """Step 4 after the costs in `changed` moved: reset the values that became too small, keep the
+        rest, and widen the bounding box to where values may change. Returns the box of reset cells.
+
+        When more than `max_fraction` of the grid would be reset, starting over (step 1) is cheaper than
+        resetting cell by cell; both give the same values."""
+        if changed.empty:
+            return changed
+        g = self.costmap.grid
+        if self._queued is None:
+            self._queued = np.zeros(g.shape, dtype=np.uint8)
+            self._stack = np.empty(g.nx * g.ny, dtype=np.int64)
+        seeds = changed.grow(1, g.nx, g.ny)
+        out = np.zeros(6, dtype=np.int64)
+        cm = self.costmap
+        limit = max(int(max_fraction * g.nx * g.ny), 1)
+        kernels.selective_reset(self.V, cm.c, cm.cd, self.is_goal, seeds.x0, seeds.y0, seeds.x1, seeds.y1,
+                                limit, self._queued, self._stack, out)
+        self.stats.reset_checked += int(out[5])
+        if out[4] < 0:
+            self.restarts += 1
+            stats = self.stats
+            self.initialize()
+            self.stats = stats
+            return Box(0, 0, g.nx - 1, g.ny - 1)
+        reset = Box(*(int(v) for v in out[:4]))
+        self.stats.reset += int(out[4])
+        self._set_box(self.pending.union(reset.union(changed).grow(1, g.nx, g.ny)))
+        return reset
+
+    def at(self, ix: int, iy: int) -> float:
+        return float(self.V[iy, ix])
+
+
+# --- goals, paths and the planner ------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Goal:
+    x: float
+    y: float
+    theta: float
+    cell: tuple[int, int]
+
+
+@dataclass
+class PlanResult:
+    """What the planner says for one robot pose (the content of plan.path)."""
+
+    state: str                      # ok | unreachable | no_goal | planning | arrived
+    points: np.ndarray              # (N, 2) world coordinates from the robot to the goal
+    goal: int | None = None         # index of the goal the path leads to
+    cost: float = math.inf          # V at the robot's cell
+    converged: bool = False
+    direction: float | None = None  # world angle of the first step, rad
+    cells: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+    reason: str = ""
+
+
+class MotionPlanner:
+    """The plan module's core: a cost map, the goals, their value function, paths and distances."""
+
+    def __init__(self, grid: GridSpec, occupancy: np.ndarray, boundary: np.ndarray | None = None,
+                 params: PlannerParams | None = None) -> None:
+        self.params = params or PlannerParams()
+        self.costmap = CostMap(grid, occupancy, self.params)
+        self.boundary = None if boundary is None else np.asarray(boundary, dtype=np.float64)
+        self.goals: list[Goal] = []
+        self.tolerance = 0.3
+        self.vf: ValueFunction | None = None
+        self._distance_cache: OrderedDict[tuple[int, int, int], np.ndarray] = OrderedDict()
+
+    @property
+    def grid(self) -> GridSpec:
+        return self.costmap.grid
+
+    # goals ---------------------------------------------------------------------------------------
+    def check_goal(self, k: int, x: float, y: float, theta: float = 0.0) -> Goal:
+        """A goal pose validated against the map: inside the grid, the operational boundary and free space."""
+        if not all(math.isfinite(v) for v in (x, y, theta)):
+            raise InvalidGoal(f"goal {k}: expected finite numbers, got ({x}, {y}, {theta})")
+        g = self.grid
+        ix, iy = g.world_to_cell(x, y)
+        if not g.contains_cell(ix, iy):
+            x0, x1, y0, y1 = g.extent
+            raise OutsideMap(f"goal {k} ({x:.2f}, {y:.2f}) lies outside the map "
+                             f"[{x0:.2f}, {x1:.2f}] x [{y0:.2f}, {y1:.2f}]")
+        if self.boundary is not None and not points_in_polygon(np.array([[x, y]]), self.boundary)[0]:
+            raise OutsideBoundary(f"goal {k} ({x:.2f}, {y:.2f}) lies outside the operational boundary")
+        cm = self.costmap
+        if not cm.passable[iy, ix]:
+            what = "inside an obstacle" if cm.occupied[iy, ix] else (
+                f"{cm.clearance[iy, ix]:.2f} m from an obstacle, closer than the robot's radius "
+                f"{self.params.robot_radius:g} m")
+            raise GoalOccupied(f"goal {k} ({x:.2f}, {y:.2f}) lies {what}; choose a pose in free space")
+        return Goal(float(x), float(y), float(theta), (ix, iy))
+
+    def set_goals(self, poses: list[tuple[float, float, float]], tolerance: float = 0.3) -> list[Goal]:
+        """Replace the goals (one or more poses; the path leads to the nearest). Raises a PlanError and
+        keeps the old goals if any pose is invalid."""
+        if not poses:
+            raise InvalidGoal("expected at least one goal pose")
+        if not (math.isfinite(tolerance) and tolerance > 0):
+            raise InvalidGoal(f"tolerance: expected a positive distance in metres, got {tolerance}")
+        goals = [self.check_goal(k, *p) for k, p in enumerate(poses)]
+        self.goals = goals
+        self.tolerance = float(tolerance)
+        self.vf = ValueFunction(self.costmap, [gl.cell for gl in goals])
+        return goals
+
+    def clear_goals(self) -> None:
+        self.goals = []
+        self.vf = None
+
+    # the map -------------------------------------------------------------------------------------
+    def update_map(self, ix0: int, iy0: int, ix1: int, iy1: int, cells: np.ndarray) -> tuple[Box, Box]:
+        """A changed region of the integrated map: new costs, then selective reset (step 4) of the goals'
+        value function and of nothing else. Returns (cells whose cost changed, cells reset)."""
+        changed = self.costmap.update(ix0, iy0, ix1, iy1, cells)
+        if not changed.empty:
+            self._distance_cache.clear()
+        reset = (self.vf.selective_reset(changed, self.params.max_reset_fraction) if self.vf is not None
+                 else Box())
+        return changed, reset
+
+    def iterate(self, max_sweeps: int = 1_000_000) -> bool:
+        return True if self.vf is None else self.vf.iterate(max_sweeps)
+
+    @property
+    def converged(self) -> bool:
+        return self.vf is None or self.vf.converged
+
+    # paths ---------------------------------------------------------------------------------------
+    def start_cell(self, x: float, y: float) -> tuple[int, int] | None:
+        """The robot's cell, or (inside the C-space obstacle, e.g. pushed to a wall) the nearest cell with a
+        finite value within escape_radius; None if there is none."""
+        g = self.grid
+        ix, iy = g.world_to_cell(x, y)
+        if not g.contains_cell(ix, iy):
+            return None
+        V = self.vf.V
+        if np.isfinite(V[iy, ix]) or self.costmap.passable[iy, ix]:
+            return ix, iy
+        r = int(math.ceil(self.params.escape_radius / g.resolution))
+        x0, y0, x1, y1 = max(ix - r, 0), max(iy - r, 0), min(ix + r, g.nx - 1), min(iy + r, g.ny - 1)
+        win = V[y0:y1 + 1, x0:x1 + 1]
+        ok = np.isfinite(win)
+        if not ok.any():
+            return None
+        yy, xx = np.nonzero(ok)
+        d2 = (xx + x0 - ix) ** 2 + (yy + y0 - iy) ** 2
+        best = np.flatnonzero(d2 == d2.min())
+        k = best[np.argmin(win[yy[best], xx[best]])]
+        if d2[k] * g.resolution ** 2 > self.params.escape_radius ** 2:
+            return None
+        return int(xx[k] + x0), int(yy[k] + y0)
+
+    def plan(self, x: float, y: float) -> PlanResult:
+        """Step 3: the path from the robot's position by steepest descent, post-processed for clearance."""
+        empty = np.zeros((0, 2))
+        if self.vf is None or not self.goals:
+            return PlanResult("no_goal", empty, converged=True)
+        vf = self.vf
+        converged = vf.converged
+        d = [math.hypot(gl.x - x, gl.y - y) for gl in self.goals]
+        k_near = int(np.argmin(d))
+        if d[k_near] <= self.tolerance:
+            return PlanResult("arrived", np.array([[x, y], [self.goals[k_near].x, self.goals[k_near].y]]),
+                              goal=k_near, cost=0.0, converged=converged)
+        start = self.start_cell(x, y)
+        if start is None or not np.isfinite(vf.V[start[1], start[0]]):
+            if converged:
+                why = ("the robot is outside the map" if not self.grid.contains_cell(*self.grid.world_to_cell(x, y))
+                       else "no path from the robot to any goal: passages blocked or the robot is enclosed")
+                return PlanResult("unreachable", empty, converged=True, reason=why)
+            return PlanResult("planning", empty, converged=False, reason="value iteration has not reached the robot")
+        cells = descend_cells(vf, start)
+        if cells is None:
+            return PlanResult("planning", empty, converged=converged, reason="steepest descent did not end")
+        ix, iy = cells[-1]
+        k_goal = next(k for k, gl in enumerate(self.goals) if gl.cell == (ix, iy))
+        gl = self.goals[k_goal]
+        pts = smooth_path(self.costmap, cells, (x, y), (gl.x, gl.y), self.params)
+        direction = math.atan2(pts[1, 1] - pts[0, 1], pts[1, 0] - pts[0, 0]) if len(pts) > 1 else None
+        return PlanResult("ok", pts, goal=k_goal, cost=float(vf.V[start[1], start[0]]), converged=converged,
+                          direction=direction, cells=cells)
+
+    # distances -----------------------------------------------------------------------------------
+    def distances(self, poses: list[tuple[float, float, float]], max_cache: int = 64) -> np.ndarray:
+        """Cost from each pose to every other (matrix[i, j]: from i to j; inf when unreachable), one value
+        function per target, cached for the current map version."""
+        g = self.grid
+        cells = []
+        for k, p in enumerate(poses):
+            x, y = float(p[0]), float(p[1])
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise InvalidGoal(f"pose {k}: expected finite numbers, got ({p[0]}, {p[1]})")
+            ix, iy = g.world_to_cell(x, y)
+            if not g.contains_cell(ix, iy):
+                raise OutsideMap(f"pose {k} ({x:.2f}, {y:.2f}) lies outside the map")
+            cells.append((ix, iy))
+        n = len(cells)
+        out = np.full((n, n), np.inf)
+        version = self.costmap.version
+        for j, (jx, jy) in enumerate(cells):
+            if not self.costmap.passable[jy, jx]:
+                continue
+            key = (version, jx, jy)
+            V = self._distance_cache.get(key)
+            if V is None:
+                vf = ValueFunction(self.costmap, [(jx, jy)])
+                vf.iterate()
+                V = vf.V
+                self._distance_cache[key] = V
+                while len(self._distance_cache) > max_cache:
+                    self._distance_cache.popitem(last=False)
+            for i, (ix, iy) in enumerate(cells):
+                out[i, j] = V[iy, ix]
+        return out
+
+
+def descend_cells(vf: ValueFunction, start: tuple[int, int]) -> np.ndarray | None:
+    """Steepest descent over V from a cell to a goal (step 3) as (N, 2) cells (ix, iy); None if it does not end."""
+    g = vf.costmap.grid
+    buf = np.empty((g.nx * g.ny, 2), dtype=np.int64)      # V falls strictly along the path: no cell twice
+    cm = vf.costmap
+    n = kernels.descend(vf.V, cm.c, cm.cd, vf.is_goal, start[0], start[1], len(buf), buf)
+    if n <= 0:
+        return None
+    return buf[:n].copy()
+
+
+def cell_path_cost(cm: CostMap, cells: np.ndarray) -> float:
+    """Sum of the step costs along a cell path (what V at its start should equal once converged)."""
+    if len(cells) < 2:
+        return 0.0
+    d = np.abs(np.diff(cells, axis=0)).sum(axis=1)
+    nxt = cells[1:]
+    step = np.where(d == 2, cm.cd[nxt[:, 1], nxt[:, 0]], cm.c[nxt[:, 1], nxt[:, 0]])
+    total = 0.0
+    for s in step:                  # summed in path order, as V accumulates it
+        total = s + total
+    return float(total)
+
+
+def smooth_path(cm: CostMap, cells: np.ndarray, start: tuple[float, float], goal: tuple[float, float],
+                params: PlannerParams) -> np.ndarray:
+    """Fig. 20's post-processing: the descent's cell centres pushed toward `clearance` from obstacles, the
+    string pulled tight where the straight line keeps that clearance, then resampled every path_spacing.
+    The robot's own position and the goal's are the ends. Never crosses an impassable cell that the
+    cell path did not cross itself."""
+    g = cm.grid
+    xs, ys = g.cell_to_world(cells[:, 0], cells[:, 1])
+    pts = np.column_stack([np.atleast_1d(xs), np.atleast_1d(ys)]).astype(np.float64)
+    pts[0] = start
+    if len(pts) == 1:
+        pts = np.vstack([pts, goal])
+    else:
+        pts[-1] = goal
+    passable = cm.passable
+    if len(pts) > 2:
+        kernels.push_clear(pts, cm.clearance, passable, g.origin_x, g.origin_y, g.resolution,
+                           params.clearance, 8)
+        keep = np.zeros(len(pts), dtype=np.bool_)
+        kernels.shortcut(pts, cm.clearance, passable, g.origin_x, g.origin_y, g.resolution, params.clearance,
+                         int(math.ceil(1.0 / g.resolution)) + 2, keep)
+        pts = pts[keep]
+    return resample(pts, params.path_spacing)
+
+
+def resample(pts: np.ndarray, spacing: float) -> np.ndarray:
+    """The polyline with points added so that consecutive points are at most `spacing` apart."""
+    out = [pts[:1]]
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        n = max(int(math.ceil(math.hypot(*(b - a)) / spacing)), 1)
+        t = (np.arange(1, n + 1) / n)[:, None]
+        out.append(a + t * (b - a))
+    return np.vstack(out)
+
+
+def occupancy_from_cad(solid: np.ndarray, outside: np.ndarray) -> np.ndarray:
+    """The CAD map as the planner's occupancy before the first map.update: solids and everything beyond
+    the operational boundary occupied (P = 1), the rest free (P = 0)."""
+    return (np.asarray(solid, dtype=bool) | np.asarray(outside, dtype=bool)).astype(np.float32)

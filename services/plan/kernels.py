@@ -1,0 +1,479 @@
+"""numba kernels of the motion planner (§4.2): C-space clearance, value iteration sweeps, selective reset,
+steepest descent and the path's clearance post-processing.
+
+Kernels take only arrays and scalars; `services/plan/core.py` validates and converts. Conventions:
+- grids are [iy, ix]; boxes are inclusive (x0, y0, x1, y1), empty when x0 > x1 or y0 > y1;
+- `c[y, x]` is the cost of an axis step INTO cell (x, y) (resolution * (1 + alpha * P)), `cd` the cost
+  of a diagonal step into it (sqrt(2) * c, computed once so every user adds the same bits); both are
+  inf where the cell is impassable, and an impassable cell's value stays inf;
+- V(x) = min over the 8 neighbours n of V(n) + step cost into n (the update rule of §4.2 step 2).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+INF = np.inf
+
+
+# --------------------------------------------------------------------------------------------------
+# C-space: clearance of every cell centre to the nearest occupied cell (as a square), capped
+# --------------------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def _sq_off(k):
+    """Squared distance (in cells) from a cell centre to the near edge of a cell k cells away on one axis."""
+    a = abs(k) - 0.5
+    return a * a if a > 0.0 else 0.0
+
+
+@njit(cache=True)
+def clearance_window(occ, x0, y0, x1, y1, m, res, cap, out):
+    """Clearance (m) of the cells in the box: distance from the centre to the nearest occupied cell's
+    square, min(., cap); cells farther than m cells on both axes do not count (m >= cap / res + 0.5)."""
+    ny, nx = occ.shape
+    cx0 = max(x0 - m, 0)
+    cx1 = min(x1 + m, nx - 1)
+    ry0 = max(y0 - m, 0)
+    ry1 = min(y1 + m, ny - 1)
+    nr = ry1 - ry0 + 1
+    big = m + 1
+    g = np.empty((y1 - y0 + 1, cx1 - cx0 + 1), dtype=np.int64)
+    col = np.empty(nr, dtype=np.int64)
+    for xc in range(cx0, cx1 + 1):
+        last = -big - 1
+        for r in range(nr):                       # distance to the last occupied cell below
+            if occ[ry0 + r, xc]:
+                last = r
+            col[r] = min(r - last, big)
+        last = nr + big + 1
+        for r in range(nr - 1, -1, -1):           # ... and above
+            if occ[ry0 + r, xc]:
+                last = r
+            d = min(last - r, big)
+            if d < col[r]:
+                col[r] = d
+        for y in range(y0, y1 + 1):
+            g[y - y0, xc - cx0] = col[y - ry0]
+    cap_c = cap / res
+    cap2 = cap_c * cap_c
+    for y in range(y0, y1 + 1):
+        for x in range(x0, x1 + 1):
+            best = cap2
+            for xc in range(max(x - m, 0), min(x + m, nx - 1) + 1):
+                gy = g[y - y0, xc - cx0]
+                if gy > m:
+                    continue
+                d = _sq_off(xc - x) + _sq_off(gy)
+                if d < best:
+                    best = d
+            out[y, x] = min(math.sqrt(best) * res, cap)
+
+
+# --------------------------------------------------------------------------------------------------
+# Value iteration (§4.2 steps 2 and 5): Gauss-Seidel row sweeps, alternately up and down, each row
+# updated from the rows beside it and then scanned left-to-right and right-to-left. Only cells whose
+# neighbours changed are touched (the bounding box, kept per row), and a sweep that changes nothing
+# means the value function has converged.
+# --------------------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def _sweep(V, c, cd, s, bx0, by0, bx1, by1, out):
+    """One sweep in direction s (+1 up, -1 down) over the cells whose value may change.
+
+    out[0:4] = box of the cells that changed, out[4] += cells touched, out[5] += cells changed."""
+    ny, nx = V.shape
+    cx0, cy0, cx1, cy1 = nx, ny, -1, -1
+    touched = 0
+    changed = 0
+    if s > 0:
+        y, yend = by0, ny
+    else:
+        y, yend = by1, -1
+    plo, phi = 1, 0
+    while y != yend:
+        lo, hi = nx, -1
+        if by0 <= y <= by1:
+            lo, hi = bx0, bx1
+        if plo <= phi:
+            lo = min(lo, plo - 1)
+            hi = max(hi, phi + 1)
+        lo = max(lo, 0)
+        hi = min(hi, nx - 1)
+        if lo > hi:
+            if (s > 0 and y > by1) or (s < 0 and y < by0):
+                break
+            plo, phi = 1, 0
+            y += s
+            continue
+        rlo, rhi = nx, -1
+        # the rows below and above (diagonal and axis steps)
+        for x in range(lo, hi + 1):
+            if c[y, x] == INF:
+                continue
+            v = V[y, x]
+            best = v
+            for yy in (y - 1, y + 1):
+                if yy < 0 or yy >= ny:
+                    continue
+                t = V[yy, x] + c[yy, x]
+                if t < best:
+                    best = t
+                if x > 0:
+                    t = V[yy, x - 1] + cd[yy, x - 1]
+                    if t < best:
+                        best = t
+                if x < nx - 1:
+                    t = V[yy, x + 1] + cd[yy, x + 1]
+                    if t < best:
+                        best = t
+            if best < v:
+                V[y, x] = best
+                rlo = min(rlo, x)
+                rhi = max(rhi, x)
+                changed += 1
+        touched += hi - lo + 1
+        # left to right, then right to left; past the box only while values keep falling (the cell
+        # just beyond is always checked, as its neighbour may have changed in the pass above)
+        prev = False
+        x = max(lo, 1)
+        while x < nx:
+            if x > hi + 1 and not prev:
+                break
+            prev = False
+            if c[y, x] != INF:
+                t = V[y, x - 1] + c[y, x - 1]
+                if t < V[y, x]:
+                    V[y, x] = t
+                    prev = True
+                    rlo = min(rlo, x)
+                    rhi = max(rhi, x)
+                    changed += 1
+            if x > hi:
+                touched += 1
+            x += 1
+        prev = False
+        x = min(max(hi, rhi), nx - 2)
+        while x >= 0:
+            if x < lo - 1 and not prev:
+                break
+            prev = False
+            if c[y, x] != INF:
+                t = V[y, x + 1] + c[y, x + 1]
+                if t < V[y, x]:
+                    V[y, x] = t
+                    prev = True
+                    rlo = min(rlo, x)
+                    rhi = max(rhi, x)
+                    changed += 1
+            if x < lo:
+                touched += 1
+            x -= 1
+        if rlo <= rhi:
+            cx0 = min(cx0, rlo)
+            cx1 = max(cx1, rhi)
+            cy0 = min(cy0, y)
+            cy1 = max(cy1, y)
+        plo, phi = rlo, rhi
+        y += s
+    out[0] = cx0
+    out[1] = cy0
+    out[2] = cx1
+    out[3] = cy1
+    out[4] += touched
+    out[5] += changed
+
+
+@njit(cache=True)
+def iterate(V, c, cd, box, direction, max_sweeps, stats):
+    """Sweep until no value changes or `max_sweeps` sweeps ran; `box` (4,) and `direction` (1,) carry
+    the state between calls (any-time). stats: [sweeps, touched, changed] are added to.
+    Returns True when converged."""
+    ny, nx = V.shape
+    out = np.zeros(6, dtype=np.int64)
+    n = 0
+    while n < max_sweeps:
+        if box[0] > box[2] or box[1] > box[3]:
+            return True
+        out[4] = 0
+        out[5] = 0
+        _sweep(V, c, cd, direction[0], box[0], box[1], box[2], box[3], out)
+        stats[0] += 1
+        stats[1] += out[4]
+        stats[2] += out[5]
+        n += 1
+        if out[0] > out[2]:
+            box[0], box[1], box[2], box[3] = 1, 1, 0, 0
+            return True
+        box[0] = max(out[0] - 1, 0)
+        box[1] = max(out[1] - 1, 0)
+        box[2] = min(out[2] + 1, nx - 1)
+        box[3] = min(out[3] + 1, ny - 1)
+        direction[0] = -direction[0]
+    return box[0] > box[2] or box[1] > box[3]
+
+
+@njit(cache=True)
+def _bellman(V, c, cd, x, y):
+    """min over the 8 neighbours of V(n) + step cost into n."""
+    ny, nx = V.shape
+    best = INF
+    for dy in (-1, 0, 1):
+        yy = y + dy
+        if yy < 0 or yy >= ny:
+            continue
+        for dx in (-1, 0, 1):
+            xx = x + dx
+            if (dx == 0 and dy == 0) or xx < 0 or xx >= nx:
+                continue
+            t = V[yy, xx] + (cd[yy, xx] if dx != 0 and dy != 0 else c[yy, xx])
+            if t < best:
+                best = t
+    return best
+
+
+# --------------------------------------------------------------------------------------------------
+# Selective reset (§4.2 step 4): values smaller than their neighbours allow are set to inf, and so,
+# in turn, are the values that leaned on them. A work list visits exactly those cells.
+# --------------------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def selective_reset(V, c, cd, is_goal, x0, y0, x1, y1, max_reset, queued, stack, out):
+    """Reset, starting from the cells of the box, every non-goal value that is too small.
+
+    queued (uint8, zeros) and stack (int64, >= cells) are scratch. out[0:4] = box of the cells reset,
+    out[4] = how many were reset (-1: more than max_reset, stopped half way: start from scratch instead),
+    out[5] = how many cells were checked."""
+    ny, nx = V.shape
+    top = 0
+    for y in range(y0, y1 + 1):
+        for x in range(x0, x1 + 1):
+            k = y * nx + x
+            if not queued[y, x]:
+                queued[y, x] = 1
+                stack[top] = k
+                top += 1
+    rx0, ry0, rx1, ry1 = nx, ny, -1, -1
+    n_reset = 0
+    checked = 0
+    while top > 0:
+        top -= 1
+        k = stack[top]
+        y = k // nx
+        x = k - y * nx
+        queued[y, x] = 0
+        v = V[y, x]
+        if v == INF or is_goal[y, x]:
+            continue
+        checked += 1
+        if c[y, x] != INF and v >= _bellman(V, c, cd, x, y):
+            continue
+        V[y, x] = INF
+        n_reset += 1
+        if n_reset > max_reset:
+            for j in range(top):
+                k = stack[j]
+                queued[k // nx, k - (k // nx) * nx] = 0
+            out[4] = -1
+            out[5] = checked
+            return
+        rx0 = min(rx0, x)
+        ry0 = min(ry0, y)
+        rx1 = max(rx1, x)
+        ry1 = max(ry1, y)
+        for dy in (-1, 0, 1):
+            yy = y + dy
+            if yy < 0 or yy >= ny:
+                continue
+            for dx in (-1, 0, 1):
+                xx = x + dx
+                if xx < 0 or xx >= nx or (dx == 0 and dy == 0):
+                    continue
+                if V[yy, xx] != INF and not queued[yy, xx] and not is_goal[yy, xx]:
+                    queued[yy, xx] = 1
+                    stack[top] = yy * nx + xx
+                    top += 1
+    out[0] = rx0
+    out[1] = ry0
+    out[2] = rx1
+    out[3] = ry1
+    out[4] = n_reset
+    out[5] = checked
+
+
+# --------------------------------------------------------------------------------------------------
+# Steepest descent (§4.2 step 3)
+# --------------------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def descend(V, c, cd, is_goal, sx, sy, max_steps, cells):
+    """From cell (sx, sy) to the best neighbour (least V(n) + step cost) until a goal; cells (max_steps, 2)
+    receives the path (ix, iy). Returns its length, 0 when V(start) is inf, -1 when it did not end."""
+    ny, nx = V.shape
+    if V[sy, sx] == INF:
+        return 0
+    x, y = sx, sy
+    cells[0, 0] = x
+    cells[0, 1] = y
+    n = 1
+    while not is_goal[y, x]:
+        if n >= max_steps:
+            return -1
+        best = INF
+        bx, by = -1, -1
+        for dy in (-1, 0, 1):
+            yy = y + dy
+            if yy < 0 or yy >= ny:
+                continue
+            for dx in (-1, 0, 1):
+                xx = x + dx
+                if xx < 0 or xx >= nx or (dx == 0 and dy == 0):
+                    continue
+                t = V[yy, xx] + (cd[yy, xx] if dx != 0 and dy != 0 else c[yy, xx])
+                if t < best:
+                    best = t
+                    bx, by = xx, yy
+        if bx < 0 or not V[by, bx] < V[y, x]:
+            return -1
+        x, y = bx, by
+        cells[n, 0] = x
+        cells[n, 1] = y
+        n += 1
+    return n
+
+
+# --------------------------------------------------------------------------------------------------
+# Post-processing for clearance (Fig. 20): push points away from obstacles, then pull the string tight
+# where the straight line keeps the clearance the points had.
+# --------------------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def _sample(F, ox, oy, res, x, y):
+    """Bilinear interpolation of a cell-centred field at world point (x, y), clamped to the grid."""
+    ny, nx = F.shape
+    fx = (x - ox) / res - 0.5
+    fy = (y - oy) / res - 0.5
+    fx = min(max(fx, 0.0), nx - 1.0)
+    fy = min(max(fy, 0.0), ny - 1.0)
+    ix = min(int(fx), nx - 2) if nx > 1 else 0
+    iy = min(int(fy), ny - 2) if ny > 1 else 0
+    ax = fx - ix
+    ay = fy - iy
+    ix1 = min(ix + 1, nx - 1)
+    iy1 = min(iy + 1, ny - 1)
+    return ((1 - ax) * (1 - ay) * F[iy, ix] + ax * (1 - ay) * F[iy, ix1]
+            + (1 - ax) * ay * F[iy1, ix] + ax * ay * F[iy1, ix1])
+
+
+@njit(cache=True)
+def _cell_ok(passable, ox, oy, res, x, y):
+    ny, nx = passable.shape
+    ix = int(math.floor((x - ox) / res))
+    iy = int(math.floor((y - oy) / res))
+    if ix < 0 or iy < 0 or ix >= nx or iy >= ny:
+        return False
+    return passable[iy, ix]
+
+
+@njit(cache=True)
+def push_clear(pts, clearance, passable, ox, oy, res, want, rounds):
+    """Move interior points up the clearance gradient until they have `want` metres (or cannot gain),
+    never into an impassable cell; pts (N, 2) is changed in place."""
+    n = pts.shape[0]
+    h = 0.5 * res
+    for _ in range(rounds):
+        moved = False
+        for i in range(1, n - 1):
+            x, y = pts[i, 0], pts[i, 1]
+            d = _sample(clearance, ox, oy, res, x, y)
+            if d >= want:
+                continue
+            gx = (_sample(clearance, ox, oy, res, x + h, y) - _sample(clearance, ox, oy, res, x - h, y)) / (2 * h)
+            gy = (_sample(clearance, ox, oy, res, x, y + h) - _sample(clearance, ox, oy, res, x, y - h)) / (2 * h)
+            g = math.hypot(gx, gy)
+            if g < 0.2:                       # on a ridge between two walls: already in the middle
+                continue
+            step = min(want - d, 0.5 * res)
+            nx_ = x + gx / g * step
+            ny_ = y + gy / g * step
+            if _cell_ok(passable, ox, oy, res, nx_, ny_) and _sample(clearance, ox, oy, res, nx_, ny_) > d:
+                pts[i, 0] = nx_
+                pts[i, 1] = ny_
+                moved = True
+        if not moved:
+            break
+
+
+@njit(cache=True)
+def _segment_min_clearance(clearance, passable, ox, oy, res, ax, ay, bx, by):
+    """Least clearance along the segment, sampled every quarter cell; -1 if it crosses an impassable cell."""
+    L = math.hypot(bx - ax, by - ay)
+    k = max(int(math.ceil(L / (0.25 * res))), 1)
+    lo = INF
+    for j in range(k + 1):
+        t = j / k
+        x = ax + t * (bx - ax)
+        y = ay + t * (by - ay)
+        if not _cell_ok(passable, ox, oy, res, x, y):
+            return -1.0
+        d = _sample(clearance, ox, oy, res, x, y)
+        if d < lo:
+            lo = d
+    return lo
+
+
+@njit(cache=True)
+def shortcut(pts, clearance, passable, ox, oy, res, want, lookahead, keep):
+    """Greedy string pulling: from each kept point, the farthest later point whose straight segment keeps
+    min(want, the clearance of the points it replaces) and touches no impassable cell. keep (N,) bool
+    receives which points stay. Returns how many."""
+    n = pts.shape[0]
+    for i in range(n):
+        keep[i] = False
+    keep[0] = True
+    keep[n - 1] = True
+    i = 0
+    count = 1
+    while i < n - 1:
+        best = i + 1
+        lowest = INF
+        j = i + 1
+        misses = 0
+        while j < n:
+            dj = _sample(clearance, ox, oy, res, pts[j, 0], pts[j, 1])
+            lowest = min(lowest, dj)
+            need = min(want, lowest) - 0.25 * res
+            m = _segment_min_clearance(clearance, passable, ox, oy, res, pts[i, 0], pts[i, 1], pts[j, 0], pts[j, 1])
+            if m >= 0.0 and m >= need:
+                best = j
+                misses = 0
+            else:
+                misses += 1
+                if misses > lookahead:
+                    break
+            j += 1
+        keep[best] = True
+        count += 1
+        i = best
+    return count
+
+
+@njit(cache=True)
+def path_cost(pts, cost_per_m, ox, oy, res):
+    """Cost of a polyline under the step-cost field (per metre), sampled every quarter cell: the
+    published path's own cost, to compare with the value function's."""
+    total = 0.0
+    for i in range(pts.shape[0] - 1):
+        ax, ay, bx, by = pts[i, 0], pts[i, 1], pts[i + 1, 0], pts[i + 1, 1]
+        L = math.hypot(bx - ax, by - ay)
+        k = max(int(math.ceil(L / (0.25 * res))), 1)
+        for j in range(k):
+            t = (j + 0.5) / k
+            ny, nx = cost_per_m.shape
+            ix = min(max(int(math.floor((ax + t * (bx - ax) - ox) / res)), 0), nx - 1)
+            iy = min(max(int(math.floor((ay + t * (by - ay) - oy) / res)), 0), ny - 1)
+            total += cost_per_m[iy, ix] * L / k
+    return total

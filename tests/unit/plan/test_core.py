@@ -1,0 +1,213 @@
+"""The planner's core: optimal paths, selective reset on map changes, goals, states, paths and distances."""
+
+import math
+
+import numpy as np
+import pytest
+
+from services.plan.core import (
+    Box,
+    CostMap,
+    GoalOccupied,
+    InvalidGoal,
+    InvalidMap,
+    MotionPlanner,
+    OutsideBoundary,
+    OutsideMap,
+    PlannerParams,
+    cell_path_cost,
+    descend_cells,
+    resample,
+)
+from shared.geometry import GridSpec
+from tests.unit.plan.reference import dijkstra_values
+
+RES = 0.1
+GRID = GridSpec(0.0, 0.0, RES, 60, 40)          # 6 m x 4 m
+SMALL = PlannerParams(robot_radius=0.15, clearance=0.3)
+
+
+def room(door: bool = True) -> np.ndarray:
+    """A room with a wall across it at x = 3 m and, optionally, a door in the wall at y = 3 m."""
+    occ = np.zeros(GRID.shape, dtype=np.float32)
+    occ[[0, -1], :] = 1.0
+    occ[:, [0, -1]] = 1.0
+    occ[:, 30] = 1.0
+    if door:
+        occ[27:34, 30] = 0.0
+    return occ
+
+
+def test_paths_equal_the_dijkstra_optimum():
+    rng = np.random.default_rng(7)
+    occ = room()
+    occ[5:12, 10:14] = 1.0
+    occ[rng.random(GRID.shape) < 0.05] = 0.4          # uncertain cells: passable, but dearer
+    pl = MotionPlanner(GRID, occ, params=SMALL)
+    pl.set_goals([(5.0, 1.0, 0.0)])
+    assert pl.iterate()
+    cm = pl.costmap
+    ref = dijkstra_values(cm.c, cm.cd, [pl.goals[0].cell])
+    fin = np.isfinite(ref)
+    assert np.array_equal(fin, np.isfinite(pl.vf.V))
+    np.testing.assert_allclose(pl.vf.V[fin], ref[fin], rtol=1e-12)
+    for iy, ix in np.argwhere(fin)[::97]:
+        cells = descend_cells(pl.vf, (int(ix), int(iy)))
+        assert cell_path_cost(cm, cells) == pytest.approx(ref[iy, ix], rel=1e-12)
+
+
+def test_free_path_costs_its_length_and_uncertainty_is_avoided():
+    occ = np.zeros((20, 20), dtype=np.float32)
+    pl = MotionPlanner(GridSpec(0, 0, RES, 20, 20), occ, params=SMALL)
+    pl.set_goals([(1.55, 0.55, 0.0)])
+    pl.iterate()
+    assert pl.vf.V[5, 5] == pytest.approx(1.0)                 # ten axis steps of 0.1 m
+    assert pl.vf.V[15, 5] == pytest.approx(10 * RES * math.sqrt(2))
+    occ[:, 10] = 0.5                                           # a soft band: 1 + 20 * 0.5 = 11 per metre
+    occ[17:19, 10] = 0.0                                       # ... with a gap two cells off the straight line
+    pl2 = MotionPlanner(GridSpec(0, 0, RES, 20, 20), occ, params=SMALL)
+    pl2.set_goals([(1.55, 1.55, 0.0)])
+    pl2.iterate()
+    cells = descend_cells(pl2.vf, (5, 15))
+    crossing = cells[cells[:, 0] == 10]
+    assert len(crossing) == 1 and crossing[0, 1] in (17, 18)   # it goes round through the gap
+    assert pl2.vf.V[15, 5] == pytest.approx(cell_path_cost(pl2.costmap, cells)) and pl2.vf.V[15, 5] < 1.0 + 1.0
+
+
+def test_multi_goal_picks_the_nearest():
+    pl = MotionPlanner(GRID, room(), params=SMALL)
+    pl.set_goals([(1.0, 1.0, 0.0), (5.0, 1.0, 0.0)])
+    pl.iterate()
+    r = pl.plan(4.5, 3.5)
+    assert r.state == "ok" and r.goal == 1 and np.allclose(r.points[-1], (5.0, 1.0))
+    r = pl.plan(1.5, 3.0)
+    assert r.goal == 0
+    assert pl.vf.V[pl.goals[0].cell[1], pl.goals[0].cell[0]] == 0.0 == pl.vf.V[pl.goals[1].cell[1],
+                                                                                  pl.goals[1].cell[0]]
+
+
+def test_blocking_the_door_resets_selectively_and_removing_it_shortens_again():
+    pl = MotionPlanner(GRID, room(), params=PlannerParams(robot_radius=0.15, clearance=0.3, max_reset_fraction=1.0))
+    pl.set_goals([(5.0, 1.0, 0.0)])
+    pl.iterate()
+    with_door = pl.plan(1.0, 1.0).cost
+    changed, reset = pl.update_map(30, 27, 31, 34, np.ones((7, 1), dtype=np.float32))
+    assert not changed.empty and not reset.empty
+    assert reset.x1 <= 31                                     # the west side leaned on the door (and the door)
+    pl.iterate()
+    r = pl.plan(1.0, 1.0)
+    assert r.state == "unreachable" and len(r.points) == 0 and "no path" in r.reason
+    assert np.isfinite(pl.vf.V[10, 45])                        # the goal's side keeps its values
+    pl.update_map(30, 27, 31, 34, np.zeros((7, 1), dtype=np.float32))
+    pl.iterate()
+    again = pl.plan(1.0, 1.0)
+    assert again.state == "ok" and again.cost == pytest.approx(with_door)
+    # a second, nearer door makes the path shorter, and equal to planning from scratch
+    pl.update_map(30, 5, 31, 12, np.zeros((7, 1), dtype=np.float32))
+    pl.iterate()
+    shorter = pl.plan(1.0, 1.0)
+    assert shorter.cost < with_door - 1.0
+    ref_occ = room()
+    ref_occ[5:12, 30] = 0.0
+    ref = MotionPlanner(GRID, ref_occ, params=SMALL)
+    ref.set_goals([(5.0, 1.0, 0.0)])
+    ref.iterate()
+    np.testing.assert_array_equal(pl.vf.V, ref.vf.V)
+
+
+def test_goal_validation():
+    boundary = np.array([[0.2, 0.2], [5.8, 0.2], [5.8, 3.8], [0.2, 3.8]])
+    pl = MotionPlanner(GRID, room(), boundary=boundary, params=SMALL)
+    pl.set_goals([(1.0, 1.0, 0.0)])
+    with pytest.raises(OutsideMap, match="goal 1"):
+        pl.set_goals([(1.0, 1.0, 0.0), (7.0, 1.0, 0.0)])
+    with pytest.raises(OutsideBoundary):
+        pl.set_goals([(0.15, 2.0, 0.0)])
+    with pytest.raises(GoalOccupied, match="inside an obstacle"):
+        pl.set_goals([(3.05, 1.0, 0.0)])
+    with pytest.raises(GoalOccupied, match="closer than the robot's radius"):
+        pl.set_goals([(3.15, 1.0, 0.0)])
+    with pytest.raises(InvalidGoal):
+        pl.set_goals([(math.nan, 1.0, 0.0)])
+    with pytest.raises(InvalidGoal):
+        pl.set_goals([])
+    assert [(g.x, g.y) for g in pl.goals] == [(1.0, 1.0)]     # the old goal stays
+
+
+def test_states_arrived_escape_and_any_time_planning():
+    pl = MotionPlanner(GRID, room(), params=SMALL)
+    assert pl.plan(1.0, 1.0).state == "no_goal"
+    pl.set_goals([(5.0, 1.0, 0.0)], tolerance=0.3)
+    assert not pl.iterate(max_sweeps=1)
+    early = pl.plan(1.0, 1.0)
+    assert early.state == "planning" and not early.converged       # the wave has not reached the robot
+    pl.iterate()
+    assert pl.plan(4.8, 1.1).state == "arrived"
+    # pushed against the wall (inside the C-space margin): plan from the nearest free cell
+    inside = pl.plan(2.92, 3.0)
+    assert inside.state == "ok" and np.allclose(inside.points[0], (2.92, 3.0))
+    assert pl.plan(7.0, 1.0).state == "unreachable"
+
+
+def test_smoothed_path_keeps_clear_and_ends_exactly():
+    occ = room()
+    occ[15:40, 15] = 1.0                                      # a second wall: the path must round its end
+    pl = MotionPlanner(GRID, occ, params=PlannerParams(robot_radius=0.15, clearance=0.4))
+    pl.set_goals([(5.0, 1.0, 0.0)])
+    pl.iterate()
+    r = pl.plan(0.5, 3.5)
+    assert r.state == "ok"
+    assert np.allclose(r.points[0], (0.5, 3.5)) and np.allclose(r.points[-1], (5.0, 1.0))
+    seg = np.hypot(*np.diff(r.points, axis=0).T)
+    assert seg.max() <= pl.params.path_spacing + 1e-9
+    cm = pl.costmap
+    fine = resample(r.points, 0.02)
+    ix, iy = GRID.world_to_cell(fine[:, 0], fine[:, 1])
+    assert cm.passable[iy, ix].all()
+    raw_clear = cm.clearance[r.cells[1:-1, 1], r.cells[1:-1, 0]].min()
+    assert cm.clearance[iy, ix].min() >= raw_clear - 1e-9
+    assert math.atan2(*(r.points[1] - r.points[0])[::-1]) == pytest.approx(r.direction)
+
+
+def test_invalid_map_updates_are_refused_and_change_nothing():
+    pl = MotionPlanner(GRID, room(), params=SMALL)
+    before = pl.costmap.c.copy()
+    for args in [(0, 0, 3, 3, np.zeros((2, 2))), (0, 0, 2, 2, np.full((2, 2), np.nan)),
+                 (0, 0, 2, 2, np.full((2, 2), 1.5)), (59, 0, 61, 2, np.zeros((2, 2))),
+                 (5, 5, 5, 6, np.zeros((1, 0))), (0, 0, 2, 2, np.array([["a", "b"], ["c", "d"]]))]:
+        with pytest.raises(InvalidMap):
+            pl.update_map(*args)
+    np.testing.assert_array_equal(pl.costmap.c, before)
+    assert pl.costmap.version == 0
+
+
+def test_deadband_ignores_small_changes():
+    occ = np.full(GRID.shape, 0.3, dtype=np.float32)
+    cm = CostMap(GRID, occ, PlannerParams(deadband=0.05))
+    assert cm.update(0, 0, 10, 10, np.full((10, 10), 0.33, np.float32)).empty
+    assert cm.version == 0
+    box = cm.update(0, 0, 10, 10, np.full((10, 10), 0.4, np.float32))
+    assert box == Box(0, 0, 9, 9) and cm.version == 1
+    assert cm.c[0, 0] == pytest.approx(GRID.resolution * (1 + 20 * 0.4))
+
+
+def test_distances_from_the_same_value_functions():
+    pl = MotionPlanner(GRID, room(), params=SMALL)
+    poses = [(1.0, 1.0, 0.0), (5.0, 1.0, 0.0), (1.0, 3.0, 0.0), (3.05, 1.0, 0.0)]
+    m = pl.distances(poses)
+    assert m.shape == (4, 4) and np.all(np.diag(m)[:3] == 0.0)
+    pl.set_goals([poses[1]])
+    pl.iterate()
+    assert m[0, 1] == pytest.approx(pl.plan(1.0, 1.0).cost)
+    assert m[0, 1] == pytest.approx(m[1, 0], rel=1e-9)          # free floor: the same both ways
+    assert np.isinf(m[3]).all() and np.isinf(m[:, 3]).all()      # a pose inside the wall
+    assert pl.distances(poses) is not m and np.array_equal(pl.distances(poses), m)
+    with pytest.raises(OutsideMap):
+        pl.distances([(10.0, 1.0, 0.0)])
+
+
+def test_params_are_validated():
+    with pytest.raises(ValueError):
+        PlannerParams(occupied_threshold=1.5)
+    with pytest.raises(ValueError):
+        PlannerParams(robot_radius=0.3, clearance=0.2)
