@@ -18,8 +18,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="rhino", description="RHINO, the museum tour-guide robot")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
-        mod = importlib.import_module(f"compose.commands.{info.name}")
-        mod.register(sub)
+        try:
+            mod = importlib.import_module(f"compose.commands.{info.name}")
+            mod.register(sub)
+        except Exception as e:  # one broken tool must not take `rhino up` / `rhino down` with it
+            print(f"rhino: the '{info.name}' command is unavailable: {type(e).__name__}: {e}", file=sys.stderr)
     return parser
 
 

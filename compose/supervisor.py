@@ -135,6 +135,9 @@ class Supervisor:
         env.update({"RHINO_ONBOARD_REDIS": self.redis_urls[0], "RHINO_OFFBOARD_REDIS": self.redis_urls[1],
                     "RHINO_SIDE": p.spec.host, "RHINO_SERVICE": p.spec.name, "RHINO_VAR_DIR": str(self.vdir),
                     "PYTHONUNBUFFERED": "1"})
+        # every service is its own process on a few cores: threaded BLAS would only contend
+        env.setdefault("OPENBLAS_NUM_THREADS", "1")
+        env.setdefault("OMP_NUM_THREADS", "1")
         for d in self.procs:  # every service knows where the others answer
             env[f"RHINO_URL_{d.spec.name.upper()}"] = d.url
         env.update(p.spec.env)

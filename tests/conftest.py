@@ -6,6 +6,10 @@ import os
 import sys
 from pathlib import Path
 
+# Many processes share two cores: threaded BLAS only contends (see compose/supervisor.py)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]

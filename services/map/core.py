@@ -1,0 +1,363 @@
+"""Occupancy grids learned on the fly (§3.2): the odds update of Table 3, map integration (eq. 19), decay.
+
+Each sensor has its own grid (§3.2.3: laser and sonar see different obstacles at different heights).
+A grid keeps log-odds l = log(P / (1 - P)); Table 3's update
+
+    P(c) <- 1 - (1 + P(c|o) / (1 - P(c|o)) * P(c) / (1 - P(c)))^-1
+
+multiplies the odds, so in log-odds it adds logit(P(c|o)) (the prior 0.5 of eq. 18 drops out).
+Changing environments (stools moved, crowds gone): l is clamped to [l_min, l_max] so that fresh
+evidence can always overturn old evidence within a few scans, cells that are not observed decay
+toward their prior with time constant tau, and a reading the localizer classified as a person
+(§3.1.7) can lift a cell only up to a cap, so people are never burned in for good.
+
+Everything here is pure: arrays and dataclasses in, arrays out; the node owns the clock and the bus.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.map import kernels
+from services.map.interpretation import InverseSensorModel, RingGeometry, encode_cells
+from shared.geometry import GridSpec, compose, relative
+
+
+class MapError(ValueError):
+    """Base of the map's typed errors; `code` is stable and reaches HTTP and logs."""
+
+    code = "map_error"
+
+
+class InvalidScan(MapError):
+    code = "invalid_scan"
+
+
+class UnknownLayer(MapError, KeyError):
+    code = "unknown_layer"
+
+    def __str__(self) -> str:   # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+Region = tuple[int, int, int, int]   # ix0, iy0, ix1, iy1, half-open
+
+
+def logit(p: float | np.ndarray) -> float | np.ndarray:
+    return np.log(p / (1.0 - p)) if isinstance(p, np.ndarray) else math.log(p / (1.0 - p))
+
+
+def odds_update(p_prior: float | np.ndarray, p_obs: float | np.ndarray) -> float | np.ndarray:
+    """One step of Table 3 (2), literally: the new P(c_xy) from the old one and P(c_xy | o)."""
+    return 1.0 - 1.0 / (1.0 + (p_obs / (1.0 - p_obs)) * (p_prior / (1.0 - p_prior)))
+
+
+def union(a: Region | None, b: Region | None) -> Region | None:
+    """The smallest region holding both (None is empty)."""
+    if a is None or a[0] >= a[2] or a[1] >= a[3]:
+        return b if b is not None and b[0] < b[2] and b[1] < b[3] else None
+    if b is None or b[0] >= b[2] or b[1] >= b[3]:
+        return a
+    return (min(a[0], b[0]), min(a[1], b[1]), max(a[2], b[2]), max(a[3], b[3]))
+
+
+@dataclass(frozen=True)
+class GridParams:
+    """Limits of one learned grid (probabilities; stored as log-odds)."""
+
+    p_min: float = 0.02
+    p_max: float = 0.98
+    people_cap: float = 0.8        # a person's reading lifts a cell at most to this (§3.1.7)
+    decay_tau: float = 30.0        # s, time constant of the decay toward the prior where not observed
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.p_min < 0.5 < self.p_max < 1.0):
+            raise MapError(f"need 0 < p_min < 0.5 < p_max < 1, got {self.p_min}, {self.p_max}")
+        if not (0.5 < self.people_cap <= self.p_max):
+            raise MapError(f"people_cap must lie in (0.5, p_max], got {self.people_cap}")
+        if not (self.decay_tau > 0 and math.isfinite(self.decay_tau)):
+            raise MapError(f"decay_tau must be a positive number of seconds, got {self.decay_tau}")
+
+
+@dataclass
+class OccupancyGrid:
+    """One learned map P(c_xy | o^(1..t)) of §3.2.1, in log-odds, with its per-cell prior (decay target)."""
+
+    grid: GridSpec
+    params: GridParams = field(default_factory=GridParams)
+    prior: np.ndarray | None = None      # P per cell the map starts at and decays toward; default 0.5
+
+    def __post_init__(self) -> None:
+        shape = self.grid.shape
+        if self.prior is None:
+            self.prior = np.full(shape, 0.5, dtype=np.float32)
+        prior = np.asarray(self.prior, dtype=np.float64)
+        if prior.shape != shape or not np.all((prior > 0) & (prior < 1)):
+            raise MapError(f"prior must be a {shape} array of probabilities in (0, 1)")
+        p = self.params
+        self.l_min, self.l_max = logit(p.p_min), logit(p.p_max)
+        self.l_people = logit(p.people_cap)
+        self.target = np.clip(logit(prior), self.l_min, self.l_max).astype(np.float32)
+        self.logodds = self.target.copy()
+        self.touched = np.zeros(shape, dtype=bool)       # observed since the last decay
+        self.updates = 0
+
+    # --- reading -------------------------------------------------------------------------------
+    def probability(self) -> np.ndarray:
+        """P(c_xy) for every cell, float32."""
+        return (1.0 / (1.0 + np.exp(-self.logodds))).astype(np.float32)
+
+    def reset(self) -> None:
+        self.logodds[:] = self.target
+        self.touched[:] = False
+
+    # --- Table 3 -------------------------------------------------------------------------------
+    def update_cells(self, iy: np.ndarray, ix: np.ndarray, p_obs: np.ndarray,
+                     people: np.ndarray | None = None) -> Region | None:
+        """Table 3 (2) for the cells (iy, ix) with inverse-model outputs p_obs; returns the changed region.
+
+        Cells flagged in `people` take positive evidence only up to the people cap.
+        """
+        p = np.clip(np.asarray(p_obs, dtype=np.float64), 1e-6, 1 - 1e-6)
+        dl = np.log(p / (1.0 - p)).astype(np.float32)
+        cap = np.full(dl.shape, np.inf, dtype=np.float32)
+        if people is not None:
+            cap[np.asarray(people, dtype=bool)] = self.l_people
+        return self.apply_logodds(np.asarray(iy, np.int64), np.asarray(ix, np.int64), dl, cap)
+
+    def apply_logodds(self, iy: np.ndarray, ix: np.ndarray, dl: np.ndarray, cap: np.ndarray) -> Region | None:
+        if iy.shape[0] == 0:
+            return None
+        self.updates += 1
+        box = kernels.apply_evidence(self.logodds, self.touched, iy, ix, dl, cap, self.l_min, self.l_max)
+        return box if box[2] > box[0] else None
+
+    # --- changing environments -----------------------------------------------------------------
+    def decay(self, dt: float) -> None:
+        """Cells not observed since the last call relax toward their prior: l <- l0 + (l - l0) exp(-dt / tau)."""
+        if dt > 0:
+            f = np.float32(math.exp(-dt / self.params.decay_tau))
+            stale = ~self.touched
+            self.logodds[stale] = self.target[stale] + (self.logodds[stale] - self.target[stale]) * f
+        self.touched[:] = False
+
+
+def integrate_maps(*layers: np.ndarray) -> np.ndarray:
+    """Eq. (19), the conservative rule: P_int = max(P_CAD, P_laser, P_sonar, ...), cell by cell."""
+    if not layers:
+        raise MapError("integrate_maps needs at least one layer")
+    out = np.asarray(layers[0], dtype=np.float32).copy()
+    for layer in layers[1:]:
+        np.maximum(out, layer, out=out)
+    return out
+
+
+def changed_region(new: np.ndarray, old: np.ndarray, eps: float) -> Region | None:
+    """Bounding box (half-open) of the cells where |new - old| > eps, or None."""
+    diff = np.abs(new - old) > eps
+    rows = np.flatnonzero(diff.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(diff[rows[0]:rows[-1] + 1].any(axis=0))
+    return (int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1)
+
+
+# --------------------------------------------------------------------------------------------------
+# Sensor interpretation on the grid
+# --------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class LaserRayModel:
+    """The hand-made laser model the beam walker applies (cf. interpretation.HandLaserModel)."""
+
+    p_occ: float = 0.9
+    p_free: float = 0.3
+    max_range: float = 10.0        # m; beams are walked at most this far
+
+
+class LaserMapper:
+    """Integrates laser scans into a grid by walking each beam's cells (`kernels.laser_evidence`)."""
+
+    def __init__(self, grid: OccupancyGrid, model: LaserRayModel | None = None) -> None:
+        self.grid = grid
+        self.model = model or LaserRayModel()
+        g = grid.grid
+        self._stamp = np.zeros(g.shape, dtype=np.int32)
+        self._slot = np.zeros(g.shape, dtype=np.int32)
+        self._scan_id = 0
+        self._cap = 0
+        self._bufs: tuple[np.ndarray, ...] = ()
+
+    def _buffers(self, n_beams: int, r_limit: float) -> tuple[np.ndarray, ...]:
+        need = n_beams * (2 * int(math.ceil(r_limit / self.grid.grid.resolution)) + 4)
+        need = min(need, self.grid.grid.nx * self.grid.grid.ny + 1)
+        if need > self._cap:
+            self._cap = need
+            self._bufs = (np.empty(need, np.int64), np.empty(need, np.int64), np.empty(need, np.int8),
+                          np.empty(need, np.float32), np.empty(need, np.float32))
+        return self._bufs
+
+    def integrate(self, pose: tuple[float, float, float], ranges: np.ndarray, angle_min: float,
+                  angle_increment: float, range_min: float, range_max: float,
+                  people: np.ndarray | None = None) -> Region | None:
+        """One laser scan at a world pose (§3.2.1: the most likely pose); returns the changed region."""
+        x, y, theta = (float(v) for v in pose)
+        r = np.ascontiguousarray(ranges, dtype=np.float64).reshape(-1)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
+            raise InvalidScan(f"pose must be finite, got {pose}")
+        if not (math.isfinite(angle_min) and math.isfinite(angle_increment) and range_max > 0):
+            raise InvalidScan("angle_min, angle_increment and range_max must be finite (range_max > 0)")
+        ppl = np.zeros(r.shape[0], dtype=np.bool_) if people is None else np.asarray(people, dtype=np.bool_)
+        if ppl.shape != r.shape:
+            raise InvalidScan(f"{r.shape[0]} ranges but {ppl.shape[0]} people flags")
+        r_limit = min(self.model.max_range, float(range_max))
+        ix, iy, kind, dl, cap = self._buffers(r.shape[0], r_limit)
+        self._scan_id += 1
+        g = self.grid.grid
+        n = kernels.laser_evidence(x, y, theta, r, float(angle_min), float(angle_increment), float(range_min),
+                                   float(range_max), r_limit, ppl, g.origin_x, g.origin_y, g.resolution,
+                                   g.nx, g.ny, self._stamp, self._slot, self._scan_id, ix, iy, kind)
+        m = self.model
+        kernels.kinds_to_evidence(kind[:n], logit(m.p_free), logit(m.p_occ), logit(m.p_occ),
+                                  self.grid.l_people, dl[:n], cap[:n])
+        return self.grid.apply_logodds(iy[:n], ix[:n], dl[:n], cap[:n])
+
+
+class RingMapper:
+    """Integrates a ring of readings through an inverse sensor model evaluated for every cell within
+    the model's perceptual range (§3.2.2), in one batch per scan."""
+
+    def __init__(self, grid: OccupancyGrid, model: InverseSensorModel, hidden_margin: float | None = None) -> None:
+        self.grid = grid
+        self.model = model
+        self.ring: RingGeometry = model.ring
+        # Cells farther than this behind both closest readings are hidden from the sensor: they are not
+        # updated, so that what lies behind a wall is not re-inferred (and accumulated) on every scan.
+        self.hidden_margin = hidden_margin
+        g = grid.grid
+        reach = int(math.ceil(self.ring.perceptual_range / g.resolution)) + 1
+        # Offsets of a square window of cells around the robot's cell; masked by distance per scan.
+        oy, ox = np.mgrid[-reach:reach + 1, -reach:reach + 1]
+        self._ox, self._oy = ox.ravel(), oy.ravel()
+
+    def cells_in_range(self, x: float, y: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(iy, ix, dx, dy) of the grid cells whose centres lie within the perceptual range of (x, y)."""
+        g = self.grid.grid
+        cx, cy = g.world_to_cell(x, y)
+        ix = cx + self._ox
+        iy = cy + self._oy
+        inside = (ix >= 0) & (ix < g.nx) & (iy >= 0) & (iy < g.ny)
+        ix, iy = ix[inside], iy[inside]
+        dx = g.origin_x + (ix + 0.5) * g.resolution - x
+        dy = g.origin_y + (iy + 0.5) * g.resolution - y
+        near = dx * dx + dy * dy <= self.ring.perceptual_range ** 2
+        return iy[near], ix[near], dx[near], dy[near]
+
+    def integrate(self, pose: tuple[float, float, float], ranges: np.ndarray,
+                  people: np.ndarray | None = None) -> Region | None:
+        """One scan of the ring at a world pose; returns the changed region."""
+        x, y, theta = (float(v) for v in pose)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
+            raise InvalidScan(f"pose must be finite, got {pose}")
+        r = np.asarray(ranges, dtype=np.float64).reshape(-1)
+        if r.shape[0] != self.ring.count:
+            raise InvalidScan(f"the {self.ring.sensor} model reads {self.ring.count} readings, got {r.shape[0]}")
+        if not np.isfinite(r).all() or (r < 0).any():
+            raise InvalidScan("readings must be finite and non-negative")
+        iy, ix, dx, dy = self.cells_in_range(x, y)
+        if iy.shape[0] == 0:
+            return None
+        feats, k0 = encode_cells(dx, dy, theta, r, self.ring)
+        if self.hidden_margin is not None:
+            rho = feats[:, 0] * self.ring.perceptual_range
+            reach = np.maximum(feats[:, 3], feats[:, 4]) * self.ring.range_max + self.hidden_margin
+            seen = rho <= reach
+            iy, ix, feats, k0 = iy[seen], ix[seen], feats[seen], k0[seen]
+        p = self.model.predict(feats)
+        flags = None
+        if people is not None:
+            ppl = np.asarray(people, dtype=bool)
+            if ppl.shape != r.shape:
+                raise InvalidScan(f"{r.shape[0]} readings but {ppl.shape[0]} people flags")
+            flags = ppl[k0] | ppl[(k0 + 1) % self.ring.count]
+        return self.grid.update_cells(iy, ix, p, flags)
+
+
+# --------------------------------------------------------------------------------------------------
+# Where the robot was when it took a scan (§3.2.1: the maximum likelihood pose, eq. 14)
+# --------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    t: float
+    x: float
+    y: float
+    theta: float
+    entropy: float = 0.0
+
+
+class PoseHistory:
+    """Time-stamped poses (beliefs or odometry), oldest first, for lookup by time."""
+
+    def __init__(self, horizon: float = 10.0, max_len: int = 400) -> None:
+        self.horizon = horizon
+        self.max_len = max_len
+        self._t: list[float] = []
+        self._p: list[PoseEstimate] = []
+
+    def __len__(self) -> int:
+        return len(self._p)
+
+    def add(self, p: PoseEstimate) -> None:
+        if self._t and p.t < self._t[-1]:
+            # Out of order (or a restarted source): start again rather than mix two time lines.
+            if self._t[-1] - p.t > 1.0:
+                self._t.clear()
+                self._p.clear()
+            else:
+                return
+        self._t.append(p.t)
+        self._p.append(p)
+        while self._t and (self._t[0] < p.t - self.horizon or len(self._t) > self.max_len):
+            self._t.pop(0)
+            self._p.pop(0)
+
+    def latest(self) -> PoseEstimate | None:
+        return self._p[-1] if self._p else None
+
+    def nearest(self, t: float) -> PoseEstimate | None:
+        """The entry closest in time to t."""
+        if not self._p:
+            return None
+        i = bisect.bisect_left(self._t, t)
+        cands = [j for j in (i - 1, i) if 0 <= j < len(self._p)]
+        return self._p[min(cands, key=lambda j: abs(self._t[j] - t))]
+
+    def interpolate(self, t: float) -> PoseEstimate | None:
+        """Linear interpolation at t (clamped to the ends), angles along the short way."""
+        if not self._p:
+            return None
+        i = bisect.bisect_left(self._t, t)
+        if i == 0:
+            return self._p[0]
+        if i >= len(self._p):
+            return self._p[-1]
+        a, b = self._p[i - 1], self._p[i]
+        f = 0.0 if b.t == a.t else (t - a.t) / (b.t - a.t)
+        dth = math.remainder(b.theta - a.theta, 2 * math.pi)
+        return PoseEstimate(t, a.x + f * (b.x - a.x), a.y + f * (b.y - a.y),
+                            math.remainder(a.theta + f * dth, 2 * math.pi), a.entropy)
+
+
+def scan_pose(belief: PoseEstimate, odom_at_belief: tuple[float, float, float] | None,
+              odom_at_scan: tuple[float, float, float] | None) -> tuple[float, float, float]:
+    """The world pose of a scan: the belief's most likely pose moved by the odometry between the two
+    instants (belief ⊕ (odom_b⁻¹ ⊕ odom_s)); without odometry, the belief's pose itself."""
+    if odom_at_belief is None or odom_at_scan is None:
+        return (belief.x, belief.y, belief.theta)
+    p = compose((belief.x, belief.y, belief.theta), relative(odom_at_belief, odom_at_scan))
+    return (float(p[0]), float(p[1]), float(p[2]))

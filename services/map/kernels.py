@@ -1,0 +1,154 @@
+"""numba kernels of the map (§3.2): walking laser beams through the grid and the odds update of Table 3.
+
+Kernels take arrays and scalars only; `services/map/core.py` validates and converts (STUMPY style).
+Grids are float32/int32 arrays indexed [iy, ix] on a GridSpec given as (gx0, gy0, res, nx, ny).
+
+Evidence kinds of one scan, in rising priority (a cell keeps the highest kind any beam gave it, so a
+beam that grazes the corner of another beam's end cell does not clear it):
+    FREE = 1 (a beam passed through), PEOPLE = 2 (a beam ended there on a reading the localizer
+    classified as a person, §3.1.7), OCCUPIED = 3 (a beam ended there).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+FREE = 1
+PEOPLE = 2
+OCCUPIED = 3
+
+
+@njit(cache=True)
+def _mark(ix, iy, kind, nx, ny, stamp, slot, scan_id, out_ix, out_iy, out_kind, n):
+    """Record `kind` for cell (ix, iy) in this scan's list (once per cell, highest kind wins)."""
+    if ix < 0 or iy < 0 or ix >= nx or iy >= ny:
+        return n
+    if stamp[iy, ix] == scan_id:
+        k = slot[iy, ix]
+        if kind > out_kind[k]:
+            out_kind[k] = kind
+        return n
+    stamp[iy, ix] = scan_id
+    slot[iy, ix] = n
+    out_ix[n] = ix
+    out_iy[n] = iy
+    out_kind[n] = kind
+    return n + 1
+
+
+@njit(cache=True)
+def laser_evidence(ox, oy, theta, ranges, angle_min, angle_inc, range_min, range_max, r_limit, people,
+                   gx0, gy0, res, nx, ny, stamp, slot, scan_id, out_ix, out_iy, out_kind):
+    """The cells one laser scan says something about, each with its evidence kind; returns their count.
+
+    Every beam is walked cell by cell (Amanatides-Woo) from the robot to min(reading, r_limit): cells
+    before the end are FREE, the end cell is OCCUPIED (PEOPLE if people[i]) when the beam returned
+    (reading < range_max) within r_limit. Readings that are NaN or below range_min are skipped; +inf
+    counts as no return. `stamp`/`slot` are scratch grids: a cell belongs to this scan when
+    stamp == scan_id. `out_*` must hold every cell the beams can touch.
+    """
+    n = 0
+    nb = ranges.shape[0]
+    gx = (ox - gx0) / res
+    gy = (oy - gy0) / res
+    for i in range(nb):
+        z = ranges[i]
+        if not (z >= range_min):          # NaN or too short: the reading is not usable
+            continue
+        hit = z < range_max and z <= r_limit
+        d = min(z, r_limit, range_max)
+        a = theta + angle_min + i * angle_inc
+        ex = gx + d * math.cos(a) / res
+        ey = gy + d * math.sin(a) / res
+        ix = int(math.floor(gx))
+        iy = int(math.floor(gy))
+        jx = int(math.floor(ex))
+        jy = int(math.floor(ey))
+        ddx = ex - gx
+        ddy = ey - gy
+        sx = 1 if ddx > 0 else -1
+        sy = 1 if ddy > 0 else -1
+        if ddx != 0.0:
+            tdx = abs(1.0 / ddx)
+            tmx = ((ix + 1 - gx) if ddx > 0 else (gx - ix)) * tdx
+        else:
+            tdx = math.inf
+            tmx = math.inf
+        if ddy != 0.0:
+            tdy = abs(1.0 / ddy)
+            tmy = ((iy + 1 - gy) if ddy > 0 else (gy - iy)) * tdy
+        else:
+            tdy = math.inf
+            tmy = math.inf
+        steps = abs(jx - ix) + abs(jy - iy)
+        for _ in range(steps):
+            n = _mark(ix, iy, FREE, nx, ny, stamp, slot, scan_id, out_ix, out_iy, out_kind, n)
+            # Never step past the end cell's row or column (float round-off near corners).
+            if iy == jy or (ix != jx and tmx < tmy):
+                ix += sx
+                tmx += tdx
+            else:
+                iy += sy
+                tmy += tdy
+        end = FREE
+        if hit:
+            end = PEOPLE if people[i] else OCCUPIED
+        n = _mark(jx, jy, end, nx, ny, stamp, slot, scan_id, out_ix, out_iy, out_kind, n)
+    return n
+
+
+@njit(cache=True)
+def apply_evidence(logodds, touched, iy, ix, dl, cap, l_min, l_max):
+    """Table 3 in log-odds form for a list of cells: l += dl, clamped to [l_min, l_max].
+
+    Positive evidence never lifts a cell above max(l, cap[k]) (a person's reading is not burned in,
+    §3.2 changing environments). Marks `touched` and returns the bounding box (ix0, iy0, ix1, iy1) of
+    the cells whose value changed, half-open; (0, 0, 0, 0) when none did.
+    """
+    bx0, by0, bx1, by1 = 1 << 30, 1 << 30, -1, -1
+    for k in range(iy.shape[0]):
+        y = iy[k]
+        x = ix[k]
+        old = logodds[y, x]
+        new = old + dl[k]
+        if dl[k] > 0.0:
+            lim = max(old, cap[k])
+            if new > lim:
+                new = lim
+        if new > l_max:
+            new = l_max
+        elif new < l_min:
+            new = l_min
+        touched[y, x] = True
+        if new != old:
+            logodds[y, x] = new
+            if x < bx0:
+                bx0 = x
+            if x + 1 > bx1:
+                bx1 = x + 1
+            if y < by0:
+                by0 = y
+            if y + 1 > by1:
+                by1 = y + 1
+    if bx1 < 0:
+        return 0, 0, 0, 0
+    return bx0, by0, bx1, by1
+
+
+@njit(cache=True)
+def kinds_to_evidence(kinds, l_free, l_people, l_occ, people_cap, dl, cap):
+    """Per-cell log-odds evidence and cap from the evidence kinds of `laser_evidence`."""
+    for k in range(kinds.shape[0]):
+        c = kinds[k]
+        if c == OCCUPIED:
+            dl[k] = l_occ
+            cap[k] = np.inf
+        elif c == PEOPLE:
+            dl[k] = l_people
+            cap[k] = people_cap
+        else:
+            dl[k] = l_free
+            cap[k] = np.inf

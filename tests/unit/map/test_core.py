@@ -1,0 +1,269 @@
+"""Occupancy grids (§3.2): the odds update of Table 3, clamping, people cap, decay, integration (eq. 19)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.map.core import (
+    GridParams,
+    InvalidScan,
+    LaserMapper,
+    LaserRayModel,
+    MapError,
+    OccupancyGrid,
+    PoseEstimate,
+    PoseHistory,
+    RingMapper,
+    changed_region,
+    integrate_maps,
+    logit,
+    odds_update,
+    scan_pose,
+    union,
+)
+from services.map.interpretation import RingGeometry
+from shared.geometry import GridSpec
+
+WIDE = GridParams(p_min=1e-4, p_max=1 - 1e-4, people_cap=0.8, decay_tau=10.0)
+
+
+def small_grid(nx=6, ny=4, res=1.0, params=WIDE, prior=None) -> OccupancyGrid:
+    return OccupancyGrid(GridSpec(0.0, 0.0, res, nx, ny), params, prior)
+
+
+# --- Table 3 -------------------------------------------------------------------------------------
+
+def test_odds_update_hand_computed():
+    assert odds_update(0.5, 0.8) == pytest.approx(0.8)               # the prior 0.5 drops out
+    assert odds_update(0.8, 0.8) == pytest.approx(16 / 17)           # odds 4 * 4 = 16
+    assert odds_update(0.6, 0.3) == pytest.approx(9 / 23)            # odds 1.5 * 3/7 = 9/14
+    assert odds_update(0.2, 0.5) == pytest.approx(0.2)               # an uninformative reading
+    assert odds_update(0.8, 0.2) == pytest.approx(0.5)               # equal and opposite evidence
+
+
+def test_grid_update_equals_table3_step_by_step():
+    g = small_grid()
+    seq = [0.8, 0.8, 0.3, 0.9, 0.45]
+    p = 0.5
+    for obs in seq:
+        g.update_cells(np.array([1]), np.array([2]), np.array([obs]))
+        p = odds_update(p, obs)
+        assert g.probability()[1, 2] == pytest.approx(p, abs=1e-6)
+    assert g.probability()[0, 0] == 0.5        # untouched cells keep the prior
+
+
+def test_clamp_lets_fresh_evidence_overturn_old_within_a_few_scans():
+    g = small_grid(params=GridParams(p_min=0.02, p_max=0.98, people_cap=0.8, decay_tau=10.0))
+    for _ in range(50):
+        g.update_cells(np.array([0]), np.array([0]), np.array([0.9]))
+    assert g.probability()[0, 0] == pytest.approx(0.98)
+    # l_max = logit(0.98) = 3.892; free evidence logit(0.3) = -0.847: still > 0 after 4, < 0 after 5
+    for _ in range(4):
+        g.update_cells(np.array([0]), np.array([0]), np.array([0.3]))
+    assert g.probability()[0, 0] == pytest.approx(1 / (1 + math.exp(-(logit(0.98) + 4 * logit(0.3)))), abs=1e-6)
+    assert g.probability()[0, 0] > 0.5
+    g.update_cells(np.array([0]), np.array([0]), np.array([0.3]))
+    assert g.probability()[0, 0] < 0.5
+
+
+def test_people_readings_lift_a_cell_only_to_the_cap():
+    g = small_grid()
+    iy, ix = np.array([0, 1]), np.array([0, 0])
+    for _ in range(10):
+        g.update_cells(iy, ix, np.array([0.95, 0.95]), people=np.array([True, False]))
+    p = g.probability()
+    assert p[0, 0] == pytest.approx(0.8, abs=1e-6) and p[1, 0] > 0.999
+    # a cell already above the cap keeps its value under a person's reading, and free evidence still works
+    g.update_cells(np.array([1]), np.array([0]), np.array([0.95]), people=np.array([True]))
+    assert g.probability()[1, 0] > 0.999
+    g.update_cells(np.array([0]), np.array([0]), np.array([0.2]), people=np.array([True]))
+    assert g.probability()[0, 0] == pytest.approx(odds_update(0.8, 0.2), abs=1e-6)
+
+
+def test_update_returns_the_changed_region():
+    g = small_grid()
+    box = g.update_cells(np.array([1, 3]), np.array([4, 2]), np.array([0.7, 0.2]))
+    assert box == (2, 1, 5, 4)
+    assert g.update_cells(np.array([0]), np.array([0]), np.array([0.5])) is None
+
+
+# --- decay (changing environments) ---------------------------------------------------------------
+
+def test_decay_toward_the_prior_hand_computed():
+    prior = np.full((4, 6), 0.5, np.float32)
+    prior[0, :] = 0.1                        # cells the CAD map knows are free decay toward free
+    g = small_grid(prior=prior)
+    g.update_cells(np.array([0, 2]), np.array([1, 1]), np.array([0.9, 0.9]))
+    g.decay(0.0)                             # clears "observed since the last decay"
+    l0 = g.logodds.copy()
+    g.decay(5.0)                             # tau = 10 s
+    f = math.exp(-0.5)
+    assert g.logodds[0, 1] == pytest.approx(logit(0.1) + (l0[0, 1] - logit(0.1)) * f, abs=1e-5)
+    assert g.logodds[2, 1] == pytest.approx(l0[2, 1] * f, abs=1e-5)
+    assert g.logodds[3, 3] == 0.0 and g.logodds[0, 4] == pytest.approx(logit(0.1), abs=1e-6)
+    for _ in range(40):
+        g.decay(5.0)
+    assert g.probability()[2, 1] == pytest.approx(0.5, abs=1e-4)
+    assert g.probability()[0, 1] == pytest.approx(0.1, abs=1e-4)
+
+
+def test_observed_cells_do_not_decay():
+    g = small_grid()
+    g.update_cells(np.array([0, 1]), np.array([0, 0]), np.array([0.9, 0.9]))
+    g.decay(0.0)
+    g.update_cells(np.array([0]), np.array([0]), np.array([0.5]))   # observed again (no information)
+    before = g.logodds.copy()
+    g.decay(10.0)
+    assert g.logodds[0, 0] == before[0, 0]
+    assert g.logodds[1, 0] == pytest.approx(before[1, 0] * math.exp(-1.0), abs=1e-6)
+
+
+def test_bad_parameters_and_prior():
+    with pytest.raises(MapError):
+        GridParams(p_min=0.6)
+    with pytest.raises(MapError):
+        GridParams(people_cap=0.4)
+    with pytest.raises(MapError):
+        GridParams(decay_tau=0.0)
+    with pytest.raises(MapError):
+        small_grid(prior=np.zeros((4, 6)))
+
+
+# --- integration (eq. 19) and changed regions ----------------------------------------------------
+
+def test_integration_is_the_cellwise_maximum():
+    cad = np.array([[1, 0, 0], [0, 0, 0]], np.float32)
+    laser = np.array([[0.2, 0.9, 0.1], [0.1, 0.1, 0.1]], np.float32)
+    sonar = np.array([[0.3, 0.3, 0.6], [0.05, 0.1, 0.02]], np.float32)
+    virtual = np.array([[0, 0, 0], [1, 0, 0]], np.float32)
+    out = integrate_maps(cad, laser, sonar, virtual)
+    np.testing.assert_array_equal(out, np.array([[1, 0.9, 0.6], [1, 0.1, 0.1]], np.float32))
+    assert cad[0, 1] == 0 and laser[1, 0] == np.float32(0.1)   # inputs untouched
+    with pytest.raises(MapError):
+        integrate_maps()
+
+
+def test_changed_region():
+    old = np.zeros((5, 7), np.float32)
+    new = old.copy()
+    assert changed_region(new, old, 0.02) is None
+    new[1, 2] = 0.5
+    new[3, 5] = 0.03
+    new[4, 0] = 0.02                         # exactly eps: not a change
+    assert changed_region(new, old, 0.02) == (2, 1, 6, 4)
+    assert union((0, 0, 2, 2), (3, 1, 4, 5)) == (0, 0, 4, 5)
+    assert union(None, (1, 1, 2, 2)) == (1, 1, 2, 2) and union(None, None) is None
+
+
+# --- laser and ring mappers ----------------------------------------------------------------------
+
+def test_laser_mapper_one_beam_hand_computed():
+    g = small_grid(nx=8, ny=3, params=GridParams(p_min=0.01, p_max=0.99, people_cap=0.8, decay_tau=10.0))
+    m = LaserMapper(g, LaserRayModel(p_occ=0.9, p_free=0.3, max_range=10.0))
+    box = m.integrate((0.5, 1.5, 0.0), np.array([4.0]), 0.0, 0.0, 0.05, 10.0)
+    p = g.probability()
+    np.testing.assert_allclose(p[1, :4], 0.3, atol=1e-6)
+    assert p[1, 4] == pytest.approx(0.9, abs=1e-6)
+    assert np.all(p[1, 5:] == 0.5) and np.all(p[0] == 0.5) and np.all(p[2] == 0.5)
+    assert box == (0, 1, 5, 2)
+    # the same beam read as a person: a second scan lifts the end cell only to the cap
+    m.integrate((0.5, 1.5, 0.0), np.array([4.0]), 0.0, 0.0, 0.05, 10.0, people=np.array([True]))
+    assert g.probability()[1, 4] == pytest.approx(0.9, abs=1e-6)          # already above the cap
+    m.integrate((0.5, 0.5, 0.0), np.array([2.0]), 0.0, 0.0, 0.05, 10.0, people=np.array([True]))
+    m.integrate((0.5, 0.5, 0.0), np.array([2.0]), 0.0, 0.0, 0.05, 10.0, people=np.array([True]))
+    assert g.probability()[0, 2] == pytest.approx(0.8, abs=1e-6)
+
+
+def test_laser_mapper_rejects_bad_scans():
+    m = LaserMapper(small_grid())
+    with pytest.raises(InvalidScan):
+        m.integrate((math.nan, 0.0, 0.0), np.ones(3), 0.0, 0.1, 0.05, 10.0)
+    with pytest.raises(InvalidScan):
+        m.integrate((1.0, 1.0, 0.0), np.ones(3), 0.0, 0.1, 0.05, 10.0, people=np.ones(2, bool))
+    with pytest.raises(InvalidScan):
+        m.integrate((1.0, 1.0, 0.0), np.ones(3), math.inf, 0.1, 0.05, 10.0)
+
+
+class ConstantModel:
+    name = "constant"
+
+    def __init__(self, ring: RingGeometry, p: float) -> None:
+        self.ring, self.p = ring, p
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        return np.full(len(features), self.p, np.float32)
+
+
+def test_ring_mapper_updates_exactly_the_cells_in_perceptual_range():
+    ring = RingGeometry("sonar", 24, 0.0, 2 * math.pi / 24, 6.5, 1.0)
+    g = small_grid(nx=7, ny=7)
+    m = RingMapper(g, ConstantModel(ring, 0.7))
+    m.integrate((3.5, 3.5, 0.3), np.full(24, 2.0))
+    changed = np.argwhere(g.probability() != 0.5)
+    # centres within 1 m of the centre of cell (3, 3): itself and its 4 neighbours
+    assert sorted(map(tuple, changed)) == [(2, 3), (3, 2), (3, 3), (3, 4), (4, 3)]
+    assert g.probability()[3, 3] == pytest.approx(0.7, abs=1e-6)
+    with pytest.raises(InvalidScan):
+        m.integrate((3.5, 3.5, 0.0), np.full(23, 2.0))
+    with pytest.raises(InvalidScan):
+        m.integrate((3.5, 3.5, 0.0), np.full(24, np.nan))
+
+
+def test_ring_mapper_flags_cells_next_to_a_person_reading():
+    ring = RingGeometry("laser", 8, 0.0, 2 * math.pi / 8, 10.0, 1.5)
+    g = small_grid(nx=7, ny=7)
+    m = RingMapper(g, ConstantModel(ring, 0.99))
+    people = np.zeros(8, bool)
+    people[0] = True                          # the reading straight ahead (east)
+    for _ in range(5):
+        m.integrate((3.5, 3.5, 0.0), np.full(8, 5.0), people)
+    p = g.probability()
+    assert p[3, 4] == pytest.approx(0.8, abs=1e-6)     # east: between readings 0 and 1 -> capped
+    assert p[4, 3] > 0.99                              # north: readings 2 and 3 -> not capped
+
+
+# --- poses ---------------------------------------------------------------------------------------
+
+def test_scan_pose_moves_the_belief_by_odometry():
+    b = PoseEstimate(1.0, 1.0, 2.0, math.pi / 2)
+    # odometry (own frame, heading 0) moved 1 m forward between belief and scan
+    x, y, th = scan_pose(b, (5.0, 5.0, 0.0), (6.0, 5.0, 0.0))
+    assert (x, y, th) == pytest.approx((1.0, 3.0, math.pi / 2))
+    x, y, th = scan_pose(b, (0.0, 0.0, math.pi / 2), (0.0, 0.0, math.pi))   # turned 90° left
+    assert (x, y) == pytest.approx((1.0, 2.0)) and th == pytest.approx(-math.pi)
+    assert scan_pose(b, None, (0.0, 0.0, 0.0)) == (1.0, 2.0, math.pi / 2)
+
+
+def test_pose_history_nearest_and_interpolate():
+    h = PoseHistory(horizon=5.0)
+    for k in range(10):
+        h.add(PoseEstimate(k * 1.0, k * 1.0, 0.0, 0.1 * k))
+    assert len(h) == 6                                 # 4..9 within the 5 s horizon
+    assert h.nearest(7.4).t == 7.0 and h.nearest(7.6).t == 8.0 and h.nearest(100).t == 9.0
+    p = h.interpolate(6.25)
+    assert (p.x, p.theta) == pytest.approx((6.25, 0.625))
+    assert h.interpolate(0.0).t == 4.0
+    h.add(PoseEstimate(8.5, 0, 0, 0))                  # slightly out of order: ignored
+    assert h.latest().t == 9.0
+    h.add(PoseEstimate(1.0, 0, 0, 0))                  # far back in time: a new time line
+    assert len(h) == 1 and h.latest().t == 1.0
+
+
+def test_ring_mapper_leaves_cells_hidden_behind_the_echoes_alone():
+    ring = RingGeometry("sonar", 24, 0.0, 2 * math.pi / 24, 6.5, 3.0)
+    g = small_grid(nx=20, ny=20, res=0.5)
+    m = RingMapper(g, ConstantModel(ring, 0.7), hidden_margin=0.5)
+    z = np.full(24, 1.0)
+    z[0] = 6.5                                  # straight east: no echo, everything in range is seen
+    m.integrate((5.0, 5.0, 0.0), z)
+    changed = g.probability() != 0.5
+    gx, gy = g.grid.cell_centers()
+    d = np.hypot(gx - 5.0, gy - 5.0)
+    bearing = np.degrees(np.arctan2(gy - 5.0, gx - 5.0))
+    assert changed[d <= 1.5].all()                               # up to echo + margin: updated
+    west = (np.abs(np.abs(bearing) - 180) < 20) & (d > 1.6) & (d <= 3.0)
+    east = (np.abs(bearing) < 1) & (d <= 3.0)
+    assert not changed[west].any() and changed[east].all()       # hidden behind the echo / seen
