@@ -1,0 +1,1 @@
+"""localize: fine-grained grid Markov localization with entropy gain and distance filters (paper §3.1)."""

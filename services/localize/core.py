@@ -1,0 +1,461 @@
+"""Grid-based Markov localization (§3.1.4, Table 2) with selective update (§3.1.5) and filters (§3.1.6).
+
+The belief P(ξ) over the state grid (state_space.StateGrid) is stored selectively: the states at or above
+the threshold θ = selective_threshold / N (0.1 % of the a-priori probability 1/N) are listed with their
+probability; every other state has one shared value, `floor`, and is not updated by perception. The
+robot's motion (`predict`, eq. 7) moves the listed states' mass above the floor through the motion
+model; a scan (`correct`, eq. 4) multiplies the listed states by P(o | ξ) of the readings the filter
+lets through and renormalises. Uniform initialisation lists every state (global localization, §3.1.1).
+
+Pure: arrays and dataclasses in, arrays out. Randomness comes from the Generator passed in.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.localize import kernels
+from services.localize.errors import InvalidScan, OdometryJump
+from services.localize.filters import (
+    BeamFilter,
+    BeamStats,
+    ConsistencyMonitor,
+    beam_labels,
+    make_filter,
+)
+from services.localize.motion import MotionModel, quadrature
+from services.localize.sensor_model import BeamModel, BeamTables
+from services.localize.state_space import THETA0, StateGrid, direction_index
+from shared.geometry import normalize_angle, relative
+
+N_CHUNKS = 16                 # parallel partial sums of the per-beam statistics
+REFINE_LIMIT = 0.5            # cells: the refined pose stays inside the most likely state's cell
+
+
+@dataclass(frozen=True)
+class LocalizerConfig:
+    """How the localizer runs; see LocalizeSettings for each field's meaning."""
+
+    filter: str = "distance"
+    entropy_random_fraction: float = 0.1
+    entropy_relative: float = 0.01
+    distance_threshold: float = 0.6
+    short_margin: float = 0.15
+    long_margin: float = 0.3
+    margin_per_m: float = 0.05
+    unexpected_gamma: float = 1e-5
+    selective_threshold: float = 0.001
+    global_states: int = 200_000
+    global_beams: int = 60
+    stats_states: int = 50_000
+    hypotheses: int = 30
+    nms_radius: float = 0.5
+    nms_angle: float = math.radians(30.0)
+    relocalize: bool = True
+    inject_mass: float = 0.01
+    monitor_long_prob: float = 0.9
+    monitor_fraction: float = 0.3
+    monitor_scans: int = 3
+
+
+@dataclass
+class SensorSetup:
+    """One range sensor as the localizer sees it: its model, tables and dist(ξ) in the model's bins."""
+
+    name: str
+    model: BeamModel
+    tables: BeamTables
+    dist: np.ndarray                 # (n_free, n_dirs) uint16 expected codes: spread level and distance bin
+    n_dirs: int
+    dist_cm: np.ndarray | None = field(default=None, repr=False)   # dist in cm (fits, diagnostics)
+    spread: np.ndarray | None = field(default=None, repr=False)    # its spread inside each cell, m
+    _dirs: dict = field(default_factory=dict, repr=False)
+
+    def dir_index(self, grid: StateGrid, angles: np.ndarray) -> np.ndarray:
+        key = (len(angles), np.asarray(angles, dtype=np.float64).round(9).tobytes())
+        d = self._dirs.get(key)
+        if d is None:
+            if len(self._dirs) > 8:
+                self._dirs.clear()
+            d = direction_index(grid, self.n_dirs, angles)
+            self._dirs[key] = d
+        return d
+
+
+@dataclass(frozen=True)
+class Correction:
+    """What one sensor update did (§3.1.2, §3.1.6)."""
+
+    sensor: str
+    labels: np.ndarray               # uint8 per beam (filters.LABEL_*)
+    used: np.ndarray                 # bool per beam: incorporated into the belief
+    stats: BeamStats
+    mode: str                        # "global" (beam subset, every listed state) or "tracking"
+    updated_states: int
+    n_used: int
+    relocalize: bool = False         # the belief was found inconsistent: mass re-injected
+    reinitialized: bool = False      # every state vanished: re-initialised uniformly
+    predictive: float = float("nan")  # mean log P(o_i) of the incorporated readings under the prior
+
+
+@dataclass(frozen=True)
+class BeliefSummary:
+    """The belief reduced to what other modules read (localize.belief)."""
+
+    pose: np.ndarray                 # most likely pose, refined inside its cell
+    cell_pose: np.ndarray            # centre of the most likely state
+    mean: np.ndarray
+    cov: np.ndarray
+    entropy: float
+    active_states: int
+    updated_states: int
+    hypotheses: np.ndarray           # (K, 4) x, y, theta, weight
+    residual: float                  # mass not in any hypothesis
+    max_probability: float
+
+
+def validate_scan(ranges: np.ndarray, angles: np.ndarray, range_max: float,
+                  expected_beams: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The scan as float64 arrays, or InvalidScan saying what is wrong with it."""
+    r = np.asarray(ranges)
+    a = np.asarray(angles)
+    if r.ndim != 1 or r.size == 0:
+        raise InvalidScan(f"expected a 1-d array of ranges, got shape {r.shape}")
+    if expected_beams is not None and r.size != expected_beams:
+        raise InvalidScan(f"expected {expected_beams} ranges, got {r.size}")
+    if a.shape != r.shape:
+        raise InvalidScan(f"expected one angle per range ({r.size}), got shape {a.shape}")
+    r = r.astype(np.float64)
+    a = a.astype(np.float64)
+    bad = ~np.isfinite(r)
+    if bad.any():
+        raise InvalidScan(f"{int(bad.sum())} ranges are NaN or infinite (first at beam {int(np.argmax(bad))})")
+    if (r < 0).any():
+        raise InvalidScan(f"{int((r < 0).sum())} ranges are negative (first at beam {int(np.argmax(r < 0))})")
+    if not np.isfinite(a).all():
+        raise InvalidScan("beam angles must be finite")
+    if not (math.isfinite(range_max) and range_max > 0):
+        raise InvalidScan(f"expected a positive range_max, got {range_max!r}")
+    return r, a
+
+
+def odometry_delta(prev: tuple[float, float, float], pose: tuple[float, float, float], dt: float,
+                   v_max: float, w_max: float, slack_m: float = 0.05,
+                   slack_rad: float = 0.05) -> np.ndarray:
+    """The motion (dx, dy, dθ) from `prev` to `pose`, in the frame of `prev` (§3.1.3).
+
+    OdometryJump if it implies more than 1.5 times the robot's speed limits (plus slack) over dt.
+    """
+    if not all(math.isfinite(v) for v in (*prev, *pose)):
+        raise OdometryJump("odometry pose is not finite")
+    d = relative(prev, pose)
+    trans = math.hypot(d[0], d[1])
+    dt = max(dt, 0.0)
+    if trans > 1.5 * v_max * dt + slack_m or abs(d[2]) > 1.5 * w_max * dt + slack_rad:
+        raise OdometryJump(f"odometry moved {trans:.3f} m and {math.degrees(d[2]):.1f} deg in {dt:.3f} s, "
+                           f"beyond the robot's limits ({v_max} m/s, {math.degrees(w_max):.0f} deg/s)")
+    return d
+
+
+class MarkovLocalizer:
+    """The belief over the state grid and the three operations of Table 2: initialise, sense, move."""
+
+    def __init__(self, grid: StateGrid, sensors: dict[str, SensorSetup], motion: MotionModel,
+                 config: LocalizerConfig, rng: np.random.Generator) -> None:
+        self.grid = grid
+        self.sensors = sensors
+        self.motion = motion
+        self.config = config
+        self.rng = rng
+        self.filter: BeamFilter = make_filter(config.filter, config.entropy_random_fraction,
+                                              config.distance_threshold, config.entropy_relative)
+        self.monitor = ConsistencyMonitor(config.monitor_long_prob, config.monitor_fraction, config.monitor_scans)
+        n = grid.n_states
+        self.threshold = config.selective_threshold / n
+        self._acc = np.zeros(n)
+        self._mark = np.zeros(n, dtype=np.bool_)
+        self._touched = np.empty(n, dtype=np.int64)
+        self._all = np.arange(n, dtype=np.int64)
+        self._last: tuple | None = None     # (setup, zbins, dir_idx, used beams, weight) of the last scan
+        self.updated_states = 0
+        self.scans = 0
+        self.reset_global()
+
+    # --- initialisation (§3.1.1) --------------------------------------------------------------------
+    def reset_global(self) -> None:
+        """Uniform over free space: the robot does not know where it is."""
+        n = self.grid.n_states
+        self.states = self._all
+        self.p = np.full(n, 1.0 / n)
+        self.floor = 0.0
+        self.uniform = True
+        self.monitor.reset()
+
+    def reset_pose(self, x: float, y: float, theta: float) -> None:
+        """A Dirac at the state containing the pose (eq. 3); OutsideMap if the pose is not in free space."""
+        s = self.grid.state_of(x, y, theta)
+        self.states = np.array([s], dtype=np.int64)
+        self.p = np.ones(1)
+        self.floor = 0.0
+        self.uniform = False
+        self.monitor.reset()
+
+    def inject(self, mass: float) -> None:
+        """P <- (1 - mass) P + mass / N: re-open every state for a global update (recovery, §3.1.6)."""
+        n = self.grid.n_states
+        p = np.full(n, (1.0 - mass) * self.floor + mass / n)
+        p[self.states] += (1.0 - mass) * (self.p - self.floor)
+        self.states = self._all
+        self.p = p / p.sum()
+        self.floor = 0.0
+        self.monitor.reset()
+
+    @property
+    def n_inactive(self) -> int:
+        return self.grid.n_states - len(self.states)
+
+    # --- motion (§3.1.3, eq. 7) -----------------------------------------------------------------------
+    def predict(self, delta: np.ndarray, dt: float = 0.0) -> bool:
+        """Convolve the belief with the motion model for a robot-frame motion (dx, dy, dθ) over dt seconds.
+
+        Returns False when every state's mass left free space (the belief was re-initialised)."""
+        dx, dy, dth = (float(v) for v in delta)
+        trans = math.hypot(dx, dy)
+        sig_t, sig_l, sig_r = self.motion.widths(trans, dth, dt)
+        if self.uniform or (trans < 1e-6 and abs(dth) < 1e-7 and sig_t < 1e-6 and sig_r < 1e-7):
+            return True
+        nodes_t, w_t = quadrature(sig_t, self.grid.resolution)
+        nodes_l, w_l = quadrature(sig_l, self.grid.resolution)
+        nodes_r, w_r = quadrature(sig_r, self.grid.dtheta)
+        g = self.grid.grid
+        tx, ty = (dx / trans, dy / trans) if trans > 1e-9 else (1.0, 0.0)
+        excess = self.p - self.floor
+        n_t, _lost = kernels.motion_scatter(self.states, excess, self.grid.n_theta, self.grid.cell_x,
+                                            self.grid.cell_y, self.grid.index, g.origin_x, g.origin_y,
+                                            g.resolution, THETA0, self.grid.dtheta, tx, ty, trans, dth,
+                                            nodes_t, w_t, nodes_l, w_l, nodes_r, w_r, self._acc, self._mark,
+                                            self._touched)
+        touched = self._touched[:n_t].copy()
+        moved = np.empty(n_t)
+        kernels.gather_clear(touched, self._acc, self._mark, moved)
+        total = float(moved.sum())
+        target = 1.0 - self.floor * self.grid.n_states
+        if not (total > 0 and math.isfinite(total)) or target <= 0:
+            self.reset_global()
+            return False
+        moved *= target / total
+        self._keep(touched, moved + self.floor)
+        return True
+
+    def _keep(self, states: np.ndarray, p: np.ndarray) -> None:
+        """List the states at or above the threshold; the rest share the floor (§3.1.5)."""
+        keep = p >= self.threshold
+        if not keep.all():
+            states, p = states[keep], p[keep]
+        if len(states) < self.grid.n_states and len(states) < self.config.global_states:
+            order = np.argsort(states)
+            states, p = states[order], p[order]
+        self.states, self.p = states, p
+        rest = self.grid.n_states - len(states)
+        self.floor = max(0.0, (1.0 - float(p.sum())) / rest) if rest else 0.0
+        self.uniform = False
+
+    # --- perception (§3.1.2, eq. 4) -------------------------------------------------------------------
+    def correct(self, sensor: str, ranges: np.ndarray, angles: np.ndarray, range_max: float,
+                stride: int = 1) -> Correction:
+        """Incorporate one scan: filter its readings (§3.1.6), multiply by P(o | ξ), normalise (Table 2)."""
+        setup = self.sensors[sensor]
+        r, a = validate_scan(ranges, angles, range_max)
+        nb = len(r)
+        cfg = self.config
+        zbins = setup.tables.measured_bins(r, min(range_max, setup.model.max_range))
+        dir_idx = setup.dir_index(self.grid, a)
+        global_mode = len(self.states) > cfg.global_states
+        candidates = np.zeros(nb, dtype=np.bool_)
+        if global_mode:
+            step = max(1, int(math.ceil(nb / max(1, cfg.global_beams))))
+        else:
+            step = max(1, int(stride))
+        candidates[(self.scans % step)::step] = True
+        self.scans += 1
+        stats, ss = self._beam_stats(setup, zbins, dir_idx, candidates, r, range_max, global_mode)
+        if ss is not None:
+            used, probe = self.filter.select(stats, candidates, self.rng)
+        else:
+            used, probe = candidates.copy(), candidates
+        labels = beam_labels(candidates, used, stats, cfg.unexpected_gamma)
+        beams = np.flatnonzero(used).astype(np.int64)
+        n_updated = len(self.states)
+        self.updated_states = n_updated
+        weight = setup.tables.weight * (nb / max(1, int(candidates.sum())))
+        with np.errstate(divide="ignore"):
+            predictive = float(np.mean(np.log(stats.predictive[used]))) if ss is not None and len(beams) else math.nan
+        if len(beams) == 0:
+            return Correction(sensor, labels, used, stats, "global" if global_mode else "tracking", 0, 0,
+                              predictive=predictive)
+        ll = np.empty(len(self.states))
+        uniform = kernels.uniform_offsets(dir_idx, setup.n_dirs) if self.states is self._all else None
+        if uniform is not None:
+            kernels.scan_loglik_all(self.grid.n_free, self.grid.n_theta, setup.dist, uniform[0], uniform[1], zbins,
+                                    beams, setup.tables.logp, ll)
+        else:
+            kernels.scan_loglik(self.states, self.grid.n_theta, setup.dist, dir_idx, zbins, beams, setup.tables.logp,
+                                ll)
+        self._last = (setup, zbins, dir_idx, beams, weight)
+        reinit = not self._posterior(ll, weight)
+        relocalize = False
+        if not reinit and ss is not None and cfg.relocalize and not global_mode:
+            relocalize = self.monitor.observe(stats, probe)
+            if relocalize:
+                self.inject(cfg.inject_mass)
+        return Correction(sensor, labels, used, stats, "global" if global_mode else "tracking", n_updated,
+                          len(beams), relocalize, reinit, predictive)
+
+    def _posterior(self, loglik: np.ndarray, weight: float) -> bool:
+        """P <- α P(o | ξ) P over the listed states (the floor is not updated); False if it degenerated."""
+        m, total = kernels.posterior(self.p, loglik, weight, self.uniform)
+        mass = 1.0 - self.floor * self.n_inactive
+        if not (math.isfinite(m) and total > 0 and math.isfinite(total)) or mass <= 0:
+            self.reset_global()
+            return False
+        loglik *= mass / total
+        self._keep(self.states, loglik)
+        return True
+
+    def _beam_stats(self, setup: SensorSetup, zbins: np.ndarray, dir_idx: np.ndarray, candidates: np.ndarray,
+                    r: np.ndarray, range_max: float, global_mode: bool) -> tuple[BeamStats, np.ndarray | None]:
+        """Per-beam statistics under the belief, over the listed states (or, in global mode, the most
+        probable `stats_states` of them if they hold most of the mass); None where not computable."""
+        nb = len(zbins)
+        nan = np.full(nb, np.nan)
+        is_max = zbins == setup.tables.n_bins
+        states, p = self.states, self.p
+        if global_mode or len(states) > self.config.stats_states:
+            m = self.config.stats_states
+            if self.uniform or len(states) <= m:
+                return BeamStats(nan, nan.copy(), nan.copy(), nan.copy(), is_max), None
+            top = np.argpartition(p, len(p) - m)[len(p) - m:]
+            if float(p[top].sum()) < 0.5:
+                return BeamStats(nan, nan.copy(), nan.copy(), nan.copy(), is_max), None
+            states, p = states[top], p[top]
+        p = p / p.sum()
+        beams = np.flatnonzero(candidates)
+        acc = kernels.beam_stats(states, p, self.grid.n_theta, setup.dist, dir_idx[:, beams], zbins[beams],
+                                 setup.tables.stats, N_CHUNKS)
+        acc = acc.sum(axis=0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            h0 = float(-np.sum(p * np.log(p)))
+            z = acc[:, 0]
+            h_post = np.log(z) - acc[:, 1] / z
+        out = [nan.copy() for _ in range(4)]
+        out[0][beams] = z
+        out[1][beams] = h_post - h0
+        out[2][beams] = acc[:, 2]
+        out[3][beams] = acc[:, 3]
+        return BeamStats(out[0], out[1], out[2], out[3], is_max, h0), states
+
+    # --- summaries ------------------------------------------------------------------------------------
+    def entropy(self) -> float:
+        """H(P) = -Σ P log P over all states, in nats (eq. 9; the floor's states counted too)."""
+        p = self.p[self.p > 0]
+        h = float(-np.sum(p * np.log(p)))
+        if self.floor > 0:
+            h -= self.n_inactive * self.floor * math.log(self.floor)
+        return h
+
+    def marginal_xy(self) -> np.ndarray:
+        """P(x, y) = Σ_θ P(x, y, θ) on the spatial grid, (ny, nx); NaN outside free space."""
+        g = self.grid
+        c = self.states // g.n_theta
+        per_cell = np.bincount(c, weights=self.p - self.floor, minlength=g.n_free) + self.floor * g.n_theta
+        out = np.full(g.grid.shape, np.nan)
+        out[g.free] = per_cell[g.index[g.free]]
+        return out
+
+    def summary(self) -> BeliefSummary:
+        """Most likely pose (refined inside its cell), mean, covariance, entropy and K hypotheses."""
+        g = self.grid
+        j = int(np.argmax(self.p))
+        s_best = int(self.states[j])
+        cell_pose = g.poses(np.array([s_best]))[0]
+        pose = self._refine(s_best, cell_pose)
+        w = self.p / self.p.sum()
+        if len(self.states) > 2_000_000:
+            pick = np.argpartition(w, len(w) - 200_000)[len(w) - 200_000:]
+        else:
+            pick = slice(None)
+        ps = g.poses(self.states[pick])
+        ww = w[pick] / w[pick].sum()
+        mx, my = float(ww @ ps[:, 0]), float(ww @ ps[:, 1])
+        mt = float(math.atan2(ww @ np.sin(ps[:, 2]), ww @ np.cos(ps[:, 2])))
+        dev = np.column_stack([ps[:, 0] - mx, ps[:, 1] - my, normalize_angle(ps[:, 2] - mt)])
+        cov = (dev * ww[:, None]).T @ dev
+        hyp = self._hypotheses()
+        return BeliefSummary(pose, cell_pose, np.array([mx, my, mt]), cov, self.entropy(), len(self.states),
+                             self.updated_states, hyp, max(0.0, 1.0 - float(hyp[:, 3].sum())), float(self.p[j]))
+
+    def _hypotheses(self) -> np.ndarray:
+        k = self.config.hypotheses
+        n = len(self.states)
+        m = min(n, 20_000)
+        top = np.argpartition(self.p, n - m)[n - m:] if m < n else np.arange(n)
+        order = top[np.argsort(-self.p[top], kind="stable")]
+        return kernels.suppress_maxima(self.states[order], self.p[order], self.grid.n_theta, self.grid.cell_x,
+                                       self.grid.cell_y, THETA0, self.grid.dtheta, self.config.nms_radius,
+                                       self.config.nms_angle, k)
+
+    def _refine(self, s_best: int, cell_pose: np.ndarray) -> np.ndarray:
+        """Sub-cell estimate: the peak of a quadratic fitted to the last scan's log-likelihood over the
+        3 x 3 x 3 states around the most likely one (clipped to that state's cell)."""
+        if self._last is None:
+            return cell_pose
+        setup, zbins, dir_idx, beams, weight = self._last
+        g = self.grid
+        ix, iy, k = (int(v[0]) for v in g.cells(np.array([s_best])))
+        offs, sts = [], []
+        for dk in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for dx in (-1, 0, 1):
+                    s = g.state_at(ix + dx, iy + dy, k + dk)
+                    if s >= 0:
+                        offs.append((dx, dy, dk))
+                        sts.append(s)
+        if len(sts) < 15:
+            return cell_pose
+        ll = np.empty(len(sts))
+        kernels.scan_loglik(np.array(sts, dtype=np.int64), g.n_theta, setup.dist, dir_idx, zbins, beams,
+                            setup.tables.logp, ll)
+        u = np.array(offs, dtype=np.float64)
+        peak = _quadratic_peak(u, ll - ll.max())
+        if peak is None:
+            return cell_pose
+        return np.array([cell_pose[0] + peak[0] * g.resolution, cell_pose[1] + peak[1] * g.resolution,
+                         float(normalize_angle(cell_pose[2] + peak[2] * g.dtheta))])
+
+
+def _quadratic_peak(u: np.ndarray, f: np.ndarray) -> np.ndarray | None:
+    """Offset (in cells, clipped to ±0.5) of the maximum of a quadratic fitted to f at offsets u (N, 3).
+
+    The full quadratic when its Hessian is negative definite; otherwise, axis by axis, a parabola along
+    each axis where it is concave (no offset along the others)."""
+    x, y, t = u[:, 0], u[:, 1], u[:, 2]
+    design = np.column_stack([np.ones(len(u)), x, y, t, x * x, y * y, t * t, x * y, x * t, y * t])
+    coef, *_ = np.linalg.lstsq(design, f, rcond=None)
+    b = coef[1:4]
+    h = np.array([[2 * coef[4], coef[7], coef[8]], [coef[7], 2 * coef[5], coef[9]], [coef[8], coef[9], 2 * coef[6]]])
+    try:
+        if np.max(np.linalg.eigvalsh(h)) < 0:
+            return np.clip(-np.linalg.solve(h, b), -REFINE_LIMIT, REFINE_LIMIT)
+    except np.linalg.LinAlgError:
+        pass
+    diag = np.diag(h)
+    if not np.all(np.isfinite(diag)):
+        return None
+    out = np.zeros(3)
+    for a in range(3):
+        if diag[a] < 0:
+            out[a] = np.clip(-b[a] / diag[a], -REFINE_LIMIT, REFINE_LIMIT)
+    return out

@@ -1,0 +1,508 @@
+"""numba kernels of grid Markov localization (§3.1): arrays and scalars in, arrays out.
+
+Validation and conversion happen in the callers (core.py, state_space.py, sensor_model.py). States are
+flat indices s = c * n_theta + k over the free cells c of the state grid and its headings k.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import prange
+
+JIT = {"cache": True, "nogil": True}
+PARALLEL = {"cache": True, "nogil": True, "parallel": True}
+PARALLEL_MIN = 4096          # below this many states a parallel loop costs more than it saves
+
+
+# --------------------------------------------------------------------------------------------------
+# small helpers
+# --------------------------------------------------------------------------------------------------
+
+@numba.njit(**JIT)
+def normal_cdf(x: np.ndarray) -> np.ndarray:
+    """Φ(x) elementwise, float64."""
+    out = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        out[i] = 0.5 * math.erfc(-x[i] / math.sqrt(2.0))
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# dist(ξ): ray tracing in the CAD map (§3.1.2)
+# --------------------------------------------------------------------------------------------------
+
+@numba.njit(**JIT)
+def _cast(solid, ox, oy, res, x, y, dx, dy, max_range):
+    """Distance along (dx, dy) from (x, y) to the surface in the first solid cell of `solid` (grid
+    traversal), capped at max_range."""
+    ny, nx = solid.shape
+    fx = (x - ox) / res
+    fy = (y - oy) / res
+    ix = int(math.floor(fx))
+    iy = int(math.floor(fy))
+    if ix < 0 or iy < 0 or ix >= nx or iy >= ny:
+        return max_range
+    if solid[iy, ix]:
+        return 0.0
+    step_x = 1 if dx > 0 else -1
+    step_y = 1 if dy > 0 else -1
+    big = 1e30
+    if dx != 0.0:
+        t_max_x = ((ix + (1 if dx > 0 else 0)) * res + ox - x) / dx
+        t_dx = res / abs(dx)
+    else:
+        t_max_x = big
+        t_dx = big
+    if dy != 0.0:
+        t_max_y = ((iy + (1 if dy > 0 else 0)) * res + oy - y) / dy
+        t_dy = res / abs(dy)
+    else:
+        t_max_y = big
+        t_dy = big
+    while True:
+        if t_max_x < t_max_y:
+            t = t_max_x
+            ix += step_x
+            t_max_x += t_dx
+        else:
+            t = t_max_y
+            iy += step_y
+            t_max_y += t_dy
+        if t >= max_range:
+            return max_range
+        if ix < 0 or iy < 0 or ix >= nx or iy >= ny:
+            return max_range
+        if solid[iy, ix]:
+            # the raster marks every cell the outline passes through, so the surface lies somewhere in
+            # this cell: the middle of the ray's way through it is the unbiased guess
+            return min(0.5 * (t + min(t_max_x, t_max_y)), max_range)
+
+
+@numba.njit(**PARALLEL)
+def raytrace_table(solid, ox, oy, res, px, py, dir_angles, max_range, offset, out):
+    """out[c, d] = dist in cm from (px[c], py[c]) along world direction dir_angles[d], minus `offset` (the
+    sensor's mounting radius), capped at max_range; uint16."""
+    n = px.shape[0]
+    nd = dir_angles.shape[0]
+    cs = np.cos(dir_angles)
+    sn = np.sin(dir_angles)
+    cap = int(round(max_range * 100.0))
+    for c in prange(n):
+        for d in range(nd):
+            r = _cast(solid, ox, oy, res, px[c], py[c], cs[d], sn[d], max_range)
+            if r >= max_range:
+                out[c, d] = cap
+            else:
+                v = int(round((r - offset) * 100.0))
+                out[c, d] = min(max(v, 0), cap)
+
+
+@numba.njit(**PARALLEL)
+def cone_min(table, half_width, cap, out):
+    """out[c, d] = min of table[c, d - h .. d + h] (circular): the first echo inside a sonar's cone."""
+    n, nd = table.shape
+    for c in prange(n):
+        for d in range(nd):
+            m = cap
+            for j in range(-half_width, half_width + 1):
+                v = table[c, (d + j) % nd]
+                if v < m:
+                    m = v
+            out[c, d] = m
+
+
+@numba.njit(**PARALLEL)
+def clearance_ok(solid, ox, oy, res, px, py, radius, out):
+    """out[c] = True when no solid cell centre of `solid` lies within `radius` of (px[c], py[c])."""
+    ny, nx = solid.shape
+    r2 = radius * radius
+    w = int(math.ceil(radius / res)) + 1
+    for c in prange(px.shape[0]):
+        cx = int(math.floor((px[c] - ox) / res))
+        cy = int(math.floor((py[c] - oy) / res))
+        ok = True
+        for iy in range(max(cy - w, 0), min(cy + w + 1, ny)):
+            if not ok:
+                break
+            yc = oy + (iy + 0.5) * res - py[c]
+            for ix in range(max(cx - w, 0), min(cx + w + 1, nx)):
+                if solid[iy, ix]:
+                    xc = ox + (ix + 0.5) * res - px[c]
+                    if xc * xc + yc * yc <= r2:
+                        ok = False
+                        break
+        out[c] = ok
+
+
+@numba.njit(**JIT)
+def _minmod(v, m, p, has_m, has_p):
+    """The slope limiter of numerical analysis: the smaller one-sided difference if both agree in sign,
+    0 at an extremum; a one-sided difference where only one neighbour exists."""
+    if has_m and has_p:
+        a = v - m
+        b = p - v
+        if a * b <= 0.0:
+            return 0.0
+        return a if abs(a) < abs(b) else b
+    if has_p:
+        return p - v
+    if has_m:
+        return v - m
+    return 0.0
+
+
+@numba.njit(**PARALLEL)
+def cell_spread(table, index, cell_ix, cell_iy, steps_per_heading, out):
+    """out[c, d]: standard deviation (table units) of dist across state cell c, heading and direction d.
+
+    dist is taken as linear inside the cell, with slopes in x, y and direction from the neighbouring cells
+    and directions, limited by minmod so that a jump on one side (the end of a wall, the edge of an
+    exhibit) does not count as a slope: the robust parts of the mixture handle such readings. A uniform
+    offset over a cell of width 1 has variance 1/12; a heading cell spans `steps_per_heading` table
+    directions.
+    """
+    n, nd = table.shape
+    ny, nx = index.shape
+    for c in prange(n):
+        ix = cell_ix[c]
+        iy = cell_iy[c]
+        xm = index[iy, ix - 1] if ix > 0 else -1
+        xp = index[iy, ix + 1] if ix + 1 < nx else -1
+        ym = index[iy - 1, ix] if iy > 0 else -1
+        yp = index[iy + 1, ix] if iy + 1 < ny else -1
+        for d in range(nd):
+            v = float(table[c, d])
+            gx = _minmod(v, float(table[max(xm, 0), d]), float(table[max(xp, 0), d]), xm >= 0, xp >= 0)
+            gy = _minmod(v, float(table[max(ym, 0), d]), float(table[max(yp, 0), d]), ym >= 0, yp >= 0)
+            gt = _minmod(v, float(table[c, (d - 1) % nd]), float(table[c, (d + 1) % nd]), True, True)
+            gt *= steps_per_heading
+            out[c, d] = math.sqrt((gx * gx + gy * gy + gt * gt) / 12.0)
+
+
+@numba.njit(**JIT)
+def flood_fill(free, seed_ix, seed_iy):
+    """Cells of `free` 4-connected to the seed cell (bool, same shape)."""
+    ny, nx = free.shape
+    out = np.zeros((ny, nx), dtype=np.bool_)
+    if seed_ix < 0 or seed_iy < 0 or seed_ix >= nx or seed_iy >= ny or not free[seed_iy, seed_ix]:
+        return out
+    stack = np.empty(nx * ny, dtype=np.int64)
+    top = 0
+    stack[top] = seed_iy * nx + seed_ix
+    top += 1
+    out[seed_iy, seed_ix] = True
+    while top > 0:
+        top -= 1
+        v = stack[top]
+        iy = v // nx
+        ix = v - iy * nx
+        for k in range(4):
+            jx = ix + (1 if k == 0 else (-1 if k == 1 else 0))
+            jy = iy + (1 if k == 2 else (-1 if k == 3 else 0))
+            if 0 <= jx < nx and 0 <= jy < ny and free[jy, jx] and not out[jy, jx]:
+                out[jy, jx] = True
+                stack[top] = jy * nx + jx
+                top += 1
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# perception: log P(o | ξ) for a set of states (§3.1.2, eq. 4)
+# --------------------------------------------------------------------------------------------------
+
+@numba.njit(**JIT)
+def _state_loglik(s, n_theta, dist, dir_idx, zbins, beams, logp):
+    c = s // n_theta
+    k = s - c * n_theta
+    acc = 0.0
+    for j in range(beams.shape[0]):
+        i = beams[j]
+        acc += logp[zbins[i], dist[c, dir_idx[k, i]]]
+    return acc
+
+
+@numba.njit(**PARALLEL)
+def _scan_loglik_par(states, n_theta, dist, dir_idx, zbins, beams, logp, out):
+    for j in prange(states.shape[0]):
+        out[j] = _state_loglik(states[j], n_theta, dist, dir_idx, zbins, beams, logp)
+
+
+@numba.njit(**JIT)
+def _scan_loglik_seq(states, n_theta, dist, dir_idx, zbins, beams, logp, out):
+    for j in range(states.shape[0]):
+        out[j] = _state_loglik(states[j], n_theta, dist, dir_idx, zbins, beams, logp)
+
+
+@numba.njit(**PARALLEL)
+def scan_loglik_all(n_free, n_theta, dist, offsets, step, zbins, beams, logp, out):
+    """scan_loglik for every state of the grid (the global update), when beam i at heading k looks along
+    table direction (offsets[i] + k * step) mod n_dirs: per free cell, two beams at a time, a strided walk
+    through the cell's row of dist (kept in cache, doubled to avoid the wrap-around)."""
+    nd = dist.shape[1]
+    nb = beams.shape[0]
+    for c in prange(n_free):
+        row = np.empty(2 * nd, dtype=np.int32)
+        for d in range(nd):
+            row[d] = dist[c, d]
+            row[d + nd] = dist[c, d]
+        acc = np.zeros(n_theta, dtype=np.float32)
+        j = 0
+        while j + 1 < nb:
+            l1 = logp[zbins[beams[j]]]
+            l2 = logp[zbins[beams[j + 1]]]
+            o1 = offsets[beams[j]]
+            o2 = offsets[beams[j + 1]]
+            for k in range(n_theta):
+                acc[k] += l1[row[o1 + k * step]] + l2[row[o2 + k * step]]
+            j += 2
+        if j < nb:
+            l1 = logp[zbins[beams[j]]]
+            o1 = offsets[beams[j]]
+            for k in range(n_theta):
+                acc[k] += l1[row[o1 + k * step]]
+        base = c * n_theta
+        for k in range(n_theta):
+            out[base + k] = acc[k]
+
+
+@numba.njit(**PARALLEL)
+def _log_posterior_par(p, ll, weight, same_prior, n_chunks):
+    n = ll.shape[0]
+    size = (n + n_chunks - 1) // n_chunks
+    mx = np.full(n_chunks, -np.inf)
+    for ch in prange(n_chunks):
+        lo = ch * size
+        hi = min(n, lo + size)
+        m = -np.inf
+        for j in range(lo, hi):
+            v = weight * ll[j]
+            if not same_prior:
+                v += math.log(p[j])
+            ll[j] = v
+            if v > m:
+                m = v
+        mx[ch] = m
+    top = np.max(mx)
+    tot = np.zeros(n_chunks)
+    for ch in prange(n_chunks):
+        lo = ch * size
+        hi = min(n, lo + size)
+        t = 0.0
+        for j in range(lo, hi):
+            e = math.exp(ll[j] - top)
+            ll[j] = e
+            t += e
+        tot[ch] = t
+    return top, np.sum(tot)
+
+
+def posterior(p: np.ndarray, ll: np.ndarray, weight: float, same_prior: bool) -> tuple[float, float]:
+    """In place: ll <- exp(log p + weight * ll - max) (the unnormalised posterior of eq. 4, scaled so its
+    largest value is 1). Returns (the max it was scaled by, the sum). `same_prior`: every p is equal, so
+    log p is a constant that normalisation removes anyway."""
+    return _log_posterior_par(p, ll, float(weight), bool(same_prior), 16 if ll.shape[0] >= PARALLEL_MIN else 1)
+
+
+def uniform_offsets(dir_idx: np.ndarray, n_dirs: int) -> tuple[np.ndarray, int] | None:
+    """(offsets, step) when dir_idx[k, i] == (offsets[i] + k * step) % n_dirs for every k and i, else None."""
+    n_theta = dir_idx.shape[0]
+    if n_dirs % n_theta:
+        return None
+    step = n_dirs // n_theta
+    offsets = dir_idx[0].astype(np.int64)
+    expect = (offsets[None, :] + step * np.arange(n_theta)[:, None]) % n_dirs
+    if not np.array_equal(expect, dir_idx):
+        return None
+    return offsets, step
+
+
+def scan_loglik(states, n_theta, dist, dir_idx, zbins, beams, logp, out):
+    """out[j] = sum over the used beams of log P(o_i | dist(ξ_j, i)) for each state ξ_j."""
+    if states.shape[0] >= PARALLEL_MIN:
+        _scan_loglik_par(states, n_theta, dist, dir_idx, zbins, beams, logp, out)
+    else:
+        _scan_loglik_seq(states, n_theta, dist, dir_idx, zbins, beams, logp, out)
+
+
+# --------------------------------------------------------------------------------------------------
+# per-beam statistics under the belief: entropy gain, P_short, P_long (§3.1.6)
+# --------------------------------------------------------------------------------------------------
+
+@numba.njit(**JIT)
+def _beam_stats_chunk(states, p, n_theta, dist, dir_idx, zbins, stats, lo, hi, acc):
+    nb = zbins.shape[0]
+    for j in range(lo, hi):
+        ps = p[j]
+        if ps <= 0.0:
+            continue
+        lps = math.log(ps)
+        s = states[j]
+        c = s // n_theta
+        k = s - c * n_theta
+        for i in range(nb):
+            z = zbins[i]
+            d = dist[c, dir_idx[k, i]]
+            q = ps * stats[z, d, 0]
+            acc[i, 0] += q
+            acc[i, 1] += q * (lps + stats[z, d, 1])
+            acc[i, 2] += ps * stats[z, d, 2]
+            acc[i, 3] += ps * stats[z, d, 3]
+
+
+@numba.njit(**PARALLEL)
+def _beam_stats_par(states, p, n_theta, dist, dir_idx, zbins, stats, n_chunks):
+    n = states.shape[0]
+    acc = np.zeros((n_chunks, zbins.shape[0], 4))
+    size = (n + n_chunks - 1) // n_chunks
+    for ch in prange(n_chunks):
+        lo = ch * size
+        _beam_stats_chunk(states, p, n_theta, dist, dir_idx, zbins, stats, lo, min(n, lo + size), acc[ch])
+    return acc
+
+
+@numba.njit(**JIT)
+def _beam_stats_seq(states, p, n_theta, dist, dir_idx, zbins, stats):
+    acc = np.zeros((1, zbins.shape[0], 4))
+    _beam_stats_chunk(states, p, n_theta, dist, dir_idx, zbins, stats, 0, states.shape[0], acc[0])
+    return acc
+
+
+def beam_stats(states, p, n_theta, dist, dir_idx, zbins, stats, n_chunks=16):
+    """Per beam i, summed over states weighted by p: [P^w, P^w * log(p P^w), P_short, P_long].
+
+    Returns (chunks, n_beams, 4) partial sums (one row per parallel chunk; the caller adds them up).
+    """
+    if states.shape[0] >= PARALLEL_MIN:
+        return _beam_stats_par(states, p, n_theta, dist, dir_idx, zbins, stats, n_chunks)
+    return _beam_stats_seq(states, p, n_theta, dist, dir_idx, zbins, stats)
+
+
+# --------------------------------------------------------------------------------------------------
+# motion: the belief convolved with P(ξ | ξ', o) (§3.1.3, eq. 7)
+# --------------------------------------------------------------------------------------------------
+
+@numba.njit(**JIT)
+def motion_scatter(states, mass, n_theta, cell_x, cell_y, index, ox, oy, res, theta0, dtheta,
+                   tx, ty, trans, rot, nodes_t, w_t, nodes_l, w_l, nodes_r, w_r, acc, mark, touched):
+    """Move each state's mass by the robot-frame motion and spread it over the motion model's nodes.
+
+    The motion is a translation `trans` in direction (tx, ty) of the robot frame, then a rotation `rot`.
+    Nodes e_t (along the motion), e_l (across it) and e_r (rotation) send mass * w_t * w_l * w_r to
+        x' = x + (trans + e_t) cos(h) - e_l sin(h),  h = θ + φ + e_r / 2,  θ' = θ + rot + e_r
+    (a heading error accumulating along the path bends the spread into the banana of Fig. 6), split
+    trilinearly over the 8 grid states around it. Mass reaching a cell that is not free is lost (the
+    robot cannot be there). Returns (number of touched states, mass lost). `acc`, `mark` and `touched`
+    are scratch arrays over all states; the caller gathers and clears them (gather_clear).
+    """
+    ny, nx = index.shape
+    n_touched = 0
+    lost = 0.0
+    phi = math.atan2(ty, tx)
+    for j in range(states.shape[0]):
+        m = mass[j]
+        if m <= 0.0:
+            continue
+        s = states[j]
+        c = s // n_theta
+        k = s - c * n_theta
+        th = theta0 + (k + 0.5) * dtheta
+        x0 = cell_x[c]
+        y0 = cell_y[c]
+        for b in range(nodes_r.shape[0]):
+            er = nodes_r[b]
+            head = th + phi + 0.5 * er
+            ch = math.cos(head)
+            sh = math.sin(head)
+            t = th + rot + er
+            ft = (t - theta0) / dtheta - 0.5
+            it = int(math.floor(ft))
+            at = ft - it
+            for a in range(nodes_t.shape[0]):
+                dist = trans + nodes_t[a]
+                for e in range(nodes_l.shape[0]):
+                    lat = nodes_l[e]
+                    w = m * w_t[a] * w_r[b] * w_l[e]
+                    x = x0 + dist * ch - lat * sh
+                    y = y0 + dist * sh + lat * ch
+                    fx = (x - ox) / res - 0.5
+                    fy = (y - oy) / res - 0.5
+                    ix = int(math.floor(fx))
+                    iy = int(math.floor(fy))
+                    ax = fx - ix
+                    ay = fy - iy
+                    for cz in range(2):
+                        wt = at if cz == 1 else 1.0 - at
+                        kk = (it + cz) % n_theta
+                        for cyy in range(2):
+                            wy = ay if cyy == 1 else 1.0 - ay
+                            jy = iy + cyy
+                            for cxx in range(2):
+                                wx = ax if cxx == 1 else 1.0 - ax
+                                jx = ix + cxx
+                                ww = w * wt * wy * wx
+                                if ww <= 0.0:
+                                    continue
+                                if jx < 0 or jy < 0 or jx >= nx or jy >= ny or index[jy, jx] < 0:
+                                    lost += ww
+                                    continue
+                                d = index[jy, jx] * n_theta + kk
+                                if not mark[d]:
+                                    mark[d] = True
+                                    touched[n_touched] = d
+                                    n_touched += 1
+                                acc[d] += ww
+    return n_touched, lost
+
+
+@numba.njit(**JIT)
+def gather_clear(touched, acc, mark, out):
+    """out[j] = acc[touched[j]]; then clear acc and mark at the touched states."""
+    for j in range(touched.shape[0]):
+        d = touched[j]
+        out[j] = acc[d]
+        acc[d] = 0.0
+        mark[d] = False
+
+
+# --------------------------------------------------------------------------------------------------
+# belief summaries
+# --------------------------------------------------------------------------------------------------
+
+@numba.njit(**JIT)
+def suppress_maxima(order_states, order_p, n_theta, cell_x, cell_y, theta0, dtheta, radius, angle, k_max):
+    """Greedy non-maximum suppression over states sorted by probability (descending).
+
+    A state within `radius` (m) and `angle` (rad) of an accepted hypothesis adds its probability to that
+    hypothesis's weight; otherwise it becomes a new hypothesis (at most k_max). Returns (k, 4) rows of
+    x, y, theta, weight.
+    """
+    out = np.zeros((k_max, 4))
+    n_h = 0
+    r2 = radius * radius
+    for j in range(order_states.shape[0]):
+        s = order_states[j]
+        c = s // n_theta
+        k = s - c * n_theta
+        x = cell_x[c]
+        y = cell_y[c]
+        th = theta0 + (k + 0.5) * dtheta
+        owner = -1
+        for h in range(n_h):
+            ddx = x - out[h, 0]
+            ddy = y - out[h, 1]
+            da = (th - out[h, 2] + math.pi) % (2.0 * math.pi) - math.pi
+            if ddx * ddx + ddy * ddy <= r2 and abs(da) <= angle:
+                owner = h
+                break
+        if owner >= 0:
+            out[owner, 3] += order_p[j]
+        elif n_h < k_max:
+            out[n_h, 0] = x
+            out[n_h, 1] = y
+            out[n_h, 2] = (th + math.pi) % (2.0 * math.pi) - math.pi
+            out[n_h, 3] = order_p[j]
+            n_h += 1
+    return out[:n_h]

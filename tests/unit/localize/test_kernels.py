@@ -1,0 +1,299 @@
+"""Each numba kernel of localize against a slow, obvious reference, on edge cases."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+import pytest
+
+from services.localize import kernels
+
+
+def _march(solid, ox, oy, res, x, y, a, max_range, step=1e-4):
+    """Reference ray: walk in tiny steps until the point lies in a solid cell, then on until it leaves that
+    cell; the hit is the middle of the two."""
+    ny, nx = solid.shape
+    dx, dy = math.cos(a), math.sin(a)
+    t = 0.0
+
+    def cell(t):
+        return math.floor((x + t * dx - ox) / res), math.floor((y + t * dy - oy) / res)
+
+    while t < max_range:
+        ix, iy = cell(t)
+        if not (0 <= ix < nx and 0 <= iy < ny):
+            return max_range
+        if solid[iy, ix]:
+            t_in = t
+            while cell(t) == (ix, iy):
+                t += step
+            return min(0.5 * (t_in + t), max_range)
+        t += step
+    return max_range
+
+
+@pytest.fixture
+def box_map():
+    rng = np.random.default_rng(7)
+    solid = np.zeros((40, 50), dtype=bool)
+    solid[0, :] = solid[-1, :] = True
+    solid[:, 0] = solid[:, -1] = True
+    solid[rng.integers(1, 39, 30), rng.integers(1, 49, 30)] = True      # scattered posts
+    return solid
+
+
+def test_raytrace_matches_marching_reference(box_map):
+    res, ox, oy = 0.1, -1.0, 2.0
+    rng = np.random.default_rng(1)
+    free = np.argwhere(~box_map)
+    pick = free[rng.choice(len(free), 25, replace=False)]
+    px = ox + (pick[:, 1] + rng.uniform(0.05, 0.95, 25)) * res
+    py = oy + (pick[:, 0] + rng.uniform(0.05, 0.95, 25)) * res
+    # axis-aligned, diagonal and arbitrary directions
+    angles = np.concatenate([[0.0, math.pi / 2, math.pi, -math.pi / 2, math.pi / 4, -3 * math.pi / 4],
+                             rng.uniform(-math.pi, math.pi, 10)])
+    out = np.zeros((25, len(angles)), dtype=np.uint16)
+    kernels.raytrace_table(box_map, ox, oy, res, px, py, angles, 3.0, 0.0, out)
+    for c in range(25):
+        for d, a in enumerate(angles):
+            ref = _march(box_map, ox, oy, res, px[c], py[c], a, 3.0)
+            assert abs(out[c, d] / 100.0 - ref) <= 0.006, (c, d, out[c, d], ref)
+
+
+def test_raytrace_edge_cases():
+    solid = np.zeros((10, 10), dtype=bool)
+    solid[5, 5] = True
+    out = np.zeros((3, 2), dtype=np.uint16)
+    px = np.array([0.55, 0.25, 50.0])          # inside the solid cell, in the open, off the grid
+    py = np.array([0.55, 0.55, 50.0])
+    kernels.raytrace_table(solid, 0.0, 0.0, 0.1, px, py, np.array([0.0, math.pi]), 2.0, 0.0, out)
+    assert out[0].tolist() == [0, 0]                        # starting in a solid: distance 0
+    assert out[1, 0] == 30                                  # 0.25 -> the middle of the cell [0.5, 0.6)
+    assert out[1, 1] == 200                                 # nothing within range: max range
+    assert out[2].tolist() == [200, 200]
+    # a mounting offset (sonar on the rim) is subtracted and never goes below 0
+    kernels.raytrace_table(solid, 0.0, 0.0, 0.1, px, py, np.array([0.0, math.pi]), 2.0, 0.35, out)
+    assert out[1, 0] == 0 and out[1, 1] == 200
+
+
+def test_cone_min_is_a_circular_minimum_filter():
+    rng = np.random.default_rng(2)
+    t = rng.integers(0, 1000, (4, 36)).astype(np.uint16)
+    out = np.empty_like(t)
+    kernels.cone_min(t, 2, np.uint16(1000), out)
+    ref = np.min(np.stack([np.roll(t, k, axis=1) for k in range(-2, 3)]), axis=0)
+    assert np.array_equal(out, ref)
+
+
+def test_clearance_and_flood_fill():
+    solid = np.zeros((20, 20), dtype=bool)
+    solid[10, :] = True                                     # a wall splits the map in two
+    xs, ys = np.meshgrid((np.arange(20) + 0.5) * 0.1, (np.arange(20) + 0.5) * 0.1)
+    ok = np.zeros(400, dtype=bool)
+    kernels.clearance_ok(solid, 0.0, 0.0, 0.1, xs.ravel(), ys.ravel(), 0.15, ok)
+    ok = ok.reshape(20, 20)
+    ref = np.abs(np.arange(20) - 10)[:, None] * 0.1 > 0.15 + 1e-9
+    assert np.array_equal(ok, np.broadcast_to(ref, (20, 20)))
+    filled = kernels.flood_fill(ok, 3, 2)
+    assert filled[:10].sum() == ok[:10].sum() and not filled[10:].any()
+    assert not kernels.flood_fill(ok, 0, 10).any()          # a seed inside the wall fills nothing
+    # against a breadth-first reference on a random map
+    rng = np.random.default_rng(4)
+    free = rng.random((15, 17)) > 0.35
+    free[7, 8] = True
+    seen = np.zeros_like(free)
+    q = deque([(7, 8)])
+    seen[7, 8] = True
+    while q:
+        y, x = q.popleft()
+        for dy, dx in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            a, b = y + dy, x + dx
+            if 0 <= a < 15 and 0 <= b < 17 and free[a, b] and not seen[a, b]:
+                seen[a, b] = True
+                q.append((a, b))
+    assert np.array_equal(kernels.flood_fill(free, 8, 7), seen)
+
+
+def _minmod(v, m, p):
+    if m is None and p is None:
+        return 0.0
+    if m is None:
+        return p - v
+    if p is None:
+        return v - m
+    a, b = v - m, p - v
+    return 0.0 if a * b <= 0 else (a if abs(a) < abs(b) else b)
+
+
+def test_cell_spread_matches_limited_finite_differences():
+    rng = np.random.default_rng(3)
+    index = np.full((4, 5), -1, dtype=np.int32)
+    free = np.array([[1, 1, 1, 0, 1], [1, 1, 1, 1, 1], [0, 1, 1, 1, 0], [1, 1, 0, 1, 1]], dtype=bool)
+    index[free] = np.arange(free.sum())
+    iy, ix = np.nonzero(free)
+    nd = 12
+    table = rng.integers(0, 1000, (free.sum(), nd)).astype(np.uint16)
+    table[3] = np.arange(nd) * 10 + 100                    # a smooth ramp over the directions
+    out = np.zeros(table.shape, dtype=np.float32)
+    kernels.cell_spread(table, index, ix.astype(np.int64), iy.astype(np.int64), 2.0, out)
+    t = table.astype(np.float64)
+
+    def at(x, y):
+        return int(index[y, x]) if 0 <= x < 5 and 0 <= y < 4 and index[y, x] >= 0 else None
+
+    for c in range(free.sum()):
+        xm, xp, ym, yp = at(ix[c] - 1, iy[c]), at(ix[c] + 1, iy[c]), at(ix[c], iy[c] - 1), at(ix[c], iy[c] + 1)
+        for d in range(nd):
+            v = t[c, d]
+            gx = _minmod(v, None if xm is None else t[xm, d], None if xp is None else t[xp, d])
+            gy = _minmod(v, None if ym is None else t[ym, d], None if yp is None else t[yp, d])
+            gt = 2.0 * _minmod(v, t[c, (d - 1) % nd], t[c, (d + 1) % nd])
+            assert out[c, d] == pytest.approx(math.sqrt((gx * gx + gy * gy + gt * gt) / 12), rel=1e-5)
+    # a jump on one side only is no slope: cell 1's right neighbour sees 10 m, its left one the same wall
+    step = np.zeros((1, 3), dtype=np.int32)
+    step[0] = [0, 1, 2]
+    flat = np.array([[50], [50], [1000]], dtype=np.uint16)
+    o = np.zeros((3, 1), dtype=np.float32)
+    kernels.cell_spread(flat, step, np.arange(3, dtype=np.int64), np.zeros(3, dtype=np.int64), 2.0, o)
+    assert o[1, 0] == 0.0 and o[2, 0] == pytest.approx(950 / math.sqrt(12))
+
+
+def _tables(rng, n_free=7, n_dirs=24, n_theta=6, nz=30, nb=9):
+    dist = rng.integers(0, nz, (n_free, n_dirs)).astype(np.uint16)
+    dir_idx = rng.integers(0, n_dirs, (n_theta, nb)).astype(np.int32)
+    zb = rng.integers(0, nz, nb).astype(np.int32)
+    logp = np.log(rng.uniform(0.01, 1.0, (nz, nz))).astype(np.float32)
+    return dist, dir_idx, zb, logp
+
+
+@pytest.mark.parametrize("n_states", [0, 1, 13, kernels.PARALLEL_MIN + 7])
+def test_scan_loglik_matches_numpy(n_states):
+    rng = np.random.default_rng(n_states)
+    dist, dir_idx, zb, logp = _tables(rng)
+    n_theta = dir_idx.shape[0]
+    states = rng.integers(0, dist.shape[0] * n_theta, n_states).astype(np.int64)
+    beams = np.array([0, 2, 3, 8], dtype=np.int64)
+    out = np.empty(n_states)
+    kernels.scan_loglik(states, n_theta, dist, dir_idx, zb, beams, logp, out)
+    c, k = np.divmod(states, n_theta)
+    ref = np.zeros(n_states)
+    for i in beams:
+        ref += logp[zb[i], dist[c, dir_idx[k, i]]]
+    assert np.allclose(out, ref, rtol=1e-6, atol=1e-5)
+
+
+@pytest.mark.parametrize("n_states", [1, 50, kernels.PARALLEL_MIN + 3])
+def test_beam_stats_matches_numpy(n_states):
+    rng = np.random.default_rng(10 + n_states)
+    dist, dir_idx, zb, _ = _tables(rng)
+    n_theta = dir_idx.shape[0]
+    nz = 30
+    stats = rng.uniform(0.01, 1.0, (nz, nz, 4)).astype(np.float32)
+    stats[..., 1] = np.log(stats[..., 0])
+    states = rng.integers(0, dist.shape[0] * n_theta, n_states).astype(np.int64)
+    p = rng.random(n_states)
+    if n_states > 1:
+        p[0] = 0.0                                          # a state without mass contributes nothing
+    p /= p.sum()
+    acc = kernels.beam_stats(states, p, n_theta, dist, dir_idx, zb, stats, 4).sum(axis=0)
+    c, k = np.divmod(states, n_theta)
+    for i in range(len(zb)):
+        e = stats[zb[i], dist[c, dir_idx[k, i]]].astype(np.float64)
+        q = p * e[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            b = np.where(p > 0, q * (np.log(np.where(p > 0, p, 1)) + e[:, 1]), 0.0)
+        ref = [q.sum(), b.sum(), (p * e[:, 2]).sum(), (p * e[:, 3]).sum()]
+        assert np.allclose(acc[i], ref, rtol=1e-5, atol=1e-9)
+
+
+def _scatter_reference(states, mass, n_theta, cell_x, cell_y, index, ox, oy, res, th0, dth, tx, ty, trans, rot,
+                       nt, wt, nl, wl, nr, wr):
+    ny, nx = index.shape
+    out = {}
+    lost = 0.0
+    phi = math.atan2(ty, tx)
+    for s, m in zip(states, mass, strict=True):
+        c, k = divmod(int(s), n_theta)
+        th = th0 + (k + 0.5) * dth
+        for er, w_r in zip(nr, wr, strict=True):
+            for et, w_t in zip(nt, wt, strict=True):
+                for el, w_l in zip(nl, wl, strict=True):
+                    h = th + phi + er / 2
+                    x = cell_x[c] + (trans + et) * math.cos(h) - el * math.sin(h)
+                    y = cell_y[c] + (trans + et) * math.sin(h) + el * math.cos(h)
+                    t = th + rot + er
+                    f = [(x - ox) / res - 0.5, (y - oy) / res - 0.5, (t - th0) / dth - 0.5]
+                    base = [math.floor(v) for v in f]
+                    frac = [v - b for v, b in zip(f, base, strict=True)]
+                    for corner in range(8):
+                        bits = [(corner >> a) & 1 for a in range(3)]
+                        w = m * w_r * w_t * w_l
+                        for a in range(3):
+                            w *= frac[a] if bits[a] else 1 - frac[a]
+                        if w <= 0:
+                            continue
+                        jx, jy, kk = base[0] + bits[0], base[1] + bits[1], (base[2] + bits[2]) % n_theta
+                        if not (0 <= jx < nx and 0 <= jy < ny) or index[jy, jx] < 0:
+                            lost += w
+                            continue
+                        d = int(index[jy, jx]) * n_theta + kk
+                        out[d] = out.get(d, 0.0) + w
+    return out, lost
+
+
+@pytest.mark.parametrize("motion", [(0.0, 0.0, 0.0, 1.0, 0.0), (0.07, 0.31, -0.2, 0.6, 0.8),
+                                    (0.5, 1.9, 1.1, -1.0, 0.0)])
+def test_motion_scatter_matches_reference(motion):
+    trans, rot, sig, tx, ty = motion
+    rng = np.random.default_rng(5)
+    index = np.full((6, 7), -1, dtype=np.int32)
+    free = rng.random((6, 7)) > 0.2                         # some cells are solid: their mass is lost
+    index[free] = np.arange(free.sum())
+    iy, ix = np.nonzero(free)
+    res, ox, oy, n_theta = 0.15, 1.0, -2.0, 8
+    dth = 2 * math.pi / n_theta
+    cx, cy = ox + (ix + 0.5) * res, oy + (iy + 0.5) * res
+    n_states = free.sum() * n_theta
+    states = rng.choice(n_states, 12, replace=False).astype(np.int64)
+    mass = rng.random(12)
+    nt, wt = np.array([-0.02, 0.0, 0.03]), np.array([0.2, 0.5, 0.3])
+    nl, wl = np.array([0.0, abs(sig) * 0.1]), np.array([0.6, 0.4])
+    nr, wr = np.array([-0.1, 0.05]), np.array([0.5, 0.5])
+    acc = np.zeros(n_states)
+    mark = np.zeros(n_states, dtype=bool)
+    touched = np.empty(n_states, dtype=np.int64)
+    n, lost = kernels.motion_scatter(states, mass, n_theta, cx, cy, index, ox, oy, res, -math.pi, dth, tx, ty,
+                                     trans, rot, nt, wt, nl, wl, nr, wr, acc, mark, touched)
+    got = np.empty(n)
+    kernels.gather_clear(touched[:n].copy(), acc, mark, got)
+    ref, ref_lost = _scatter_reference(states, mass, n_theta, cx, cy, index, ox, oy, res, -math.pi, dth, tx, ty,
+                                       trans, rot, nt, wt, nl, wl, nr, wr)
+    assert sorted(touched[:n].tolist()) == sorted(ref)
+    assert np.allclose([ref[d] for d in touched[:n]], got)
+    assert lost == pytest.approx(ref_lost)
+    assert got.sum() + lost == pytest.approx(mass.sum())   # mass is conserved, moved or lost
+    assert not acc.any() and not mark.any()                # scratch arrays are left clean
+
+
+def test_suppress_maxima_groups_nearby_states():
+    n_theta = 4
+    cell_x = np.array([0.0, 0.1, 3.0, 0.0])
+    cell_y = np.array([0.0, 0.0, 0.0, 0.1])
+    dth = 2 * math.pi / n_theta
+    # states sorted by probability: (cell 0, k 1), (cell 1, k 1) near it, (cell 2, k 1) far, (cell 3, k 3) turned
+    states = np.array([0 * 4 + 1, 1 * 4 + 1, 2 * 4 + 1, 3 * 4 + 3], dtype=np.int64)
+    p = np.array([0.4, 0.3, 0.2, 0.1])
+    hyp = kernels.suppress_maxima(states, p, n_theta, cell_x, cell_y, -math.pi, dth, 0.5, math.radians(30), 10)
+    assert hyp.shape == (3, 4)
+    assert hyp[:, 3].tolist() == pytest.approx([0.7, 0.2, 0.1])
+    assert hyp[0, :2].tolist() == [0.0, 0.0] and hyp[1, 0] == 3.0
+    assert hyp[0, 2] == pytest.approx(-math.pi + 1.5 * dth)
+    only_two = kernels.suppress_maxima(states, p, n_theta, cell_x, cell_y, -math.pi, dth, 0.5, 0.5, 2)
+    assert only_two.shape == (2, 4) and only_two[:, 3].sum() == pytest.approx(0.9)
+
+
+def test_normal_cdf():
+    x = np.array([-np.inf, -1.0, 0.0, 1.96, np.inf])
+    assert np.allclose(kernels.normal_cdf(x), [0.0, 0.15865525, 0.5, 0.9750021, 1.0])
