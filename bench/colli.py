@@ -1,0 +1,338 @@
+"""colli benchmark (paper §4.1, Table 6): cycle time, and µDWA against the purely sensor-based DWA.
+
+1. Cycle time: one µDWA trial among 30 visitors is recorded (every cycle's inputs); each recorded cycle
+   is then replayed REPEATS times through ColliNode.decide (obstacle points, virtual sensors from the
+   belief, window and whole-space evaluation, the state message); p50 and p99 over the cycles, median
+   over the repeats. The evaluation kernel is also timed against a vectorised numpy version of the same
+   maths on the recorded obstacle sets (the baseline of the speed-up, same run).
+2. Trials: N seeded trials per variant between random exhibit pairs (approach pose to approach pose) in
+   the Bonn museum with 30 visitors of the simulator's default mix (wanderers, followers, a crowd and a
+   blocker), on the real sim, base, laser, localize, map, plan and colli nodes in lockstep. A trial ends
+   when the planner reports arrival (and the robot truly is within 0.5 m of the goal) or at TIMEOUT.
+   The same pairs and seeds for both variants; trials run in 2 processes.
+   A collision is a contact the robot drove into (its own speed toward the contact point > 0.05 m/s);
+   visitors walking into the robot are counted apart (stderr). Classes: glass, plates, people, walls
+   (walls, exhibits and stools: the obstacles the lasers see).
+Last line of stdout: one JSON object.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import copy
+import json
+import math
+import multiprocessing
+import statistics
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from compose.lockstep import Lockstep  # noqa: E402
+from services.base.node import BaseNode, BaseSettings  # noqa: E402
+from services.colli import core, kernels  # noqa: E402
+from services.colli.node import ColliNode, ColliSettings  # noqa: E402
+from services.laser.node import LaserNode, LaserSettings  # noqa: E402
+from services.localize.node import LocalizeNode, LocalizeSettings  # noqa: E402
+from services.map.node import MapNode, MapSettings  # noqa: E402
+from services.plan.node import PlanNode, PlanSettings  # noqa: E402
+from shared.bus import InMemoryBus  # noqa: E402
+from shared.clock import SimClock  # noqa: E402
+from shared.messages import PlanGoal, PlanPath, Pose, Truth  # noqa: E402
+from shared.museum import load_default_museum  # noqa: E402
+from shared.node import Node, on, periodic  # noqa: E402
+from sim.node import SimNode, SimSettings  # noqa: E402
+from sim.visitors import DEFAULT_MIX  # noqa: E402
+
+N_TRIALS = 30
+VISITORS = 30
+TIMEOUT = 180.0            # simulated s per trial
+ARRIVE_M = 0.5             # truth within this of the goal when the planner reports arrival
+REPEATS = 5
+SEED = 1999
+CLASSES = {"glass": "glass", "plate": "plates", "person": "people", "wall": "walls", "exhibit": "walls",
+           "stool": "walls"}
+
+
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+class Harness(Node):
+    """The bench's tour request and its eyes: sends the goal once, watches the truth and the plan."""
+
+    name = "harness"
+
+    def __init__(self, bus, clock, goal: tuple[float, float, float]) -> None:
+        super().__init__(bus, clock)
+        self.goal = goal
+        self.sent = False
+        self.truths: list[Truth] = []
+        self.arrived_t: float | None = None
+
+    @periodic(0.5)
+    async def request(self) -> None:
+        if not self.sent:
+            self.sent = True
+            g = Pose(x=self.goal[0], y=self.goal[1], theta=self.goal[2])
+            await self.publish("plan.goal", PlanGoal(t=self.clock.now(), goals=[g], tolerance=0.3, label="bench"))
+
+    @on("sim.truth")
+    def on_truth(self, msg: Truth) -> None:
+        self.truths.append(msg)
+
+    @on("plan.path")
+    def on_plan(self, msg: PlanPath) -> None:
+        if msg.state == "arrived" and self.arrived_t is None and self.truths:
+            p = self.truths[-1].pose
+            if math.hypot(p.x - self.goal[0], p.y - self.goal[1]) <= ARRIVE_M:
+                self.arrived_t = self.clock.now()
+
+
+class RecordingColli(ColliNode):
+    """ColliNode that keeps a copy of every cycle's inputs, for replaying the cycle in the timing phase."""
+
+    FIELDS = ("odom_msg", "scan", "sonar", "ir", "tactile", "base_state", "belief", "beams", "plan", "last_path",
+              "last_path_t", "cmd", "mode")
+
+    def __init__(self, *a, **kw) -> None:
+        super().__init__(*a, **kw)
+        self.recorded: list[tuple[float, dict]] = []
+
+    def decide(self, now: float):
+        snap = {k: getattr(self, k) for k in self.FIELDS}
+        snap["odom"] = copy.deepcopy(self.odom)
+        snap["people"] = copy.copy(self.people)          # the brace held and last cycle's people points
+        self.recorded.append((now, snap))
+        return super().decide(now)
+
+
+def build(variant: str, start, goal, seed: int, record: bool = False):
+    clock = SimClock()
+    bus = InMemoryBus(clock=clock)
+    sim = SimNode(bus, clock, SimSettings(museum="bonn", seed=seed, visitors=VISITORS, mix=dict(DEFAULT_MIX),
+                                          start=list(start)))
+    cls = RecordingColli if record else ColliNode
+    colli = cls(bus, clock, ColliSettings(virtual_sensors=(variant == "mudwa"), seed=seed))
+    harness = Harness(bus, clock, goal)
+    nodes = [sim, BaseNode(bus, clock, BaseSettings()), LaserNode(bus, clock, LaserSettings()),
+             LocalizeNode(bus, clock, LocalizeSettings(initial_pose=list(start), seed=seed)),
+             MapNode(bus, clock, MapSettings(seed=seed)), PlanNode(bus, clock, PlanSettings()), colli, harness]
+    return Lockstep(nodes, bus, clock), sim, colli, harness
+
+
+async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool = False):
+    museum = load_default_museum()
+    start, goal = museum.exhibit(a).approach, museum.exhibit(b).approach
+    ls, sim, colli, harness = build(variant, start, goal, seed, record)
+    await ls.start()
+    d0 = sim.world.truth()["odometer"]
+    while ls.clock.now() < TIMEOUT and harness.arrived_t is None:
+        await ls.run_for(1.0)
+    t_end = ls.clock.now()
+    truths = harness.truths
+    moving = sum(0.1 for m in truths if abs(m.v) > 0.05)       # sim.truth comes at 10 Hz
+    hits: dict[str, int] = {}
+    touches: dict[str, int] = {}
+    for c in sim.world.all_contacts:
+        m = min(truths, key=lambda q: abs(q.t - c["t"])) if truths else None
+        toward = 0.0
+        if m is not None:
+            bearing = math.atan2(c["y"] - m.pose.y, c["x"] - m.pose.x)
+            toward = m.v * math.cos(bearing - m.pose.theta)
+        cls = CLASSES.get(c["what"], "walls")
+        bucket = hits if toward > 0.05 else touches
+        bucket[cls] = bucket.get(cls, 0) + 1
+    out = {"variant": variant, "k": k, "pair": [a, b], "seed": seed, "arrived": harness.arrived_t is not None,
+           "time": harness.arrived_t if harness.arrived_t is not None else t_end,
+           "distance": float(sim.world.truth()["odometer"] - d0), "moving_s": moving, "hits": hits,
+           "touches": touches, "cycle_ms": list(colli.cycle_ms), "braces": colli.people.braces}
+    if record:
+        out["recorded"] = colli.recorded
+        out["node"] = colli
+    return out
+
+
+def run_trial(args) -> dict:
+    return asyncio.run(_trial(*args))
+
+
+# --------------------------------------------------------------------------------------------------
+# Timing
+
+def numpy_evaluate(vs: np.ndarray, ws: np.ndarray, obs: core.Obstacles, target, p: core.DwaParams) -> np.ndarray:
+    """The same hard and soft constraints as kernels.evaluate_grid, vectorised over pairs x points in numpy
+    (no early exit, no point ordering): the baseline the numba kernel is measured against."""
+    v, w = np.meshgrid(vs, ws, indexing="ij")
+    v, w = v.ravel()[:, None], w.ravel()[:, None]
+    x, y, r = obs.xy[None, :, 0], obs.xy[None, :, 1], obs.radius[None, :]
+    cap = p.clearance_cap
+    straight = (w == 0.0) | (np.abs(v / np.where(w == 0, 1, w)) > 1e5)
+    sgn = np.where(w >= 0, 1.0, -1.0)
+    yy = sgn * y
+    big_r = np.where(straight, 1.0, np.abs(v / np.where(w == 0, 1, w)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # straight lines
+        ds = np.where((x > 0) & (np.abs(y) <= r), x - np.sqrt(np.maximum(r * r - y * y, 0)), cap)
+        # arcs: circle-circle intersection, first entry counter-clockwise from the start
+        ux, uy = x, yy - big_r
+        dc = np.sqrt(ux * ux + uy * uy)
+        hit = np.abs(x * x + yy * yy - r * r - 2 * yy * big_r) <= 2 * big_r * r
+        ux, uy = ux / dc, uy / dc
+        a = (big_r * big_r - r * r + dc * dc) / (2 * dc)
+        h = np.sqrt(np.maximum(big_r * big_r - a * a, 0))
+        qx, qy = a * ux + h * uy, a * uy - h * ux
+        alpha = np.arctan2(qx, -qy)
+        alpha = np.where(alpha < -1e-9, alpha + 2 * np.pi, np.maximum(alpha, 0))
+        da = np.where(hit & (dc > 1e-12), big_r * alpha, cap)
+    d = np.where(straight, ds, da)
+    inside = np.hypot(x, y) <= r
+    d = np.where(inside, np.where(x > 0, 0.0, cap), d)
+    dist = np.minimum(d.min(axis=1, initial=cap), cap)
+    dist = np.where(v[:, 0] <= 0, cap, dist)
+    b = p.brake_factor
+    t_stop = np.maximum(v[:, 0] / (b * p.acc_trans), np.abs(w[:, 0]) / (b * p.acc_rot))
+    need = v[:, 0] * p.reaction + 0.5 * v[:, 0] * t_stop
+    score = np.full(len(dist), np.nan)
+    ok = need <= dist + 1e-9
+    if target is not None:
+        t = p.dt + 0.5 * t_stop
+        th = w[:, 0] * t
+        c, s = np.cos(th), np.sin(th)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rr = np.where(np.abs(w[:, 0]) < 1e-9, 0, v[:, 0] / np.where(w[:, 0] == 0, 1, w[:, 0]))
+        px = np.where(np.abs(w[:, 0]) < 1e-9, v[:, 0] * t, rr * s)
+        py = np.where(np.abs(w[:, 0]) < 1e-9, 0.0, rr * (1 - c))
+        dx, dy = target[0] - px, target[1] - py
+        heading = 1 - np.abs(np.arctan2(c * dy - s * dx, c * dx + s * dy)) / np.pi
+    else:
+        heading = np.zeros(len(dist))
+    v_easy = np.sqrt(2 * p.comfort_decel * dist)
+    speed = np.where(v[:, 0] <= v_easy, v[:, 0], 2 * v_easy - v[:, 0])
+    score[ok] = (p.heading_weight * heading + p.clearance_weight * dist / cap + p.velocity_weight * speed
+                 / p.v_max)[ok]
+    return score.reshape(len(vs), len(ws))
+
+
+def replay_cycles(node: ColliNode, recorded: list[tuple[float, dict]]) -> tuple[float, float, list]:
+    """Each recorded cycle replayed REPEATS times; p50 and p99 (ms) per repeat, medians over the repeats."""
+    def restore(snap: dict) -> None:
+        for k, v in snap.items():
+            setattr(node, k, v)
+
+    inputs = []
+    p50s, p99s = [], []
+    recorded = list(recorded)
+    for rep in range(REPEATS):
+        times = []
+        for now, snap in recorded:
+            restore(snap)
+            t0 = time.perf_counter()
+            ColliNode.decide(node, now)          # the cycle itself, not the recording wrapper
+            times.append((time.perf_counter() - t0) * 1000.0)
+            if rep == 0:
+                inputs.append((node.inputs["obstacles"], node.inputs["target"], node.decision.window))
+        p50s.append(float(np.percentile(times, 50)))
+        p99s.append(float(np.percentile(times, 99)))
+        log(f"  replay {rep + 1}/{REPEATS}: {len(times)} cycles, p50 {p50s[-1]:.3f} ms, p99 {p99s[-1]:.3f} ms")
+    return statistics.median(p50s), statistics.median(p99s), inputs
+
+
+def kernel_speedup(inputs: list, p: core.DwaParams) -> None:
+    """The numba evaluation against the numpy one on the recorded scenes (window + whole space), same run."""
+    sample = inputs[:: max(1, len(inputs) // 60)]
+    for obs, target, window in sample[:3]:
+        vs, ws = core.window_grid(window, p)
+        a = core.evaluate(vs, ws, obs, target, p).score
+        b = numpy_evaluate(vs, ws, obs, target, p)
+        assert np.array_equal(np.isnan(a), np.isnan(b)) or np.nanmax(np.abs(a - b)) < 1e-6
+    t_nb, t_np = [], []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for obs, target, window in sample:
+            core.evaluate(*core.window_grid(window, p), obs, target, p)
+            core.evaluate(*core.space_grid(p), obs, target, p)
+        t_nb.append((time.perf_counter() - t0) / len(sample) * 1000)
+        t0 = time.perf_counter()
+        for obs, target, window in sample:
+            numpy_evaluate(*core.window_grid(window, p), obs, target, p)
+            numpy_evaluate(*core.space_grid(p), obs, target, p)
+        t_np.append((time.perf_counter() - t0) / len(sample) * 1000)
+    n_pts = statistics.median([len(o) for o, _, _ in sample])
+    log(f"evaluation of {p.window_n_v}x{p.window_n_w} window + {p.space_n_v}x{p.space_n_w} space, median "
+        f"{n_pts:.0f} obstacle points: numba {statistics.median(t_nb):.3f} ms, numpy "
+        f"{statistics.median(t_np):.3f} ms ({statistics.median(t_np) / statistics.median(t_nb):.1f}x)")
+    _ = kernels  # the kernels module is what core.evaluate runs
+
+
+# --------------------------------------------------------------------------------------------------
+
+def summarise(results: list[dict]) -> dict:
+    km = sum(r["distance"] for r in results) / 1000.0
+    per_km = {}
+    for cls in ("glass", "plates", "people", "walls"):
+        n = sum(r["hits"].get(cls, 0) for r in results)
+        per_km[cls] = round(n / km, 3) if km > 0 else 0.0
+    per_km["total"] = round(sum(sum(r["hits"].values()) for r in results) / km, 3) if km > 0 else 0.0
+    moving = sum(r["moving_s"] for r in results)
+    return {"km": km, "per_km": per_km, "hits": {c: sum(r["hits"].get(c, 0) for r in results)
+                                                  for c in ("glass", "plates", "people", "walls")},
+            "touches": sum(sum(r["touches"].values()) for r in results),
+            "reached": sum(r["arrived"] for r in results) / len(results),
+            "mean_speed": (sum(r["distance"] for r in results) / moving) if moving > 0 else 0.0,
+            "time": sum(r["time"] for r in results)}
+
+
+def main() -> None:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=N_TRIALS, help="trials per variant (>= 30 for the figures)")
+    n_trials = ap.parse_args().trials
+    museum = load_default_museum()
+    ids = [e.id for e in museum.exhibits if not e.web_only]
+    rng = np.random.default_rng(SEED)
+    pairs = [tuple(str(x) for x in rng.choice(ids, 2, replace=False)) for _ in range(n_trials)]
+    seeds = [int(s) for s in rng.integers(1, 2**31 - 1, n_trials)]
+    wall0 = time.perf_counter()
+
+    log("cycle time: recording one µDWA trial among 30 visitors ...")
+    rec = asyncio.run(_trial("mudwa", -1, *pairs[0], seeds[0], record=True))
+    log(f"  {len(rec['recorded'])} cycles recorded ({rec['distance']:.1f} m, arrived {rec['arrived']}); live "
+        f"cycle p50 {np.percentile(rec['cycle_ms'], 50):.3f} ms, p99 {np.percentile(rec['cycle_ms'], 99):.3f} ms")
+    node = rec["node"]
+    p50, p99, inputs = replay_cycles(node, rec["recorded"])
+    kernel_speedup(inputs, node.params)
+
+    log(f"trials: {n_trials} per variant, Bonn, {VISITORS} visitors {DEFAULT_MIX}, timeout {TIMEOUT:.0f} s")
+    tasks = [(v, k, pairs[k][0], pairs[k][1], seeds[k]) for k in range(n_trials) for v in ("mudwa", "sensor-only")]
+    results: dict[str, list[dict]] = {"mudwa": [], "sensor-only": []}
+    # spawn, not fork: the localizer's parallel kernels have started OpenMP threads in this process
+    with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        for r in pool.map(run_trial, tasks):
+            results[r["variant"]].append(r)
+            log(f"  {r['variant']:11s} #{r['k']:2d} {r['pair'][0]:>2s} -> {r['pair'][1]:>2s}: "
+                f"{'arrived' if r['arrived'] else 'TIMEOUT'} at {r['time']:6.1f} s, {r['distance']:5.1f} m, "
+                f"hits {r['hits'] or '-'}, touched by visitors {sum(r['touches'].values())}, "
+                f"braces {r['braces']}  [{time.perf_counter() - wall0:.0f} s]")
+    mu, base = summarise(results["mudwa"]), summarise(results["sensor-only"])
+    live = [c for r in results["mudwa"] for c in r["cycle_ms"]]
+    log(f"live cycle times in the trials (2 processes on 2 cores): p50 {np.percentile(live, 50):.3f} ms, "
+        f"p99 {np.percentile(live, 99):.3f} ms")
+    for name, s in (("µDWA", mu), ("sensor-only", base)):
+        log(f"{name}: {s['km']:.2f} km, collisions {s['hits']} ({s['per_km']} per km), touched by visitors "
+            f"{s['touches']}, goals reached {s['reached']:.3f}, mean speed while moving {s['mean_speed']:.3f} m/s")
+    log(f"paper: 6 collisions in 18.6 km (0.32 per km), mean speed 0.366 m/s; wall time "
+        f"{time.perf_counter() - wall0:.0f} s")
+    print(json.dumps({"colli_cycle_ms_p50": round(p50, 4), "colli_cycle_ms_p99": round(p99, 4),
+                      "collisions_per_km": mu["per_km"], "baseline_collisions_per_km": base["per_km"],
+                      "goals_reached_ratio": round(mu["reached"], 4), "mean_speed_mps": round(mu["mean_speed"], 4)}))
+
+
+if __name__ == "__main__":
+    main()

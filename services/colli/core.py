@@ -1,0 +1,646 @@
+"""µDWA, the model-based dynamic window algorithm of RHINO's collision avoidance (paper §4.1, Figs. 14-19).
+
+Every cycle (0.25 s, §4.1.1) the robot picks a translational and rotational velocity (v, w):
+  1. the dynamic window: the velocities reachable within the cycle under the torque limits;
+  2. hard constraints: outside the window is ruled out (torque), and so is every pair whose circular
+     arc the robot could not stop on before the nearest obstacle point (safety);
+  3. soft constraints: alpha * heading toward the target + beta * forward clearance + gamma * speed;
+     the best admissible pair wins.
+Obstacle points come from the real sensors (laser, sonar, infrared, tactile) and from virtual sensors
+(§4.1.2): for each virtual beam the largest distance that, with 99 % probability under the belief,
+underestimates the true distance to the nearest map obstacle no sensor sees (eqs. 21-24), and the
+operational boundary as a virtual obstacle too. Without virtual sensors this is the purely
+sensor-based DWA, the baseline.
+
+Frames: the robot frame has x forward, y left (metres, radians, counter-clockwise positive).
+Pure: arrays and dataclasses in and out; the hot loops are in `services.colli.kernels`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from services.colli import kernels
+from shared.geometry import GridSpec, inverse, relative, transform_points
+from shared.museum import CadMap
+from shared.robot import DEFAULT_ROBOT
+
+# Kinds of obstacle points (ColliState.obstacle_kind).
+LASER, SONAR, INFRARED, TACTILE, VIRTUAL, BOUNDARY = range(6)
+KIND_NAMES = ("laser", "sonar", "infrared", "tactile", "virtual", "boundary")
+MIN_TARGET = 0.3          # m: the nearest a target on the path may lie
+
+
+# --------------------------------------------------------------------------------------------------
+# Errors
+
+class ColliError(ValueError):
+    """Base of colli's typed errors; `code` is stable (messages, HTTP)."""
+
+    code = "colli_error"
+
+
+class InvalidParameters(ColliError):
+    """A parameter set that cannot be used (non-positive limits, empty grids, weights out of range)."""
+
+    code = "invalid_parameters"
+
+
+class InvalidReading(ColliError):
+    """Sensor readings, poses or hypotheses of the wrong shape or with NaN where numbers are needed."""
+
+    code = "invalid_reading"
+
+
+# --------------------------------------------------------------------------------------------------
+# Parameters
+
+@dataclass(frozen=True)
+class DwaParams:
+    """µDWA's parameters (§4.1.1); units m, s, rad. The defaults are RHINO's B21 (shared.robot)."""
+
+    radius: float = DEFAULT_ROBOT.radius
+    margin: float = 0.06                  # added to the radius around every obstacle point
+    boundary_clearance: float = 0.2       # how close the centre may come to the operational boundary
+    pose_slack: float = 0.075             # half a belief cell: the true pose lies anywhere in its cell
+    v_max: float = DEFAULT_ROBOT.v_max
+    w_max: float = DEFAULT_ROBOT.w_max
+    acc_trans: float = DEFAULT_ROBOT.acc_trans
+    acc_rot: float = DEFAULT_ROBOT.acc_rot
+    dt: float = 0.25                      # the cycle: the window is what the torque limits reach in it
+    reaction: float = 0.25                # s driven at the chosen velocity before braking could begin
+    brake_factor: float = 0.8             # the safety constraint plans braking at this share of the torque limit
+    comfort_decel: float = 0.35           # m/s^2: speed beyond a stop this gentle within the free arc scores less
+    window_n_v: int = 31
+    window_n_w: int = 31
+    space_n_v: int = 13                   # the whole velocity space, for the collgraph picture (Fig. 17)
+    space_n_w: int = 25
+    clearance_cap: float = 2.5            # m of free arc beyond which clearance counts as full
+    heading_weight: float = 1.0           # alpha
+    clearance_weight: float = 0.1         # beta
+    velocity_weight: float = 0.5          # gamma
+    people_slow: float = 1.5              # m from the robot's rim at which people start slowing it
+    people_stop: float = 0.4              # m at which it is down to people_v_min
+    people_v_min: float = 0.3
+    people_corridor: float = 0.8          # m either side of the line ahead within which people slow it
+    goal_creep: float = 0.12              # m/s the robot may still creep at when almost at its goal
+    spacing: float = 0.08                 # m between obstacle points kept along one contour
+    brace: float = 1.5                    # m from the boundary within which a push is braced against
+    press: float = 0.15                   # m from the rim within which a reading counts as pressing
+    pushed_speed: float = 0.05            # m/s backwards (odometry) while not reversing: being pushed
+    brace_hold: float = 2.0               # s a brace lasts after the last press
+
+    def __post_init__(self) -> None:
+        positive = ("radius", "v_max", "w_max", "acc_trans", "acc_rot", "dt", "clearance_cap", "people_slow",
+                    "comfort_decel")
+        for name in positive:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise InvalidParameters(f"{name}: expected a positive number, got {v!r}")
+        for name in ("margin", "boundary_clearance", "pose_slack", "reaction", "spacing", "brace", "press",
+                     "pushed_speed", "brace_hold", "heading_weight",
+                     "clearance_weight", "velocity_weight", "people_stop", "people_v_min", "people_corridor",
+                     "goal_creep"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise InvalidParameters(f"{name}: expected a number >= 0, got {v!r}")
+        for name in ("window_n_v", "window_n_w", "space_n_v", "space_n_w"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and 2 <= v <= 401):
+                raise InvalidParameters(f"{name}: expected an int in [2, 401], got {v!r}")
+        if not (math.isfinite(self.brake_factor) and 0.1 <= self.brake_factor <= 1.0):
+            raise InvalidParameters(f"brake_factor: expected a fraction in [0.1, 1], got {self.brake_factor!r}")
+        if self.people_stop >= self.people_slow:
+            raise InvalidParameters(f"people_stop ({self.people_stop}) must be below people_slow "
+                                    f"({self.people_slow})")
+
+    @property
+    def obstacle_radius(self) -> float:
+        """How close the centre may come to an obstacle point: the robot's radius plus the margin."""
+        return self.radius + self.margin
+
+    def braking_need(self, v: float, w: float) -> float:
+        """Arc length needed to stop from (v, w) after the reaction time (the safety constraint)."""
+        b = self.brake_factor
+        t_stop = max(v / (b * self.acc_trans), abs(w) / (b * self.acc_rot))
+        return v * self.reaction + 0.5 * v * t_stop
+
+
+# --------------------------------------------------------------------------------------------------
+# The dynamic window (§4.1.1, Fig. 17)
+
+@dataclass(frozen=True)
+class Window:
+    """The velocities reachable within the next cycle: [v_lo, v_hi] x [w_lo, w_hi]."""
+
+    v_lo: float
+    v_hi: float
+    w_lo: float
+    w_hi: float
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.v_lo, self.v_hi, self.w_lo, self.w_hi], dtype=np.float64)
+
+    def contains(self, v: float, w: float, tol: float = 1e-9) -> bool:
+        return self.v_lo - tol <= v <= self.v_hi + tol and self.w_lo - tol <= w <= self.w_hi + tol
+
+
+def dynamic_window(v: float, w: float, params: DwaParams, v_limit: float | None = None) -> Window:
+    """The torque constraint: what the accelerations reach within dt, clipped to 0 <= v <= limit, |w| <= w_max.
+
+    A robot moving faster than the limit (the mode changed, or it was pushed) cannot get below it in
+    one cycle: its window then holds only the hardest braking, v - acc * dt.
+    """
+    if not (math.isfinite(v) and math.isfinite(w)):
+        raise InvalidReading(f"current velocity must be finite, got v={v!r}, w={w!r}")
+    p = params
+    limit = p.v_max if v_limit is None else min(max(v_limit, 0.0), p.v_max)
+    dv, dw = p.acc_trans * p.dt, p.acc_rot * p.dt
+    v_lo = max(0.0, v - dv)
+    v_hi = max(v_lo, min(v + dv, limit))
+    # A robot spun beyond w_max (by a push) can only brake toward it: the window shrinks to its edge.
+    w = min(max(w, -p.w_max - dw), p.w_max + dw)
+    w_lo = max(-p.w_max, w - dw)
+    w_hi = min(p.w_max, w + dw)
+    return Window(v_lo, v_hi, w_lo, w_hi)
+
+
+def window_grid(window: Window, params: DwaParams) -> tuple[np.ndarray, np.ndarray]:
+    """The velocities evaluated inside the window: window_n_v x window_n_w, edges included."""
+    return (np.linspace(window.v_lo, window.v_hi, params.window_n_v),
+            np.linspace(window.w_lo, window.w_hi, params.window_n_w))
+
+
+def space_grid(params: DwaParams) -> tuple[np.ndarray, np.ndarray]:
+    """The whole velocity space 0..v_max x -w_max..w_max (the collgraph picture, Fig. 17)."""
+    return (np.linspace(0.0, params.v_max, params.space_n_v),
+            np.linspace(-params.w_max, params.w_max, params.space_n_w))
+
+
+def controlled_stop(v: float, w: float, params: DwaParams) -> tuple[float, float]:
+    """The next command of a stop at the torque limits: both velocities one cycle's braking closer to 0."""
+    dv, dw = params.acc_trans * params.dt, params.acc_rot * params.dt
+    v_next = max(0.0, v - dv) if v >= 0 else min(0.0, v + dv)
+    w_next = max(0.0, w - dw) if w >= 0 else min(0.0, w + dw)
+    return v_next, w_next
+
+
+# --------------------------------------------------------------------------------------------------
+# Obstacle points from real readings (§4.1.2)
+
+@dataclass(frozen=True)
+class Obstacles:
+    """Obstacle points in the robot frame: xy (N, 2), how close the centre may come to each (N,), kind (N,)."""
+
+    xy: np.ndarray
+    radius: np.ndarray
+    kind: np.ndarray
+
+    @staticmethod
+    def empty() -> Obstacles:
+        return Obstacles(np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.uint8))
+
+    def __len__(self) -> int:
+        return int(self.xy.shape[0])
+
+    def count(self, kind: int) -> int:
+        return int(np.count_nonzero(self.kind == kind))
+
+
+def _points(xy: np.ndarray, radius: float, kind: int) -> Obstacles:
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    return Obstacles(xy, np.full(len(xy), float(radius)), np.full(len(xy), kind, dtype=np.uint8))
+
+
+def merge(parts: list[Obstacles], reach: float) -> Obstacles:
+    """All points in one set, without those farther than `reach` plus their radius (they cannot matter)."""
+    parts = [p for p in parts if len(p)]
+    if not parts:
+        return Obstacles.empty()
+    xy = np.vstack([p.xy for p in parts])
+    radius = np.concatenate([p.radius for p in parts])
+    kind = np.concatenate([p.kind for p in parts])
+    keep = np.hypot(xy[:, 0], xy[:, 1]) <= reach + radius
+    return Obstacles(np.ascontiguousarray(xy[keep]), radius[keep], kind[keep])
+
+
+def _check_ring(ranges: np.ndarray, angles: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
+    r = np.asarray(ranges, dtype=np.float64).ravel()
+    a = np.asarray(angles, dtype=np.float64).ravel()
+    if r.shape != a.shape:
+        raise InvalidReading(f"{what}: {r.shape[0]} ranges but {a.shape[0]} angles")
+    if not np.isfinite(a).all():
+        raise InvalidReading(f"{what}: beam angles must be finite")
+    return r, a
+
+
+def thin(xy: np.ndarray, spacing: float) -> np.ndarray:
+    """Points in scan order thinned to about `spacing` along each contour (kernels.thin_contour)."""
+    if spacing <= 0 or len(xy) < 3:
+        return xy
+    keep = np.empty(len(xy), dtype=np.bool_)
+    kernels.thin_contour(np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1]), float(spacing), keep)
+    return xy[keep]
+
+
+def _motion3(motion: np.ndarray | None) -> tuple[float, float, float]:
+    if motion is None:
+        return 0.0, 0.0, 0.0
+    mx, my, mth = (float(v) for v in motion)
+    if not (math.isfinite(mx) and math.isfinite(my) and math.isfinite(mth)):
+        raise InvalidReading(f"motion must be finite, got {motion!r}")
+    return mx, my, mth
+
+
+def laser_points(ranges: np.ndarray, angles: np.ndarray, range_max: float, params: DwaParams,
+                 motion: np.ndarray | None = None, isolated_jump: float = 0.1) -> Obstacles:
+    """Laser endpoints (the laser sits at the centre) moved into the current robot frame by `motion`.
+
+    No return (>= range_max), NaN and readings inside the robot's own body are no obstacle. A return
+    that neither beam beside it confirms (within isolated_jump + 5 %) is a spurious short reading
+    (dust, reflections): real obstacles within reach span several 1-degree beams. Beyond reach the
+    points are dropped, and along each contour they are thinned to params.spacing (kernels.laser_endpoints).
+    """
+    r, a = _check_ring(ranges, angles, "laser")
+    out = np.empty((len(r), 2))
+    reach = params.clearance_cap + params.obstacle_radius
+    n = kernels.laser_endpoints(np.ascontiguousarray(r), np.ascontiguousarray(a), float(range_max),
+                                params.radius, reach, float(isolated_jump), params.spacing, *_motion3(motion), out)
+    return _points(out[:n], params.obstacle_radius, LASER)
+
+
+def ring_points(ranges: np.ndarray, angles: np.ndarray, range_max: float, params: DwaParams, kind: int,
+                cone: float = 0.0, n_arc: int = 5, motion: np.ndarray | None = None) -> Obstacles:
+    """Sonar or infrared echoes: sensors on the rim measure from it; a sonar echo may come from anywhere
+    in its cone, so it becomes n_arc points across the cone at the measured range (conservative)."""
+    r, a = _check_ring(ranges, angles, KIND_NAMES[kind])
+    offsets = np.linspace(-cone / 2, cone / 2, n_arc) if cone > 0 and n_arc > 1 else np.zeros(1)
+    out = np.empty((len(r) * len(offsets), 2))
+    n = kernels.rim_echo_points(np.ascontiguousarray(r), np.ascontiguousarray(a), float(range_max), params.radius,
+                                offsets, *_motion3(motion), out)
+    return _points(out[:n], params.obstacle_radius, kind)
+
+
+def tactile_points(pressed: np.ndarray, angles: np.ndarray, params: DwaParams) -> Obstacles:
+    """A pressed bumper segment is an obstacle touching the rim in its direction."""
+    p = np.asarray(pressed, dtype=bool).ravel()
+    a = np.asarray(angles, dtype=np.float64).ravel()
+    if p.shape != a.shape:
+        raise InvalidReading(f"tactile: {p.shape[0]} segments but {a.shape[0]} angles")
+    a = a[p]
+    return _points(np.column_stack([params.radius * np.cos(a), params.radius * np.sin(a)]),
+                   params.obstacle_radius, TACTILE)
+
+
+# --------------------------------------------------------------------------------------------------
+# Virtual sensors from the map and the belief (§4.1.2, eqs. 21-24)
+
+def conservative_reading(dists: np.ndarray, weights: np.ndarray, confidence: float = 0.99) -> np.ndarray:
+    """Eq. 24 for every beam: o* = sup{o : P(X > o) >= confidence} under P(X = o) = sum_k w_k [o = d_k].
+
+    dists (K, B): the ideal reading dist(xi_k) of each beam from each pose hypothesis (eq. 21);
+    weights (K,): P(xi_k), normalised here (eq. 22).
+    """
+    d = np.ascontiguousarray(dists, dtype=np.float64)
+    w = np.asarray(weights, dtype=np.float64).ravel()
+    if d.ndim != 2 or d.shape[0] != w.shape[0] or d.shape[0] == 0:
+        raise InvalidReading(f"expected dists (K, B) and weights (K,), K >= 1; got {d.shape} and {w.shape}")
+    if not (np.isfinite(d).all() and np.isfinite(w).all() and (w >= 0).all()):
+        raise InvalidReading("distances and weights must be finite, weights >= 0")
+    if not 0.0 < confidence < 1.0:
+        raise InvalidParameters(f"confidence: expected a probability in (0, 1), got {confidence!r}")
+    total = w.sum()
+    w = w / total if total > 0 else np.full(len(w), 1.0 / len(w))
+    out = np.empty(d.shape[1])
+    kernels.conservative_readings(d, w, 1.0 - confidence, out)
+    return out
+
+
+@dataclass(frozen=True)
+class VirtualReadings:
+    """One virtual scan: per beam (robot-frame angle) the reading o* to unseen solids and to the boundary."""
+
+    angles: np.ndarray
+    solid: np.ndarray
+    boundary: np.ndarray
+    max_range: float
+
+    def obstacles(self, params: DwaParams) -> Obstacles:
+        """Readings below max_range as obstacle points; a reading of 0 (a hypothesis inside a solid) sits
+        just off the centre so that it still blocks motion toward it. The hypotheses are cells of the
+        belief's grid (eq. 22 sums over them): the true pose may lie pose_slack from a cell's centre, so
+        unseen solids keep that much more room."""
+        parts = []
+        for ranges, radius, kind in ((self.solid, params.obstacle_radius + params.pose_slack, VIRTUAL),
+                                     (self.boundary, params.boundary_clearance, BOUNDARY)):
+            ok = ranges < self.max_range
+            r = np.maximum(ranges[ok], 1e-3)
+            a = self.angles[ok]
+            parts.append(_points(thin(np.column_stack([r * np.cos(a), r * np.sin(a)]), params.spacing),
+                                 radius, kind))
+        return merge(parts, math.inf)
+
+
+class VirtualSensors(Protocol):
+    """Where virtual proximity readings come from (the µDWA / sensor-only DWA choice, STYLE lesson 5)."""
+
+    name: str
+
+    def readings(self, hypotheses: np.ndarray) -> VirtualReadings | None:
+        """Readings for pose hypotheses (K, 4: x, y, theta, weight) in the map frame; None if there are none."""
+        ...
+
+
+class NoVirtualSensors:
+    """The purely sensor-based DWA: no map, no boundary (the baseline of §4.1)."""
+
+    name = "none"
+
+    def readings(self, hypotheses: np.ndarray) -> VirtualReadings | None:
+        return None
+
+
+def _layer(occ: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray]:
+    """Occupancy (ny, nx) and each cell's distance (m) to the nearest occupied centre, the grid's rim occupied."""
+    padded = np.ones((occ.shape[0] + 2, occ.shape[1] + 2), dtype=np.bool_)
+    padded[1:-1, 1:-1] = occ
+    clear = np.sqrt(kernels.squared_edt(padded))[1:-1, 1:-1] * resolution
+    return np.ascontiguousarray(occ, dtype=np.bool_), np.ascontiguousarray(clear)
+
+
+@dataclass
+class CadVirtualSensors:
+    """Virtual sensors on a circular array (§4.1.2), ray-traced in the CAD map of Fig. 18.
+
+    `solid`: what no real sensor sees (glass cases, metal plates; with include_visible also walls and
+    exhibits); `outside`: beyond the operational boundary. Cells beyond the grid count as solid.
+    """
+
+    grid: GridSpec
+    solid_occ: np.ndarray = field(repr=False)
+    outside_occ: np.ndarray | None = field(repr=False)
+    beams: int = 180
+    max_range: float = 4.0
+    confidence: float = 0.99
+    name: str = "cad"
+    _solid_clear: np.ndarray = field(init=False, repr=False)
+    _outside_clear: np.ndarray | None = field(init=False, repr=False)
+    angles: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.solid_occ.shape != self.grid.shape:
+            raise InvalidParameters(f"solid layer {self.solid_occ.shape} does not match the grid {self.grid.shape}")
+        if not (isinstance(self.beams, int) and 4 <= self.beams <= 3600):
+            raise InvalidParameters(f"beams: expected an int in [4, 3600], got {self.beams!r}")
+        if not (math.isfinite(self.max_range) and self.max_range > 0):
+            raise InvalidParameters(f"max_range: expected a positive number, got {self.max_range!r}")
+        if not 0.0 < self.confidence < 1.0:
+            raise InvalidParameters(f"confidence: expected a probability in (0, 1), got {self.confidence!r}")
+        self.solid_occ, self._solid_clear = _layer(self.solid_occ, self.grid.resolution)
+        self._outside_clear = None
+        if self.outside_occ is not None:
+            self.outside_occ, self._outside_clear = _layer(self.outside_occ, self.grid.resolution)
+        self.angles = -math.pi + (np.arange(self.beams) + 0.5) * (2 * math.pi / self.beams)
+
+    @classmethod
+    def from_cad(cls, cad: CadMap, boundary: bool = True, include_visible: bool = False, **kw) -> CadVirtualSensors:
+        solid = cad.invisible | cad.visible if include_visible else cad.invisible
+        return cls(cad.grid, solid, cad.outside if boundary else None, **kw)
+
+    def cast(self, poses: np.ndarray, occ: np.ndarray, clear: np.ndarray) -> np.ndarray:
+        """dist(xi) of eq. 21 for every pose (K, 3) and beam: (K, B)."""
+        g = self.grid
+        out = np.empty((poses.shape[0], self.beams))
+        kernels.cast_beams(occ, clear, g.origin_x, g.origin_y, g.resolution, poses, self.angles,
+                           self.max_range, out)
+        return out
+
+    def readings(self, hypotheses: np.ndarray) -> VirtualReadings | None:
+        h = check_hypotheses(hypotheses)
+        if h is None:
+            return None
+        poses = np.ascontiguousarray(h[:, :3])
+        solid = conservative_reading(self.cast(poses, self.solid_occ, self._solid_clear), h[:, 3], self.confidence)
+        boundary = np.full(self.beams, self.max_range)
+        if self.outside_occ is not None:
+            d = self.cast(poses, self.outside_occ, self._outside_clear)
+            inside = d.max(axis=1) > 0.0
+            # A hypothesis already beyond the boundary says nothing about where it is: leave it out, so a
+            # robot pushed across can still drive back.
+            if inside.any():
+                boundary = conservative_reading(d[inside], h[inside, 3], self.confidence)
+        return VirtualReadings(self.angles, solid, boundary, self.max_range)
+
+
+@dataclass
+class KnownSolids:
+    """What the map explains (§5.3): a reading far from every solid of the CAD map is an unexpected obstacle,
+    most likely a person (or a stool a visitor moved)."""
+
+    grid: GridSpec
+    occ: np.ndarray = field(repr=False)
+    _clear: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.occ.shape != self.grid.shape:
+            raise InvalidParameters(f"solid layer {self.occ.shape} does not match the grid {self.grid.shape}")
+        self.occ, self._clear = _layer(self.occ, self.grid.resolution)
+
+    @classmethod
+    def from_cad(cls, cad: CadMap) -> KnownSolids:
+        return cls(cad.grid, cad.visible | cad.invisible)
+
+    def unexpected(self, world_xy: np.ndarray, tolerance: float) -> np.ndarray:
+        """Points (N, 2, world frame) farther than `tolerance` from every known solid (beyond the map: no)."""
+        xy = np.asarray(world_xy, dtype=np.float64).reshape(-1, 2)
+        ix, iy = self.grid.world_to_cell(xy[:, 0], xy[:, 1])
+        inside = self.grid.contains_cell(ix, iy)
+        out = np.zeros(len(xy), dtype=bool)
+        out[inside] = self._clear[iy[inside], ix[inside]] > tolerance + self.grid.resolution
+        return out
+
+
+def check_hypotheses(hypotheses: np.ndarray) -> np.ndarray | None:
+    """Hypotheses as a float64 (K, 4) array with finite rows and weights >= 0; None if K = 0."""
+    h = np.asarray(hypotheses, dtype=np.float64)
+    if h.size == 0:
+        return None
+    if h.ndim != 2 or h.shape[1] != 4:
+        raise InvalidReading(f"hypotheses: expected (K, 4) x, y, theta, weight; got shape {h.shape}")
+    if not np.isfinite(h).all() or (h[:, 3] < 0).any():
+        raise InvalidReading("hypotheses: every x, y, theta, weight must be finite, weights >= 0")
+    return h
+
+
+def move_hypotheses(hypotheses: np.ndarray, motion: np.ndarray) -> np.ndarray:
+    """Each hypothesis xi_k carried along by the motion (odometry, robot frame) since the belief: xi_k + motion."""
+    h = np.array(hypotheses, dtype=np.float64, copy=True)
+    dx, dy, dth = (float(v) for v in motion)
+    c, s = np.cos(h[:, 2]), np.sin(h[:, 2])
+    h[:, 0] += c * dx - s * dy
+    h[:, 1] += s * dx + c * dy
+    h[:, 2] = (h[:, 2] + dth + math.pi) % (2 * math.pi) - math.pi
+    return h
+
+
+# --------------------------------------------------------------------------------------------------
+# Target and speed limits
+
+def visible_target(path: np.ndarray, obstacles: Obstacles, lookahead: float) -> np.ndarray | None:
+    """The target on the planned path (robot frame): the farthest path point up to `lookahead` beyond the
+    point nearest the robot that it can drive to in a straight line, clear of every obstacle point.
+
+    Aiming past a corner of something no sensor sees would hold the DWA in front of it (its heading
+    points into the obstacle); a target in plain view never does.
+    """
+    p = np.asarray(path, dtype=np.float64)
+    if p.size == 0:
+        return None
+    if p.ndim != 2 or p.shape[1] != 2 or not np.isfinite(p).all():
+        raise InvalidReading(f"path: expected finite points (N, 2), got shape {p.shape}")
+    d = np.hypot(p[:, 0], p[:, 1])
+    i0 = int(np.argmin(d))
+    beyond = np.flatnonzero(d[i0:] >= lookahead)
+    last = i0 + int(beyond[0]) if len(beyond) else len(p) - 1
+    # A target under the robot's feet has no bearing: look at least a little ahead (or at the goal).
+    cand = p[i0:last + 1][d[i0:last + 1] >= min(MIN_TARGET, d[last])]
+    if len(obstacles):
+        xy, r = obstacles.xy, obstacles.radius
+        free = np.hypot(xy[:, 0], xy[:, 1]) > r            # points already touching do not hide anything
+        clear = np.empty(len(cand), dtype=np.bool_)
+        kernels.segments_clear(np.ascontiguousarray(xy[free, 0]), np.ascontiguousarray(xy[free, 1]),
+                               np.ascontiguousarray(r[free]), np.ascontiguousarray(cand[:, 0]),
+                               np.ascontiguousarray(cand[:, 1]), clear)
+        ok = np.flatnonzero(clear)
+        if len(ok):
+            return cand[int(ok[-1])].copy()
+        return cand[0].copy()
+    return cand[-1].copy()
+
+
+def speed_limit(mode_limit: float, params: DwaParams, people_dist: float = math.inf,
+                goal_dist: float = math.inf) -> float:
+    """The mode's limit, lowered near people (§5.3: slow down rather than collide) and near the goal."""
+    v = min(mode_limit, params.v_max)
+    if math.isfinite(goal_dist):
+        # Braking at half the torque limit ends at the goal.
+        v = min(v, max(params.goal_creep, math.sqrt(params.acc_trans * max(goal_dist, 0.0))))
+    if math.isfinite(people_dist):
+        f = (people_dist - params.people_stop) / (params.people_slow - params.people_stop)
+        f = min(1.0, max(0.0, f))
+        v = min(v, params.people_v_min + (v - params.people_v_min) * f) if v > params.people_v_min else v
+    return max(v, 0.0)
+
+
+# --------------------------------------------------------------------------------------------------
+# Evaluation and choice
+
+@dataclass(frozen=True)
+class Evaluation:
+    """A grid of velocity pairs: free arc length dist (nv, nw) and score (nv, nw), NaN = inadmissible."""
+
+    vs: np.ndarray
+    ws: np.ndarray
+    dist: np.ndarray
+    score: np.ndarray
+
+    @property
+    def admissible(self) -> np.ndarray:
+        return np.isfinite(self.score)
+
+
+def evaluate(vs: np.ndarray, ws: np.ndarray, obstacles: Obstacles, target: np.ndarray | None,
+             params: DwaParams) -> Evaluation:
+    """Hard and soft constraints for every pair (vs[i], ws[j]) (§4.1.1); target in the robot frame or None."""
+    vs = np.ascontiguousarray(vs, dtype=np.float64).ravel()
+    ws = np.ascontiguousarray(ws, dtype=np.float64).ravel()
+    if not (np.isfinite(vs).all() and np.isfinite(ws).all()) or (vs < 0).any():
+        raise InvalidReading("velocity grid: expected finite values, v >= 0")
+    has_target = target is not None
+    tx, ty = (float(target[0]), float(target[1])) if has_target else (0.0, 0.0)
+    if not (math.isfinite(tx) and math.isfinite(ty)):
+        raise InvalidReading(f"target must be finite, got {target!r}")
+    # Nearest first, so that each arc's scan can stop early (see kernels.arc_distance).
+    near = np.hypot(obstacles.xy[:, 0], obstacles.xy[:, 1]) - obstacles.radius
+    order = np.argsort(near, kind="stable")
+    px, py = np.ascontiguousarray(obstacles.xy[order, 0]), np.ascontiguousarray(obstacles.xy[order, 1])
+    pr = np.ascontiguousarray(obstacles.radius[order], dtype=np.float64)
+    pn = np.ascontiguousarray(near[order])
+    dist = np.empty((len(vs), len(ws)))
+    score = np.empty((len(vs), len(ws)))
+    p = params
+    b = p.brake_factor
+    kernels.evaluate_grid(vs, ws, px, py, pr, pn, p.clearance_cap, tx, ty, has_target, p.dt, p.reaction,
+                          b * p.acc_trans, b * p.acc_rot, p.v_max, p.heading_weight, p.clearance_weight,
+                          p.velocity_weight, p.comfort_decel, dist, score)
+    return Evaluation(vs, ws, dist, score)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """One cycle's outcome: the command, the window, the evaluations and why."""
+
+    v: float
+    w: float
+    window: Window
+    local: Evaluation
+    space: Evaluation | None
+    reason: str
+    clearance: float
+
+    @property
+    def admissible_fraction(self) -> float:
+        return float(self.local.admissible.mean())
+
+
+def choose(ev: Evaluation) -> tuple[int, int] | None:
+    """The index of the best admissible pair (the cross of Fig. 17), None if every pair is ruled out."""
+    if not ev.admissible.any():
+        return None
+    flat = int(np.nanargmax(ev.score))
+    i, j = divmod(flat, ev.score.shape[1])
+    return i, j
+
+
+def decide(v_now: float, w_now: float, obstacles: Obstacles, target: np.ndarray | None, v_limit: float,
+           params: DwaParams, whole_space: bool = True) -> Decision:
+    """One µDWA cycle: window, evaluation, choice. Without a target the robot stops under control."""
+    window = dynamic_window(v_now, w_now, params, v_limit)
+    vs, ws = window_grid(window, params)
+    local = evaluate(vs, ws, obstacles, target, params)
+    space = evaluate(*space_grid(params), obstacles, target, params) if whole_space else None
+    if target is None:
+        v, w = controlled_stop(v_now, w_now, params)
+        v, w = min(max(v, window.v_lo), window.v_hi), min(max(w, window.w_lo), window.w_hi)
+        return Decision(v, w, window, local, space, "no target", _clearance_at(local, v, w))
+    best = choose(local)
+    if best is None:
+        # Everything in reach is unsafe: brake as hard as the torque allows, on the freest arc.
+        j = int(np.argmax(local.dist[0]))
+        return Decision(float(vs[0]), float(ws[j]), window, local, space, "no admissible velocity: braking",
+                        float(local.dist[0, j]))
+    i, j = best
+    return Decision(float(vs[i]), float(ws[j]), window, local, space, "", float(local.dist[i, j]))
+
+
+def _clearance_at(ev: Evaluation, v: float, w: float) -> float:
+    i = int(np.argmin(np.abs(ev.vs - v)))
+    j = int(np.argmin(np.abs(ev.ws - w)))
+    return float(ev.dist[i, j])
+
+
+# --------------------------------------------------------------------------------------------------
+# Frames
+
+def motion_between(odom_then: tuple[float, float, float], odom_now: tuple[float, float, float]) -> np.ndarray:
+    """The pose of the robot frame at `then` expressed in the frame at `now` (moves old points to now)."""
+    return relative(odom_now, odom_then)
+
+
+def world_to_robot(pose: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """World points (N, 2) in the frame of the robot at `pose`."""
+    return transform_points(inverse(pose), np.asarray(pts, dtype=np.float64).reshape(-1, 2))

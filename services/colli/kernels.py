@@ -1,0 +1,372 @@
+"""numba kernels of µDWA (§4.1): arcs against obstacle points, the velocity-space evaluation, virtual beams.
+
+Arrays and scalars only; the wrappers in `services.colli.core` validate and convert. Frames: the robot
+frame has x forward, y left; a velocity pair (v, w) drives the robot's centre along the circle of
+radius v / w about (0, v / w) (a straight line when w = 0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# JIT flags, in one place: cached; numpy's error model (no per-division zero checks: every division
+# below is guarded or by a validated positive parameter).
+# Helpers called per velocity pair are inlined: a call that passes arrays costs reference counting.
+JIT = {"cache": True, "error_model": "numpy"}
+
+_STRAIGHT_R = 1e5        # m: arcs of larger radius are driven as straight lines
+_SQRT2 = math.sqrt(2.0)
+_FAR = 1e20              # "no obstacle" in the squared distance transform
+_STEP_EPS = 1e-7         # m pushed past a cell border so the next sample lies in the next cell
+
+
+# --------------------------------------------------------------------------------------------------
+# Hard and soft constraints over a grid of velocities (§4.1.1)
+
+@njit(inline="always", **JIT)
+def arc_distance(v, w, px, py, pr, pn, cap):
+    """Distance along the arc of (v, w) until the robot's centre comes within pr[k] of point k, <= cap.
+
+    Points must be sorted by pn = |p| - pr (ascending): no arc reaches a point sooner than that, so the
+    scan stops at the first point that cannot beat the best contact found so far. Turning on the spot
+    (v <= 0) moves no part of a round robot toward anything: cap. A point already within its radius
+    blocks only motion toward it (x > 0): a robot touched from behind may drive off.
+    One exit only: numba inlines it into the per-pair loops then.
+    """
+    best = cap
+    n = px.shape[0] if v > 0.0 else 0
+    straight = w == 0.0 or abs(v / w) > _STRAIGHT_R
+    big_r = 0.0 if straight else abs(v / w)
+    sgn = 1.0 if w >= 0.0 else -1.0      # mirror right turns onto left turns
+    for k in range(n):
+        if pn[k] >= best:
+            break
+        x, y, r = px[k], sgn * py[k], pr[k]
+        if pn[k] <= 0.0:
+            if x > 0.0:
+                best = 0.0
+                break
+            continue
+        if straight:
+            if x > 0.0 and abs(y) <= r:
+                d = x - math.sqrt(r * r - y * y)
+                if d < best:
+                    best = d
+            continue
+        # On the circle about (0, R) the centre comes within r of the point iff | |p - c| - R | <= r,
+        # i.e. | |p|^2 - r^2 - 2 y R | <= 2 R r.
+        rho2 = x * x + y * y
+        q = rho2 - r * r - 2.0 * y * big_r
+        if abs(q) > 2.0 * big_r * r:
+            continue
+        # The centre enters the point's disc where the circle meets it first, turning counter-clockwise
+        # from the start (0, -R) about the circle's centre: a circle-circle intersection, no trigonometry.
+        ux, uy = x, y - big_r
+        dc = math.sqrt(ux * ux + uy * uy)
+        if dc < 1e-12:
+            continue
+        ux, uy = ux / dc, uy / dc
+        a = (big_r * big_r - r * r + dc * dc) / (2.0 * dc)
+        h = math.sqrt(max(big_r * big_r - a * a, 0.0))
+        qx = a * ux + h * uy
+        qy = a * uy - h * ux
+        chord2 = qx * qx + (qy + big_r) * (qy + big_r)
+        if chord2 >= best * best:
+            continue          # the arc is never shorter than its chord
+        alpha = math.atan2(qx, -qy)
+        if alpha < -1e-9:
+            alpha += 2.0 * math.pi
+        elif alpha < 0.0:
+            alpha = 0.0
+        s = big_r * alpha
+        if s < best:
+            best = s
+    return best
+
+
+@njit(inline="always", **JIT)
+def heading_error(v, w, t, tx, ty):
+    """The target's bearing (rad) from the pose reached after driving (v, w) for t seconds from the origin.
+
+    The target is expressed in the predicted robot frame, so one atan2 gives the error already wrapped.
+    """
+    th = w * t
+    c, s = math.cos(th), math.sin(th)
+    if abs(w) < 1e-9:
+        x, y = v * t, 0.0
+    else:
+        r = v / w
+        x, y = r * s, r * (1.0 - c)
+    dx, dy = tx - x, ty - y
+    return math.atan2(c * dy - s * dx, c * dx + s * dy)
+
+
+@njit(**JIT)
+def evaluate_grid(vs, ws, px, py, pr, pn, cap, tx, ty, has_target, dt, t_react, acc_t, acc_w, v_ref,
+                  alpha, beta, gamma, acc_comfort, dist, score):
+    """For every (vs[i], ws[j]): dist[i, j] along its arc and score[i, j] (NaN where inadmissible).
+
+    Safety (hard): the robot, after driving the pair for t_react, must stop on the same arc before the
+    first contact, braking translation and rotation together (the slower of the two sets the stopping
+    time). Objective (soft): alpha * heading + beta * clearance + gamma * velocity, heading measured at
+    the pose reached after dt and half the stopping time. Speed counts only up to what a gentle stop
+    (acc_comfort) within the free arc allows; beyond it, it counts against the pair (slow down early
+    rather than brake hard at the last moment).
+    """
+    for i in range(vs.shape[0]):
+        v = vs[i]
+        for j in range(ws.shape[0]):
+            w = ws[j]
+            d = arc_distance(v, w, px, py, pr, pn, cap)
+            dist[i, j] = d
+            t_stop = max(v / acc_t, abs(w) / acc_w)
+            need = v * t_react + 0.5 * v * t_stop
+            if need > d + 1e-9:
+                score[i, j] = np.nan
+                continue
+            heading = 0.0
+            if has_target:
+                heading = 1.0 - abs(heading_error(v, w, dt + 0.5 * t_stop, tx, ty)) / math.pi
+            v_easy = math.sqrt(2.0 * acc_comfort * d)
+            speed = v if v <= v_easy else 2.0 * v_easy - v
+            score[i, j] = alpha * heading + beta * (d / cap) + gamma * (speed / v_ref)
+
+
+@njit(**JIT)
+def thin_contour(x, y, spacing, keep):
+    """Mark a subset of points given in scan order such that consecutive kept points lie at most
+    `spacing` apart wherever the scan itself does (both ends of every jump are kept).
+
+    A disc of radius r then reaches at most r - sqrt(r^2 - spacing^2 / 4) deeper between two kept
+    points than the full set allows: 4 mm for r = 0.32 m and spacing = 0.1 m.
+    """
+    n = x.shape[0]
+    keep[:] = False
+    if n == 0:
+        return
+    s2 = spacing * spacing
+    keep[0] = True
+    last = 0
+    for i in range(1, n):
+        dx, dy = x[i] - x[last], y[i] - y[last]
+        if dx * dx + dy * dy <= s2:
+            continue
+        if i - 1 != last:
+            keep[i - 1] = True
+            last = i - 1
+            dx, dy = x[i] - x[last], y[i] - y[last]
+        if dx * dx + dy * dy > s2:
+            keep[i] = True
+            last = i
+    keep[n - 1] = True
+
+
+@njit(**JIT)
+def laser_endpoints(ranges, angles, range_max, r_min, reach, jump, spacing, mx, my, mth, out):
+    """Laser returns as obstacle points: out[:n] (robot frame after the motion (mx, my, mth)), n returned.
+
+    A return counts if it is finite, below range_max, beyond r_min, within reach, and confirmed by a beam
+    beside it (|r_i - r_j| <= jump + 5 % of r_i, the scan wrapping round); along each contour the points
+    are thinned to `spacing` (thin_contour), then moved by the motion.
+    """
+    n = ranges.shape[0]
+    xs = np.empty(n)
+    ys = np.empty(n)
+    m = 0
+    for i in range(n):
+        r = ranges[i]
+        if not (np.isfinite(r) and r < range_max - 1e-6 and r > r_min and r <= reach):
+            continue
+        if jump > 0.0 and n >= 3:
+            tol = jump + 0.05 * r
+            left = ranges[i - 1] if i > 0 else ranges[n - 1]
+            right = ranges[i + 1] if i < n - 1 else ranges[0]
+            if not (abs(left - r) <= tol or abs(right - r) <= tol):
+                continue
+        xs[m] = r * math.cos(angles[i])
+        ys[m] = r * math.sin(angles[i])
+        m += 1
+    keep = np.ones(m, dtype=np.bool_)
+    if spacing > 0.0 and m >= 3:
+        thin_contour(xs[:m], ys[:m], spacing, keep)
+    c, s = math.cos(mth), math.sin(mth)
+    k = 0
+    for i in range(m):
+        if keep[i]:
+            out[k, 0] = mx + c * xs[i] - s * ys[i]
+            out[k, 1] = my + s * xs[i] + c * ys[i]
+            k += 1
+    return k
+
+
+@njit(**JIT)
+def rim_echo_points(ranges, angles, range_max, rim, offsets, mx, my, mth, out):
+    """Echoes of sensors on the rim (sonar, infrared) as points: each echo at its range from the sensor
+    along every offset of its cone, moved by the motion; out[:n], n returned."""
+    c, s = math.cos(mth), math.sin(mth)
+    k = 0
+    for i in range(ranges.shape[0]):
+        r = ranges[i]
+        if not (np.isfinite(r) and r < range_max - 1e-6 and r >= 0.0):
+            continue
+        bx, by = rim * math.cos(angles[i]), rim * math.sin(angles[i])
+        for j in range(offsets.shape[0]):
+            a = angles[i] + offsets[j]
+            x, y = bx + r * math.cos(a), by + r * math.sin(a)
+            out[k, 0] = mx + c * x - s * y
+            out[k, 1] = my + s * x + c * y
+            k += 1
+    return k
+
+
+@njit(**JIT)
+def segments_clear(px, py, pr, cx, cy, clear):
+    """clear[j]: the straight line from the origin to (cx[j], cy[j]) keeps at least pr[k] from every point k."""
+    for j in range(cx.shape[0]):
+        ex, ey = cx[j], cy[j]
+        l2 = ex * ex + ey * ey
+        ok = True
+        for k in range(px.shape[0]):
+            u = (px[k] * ex + py[k] * ey) / l2 if l2 > 0.0 else 0.0
+            u = min(1.0, max(0.0, u))
+            dx, dy = px[k] - u * ex, py[k] - u * ey
+            if dx * dx + dy * dy < pr[k] * pr[k]:
+                ok = False
+                break
+        clear[j] = ok
+
+
+# --------------------------------------------------------------------------------------------------
+# Virtual sensors (§4.1.2): the ideal distance to the nearest map obstacle, per pose and beam
+
+@njit(**JIT)
+def _edt_1d(f, n, d, v, z):
+    """Felzenszwalb-Huttenlocher: squared distance to the nearest zero of the sampled function f."""
+    k = 0
+    v[0] = 0
+    z[0] = -np.inf
+    z[1] = np.inf
+    for q in range(1, n):
+        s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
+        while s <= z[k]:
+            k -= 1
+            s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
+        k += 1
+        v[k] = q
+        z[k] = s
+        z[k + 1] = np.inf
+    k = 0
+    for q in range(n):
+        while z[k + 1] < q:
+            k += 1
+        d[q] = (q - v[k]) * (q - v[k]) + f[v[k]]
+
+
+@njit(**JIT)
+def squared_edt(occ):
+    """Squared Euclidean distance (in cells) from every cell centre to the nearest occupied cell's centre."""
+    ny, nx = occ.shape
+    m = max(nx, ny)
+    out = np.empty((ny, nx))
+    f = np.empty(m)
+    d = np.empty(m)
+    v = np.empty(m, dtype=np.int64)
+    z = np.empty(m + 1)
+    for iy in range(ny):
+        for ix in range(nx):
+            f[ix] = 0.0 if occ[iy, ix] else _FAR
+        _edt_1d(f, nx, d, v, z)
+        for ix in range(nx):
+            out[iy, ix] = d[ix]
+    for ix in range(nx):
+        for iy in range(ny):
+            f[iy] = out[iy, ix]
+        _edt_1d(f, ny, d, v, z)
+        for iy in range(ny):
+            out[iy, ix] = d[iy]
+    return out
+
+
+@njit(**JIT)
+def _cast(occ, clear, x0, y0, res, ox, oy, dx, dy, max_range):
+    """Distance from (ox, oy) along (dx, dy) to the first occupied cell, <= max_range (0 if inside one).
+
+    Sphere tracing: from a cell whose centre lies clear[c] from the nearest occupied centre, no point
+    nearer than clear[c] - sqrt(2) * res can lie in an occupied cell, so the ray jumps that far; close
+    to obstacles it walks cell border to cell border, which makes the hit distance exact.
+    """
+    ny, nx = occ.shape
+    t = 0.0
+    while t < max_range:
+        px = ox + t * dx
+        py = oy + t * dy
+        fx = (px - x0) / res
+        fy = (py - y0) / res
+        if fx < 0.0 or fy < 0.0 or fx >= nx or fy >= ny:
+            return t
+        ix = int(fx)
+        iy = int(fy)
+        if occ[iy, ix]:
+            return t
+        s = clear[iy, ix] - _SQRT2 * res
+        if s > 0.5 * res:
+            t += s
+            continue
+        ex = np.inf
+        ey = np.inf
+        if dx > 1e-12:
+            ex = (x0 + (ix + 1) * res - px) / dx
+        elif dx < -1e-12:
+            ex = (x0 + ix * res - px) / dx
+        if dy > 1e-12:
+            ey = (y0 + (iy + 1) * res - py) / dy
+        elif dy < -1e-12:
+            ey = (y0 + iy * res - py) / dy
+        t += min(ex, ey) + _STEP_EPS
+    return max_range
+
+
+@njit(**JIT)
+def cast_beams(occ, clear, x0, y0, res, poses, beam_angles, max_range, out):
+    """out[k, b]: the ideal reading of beam b (robot-frame angle) from pose k (x, y, theta), eq. 21's dist.
+
+    A pose farther than max_range from everything occupied reads max_range on every beam at once.
+    """
+    ny, nx = occ.shape
+    ca = np.cos(beam_angles)
+    sa = np.sin(beam_angles)
+    for k in range(poses.shape[0]):
+        ox, oy, th = poses[k, 0], poses[k, 1], poses[k, 2]
+        fx = (ox - x0) / res
+        fy = (oy - y0) / res
+        if 0.0 <= fx < nx and 0.0 <= fy < ny and clear[int(fy), int(fx)] - _SQRT2 * res >= max_range:
+            out[k, :] = max_range
+            continue
+        c, s = math.cos(th), math.sin(th)
+        for b in range(beam_angles.shape[0]):
+            dx = c * ca[b] - s * sa[b]
+            dy = s * ca[b] + c * sa[b]
+            out[k, b] = _cast(occ, clear, x0, y0, res, ox, oy, dx, dy, max_range)
+
+
+@njit(**JIT)
+def conservative_readings(dists, weights, tail, out):
+    """Eq. 24 per beam: o* = sup{o : P(X > o) >= 1 - tail}, with P(X = o) a weighted sum of Diracs (eq. 22).
+
+    P(X > o) steps down by w_k at each d_k; the supremum is the smallest d whose cumulative weight,
+    counted in increasing order of distance, exceeds the tail. Weights must sum to 1.
+    """
+    nk, nb = dists.shape
+    for b in range(nb):
+        order = np.argsort(dists[:, b])
+        c = 0.0
+        out[b] = dists[order[nk - 1], b]
+        for i in range(nk):
+            k = order[i]
+            c += weights[k]
+            if c > tail + 1e-12:
+                out[b] = dists[k, b]
+                break

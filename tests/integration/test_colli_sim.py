@@ -1,0 +1,177 @@
+"""µDWA in the simulated Bonn museum with the real localize and plan modules (paper §4.1, §5.3).
+
+Each scenario runs the on-board and off-board nodes in lockstep (simulated time): the simulator, base,
+laser, localize (started at the true pose), plan (goals over plan.goal) and colli. The simulator's
+truth is read only here, to judge what happened.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from compose.lockstep import Lockstep
+from services.base.node import BaseNode, BaseSettings
+from services.colli.node import ColliNode, ColliSettings
+from services.laser.node import LaserNode, LaserSettings
+from services.localize.node import LocalizeNode, LocalizeSettings
+from services.plan.node import PlanNode, PlanSettings
+from shared.bus import InMemoryBus
+from shared.clock import SimClock
+from shared.messages import ColliState, PlanGoal, Pose, Truth
+from shared.museum import load_default_museum, points_in_polygon
+from shared.node import Node, on, periodic
+from shared.robot import DEFAULT_ROBOT
+from sim.node import SimNode, SimSettings
+
+BONN = load_default_museum()
+
+
+class Observer(Node):
+    """Sends the goal once and records truth and colli's decisions (tests only)."""
+
+    name = "observer"
+
+    def __init__(self, bus, clock, goal: tuple[float, float, float] | None) -> None:
+        super().__init__(bus, clock)
+        self.goal = goal
+        self.sent = False
+        self.truths: list[Truth] = []
+        self.states: list[ColliState] = []
+
+    @on("sim.truth")
+    def on_truth(self, msg: Truth) -> None:
+        self.truths.append(msg)
+
+    @on("colli.state")
+    def on_state(self, msg: ColliState) -> None:
+        self.states.append(msg)
+
+    @periodic(0.5)
+    async def send_goal(self) -> None:
+        if self.goal is not None and not self.sent:
+            self.sent = True
+            g = Pose(x=self.goal[0], y=self.goal[1], theta=self.goal[2])
+            await self.publish("plan.goal", PlanGoal(t=self.clock.now(), goals=[g], tolerance=0.3, label="test"))
+
+
+class Scenario:
+    def __init__(self, start, goal, visitors=0, mix=None, seed=1, colli=None, plan=None) -> None:
+        self.clock = SimClock()
+        self.bus = InMemoryBus(clock=self.clock)
+        c, b = self.clock, self.bus
+        self.sim = SimNode(b, c, SimSettings(museum="bonn", seed=seed, visitors=visitors, start=list(start),
+                                             **({"mix": mix} if mix else {})))
+        self.localize = LocalizeNode(b, c, LocalizeSettings(initial_pose=list(start)))
+        self.colli = ColliNode(b, c, ColliSettings(**(colli or {})))
+        self.observer = Observer(b, c, goal)
+        self.nodes = [self.sim, BaseNode(b, c, BaseSettings()), LaserNode(b, c, LaserSettings()), self.localize,
+                      PlanNode(b, c, PlanSettings(**(plan or {}))), self.colli, self.observer]
+        self.ls = Lockstep(self.nodes, b, c)
+        self.started = False
+
+    async def run(self, seconds: float) -> Scenario:
+        if not self.started:
+            self.started = True
+            await self.ls.start()
+        await self.ls.run_for(seconds)
+        return self
+
+    @property
+    def contacts(self) -> list[dict]:
+        return self.sim.world.all_contacts
+
+    def xy(self) -> np.ndarray:
+        return np.array([[m.pose.x, m.pose.y] for m in self.observer.truths])
+
+    def assert_commands_in_window(self) -> None:
+        """Every chosen velocity lies inside its dynamic window (the torque constraint, §4.1.1)."""
+        assert len(self.observer.states) > 10
+        for s in self.observer.states:
+            lo, hi, wlo, whi = s.window
+            assert lo - 1e-9 <= s.v <= hi + 1e-9 and wlo - 1e-9 <= s.w <= whi + 1e-9, s.reason
+
+
+# The CT images' glass case (1 x 0.6 m about (14.3, 4.9)): the robot 1.6 m north-west of it, facing it, its
+# goal as far beyond. The planner may lead as close past the case as the robot's radius (the tightest
+# path it allows, as in a crowded hall); the sensor-only DWA then cuts the corner into the glass, which
+# neither laser nor infrared sees and sonar only head-on (Figs. 14-16).
+_CASE = next(g for g in BONN.glass_cases if g.id == "case-ct-images")
+_C, _A = np.asarray(_CASE.polygon).mean(axis=0), -math.pi / 4
+_U = np.array([math.cos(_A), math.sin(_A)])
+GLASS_START, GLASS_GOAL = (*(_C - 1.6 * _U), _A), (*(_C + 1.6 * _U), _A)
+
+
+@pytest.mark.parametrize("virtual", [True, False], ids=["mudwa", "sensor-only"])
+async def test_glass_case_straight_ahead(virtual):
+    sc = await Scenario(GLASS_START, GLASS_GOAL, colli={"virtual_sensors": virtual},
+                        plan={"clearance": DEFAULT_ROBOT.radius}).run(25.0)
+    glass = [c for c in sc.contacts if c["what"] == "glass"]
+    sc.assert_commands_in_window()
+    end = sc.xy()[-1]
+    if virtual:
+        assert not glass, glass
+        assert any((s.obstacle_kind == 4).any() for s in sc.observer.states)   # it saw the case via the map
+        assert math.hypot(end[0] - GLASS_GOAL[0], end[1] - GLASS_GOAL[1]) < 0.5
+    else:
+        assert glass and glass[0]["id"] == "case-ct-images" and glass[0]["speed"] > 0.3   # a real hit
+
+
+async def test_herders_cannot_push_it_out_of_the_boundary():
+    """Three visitors press the robot toward the staircase from 1.2 m inside the boundary (§5.3)."""
+    sc = await Scenario((5.0, 20.6, 0.0), (13.82, 15.6, 1.94), visitors=3, mix={"herd": 1.0}).run(60.0)
+    assert sum(c["what"] == "person" for c in sc.contacts) >= 3        # they did press on it
+    inside = points_in_polygon(sc.xy(), BONN.boundary)
+    assert inside.all(), sc.xy()[~inside][:3]
+    assert not sc.sim.world.all_hazards
+    assert sc.colli.people.braces >= 1
+    sc.assert_commands_in_window()
+
+
+async def test_visitor_stepping_in_front_at_walking_speed():
+    """At 0.8 m/s a visitor hurries in front of the robot; it slows and no one is touched."""
+    sc = Scenario((9.5, 8.5, 0.0), (17.5, 12.15, 0.24), seed=1)
+    await sc.run(0.5)
+    while sc.sim.world.truth()["v"] < 0.78:
+        await sc.run(0.1)
+        assert sc.clock.now() < 15.0
+    t_in = sc.clock.now()
+    sc.sim.world.set_visitors(1, {"block": 1.0})
+    await sc.run(10.0)
+    ahead = []
+    for m in sc.observer.truths:
+        if m.t < t_in:
+            continue
+        c, s = math.cos(m.pose.theta), math.sin(m.pose.theta)
+        for vx, vy in m.visitors:
+            x, y = (vx - m.pose.x) * c + (vy - m.pose.y) * s, -(vx - m.pose.x) * s + (vy - m.pose.y) * c
+            if 0.0 < x < 2.0 and abs(y) < 0.6:
+                ahead.append((m.t, m.v))
+    assert ahead, "the visitor never got in front"
+    assert not [c for c in sc.contacts if c["what"] == "person"]
+    slow = [s for s in sc.observer.states if s.t > t_in and s.people_dist is not None]
+    assert slow and min(s.v_limit for s in slow) < 0.5                  # it slowed for the person
+    sc.assert_commands_in_window()
+
+
+async def test_stale_pose_stops_under_control_and_resumes():
+    """The off-board localizer falls silent (the radio link is down): a controlled stop, then on again."""
+    sc = await Scenario((9.5, 8.5, 0.0), (17.5, 12.15, 0.24)).run(5.0)
+    assert sc.sim.world.truth()["v"] > 0.6
+    sc.ls.nodes.remove(sc.localize)
+    t_cut = sc.clock.now()
+    await sc.run(4.0)
+    stopping = [s for s in sc.observer.states if s.t > t_cut and s.reason.startswith("stale pose")]
+    assert len(stopping) >= 8
+    vs = [s.v for s in stopping]
+    dv = DEFAULT_ROBOT.acc_trans * 0.25
+    assert vs[0] > 0.3 and vs[-1] == 0.0                              # not an instant jump to zero ...
+    assert all(0.0 <= a - b <= dv + 1e-6 for a, b in zip(vs, vs[1:], strict=False))   # ... the torque limit
+    assert sc.sim.world.truth()["v"] == pytest.approx(0.0, abs=0.02)
+    sc.ls.nodes.insert(3, sc.localize)
+    await sc.run(3.0)
+    assert sc.observer.states[-1].reason == "" and sc.sim.world.truth()["v"] > 0.3
+    assert not sc.contacts
+    sc.assert_commands_in_window()
