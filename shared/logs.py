@@ -16,22 +16,36 @@ and one extension of this project for the sonar ring (CARMEN's own sonar lines v
     SONAR cone range_max n r_1 ... r_n a_1 ... a_n odom_x odom_y odom_theta ipc_timestamp ipc_hostname
           logger_timestamp
 
-with the beam directions a_i in radians in the robot frame and cone the full opening angle.
+with the beam directions a_i in radians in the robot frame and cone the full opening angle. Read only
+(real robots' logs, ../shared/data/real/SOURCES.md):
+
+    ROBOTLASER1 laser_type start_angle fov angular_res max_range accuracy remission_mode n r_1..r_n
+          n_rem rem_1..rem_m laser_x laser_y laser_theta robot_x robot_y robot_theta tv rv fwd_safety
+          side_safety turn_axis ipc_timestamp ipc_hostname logger_timestamp
+    LASER_READING n r_1 ... r_n x y theta timestamp          (GMapping's .gfs files; pose = raw odometry)
+    ODOM x y theta timestamp                                  (the same files' 4-field odometry)
+
+ROBOTLASER1 carries its own geometry (radians): beam i at start_angle + i * angular_res, turned by the
+laser's heading on the robot (laser_theta - robot_theta); the laser's position on the robot is kept in
+`ScanRecord.laser`.
 
 Beam geometry of FLASER/RLASER, taken from the PARAM lines read before the scan (degrees, metres):
 `laser_front_laser_start_angle` (this project's extension: the first beam's angle; default -fov/2),
-`laser_front_laser_fov` and `laser_front_laser_resolution` (CARMEN's; default: a 180° fov spread
-evenly over the n readings, first and last beam at ±90°), `robot_front_laser_max` (max range;
-default 81.83 m, a SICK LMS's). `laser_rear_laser_*` and `robot_rear_laser_max` do the same for
-RLASER, whose angles are further turned by 180°. The x y theta fields of FLASER hold the robot's pose
-estimate when the log was written; this project writes the odometry pose there.
+`laser_front_laser_fov` and `laser_front_laser_resolution` (CARMEN's), `robot_front_laser_max` (max
+range; default 81.83 m, a SICK LMS's). Without them the beams cover 180° from -90° by one of the two
+conventions found in the literature (`beam_angles`): "spread", n beams evenly from -90° to +90°
+inclusive (step π/(n-1): the RICO bag converter's, and the default), or "step", fixed steps from -90°
+(1° for n = 180/181, 0.5° for 360/361; in general 180°/(n - n mod 2)). `laser_rear_laser_*` and
+`robot_rear_laser_max` do the same for RLASER, whose angles are further turned by 180°. The x y theta
+fields of FLASER hold the robot's pose estimate when the log was written; this project writes the
+odometry pose there. In SLAM-corrected logs both pose fields hold the corrected pose.
 
 Readers get `ScanRecord` (sensor "laser", "rear_laser" or "sonar": ranges, beam angles in the robot
 frame, max range, stamp, odometry pose at the scan), `OdomRecord`, `TruthRecord` and `ParamRecord`.
 A malformed line (wrong field count, unparsable numbers, NaN or negative ranges) is reported with the
 file name and line number (logged, and kept in `LogReader.problems`) and skipped; unknown message
-types are counted in `LogReader.unknown` and skipped. Readers for other formats (ROS bags,
-ROBOTLASER1) should yield the same records.
+types are counted in `LogReader.unknown` and skipped. `read_records` also reads ROS 1 bags
+(shared.bags), which yield the same records.
 """
 
 from __future__ import annotations
@@ -47,11 +61,14 @@ from typing import IO
 
 import numpy as np
 
+from shared.geometry import normalize_angle
+
 log = logging.getLogger("rhino.logs")
 
 DEFAULT_FOV_DEG = 180.0
 DEFAULT_MAX_RANGE = 81.83
 HOSTNAME = "rhino"
+BEAM_CONVENTIONS = ("spread", "step")
 
 
 @dataclass(frozen=True)
@@ -66,6 +83,7 @@ class ScanRecord:
     odom: tuple[float, float, float]
     cone: float = 0.0
     line: int = 0
+    laser: tuple[float, float, float] = (0.0, 0.0, 0.0)   # the laser's pose on the robot (ROBOTLASER1)
 
 
 @dataclass(frozen=True)
@@ -160,8 +178,10 @@ class _LaserGeometry:
     res_deg: float | None = None
     max_range: float = DEFAULT_MAX_RANGE
 
-    def angles(self, n: int, rear: bool) -> np.ndarray:
-        if self.res_deg is not None:
+    def angles(self, n: int, rear: bool, convention: str = "spread") -> np.ndarray:
+        if self.res_deg is None and self.fov_deg is None and convention == "step":
+            a = np.radians(-90.0 + np.arange(n) * (DEFAULT_FOV_DEG / max(1, n - n % 2)))
+        elif self.res_deg is not None:
             fov = self.fov_deg if self.fov_deg is not None else self.res_deg * (n - 1)
             start = self.start_deg if self.start_deg is not None else -0.5 * fov
             a = np.radians(start + np.arange(n) * self.res_deg)
@@ -176,8 +196,11 @@ class _LaserGeometry:
 class LogReader:
     """Iterate over the records of a CARMEN log; malformed lines are reported and skipped."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, beam_angles: str = "spread") -> None:
+        if beam_angles not in BEAM_CONVENTIONS:
+            raise ValueError(f"beam_angles: expected one of {', '.join(BEAM_CONVENTIONS)}, got {beam_angles!r}")
         self.path = Path(path)
+        self.beam_angles = beam_angles
         self.problems: list[LogProblem] = []
         self.unknown: dict[str, int] = {}
         self.lines = 0
@@ -212,6 +235,10 @@ class LogReader:
             return self._truth(tok, no)
         if kind == "SONAR":
             return self._sonar(tok, no)
+        if kind == "ROBOTLASER1":
+            return self._robotlaser(tok, no)
+        if kind == "LASER_READING":
+            return self._gfs_laser(tok, no)
         self.unknown[kind] = self.unknown.get(kind, 0) + 1
         return None
 
@@ -244,6 +271,10 @@ class LogReader:
         return float(t)
 
     def _odom(self, tok: list[str], no: int) -> OdomRecord:
+        if len(tok) == 5:                    # GMapping's `ODOM x y theta timestamp`
+            v = _floats(tok[1:5], "ODOM")
+            _finite(v, "ODOM")
+            return OdomRecord(float(v[3]), float(v[0]), float(v[1]), float(v[2]), line=no)
         if len(tok) != 10:
             raise LogFormatError(f"ODOM: expected 9 fields (x y theta tv rv accel and 3 stamps), got {len(tok) - 1}")
         v = _floats(tok[1:7], "ODOM")
@@ -267,7 +298,60 @@ class LogReader:
         _finite(poses, f"{what} poses")
         geo = self._laser["rear" if rear else "front"]
         return ScanRecord("rear_laser" if rear else "laser", self._stamp(tok, what), r.astype(np.float32),
-                          geo.angles(n, rear), geo.max_range, tuple(float(v) for v in poses[3:6]), line=no)
+                          geo.angles(n, rear, self.beam_angles), geo.max_range, tuple(float(v) for v in poses[3:6]),
+                          line=no)
+
+    def _count(self, tok: list[str], at: int, what: str) -> int:
+        if len(tok) <= at:
+            raise LogFormatError(f"{what}: expected the number of readings as field {at}, the line ends before")
+        n = _floats([tok[at]], f"{what} num_readings")[0]
+        if not (n >= 0 and n == int(n)):
+            raise LogFormatError(f"{what}: expected a number of readings >= 0, got {tok[at]!r}")
+        return int(n)
+
+    def _robotlaser(self, tok: list[str], no: int) -> ScanRecord:
+        what = "ROBOTLASER1"
+        if len(tok) < 9:
+            raise LogFormatError(f"{what}: expected 7 geometry fields and the number of readings, "
+                                 f"got {len(tok) - 1} fields")
+        geo = _floats(tok[2:7], f"{what} geometry")
+        _finite(geo, f"{what} geometry")
+        start, _fov, res, rmax, _acc = (float(v) for v in geo)
+        if not rmax > 0:
+            raise LogFormatError(f"{what}: max_range: expected a positive number, got {tok[5]!r}")
+        n = self._count(tok, 8, what)
+        if n < 1:
+            raise LogFormatError(f"{what}: expected at least one reading")
+        m = self._count(tok, 9 + n, what + " remissions")
+        rest = 10 + n + m
+        if len(tok) != rest + 14:
+            raise LogFormatError(f"{what}: expected {n} readings, {m} remissions, 11 pose and velocity fields and "
+                                 f"3 stamps ({rest + 13} fields), got {len(tok) - 1} fields")
+        r = _floats(tok[9:9 + n], f"{what} ranges")
+        _check_ranges(r)
+        poses = _floats(tok[rest:rest + 11], f"{what} poses")
+        _finite(poses, f"{what} poses")
+        laser, robot = poses[0:3], poses[3:6]
+        c, s = math.cos(robot[2]), math.sin(robot[2])
+        dx, dy = laser[0] - robot[0], laser[1] - robot[1]
+        offset = (c * dx + s * dy, -s * dx + c * dy, float(normalize_angle(laser[2] - robot[2])))
+        angles = start + np.arange(n) * res + offset[2]
+        return ScanRecord("laser", self._stamp(tok, what), r.astype(np.float32), angles, rmax,
+                          tuple(float(v) for v in robot), line=no, laser=offset)
+
+    def _gfs_laser(self, tok: list[str], no: int) -> ScanRecord:
+        what = "LASER_READING"
+        n = self._count(tok, 1, what)
+        if n < 1 or len(tok) != 2 + n + 4:
+            raise LogFormatError(f"{what}: expected {n} readings, a pose and a stamp ({n + 5} fields), "
+                                 f"got {len(tok) - 1} fields")
+        r = _floats(tok[2:2 + n], f"{what} ranges")
+        _check_ranges(r)
+        v = _floats(tok[2 + n:], f"{what} pose and stamp")
+        _finite(v, f"{what} pose and stamp")
+        geo = self._laser["front"]
+        return ScanRecord("laser", float(v[3]), r.astype(np.float32), geo.angles(n, False, self.beam_angles),
+                          geo.max_range, (float(v[0]), float(v[1]), float(v[2])), line=no)
 
     def _truth(self, tok: list[str], no: int) -> TruthRecord:
         if len(tok) != 10:
@@ -298,11 +382,28 @@ class LogReader:
                           tuple(float(v) for v in pose), cone=float(cone), line=no)
 
 
-def read_log(path: str | Path) -> tuple[list[Record], list[LogProblem]]:
+def read_log(path: str | Path, beam_angles: str = "spread") -> tuple[list[Record], list[LogProblem]]:
     """Every record of a log and the problems found in it."""
-    reader = LogReader(path)
+    reader = LogReader(path, beam_angles)
     records = list(reader)
     return records, reader.problems
+
+
+def read_records(path: str | Path, **kw) -> tuple[list[Record], list[LogProblem]]:
+    """Every record of a robot log by its suffix: a ROS 1 bag (.bag, shared.bags) or a CARMEN log (.log, .clf,
+    .gfs, any of them .gz). Keywords go to the reader (`beam_angles` for CARMEN; topics, `no_return_at` for
+    bags); OSError or ValueError (LogFormatError, BagError) when the file cannot be read at all."""
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no such log file")
+    if p.suffix == ".bag":
+        from shared.bags import read_bag
+
+        return read_bag(p, **kw)
+    try:
+        return read_log(p, **kw)
+    except (UnicodeDecodeError, EOFError, gzip.BadGzipFile) as e:
+        raise LogFormatError(f"{p}: not a readable text log ({type(e).__name__}: {e})") from None
 
 
 # --------------------------------------------------------------------------------------------------

@@ -68,7 +68,7 @@ def test_malformed_lines_are_reported_with_file_and_line_and_skipped(tmp_path, c
         "FLASER 3 1.0 2.0 0 0 0 0.5 0.1 0.2 12.3 host 12.3",         # 6: one reading short
         "ODOM 1 2 x 0 0 0 12.4 host 12.4",                           # 7: not a number
         "ODOM 1 2 3 0 0 0 12.5 host",                                # 8: a field missing
-        "ROBOTLASER1 0 -1.57 3.14 0.01 80 0.1 0 0 12.6 host 12.6",   # 9: not read (yet): counted
+        "ROBOTLASER1 0 -1.57 3.14 0.01 80 0.1 0 0 12.6 host 12.6",   # 9: no readings, no poses
         "SONAR 0.4 6.5 2 1.0 2.0 0.0 3.14 0 0 0 12.7 host 12.7",     # 10: fine
         good.replace("12.0", "13.0"),                                # 11
     ]
@@ -77,10 +77,10 @@ def test_malformed_lines_are_reported_with_file_and_line_and_skipped(tmp_path, c
     reader = LogReader(path)
     records = list(reader)
     assert [(p.line, p.file) for p in reader.problems] == [(4, "bad.log"), (5, "bad.log"), (6, "bad.log"),
-                                                          (7, "bad.log"), (8, "bad.log")]
+                                                          (7, "bad.log"), (8, "bad.log"), (9, "bad.log")]
     assert "NaN" in reader.problems[0].message and "negative" in reader.problems[1].message
     assert "bad.log:6:" in str(reader.problems[2])
-    assert reader.unknown == {"ROBOTLASER1": 1}
+    assert reader.unknown == {}
     assert [r.line for r in records] == [3, 10, 11]
     assert "bad.log:4" in caplog.text
 
