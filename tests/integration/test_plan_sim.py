@@ -1,9 +1,10 @@
 """The planner in the simulator (lockstep, simulated time): the robot reaches an exhibit along plan.path
 without touching anything, and takes the other way round when a stool blocks a passage (Fig. 13).
 
-Stand-ins for modules other engineers are writing (test fixtures, not robot modules): the pose comes
-from sim.truth as a sharp localize.belief, a pure-pursuit follower stands in for colli, and the stool is
-put into the integrated map by a test node (the map module's map.update contract)."""
+The planner in isolation, so that a failure here is the planner's: the pose comes from sim.truth as a
+sharp localize.belief, a pure-pursuit follower drives instead of colli, and the stool is put into the
+integrated map by the test (the map module's map.update contract). The same with every real module is
+tests/integration/test_navigation_stack.py."""
 
 import math
 
@@ -27,7 +28,7 @@ SOLIDS = {"wall", "exhibit", "glass", "plate", "stool"}
 
 
 class TruthPose(Node):
-    """Test fixture: the true pose as a sharp belief (the localize module is another engineer's)."""
+    """Test fixture: the true pose as a sharp belief."""
 
     name = "truthpose"
 
@@ -47,7 +48,7 @@ class TruthPose(Node):
 
 
 class Follower(Node):
-    """Test fixture: pure pursuit along plan.path (stands in for colli, which is another engineer's)."""
+    """Test fixture: pure pursuit along plan.path."""
 
     name = "follower"
 
