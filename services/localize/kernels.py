@@ -268,6 +268,27 @@ def scan_loglik_all(n_free, n_theta, dist, offsets, step, zbins, beams, logp, ou
             out[base + k] = acc[k]
 
 
+@numba.njit(**JIT)
+def _log_posterior_seq(p, ll, weight, same_prior):
+    """_log_posterior_par in one chunk, without a parallel region (whose barriers cost milliseconds when
+    the cores are busy with other processes, for a belief of a few states)."""
+    n = ll.shape[0]
+    top = -np.inf
+    for j in range(n):
+        v = weight * ll[j]
+        if not same_prior:
+            v += math.log(p[j])
+        ll[j] = v
+        if v > top:
+            top = v
+    t = 0.0
+    for j in range(n):
+        e = math.exp(ll[j] - top)
+        ll[j] = e
+        t += e
+    return top, t
+
+
 @numba.njit(**PARALLEL)
 def _log_posterior_par(p, ll, weight, same_prior, n_chunks):
     n = ll.shape[0]
@@ -303,7 +324,9 @@ def posterior(p: np.ndarray, ll: np.ndarray, weight: float, same_prior: bool) ->
     """In place: ll <- exp(log p + weight * ll - max) (the unnormalised posterior of eq. 4, scaled so its
     largest value is 1). Returns (the max it was scaled by, the sum). `same_prior`: every p is equal, so
     log p is a constant that normalisation removes anyway."""
-    return _log_posterior_par(p, ll, float(weight), bool(same_prior), 16 if ll.shape[0] >= PARALLEL_MIN else 1)
+    if ll.shape[0] < PARALLEL_MIN:
+        return _log_posterior_seq(p, ll, float(weight), bool(same_prior))
+    return _log_posterior_par(p, ll, float(weight), bool(same_prior), 16)
 
 
 def uniform_offsets(dir_idx: np.ndarray, n_dirs: int) -> tuple[np.ndarray, int] | None:

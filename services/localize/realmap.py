@@ -1,0 +1,209 @@
+"""Markov localization (§3.1) in a real building's occupancy map instead of a museum's CAD map.
+
+A map learned from a real robot's log (services.map.logmap, or any ROS map_server pair) stands in for the
+CAD map: its occupied cells are the solids the laser sees and dist(ξ) is ray-traced in them at the map's
+own resolution. Free space for the state grid (§3.1.4) is what the map knows to be free: cells whose
+centre lies in an observed free cell, clear of every occupied cell by `min_clearance`, 4-connected to the
+robot's start (or, without one, the largest such region). Unknown cells are never free space.
+
+`replay` runs a recorded log through the same operations as the localize node (odometry_delta, predict,
+correct, summary), one scan after the other, and returns the estimated pose at every scan's stamp.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from services.localize import kernels
+from services.localize.assets import Assembly, GridParams, sensor_setup
+from services.localize.core import LocalizerConfig, MarkovLocalizer, odometry_delta
+from services.localize.errors import InvalidScan, OdometryJump, OutsideMap
+from services.localize.motion import MotionModel
+from services.localize.sensor_model import BeamModel
+from services.localize.state_space import MapLayers, StateGrid
+from shared.geometry import GridSpec
+from shared.logs import ScanRecord
+from shared.mapio import OccupancyMap
+from shared.museum import CadMap
+from shared.robot import DEFAULT_ROBOT
+
+
+def occupancy_layers(occ: OccupancyMap, resolution: float) -> MapLayers:
+    """The map as the localizer's two rasters: the state grid's (covering the same area) and the map's own,
+    in which rays are traced. Real maps hold no glass and no boundary: those layers are empty."""
+    g = occ.grid
+    if not (math.isfinite(resolution) and resolution >= g.resolution):
+        raise ValueError(f"resolution: expected at least the map's {g.resolution} m, got {resolution}")
+    solid = occ.occupied
+    empty = np.zeros(g.shape, dtype=bool)
+    fine = CadMap(g, solid, empty, empty)
+    x0, x1, y0, y1 = g.extent
+    coarse_grid = GridSpec.covering(x0, y0, x1, y1, resolution)
+    ix, iy = np.nonzero(solid.T)
+    cx, cy = g.cell_to_world(ix, iy)
+    cix, ciy = coarse_grid.world_to_cell(np.asarray(cx), np.asarray(cy))
+    coarse_solid = np.zeros(coarse_grid.shape, dtype=bool)
+    coarse_solid[np.asarray(ciy), np.asarray(cix)] = True
+    coarse_empty = np.zeros(coarse_grid.shape, dtype=bool)
+    coarse = CadMap(coarse_grid, coarse_solid, coarse_empty, coarse_empty)
+    return MapLayers(coarse, fine, empty)
+
+
+def known_free_states(occ: OccupancyMap, layers: MapLayers, min_clearance: float) -> np.ndarray:
+    """(ny, nx) bool on the state grid: centre in an observed free map cell and clear of occupied cells."""
+    grid = layers.coarse.grid
+    xs, ys = grid.cell_centers()
+    fg = layers.fine.grid
+    clear = np.zeros(xs.size, dtype=np.bool_)
+    kernels.clearance_ok(layers.fine.visible, fg.origin_x, fg.origin_y, fg.resolution,
+                         xs.ravel().astype(np.float64), ys.ravel().astype(np.float64), float(min_clearance), clear)
+    fx, fy = fg.world_to_cell(xs.ravel(), ys.ravel())
+    inside = fg.contains_cell(fx, fy)
+    free = np.zeros(xs.size, dtype=bool)
+    free[inside] = occ.free[fy[inside], fx[inside]]
+    return (clear & free).reshape(grid.shape)
+
+
+def _largest_region(ok: np.ndarray) -> np.ndarray:
+    """The largest 4-connected region of `ok` (flood fills from unvisited cells until none can beat it)."""
+    left = ok.copy()
+    best = np.zeros_like(ok)
+    best_n = 0
+    while int(left.sum()) > best_n:
+        iy, ix = np.argwhere(left)[0]
+        region = kernels.flood_fill(left, int(ix), int(iy))
+        n = int(region.sum())
+        if n > best_n:
+            best, best_n = region, n
+        left &= ~region
+    return best
+
+
+def occupancy_state_grid(occ: OccupancyMap, layers: MapLayers, n_theta: int, min_clearance: float,
+                         home: tuple[float, float] | None = None) -> StateGrid:
+    """The x-y-θ grid over the map's known free space connected to `home` (default: the largest region)."""
+    if not (isinstance(n_theta, int) and 4 <= n_theta <= 3600):
+        raise ValueError(f"n_theta: expected 4..3600 heading cells, got {n_theta!r}")
+    grid = layers.coarse.grid
+    ok = known_free_states(occ, layers, min_clearance)
+    if not ok.any():
+        raise OutsideMap("the map has no known free space the robot fits in")
+    if home is None:
+        free = _largest_region(ok)
+    else:
+        hx, hy = grid.world_to_cell(*home)
+        if not (grid.contains_cell(hx, hy) and ok[hy, hx]):
+            cand = np.argwhere(ok)
+            j = int(np.argmin((cand[:, 0] - hy) ** 2 + (cand[:, 1] - hx) ** 2))
+            hy, hx = int(cand[j, 0]), int(cand[j, 1])
+        free = kernels.flood_fill(ok, int(hx), int(hy))
+    index = np.full(grid.shape, -1, dtype=np.int32)
+    iy, ix = np.nonzero(free)
+    index[iy, ix] = np.arange(len(iy), dtype=np.int32)
+    cx, cy = grid.cell_to_world(ix, iy)
+    return StateGrid(grid, n_theta, index, np.asarray(cx, dtype=np.float64), np.asarray(cy, dtype=np.float64))
+
+
+def build_occupancy_localizer(occ: OccupancyMap, model: BeamModel, params: GridParams, config: LocalizerConfig,
+                              motion: MotionModel, rng: np.random.Generator, beam_weight: float,
+                              cache_dir: Path | None, home: tuple[float, float] | None = None) -> Assembly:
+    """A MarkovLocalizer for the laser in an occupancy map (the same core and tables as on a CAD map)."""
+    if model.sensor != "laser":
+        raise ValueError(f"model: expected a laser model, got a {model.sensor} model")
+    layers = occupancy_layers(occ, params.resolution)
+    states = occupancy_state_grid(occ, layers, params.n_theta, params.min_clearance, home)
+    setup = sensor_setup("laser", model, beam_weight, states, layers, cache_dir, config.short_margin,
+                         config.long_margin, config.margin_per_m)
+    return Assembly(MarkovLocalizer(states, {"laser": setup}, motion, config, rng), layers, params)
+
+
+# --------------------------------------------------------------------------------------------------
+# replaying a log
+# --------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Replay:
+    """What replaying a log produced: the pose estimate after every scan, and what it cost."""
+
+    stamps: np.ndarray           # (N,) scan stamps, s
+    poses: np.ndarray            # (N, 3) most likely pose (refined inside its cell) after each scan
+    ms: np.ndarray               # (N,) wall time of predict + correct + summary per scan, ms
+    rejected: int                # scans not incorporated (invalid readings, stamps going back)
+    odometry_jumps: int          # odometry re-synchronised after an impossible jump
+    relocalizations: int
+    reinitializations: int
+
+
+def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float, float, float] | None = None,
+           progress: Callable[[int, float], None] | None = None, v_max: float = DEFAULT_ROBOT.v_max,
+           w_max: float = DEFAULT_ROBOT.w_max, slack_m: float = 0.5, slack_rad: float = 0.5) -> Replay:
+    """Localize every scan in turn from `start` (a Dirac, eq. 3) or, without it, a uniform belief (§3.1.1).
+
+    The odometry pose recorded with each scan gives the action since the previous scan (§3.1.3), as in the
+    localize node; an impossible jump re-synchronises odometry without moving the belief. The slack is wider
+    than the node's: real logs stamp some scans a millisecond apart although odometry moved between them
+    (messages queued and logged together), so only jumps of decimetres count as impossible."""
+    if start is None:
+        loc.reset_global()
+    else:
+        loc.reset_pose(*start)
+    stamps, poses, ms = [], [], []
+    rejected = jumps = reloc = reinit = 0
+    prev: ScanRecord | None = None
+    for k, s in enumerate(scans):
+        t0 = time.perf_counter()
+        if prev is not None:
+            dt = s.t - prev.t
+            if dt < 0:
+                rejected += 1
+                continue
+            try:
+                delta = odometry_delta(prev.odom, s.odom, dt, v_max, w_max, slack_m, slack_rad)
+                reinit += not loc.predict(delta, dt)
+            except OdometryJump:
+                jumps += 1
+        prev = s
+        try:
+            corr = loc.correct("laser", s.ranges, s.angles, s.range_max)
+        except InvalidScan:
+            rejected += 1
+            continue
+        reloc += corr.relocalize
+        reinit += corr.reinitialized
+        pose = loc.summary().pose
+        ms.append((time.perf_counter() - t0) * 1000.0)
+        stamps.append(s.t)
+        poses.append(pose)
+        if progress is not None:
+            progress(k, ms[-1])
+    return Replay(np.asarray(stamps, dtype=np.float64), np.asarray(poses, dtype=np.float64).reshape(-1, 3),
+                  np.asarray(ms), rejected, jumps, reloc, reinit)
+
+
+def labelled_pairs(loc: MarkovLocalizer, scans: Iterable[ScanRecord],
+                   poses: Iterable[tuple[float, float, float]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(measured range, dist at the labelled state, its within-cell spread) for scans at known poses, the
+    data the maximum-likelihood fit of §3.1.2 needs. The label is the state containing the pose, as in the
+    bootstrapped fit (rhino fit-sensor-model), so the fitted noise covers the grid's discretisation.
+    Scans whose pose is not in free space are left out."""
+    setup = loc.sensors["laser"]
+    os_, ds, ss = [], [], []
+    for s, p in zip(scans, poses, strict=True):
+        try:
+            st = loc.grid.state_of(*p)
+        except OutsideMap:
+            continue
+        c, k = divmod(st, loc.grid.n_theta)
+        di = setup.dir_index(loc.grid, s.angles)[k]
+        os_.append(np.minimum(np.asarray(s.ranges, dtype=np.float64), setup.model.max_range))
+        ds.append(setup.dist_cm[c, di].astype(np.float64) / 100.0)
+        ss.append(setup.spread[c, di].astype(np.float64))
+    if not os_:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    return np.concatenate(os_), np.concatenate(ds), np.concatenate(ss)
