@@ -31,14 +31,15 @@ laser's heading on the robot (laser_theta - robot_theta); the laser's position o
 
 Beam geometry of FLASER/RLASER, taken from the PARAM lines read before the scan (degrees, metres):
 `laser_front_laser_start_angle` (this project's extension: the first beam's angle; default -fov/2),
-`laser_front_laser_fov` and `laser_front_laser_resolution` (CARMEN's), `robot_front_laser_max` (max
-range; default 81.83 m, a SICK LMS's). Without them the beams cover 180° from -90° by one of the two
-conventions found in the literature (`beam_angles`): "spread", n beams evenly from -90° to +90°
-inclusive (step π/(n-1): the RICO bag converter's, and the default), or "step", fixed steps from -90°
-(1° for n = 180/181, 0.5° for 360/361; in general 180°/(n - n mod 2)). `laser_rear_laser_*` and
-`robot_rear_laser_max` do the same for RLASER, whose angles are further turned by 180°. The x y theta
-fields of FLASER hold the robot's pose estimate when the log was written; this project writes the
-odometry pose there. In SLAM-corrected logs both pose fields hold the corrected pose.
+`laser_front_laser_fov` and `laser_front_laser_resolution` (CARMEN's; a fov up to 2π is taken to be in
+radians, as some logs write it), `robot_front_laser_max` (max range; default 81.83 m, a SICK LMS's).
+Without them the beams cover 180° from -90° by one of the two conventions found in the literature
+(`beam_angles`): "spread", n beams evenly from -90° to +90° inclusive (step π/(n-1): the RICO bag
+converter's, and the default), or "step", fixed steps from -90° (1° for n = 180/181, 0.5° for 360/361;
+in general 180°/(n - n mod 2)). `laser_rear_laser_*` and `robot_rear_laser_max` do the same for RLASER,
+whose angles are further turned by 180°. The x y theta fields of FLASER hold the robot's pose estimate
+when the log was written; this project writes the odometry pose there. In SLAM-corrected logs both pose
+fields hold the corrected pose.
 
 Readers get `ScanRecord` (sensor "laser", "rear_laser" or "sonar": ranges, beam angles in the robot
 frame, max range, stamp, odometry pose at the scan), `OdomRecord`, `TruthRecord` and `ParamRecord`.
@@ -69,6 +70,7 @@ DEFAULT_FOV_DEG = 180.0
 DEFAULT_MAX_RANGE = 81.83
 HOSTNAME = "rhino"
 BEAM_CONVENTIONS = ("spread", "step")
+FOV_RADIANS_BELOW = 2.0 * math.pi + 1e-3   # a laser fov PARAM up to this is in radians (no laser sees < 6.3°)
 
 
 @dataclass(frozen=True)
@@ -259,6 +261,8 @@ class LogReader:
             v = _floats([value], f"PARAM {name}")[0]
             if not math.isfinite(v) or (attr in ("max_range", "res_deg", "fov_deg") and v <= 0):
                 raise LogFormatError(f"PARAM {name}: expected a positive finite number, got {value!r}")
+            if attr == "fov_deg" and v <= FOV_RADIANS_BELOW:
+                v = math.degrees(v)       # some CARMEN setups write the fov in radians (MIT CSAIL: 3.14159)
             setattr(self._laser[which], attr, float(v))
         return ParamRecord(name, value, no)
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from services.localize import kernels
-from services.localize.assets import Assembly, GridParams, sensor_setup
+from services.localize.assets import MODELS_DIR, Assembly, GridParams, sensor_setup
 from services.localize.core import LocalizerConfig, MarkovLocalizer, odometry_delta
 from services.localize.errors import InvalidScan, OdometryJump, OutsideMap
 from services.localize.motion import MotionModel
@@ -32,6 +32,16 @@ from shared.logs import ScanRecord
 from shared.mapio import OccupancyMap
 from shared.museum import CadMap
 from shared.robot import DEFAULT_ROBOT
+
+# Settings for real buildings' logs, measured on Intel and MIT CSAIL (bench/real_data.py). The state grid is
+# 10 cm x 2° (5 cm or 1° would need 4x / 2x the memory for the belief's arrays; the sub-cell refinement of
+# `summary` recovers part of the difference). Real odometry needs a much wider rotational error than the
+# simulator's: scans are stamped when logged, not when taken, so while the robot turns on the spot the
+# odometry interpolated at a scan's stamp is off by up to ~20° (Intel), with the sign alternating.
+REAL_GRID = GridParams(resolution=0.10, angular_resolution_deg=2.0, raytrace_resolution=0.05, min_clearance=0.15)
+REAL_MOTION = MotionModel(trans_per_m=0.03, rot_per_rad=0.4, rot_per_m=0.01, jitter_xy=0.1, jitter_theta=0.03)
+REAL_BEAM_WEIGHT = 0.2
+REAL_MODEL_PATH = MODELS_DIR / "real_laser.json"    # SICK LMS, fitted on Intel (rhino fit-map-model)
 
 
 def occupancy_layers(occ: OccupancyMap, resolution: float) -> MapLayers:
