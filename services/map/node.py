@@ -68,7 +68,9 @@ class MapSettings(Settings):
     free_prior: float = Field(0.1, gt=0, lt=0.5, description="prior P where the CAD map is free")
     p_min: float = Field(0.02, gt=0, lt=0.5)
     p_max: float = Field(0.98, gt=0.5, lt=1)
-    people_cap: float = Field(0.8, gt=0.5, lt=1, description="max P a reading classified as a person gives")
+    # Below plan's occupied threshold (0.6): people make a way dearer but never close it; colli keeps clear of
+    # them from its live readings. At 0.8, two followers at the robot's side enclosed it in the lobby passage.
+    people_cap: float = Field(0.55, gt=0.5, lt=1, description="max P a reading classified as a person gives")
     laser_p_occ: float = Field(0.9, gt=0.5, lt=1)
     laser_p_free: float = Field(0.3, gt=0, lt=0.5)
     laser_range: float = Field(10.0, gt=0, le=50, description="m; laser beams are mapped this far")

@@ -10,6 +10,7 @@ import pytest
 
 from compose.lockstep import Lockstep
 from services.map.node import MapNode, MapSettings
+from services.plan.node import PlanSettings
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
 from shared.messages import BeamLabels, Belief, LaserScan, MapUpdate, Odometry, Pose
@@ -116,7 +117,8 @@ async def test_people_readings_are_capped_and_labels_are_waited_for():
     p = node.laser_grid.probability()[cell(node, *ahead_of(POSE, 3.0))]
     # the first scan is mapped as soon as its belief is in: the node does not know yet that labels come
     assert node.integrated_scans["laser"] == 10 and node.people_beams == 2 * 9
-    assert p == pytest.approx(0.8, abs=1e-4)                     # the people cap, though hit 10 times
+    assert p == pytest.approx(MapSettings().people_cap, abs=1e-4)   # the people cap, though hit 10 times
+    assert p < PlanSettings().occupied_threshold                   # people never close a way for the planner
 
 
 async def test_unlabelled_obstacles_reach_full_confidence_and_uncertain_beliefs_are_not_mapped():
