@@ -4,7 +4,11 @@ The robot's modules take from a museum what the staff would hand the robot: the 
 tours and operational boundary (§4.1.2, Fig. 18). The simulator also takes what only the world knows
 (stools' start positions). Every error names the file, the field and what was expected.
 
-The file format is described field by field in sim/museums/README.md.
+The file format is described field by field in sim/museums/README.md. A museum in a real building may
+give its floor plan as an occupancy map instead of (or besides) walls: `floor_plan = "map.yaml"` (a ROS
+map_server pair, e.g. from `rhino map-log`, path relative to the museum file). Its occupied cells are then
+solids the laser sees, its unknown cells solids no sensor sees (the robot must not go where nobody has
+looked), and exhibits, tours, the operational boundary and the home are drawn on it as usual.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from typing import Any, NoReturn
 import numpy as np
 
 from shared.geometry import GridSpec, normalize_angle
+from shared.mapio import MapFileError, OccupancyMap, read_map
 from shared.polygons import (  # noqa: F401  (re-exported: the loader's users import them from here)
     distance_to_segments,
     even_odd,
@@ -106,6 +111,8 @@ class Museum:
     cameras: tuple[CameraMount, ...] = ()
     bounds: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # x_min, y_min, x_max, y_max of all
     description: str = ""
+    floor_plan: OccupancyMap | None = field(default=None, repr=False, compare=False)   # a real building's map
+    floor_plan_path: str = ""
 
     def exhibit(self, exhibit_id: str) -> Exhibit:
         for e in self.exhibits:
@@ -262,9 +269,31 @@ def cad_map(museum: Museum, resolution: float = 0.15, margin: float = 0.5) -> Ca
     invisible = np.zeros(grid.shape, dtype=bool)
     for solid in _solids(museum):
         _rasterise_solid(grid, solid, visible if solid.kind in (WALL, EXHIBIT) else invisible)
+    if museum.floor_plan is not None:
+        _rasterise_floor_plan(grid, museum.floor_plan, visible, invisible)
     xs, ys = grid.cell_to_world(np.arange(grid.nx), np.arange(grid.ny))
     outside = ~_fill_even_odd(xs, ys, polygon_edges(museum.boundary))
     return CadMap(grid, visible, invisible, outside)
+
+
+def _rasterise_floor_plan(grid: GridSpec, plan: OccupancyMap, visible: np.ndarray, invisible: np.ndarray) -> None:
+    """Occupied cells of a floor plan into `visible` (every cell that holds an occupied cell's centre, or whose
+    centre lies in one: no thin wall slips through at any resolution), unknown ones into `invisible` (by the
+    cell's centre only, so that the few cells no beam happened to cross do not fill the floor)."""
+    pg = plan.grid
+    occupied, unknown = plan.occupied, plan.unknown
+    iy, ix = np.nonzero(occupied)
+    if len(ix):
+        cx, cy = pg.cell_to_world(ix, iy)
+        gx, gy = grid.world_to_cell(np.asarray(cx), np.asarray(cy))
+        keep = grid.contains_cell(gx, gy)
+        visible[gy[keep], gx[keep]] = True
+    xs, ys = grid.cell_centers()
+    px, py = pg.world_to_cell(xs, ys)
+    inside = pg.contains_cell(px, py)
+    qx, qy = np.where(inside, px, 0), np.where(inside, py, 0)
+    visible |= inside & occupied[qy, qx]
+    invisible |= ~inside | (unknown[qy, qx] & inside)
 
 
 def _rasterise_solid(grid: GridSpec, solid: _Solid, out: np.ndarray) -> None:
@@ -543,10 +572,11 @@ def _show(value: Any) -> str:
 _TOP = {
     "name": (True, "the museum's name (a string)"),
     "description": (False, "a string"),
-    "wall_thickness": (True, "the walls' thickness in metres (a positive number)"),
+    "wall_thickness": (False, "the walls' thickness in metres (a positive number; required without a floor_plan)"),
     "home": (True, "[x, y, theta] (3 numbers)"),
     "boundary": (True, "the operational boundary polygon (a list of [x, y] points)"),
-    "walls": (True, "an array of wall tables [[walls]]"),
+    "walls": (False, "an array of wall tables [[walls]] (required without a floor_plan)"),
+    "floor_plan": (False, "a map_server YAML file (path relative to the museum file)"),
     "exhibits": (True, "an array of exhibit tables [[exhibits]]"),
     "tours": (False, "a table of tours: name = [exhibit ids]"),
     "glass_cases": (False, "an array of region tables [[glass_cases]]"),
@@ -579,12 +609,17 @@ _CAMERA = {"id": (True, "a string"), "pose": (True, "[x, y, theta] (3 numbers)")
 def _parse_museum(r: _Reader, data: dict, path: str) -> Museum:
     """Convert the parsed TOML into dataclasses, checking every field on its own."""
     top = r.table(data, "", _TOP)
-    thickness = r.number(top["wall_thickness"], "wall_thickness", "a thickness in metres, 0 < t <= 2",
+    if "wall_thickness" not in top and "floor_plan" not in top:
+        r.fail("wall_thickness", "the walls' thickness in metres (a positive number)", "nothing (the field is missing)")
+    thickness = r.number(top.get("wall_thickness", 0.2), "wall_thickness", "a thickness in metres, 0 < t <= 2",
                          lambda v: 0 < v <= 2)
+    plan, plan_path = _parse_floor_plan(r, top, path)
+    if "walls" not in top and plan is None:
+        r.fail("walls", "an array of wall tables [[walls]] (or a floor_plan)", "nothing (the field is missing)")
     walls = tuple(_parse_wall(r, w, f"walls[{k}]")
-                  for k, w in enumerate(r.items(top["walls"], "walls", "walls")))
-    if not walls:
-        r.fail("walls", "at least one wall", "an empty array")
+                  for k, w in enumerate(r.items(top.get("walls", []), "walls", "walls")))
+    if not walls and plan is None:
+        r.fail("walls", "at least one wall (or a floor_plan)", "an empty array")
     exhibits = tuple(_parse_exhibit(r, e, f"exhibits[{k}]")
                      for k, e in enumerate(r.items(top["exhibits"], "exhibits", "exhibits")))
     regions = {key: tuple(_parse_region(r, g, f"{key}[{k}]")
@@ -602,10 +637,27 @@ def _parse_museum(r: _Reader, data: dict, path: str) -> Museum:
         name=r.string(top["name"], "name"), path=path, walls=tuple(w for w, _ in walls),
         wall_thickness=thickness, exhibits=exhibits, tours=tours, glass_cases=regions["glass_cases"],
         plates=regions["plates"], stools=stools, boundary=boundary, hazards=regions["hazards"], home=home,
-        cameras=cameras, description=description,
+        cameras=cameras, description=description, floor_plan=plan, floor_plan_path=plan_path,
     )
     _check_unique(r, "walls", [wid for _, wid in walls])
     return replace(museum, bounds=_bounds(museum))
+
+
+def _parse_floor_plan(r: _Reader, top: dict, museum_file: str) -> tuple[OccupancyMap | None, str]:
+    """The floor plan named by `floor_plan`, read (relative paths from the museum file's folder)."""
+    if "floor_plan" not in top:
+        return None, ""
+    name = r.string(top["floor_plan"], "floor_plan")
+    p = Path(name)
+    if not p.is_absolute():
+        p = Path(museum_file).parent / p
+    try:
+        plan = read_map(p)
+    except (MapFileError, OSError) as exc:
+        r.fail("floor_plan", "a readable map_server YAML + PGM pair", str(exc))
+    if not plan.occupied.any():
+        r.fail("floor_plan", "a map with occupied cells (walls)", f"{p.name} with none")
+    return plan, str(p.resolve())
 
 
 def _parse_wall(r: _Reader, value: Any, path: str) -> tuple[np.ndarray, str | None]:
@@ -694,8 +746,12 @@ def _centroid(polygon: np.ndarray) -> tuple[float, float]:
 def _bounds(m: Museum) -> tuple[float, float, float, float]:
     """The box around everything in the museum, walls widened by their half thickness."""
     half = m.wall_thickness / 2.0
-    pts = [np.vstack(m.walls) + [[-half, -half]], np.vstack(m.walls) + [[half, half]], m.boundary,
-           np.array([m.home[:2]])]
+    pts = [m.boundary, np.array([m.home[:2]])]
+    if m.walls:
+        pts += [np.vstack(m.walls) + [[-half, -half]], np.vstack(m.walls) + [[half, half]]]
+    if m.floor_plan is not None:
+        x0, x1, y0, y1 = m.floor_plan.grid.extent
+        pts.append(np.array([[x0, y0], [x1, y1]]))
     for e in m.exhibits:
         pts += [e.footprint, np.array([e.position, e.approach[:2]]), np.array([v[:2] for v in e.viewpoints])]
     pts += [g.polygon for g in (*m.glass_cases, *m.plates, *m.hazards)]
@@ -721,6 +777,8 @@ def _check_museum(r: _Reader, m: Museum) -> None:
               for i, v in enumerate(e.viewpoints)]
     poses += [("home", m.home)]
     _check_poses(r, m, solids, poses)
+    if m.floor_plan is not None:
+        _check_floor_plan_poses(r, m.floor_plan, poses)
     if m.stools:
         xy = np.array([s.position for s in m.stools])
         clearance, nearest = _nearest_solids(solids, xy)
@@ -790,6 +848,25 @@ def _check_poses(r: _Reader, m: Museum, solids: list[_Solid], poses: list[tuple[
                    f"{at}, only {clearance[k]:.2f} m from {nearest[k]}")
 
 
+def _check_floor_plan_poses(r: _Reader, plan: OccupancyMap, poses: list[tuple[str, tuple]]) -> None:
+    """Poses the robot is sent to: on the floor plan's known free floor, POSE_CLEARANCE from its walls."""
+    g = plan.grid
+    occ_y, occ_x = np.nonzero(plan.occupied)
+    wx, wy = g.cell_to_world(occ_x, occ_y)
+    walls = np.column_stack([np.atleast_1d(wx), np.atleast_1d(wy)])
+    for path, pose in poses:
+        x, y = pose[0], pose[1]
+        at = f"({x:.2f}, {y:.2f})"
+        ix, iy = g.world_to_cell(x, y)
+        if not g.contains_cell(ix, iy) or not plan.free[iy, ix]:
+            what = "an occupied" if g.contains_cell(ix, iy) and plan.occupied[iy, ix] else "an unknown"
+            r.fail(path, "a pose on the floor plan's known free floor", f"{at}, {what} cell")
+        d = float(np.min(np.hypot(walls[:, 0] - x, walls[:, 1] - y))) - 0.5 * g.resolution
+        if d < POSE_CLEARANCE:
+            r.fail(path, f"a pose at least {POSE_CLEARANCE:g} m from the floor plan's walls",
+                   f"{at}, {max(d, 0.0):.2f} m from an occupied cell")
+
+
 def _overlaps(a: np.ndarray, b: np.ndarray) -> bool:
     """Whether two polygons share interior area (touching along edges or corners does not count)."""
     def strictly_inside(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
@@ -846,4 +923,5 @@ def museum_to_json(museum: Museum) -> dict[str, Any]:
         "cameras": [{"id": c.id, "pose": list(c.pose), "height": c.height, "fov": c.fov}
                     for c in museum.cameras],
         "bounds": list(museum.bounds),
+        "floor_plan": Path(museum.floor_plan_path).name if museum.floor_plan_path else None,
     }
