@@ -179,10 +179,11 @@ async def bench_global_convergence(runs: int, seconds: float) -> list[int]:
         await ls.start()
         await ls.run_for(seconds)
         errs = judge.errors.get("localize", [])
-        ok = [n for n, (_, e, a) in enumerate(errs, start=1) if e < POS_OK and a < ANG_OK]
+        ok = [n for n, (_, e, a) in enumerate(errs, start=1) if e < POS_OK and a < ANG_OK
+              and all(e2 < POS_OK and a2 < ANG_OK for _, e2, a2 in errs[n - 1:n + 7])]   # and stays there
         out.append(ok[0] if ok else len(errs) + 1)
-        log(f"global localization from {tuple(round(v, 2) for v in goal)}: within 15 cm / 5 deg after "
-            f"{out[-1]} scans")
+        log(f"global localization from {tuple(round(v, 2) for v in goal)}: within 15 cm / 5 deg, staying, "
+            f"after {out[-1]} scans")
     return out
 
 
