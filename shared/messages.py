@@ -254,6 +254,12 @@ class MapUpdate(Message):
     changed_cells: int = 0         # cells in the region whose value changed by more than the threshold
 
 
+class BoundaryUpdate(Message):
+    """map.boundary: the operational boundary the operator drew (§4.1.2), or the museum file's again."""
+    polygon: F64_2D                # (N, 2) world m, counter-clockwise
+    museum_default: bool = False   # True: the museum file's boundary (the drawn one was cleared)
+
+
 # --- planning (§4.2) ------------------------------------------------------------------------------
 
 class PlanPath(Message):
@@ -326,6 +332,7 @@ TOPICS: dict[str, type[Message]] = {
     "localize.belief": Belief,
     "localize.beams": BeamLabels,
     "map.update": MapUpdate,
+    "map.boundary": BoundaryUpdate,
     "plan.path": PlanPath,
     "plan.goal": PlanGoal,
     "colli.state": ColliState,

@@ -271,9 +271,13 @@ def cad_map(museum: Museum, resolution: float = 0.15, margin: float = 0.5) -> Ca
         _rasterise_solid(grid, solid, visible if solid.kind in (WALL, EXHIBIT) else invisible)
     if museum.floor_plan is not None:
         _rasterise_floor_plan(grid, museum.floor_plan, visible, invisible)
+    return CadMap(grid, visible, invisible, outside_boundary(grid, museum.boundary))
+
+
+def outside_boundary(grid: GridSpec, boundary: np.ndarray) -> np.ndarray:
+    """Cells whose centre lies beyond an operational boundary polygon (§4.1.2), as a bool grid."""
     xs, ys = grid.cell_to_world(np.arange(grid.nx), np.arange(grid.ny))
-    outside = ~_fill_even_odd(xs, ys, polygon_edges(museum.boundary))
-    return CadMap(grid, visible, invisible, outside)
+    return ~_fill_even_odd(xs, ys, polygon_edges(np.asarray(boundary, dtype=np.float64)))
 
 
 def _rasterise_floor_plan(grid: GridSpec, plan: OccupancyMap, visible: np.ndarray, invisible: np.ndarray) -> None:

@@ -25,6 +25,13 @@ class VirtualObstacleIn(BaseModel):
     label: str = Field("", max_length=200)
 
 
+class BoundaryIn(BaseModel):
+    """The operational boundary: a polygon in world coordinates (m), closed implicitly; the robot must be inside."""
+
+    model_config = ConfigDict(extra="forbid")
+    polygon: list[tuple[float, float]] = Field(description="vertices [[x, y], ...], at least 3", max_length=500)
+
+
 def routes(app: FastAPI) -> None:
     @app.get("/map/{layer}", tags=["map"], responses={200: {"content": {"image/png": {},
                                                                          "application/octet-stream": {}}}})
@@ -55,6 +62,31 @@ def routes(app: FastAPI) -> None:
         except TooManyObstacles as e:
             raise Conflict(str(e)) from None
         return {"id": ob.id, "label": ob.label, "cells": int(ob.cells.sum()), "region": list(ob.region)}
+
+    @app.get("/boundary", tags=["obstacle-server"])
+    async def get_boundary(node: MapDep) -> dict:
+        b = node.obstacles.boundary
+        return {"polygon": b.tolist(), "museum_default": b is node.obstacles.museum_boundary}
+
+    @app.put("/boundary", tags=["obstacle-server"])
+    async def put_boundary(body: BoundaryIn, node: MapDep) -> dict:
+        """Redraw the operational boundary (§4.1.2): beyond it every cell is a virtual obstacle in the integrated
+        map, and colli's virtual boundary sensor follows (map.boundary). 422 with `reason` for a polygon that is
+        degenerate, self-intersecting, outside the map, or would leave the robot outside."""
+        try:
+            b = await node.set_boundary(body.polygon)
+        except InvalidPolygon as e:
+            raise InvalidInput(str(e), reason=e.reason) from None
+        return {"polygon": b.tolist(), "museum_default": False}
+
+    @app.delete("/boundary", tags=["obstacle-server"])
+    async def reset_boundary(node: MapDep) -> dict:
+        """Back to the museum file's operational boundary."""
+        try:
+            b = await node.set_boundary(None)
+        except InvalidPolygon as e:
+            raise InvalidInput(str(e), reason=e.reason) from None
+        return {"polygon": b.tolist(), "museum_default": True}
 
     @app.delete("/virtual-obstacles/{obstacle_id}", tags=["obstacle-server"])
     async def delete_obstacle(obstacle_id: str, node: MapDep) -> dict:

@@ -45,11 +45,11 @@ from services.map.interpretation import (
     ring_from_angles,
     weights_path,
 )
-from services.map.obstacles import ObstacleServer, VirtualObstacle
+from services.map.obstacles import InvalidPolygon, ObstacleServer, VirtualObstacle
 from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
-from shared.messages import BeamLabels, Belief, LaserScan, MapUpdate, Odometry, RangeScan
+from shared.messages import BeamLabels, Belief, BoundaryUpdate, LaserScan, MapUpdate, Odometry, RangeScan
 from shared.museum import cad_map, load_museum, museum_path
 from shared.node import Node, on, periodic
 
@@ -123,7 +123,7 @@ class MapNode(Node):
         self.sonar_grid = OccupancyGrid(self.grid, params, prior)
         self.laser_mapper = self._laser_mapper()
         self.sonar_mapper = RingMapper(self.sonar_grid, self._model("sonar", s.sonar_model), s.hidden_margin)
-        self.obstacles = ObstacleServer(self.cad)
+        self.obstacles = ObstacleServer(self.cad, self.museum.boundary)
         self.cad_layer = self.cad.occupancy()
         self.beliefs = PoseHistory(horizon=10.0)
         self.odom = PoseHistory(horizon=10.0)
@@ -371,6 +371,22 @@ class MapNode(Node):
         ob = self.obstacles.remove(obstacle_id)
         self.log.info("virtual obstacle %s removed", obstacle_id)
         return ob
+
+    async def set_boundary(self, polygon: object | None) -> np.ndarray:
+        """Redraw the operational boundary (None: the museum file's); the robot must stay inside it. It is in
+        the next map.update, and on map.boundary for colli's virtual boundary sensor (§4.1.2)."""
+        old = self.obstacles.boundary
+        b = self.obstacles.set_boundary(polygon)
+        latest = self.beliefs.latest()
+        if latest is not None and not self.obstacles.inside(latest.x, latest.y):
+            self.obstacles.set_boundary(None if old is self.obstacles.museum_boundary else old)
+            raise InvalidPolygon(f"the robot at ({latest.x:.2f}, {latest.y:.2f}) would be outside the boundary",
+                                 "robot_outside")
+        self.log.info("operational boundary %s: %d vertices", "reset to the museum's" if polygon is None else "drawn",
+                      len(b))
+        await self.publish("map.boundary", BoundaryUpdate(t=self.clock.now(), polygon=b,
+                                                          museum_default=polygon is None))
+        return b
 
     # --- status --------------------------------------------------------------------------------
     def figures(self) -> dict:

@@ -16,7 +16,7 @@ import numpy as np
 
 from services.map.core import MapError, Region
 from shared.geometry import GridSpec
-from shared.museum import CadMap
+from shared.museum import CadMap, outside_boundary
 from shared.polygons import points_in_polygon, polygon_edges, self_intersection, signed_area
 
 MAX_VERTICES = 500
@@ -132,8 +132,13 @@ def rasterise_polygon(polygon: np.ndarray, grid: GridSpec) -> tuple[Region, np.n
 class ObstacleServer:
     """The virtual-obstacle layer: CAD-invisible solids, the operational boundary, operator polygons."""
 
-    def __init__(self, cad: CadMap) -> None:
+    def __init__(self, cad: CadMap, boundary: np.ndarray | None = None) -> None:
         self.grid = cad.grid
+        self._invisible = cad.invisible
+        self._museum_outside = cad.outside
+        self.museum_boundary = None if boundary is None else np.asarray(boundary, dtype=np.float64)
+        self.boundary = self.museum_boundary
+        self._outside = cad.outside
         self._fixed = (cad.invisible | cad.outside)
         self.obstacles: dict[str, VirtualObstacle] = {}
         self._next = 1
@@ -158,6 +163,29 @@ class ObstacleServer:
             raise UnknownObstacle(f"no virtual obstacle {obstacle_id!r}; known: {sorted(self.obstacles)}")
         self._rebuild()
         return ob
+
+    def set_boundary(self, polygon: object | None) -> np.ndarray | None:
+        """Redraw the operational boundary (None: back to the museum file's), validated like an obstacle (§4.1.2)."""
+        if polygon is None:
+            self.boundary = self.museum_boundary
+            outside = self._museum_outside
+        else:
+            p = validate_polygon(polygon, self.grid)
+            outside = outside_boundary(self.grid, p)
+            if outside.all():
+                raise InvalidPolygon("the boundary encloses no cell centre", "degenerate")
+            self.boundary = p
+        self._outside = outside
+        self._fixed = self._invisible | outside
+        self._rebuild()
+        return self.boundary
+
+    def inside(self, x: float, y: float) -> bool:
+        """Whether a world point lies inside the current operational boundary (cell-centre rule)."""
+        ix, iy = self.grid.world_to_cell(x, y)
+        if not self.grid.contains_cell(ix, iy):
+            return False
+        return not bool(self._outside[iy, ix])
 
     def _rebuild(self) -> None:
         layer = self._fixed.copy()

@@ -237,3 +237,37 @@ def test_malformed_bodies_get_422_never_500(service):
                     headers={"content-type": "application/json"})
     assert r.status_code == 422 and r.json().get("reason") in ("not_finite", None)
     assert client.get("/health").json()["status"] == "ok"
+
+
+def test_the_operator_redraws_the_operational_boundary(service):
+    """PUT /boundary: beyond it every cell is a virtual obstacle in map.update and map.boundary carries it;
+    a boundary that would leave the robot outside is refused; DELETE restores the museum file's."""
+    client, probe = service
+    view = MapView(probe)
+    view.wait(lambda m: True)
+    museum = client.get("/boundary").json()
+    assert museum["museum_default"] is True and len(museum["polygon"]) >= 3
+    probe.publish("localize.belief", belief(time.time()))              # the robot at home (5.3, 2.6)
+    time.sleep(0.3)
+    lobby = [[0.5, 0.5], [7.0, 0.5], [7.0, 6.5], [0.5, 6.5]]
+    since = probe.last_id("map.boundary")
+    r = client.put("/boundary", json={"polygon": lobby})
+    assert r.status_code == 200 and r.json()["museum_default"] is False
+    msg = probe.wait_for("map.boundary", since=since)
+    assert_stamped(msg, "map")
+    assert np.allclose(msg.polygon, lobby) and not msg.museum_default
+    hall_x, hall_y = cell_of(12.0, 10.0)                 # free hall floor, now beyond the boundary
+    view.wait(lambda m: m[hall_y, hall_x] == 1.0)
+    inx, iny = cell_of(4.0, 3.5)
+    assert view.map[iny, inx] < 0.5                      # inside stays free
+    assert client.get("/boundary").json()["polygon"] == lobby
+    # the robot stands at (5.3, 2.6): a boundary round the hall only would leave it outside
+    r = client.put("/boundary", json={"polygon": [[10, 8], [14, 8], [14, 12], [10, 12]]})
+    assert r.status_code == 422 and r.json()["reason"] == "robot_outside"
+    assert client.get("/boundary").json()["polygon"] == lobby       # nothing changed
+    for body in [{"polygon": [[1, 1], [2, 2], [3, 3]]}, {"polygon": "lobby"}, {}, {"polygon": lobby, "x": 1}]:
+        assert client.put("/boundary", json=body).status_code == 422, body
+    r = client.delete("/boundary")
+    assert r.status_code == 200 and r.json()["museum_default"] is True
+    view.wait(lambda m: m[hall_y, hall_x] < 0.5)
+    assert client.get("/boundary").json() == museum
