@@ -98,7 +98,7 @@ class RecordingColli(ColliNode):
     """ColliNode that keeps a copy of every cycle's inputs, for replaying the cycle in the timing phase."""
 
     FIELDS = ("odom_msg", "scan", "sonar", "ir", "tactile", "base_state", "belief", "beams", "plan", "last_path",
-              "last_path_t", "cmd", "mode")
+              "last_path_t", "candidate", "candidate_t", "cmd", "mode")
 
     def __init__(self, *a, **kw) -> None:
         super().__init__(*a, **kw)
@@ -170,7 +170,7 @@ def numpy_evaluate(vs: np.ndarray, ws: np.ndarray, obs: core.Obstacles, target, 
     (no early exit, no point ordering): the baseline the numba kernel is measured against."""
     v, w = np.meshgrid(vs, ws, indexing="ij")
     v, w = v.ravel()[:, None], w.ravel()[:, None]
-    x, y, r = obs.xy[None, :, 0], obs.xy[None, :, 1], obs.radius[None, :]
+    x, y, r = obs.xy[None, :, 0], obs.xy[None, :, 1], core.effective_radius(obs, p)[None, :]
     cap = p.clearance_cap
     straight = (w == 0.0) | (np.abs(v / np.where(w == 0, 1, w)) > 1e5)
     sgn = np.where(w >= 0, 1.0, -1.0)

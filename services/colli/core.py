@@ -33,6 +33,7 @@ from shared.robot import DEFAULT_ROBOT
 LASER, SONAR, INFRARED, TACTILE, VIRTUAL, BOUNDARY = range(6)
 KIND_NAMES = ("laser", "sonar", "infrared", "tactile", "virtual", "boundary")
 MIN_TARGET = 0.3          # m: the nearest a target on the path may lie
+_COS_FREE = math.cos(math.radians(45.0))   # a target this far off straight ahead does not slow the robot
 
 
 # --------------------------------------------------------------------------------------------------
@@ -83,28 +84,33 @@ class DwaParams:
     heading_weight: float = 1.0           # alpha
     clearance_weight: float = 0.1         # beta
     velocity_weight: float = 0.5          # gamma
-    people_slow: float = 1.5              # m from the robot's rim at which people start slowing it
-    people_stop: float = 0.4              # m at which it is down to people_v_min
-    people_v_min: float = 0.3
-    people_corridor: float = 0.8          # m either side of the line ahead within which people slow it
+    people_slow: float = 2.0              # m from the robot's rim within which people ahead slow it
+    people_margin: float = 0.05           # m the robot keeps from a person on top of its stopping distance
+    people_cone: float = math.radians(88.0)   # people within this of straight ahead slow it
+    people_corridor: float = 0.8          # m either side of the line ahead: the nearest person "ahead"
     goal_creep: float = 0.12              # m/s the robot may still creep at when almost at its goal
+    touch_tolerance: float = 0.01         # m a point already inside its radius may still come closer
     spacing: float = 0.08                 # m between obstacle points kept along one contour
-    brace: float = 1.5                    # m from the boundary within which a push is braced against
+    brace: float = 1.5                    # m from the boundary within which any push toward it is braced
+    brace_range: float = 6.0              # m: a push toward a boundary this near (along the push) is braced
     press: float = 0.15                   # m from the rim within which a reading counts as pressing
-    pushed_speed: float = 0.05            # m/s backwards (odometry) while not reversing: being pushed
+    pushed_speed: float = 0.05            # m/s (odometry) below which the robot stands still
+    push_speed: float = 0.15              # m/s backwards (odometry) at which it is being pushed
     brace_hold: float = 2.0               # s a brace lasts after the last press
+    yield_after: float = 3.0              # s standing still with people pressing before it makes way
+    yield_hold: float = 4.0               # s it drives away from them
 
     def __post_init__(self) -> None:
         positive = ("radius", "v_max", "w_max", "acc_trans", "acc_rot", "dt", "clearance_cap", "people_slow",
-                    "comfort_decel")
+                    "comfort_decel", "people_cone")
         for name in positive:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InvalidParameters(f"{name}: expected a positive number, got {v!r}")
-        for name in ("margin", "boundary_clearance", "pose_slack", "reaction", "spacing", "brace", "press",
-                     "pushed_speed", "brace_hold", "heading_weight",
-                     "clearance_weight", "velocity_weight", "people_stop", "people_v_min", "people_corridor",
-                     "goal_creep"):
+        for name in ("margin", "boundary_clearance", "pose_slack", "reaction", "spacing", "brace", "brace_range",
+                     "press", "pushed_speed", "push_speed", "brace_hold", "yield_after", "yield_hold", "heading_weight",
+                     "clearance_weight", "velocity_weight", "people_margin", "people_corridor",
+                     "goal_creep", "touch_tolerance"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InvalidParameters(f"{name}: expected a number >= 0, got {v!r}")
@@ -114,9 +120,8 @@ class DwaParams:
                 raise InvalidParameters(f"{name}: expected an int in [2, 401], got {v!r}")
         if not (math.isfinite(self.brake_factor) and 0.1 <= self.brake_factor <= 1.0):
             raise InvalidParameters(f"brake_factor: expected a fraction in [0.1, 1], got {self.brake_factor!r}")
-        if self.people_stop >= self.people_slow:
-            raise InvalidParameters(f"people_stop ({self.people_stop}) must be below people_slow "
-                                    f"({self.people_slow})")
+        if self.people_cone > math.pi / 2:
+            raise InvalidParameters(f"people_cone: expected an angle up to 90 degrees, got {self.people_cone!r}")
 
     @property
     def obstacle_radius(self) -> float:
@@ -419,6 +424,18 @@ class CadVirtualSensors:
                            self.max_range, out)
         return out
 
+    def boundary_along(self, pose: np.ndarray, bearing: float, max_range: float) -> float:
+        """How far the operational boundary lies from `pose` (map frame) along `bearing` (robot frame), at most
+        max_range; max_range without a boundary layer."""
+        if self._outside_clear is None:
+            return max_range
+        g = self.grid
+        out = np.empty((1, 1))
+        kernels.cast_beams(self.outside_occ, self._outside_clear, g.origin_x, g.origin_y, g.resolution,
+                           np.ascontiguousarray(np.asarray(pose, dtype=np.float64).reshape(1, 3)),
+                           np.array([float(bearing)]), float(max_range), out)
+        return float(out[0, 0])
+
     def readings(self, hypotheses: np.ndarray) -> VirtualReadings | None:
         h = check_hypotheses(hypotheses)
         if h is None:
@@ -522,22 +539,48 @@ def visible_target(path: np.ndarray, obstacles: Obstacles, lookahead: float) -> 
     return cand[-1].copy()
 
 
-def speed_limit(mode_limit: float, params: DwaParams, people_dist: float = math.inf,
-                goal_dist: float = math.inf) -> float:
-    """The mode's limit, lowered near people (§5.3: slow down rather than collide) and near the goal."""
-    v = min(mode_limit, params.v_max)
+def same_route(a: np.ndarray, b: np.ndarray, length: float, tolerance: float) -> bool:
+    """Whether path b (N, 2) follows path a (M, 2) over `length` metres of a from its point nearest b's start
+    (where the robot was for b), no point of that stretch farther than `tolerance` from b's points: the
+    same way round, not a different detour."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 2)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
+    if not len(a) or not len(b):
+        return False
+    a = a[int(np.argmin(np.hypot(a[:, 0] - b[0, 0], a[:, 1] - b[0, 1]))):]
+    run = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(a, axis=0).T))])
+    head = a[run <= length]
+    d = np.hypot(head[:, None, 0] - b[None, :, 0], head[:, None, 1] - b[None, :, 1]).min(axis=1)
+    return bool((d <= tolerance).all())
+
+
+def speed_limit(mode_limit: float, params: DwaParams, people_v: float = math.inf,
+                goal_dist: float = math.inf, target: np.ndarray | None = None) -> float:
+    """The mode's limit, lowered for people (§5.3: slow down rather than collide; people_v from
+    people.stop_short_speed), near the goal, and for a target off to the side: a synchro drive turns on
+    the spot, so beyond 45 degrees off straight ahead the farther the target the slower it drives
+    (nothing beyond 90 degrees), instead of circling round it at speed."""
+    v = min(mode_limit, params.v_max, max(people_v, 0.0))
     if math.isfinite(goal_dist):
         # Braking at half the torque limit ends at the goal.
         v = min(v, max(params.goal_creep, math.sqrt(params.acc_trans * max(goal_dist, 0.0))))
-    if math.isfinite(people_dist):
-        f = (people_dist - params.people_stop) / (params.people_slow - params.people_stop)
-        f = min(1.0, max(0.0, f))
-        v = min(v, params.people_v_min + (v - params.people_v_min) * f) if v > params.people_v_min else v
+    if target is not None and (target[0] != 0.0 or target[1] != 0.0):
+        v = min(v, params.v_max * max(0.0, float(target[0]) / math.hypot(target[0], target[1])) / _COS_FREE)
     return max(v, 0.0)
 
 
 # --------------------------------------------------------------------------------------------------
 # Evaluation and choice
+
+def effective_radius(obstacles: Obstacles, params: DwaParams) -> np.ndarray:
+    """How close the centre may come to each point: its radius, but for a point already closer (a visitor
+    leaning on the robot, a bumper pressed, a margin entered) only a little closer than it is now, so that
+    motion along or away from it stays possible. A point within half the robot's radius of the centre (a
+    belief hypothesis inside a solid) keeps its radius: every motion toward it is ruled out."""
+    rho = np.hypot(obstacles.xy[:, 0], obstacles.xy[:, 1])
+    touching = (rho < obstacles.radius) & (rho > 0.5 * params.radius)
+    return np.where(touching, rho - params.touch_tolerance, obstacles.radius)
+
 
 @dataclass(frozen=True)
 class Evaluation:
@@ -564,11 +607,12 @@ def evaluate(vs: np.ndarray, ws: np.ndarray, obstacles: Obstacles, target: np.nd
     tx, ty = (float(target[0]), float(target[1])) if has_target else (0.0, 0.0)
     if not (math.isfinite(tx) and math.isfinite(ty)):
         raise InvalidReading(f"target must be finite, got {target!r}")
+    radius = effective_radius(obstacles, params)
     # Nearest first, so that each arc's scan can stop early (see kernels.arc_distance).
-    near = np.hypot(obstacles.xy[:, 0], obstacles.xy[:, 1]) - obstacles.radius
+    near = np.hypot(obstacles.xy[:, 0], obstacles.xy[:, 1]) - radius
     order = np.argsort(near, kind="stable")
     px, py = np.ascontiguousarray(obstacles.xy[order, 0]), np.ascontiguousarray(obstacles.xy[order, 1])
-    pr = np.ascontiguousarray(obstacles.radius[order], dtype=np.float64)
+    pr = np.ascontiguousarray(radius[order], dtype=np.float64)
     pn = np.ascontiguousarray(near[order])
     dist = np.empty((len(vs), len(ws)))
     score = np.empty((len(vs), len(ws)))

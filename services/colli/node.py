@@ -16,7 +16,7 @@ from collections import deque
 from typing import ClassVar, Literal
 
 import numpy as np
-from pydantic import Field, ValidationInfo, field_validator
+from pydantic import Field
 
 from services.colli import core
 from services.colli.core import (
@@ -89,21 +89,15 @@ class ColliSettings(Settings):
     beams_stale_s: float = Field(1.0, gt=0, description="older people labels are not used")
     brace_pushes: bool = Field(True, description="turn the wheels across people who push the robot (§5.3)")
     unexpected_m: float = Field(0.3, gt=0, le=2, description="laser points this far from any known solid: people")
-    hold_path_s: float = Field(60.0, ge=0, le=600, description="s to follow the last path when unreachable")
-    people_slow: float = Field(1.5, gt=0, le=10, description="m from the rim: people closer than this slow it")
-    people_stop: float = Field(0.4, ge=0, le=5, description="m from the rim where it is down to people_v_min")
-    people_v_min: float = Field(0.3, ge=0, le=DEFAULT_ROBOT.v_max, description="m/s beside people")
-    people_corridor: float = Field(0.8, gt=0, le=5, description="m either side of the way ahead people count")
-    people_horizon: float = Field(1.0, ge=0, le=5, description="s ahead people's motion is extrapolated")
-
-
-    @field_validator("people_stop")
-    @classmethod
-    def _below_slow(cls, v: float, info: ValidationInfo) -> float:
-        slow = info.data.get("people_slow")
-        if slow is not None and v >= slow:
-            raise ValueError(f"a distance below people_slow ({slow} m)")
-        return v
+    hold_path_s: float = Field(300.0, ge=0, le=3600, description="s to follow the last path when unreachable")
+    route_switch_s: float = Field(3.0, ge=0, le=60, description="s a different route must be planned before it "
+                                  "replaces the one followed (§5.3: a global detour after a few seconds)")
+    route_tolerance: float = Field(1.0, gt=0, le=10, description="m: paths this close over route_length are one route")
+    route_length: float = Field(3.0, gt=0, le=20, description="m of the followed path compared with a new one")
+    people_slow: float = Field(2.0, gt=0, le=10, description="m from the rim: people ahead closer than this slow it")
+    people_margin: float = Field(0.05, ge=0, le=1, description="m kept from a person beyond the stopping distance")
+    people_cone: float = Field(88.0, gt=0, le=90, description="degrees either side of ahead people slow it")
+    people_corridor: float = Field(0.8, gt=0, le=5, description="m either side of the way: the nearest person ahead")
 
 
 SETTINGS = ColliSettings
@@ -165,7 +159,7 @@ class ColliNode(Node):
                                 reaction=s.period, clearance_cap=s.clearance_cap,
                                 heading_weight=s.heading_weight, clearance_weight=s.clearance_weight,
                                 velocity_weight=s.velocity_weight, people_slow=s.people_slow,
-                                people_stop=s.people_stop, people_v_min=s.people_v_min,
+                                people_margin=s.people_margin, people_cone=math.radians(s.people_cone),
                                 people_corridor=s.people_corridor)
         self.museum = load_museum(museum_path(s.museum))
         reach = self.params.clearance_cap + self.params.obstacle_radius
@@ -186,8 +180,11 @@ class ColliNode(Node):
         self.belief: Belief | None = None
         self.beams: BeamLabels | None = None
         self.plan: PlanPath | None = None
-        self.last_path: PlanPath | None = None      # the last path there was to follow, and when
-        self.last_path_t = -math.inf
+        self.last_path: PlanPath | None = None      # the route followed: the last path there was to follow
+        self.last_path_t = -math.inf                # when a path to follow last came
+        self.candidate: PlanPath | None = None      # a different route the planner offers, since when
+        self.candidate_t = -math.inf
+        self.route_switches = 0
         self.cmd = (0.0, 0.0)
         self.decision: Decision | None = None
         self.inputs: dict | None = None          # what the last decision saw (for GET /velocity-space)
@@ -197,7 +194,7 @@ class ColliNode(Node):
         self.stops: dict[str, int] = {}
         self.rejected = 0
         self.people = PeopleWatch(core.KnownSolids.from_cad(cad), self.params, unexpected_m=s.unexpected_m,
-                                  horizon=s.people_horizon, brace_enabled=s.brace_pushes)
+                                  brace_enabled=s.brace_pushes)
 
     # --- modes -----------------------------------------------------------------------------------
     @property
@@ -290,7 +287,27 @@ class ColliNode(Node):
             return
         self.plan = msg
         if msg.state in FOLLOW_STATES and pts.size:
-            self.last_path, self.last_path_t = msg, msg.t
+            self._commit(msg)
+            self.last_path_t = msg.t
+
+    def _commit(self, msg: PlanPath) -> None:
+        """Keep to the route followed while the planner offers a different way round for less than
+        route_switch_s: visitors who escort the robot enter and leave the map, and every change would
+        otherwise swing it about. The same route, a new request, or a new route planned that long: taken."""
+        s, route = self.settings, self.last_path
+        same = route is not None and _same_goal(route, msg) and core.same_route(
+            route.points, msg.points, s.route_length, s.route_tolerance)
+        if route is None or same or not _same_goal(route, msg):
+            self.last_path, self.candidate = msg, None
+            return
+        if self.candidate is not None and core.same_route(self.candidate.points, msg.points, s.route_length,
+                                                          s.route_tolerance):
+            self.candidate = msg
+            if msg.t - self.candidate_t >= s.route_switch_s:
+                self.last_path, self.candidate = msg, None
+                self.route_switches += 1
+            return
+        self.candidate, self.candidate_t = msg, msg.t
 
     def _ring_ok(self, msg: RangeScan, what: str) -> bool:
         if msg.ranges.shape != msg.angles.shape or not np.isfinite(msg.angles).all():
@@ -362,14 +379,24 @@ class ColliNode(Node):
             reason = f"mode {self.mode}"
         target, goal_dist, steer = None, math.inf, False
         v_now, w_now = self._velocity(now)
-        view = self.people.update(now, obstacles, pose_now, odom_now, v_now, self.cmd[0], readings,
-                                  self._labelled_people(odom_now))
+        room = None
+        if readings is not None and pose_now is not None and self.settings.boundary:
+            def room(bearing: float) -> float:
+                return self.map_sensors.boundary_along(pose_now, bearing, p.brace_range)
+        view = self.people.update(now, obstacles, pose_now, odom_now, v_now, readings,
+                                  self._labelled_people(odom_now), room)
         if not reason:
-            target, goal_dist, reason, steer = self._target(pose_now, obstacles, now)
+            # People move: what hides the path is the map's solids, not a visitor in front (§5.3, 4.2).
+            static = Obstacles(obstacles.xy[~view.is_person], obstacles.radius[~view.is_person],
+                               obstacles.kind[~view.is_person])
+            target, goal_dist, reason, steer = self._target(pose_now, static, now)
             if view.brace_target is not None:     # even at the goal: people must not push it about (§5.3)
                 target, goal_dist, steer, reason = view.brace_target, math.inf, True, "bracing against a push"
+            elif view.make_way is not None and steer:     # not at the goal: there, people may crowd it
+                target, goal_dist, steer, reason = view.make_way, math.inf, True, "making way for people"
         people = view.people_dist
-        v_limit = core.speed_limit(self.v_max.get(self.mode, 0.0), p, people, goal_dist)
+        v_limit = core.speed_limit(self.v_max.get(self.mode, 0.0), p, view.people_v, goal_dist,
+                                   target if steer else None)
         decision = core.decide(v_now, w_now, obstacles, target if steer else None, v_limit, p)
         if decision.reason.startswith("no admissible") or not reason:
             reason = decision.reason
@@ -413,13 +440,15 @@ class ColliNode(Node):
 
     def _target(self, pose_now: np.ndarray, obstacles: Obstacles, now: float
                 ) -> tuple[np.ndarray | None, float, str, bool]:
-        """The target point on the path (robot frame), the distance to the goal, what to say and whether to
-        steer at all. The planner calls the goal unreachable when people ring the robot in its map; the
-        last path to the same goal stays good to follow for a while (the DWA keeps it safe)."""
+        """The target point on the route followed (robot frame), the distance to the goal, what to say and
+        whether to steer at all. The planner calls the goal unreachable when people ring the robot in its
+        map; the last path to the same goal stays good to follow for a while (the DWA keeps it safe)."""
         plan, note = self.plan, ""
         if plan.state == "arrived":
             return None, math.inf, "arrived", False
-        if plan.state not in FOLLOW_STATES or plan.points.size == 0:
+        if plan.state in FOLLOW_STATES and plan.points.size and self.last_path is not None:
+            plan = self.last_path                 # the committed route (see _commit)
+        else:
             last = self.last_path
             held = (plan.state == "unreachable" and last is not None and _same_goal(last, plan)
                     and now - self.last_path_t <= self.settings.hold_path_s)

@@ -1,16 +1,22 @@
 """Reaction to people (paper §5.3), as far as collision avoidance takes part in it.
 
-Readings the CAD map does not explain are "most likely a person": near the way ahead they slow the robot
-(behaviour 1), also where a visitor is heading, extrapolated from one cycle to the next. People who press
-on the robot are braced against: a synchro drive is pushed easily along its wheels and hardly across
-them, so pressed while being driven backwards, or pressed near the operational boundary (visitors who
-try to push it toward the staircase), it turns its wheels across the push and holds that heading.
-Pure: arrays in, decisions out; the watch keeps what it saw last cycle and the brace it holds.
+Readings the CAD map does not explain are "most likely a person". Behaviour (1), "slowing the robot down
+so as to avoid a collision": unexpected laser points are grouped into people, each followed from cycle to
+cycle in the odometry frame (smooth and local, unlike the map pose), which gives its velocity; the robot
+drives no faster than lets it stop short of every person ahead even if they keep walking toward it (speed
+and separation monitoring). A visitor who backs off before the robot as fast as it drives costs nothing
+beyond the DWA's own stopping rule; one hurrying toward it stops it early.
+People who press on the robot are braced against: a synchro drive is pushed easily along its wheels and
+hardly across them, so pushed toward the operational boundary (visitors who try to push it toward the
+staircase), it turns its wheels across the push and holds that heading. Pushed anywhere else it is in
+someone's way: standing still with people pressing on it, it makes way (drives away from them a while).
+Pure: arrays in, decisions out; the watch keeps last cycle's people and the brace it holds.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -53,23 +59,70 @@ def boundary_near(readings: VirtualReadings | None, params: DwaParams) -> bool:
     return readings is not None and bool((readings.boundary < min(params.brace, readings.max_range)).any())
 
 
-def predict_people(current: np.ndarray, previous: np.ndarray, dt: float, horizon: float, gate: float = 0.5,
-                   max_speed: float = 2.0) -> np.ndarray:
-    """Where the people points (N, 2, a fixed frame) will be after `horizon` seconds: each point's velocity
-    is taken from its nearest neighbour among the points seen `dt` earlier (within `gate`), at most
-    max_speed; points without a match stay where they are. A visitor hurrying in from the side is in the
-    robot's way before it stands in it."""
+def group_people(xy: np.ndarray, gap: float) -> np.ndarray:
+    """Labels (N,) that split points given in scan order into people: a new person wherever two consecutive
+    points lie more than `gap` apart (the scan wraps round, so the last and the first may be one person)."""
+    p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if len(p) == 0:
+        return np.zeros(0, dtype=np.int64)
+    step = np.hypot(*np.diff(p, axis=0).T)
+    labels = np.concatenate([[0], np.cumsum(step > gap)])
+    if len(p) > 2 and labels[-1] > 0 and math.hypot(*(p[-1] - p[0])) <= gap:
+        labels[labels == labels[-1]] = 0
+        labels = np.unique(labels, return_inverse=True)[1]
+    return labels.astype(np.int64)
+
+
+def match_people(current: np.ndarray, previous: np.ndarray, gate: float) -> np.ndarray:
+    """For each current centroid (M, 2) the index of the previous one (P, 2) it continues, -1 for none:
+    one to one, nearest pairs first, no pair farther apart than `gate`."""
     cur = np.asarray(current, dtype=np.float64).reshape(-1, 2)
     prev = np.asarray(previous, dtype=np.float64).reshape(-1, 2)
-    if not len(cur) or not len(prev) or not dt > 0:
-        return cur.copy()
+    out = np.full(len(cur), -1, dtype=np.int64)
+    if not len(cur) or not len(prev):
+        return out
     d = np.hypot(cur[:, None, 0] - prev[None, :, 0], cur[:, None, 1] - prev[None, :, 1])
-    j = np.argmin(d, axis=1)
-    matched = d[np.arange(len(cur)), j] <= gate
-    vel = np.where(matched[:, None], (cur - prev[j]) / dt, 0.0)
-    speed = np.hypot(vel[:, 0], vel[:, 1])
-    vel *= np.minimum(1.0, max_speed / np.maximum(speed, 1e-12))[:, None]
-    return cur + vel * horizon
+    taken = np.zeros(len(prev), dtype=bool)
+    for flat in np.argsort(d, axis=None, kind="stable"):
+        i, j = divmod(int(flat), len(prev))
+        if d[i, j] > gate:
+            break
+        if out[i] < 0 and not taken[j]:
+            out[i], taken[j] = j, True
+    return out
+
+
+def stop_short_speed(nearest: np.ndarray, velocity: np.ndarray, params: DwaParams) -> float:
+    """The highest speed from which the robot still stops short of every person ahead, should each keep
+    walking toward it (speed and separation monitoring; §5.3 behaviour 1: slow down to avoid a collision).
+
+    nearest (M, 2): each person's point nearest the robot; velocity (M, 2): their velocities; robot frame.
+    For a person at bearing b and rim distance g, closing on the robot's centre at c (>= 0), the gap the
+    robot's reaction and braking at the torque limit eat, plus what the person walks meanwhile, must stay
+    below g - people_margin: cos(b) (v T + v^2 / 2a) + c (T + v / a) <= g - margin. Only people within
+    people_cone of straight ahead and people_slow of the rim count: the robot does not drive into the others.
+    """
+    p = np.asarray(nearest, dtype=np.float64).reshape(-1, 2)
+    u = np.asarray(velocity, dtype=np.float64).reshape(-1, 2)
+    if not len(p):
+        return math.inf
+    rho = np.maximum(np.hypot(p[:, 0], p[:, 1]), 1e-9)
+    cos_b = p[:, 0] / rho
+    gap = rho - params.radius
+    ahead = (cos_b >= math.cos(params.people_cone)) & (gap < params.people_slow)
+    if not ahead.any():
+        return math.inf
+    cos_b, gap, rho = cos_b[ahead], gap[ahead], rho[ahead]
+    closing = np.maximum(0.0, -(u[ahead, 0] * p[ahead, 0] + u[ahead, 1] * p[ahead, 1]) / rho)
+    a, t = params.brake_factor * params.acc_trans, params.reaction
+    qa = cos_b / (2.0 * a)
+    qb = cos_b * t + closing / a
+    qc = closing * t - (gap - params.people_margin)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # Stable for qa -> 0 (a person straight beside): the root 2c / (-b - sqrt(b^2 - 4ac)).
+        v = 2.0 * -qc / (qb + np.sqrt(np.maximum(qb * qb - 4.0 * qa * qc, 0.0)))
+    v = np.where(qc >= 0.0, 0.0, np.where(np.isfinite(v), v, math.inf))
+    return float(max(v.min(), 0.0))
 
 
 def nearest_person(points: np.ndarray, params: DwaParams) -> float:
@@ -84,72 +137,121 @@ def nearest_person(points: np.ndarray, params: DwaParams) -> float:
 
 @dataclass
 class PeopleView:
-    """What the watch makes of one cycle: distance to the nearest person ahead, and a brace target (or None)."""
+    """What the watch makes of one cycle: which obstacle points are people, the nearest person ahead (rim
+    distance), the speed that stops short of every person (stop_short_speed), a brace target against a push
+    toward the boundary and a target that makes way for people pressing on a stationary robot (or None)."""
 
+    is_person: np.ndarray
     people_dist: float
+    people_v: float
     brace_target: np.ndarray | None
+    make_way: np.ndarray | None = None
 
 
 @dataclass
 class PeopleWatch:
-    """Unexpected readings, where people are heading, and the brace against pushes (§5.3)."""
+    """Unexpected readings, the people they make and how they move, and the brace against pushes (§5.3)."""
 
     known: KnownSolids
     params: DwaParams
     unexpected_m: float = 0.3           # a reading this far from every known solid is unexpected
-    horizon: float = 1.0                # s ahead people's motion is extrapolated
+    group_gap: float = 0.2              # m between consecutive laser points of two different people
+    max_speed: float = 2.0              # m/s: a faster "person" is a new one (two people merged or parted)
+    smoothing: float = 0.5              # share of the last velocity estimate kept each cycle
     brace_enabled: bool = True
     brace: float | None = None          # the odometry-frame heading held against a push
     brace_until: float = -math.inf
     braces: int = 0
-    _prev: tuple[float, np.ndarray | None] = field(default=(-math.inf, None), repr=False)
+    still_since: float = 0.0            # since when the robot has stood still with people pressing on it
+    yield_heading: np.ndarray | None = None
+    yield_until: float = -math.inf
+    yields: int = 0
+    # last cycle's people: time, centroids and velocities in the odometry frame
+    _prev: tuple[float, np.ndarray, np.ndarray] = field(
+        default=(-math.inf, np.zeros((0, 2)), np.zeros((0, 2))), repr=False)
+
+    def unexpected_mask(self, obstacles: Obstacles, pose: np.ndarray | None) -> np.ndarray:
+        """Which obstacle points are real readings no solid of the CAD map explains, given the map pose."""
+        mask = np.zeros(len(obstacles), dtype=bool)
+        real = np.flatnonzero(obstacles.kind <= core.TACTILE)
+        if pose is None or not len(real):
+            return mask
+        mask[real] = self.known.unexpected(transform_points(pose, obstacles.xy[real]), self.unexpected_m)
+        return mask
 
     def unexpected(self, obstacles: Obstacles, pose: np.ndarray | None) -> Obstacles:
         """The real readings (robot frame) that no solid of the CAD map explains, given the pose."""
-        real = obstacles.kind <= core.TACTILE
-        xy = obstacles.xy[real]
-        if pose is None or not len(xy):
-            return Obstacles.empty()
-        keep = self.known.unexpected(transform_points(pose, xy), self.unexpected_m)
-        return Obstacles(xy[keep], obstacles.radius[real][keep], obstacles.kind[real][keep])
+        m = self.unexpected_mask(obstacles, pose)
+        return Obstacles(obstacles.xy[m], obstacles.radius[m], obstacles.kind[m])
+
+    def track(self, now: float, laser_xy: np.ndarray, odom: tuple | None) -> tuple[np.ndarray, np.ndarray]:
+        """People from unexpected laser points (robot frame, scan order): each one's point nearest the
+        robot and velocity (M, 2 each, robot frame), followed from last cycle in the odometry frame."""
+        xy = np.asarray(laser_xy, dtype=np.float64).reshape(-1, 2)
+        labels = group_people(xy, self.group_gap)
+        m = int(labels.max()) + 1 if len(labels) else 0
+        nearest = np.empty((m, 2))
+        centroid = np.empty((m, 2))
+        d = np.hypot(xy[:, 0], xy[:, 1])
+        for k in range(m):
+            sel = np.flatnonzero(labels == k)
+            nearest[k] = xy[sel[np.argmin(d[sel])]]
+            centroid[k] = xy[sel].mean(axis=0)
+        vel = np.zeros((m, 2))
+        if odom is None:
+            self._prev = (-math.inf, np.zeros((0, 2)), np.zeros((0, 2)))
+            return nearest, vel
+        world = transform_points(odom, centroid)
+        prev_t, prev_c, prev_v = self._prev
+        dt = now - prev_t
+        if 0.0 < dt <= 1.0 and len(prev_c):
+            j = match_people(world, prev_c, self.max_speed * dt)
+            ok = j >= 0
+            measured = (world[ok] - prev_c[j[ok]]) / dt
+            vel[ok] = self.smoothing * prev_v[j[ok]] + (1.0 - self.smoothing) * measured
+        self._prev = (now, world, vel.copy())
+        c, s = math.cos(odom[2]), math.sin(odom[2])
+        return nearest, np.column_stack([c * vel[:, 0] + s * vel[:, 1], -s * vel[:, 0] + c * vel[:, 1]])
 
     def update(self, now: float, obstacles: Obstacles, pose: np.ndarray | None, odom: tuple | None,
-               v_odom: float, v_cmd: float, readings: VirtualReadings | None,
-               labelled: np.ndarray | None = None) -> PeopleView:
+               v_odom: float, readings: VirtualReadings | None,
+               labelled: np.ndarray | None = None, room: Callable[[float], float] | None = None) -> PeopleView:
         """One cycle. obstacles: every point, robot frame; pose: the robot's map pose now; odom: its odometry
-        pose now; v_odom / v_cmd: measured and last commanded speed; labelled: points (robot frame) the
-        localizer labelled as unexpected obstacles."""
+        pose now; v_odom: its measured speed; labelled: points (robot frame) the
+        localizer labelled as unexpected obstacles; room: how far the operational boundary lies along a
+        robot-frame bearing (None: no boundary known, never braced)."""
         p = self.params
-        people = self.unexpected(obstacles, pose)
-        laser = people.xy[people.kind == core.LASER]
-        parts = [laser] if labelled is None else [laser, np.asarray(labelled, dtype=np.float64).reshape(-1, 2)]
-        if pose is not None:
-            world = transform_points(pose, laser)
-            prev_t, prev = self._prev
-            if prev is not None and self.horizon > 0:
-                ahead = predict_people(world, prev, now - prev_t, self.horizon)
-                parts.append(core.world_to_robot(pose, ahead))
-            self._prev = (now, world)
-        dist = nearest_person(np.vstack(parts), p)
-        return PeopleView(dist, self._brace(now, people, odom, v_odom, v_cmd, readings))
+        mask = self.unexpected_mask(obstacles, pose)
+        laser = obstacles.xy[mask & (obstacles.kind == core.LASER)]
+        nearest, vel = self.track(now, laser, odom)
+        shown = laser if labelled is None else np.vstack([laser, np.asarray(labelled, np.float64).reshape(-1, 2)])
+        people = Obstacles(obstacles.xy[mask], obstacles.radius[mask], obstacles.kind[mask])
+        brace = self._brace(now, people, odom, v_odom, readings, room)
+        way = None if brace is not None else self._make_way(now, people, v_odom)
+        return PeopleView(mask, nearest_person(shown, p), stop_short_speed(nearest, vel, p), brace, way)
 
-    def _brace(self, now: float, people: Obstacles, odom: tuple | None, v_odom: float, v_cmd: float,
-               readings: VirtualReadings | None) -> np.ndarray | None:
+    def _brace(self, now: float, people: Obstacles, odom: tuple | None, v_odom: float,
+               readings: VirtualReadings | None, room: Callable[[float], float] | None) -> np.ndarray | None:
+        """The brace target (robot frame) while visitors push the robot toward the operational boundary within
+        params.brace_range along the push (room: that distance along a robot-frame bearing), driving it
+        backwards or within params.brace of the boundary."""
         p = self.params
         if not self.brace_enabled or odom is None:
             return None
         push_from = press_bearing(people, p)
-        if push_from is not None:
+        # Pushed toward the boundary (the staircase beyond it): braced when it is driven back by the push or
+        # already near the boundary; pushed anywhere else it may yield.
+        ahead = room(push_from + math.pi) if push_from is not None and room is not None else math.inf
+        if ahead < p.brace_range and (v_odom < -p.push_speed or ahead < p.brace):
             if self.brace is not None:
                 # Follow the push as it turns, on the side chosen when the brace began.
                 across = (push_from + math.pi / 2, push_from - math.pi / 2)
                 rel = float(angle_diff(self.brace, odom[2]))
                 self.brace = float(normalize_angle(odom[2] + min(across, key=lambda h: -math.cos(h - rel))))
-                self.brace_until = now + p.brace_hold
-            elif (v_odom < -p.pushed_speed and v_cmd >= 0.0) or boundary_near(readings, p):
+            else:
                 self.brace = float(normalize_angle(odom[2] + brace_heading(push_from, readings, p)))
                 self.braces += 1
-                self.brace_until = now + p.brace_hold
+            self.brace_until = now + p.brace_hold
         if self.brace is None:
             return None
         if now > self.brace_until:
@@ -157,3 +259,24 @@ class PeopleWatch:
             return None
         rel = float(angle_diff(self.brace, odom[2]))
         return 3.0 * np.array([math.cos(rel), math.sin(rel)])
+
+    def _make_way(self, now: float, people: Obstacles, v_odom: float) -> np.ndarray | None:
+        """A target (robot frame) away from people who press on a robot that has stood still for
+        params.yield_after seconds: walkers whose way it blocks cannot pass until it moves aside (§5.3's
+        local detour when the way stays blocked); held for params.yield_hold seconds."""
+        p = self.params
+        if now <= self.yield_until and self.yield_heading is not None:
+            return self.yield_heading
+        self.yield_heading = None
+        push_from = press_bearing(people, p)
+        if abs(v_odom) > p.pushed_speed or push_from is None:
+            self.still_since = now
+            return None
+        if now - self.still_since < p.yield_after:
+            return None
+        away = push_from + math.pi
+        self.yield_heading = 3.0 * np.array([math.cos(away), math.sin(away)])
+        self.yield_until = now + p.yield_hold
+        self.still_since = now + p.yield_hold
+        self.yields += 1
+        return self.yield_heading

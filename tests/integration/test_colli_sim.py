@@ -94,14 +94,14 @@ class Scenario:
             assert lo - 1e-9 <= s.v <= hi + 1e-9 and wlo - 1e-9 <= s.w <= whi + 1e-9, s.reason
 
 
-# The CT images' glass case (1 x 0.6 m about (14.3, 4.9)): the robot 1.6 m north-west of it, facing it, its
-# goal as far beyond. The planner may lead as close past the case as the robot's radius (the tightest
-# path it allows, as in a crowded hall); the sensor-only DWA then cuts the corner into the glass, which
-# neither laser nor infrared sees and sonar only head-on (Figs. 14-16).
-_CASE = next(g for g in BONN.glass_cases if g.id == "case-ct-images")
-_C, _A = np.asarray(_CASE.polygon).mean(axis=0), -math.pi / 4
+# The Ziegler catalysts' glass case: the robot 1.8 m west-north-west of it, facing it, its goal as far beyond.
+# The planner may lead as close past the case as the robot's radius (the tightest path it allows, as in a
+# crowded hall); the sensor-only DWA then cuts the corner into the glass, which neither laser nor infrared
+# sees and sonar only head-on (Figs. 14-16), and stays stuck at it.
+_CASE = next(g for g in BONN.glass_cases if g.id == "case-ziegler")
+_C, _A = np.asarray(_CASE.polygon).mean(axis=0), -math.pi / 6
 _U = np.array([math.cos(_A), math.sin(_A)])
-GLASS_START, GLASS_GOAL = (*(_C - 1.6 * _U), _A), (*(_C + 1.6 * _U), _A)
+GLASS_START, GLASS_GOAL = (*(_C - 1.8 * _U), _A), (*(_C + 1.8 * _U), _A)
 
 
 @pytest.mark.parametrize("virtual", [True, False], ids=["mudwa", "sensor-only"])
@@ -111,12 +111,14 @@ async def test_glass_case_straight_ahead(virtual):
     glass = [c for c in sc.contacts if c["what"] == "glass"]
     sc.assert_commands_in_window()
     end = sc.xy()[-1]
+    to_goal = math.hypot(end[0] - GLASS_GOAL[0], end[1] - GLASS_GOAL[1])
     if virtual:
         assert not glass, glass
         assert any((s.obstacle_kind == 4).any() for s in sc.observer.states)   # it saw the case via the map
-        assert math.hypot(end[0] - GLASS_GOAL[0], end[1] - GLASS_GOAL[1]) < 0.5
+        assert to_goal < 0.5
     else:
-        assert glass and glass[0]["id"] == "case-ct-images" and glass[0]["speed"] > 0.3   # a real hit
+        assert glass and glass[0]["id"] == _CASE.id and glass[0]["speed"] > 0.1   # driven into, not brushed
+        assert to_goal > 1.0                                                     # and held up at it
 
 
 async def test_herders_cannot_push_it_out_of_the_boundary():

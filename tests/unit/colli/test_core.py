@@ -67,8 +67,8 @@ def test_params_are_validated():
         DwaParams(acc_trans=0.0)
     with pytest.raises(core.InvalidParameters, match="window_n_v"):
         DwaParams(window_n_v=1)
-    with pytest.raises(core.InvalidParameters, match="people_stop"):
-        DwaParams(people_stop=3.0, people_slow=2.0)
+    with pytest.raises(core.InvalidParameters, match="people_cone"):
+        DwaParams(people_cone=math.pi / 2 + 0.01)
     with pytest.raises(core.InvalidParameters, match="brake_factor"):
         DwaParams(brake_factor=1.5)
 
@@ -169,6 +169,21 @@ def test_touching_from_behind_does_not_block_driving_off():
     ahead = pts([[0.3, 0.0]])
     ev = core.evaluate(np.array([0.1]), np.array([0.0]), ahead, None, P)
     assert not ev.admissible.any()
+
+
+def test_a_visitor_leaning_on_the_side_blocks_only_motion_toward_them():
+    """A point inside its radius beside the robot: driving on or turning away stays possible, turning into it
+    does not (the robot may come only touch_tolerance closer than it already is)."""
+    side = pts([[0.05, 0.29]])                                   # 3 cm from the rim, left, a little ahead
+    assert core.effective_radius(side, P) == pytest.approx([math.hypot(0.05, 0.29) - P.touch_tolerance])
+    vs, ws = np.array([0.3]), np.array([-1.0, 0.0, 1.0])
+    ev = core.evaluate(vs, ws, side, np.array([3.0, 0.0]), P)
+    assert ev.admissible[0, 0] and ev.admissible[0, 1]            # right turn, straight on
+    assert not ev.admissible[0, 2]                                # into the visitor
+    # a point within half the radius of the centre (a hypothesis inside a solid) keeps its radius
+    core_pt = pts([[0.1, 0.0]])
+    assert core.effective_radius(core_pt, P) == pytest.approx([P.obstacle_radius])
+    assert not core.evaluate(vs, ws, core_pt, None, P).admissible.any()
 
 
 # ------------------------------------------------------------------------------------------------
@@ -318,16 +333,31 @@ def test_known_solids_tell_people_from_walls(bonn_cad):
 # ------------------------------------------------------------------------------------------------
 # Target and speed limits
 
-def test_speed_limit_by_people_and_goal():
+def test_speed_limit_by_people_goal_and_heading():
     assert core.speed_limit(0.8, P) == 0.8
     assert core.speed_limit(1.5, P) == P.v_max
-    assert core.speed_limit(0.8, P, people_dist=P.people_slow) == pytest.approx(0.8)
-    assert core.speed_limit(0.8, P, people_dist=P.people_stop) == pytest.approx(P.people_v_min)
-    mid = (P.people_slow + P.people_stop) / 2
-    assert core.speed_limit(0.8, P, people_dist=mid) == pytest.approx((0.8 + P.people_v_min) / 2)
+    assert core.speed_limit(0.8, P, people_v=0.35) == pytest.approx(0.35)
+    assert core.speed_limit(0.8, P, people_v=-1.0) == 0.0
     assert core.speed_limit(0.8, P, goal_dist=0.25) == pytest.approx(math.sqrt(P.acc_trans * 0.25))
     assert core.speed_limit(0.8, P, goal_dist=0.0) == pytest.approx(P.goal_creep)
-    assert core.speed_limit(0.1, P, people_dist=0.0) == 0.1          # already slower than people demand
+    assert core.speed_limit(0.1, P, people_v=0.3) == 0.1             # already slower than people demand
+    # a target off to the side: beyond 45 degrees slower the farther from straight ahead, none beyond 90
+    # degrees (it turns on the spot)
+    assert core.speed_limit(0.8, P, target=np.array([2.0, 0.0])) == pytest.approx(0.8)
+    assert core.speed_limit(0.8, P, target=np.array([1.0, 1.0])) == pytest.approx(0.8)
+    side = np.array([math.cos(math.radians(70)), math.sin(math.radians(70))])
+    assert core.speed_limit(0.8, P, target=side) == pytest.approx(P.v_max * math.cos(math.radians(70)) / math.sqrt(0.5))
+    assert core.speed_limit(0.8, P, target=np.array([-1.0, 0.5])) == 0.0
+
+
+def test_same_route_tells_a_different_detour():
+    straight = np.column_stack([np.linspace(0, 6, 61), np.zeros(61)])
+    assert core.same_route(straight, straight[5:] + [0.0, 0.3], 3.0, 1.0)     # further on, a little aside
+    left = np.column_stack([np.linspace(0, 3, 31), np.linspace(0, 3, 31)])
+    assert not core.same_route(straight, left, 3.0, 1.0)                       # the other way round
+    # compared from where the robot is now (b's start), not from where a began
+    assert core.same_route(straight, straight[40:], 3.0, 0.01)
+    assert not core.same_route(straight, np.zeros((0, 2)), 3.0, 1.0)
 
 
 def test_visible_target_stays_in_plain_view():

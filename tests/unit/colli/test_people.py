@@ -27,15 +27,42 @@ def test_nearest_person_ahead_and_in_the_way():
     assert people.nearest_person(np.zeros((0, 2)), P) == math.inf
 
 
-def test_predict_people_extrapolates_matched_points():
-    prev = np.array([[2.0, 1.5], [5.0, 5.0]])
-    cur = np.array([[2.0, 1.3], [9.0, 9.0]])          # one person walked 0.2 m toward the path; one new point
-    ahead = people.predict_people(cur, prev, dt=0.25, horizon=1.0)
-    assert ahead[0] == pytest.approx([2.0, 1.3 - 0.8])  # 0.8 m/s for 1 s
-    assert ahead[1] == pytest.approx([9.0, 9.0])        # unmatched: stays
-    fast = people.predict_people(np.array([[0.0, 0.4]]), np.array([[0.0, 0.0]]), dt=0.1, horizon=1.0)
-    assert np.hypot(*fast[0]) == pytest.approx(0.4 + 2.0)   # 4 m/s is clipped to 2 m/s
-    assert people.predict_people(cur, np.zeros((0, 2)), 0.25, 1.0) == pytest.approx(cur)
+def test_group_people_splits_at_gaps_and_wraps():
+    xy = np.array([[1.0, 0.0], [1.0, 0.1], [1.0, 0.2], [2.0, 2.0], [2.0, 2.1], [1.0, -0.1]])
+    labels = people.group_people(xy, 0.2)
+    assert labels.tolist() == [0, 0, 0, 1, 1, 0]          # the last point closes the first person's contour
+    assert people.group_people(np.zeros((0, 2)), 0.2).shape == (0,)
+    assert people.group_people(np.array([[0.0, 0.0], [5.0, 0.0]]), 0.2).tolist() == [0, 1]
+
+
+def test_match_people_one_to_one_nearest_first():
+    prev = np.array([[0.0, 0.0], [1.0, 0.0]])
+    cur = np.array([[0.9, 0.0], [0.1, 0.0], [5.0, 5.0]])
+    assert people.match_people(cur, prev, 0.5).tolist() == [1, 0, -1]
+    # two candidates for one previous person: the nearer one continues it
+    assert people.match_people(np.array([[0.3, 0.0], [0.1, 0.0]]), prev[:1], 0.5).tolist() == [-1, 0]
+    assert people.match_people(cur, np.zeros((0, 2)), 0.5).tolist() == [-1, -1, -1]
+
+
+def test_stop_short_speed_hand_computed():
+    a, t = P.brake_factor * P.acc_trans, P.reaction
+    # a person standing 1 m ahead of the rim: v T + v^2 / 2a = 1 - margin
+    g = 1.0 - P.people_margin
+    v = (-t + math.sqrt(t * t + 2 * g / a)) * a
+    ahead = np.array([[1.0 + P.radius, 0.0]])
+    assert people.stop_short_speed(ahead, np.zeros((1, 2)), P) == pytest.approx(v)
+    # walking away is no faster than standing (they may stop); walking toward the robot slows it
+    assert people.stop_short_speed(ahead, np.array([[1.0, 0.0]]), P) == pytest.approx(v)
+    coming = people.stop_short_speed(ahead, np.array([[-1.0, 0.0]]), P)
+    assert coming == pytest.approx((-(t + 1.0 / a) + math.sqrt((t + 1.0 / a) ** 2 + 2 * (g - t) / a)) * a)
+    assert coming < 0.5 * v
+    # already within the margin, or so fast they arrive within the reaction time: stand
+    assert people.stop_short_speed(np.array([[P.radius + 0.02, 0.0]]), np.zeros((1, 2)), P) == 0.0
+    assert people.stop_short_speed(np.array([[P.radius + 0.3, 0.0]]), np.array([[-2.0, 0.0]]), P) == 0.0
+    # beside, behind or far: no limit
+    beside = np.array([[0.0, 0.5], [-1.0, 0.0], [P.radius + P.people_slow + 0.1, 0.0]])
+    assert people.stop_short_speed(beside, np.array([[0.0, -2.0], [2.0, 0.0], [-2.0, 0.0]]), P) == math.inf
+    assert people.stop_short_speed(np.zeros((0, 2)), np.zeros((0, 2)), P) == math.inf
 
 
 def test_press_bearing_and_brace_heading():
@@ -56,31 +83,76 @@ def known():
     return core.KnownSolids.from_cad(cad_map(load_default_museum(), 0.1))
 
 
-def test_watch_slows_for_a_person_walking_into_the_way(known):
-    """A visitor 1.5 m to the side, walking toward the robot's way: the watch sees them coming."""
+def test_watch_slows_for_a_person_walking_toward_it(known):
+    """A visitor 2 m ahead walking toward the robot at 1 m/s: the second sighting gives their velocity
+    (odometry frame) and the watch lowers the speed below what a standing visitor would allow."""
     watch = PeopleWatch(known, P)
     pose = np.array([10.0, 8.5, 0.0])                           # open floor, facing east
-    at = lambda y: pts([[0.6, y], [0.6, y + 0.05]])             # noqa: E731
-    first = watch.update(0.0, at(1.5), pose, (0, 0, 0), 0.5, 0.5, None)
-    assert first.people_dist == math.inf                        # beside the way, standing for all it knows
-    second = watch.update(0.25, at(1.3), pose, (0, 0, 0), 0.5, 0.5, None)
-    assert second.people_dist < 0.6                             # heading into it at 0.8 m/s
-    assert second.brace_target is None
+    blob = lambda x: pts([[x, -0.1], [x - 0.03, 0.0], [x, 0.1]])  # noqa: E731
+    first = watch.update(0.0, blob(2.0), pose, (0.0, 0.0, 0.0), 0.0, None)
+    standing = people.stop_short_speed(np.array([[1.97, 0.0]]), np.zeros((1, 2)), P)
+    assert first.people_v == pytest.approx(standing)            # one sighting: no velocity yet
+    assert first.is_person.all() and first.people_dist == pytest.approx(1.97 - P.radius)
+    second = watch.update(0.25, blob(1.75), pose, (0.0, 0.0, 0.0), 0.0, None)
+    assert second.people_v < people.stop_short_speed(np.array([[1.72, 0.0]]), np.zeros((1, 2)), P) - 0.1
+    # the robot drove 0.25 m toward a standing visitor: in the odometry frame nobody moved
+    still = PeopleWatch(known, P)
+    still.update(0.0, blob(2.0), pose, (0.0, 0.0, 0.0), 0.5, None)
+    moved = still.update(0.25, blob(1.75), pose + [0.25, 0.0, 0.0], (0.25, 0.0, 0.0), 0.5, None)
+    assert moved.people_v == pytest.approx(people.stop_short_speed(np.array([[1.72, 0.0]]), np.zeros((1, 2)), P))
+    assert second.brace_target is None and second.make_way is None
 
 
-def test_watch_braces_when_pushed_backwards(known):
-    watch = PeopleWatch(known, P)
+def test_watch_braces_only_against_a_push_toward_the_boundary(known):
+    """room(bearing): how far the boundary lies along a robot-frame bearing; here 3 m behind the robot."""
+    def behind(bearing: float) -> float:
+        return 3.0 if math.cos(bearing) < -0.9 else 50.0
+
     pose = np.array([10.0, 8.5, 0.0])
-    press = pts([[0.35, 0.0], [0.33, 0.08]])                    # someone pressing on the front
-    view = watch.update(0.0, press, pose, (0.0, 0.0, 0.0), -0.2, 0.0, None)
+    press = pts([[0.35, 0.0], [0.33, 0.08]])                    # someone pressing on the front: pushes it back
+    watch = PeopleWatch(known, P)
+    view = watch.update(0.0, press, pose, (0.0, 0.0, 0.0), -0.2, None, room=behind)
     push_from = people.press_bearing(press, P)
     heading = math.atan2(view.brace_target[1], view.brace_target[0])
     assert abs(math.cos(heading - push_from)) < 1e-9            # wheels across the push
-    assert watch.braces == 1
+    assert watch.braces == 1 and view.make_way is None
     # still pressed: the brace is held; nobody pressing for brace_hold seconds: released
-    assert watch.update(1.0, press, pose, (0.0, 0.0, 0.0), 0.0, 0.0, None).brace_target is not None
-    assert watch.update(1.5 + P.brace_hold, Obstacles.empty(), pose, (0, 0, 0), 0.0, 0.0, None).brace_target is None
+    assert watch.update(1.0, press, pose, (0.0, 0.0, 0.0), 0.0, None, room=behind).brace_target is not None
+    assert watch.update(1.5 + P.brace_hold, Obstacles.empty(), pose, (0, 0, 0), 0.0, None,
+                        room=behind).brace_target is None
+    # the boundary farther than brace_range along the push, unknown, or ahead (someone between it and the
+    # robot pushes it away from it): no brace
+    def far(bearing: float) -> float:
+        return P.brace_range + 0.5
+
+    def ahead(bearing: float) -> float:
+        return 0.5 if math.cos(bearing) > 0.9 else 50.0
+
+    for room in (far, None, ahead):
+        assert PeopleWatch(known, P).update(0.0, press, pose, (0, 0, 0), -0.2, None, room=room).brace_target is None
     # a wall the map knows pressing on the bumper is no push
     wall = PeopleWatch(known, P).update(0.0, pts([[0.3, 0.0]]), np.array([0.42, 10.0, math.pi]), (0, 0, 0),
-                                        -0.2, 0.0, None)
+                                        -0.2, None, room=behind)
     assert wall.brace_target is None
+
+
+def test_watch_makes_way_for_people_pressing_on_a_robot_that_stands(known):
+    """Visitors walking through the robot's place press on it; after yield_after seconds standing still it
+    drives away from them for yield_hold seconds, then follows its way again."""
+    watch = PeopleWatch(known, P)
+    pose = np.array([10.0, 8.5, 0.0])
+    press = pts([[0.34, 0.05], [0.33, -0.05]])                  # pressing on the front
+    t = 0.0
+    while t < P.yield_after - 0.01:
+        assert watch.update(t, press, pose, (0, 0, 0), 0.0, None).make_way is None
+        t += 0.25
+    view = watch.update(P.yield_after, press, pose, (0, 0, 0), 0.0, None)
+    assert view.make_way is not None and view.make_way[0] < -2.9   # away from the press: backwards
+    assert watch.yields == 1
+    later = watch.update(P.yield_after + P.yield_hold - 0.25, Obstacles.empty(), pose, (0, 0, 0), 0.3, None)
+    assert later.make_way is not None                           # held while it drives away
+    assert watch.update(P.yield_after + P.yield_hold + 0.25, Obstacles.empty(), pose, (0, 0, 0), 0.3,
+                        None).make_way is None
+    # moving, or nobody pressing: it never makes way
+    moving = PeopleWatch(known, P)
+    assert all(moving.update(0.25 * k, press, pose, (0, 0, 0), 0.3, None).make_way is None for k in range(20))
