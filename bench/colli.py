@@ -10,9 +10,9 @@
    blocker), on the real sim, base, laser, localize, map, plan and colli nodes in lockstep. A trial ends
    when the planner reports arrival (and the robot truly is within 0.5 m of the goal) or at TIMEOUT.
    The same pairs and seeds for both variants; trials run in 2 processes.
-   A collision is a contact the robot drove into (its own speed toward the contact point > 0.05 m/s);
-   visitors walking into the robot are counted apart (stderr). Classes: glass, plates, people, walls
-   (walls, exhibits and stools: the obstacles the lasers see).
+   A collision is a contact the robot drove into (driving forward, its own speed toward the contact point
+   > 0.05 m/s); visitors walking into the robot or pushing it into something are counted apart (stderr).
+   Classes: glass, plates, people, walls (walls, exhibits and stools: the obstacles the lasers see).
 Last line of stdout: one JSON object.
 """
 
@@ -98,7 +98,7 @@ class RecordingColli(ColliNode):
     """ColliNode that keeps a copy of every cycle's inputs, for replaying the cycle in the timing phase."""
 
     FIELDS = ("odom_msg", "scan", "sonar", "ir", "tactile", "base_state", "belief", "beams", "plan", "last_path",
-              "last_path_t", "candidate", "candidate_t", "cmd", "mode")
+              "last_path_t", "candidate", "candidate_t", "path_target", "cmd", "mode")
 
     def __init__(self, *a, **kw) -> None:
         super().__init__(*a, **kw)
@@ -146,7 +146,9 @@ async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool =
             bearing = math.atan2(c["y"] - m.pose.y, c["x"] - m.pose.x)
             toward = m.v * math.cos(bearing - m.pose.theta)
         cls = CLASSES.get(c["what"], "walls")
-        bucket = hits if toward > 0.05 else touches
+        # Driven into: moving forward (a synchro drive never reverses on command: backwards it is pushed)
+        # and toward the contact point.
+        bucket = hits if toward > 0.05 and m is not None and m.v > 0.05 else touches
         bucket[cls] = bucket.get(cls, 0) + 1
     out = {"variant": variant, "k": k, "pair": [a, b], "seed": seed, "arrived": harness.arrived_t is not None,
            "time": harness.arrived_t if harness.arrived_t is not None else t_end,

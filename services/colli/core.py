@@ -84,7 +84,7 @@ class DwaParams:
     heading_weight: float = 1.0           # alpha
     clearance_weight: float = 0.1         # beta
     velocity_weight: float = 0.5          # gamma
-    people_slow: float = 2.0              # m from the robot's rim within which people ahead slow it
+    people_slow: float = 3.5              # m from the robot's rim within which people ahead slow it
     people_margin: float = 0.05           # m the robot keeps from a person on top of its stopping distance
     people_cone: float = math.radians(88.0)   # people within this of straight ahead slow it
     people_corridor: float = 0.8          # m either side of the line ahead: the nearest person "ahead"
@@ -262,17 +262,19 @@ def _motion3(motion: np.ndarray | None) -> tuple[float, float, float]:
 
 
 def laser_points(ranges: np.ndarray, angles: np.ndarray, range_max: float, params: DwaParams,
-                 motion: np.ndarray | None = None, isolated_jump: float = 0.1) -> Obstacles:
+                 motion: np.ndarray | None = None, isolated_jump: float = 0.1, reach: float | None = None
+                 ) -> Obstacles:
     """Laser endpoints (the laser sits at the centre) moved into the current robot frame by `motion`.
 
     No return (>= range_max), NaN and readings inside the robot's own body are no obstacle. A return
     that neither beam beside it confirms (within isolated_jump + 5 %) is a spurious short reading
     (dust, reflections): real obstacles within reach span several 1-degree beams. Beyond reach the
-    points are dropped, and along each contour they are thinned to params.spacing (kernels.laser_endpoints).
+    points are dropped (reach: by default the farthest an obstacle can matter to the evaluation), and along
+    each contour they are thinned to params.spacing (kernels.laser_endpoints).
     """
     r, a = _check_ring(ranges, angles, "laser")
     out = np.empty((len(r), 2))
-    reach = params.clearance_cap + params.obstacle_radius
+    reach = params.clearance_cap + params.obstacle_radius if reach is None else float(reach)
     n = kernels.laser_endpoints(np.ascontiguousarray(r), np.ascontiguousarray(a), float(range_max),
                                 params.radius, reach, float(isolated_jump), params.spacing, *_motion3(motion), out)
     return _points(out[:n], params.obstacle_radius, LASER)

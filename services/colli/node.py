@@ -94,7 +94,7 @@ class ColliSettings(Settings):
                                   "replaces the one followed (§5.3: a global detour after a few seconds)")
     route_tolerance: float = Field(1.0, gt=0, le=10, description="m: paths this close over route_length are one route")
     route_length: float = Field(3.0, gt=0, le=20, description="m of the followed path compared with a new one")
-    people_slow: float = Field(2.0, gt=0, le=10, description="m from the rim: people ahead closer than this slow it")
+    people_slow: float = Field(3.5, gt=0, le=10, description="m from the rim: people ahead closer than this slow it")
     people_margin: float = Field(0.05, ge=0, le=1, description="m kept from a person beyond the stopping distance")
     people_cone: float = Field(88.0, gt=0, le=90, description="degrees either side of ahead people slow it")
     people_corridor: float = Field(0.8, gt=0, le=5, description="m either side of the way: the nearest person ahead")
@@ -193,6 +193,8 @@ class ColliNode(Node):
         self.cycles = 0
         self.stops: dict[str, int] = {}
         self.rejected = 0
+        self.laser_far = np.zeros((0, 2))           # this cycle's laser points out to the people range
+        self.path_target: np.ndarray | None = None  # the last target on the path (robot frame)
         self.people = PeopleWatch(core.KnownSolids.from_cad(cad), self.params, unexpected_m=s.unexpected_m,
                                   brace_enabled=s.brace_pushes)
 
@@ -291,13 +293,17 @@ class ColliNode(Node):
             self.last_path_t = msg.t
 
     def _commit(self, msg: PlanPath) -> None:
-        """Keep to the route followed while the planner offers a different way round for less than
+        """Keep to the route followed while the planner offers a different, costlier way round for less than
         route_switch_s: visitors who escort the robot enter and leave the map, and every change would
-        otherwise swing it about. The same route, a new request, or a new route planned that long: taken."""
+        otherwise swing it about. The same route (its cost refreshed), a new request, a cheaper route, or a
+        different one planned that long: taken."""
         s, route = self.settings, self.last_path
         same = route is not None and _same_goal(route, msg) and core.same_route(
             route.points, msg.points, s.route_length, s.route_tolerance)
-        if route is None or same or not _same_goal(route, msg):
+        # A cheaper way round is taken at once: the expensive detours are the ones people cause for a moment.
+        cheaper = route is not None and math.isfinite(msg.cost) and msg.cost < route.cost - s.route_tolerance
+        if route is None or same or cheaper or not _same_goal(route, msg):
+            self.route_switches += int(cheaper and not same)
             self.last_path, self.candidate = msg, None
             return
         if self.candidate is not None and core.same_route(self.candidate.points, msg.points, s.route_length,
@@ -383,13 +389,15 @@ class ColliNode(Node):
         if readings is not None and pose_now is not None and self.settings.boundary:
             def room(bearing: float) -> float:
                 return self.map_sensors.boundary_along(pose_now, bearing, p.brace_range)
+        # Last cycle's path target says where making way should rather lead (this cycle's needs the people).
         view = self.people.update(now, obstacles, pose_now, odom_now, v_now, readings,
-                                  self._labelled_people(odom_now), room)
+                                  self._labelled_people(odom_now), room, self.laser_far, self.path_target)
         if not reason:
             # People move: what hides the path is the map's solids, not a visitor in front (§5.3, 4.2).
             static = Obstacles(obstacles.xy[~view.is_person], obstacles.radius[~view.is_person],
                                obstacles.kind[~view.is_person])
             target, goal_dist, reason, steer = self._target(pose_now, static, now)
+            self.path_target = target
             if view.brace_target is not None:     # even at the goal: people must not push it about (§5.3)
                 target, goal_dist, steer, reason = view.brace_target, math.inf, True, "bracing against a push"
             elif view.make_way is not None and steer:     # not at the goal: there, people may crowd it
@@ -466,11 +474,15 @@ class ColliNode(Node):
         p, s = self.params, self.settings
         reach = p.clearance_cap
         parts: list[Obstacles] = []
+        self.laser_far = np.zeros((0, 2))
         if self.scan is not None:
             sc = self.scan
             angles = sc.angle_min + sc.angle_increment * np.arange(sc.ranges.size)
-            parts.append(core.laser_points(sc.ranges, angles, sc.range_max, p,
-                                           self._motion(odom_now, sc.odom, sc.t)))
+            # Farther than any obstacle matters to the evaluation: people are watched from further off.
+            far = core.laser_points(sc.ranges, angles, sc.range_max, p, self._motion(odom_now, sc.odom, sc.t),
+                                    reach=max(p.clearance_cap, p.people_slow) + p.obstacle_radius)
+            self.laser_far = far.xy
+            parts.append(far)
         for msg, kind, on_ in ((self.sonar, SONAR, s.use_sonar), (self.ir, INFRARED, s.use_infrared)):
             if msg is not None and on_:
                 parts.append(core.ring_points(msg.ranges, msg.angles, msg.range_max, p, kind, cone=msg.cone,

@@ -190,13 +190,14 @@ class PeopleWatch:
         xy = np.asarray(laser_xy, dtype=np.float64).reshape(-1, 2)
         labels = group_people(xy, self.group_gap)
         m = int(labels.max()) + 1 if len(labels) else 0
-        nearest = np.empty((m, 2))
-        centroid = np.empty((m, 2))
-        d = np.hypot(xy[:, 0], xy[:, 1])
-        for k in range(m):
-            sel = np.flatnonzero(labels == k)
-            nearest[k] = xy[sel[np.argmin(d[sel])]]
-            centroid[k] = xy[sel].mean(axis=0)
+        count = np.bincount(labels, minlength=m)
+        centroid = np.column_stack([np.bincount(labels, xy[:, 0], m), np.bincount(labels, xy[:, 1], m)]
+                                   ).astype(np.float64).reshape(m, 2)
+        centroid /= np.maximum(count, 1)[:, None]
+        # each person's point nearest the robot: the first of each label, ordered by label then distance
+        order = np.lexsort((np.hypot(xy[:, 0], xy[:, 1]), labels))
+        first = np.flatnonzero(np.r_[True, np.diff(labels[order]) != 0]) if m else np.zeros(0, dtype=np.int64)
+        nearest = xy[order[first]]
         vel = np.zeros((m, 2))
         if odom is None:
             self._prev = (-math.inf, np.zeros((0, 2)), np.zeros((0, 2)))
@@ -215,19 +216,27 @@ class PeopleWatch:
 
     def update(self, now: float, obstacles: Obstacles, pose: np.ndarray | None, odom: tuple | None,
                v_odom: float, readings: VirtualReadings | None,
-               labelled: np.ndarray | None = None, room: Callable[[float], float] | None = None) -> PeopleView:
+               labelled: np.ndarray | None = None, room: Callable[[float], float] | None = None,
+               laser_far: np.ndarray | None = None, target: np.ndarray | None = None) -> PeopleView:
         """One cycle. obstacles: every point, robot frame; pose: the robot's map pose now; odom: its odometry
         pose now; v_odom: its measured speed; labelled: points (robot frame) the
         localizer labelled as unexpected obstacles; room: how far the operational boundary lies along a
-        robot-frame bearing (None: no boundary known, never braced)."""
+        robot-frame bearing (None: no boundary known, never braced); laser_far: the laser points (robot frame,
+        scan order) out to the range people are watched at (None: the laser points among the obstacles);
+        target: the point it steers for (robot frame), where making way would rather lead."""
         p = self.params
         mask = self.unexpected_mask(obstacles, pose)
         laser = obstacles.xy[mask & (obstacles.kind == core.LASER)]
-        nearest, vel = self.track(now, laser, odom)
+        if laser_far is not None and pose is not None:
+            far = np.asarray(laser_far, dtype=np.float64).reshape(-1, 2)
+            far = far[self.known.unexpected(transform_points(pose, far), self.unexpected_m)] if len(far) else far
+        else:
+            far = laser
+        nearest, vel = self.track(now, far, odom)
         shown = laser if labelled is None else np.vstack([laser, np.asarray(labelled, np.float64).reshape(-1, 2)])
         people = Obstacles(obstacles.xy[mask], obstacles.radius[mask], obstacles.kind[mask])
         brace = self._brace(now, people, odom, v_odom, readings, room)
-        way = None if brace is not None else self._make_way(now, people, v_odom)
+        way = None if brace is not None else self._make_way(now, people, v_odom, target)
         return PeopleView(mask, nearest_person(shown, p), stop_short_speed(nearest, vel, p), brace, way)
 
     def _brace(self, now: float, people: Obstacles, odom: tuple | None, v_odom: float,
@@ -260,10 +269,12 @@ class PeopleWatch:
         rel = float(angle_diff(self.brace, odom[2]))
         return 3.0 * np.array([math.cos(rel), math.sin(rel)])
 
-    def _make_way(self, now: float, people: Obstacles, v_odom: float) -> np.ndarray | None:
+    def _make_way(self, now: float, people: Obstacles, v_odom: float, target: np.ndarray | None
+                  ) -> np.ndarray | None:
         """A target (robot frame) away from people who press on a robot that has stood still for
         params.yield_after seconds: walkers whose way it blocks cannot pass until it moves aside (§5.3's
-        local detour when the way stays blocked); held for params.yield_hold seconds."""
+        local detour when the way stays blocked); held for params.yield_hold seconds. target: where it
+        wants to go (robot frame), or None."""
         p = self.params
         if now <= self.yield_until and self.yield_heading is not None:
             return self.yield_heading
@@ -274,7 +285,11 @@ class PeopleWatch:
             return None
         if now - self.still_since < p.yield_after:
             return None
-        away = push_from + math.pi
+        # Away from the press or across it, whichever leads nearer the way it wants to go: a sidestep makes
+        # way and progress at once.
+        options = (push_from + math.pi, push_from + math.pi / 2, push_from - math.pi / 2)
+        tb = math.atan2(float(target[1]), float(target[0])) if target is not None else push_from + math.pi
+        away = max(options, key=lambda h: math.cos(h - tb))
         self.yield_heading = 3.0 * np.array([math.cos(away), math.sin(away)])
         self.yield_until = now + p.yield_hold
         self.still_since = now + p.yield_hold
