@@ -11,7 +11,8 @@
    when the planner reports arrival (and the robot truly is within 0.5 m of the goal) or at TIMEOUT.
    The same pairs and seeds for both variants; trials run in 2 processes.
    A collision is a contact the robot drove into (driving forward, its own speed toward the contact point
-   > 0.05 m/s); visitors walking into the robot or pushing it into something are counted apart (stderr).
+   > 0.05 m/s) at the start of the contact; contacts with the same object less than SAME_CONTACT_S apart
+   are one collision; visitors walking into the robot or pushing it into something are counted apart (stderr).
    Classes: glass, plates, people, walls (walls, exhibits and stools: the obstacles the lasers see).
 Last line of stdout: one JSON object.
 """
@@ -55,6 +56,7 @@ TIMEOUT = 180.0            # simulated s per trial
 ARRIVE_M = 0.5             # truth within this of the goal when the planner reports arrival
 REPEATS = 5
 SEED = 1999
+SAME_CONTACT_S = 1.0       # s: contacts with one object closer in time than this are one collision
 CLASSES = {"glass": "glass", "plate": "plates", "person": "people", "wall": "walls", "exhibit": "walls",
            "stool": "walls"}
 
@@ -139,7 +141,7 @@ async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool =
     moving = sum(0.1 for m in truths if abs(m.v) > 0.05)       # sim.truth comes at 10 Hz
     hits: dict[str, int] = {}
     touches: dict[str, int] = {}
-    for c in sim.world.all_contacts:
+    for c in collisions(sim.world.all_contacts):
         m = min(truths, key=lambda q: abs(q.t - c["t"])) if truths else None
         toward = 0.0
         if m is not None:
@@ -157,6 +159,19 @@ async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool =
     if record:
         out["recorded"] = colli.recorded
         out["node"] = colli
+    return out
+
+
+def collisions(contacts: list[dict], gap: float = SAME_CONTACT_S) -> list[dict]:
+    """One entry per collision: a body rubbing along the robot opens and closes contact many times; contacts
+    with the same object less than `gap` seconds after its previous one belong to the first one's collision."""
+    last: dict[tuple, float] = {}
+    out = []
+    for c in sorted(contacts, key=lambda q: q["t"]):
+        key = (c["what"], c["id"])
+        if c["t"] - last.get(key, -math.inf) >= gap:
+            out.append(c)
+        last[key] = c["t"]
     return out
 
 

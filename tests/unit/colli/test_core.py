@@ -376,3 +376,20 @@ def test_visible_target_stays_in_plain_view():
     t = core.visible_target(path, wall, 1.2)
     assert t == pytest.approx([core.MIN_TARGET, 0.0])
     assert core.visible_target(np.array([[0.1, 0.0]]), Obstacles.empty(), 1.2) == pytest.approx([0.1, 0.0])
+
+
+def test_boundary_along_a_bearing(bonn_cad):
+    """The operational boundary of the Bonn hall runs along y = 0.35 m in the south: from (10, 2) facing east
+    it lies 1.65 m to the right (bearing -90 degrees), and nowhere within 3 m straight ahead."""
+    vs = core.CadVirtualSensors.from_cad(bonn_cad)
+    pose = np.array([10.0, 2.0, 0.0])
+    assert vs.boundary_along(pose, -math.pi / 2, 3.0) == pytest.approx(1.65, abs=2 * bonn_cad.grid.resolution)
+    assert vs.boundary_along(pose, 0.0, 3.0) == 3.0
+    assert core.CadVirtualSensors.from_cad(bonn_cad, boundary=False).boundary_along(pose, -math.pi / 2, 3.0) == 3.0
+
+
+def test_laser_points_reach():
+    angles = np.radians(np.arange(-2.0, 3.0))
+    far = np.full(5, 4.0)
+    assert len(core.laser_points(far, angles, 10.0, P)) == 0                       # beyond the evaluation's reach
+    assert len(core.laser_points(far, angles, 10.0, P, reach=5.0)) >= 2             # watched from further off

@@ -156,3 +156,18 @@ def test_watch_makes_way_for_people_pressing_on_a_robot_that_stands(known):
     # moving, or nobody pressing: it never makes way
     moving = PeopleWatch(known, P)
     assert all(moving.update(0.25 * k, press, pose, (0, 0, 0), 0.3, None).make_way is None for k in range(20))
+
+
+def test_track_gives_each_person_their_nearest_point_and_velocity(known):
+    watch = PeopleWatch(known, P)
+    a = np.array([[1.0, 0.9], [1.0, 1.0], [1.0, 1.1]])         # one person ahead-left ...
+    b = np.array([[-2.0, -0.1], [-1.9, 0.0], [-2.0, 0.1]])     # ... one behind
+    nearest, vel = watch.track(0.0, np.vstack([a, b]), (0.0, 0.0, 0.0))
+    assert nearest.tolist() == [[1.0, 0.9], [-1.9, 0.0]] and not vel.any()
+    # 0.25 s later, the robot turned 90 degrees left on the spot; the first person walked 0.1 m east (world)
+    a2 = np.array([[0.9, -1.1], [1.0, -1.1], [1.1, -1.1]])     # robot frame after the turn
+    b2 = np.array([[-0.1, 2.0], [0.0, 1.9], [0.1, 2.0]])
+    nearest, vel = watch.track(0.25, np.vstack([a2, b2]), (0.0, 0.0, math.pi / 2))
+    # east in the world is -y in the turned robot frame; half the measured 0.4 m/s (smoothing with 0)
+    assert vel[0] == pytest.approx([0.0, -0.4 * (1 - watch.smoothing)], abs=1e-9)
+    assert vel[1] == pytest.approx([0.0, 0.0], abs=1e-9)
