@@ -26,7 +26,7 @@ from services.localize.core import LocalizerConfig, MarkovLocalizer, odometry_de
 from services.localize.errors import InvalidScan, OdometryJump, OutsideMap
 from services.localize.motion import MotionModel
 from services.localize.sensor_model import BeamModel
-from services.localize.state_space import MapLayers, StateGrid
+from services.localize.state_space import MapLayers, StateGrid, connected_free, state_grid_over
 from shared.geometry import GridSpec
 from shared.logs import ScanRecord
 from shared.mapio import OccupancyMap
@@ -104,20 +104,8 @@ def occupancy_state_grid(occ: OccupancyMap, layers: MapLayers, n_theta: int, min
     ok = known_free_states(occ, layers, min_clearance)
     if not ok.any():
         raise OutsideMap("the map has no known free space the robot fits in")
-    if home is None:
-        free = _largest_region(ok)
-    else:
-        hx, hy = grid.world_to_cell(*home)
-        if not (grid.contains_cell(hx, hy) and ok[hy, hx]):
-            cand = np.argwhere(ok)
-            j = int(np.argmin((cand[:, 0] - hy) ** 2 + (cand[:, 1] - hx) ** 2))
-            hy, hx = int(cand[j, 0]), int(cand[j, 1])
-        free = kernels.flood_fill(ok, int(hx), int(hy))
-    index = np.full(grid.shape, -1, dtype=np.int32)
-    iy, ix = np.nonzero(free)
-    index[iy, ix] = np.arange(len(iy), dtype=np.int32)
-    cx, cy = grid.cell_to_world(ix, iy)
-    return StateGrid(grid, n_theta, index, np.asarray(cx, dtype=np.float64), np.asarray(cy, dtype=np.float64))
+    free = _largest_region(ok) if home is None else connected_free(ok, grid, home)
+    return state_grid_over(grid, n_theta, free)
 
 
 def build_occupancy_localizer(occ: OccupancyMap, model: BeamModel, params: GridParams, config: LocalizerConfig,

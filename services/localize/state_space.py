@@ -130,14 +130,23 @@ def build_state_grid(layers: MapLayers, n_theta: int, min_clearance: float,
     kernels.clearance_ok(layers.fine_solid, fg.origin_x, fg.origin_y, fg.resolution, xs.ravel().astype(np.float64),
                          ys.ravel().astype(np.float64), float(min_clearance), ok)
     ok = ok.reshape(grid.shape)
+    if not ok.any():
+        raise ValueError("the museum has no free space for the robot")
+    return state_grid_over(grid, n_theta, connected_free(ok, grid, home))
+
+
+def connected_free(ok: np.ndarray, grid: GridSpec, home: tuple[float, float]) -> np.ndarray:
+    """The 4-connected region of `ok` cells holding `home` (or the `ok` cell nearest to it); `ok` must not be empty."""
     hx, hy = grid.world_to_cell(*home)
     if not (grid.contains_cell(hx, hy) and ok[hy, hx]):
         cand = np.argwhere(ok)
-        if len(cand) == 0:
-            raise ValueError("the museum has no free space for the robot")
         j = int(np.argmin((cand[:, 0] - hy) ** 2 + (cand[:, 1] - hx) ** 2))
         hy, hx = int(cand[j, 0]), int(cand[j, 1])
-    free = kernels.flood_fill(ok, int(hx), int(hy))
+    return kernels.flood_fill(ok, int(hx), int(hy))
+
+
+def state_grid_over(grid: GridSpec, n_theta: int, free: np.ndarray) -> StateGrid:
+    """The x-y-θ state grid whose free cells are the True cells of `free`, numbered row by row."""
     index = np.full(grid.shape, -1, dtype=np.int32)
     iy, ix = np.nonzero(free)
     index[iy, ix] = np.arange(len(iy), dtype=np.int32)
