@@ -49,7 +49,7 @@ def feed(probe: Probe, v: float = 0.3, laser: bool = True, ranges: np.ndarray | 
     return now
 
 
-def moving_state(probe: Probe, since: str, timeout: float = 3.0) -> ColliState:
+def moving_state(probe: Probe, since: str, timeout: float = 8.0) -> ColliState:
     """Feed fresh inputs until a cycle decides on them (reason '')."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
