@@ -31,17 +31,19 @@ def watchdog_expired(last_cmd_t: float | None, now: float, timeout: float) -> bo
     return last_cmd_t is None or now - last_cmd_t > timeout
 
 
-def bumper_allows(v: float, pressed: np.ndarray, angles: np.ndarray) -> bool:
-    """A command may move the robot only away from every pressed bumper segment.
+def bumper_allows(v: float, pressed: np.ndarray, angles: np.ndarray, cone: float = math.radians(75.0)) -> bool:
+    """A translation may not push toward a pressed bumper segment (§4.1: tactile sensors are the last resort).
 
-    A synchro drive moves along its heading, so a segment at robot-frame angle a is approached when
-    v * cos(a) > 0.
+    A synchro drive moves along its heading, so a segment at robot-frame angle a is approached when the
+    direction of travel lies within `cone` of it. Sliding past a segment pressed at the side, backing
+    away, and turning on the spot (the body is round) are all allowed: a visitor leaning on the robot's
+    flank must not freeze it.
     """
-    if not pressed.any():
+    if not pressed.any() or v == 0.0:
         return True
-    if v == 0.0:
-        return True               # turning on the spot cannot push into anything
-    return bool(np.all(v * np.cos(angles[pressed]) < -1e-9))
+    travel = 0.0 if v > 0 else math.pi
+    off = np.abs((angles[pressed] - travel + math.pi) % (2 * math.pi) - math.pi)
+    return bool(np.all(off >= cone))
 
 
 class Odometer:

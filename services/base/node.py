@@ -33,7 +33,7 @@ class BaseSettings(Settings):
     watchdog_s: float = Field(0.5, gt=0, le=5, description="stop when no command arrived for this long")
     v_max: float = Field(DEFAULT_ROBOT.v_max, gt=0, le=DEFAULT_ROBOT.v_max)
     w_max: float = Field(DEFAULT_ROBOT.w_max, gt=0, le=DEFAULT_ROBOT.w_max)
-    bumper_hold_s: float = Field(1.0, ge=0, le=10, description="after a bump, refuse commands this long")
+    bumper_hold_s: float = Field(1.0, ge=0, le=10, description="after a bump, refuse translation this long")
     state_period: float = Field(0.1, gt=0, le=5)
 
 
@@ -75,8 +75,7 @@ class BaseNode(Node):
         if now - self.bump_t < self.settings.bumper_hold_s or not bumper_allows(v, self.pressed,
                                                                                  self.bumper_angles):
             self.refused += 1
-            v = 0.0
-            w = w if not self.pressed.any() else 0.0
+            v = 0.0                 # translation stops; turning on the spot stays allowed
             self.stopped_by = "bumper"
         else:
             self.stopped_by = "limit" if clamped else ""
