@@ -118,6 +118,7 @@ class PlannerParams:
     deadband: float = 0.02             # changes of P smaller than this do not change the costs
     path_spacing: float = 0.25         # m; published points are at most this far apart
     escape_radius: float = 0.45        # m; a robot inside the C-space obstacle plans from the nearest free cell
+    near_field: float = 1.2            # m; mapped (non-CAD) obstacles this close cannot enclose the robot
     max_reset_fraction: float = 0.1    # a selective reset larger than this part of the grid starts over instead
 
     def __post_init__(self) -> None:
@@ -125,7 +126,7 @@ class PlannerParams:
                   (0 < self.occupied_threshold < 1, "0 < occupied_threshold < 1"),
                   (self.clearance >= self.robot_radius, "clearance >= robot_radius"),
                   (0 <= self.deadband < 0.5, "0 <= deadband < 0.5"), (self.path_spacing > 0, "path_spacing > 0"),
-                  (self.escape_radius >= 0, "escape_radius >= 0"),
+                  (self.escape_radius >= 0, "escape_radius >= 0"), (self.near_field >= 0, "near_field >= 0"),
                   (0 < self.max_reset_fraction <= 1, "0 < max_reset_fraction <= 1")]
         for ok, what in checks:
             if not (ok and all(math.isfinite(v) for v in (self.robot_radius, self.alpha, self.clearance))):
@@ -348,9 +349,13 @@ class MotionPlanner:
     """The plan module's core: a cost map, the goals, their value function, paths and distances."""
 
     def __init__(self, grid: GridSpec, occupancy: np.ndarray, boundary: np.ndarray | None = None,
-                 params: PlannerParams | None = None) -> None:
+                 params: PlannerParams | None = None, static: np.ndarray | None = None) -> None:
         self.params = params or PlannerParams()
         self.costmap = CostMap(grid, occupancy, self.params)
+        # The obstacles that never move (CAD solids, beyond the boundary): where the robot can be at all.
+        # Without them given, the first map stands in (a planner built from the CAD map, as the node does).
+        self.static_passable = (self.costmap.passable.copy() if static is None
+                                else CostMap(grid, static, self.params).passable)
         self.boundary = None if boundary is None else np.asarray(boundary, dtype=np.float64)
         self.goals: list[Goal] = []
         self.tolerance = 0.3
@@ -455,6 +460,11 @@ class MotionPlanner:
             return PlanResult("arrived", np.array([[x, y], [self.goals[k_near].x, self.goals[k_near].y]]),
                               goal=k_near, cost=0.0, converged=converged)
         start = self.start_cell(x, y)
+        lead: tuple[int, int] | None = None
+        if (start is None or not np.isfinite(vf.V[start[1], start[0]])) and converged:
+            lead = self.near_field_escape(x, y)
+            if lead is not None:
+                start = lead
         if start is None or not np.isfinite(vf.V[start[1], start[0]]):
             if converged:
                 why = ("the robot is outside the map" if not self.grid.contains_cell(*self.grid.world_to_cell(x, y))
@@ -467,10 +477,63 @@ class MotionPlanner:
         ix, iy = cells[-1]
         k_goal = next(k for k, gl in enumerate(self.goals) if gl.cell == (ix, iy))
         gl = self.goals[k_goal]
-        pts = smooth_path(self.costmap, cells, (x, y), (gl.x, gl.y), self.params)
+        cost = float(vf.V[start[1], start[0]])
+        reason = ""
+        if lead is not None:
+            # Straight across the near field to the escape cell: colli steers round what is really there.
+            here = np.array([self.grid.world_to_cell(x, y)], dtype=np.int64)
+            cells = np.vstack([here, cells])
+            gx, gy = self.grid.cell_to_world(lead[0], lead[1])
+            cost += math.hypot(float(gx) - x, float(gy) - y)
+            reason = (f"enclosed by mapped obstacles within {self.params.near_field:g} m (people?); planning "
+                      f"across them from ({float(gx):.2f}, {float(gy):.2f})")
+            pts = resample(np.vstack([[x, y], smooth_path(self.costmap, cells[1:], (float(gx), float(gy)),
+                                                          (gl.x, gl.y), self.params)]), self.params.path_spacing)
+        else:
+            pts = smooth_path(self.costmap, cells, (x, y), (gl.x, gl.y), self.params)
         direction = math.atan2(pts[1, 1] - pts[0, 1], pts[1, 0] - pts[0, 0]) if len(pts) > 1 else None
-        return PlanResult("ok", pts, goal=k_goal, cost=float(vf.V[start[1], start[0]]), converged=converged,
-                          direction=direction, cells=cells)
+        return PlanResult("ok", pts, goal=k_goal, cost=cost, converged=converged,
+                          direction=direction, cells=cells, reason=reason)
+
+    def near_field_escape(self, x: float, y: float) -> tuple[int, int] | None:
+        """Where to plan from when mapped obstacles near the robot cut it off (§3.2, §4.1): the cell within
+        near_field with a finite value that minimises V + straight-line distance, reached by a straight line
+        free of static obstacles. People escorting the robot get mapped all round it; they move, and the
+        collision avoidance deals with them from live readings, so they must not make the goal unreachable.
+        None when the static map itself encloses the robot, or nothing in reach has a value."""
+        g, vf = self.grid, self.vf
+        if vf is None or self.params.near_field <= 0:
+            return None
+        ix, iy = g.world_to_cell(x, y)
+        if not g.contains_cell(ix, iy):
+            return None
+        r = int(math.ceil(self.params.near_field / g.resolution))
+        x0, y0, x1, y1 = max(ix - r, 0), max(iy - r, 0), min(ix + r, g.nx - 1), min(iy + r, g.ny - 1)
+        win = vf.V[y0:y1 + 1, x0:x1 + 1]
+        yy, xx = np.nonzero(np.isfinite(win) & self.static_passable[y0:y1 + 1, x0:x1 + 1])
+        if len(xx) == 0:
+            return None
+        cx, cy = g.cell_to_world(xx + x0, yy + y0)
+        cx, cy = np.atleast_1d(cx).astype(np.float64), np.atleast_1d(cy).astype(np.float64)
+        d = np.hypot(cx - x, cy - y)
+        near = d <= self.params.near_field
+        xx, yy, cx, cy, d = xx[near], yy[near], cx[near], cy[near], d[near]
+        if len(xx) == 0:
+            return None
+        # Straight lines sampled every half cell; every sample must be a cell the robot could stand in
+        # on the static map (the robot's own cell excepted: it may be pressed against a wall).
+        n = max(int(math.ceil(self.params.near_field / (0.5 * g.resolution))), 2)
+        t = np.linspace(0.0, 1.0, n + 1)[None, 1:]
+        px, py = x + t * (cx - x)[:, None], y + t * (cy - y)[:, None]
+        sx, sy = g.world_to_cell(px, py)
+        sx, sy = np.clip(sx, 0, g.nx - 1), np.clip(sy, 0, g.ny - 1)
+        ok = self.static_passable[sy, sx] | ((sx == ix) & (sy == iy))
+        clear = ok.all(axis=1)
+        if not clear.any():
+            return None
+        score = np.where(clear, win[yy, xx] + d, np.inf)
+        k = int(np.argmin(score))
+        return int(xx[k] + x0), int(yy[k] + y0)
 
     # distances -----------------------------------------------------------------------------------
     def distances(self, poses: list[tuple[float, float, float]], max_cache: int = 64) -> np.ndarray:

@@ -74,8 +74,8 @@ class PlanNode(Node):
                                     deadband=s.deadband)
         self.museum = load_museum(museum_path(s.museum))
         cad = cad_map(self.museum, s.resolution)
-        self.planner = MotionPlanner(cad.grid, occupancy_from_cad(cad.solid, cad.outside), self.museum.boundary,
-                                     self.params)
+        static = occupancy_from_cad(cad.solid, cad.outside)
+        self.planner = MotionPlanner(cad.grid, static, self.museum.boundary, self.params, static=static)
         self.map_source: Literal["cad", "map"] = "cad"
         self.map_t: float | None = None
         self.pose: Pose | None = None
@@ -122,7 +122,9 @@ class PlanNode(Node):
         if cells.shape != grid.shape:
             raise InvalidMap(f"a full map of {grid.nx} x {grid.ny} cells must carry cells of shape {grid.shape}, "
                              f"got {cells.shape}")
-        planner = MotionPlanner(grid, cells, self.museum.boundary, self.params)
+        cad = cad_map(self.museum, grid.resolution)
+        static = occupancy_from_cad(cad.solid, cad.outside) if _same_grid(cad.grid, grid) else None
+        planner = MotionPlanner(grid, cells, self.museum.boundary, self.params, static=static)
         goals = [(g.x, g.y, g.theta) for g in self.planner.goals]
         if goals:
             try:

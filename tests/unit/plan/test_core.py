@@ -149,6 +149,43 @@ def test_states_arrived_escape_and_any_time_planning():
     assert pl.plan(7.0, 1.0).state == "unreachable"
 
 
+def ring(occ: np.ndarray, cx: float, cy: float, r: float, p: float) -> np.ndarray:
+    """occ with a ring of cells at P = p and radius r round (cx, cy): escorts mapped all round the robot."""
+    out = occ.copy()
+    xs, ys = GRID.cell_centers()
+    d = np.hypot(xs - cx, ys - cy)
+    out[(d >= r - 0.08) & (d <= r + 0.08)] = p
+    return out
+
+
+def test_mapped_obstacles_in_the_near_field_do_not_enclose_the_robot():
+    pl = MotionPlanner(GRID, room(), params=SMALL, static=room())
+    pl.set_goals([(5.0, 1.0, 0.0)])
+    pl.iterate()
+    free = pl.plan(1.5, 1.5)
+    pl.update_map(0, 0, GRID.nx, GRID.ny, ring(room(), 1.5, 1.5, 0.5, 0.9))
+    pl.iterate()
+    assert not np.isfinite(pl.vf.V[15, 15])                     # the value function: enclosed
+    r = pl.plan(1.5, 1.5)
+    assert r.state == "ok" and "enclosed by mapped obstacles" in r.reason
+    assert np.allclose(r.points[0], (1.5, 1.5)) and np.allclose(r.points[-1], (5.0, 1.0))
+    assert np.all(np.hypot(*np.diff(r.points, axis=0).T) <= SMALL.path_spacing + 1e-9)
+    assert free.cost <= r.cost <= free.cost + 1.5
+    # the same ring in the static map (walls, CAD) does enclose it
+    walled = MotionPlanner(GRID, ring(room(), 1.5, 1.5, 0.5, 1.0), params=SMALL)
+    walled.set_goals([(5.0, 1.0, 0.0)])
+    walled.iterate()
+    assert walled.plan(1.5, 1.5).state == "unreachable"
+    # and mapped obstacles beyond the near field still close a way: a door blocked 2 m away
+    far = MotionPlanner(GRID, room(), params=SMALL, static=room())
+    far.set_goals([(5.0, 1.0, 0.0)])
+    far.update_map(30, 27, 31, 34, np.ones((7, 1), dtype=np.float32))
+    far.iterate()
+    assert far.plan(1.0, 1.0).state == "unreachable"
+    near = far.plan(2.4, 3.0)                                    # 0.6 m from the blocked door
+    assert near.state == "ok" and near.points[1][0] > 2.4
+
+
 def test_smoothed_path_keeps_clear_and_ends_exactly():
     occ = room()
     occ[15:40, 15] = 1.0                                      # a second wall: the path must round its end
