@@ -170,6 +170,44 @@ def changed_region(new: np.ndarray, old: np.ndarray, eps: float) -> Region | Non
 # Sensor interpretation on the grid
 # --------------------------------------------------------------------------------------------------
 
+
+def dilate(mask: np.ndarray, radius_cells: int) -> np.ndarray:
+    """`mask` grown by a disc of `radius_cells` (one shifted OR per offset of the disc)."""
+    m = np.asarray(mask, dtype=bool)
+    out = m.copy()
+    ny, nx = m.shape
+    r = int(radius_cells)
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            if (dx or dy) and dx * dx + dy * dy <= r * r:
+                ys, yd = (slice(0, ny - dy), slice(dy, ny)) if dy >= 0 else (slice(-dy, ny), slice(0, ny + dy))
+                xs, xd = (slice(0, nx - dx), slice(dx, nx)) if dx >= 0 else (slice(-dx, nx), slice(0, nx + dx))
+                out[yd, xd] |= m[ys, xs]
+    return out
+
+
+def unexplained_readings(explains: np.ndarray, grid: GridSpec, pose: tuple[float, float, float],
+                         angles: np.ndarray, ranges: np.ndarray, range_max: float,
+                         half_cone: float = 0.0, rays: int = 1, rim: float = 0.0) -> np.ndarray:
+    """Readings whose echo no static obstacle explains (§3.1.7's "unexpected" readings, geometrically):
+    every point of the echo's arc (the cone sampled by `rays` rays) lies outside `explains`, the CAD
+    solids grown by a margin. Such echoes are people or things people move (stools); the map lets them
+    make a way dearer but never close it. Max-range readings (no echo) are never unexplained. Ranges count
+    from `rim` m off the centre (sonars sit on the rim)."""
+    x, y, theta = (float(v) for v in pose)
+    a = np.asarray(angles, dtype=np.float64).reshape(-1)
+    r = np.asarray(ranges, dtype=np.float64).reshape(-1)
+    echo = np.isfinite(r) & (r < range_max - 1e-6)
+    offs = np.linspace(-half_cone, half_cone, rays) if rays > 1 else np.zeros(1)
+    phi = theta + a[:, None] + offs[None, :]
+    rr = np.where(echo, r + rim, 0.0)[:, None]
+    ix, iy = grid.world_to_cell(x + rr * np.cos(phi), y + rr * np.sin(phi))
+    inside = (ix >= 0) & (iy >= 0) & (ix < grid.nx) & (iy < grid.ny)
+    hit = np.ones(ix.shape, dtype=bool)               # beyond the grid: not ours to judge
+    hit[inside] = explains[iy[inside], ix[inside]]
+    return echo & ~hit.any(axis=1)
+
+
 @dataclass(frozen=True)
 class LaserRayModel:
     """The hand-made laser model the beam walker applies (cf. interpretation.HandLaserModel)."""

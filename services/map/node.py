@@ -14,6 +14,7 @@ skipped when that belief is too far away in time or too uncertain (entropy over 
 
 from __future__ import annotations
 
+import math
 import time
 from collections import OrderedDict, deque
 from dataclasses import dataclass
@@ -33,8 +34,10 @@ from services.map.core import (
     RingMapper,
     UnknownLayer,
     changed_region,
+    dilate,
     integrate_maps,
     scan_pose,
+    unexplained_readings,
 )
 from services.map.interpretation import (
     InterpretationError,
@@ -71,6 +74,10 @@ class MapSettings(Settings):
     # Below plan's occupied threshold (0.6): people make a way dearer but never close it; colli keeps clear of
     # them from its live readings. At 0.8, two followers at the robot's side enclosed it in the lobby passage.
     people_cap: float = Field(0.55, gt=0.5, lt=1, description="max P a reading classified as a person gives")
+    # Readings of things the CAD map does not explain count as people too (the localizer labels only the
+    # beams it evaluates, and no sonar ones): escorts mapped at full confidence enclosed the robot.
+    cap_unexplained: bool = Field(True, description="readings no CAD obstacle explains are capped like people")
+    explain_margin: float = Field(0.3, ge=0, le=2, description="m round the CAD solids that explains an echo")
     laser_p_occ: float = Field(0.9, gt=0.5, lt=1)
     laser_p_free: float = Field(0.3, gt=0, lt=0.5)
     laser_range: float = Field(10.0, gt=0, le=50, description="m; laser beams are mapped this far")
@@ -125,6 +132,8 @@ class MapNode(Node):
         self.sonar_mapper = RingMapper(self.sonar_grid, self._model("sonar", s.sonar_model), s.hidden_margin)
         self.obstacles = ObstacleServer(self.cad, self.museum.boundary)
         self.cad_layer = self.cad.occupancy()
+        self.explains = dilate(self.cad.solid, int(math.ceil(s.explain_margin / self.grid.resolution)))
+        self.unexplained = {"laser": 0, "sonar": 0}
         self.beliefs = PoseHistory(horizon=10.0)
         self.odom = PoseHistory(horizon=10.0)
         self.labels: OrderedDict[int, BeamLabels] = OrderedDict()
@@ -261,6 +270,11 @@ class MapNode(Node):
 
     def _integrate_laser(self, msg: LaserScan, pose: tuple[float, float, float]) -> None:
         people = self._people(msg)
+        if self.settings.cap_unexplained:
+            angles = msg.angle_min + msg.angle_increment * np.arange(msg.ranges.shape[0])
+            odd = unexplained_readings(self.explains, self.grid, pose, angles, msg.ranges, msg.range_max)
+            self.unexplained["laser"] += int(odd.sum())
+            people = odd if people is None else (people | odd)
         if isinstance(self.laser_mapper, LaserMapper):
             self.laser_mapper.integrate(pose, msg.ranges, msg.angle_min, msg.angle_increment, msg.range_min,
                                         msg.range_max, people)
@@ -271,7 +285,14 @@ class MapNode(Node):
 
     def _integrate_sonar(self, msg: RangeScan, pose: tuple[float, float, float]) -> None:
         self._check_ring(self.sonar_mapper, msg.angles, msg.range_max)
-        self.sonar_mapper.integrate(pose, msg.ranges)
+        people = None
+        if self.settings.cap_unexplained:
+            ring = self.sonar_mapper.ring
+            half = 0.5 * (ring.cone if ring.cone > 0 else ring.spacing)
+            people = unexplained_readings(self.explains, self.grid, pose, msg.angles, msg.ranges, msg.range_max,
+                                          half, 5, ring.rim_radius)
+            self.unexplained["sonar"] += int(people.sum())
+        self.sonar_mapper.integrate(pose, msg.ranges, people)
 
     def _check_ring(self, mapper: RingMapper, angles: np.ndarray, range_max: float) -> None:
         key = np.asarray(angles, np.float32).tobytes() + np.float32(range_max).tobytes()
@@ -400,6 +421,7 @@ class MapNode(Node):
             "scans_skipped": dict(self.skipped),
             "pending_scans": len(self.pending),
             "people_beams": self.people_beams,
+            "unexplained_readings": dict(self.unexplained),
             "label_mismatches": self.label_mismatch,
             "virtual_obstacles": len(self.obstacles.obstacles),
             "version": self.version,

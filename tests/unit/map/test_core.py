@@ -267,3 +267,24 @@ def test_ring_mapper_leaves_cells_hidden_behind_the_echoes_alone():
     west = (np.abs(np.abs(bearing) - 180) < 20) & (d > 1.6) & (d <= 3.0)
     east = (np.abs(bearing) < 1) & (d <= 3.0)
     assert not changed[west].any() and changed[east].all()       # hidden behind the echo / seen
+
+
+def test_unexplained_readings_are_echoes_no_cad_solid_explains():
+    from services.map.core import dilate, unexplained_readings
+    grid = GridSpec(0.0, 0.0, 0.1, 50, 50)
+    solid = np.zeros(grid.shape, dtype=bool)
+    solid[:, 40] = True                                   # a wall at x = 4.0-4.1 m
+    explains = dilate(solid, 2)
+    assert explains[:, 38:43].all() and not explains[:, 37].any() and not explains[:, 43].any()
+    pose = (1.0, 2.5, 0.0)
+    angles = np.array([0.0, 0.0, 0.0, math.pi / 2, math.pi])
+    ranges = np.array([3.0, 1.5, 8.0, 1.0, 0.5])          # the wall, a person, no echo, a person, a person
+    got = unexplained_readings(explains, grid, pose, angles, ranges, range_max=8.0)
+    assert got.tolist() == [False, True, False, True, True]
+    # a sonar cone: explained when any part of the arc reaches the grown wall
+    cone = unexplained_readings(explains, grid, (3.3, 2.5, 0.0), np.array([math.pi / 2]), np.array([0.5]),
+                                range_max=8.0, half_cone=math.radians(60), rays=5, rim=0.26)
+    assert cone.tolist() == [False]
+    narrow = unexplained_readings(explains, grid, (3.3, 2.5, 0.0), np.array([math.pi / 2]), np.array([0.5]),
+                                  range_max=8.0, half_cone=math.radians(7.5), rays=5, rim=0.26)
+    assert narrow.tolist() == [True]

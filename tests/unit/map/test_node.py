@@ -121,15 +121,20 @@ async def test_people_readings_are_capped_and_labels_are_waited_for():
     assert p < PlanSettings().occupied_threshold                   # people never close a way for the planner
 
 
-async def test_unlabelled_obstacles_reach_full_confidence_and_uncertain_beliefs_are_not_mapped():
+@pytest.mark.parametrize("cap_unexplained", [True, False])
+async def test_unlabelled_obstacles_and_uncertain_beliefs(cap_unexplained):
+    """An unlabelled echo in open floor (no CAD solid explains it) is capped like a person unless
+    cap_unexplained is off, when it reaches full confidence; scans at uncertain beliefs are not mapped."""
     entries = []
     for k in range(10):
         t = 1.0 + 0.125 * k
         entries.append((t, "localize.belief", lambda s, t=t: belief(t, entropy=1.0 if t < 1.6 else 20.0)))
         entries.append((t, "laser.scan", lambda s, t=t: scan(t, ahead=3.0)))
-    node, _ = await run(entries, 3.0, decay_tau_s=3600.0)
+    node, _ = await run(entries, 3.0, decay_tau_s=3600.0, cap_unexplained=cap_unexplained)
     assert node.integrated_scans["laser"] == 5 and node.skipped["uncertain"] == 5
-    assert node.laser_grid.probability()[cell(node, *ahead_of(POSE, 3.0))] == pytest.approx(0.98, abs=1e-3)
+    p = node.laser_grid.probability()[cell(node, *ahead_of(POSE, 3.0))]
+    assert p == pytest.approx(MapSettings().people_cap if cap_unexplained else 0.98, abs=1e-3)
+    assert node.unexplained["laser"] == (5 * 2 if cap_unexplained else 0)    # 2 echoes in each mapped scan
 
 
 async def test_map_update_rate_regions_and_full_refresh():
@@ -137,7 +142,7 @@ async def test_map_update_rate_regions_and_full_refresh():
     # only the two beams straight ahead are valid readings
     entries += [(2.0 + 0.125 * k, "laser.scan", lambda s, k=k: scan(2.0 + 0.125 * k, others=np.nan))
                 for k in range(8)]
-    node, script = await run(entries, 25.0, full_every_s=10.0)
+    node, script = await run(entries, 25.0, full_every_s=10.0, cap_unexplained=False)
     ups = script.updates
     assert ups[0].full and ups[0].cells.shape == (node.grid.ny, node.grid.nx)
     ts = [u.t for u in ups]
@@ -159,7 +164,7 @@ async def test_map_update_rate_regions_and_full_refresh():
 async def test_an_obstacle_no_longer_observed_decays_back_to_free():
     entries = [(1.0 + 0.125 * k, "localize.belief", lambda s, k=k: belief(1.0 + 0.125 * k)) for k in range(8)]
     entries += [(1.0 + 0.125 * k, "laser.scan", lambda s, k=k: scan(1.0 + 0.125 * k)) for k in range(8)]
-    node, script = await run(entries, 3.0, decay_tau_s=20.0)
+    node, script = await run(entries, 3.0, decay_tau_s=20.0, cap_unexplained=False)
     iy, ix = cell(node, *ahead_of(POSE, 2.0))
     assert node.integrated()[iy, ix] > 0.9
     clock = node.clock
