@@ -19,7 +19,7 @@ Pure: arrays and dataclasses in and out; the hot loops are in `services.colli.ke
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -417,6 +417,13 @@ class CadVirtualSensors:
     def from_cad(cls, cad: CadMap, boundary: bool = True, include_visible: bool = False, **kw) -> CadVirtualSensors:
         solid = cad.invisible | cad.visible if include_visible else cad.invisible
         return cls(cad.grid, solid, cad.outside if boundary else None, **kw)
+
+    def with_boundary(self, outside: np.ndarray) -> CadVirtualSensors:
+        """The same sensors with another operational boundary (cells beyond it True), e.g. one the operator drew."""
+        outside = np.asarray(outside, dtype=bool)
+        if outside.shape != self.grid.shape:
+            raise InvalidParameters(f"boundary layer {outside.shape} does not match the grid {self.grid.shape}")
+        return replace(self, solid_occ=self.solid_occ.astype(bool), outside_occ=outside)
 
     def cast(self, poses: np.ndarray, occ: np.ndarray, clear: np.ndarray) -> np.ndarray:
         """dist(xi) of eq. 21 for every pose (K, 3) and beam: (K, B)."""

@@ -39,6 +39,7 @@ from shared.messages import (
     BaseState,
     BeamLabels,
     Belief,
+    BoundaryUpdate,
     ColliState,
     LaserScan,
     Odometry,
@@ -48,7 +49,7 @@ from shared.messages import (
     Tactile,
     VelocityCommand,
 )
-from shared.museum import cad_map, load_museum, museum_path
+from shared.museum import cad_map, load_museum, museum_path, outside_boundary
 from shared.node import Node, on, periodic
 from shared.robot import DEFAULT_ROBOT
 
@@ -167,6 +168,8 @@ class ColliNode(Node):
         self.map_sensors = CadVirtualSensors.from_cad(cad, boundary=s.boundary, include_visible=s.virtual_visible,
                                                       beams=s.virtual_beams, max_range=reach,
                                                       confidence=s.confidence)
+        self.cad_grid = cad.grid
+        self.boundary_source = "museum file"       # or "drawn": the operator's, from map.boundary
         self.mode: str = s.mode
         self.v_max = {"guide": s.guide_v_max, "web": s.web_v_max}
         self.virtual_sensors = s.virtual_sensors
@@ -280,6 +283,19 @@ class ColliNode(Node):
             self._reject("beam labels whose ranges, angles and labels differ in length")
             return
         self.beams = msg
+
+    @on("map.boundary", latest_only=True)
+    def on_boundary(self, msg: BoundaryUpdate) -> None:
+        """The operator drew a boundary (or cleared it): the virtual boundary sensor follows (§4.1.2)."""
+        poly = msg.polygon
+        if poly.ndim != 2 or poly.shape[0] < 3 or poly.shape[1] != 2 or not np.isfinite(poly).all():
+            self._reject(f"boundary polygon of shape {poly.shape}")
+            return
+        if not self.settings.boundary:
+            return
+        self.map_sensors = self.map_sensors.with_boundary(outside_boundary(self.cad_grid, poly))
+        self.boundary_source = "museum file" if msg.museum_default else "drawn"
+        self.log.info("operational boundary now the %s one (%d corners)", self.boundary_source, poly.shape[0])
 
     @on("plan.path", latest_only=True)
     def on_plan(self, msg: PlanPath) -> None:
@@ -539,7 +555,7 @@ class ColliNode(Node):
         return {"mode": self.mode_info(), "cycles": self.cycles, "cycle_ms": self.cycle_percentiles(),
                 "command": {"v": self.cmd[0], "w": self.cmd[1]}, "reason": st.reason if st else "",
                 "stops": dict(self.stops), "rejected_messages": self.rejected, "braces": self.people.braces,
-                "virtual_sensors": self.sensors.name}
+                "virtual_sensors": self.sensors.name, "boundary": self.boundary_source}
 
     def report(self) -> dict:
         r = super().report()

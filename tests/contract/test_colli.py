@@ -14,7 +14,17 @@ from PIL import Image
 from services.colli.app import create_app
 from services.colli.core import DwaParams
 from services.colli.node import ColliSettings
-from shared.messages import Belief, ColliState, LaserScan, Odometry, PlanPath, Pose, RangeScan, VelocityCommand
+from shared.messages import (
+    Belief,
+    BoundaryUpdate,
+    ColliState,
+    LaserScan,
+    Odometry,
+    PlanPath,
+    Pose,
+    RangeScan,
+    VelocityCommand,
+)
 from shared.robot import DEFAULT_ROBOT
 from tests.contract.probe import Probe, assert_stamped
 
@@ -179,7 +189,26 @@ def test_malformed_messages_are_skipped(service):
                                      range_min=0.1, range_max=6.5, source="base"))
     probe.publish("localize.belief", Belief(t=now, pose=START, mean=START, cov=np.eye(3), entropy=0.0,
                                             updated_cells=1, hypotheses=np.ones((2, 3)), source="localize"))
+    # wait for the two rejections before feeding good inputs: a newer belief would supersede the bad one
+    # (colli reads only the latest belief), and then nothing would have been rejected
+    deadline = time.monotonic() + 8.0
+    while client.get("/status").json()["rejected_messages"] < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
     moving_state(probe, probe.last_id("colli.state"))
     st = client.get("/status").json()
     assert st["rejected_messages"] >= 2 and st["malformed"] >= 2
     assert client.get("/health").json()["status"] == "ok"
+
+
+def test_a_drawn_boundary_reaches_the_virtual_boundary_sensor(service):
+    client, probe = service
+    # a fence 1.5 m east of the robot, as the map service publishes it after PUT /boundary
+    fence = np.array([[5.0, 5.0], [START.x + 1.5, 5.0], [START.x + 1.5, 12.0], [5.0, 12.0]])
+    probe.publish("map.boundary", BoundaryUpdate(t=time.time(), polygon=fence, source="map"))
+    deadline = time.monotonic() + 8.0
+    while client.get("/status").json().get("boundary") != "drawn" and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert client.get("/status").json()["boundary"] == "drawn"
+    s = moving_state(probe, probe.last_id("colli.state"))
+    ahead = int(np.argmin(np.abs(s.virtual_angles)))
+    assert 1.2 < s.virtual_boundary[ahead] < 1.6          # the fence, 1.5 m ahead of the centre

@@ -12,7 +12,16 @@ from services.colli import core
 from services.colli.node import ColliNode, ColliSettings, ModeError
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
-from shared.messages import Belief, ColliState, LaserScan, Odometry, PlanPath, Pose, VelocityCommand
+from shared.messages import (
+    Belief,
+    BoundaryUpdate,
+    ColliState,
+    LaserScan,
+    Odometry,
+    PlanPath,
+    Pose,
+    VelocityCommand,
+)
 from shared.node import Node, on, periodic
 from shared.robot import DEFAULT_ROBOT
 
@@ -247,3 +256,41 @@ def test_route_commitment_against_a_flapping_planner():
     # an unreachable plan keeps the route for the target (see _target); it does not replace it
     colli.on_plan(PlanPath(t=9.5, state="unreachable", points=np.zeros((0, 2)), label="next"))
     assert colli.last_path.label == "next" and colli.last_path.points.size
+
+
+class BoundaryDrawer(Node):
+    """Publishes one map.boundary at t = 0.2 s, as the map service does when the operator draws one."""
+
+    name = "drawer"
+
+    def __init__(self, bus, clock, polygon) -> None:
+        super().__init__(bus, clock)
+        self.polygon, self.sent = polygon, False
+
+    @periodic(0.2)
+    async def draw(self) -> None:
+        if not self.sent and self.clock.now() >= 0.2:
+            self.sent = True
+            await self.publish("map.boundary", BoundaryUpdate(t=self.clock.now(), polygon=self.polygon))
+
+
+async def test_a_drawn_boundary_is_followed_and_a_malformed_one_refused():
+    clock = SimClock()
+    bus = InMemoryBus(clock=clock)
+    robot = IdealRobot(bus, clock)                  # from (2, 10) east toward (8, 10): open floor
+    fence = np.array([[0.5, 8.0], [4.0, 8.0], [4.0, 12.0], [0.5, 12.0]])
+    colli = ColliNode(bus, clock, ColliSettings(map_resolution=0.1))
+    ls = Lockstep([robot, colli, BoundaryDrawer(bus, clock, fence)], bus, clock)
+    await ls.start()
+    await ls.run_for(0.5)
+    assert colli.figures()["boundary"] == "drawn"
+    s = robot.states[-1]
+    ahead = int(np.argmin(np.abs(s.virtual_angles)))
+    assert 1.3 < s.virtual_boundary[ahead] < 2.1           # the fence 2 m ahead, seen from the rim on
+    await ls.run_for(6.0)
+    assert robot.pose[0] < 4.0 - 0.2 + 1e-6                # the centre keeps boundary_clearance from it
+    assert robot.v == pytest.approx(0.0, abs=1e-6)
+    before = colli.rejected
+    colli.on_boundary(BoundaryUpdate(t=clock.now(), polygon=np.array([[0.0, 0.0], [1.0, np.nan], [2.0, 0.0]])))
+    colli.on_boundary(BoundaryUpdate(t=clock.now(), polygon=np.zeros((2, 2))))
+    assert colli.rejected == before + 2 and colli.figures()["boundary"] == "drawn"
