@@ -54,6 +54,8 @@ K_ROBOT = 3.0           # do not walk into the robot unless one means to
 SEPARATION_GAP = 0.2    # m between two bodies' surfaces below which people edge apart
 WALL_GAP = 0.3          # m between body and solid below which people edge away
 ROBOT_GAP = 0.1         # m to the robot's surface that non-pushing visitors keep
+LOOKAHEAD = 3.0         # s ahead a walker sees that it would run into the robot
+PASS_GAP = 0.3          # m to the robot's surface at which walkers pass it
 FAR_FROM_ROBOT = 3.0    # m of walking distance beyond which robot-seekers follow the robot's flow field
 DETOUR = 1.0            # m by which the walking distance may exceed the straight one before they do too
 HERD_STATION_IN = 0.4   # m: a herder this close to its station starts pressing ...
@@ -390,6 +392,31 @@ class Crowd:
 # --------------------------------------------------------------------------------------------------
 
 @numba.njit(cache=True)
+def _pass_robot(gx, gy, qx, qy, rvx, rvy, need):
+    """A walker's velocity bent to pass the robot at a gap: people who are not out to challenge it see it
+    coming. (qx, qy) is the walker relative to the robot; if keeping to (gx, gy) would bring it closer
+    than `need` to the robot's centre within LOOKAHEAD s, a sideways velocity is added that opens the miss
+    distance to `need` by the time of closest approach."""
+    ux, uy = gx - rvx, gy - rvy
+    uu = ux * ux + uy * uy
+    if uu < 1e-6:
+        return gx, gy
+    tc = -(qx * ux + qy * uy) / uu
+    if tc <= 0.0 or tc > LOOKAHEAD:
+        return gx, gy
+    mx, my = qx + ux * tc, qy + uy * tc
+    miss = math.hypot(mx, my)
+    if miss >= need:
+        return gx, gy
+    if miss > 1e-6:
+        nx, ny = mx / miss, my / miss
+    else:                           # head-on: step to one's right
+        nx, ny = uy / math.sqrt(uu), -ux / math.sqrt(uu)
+    k = (need - miss) / max(tc, 0.3)
+    return gx + nx * k, gy + ny * k
+
+
+@numba.njit(cache=True)
 def _steer(pos, radius, vmax, beh, phase, target, timer, pa, pb, rx, ry, rth, rvx, rvy, rr,
            hx, hy, has_h, ax, ay, ath, ex_dist, ex_flow, rob_dist, rob_flow, rob_ok,
            clear, grad, gp, stools, carrier, stool_r, push, t, out, events):
@@ -419,6 +446,7 @@ def _steer(pos, radius, vmax, beh, phase, target, timer, pa, pb, rx, ry, rth, rv
                 else:
                     dx, dy = sample_vector(ex_flow[k], px, py, gp)
                     gx, gy = dx * vmax[i], dy * vmax[i]
+                    gx, gy = _pass_robot(gx, gy, px - rx, py - ry, rvx, rvy, rr + radius[i] + PASS_GAP)
                     if t >= timer[i]:
                         events[i] = EV_TIMEOUT
         else:

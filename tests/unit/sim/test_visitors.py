@@ -296,3 +296,34 @@ def test_fields_stay_inside_the_museum(bonn):
     assert (d[nys, nxs] < d[ys, xs]).all()
     with pytest.raises(ValueError, match="shape"):
         distance_field(nav, np.zeros((3, 3), dtype=bool))
+
+
+def test_walkers_bend_their_way_round_the_robot():
+    from sim.visitors import _pass_robot
+    need = DEFAULT_ROBOT.radius + 0.25 + 0.3
+
+    def miss(g, q, rv=(0.0, 0.0)):
+        u = np.subtract(g, rv)
+        tc = -np.dot(q, u) / np.dot(u, u)
+        return float(np.hypot(*(np.asarray(q) + u * tc)))
+
+    # straight at a standing robot: bent so that the closest approach is `need` exactly
+    g = _pass_robot(1.0, 0.0, -3.0, 0.05, 0.0, 0.0, need)
+    assert g[1] > 0.0 and miss(g, (-3.0, 0.05)) == pytest.approx(need, rel=0.05)   # on its own side
+    head_on = _pass_robot(1.0, 0.0, -3.0, 0.0, 0.0, 0.0, need)
+    assert head_on[1] < 0.0                                  # steps to its right
+    # passing wide, walking away, or too far ahead in time: unchanged
+    assert _pass_robot(1.0, 0.0, -3.0, 1.5, 0.0, 0.0, need) == (1.0, 0.0)
+    assert _pass_robot(1.0, 0.0, 3.0, 0.0, 0.0, 0.0, need) == (1.0, 0.0)
+    assert _pass_robot(0.5, 0.0, -3.0, 0.0, 0.0, 0.0, need) == (0.5, 0.0)    # closest approach in 6 s
+    # a robot driving toward a standing person: the person steps aside too
+    g = _pass_robot(0.0, 0.0, 1.5, 0.0, 0.8, 0.0, need)
+    assert abs(g[1]) > 0.1
+
+
+def test_wanderers_do_not_walk_into_a_standing_robot(bonn):
+    w = World(bonn, seed=5, visitors=30, mix={"wander": 1.0})
+    w.kidnap(12.0, 8.0, 0.0)                 # open floor on the way between several exhibits
+    run(w, 120.0)
+    assert len(w.crowd.arrivals) >= 10       # they went about their visit
+    assert [c for c in w.all_contacts if c["what"] == "person"] == []
