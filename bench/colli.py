@@ -310,10 +310,12 @@ def main() -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=N_TRIALS, help="trials per variant (>= 30 for the figures)")
-    n_trials = ap.parse_args().trials
+    ap.add_argument("--seed", type=int, default=SEED, help="seed of the exhibit pairs and the trials' seeds")
+    args = ap.parse_args()
+    n_trials = args.trials
     museum = load_default_museum()
     ids = [e.id for e in museum.exhibits if not e.web_only]
-    rng = np.random.default_rng(SEED)
+    rng = np.random.default_rng(args.seed)
     pairs = [tuple(str(x) for x in rng.choice(ids, 2, replace=False)) for _ in range(n_trials)]
     seeds = [int(s) for s in rng.integers(1, 2**31 - 1, n_trials)]
     wall0 = time.perf_counter()
