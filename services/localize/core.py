@@ -58,7 +58,7 @@ class LocalizerConfig:
     inject_mass: float = 0.01
     monitor_long_prob: float = 0.9
     monitor_fraction: float = 0.3
-    monitor_scans: int = 3
+    monitor_scans: int = 6
 
 
 @dataclass

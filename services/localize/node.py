@@ -58,7 +58,9 @@ class LocalizeSettings(Settings):
     inject_mass: float = Field(0.01, ge=0.001, le=1.0, description="mass spread uniformly when re-localizing")
     monitor_fraction: float = Field(0.3, gt=0.0, lt=1.0,
                                     description="re-localize when more used readings than this see too far ...")
-    monitor_scans: int = Field(3, ge=1, le=100, description="... in this many scans in a row")
+    # 3 scans (0.4 s) fired on a correct belief while the robot drove through a dense crowd (and the injected
+    # mass then won a wrong place); 6 did not, and a kidnapping still shows within a second
+    monitor_scans: int = Field(6, ge=1, le=100, description="... in this many scans in a row")
     motion_trans_per_m: float = Field(0.03, ge=0.0, le=1.0)
     motion_rot_per_rad: float = Field(0.03, ge=0.0, le=1.0)
     motion_rot_per_m: float = Field(0.01, ge=0.0, le=1.0)
