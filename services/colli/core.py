@@ -423,7 +423,7 @@ class CadVirtualSensors:
         outside = np.asarray(outside, dtype=bool)
         if outside.shape != self.grid.shape:
             raise InvalidParameters(f"boundary layer {outside.shape} does not match the grid {self.grid.shape}")
-        return replace(self, solid_occ=self.solid_occ.astype(bool), outside_occ=outside)
+        return replace(self, outside_occ=outside)
 
     def cast(self, poses: np.ndarray, occ: np.ndarray, clear: np.ndarray) -> np.ndarray:
         """dist(xi) of eq. 21 for every pose (K, 3) and beam: (K, B)."""

@@ -74,8 +74,8 @@ class MapSettings(Settings):
     # Below plan's occupied threshold (0.6): people make a way dearer but never close it; colli keeps clear of
     # them from its live readings. At 0.8, two followers at the robot's side enclosed it in the lobby passage.
     people_cap: float = Field(0.55, gt=0.5, lt=1, description="max P a reading classified as a person gives")
-    # Readings of things the CAD map does not explain count as people too (the localizer labels only the
-    # beams it evaluates, and no sonar ones): escorts mapped at full confidence enclosed the robot.
+    # Readings of things the CAD map does not explain count as people too (the localizer labels as people only
+    # readings of high entropy gain, and no sonar ones): escorts mapped at full confidence enclosed the robot.
     cap_unexplained: bool = Field(True, description="readings no CAD obstacle explains are capped like people")
     explain_margin: float = Field(0.3, ge=0, le=2, description="m round the CAD solids that explains an echo")
     laser_p_occ: float = Field(0.9, gt=0.5, lt=1)
