@@ -129,3 +129,24 @@ def test_bumper_stops_and_refuses_forward(service):
     assert bool(tac.pressed[0]) and tac.angles.shape == (DEFAULT_ROBOT.bumpers.count,)
     state = client.get("/state").json()
     assert state["stopped_by"] == "bumper" and state["bumpers"][0] is True
+
+
+def test_pressed_front_still_lets_it_turn_and_a_flank_contact_lets_it_drive(service):
+    client, probe = service
+    pressed = np.zeros(DEFAULT_ROBOT.bumpers.count, dtype=bool)
+    pressed[0] = True                                     # the front segment
+    probe.publish("hw.bumpers", RawBumpers(t=time.time(), pressed=pressed, source="sim"))
+    probe.wait_for("tactile", lambda m: bool(m.pressed[0]))
+    time.sleep(BaseSettings().bumper_hold_s + 0.1)        # the stop after the bump is over
+    since = probe.last_id("hw.motor")
+    probe.publish("base.cmd", VelocityCommand(t=time.time(), v=0.3, w=0.5, source="test"))
+    m = probe.wait_for("hw.motor", lambda m: m.w == 0.5, since=since)
+    assert m.v == 0.0                                     # no translation into the contact, turning allowed
+    flank = np.zeros(DEFAULT_ROBOT.bumpers.count, dtype=bool)
+    flank[2] = True                                       # a visitor leaning on the left side
+    probe.publish("hw.bumpers", RawBumpers(t=time.time(), pressed=flank, source="sim"))
+    probe.wait_for("tactile", lambda m: bool(m.pressed[2]) and not bool(m.pressed[0]))
+    time.sleep(BaseSettings().bumper_hold_s + 0.1)
+    since = probe.last_id("hw.motor")
+    probe.publish("base.cmd", VelocityCommand(t=time.time(), v=0.3, w=0.0, source="test"))
+    probe.wait_for("hw.motor", lambda m: m.v == 0.3, since=since)
