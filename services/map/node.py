@@ -270,8 +270,8 @@ class MapNode(Node):
 
     def _integrate_laser(self, msg: LaserScan, pose: tuple[float, float, float]) -> None:
         people = self._people(msg)
+        angles = msg.angle_min + msg.angle_increment * np.arange(msg.ranges.shape[0])
         if self.settings.cap_unexplained:
-            angles = msg.angle_min + msg.angle_increment * np.arange(msg.ranges.shape[0])
             odd = unexplained_readings(self.explains, self.grid, pose, angles, msg.ranges, msg.range_max)
             self.unexplained["laser"] += int(odd.sum())
             people = odd if people is None else (people | odd)
@@ -279,7 +279,6 @@ class MapNode(Node):
             self.laser_mapper.integrate(pose, msg.ranges, msg.angle_min, msg.angle_increment, msg.range_min,
                                         msg.range_max, people)
         else:
-            angles = msg.angle_min + msg.angle_increment * np.arange(msg.ranges.shape[0])
             self._check_ring(self.laser_mapper, angles, msg.range_max)
             self.laser_mapper.integrate(pose, np.nan_to_num(msg.ranges, nan=msg.range_max), people)
 

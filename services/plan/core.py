@@ -479,18 +479,17 @@ class MotionPlanner:
         gl = self.goals[k_goal]
         cost = float(vf.V[start[1], start[0]])
         reason = ""
-        if lead is not None:
-            # Straight across the near field to the escape cell: colli steers round what is really there.
-            here = np.array([self.grid.world_to_cell(x, y)], dtype=np.int64)
-            cells = np.vstack([here, cells])
-            gx, gy = self.grid.cell_to_world(lead[0], lead[1])
-            cost += math.hypot(float(gx) - x, float(gy) - y)
-            reason = (f"enclosed by mapped obstacles within {self.params.near_field:g} m (people?); planning "
-                      f"across them from ({float(gx):.2f}, {float(gy):.2f})")
-            pts = resample(np.vstack([[x, y], smooth_path(self.costmap, cells[1:], (float(gx), float(gy)),
-                                                          (gl.x, gl.y), self.params)]), self.params.path_spacing)
-        else:
+        if lead is None:
             pts = smooth_path(self.costmap, cells, (x, y), (gl.x, gl.y), self.params)
+        else:
+            # Straight across the near field to the escape cell: colli steers round what is really there.
+            gx, gy = (float(v) for v in self.grid.cell_to_world(lead[0], lead[1]))
+            pts = resample(np.vstack([[x, y], smooth_path(self.costmap, cells, (gx, gy), (gl.x, gl.y), self.params)]),
+                           self.params.path_spacing)
+            cells = np.vstack([np.array([self.grid.world_to_cell(x, y)], dtype=np.int64), cells])
+            cost += math.hypot(gx - x, gy - y)
+            reason = (f"enclosed by mapped obstacles within {self.params.near_field:g} m (people?); planning "
+                      f"across them from ({gx:.2f}, {gy:.2f})")
         direction = math.atan2(pts[1, 1] - pts[0, 1], pts[1, 0] - pts[0, 0]) if len(pts) > 1 else None
         return PlanResult("ok", pts, goal=k_goal, cost=cost, converged=converged,
                           direction=direction, cells=cells, reason=reason)
