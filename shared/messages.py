@@ -314,6 +314,154 @@ class ColliState(Message):
     people_dist: float | None = None  # from the rim to the nearest person ahead, m
 
 
+# --- task control (§4.3) ---------------------------------------------------------------------------
+
+class RequestItem(BaseModel):
+    """One thing a visitor asked to see: an exhibit, optionally from one of its viewpoints (§5.2)."""
+    model_config = ConfigDict(extra="forbid")
+    exhibit: str = Field(min_length=1, max_length=40)
+    viewpoint: int | None = Field(None, ge=0, le=63, description="index into the exhibit's viewpoints")
+
+
+class TourRequest(Message):
+    """tasks.request (work topic, consumer group): add a visitor's request, cancel one, or start a tour.
+
+    `kind` "add": `items` are queued for `user`; "cancel": the request `request_id` is withdrawn;
+    "tour": the museum-file tour `tour` is started for visitors on board (§5.1)."""
+    kind: Literal["add", "cancel", "tour"] = "add"
+    request_id: str = Field(min_length=1, max_length=64)
+    user: str = Field("", max_length=40)
+    items: list[RequestItem] = Field(default_factory=list, max_length=49)
+    tour: str = Field("", max_length=40)
+    origin: Literal["web", "onboard", "operator", "demo"] = "web"
+    idempotency_key: str = Field("", max_length=128)
+
+
+class ScheduledItem(BaseModel):
+    """One visit of the current schedule: where, for whom, and when it is expected."""
+    model_config = ConfigDict(extra="forbid")
+    exhibit: str
+    viewpoint: int | None = None
+    users: list[str] = []
+    request_ids: list[str] = []
+    eta: float | None = None        # clock time the robot is expected there, s
+    cost: float = 0.0               # travel cost from the previous item, m
+
+
+class TasksState(Message):
+    """tasks.state: what the task control is doing, the ticker text and the schedule (§4.3, §5.2)."""
+    mode: Literal["idle", "driving", "explaining", "waiting", "returning", "paused"] = "idle"
+    text: str = ""                  # the explanation ticker: "approaching exhibit 5: Wankel engine"
+    current: ScheduledItem | None = None
+    schedule: list[ScheduledItem] = []
+    schedule_cost: float = 0.0      # total travel of the schedule, m
+    schedule_bound: float = 0.0     # lower bound of the optimal cost (= cost when exact)
+    pending_items: int = 0
+    pending_requests: int = 0
+    tour: str = ""                  # tour1 / tour2 / "" (web requests)
+    speed_mode: str = ""            # guide | web
+    event: Literal["", "arrived", "left", "skipped", "done"] = ""   # set once, on the change it names
+    reason: str = ""                # why paused / skipped, in words
+
+
+class DistanceQuery(Message):
+    """plan.distances.request: the travel cost between every pair of poses on the current map (§4.3)."""
+    query_id: str = Field(min_length=1, max_length=64)
+    poses: F64_2D                   # (N, 3) x, y, theta
+
+
+class DistanceReply(Message):
+    """plan.distances.reply: matrix[i, j] is the cost from pose i to pose j (inf: unreachable)."""
+    query_id: str
+    matrix: F64_2D
+    error: str = ""                 # non-empty: the query failed, matrix is empty
+
+
+# --- on-board interaction (§5.1; buttons, sound, showpic, pantilt) ----------------------------------
+
+BUTTON_COLOURS = ("red", "yellow", "green", "blue")
+ButtonColour = Literal["red", "yellow", "green", "blue"]
+
+
+class ButtonPress(Message):
+    """hw.buttons (the hardware) and interaction.buttons (work topic): a visitor pressed a button."""
+    colour: ButtonColour
+
+
+class ButtonLamps(Message):
+    """hw.lamps: which of the four buttons are lit."""
+    lit: list[ButtonColour] = []
+
+
+class SayRequest(Message):
+    """interaction.say: speak a text (the explanations); `id` lets the asker see when it is done."""
+    text: str = Field(max_length=20000)
+    id: str = ""
+    lang: str = "en"
+
+
+class SoundRequest(Message):
+    """interaction.sound: play a sound by name (horn, music) or stop what plays (`name` "stop")."""
+    name: str = Field(min_length=1, max_length=40)
+    priority: int | None = None     # None: the sound's own (horn over speech over music)
+    id: str = ""
+
+
+class ScreenRequest(Message):
+    """interaction.screen and hw.screen: what the on-board screen shows, and which buttons are lit."""
+    text: str = Field("", max_length=4000)
+    title: str = Field("", max_length=200)
+    image: str = Field("", max_length=200)   # an exhibit id or image name; "" none
+    lit: list[ButtonColour] = []
+
+
+class PanTiltRequest(Message):
+    """interaction.pantilt: track a world point or hold a direction relative to the robot (rad)."""
+    mode: Literal["track", "hold"] = "hold"
+    x: float | None = None
+    y: float | None = None
+    pan: float | None = None
+    tilt: float = 0.0
+
+
+class PanTiltState(Message):
+    """hw.pantilt: the camera head's current and commanded angles (robot frame, rad)."""
+    pan: float
+    tilt: float
+    target_pan: float
+    target_tilt: float
+
+
+class SpeakerState(Message):
+    """hw.speaker: what the speaker plays now ("" nothing), and until when."""
+    playing: str = ""
+    kind: Literal["", "horn", "speech", "music", "sound"] = ""
+    text: str = ""
+    started: float = 0.0
+    until: float = 0.0
+    id: str = ""
+
+
+class InteractionState(Message):
+    """interaction.state: screen, lit buttons, sound and camera head, on every change and every second."""
+    screen: ScreenRequest | None = None
+    speaker: SpeakerState | None = None
+    pantilt: PanTiltState | None = None
+    last_button: str = ""
+
+
+# --- people detection (§3.1.7, §5.3) ---------------------------------------------------------------
+
+class DetectedPeople(Message):
+    """detection.people: people tracked from the unexpected readings; `tracks` (N, 6) world frame:
+    x, y, vx, vy, still_s (how long it has stood still), confidence; `ids` one per row."""
+    tracks: F64_2D
+    ids: I64
+    scan_seq: int = -1
+    pose: Pose | None = None
+    blocking: bool = False          # an unexpected obstacle in the way while progress fails
+
+
 TOPICS: dict[str, type[Message]] = {
     "hw.motor": MotorCommand,
     "hw.encoders": EncoderTicks,
@@ -336,6 +484,22 @@ TOPICS: dict[str, type[Message]] = {
     "plan.path": PlanPath,
     "plan.goal": PlanGoal,
     "colli.state": ColliState,
+    "tasks.request": TourRequest,
+    "tasks.state": TasksState,
+    "plan.distances.request": DistanceQuery,
+    "plan.distances.reply": DistanceReply,
+    "hw.buttons": ButtonPress,
+    "hw.lamps": ButtonLamps,
+    "hw.screen": ScreenRequest,
+    "hw.pantilt": PanTiltState,
+    "hw.speaker": SpeakerState,
+    "interaction.buttons": ButtonPress,
+    "interaction.say": SayRequest,
+    "interaction.sound": SoundRequest,
+    "interaction.screen": ScreenRequest,
+    "interaction.pantilt": PanTiltRequest,
+    "interaction.state": InteractionState,
+    "detection.people": DetectedPeople,
 }
 
 
