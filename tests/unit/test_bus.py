@@ -134,23 +134,23 @@ async def test_malformed_entries_are_skipped_and_counted(make_bus):
 
 async def test_consumer_group_redelivers_unacked_after_restart(make_bus):
     bus = make_bus()
-    await bus.create_group("tasks.request", "tasks")
-    await bus.create_group("tasks.request", "tasks")  # idempotent
+    await bus.create_group("test.work", "tasks")
+    await bus.create_group("test.work", "tasks")  # idempotent
     for i in range(3):
-        await bus.enqueue("tasks.request", {"tour": i})
-    got = await bus.consume("tasks.request", "tasks", "worker-1", count=10)
+        await bus.enqueue("test.work", {"tour": i})
+    got = await bus.consume("test.work", "tasks", "worker-1", count=10)
     assert [e.msg["tour"] for e in got] == [0, 1, 2]
-    assert await bus.ack("tasks.request", "tasks", got[0].id) == 1
-    assert await bus.pending("tasks.request", "tasks") == 2
+    assert await bus.ack("test.work", "tasks", got[0].id) == 1
+    assert await bus.pending("test.work", "tasks") == 2
     # the worker dies; a new process with the same consumer name gets what it had not acknowledged
     restarted = make_bus()
-    again = await restarted.consume("tasks.request", "tasks", "worker-1", count=10)
+    again = await restarted.consume("test.work", "tasks", "worker-1", count=10)
     assert [e.msg["tour"] for e in again] == [1, 2]
-    await restarted.ack("tasks.request", "tasks", *[e.id for e in again])
-    assert await restarted.pending("tasks.request", "tasks") == 0
-    assert await restarted.consume("tasks.request", "tasks", "worker-1") == []
-    await bus.enqueue("tasks.request", {"tour": 9})
-    nxt = await restarted.consume("tasks.request", "tasks", "worker-1", block=1.0)
+    await restarted.ack("test.work", "tasks", *[e.id for e in again])
+    assert await restarted.pending("test.work", "tasks") == 0
+    assert await restarted.consume("test.work", "tasks", "worker-1") == []
+    await bus.enqueue("test.work", {"tour": 9})
+    nxt = await restarted.consume("test.work", "tasks", "worker-1", block=1.0)
     assert [e.msg["tour"] for e in nxt] == [9]
 
 
