@@ -314,6 +314,19 @@ class ColliState(Message):
     people_dist: float | None = None  # from the rim to the nearest person ahead, m
 
 
+class ColliModeRequest(Message):
+    """colli.mode: the speed mode wanted (guide 0.8 m/s for on-board tours, web 0.3-0.5 m/s), from tasks."""
+    mode: Literal["guide", "web", "stop", "manual"]
+    v_max: float | None = Field(None, gt=0, le=1.5)
+
+
+class TurnRequest(Message):
+    """colli.turn: once arrived, turn on the spot to face `theta` (world, rad) within `tolerance` (GOLEX)."""
+    theta: float
+    tolerance: float = Field(0.17, gt=0, le=3.2)
+    id: str = ""
+
+
 # --- task control (§4.3) ---------------------------------------------------------------------------
 
 class RequestItem(BaseModel):
@@ -484,6 +497,8 @@ TOPICS: dict[str, type[Message]] = {
     "plan.path": PlanPath,
     "plan.goal": PlanGoal,
     "colli.state": ColliState,
+    "colli.mode": ColliModeRequest,
+    "colli.turn": TurnRequest,
     "tasks.request": TourRequest,
     "tasks.state": TasksState,
     "plan.distances.request": DistanceQuery,
