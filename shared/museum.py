@@ -92,6 +92,7 @@ class CameraMount:
     pose: tuple[float, float, float]
     height: float = 3.0
     fov: float = 1.2                 # rad, horizontal
+    tilt: float = -0.35              # rad, up from the horizontal (negative: looking down)
 
 
 @dataclass(frozen=True)
@@ -607,7 +608,8 @@ _REGION = {"id": (True, "a string"), "polygon": (True, "a polygon (a list of [x,
 _STOOL = {"id": (True, "a string"), "position": (True, "[x, y] (2 numbers)"),
           "radius": (False, "a radius in metres")}
 _CAMERA = {"id": (True, "a string"), "pose": (True, "[x, y, theta] (3 numbers)"),
-           "height": (False, "a height in metres"), "fov": (False, "a horizontal field of view in radians")}
+           "height": (False, "a height in metres"), "fov": (False, "a horizontal field of view in radians"),
+           "tilt": (False, "an angle in radians up from the horizontal")}
 
 
 def _parse_museum(r: _Reader, data: dict, path: str) -> Museum:
@@ -723,6 +725,8 @@ def _parse_camera(r: _Reader, value: Any, path: str) -> CameraMount:
         height=r.number(t.get("height", 3.0), f"{path}.height", "a height in metres, > 0", lambda v: v > 0),
         fov=r.number(t.get("fov", 1.2), f"{path}.fov", "a field of view in radians, 0 < fov < pi",
                      lambda v: 0 < v < math.pi),
+        tilt=r.number(t.get("tilt", -0.35), f"{path}.tilt", "a tilt in radians, -1.2 <= tilt <= 1.2",
+                      lambda v: -1.2 <= v <= 1.2),
     )
 
 
@@ -924,7 +928,8 @@ def museum_to_json(museum: Museum) -> dict[str, Any]:
         "stools": [{"id": s.id, "position": list(s.position), "radius": s.radius} for s in museum.stools],
         "boundary": poly(museum.boundary),
         "home": list(museum.home),
-        "cameras": [{"id": c.id, "pose": list(c.pose), "height": c.height, "fov": c.fov}
+        "cameras": [{"id": c.id, "pose": list(c.pose), "height": c.height, "fov": c.fov,
+                     "tilt": c.tilt}
                     for c in museum.cameras],
         "bounds": list(museum.bounds),
         "floor_plan": Path(museum.floor_plan_path).name if museum.floor_plan_path else None,
