@@ -475,6 +475,66 @@ class DetectedPeople(Message):
     blocking: bool = False          # an unexpected obstacle in the way while progress fails
 
 
+# --- cameras (§5.2: meteor, scenecam, meteorServer, picServer) -------------------------------------
+
+CAMERA_NAME = r"^(onboard|scene|scene:[A-Za-z0-9_.-]{1,60})$"
+CameraName = Annotated[str, Field(pattern=CAMERA_NAME)]
+
+
+class CameraRequest(Message):
+    """hw.camera.request: take one picture with each listed camera, all at the same simulated instant.
+
+    `cameras`: "onboard" (the pan-tilt head's camera), "scene:<id>" (a museum-file scene camera) or
+    "scene" (the scene camera that sees the robot best). ["onboard", "scene"] asks for a pair."""
+    id: str = Field(min_length=1, max_length=64)
+    cameras: list[CameraName] = Field(min_length=1, max_length=4)
+    quality: int = Field(80, ge=20, le=95, description="JPEG quality")
+
+
+class CameraFrame(Message):
+    """hw.camera.frame: one camera's picture as JPEG; the frames of one request share `id` and `t`."""
+    id: str
+    camera: str                     # as requested: onboard | scene | scene:<id>
+    camera_id: str = ""             # which camera took it: "onboard" or the scene camera's id
+    jpeg: U8                        # the JPEG file's bytes; empty when `error` is set
+    width: int = 0
+    height: int = 0
+    pose: Pose | None = None        # the camera's position and viewing direction (world frame)
+    z: float = 0.0                  # its height, m
+    tilt: float = 0.0               # up from the horizontal, rad
+    fov: float = 0.0                # horizontal field of view, rad
+    error: str = ""                 # non-empty: no picture (an unknown camera)
+
+
+class PicPair(Message):
+    """pic.pair: pic_server holds a new pair of on-board and scene images taken at instant `t`."""
+    id: str
+    onboard_bytes: int
+    scene_bytes: int
+    onboard_etag: str
+    scene_etag: str
+    scene_camera: str               # the scene camera's id
+    width: int
+    height: int
+    onboard_url: str                # pic_server's routes for the two JPEGs
+    scene_url: str
+
+
+class PicImages(Message):
+    """pic.images: the JPEGs of pair `id` (as on pic.pair), for web_position to serve without HTTP calls."""
+    id: str
+    onboard_jpeg: U8
+    scene_jpeg: U8
+    onboard_etag: str
+    scene_etag: str
+
+
+class PicViewer(Message):
+    """pic.viewer: a web viewer wants images every `period` s (5.2's frame.cgi); `period` 0: it left."""
+    viewer: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.:-]+$")
+    period: float = Field(ge=0, le=120)
+
+
 TOPICS: dict[str, type[Message]] = {
     "hw.motor": MotorCommand,
     "hw.encoders": EncoderTicks,
@@ -515,6 +575,11 @@ TOPICS: dict[str, type[Message]] = {
     "interaction.pantilt": PanTiltRequest,
     "interaction.state": InteractionState,
     "detection.people": DetectedPeople,
+    "hw.camera.request": CameraRequest,
+    "hw.camera.frame": CameraFrame,
+    "pic.pair": PicPair,
+    "pic.images": PicImages,
+    "pic.viewer": PicViewer,
 }
 
 

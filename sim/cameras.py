@@ -58,6 +58,7 @@ class View:
     yaw: float
     tilt: float
     fov: float
+    camera: str = ""           # which camera: "onboard" or the scene camera's id
 
     @property
     def pose(self) -> tuple[float, float, float]:
@@ -68,14 +69,14 @@ def onboard_view(pose: tuple[float, float, float], pan: float = 0.0, tilt: float
     """The on-board camera from the robot's true pose and the pan-tilt head's angles (robot frame)."""
     x, y, th = pose
     return View(x + ONBOARD_FORWARD * math.cos(th), y + ONBOARD_FORWARD * math.sin(th), ONBOARD_HEIGHT,
-                math.remainder(th + pan, 2 * math.pi), tilt, ONBOARD_FOV)
+                math.remainder(th + pan, 2 * math.pi), tilt, ONBOARD_FOV, "onboard")
 
 
 def scene_view(museum: Museum, camera_id: str) -> View:
     """A museum-file scene camera; KeyError for an unknown id."""
     for c in museum.cameras:
         if c.id == camera_id:
-            return View(c.pose[0], c.pose[1], c.height, c.pose[2], c.tilt, c.fov)
+            return View(c.pose[0], c.pose[1], c.height, c.pose[2], c.tilt, c.fov, c.id)
     raise KeyError(camera_id)
 
 

@@ -3,6 +3,8 @@
 In: `hw.motor` (set-points for the synchro drive). Out, as the robot's firmware would send them:
 `hw.encoders` (cumulative ticks), `hw.laser` (two raw 180° frames per scan), `hw.sonar`, `hw.ir`,
 `hw.bumpers`. Ground truth goes to `sim.truth` only, for tests, benchmarks and statistics.
+Cameras (§5.2): each `hw.camera.request` is answered with one `hw.camera.frame` per camera, every
+one rendered at the same instant (sim/cameras.py); the on-board camera looks where `hw.pantilt` says.
 """
 
 from __future__ import annotations
@@ -17,10 +19,13 @@ from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
 from shared.messages import (
+    CameraFrame,
+    CameraRequest,
     Contact,
     EncoderTicks,
     HazardEntry,
     MotorCommand,
+    PanTiltState,
     Pose,
     RawBumpers,
     RawLaserFrame,
@@ -30,6 +35,7 @@ from shared.messages import (
 from shared.museum import load_museum, museum_path, static_segments
 from shared.node import Node, on, periodic
 from shared.robot import DEFAULT_ROBOT
+from sim.cameras import Cameras, jpeg
 from sim.sensors import Infrared, Laser, Sonar
 from sim.visitors import BEHAVIOURS
 from sim.world import World
@@ -44,6 +50,8 @@ class SimSettings(Settings):
     step_hz: float = Field(50.0, ge=20, le=500, description="physics steps per simulated second")
     truth_hz: float = Field(10.0, gt=0, le=100)
     start: list[float] | None = Field(None, description="robot start pose [x, y, theta]; default: home")
+    camera_width: int = Field(320, ge=64, le=1280, description="camera images' width, pixels")
+    camera_height: int = Field(240, ge=48, le=960, description="camera images' height, pixels")
 
     @field_validator("mix")
     @classmethod
@@ -52,6 +60,7 @@ class SimSettings(Settings):
 
 
 SETTINGS = SimSettings
+CAMERA_STREAM_LEN = 40          # frames kept on the bus (each some 10 kB)
 
 
 def validate_mix(mix: dict[str, float]) -> dict[str, float]:
@@ -92,6 +101,9 @@ class SimNode(Node):
         self._bumpers = np.zeros(self.robot.bumpers.count, dtype=bool)
         self.last_truth: Truth | None = None
         self.steps = 0
+        self._cameras: Cameras | None = None      # built at the first request (numba, plaque textures)
+        self._head = (0.0, 0.0)                   # pan, tilt: looking ahead until hw.pantilt says more
+        self.camera_counts = {"requests": 0, "frames": 0, "unknown_camera": 0}
 
     async def setup(self) -> None:
         self.t0 = self.clock.now()
@@ -99,6 +111,42 @@ class SimNode(Node):
     @on("hw.motor")
     def on_motor(self, msg: MotorCommand) -> None:
         self.world.set_motor(msg.v, msg.w)
+
+    @on("hw.pantilt", latest_only=True, start="latest")
+    def on_pantilt(self, msg: PanTiltState) -> None:
+        if math.isfinite(msg.pan) and math.isfinite(msg.tilt):
+            self._head = (msg.pan, msg.tilt)
+
+    @property
+    def cameras(self) -> Cameras:
+        if self._cameras is None:
+            self._cameras = Cameras(self.world, self.settings.camera_width, self.settings.camera_height)
+        return self._cameras
+
+    @on("hw.camera.request")
+    async def on_camera_request(self, msg: CameraRequest) -> None:
+        """Render every camera asked for before publishing any, so all show one instant (a pair)."""
+        self.camera_counts["requests"] += 1
+        cams = self.cameras
+        cams.head = self._head
+        now = self.clock.now()
+        frames = []
+        for name in dict.fromkeys(msg.cameras):
+            try:
+                img, view = cams.render(name)
+            except KeyError:
+                self.camera_counts["unknown_camera"] += 1
+                frames.append(CameraFrame(t=now, id=msg.id, camera=name, jpeg=np.zeros(0, np.uint8),
+                                          error=f"no camera {name!r}; cameras are {cams.names}"))
+                continue
+            data = np.frombuffer(jpeg(img, msg.quality), dtype=np.uint8)
+            frames.append(CameraFrame(t=now, id=msg.id, camera=name, camera_id=view.camera, jpeg=data,
+                                      width=img.shape[1], height=img.shape[0],
+                                      pose=Pose(x=view.x, y=view.y, theta=view.yaw), z=view.z, tilt=view.tilt,
+                                      fov=view.fov))
+        for f in frames:
+            self.camera_counts["frames"] += not f.error
+            await self.publish("hw.camera.frame", f, maxlen=CAMERA_STREAM_LEN)
 
     def world_time(self) -> float:
         return self.clock.now() - (self.t0 or 0.0)
@@ -172,7 +220,8 @@ class SimNode(Node):
 
     def figures(self) -> dict:
         return {"world_t": self.world.t, "steps": self.steps, "visitors": len(self.world.truth()["behaviours"]),
-                "contacts": len(self.world.all_contacts), "hazard_entries": len(self.world.all_hazards)}
+                "contacts": len(self.world.all_contacts), "hazard_entries": len(self.world.all_hazards),
+                "cameras": dict(self.camera_counts)}
 
     def report(self) -> dict:
         r = super().report()
