@@ -241,11 +241,24 @@ class Cameras:
             if not self.museum.cameras:
                 raise KeyError(name)
             views = [scene_view(self.museum, c.id) for c in self.museum.cameras]
-            seeing = [v for v in views if sees(v, pose[0], pose[1])]
+            seeing = [v for v in views if sees(v, pose[0], pose[1]) and self._clear(v, pose[0], pose[1])]
             return min(seeing, key=lambda v: math.hypot(v.x - pose[0], v.y - pose[1])) if seeing else views[0]
         if name.startswith("scene:"):
             return scene_view(self.museum, name.removeprefix("scene:"))
         raise KeyError(name)
+
+    def _clear(self, view: View, x: float, y: float) -> bool:
+        """Whether no wall stands between a camera and a floor point (segments crossing the line of sight)."""
+        sc = self.renderer.scene
+        w = sc.segs[sc.kinds == WALL]
+        ax, ay, bx, by = view.x, view.y, x, y
+
+        def side(px, py, qx, qy, rx, ry):
+            return np.sign((qx - px) * (ry - py) - (qy - py) * (rx - px))
+
+        s1 = side(ax, ay, bx, by, w[:, 0], w[:, 1]) * side(ax, ay, bx, by, w[:, 2], w[:, 3])
+        s2 = side(w[:, 0], w[:, 1], w[:, 2], w[:, 3], ax, ay) * side(w[:, 0], w[:, 1], w[:, 2], w[:, 3], bx, by)
+        return not bool(((s1 < 0) & (s2 < 0)).any())
 
     def circles(self, with_robot: bool) -> np.ndarray:
         """The world's visitors, stools and (for a scene camera) the robot, as cylinders."""

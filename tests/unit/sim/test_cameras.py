@@ -247,6 +247,16 @@ def test_the_head_turns_the_onboard_view(tiny):
     assert 120 + f * math.tan(0.3) > 150
 
 
+def test_the_scene_camera_is_the_nearest_one_that_sees_the_robot(bonn):
+    w = World(bonn, seed=0, visitors=0)
+    cams = Cameras(w)
+    for pose, cam in (((6.0, 12.0, 0.0), "scenecam-west"), ((25.0, 22.0, 0.0), "scenecam-east"),
+                      ((26.0, 8.0, 0.0), "scenecam-west")):      # behind the gallery wall: nobody sees it
+        w.kidnap(*pose)
+        assert cams.view("scene").camera == cam, pose
+    assert cams.names == ["onboard", "scene", "scene:scenecam-west", "scene:scenecam-east"]
+
+
 def test_pictures_are_deterministic_and_jpeg(bonn_world):
     cams = Cameras(bonn_world)
     a, _ = cams.render("scene:scenecam-west")
