@@ -80,6 +80,16 @@ def scene_view(museum: Museum, camera_id: str) -> View:
     raise KeyError(camera_id)
 
 
+def check_view(view: View) -> None:
+    """A view the kernels can draw: finite, the camera between floor and ceiling, tilt within +-1.3 rad."""
+    vals = (view.x, view.y, view.z, view.yaw, view.tilt, view.fov)
+    if not all(isinstance(v, int | float) and math.isfinite(v) for v in vals):
+        raise ValueError(f"view: expected finite x, y, z, yaw, tilt, fov, got {vals}")
+    if not (0 < view.z < CEILING and abs(view.tilt) <= 1.3 and 0 < view.fov < math.pi):
+        raise ValueError(f"view: expected 0 < z < {CEILING} m, |tilt| <= 1.3 rad, 0 < fov < pi, got z={view.z}, "
+                         f"tilt={view.tilt}, fov={view.fov}")
+
+
 def sees(view: View, x: float, y: float) -> bool:
     """Whether a floor point lies within the camera's horizontal field of view."""
     return abs(math.remainder(math.atan2(y - view.y, x - view.x) - view.yaw, 2 * math.pi)) < view.fov / 2
@@ -203,6 +213,7 @@ class Renderer:
 
     def render(self, view: View, circles: np.ndarray | None = None) -> np.ndarray:
         """The view as an (H, W, 3) uint8 image; `circles` from dynamic_circles (empty: nobody there)."""
+        check_view(view)
         sc = self.scene
         circ = np.zeros((0, ck.N_CIRC)) if circles is None else np.ascontiguousarray(circles, dtype=np.float64)
         f, offsets = self._columns(view.fov)

@@ -125,6 +125,40 @@ def test_column_hits_match_the_reference_on_random_scenes(seed):
     assert (got[2] > 0).any() and (got[2] >= max_hits - 1).any() == (max_hits == 4)
 
 
+def test_edge_cases_match_the_reference():
+    """No segments, nothing hit (floor and ceiling only), a camera inside a visitor, rays parallel to walls."""
+    f = 80 / math.tan(0.6)
+    offsets = ck.column_angles(160, f)
+    empty = np.zeros((0, 4))
+    circles = np.zeros((2, ck.N_CIRC))
+    circles[0, :5] = (0.0, 0.0, 0.3, 0.0, 1.7)          # the camera stands inside this one
+    circles[1, :5] = (3.0, 0.0, 0.3, 0.0, 1.7)
+    circles[:, 5:] = 0.5
+    square = np.array([[5, -5, 5, 5], [5, 5, -5, 5], [-5, 5, -5, -5], [-5, -5, 5, -5]], dtype=float)
+    mat = np.zeros((4, ck.N_MAT))
+    mat[:, ck.M_TEX] = -1
+    tex = np.zeros((1, 4, 4, 3), dtype=np.uint8)
+    for segs, kinds, mats in ((empty, np.zeros(0, np.int64), np.zeros((0, ck.N_MAT))),
+                              (square, np.zeros(4, np.int64), mat)):
+        for yaw, tilt in ((0.0, 0.0), (math.pi / 2, 0.5), (0.3, -0.6)):
+            got = ck.column_hits(0.0, 0.0, yaw, offsets, segs, kinds, circles, 8)
+            ref = column_hits_ref(0.0, 0.0, yaw, offsets, segs, kinds, circles, 8)
+            assert all(np.array_equal(a, b) for a, b in zip(got[1:], ref[1:], strict=True))
+            assert np.allclose(got[0], ref[0], rtol=1e-12, atol=1e-12)
+            m = len(segs)
+            assert not np.isin(got[1], [m, m + 1]).any()    # the visitor around the camera is never hit
+            assert np.isin(got[1], [m + 2, m + 3]).any() == (abs(yaw) < 0.6)   # the one ahead is
+            img = ck.shade_columns(np.empty((120, 160, 3), np.uint8), *got, 0.0, 0.0, 1.25, yaw, tilt, f, offsets,
+                                   segs, mats, circles, tex, PARAMS)
+            slow = shade_columns_ref(120, 160, *ref, 0.0, 0.0, 1.25, yaw, tilt, f, offsets, segs, mats, circles,
+                                     tex, PARAMS)
+            assert (np.abs(img.astype(int) - slow.astype(int)).max(axis=2) > 1).mean() < 1e-3
+    for bad in (View(math.nan, 0, 1, 0, 0, 1), View(0, 0, 5.0, 0, 0, 1), View(0, 0, 1, 0, 1.5, 1),
+                View(0, 0, 1, 0, 0, 3.2)):
+        with pytest.raises(ValueError):
+            Renderer(load_default_museum(), 32, 24).render(bad)
+
+
 def _render_both(scene_renderer: Renderer, view: View, circles: np.ndarray):
     sc = scene_renderer.scene
     f, offsets = scene_renderer._columns(view.fov)
