@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from shared.messages import CameraFrame, Pose
 from shared.museum import EXHIBIT, GLASS, PLATE, WALL, Museum, polygon_edges, static_segments
 from sim import camera_kernels as ck
 
@@ -33,6 +34,7 @@ MAX_HITS = 48                  # faces kept per column (the nearest)
 ONBOARD_HEIGHT = 1.25          # m; the camera on RHINO's pan-tilt head
 ONBOARD_FOV = 1.1              # rad, horizontal
 ONBOARD_FORWARD = 0.12         # m; the head sits ahead of the body's centre
+HEAD_TILT_LIMIT = 1.2          # rad up or down
 PARAMS = np.array([CEILING, 25.0, 0.18, 0.55, 0.6, 0.8, 0.55])   # see camera_kernels.P_*
 
 EXHIBIT_RGB = [(0.55, 0.25, 0.20), (0.20, 0.35, 0.55), (0.30, 0.50, 0.30), (0.60, 0.50, 0.25),
@@ -68,6 +70,7 @@ class View:
 def onboard_view(pose: tuple[float, float, float], pan: float = 0.0, tilt: float = 0.0) -> View:
     """The on-board camera from the robot's true pose and the pan-tilt head's angles (robot frame)."""
     x, y, th = pose
+    tilt = min(max(tilt, -HEAD_TILT_LIMIT), HEAD_TILT_LIMIT)     # the head's mechanical stop
     return View(x + ONBOARD_FORWARD * math.cos(th), y + ONBOARD_FORWARD * math.sin(th), ONBOARD_HEIGHT,
                 math.remainder(th + pan, 2 * math.pi), tilt, ONBOARD_FOV, "onboard")
 
@@ -284,3 +287,23 @@ class Cameras:
         """One camera's image now and its view; KeyError for an unknown camera."""
         view = self.view(name)
         return self.renderer.render(view, self.circles(with_robot=name != "onboard")), view
+
+    def take(self, names: list[str], t: float, request_id: str, quality: int = 80) -> list[CameraFrame]:
+        """One JPEG frame per camera named, every one rendered before the world moves on (one instant);
+        an unknown camera or a view the renderer refuses gives a frame with `error` set and no picture."""
+        frames = []
+        for name in dict.fromkeys(names):
+            try:
+                img, view = self.render(name)
+            except KeyError:
+                err = f"no camera {name!r}; cameras are {self.names}"
+            except ValueError as e:
+                err = str(e)
+            else:
+                frames.append(CameraFrame(
+                    t=t, id=request_id, camera=name, camera_id=view.camera,
+                    jpeg=np.frombuffer(jpeg(img, quality), dtype=np.uint8), width=img.shape[1], height=img.shape[0],
+                    pose=Pose(x=view.x, y=view.y, theta=view.yaw), z=view.z, tilt=view.tilt, fov=view.fov))
+                continue
+            frames.append(CameraFrame(t=t, id=request_id, camera=name, jpeg=np.zeros(0, np.uint8), error=err))
+        return frames

@@ -19,7 +19,6 @@ from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
 from shared.messages import (
-    CameraFrame,
     CameraRequest,
     Contact,
     EncoderTicks,
@@ -35,7 +34,7 @@ from shared.messages import (
 from shared.museum import load_museum, museum_path, static_segments
 from shared.node import Node, on, periodic
 from shared.robot import DEFAULT_ROBOT
-from sim.cameras import Cameras, jpeg
+from sim.cameras import Cameras
 from sim.sensors import Infrared, Laser, Sonar
 from sim.visitors import BEHAVIOURS
 from sim.world import World
@@ -103,7 +102,7 @@ class SimNode(Node):
         self.steps = 0
         self._cameras: Cameras | None = None      # built at the first request (numba, plaque textures)
         self._head = (0.0, 0.0)                   # pan, tilt: looking ahead until hw.pantilt says more
-        self.camera_counts = {"requests": 0, "frames": 0, "unknown_camera": 0}
+        self.camera_counts = {"requests": 0, "frames": 0, "refused": 0}
 
     async def setup(self) -> None:
         self.t0 = self.clock.now()
@@ -127,25 +126,10 @@ class SimNode(Node):
     async def on_camera_request(self, msg: CameraRequest) -> None:
         """Render every camera asked for before publishing any, so all show one instant (a pair)."""
         self.camera_counts["requests"] += 1
-        cams = self.cameras
-        cams.head = self._head
-        now = self.clock.now()
-        frames = []
-        for name in dict.fromkeys(msg.cameras):
-            try:
-                img, view = cams.render(name)
-            except KeyError:
-                self.camera_counts["unknown_camera"] += 1
-                frames.append(CameraFrame(t=now, id=msg.id, camera=name, jpeg=np.zeros(0, np.uint8),
-                                          error=f"no camera {name!r}; cameras are {cams.names}"))
-                continue
-            data = np.frombuffer(jpeg(img, msg.quality), dtype=np.uint8)
-            frames.append(CameraFrame(t=now, id=msg.id, camera=name, camera_id=view.camera, jpeg=data,
-                                      width=img.shape[1], height=img.shape[0],
-                                      pose=Pose(x=view.x, y=view.y, theta=view.yaw), z=view.z, tilt=view.tilt,
-                                      fov=view.fov))
+        self.cameras.head = self._head
+        frames = self.cameras.take(msg.cameras, self.clock.now(), msg.id, msg.quality)
         for f in frames:
-            self.camera_counts["frames"] += not f.error
+            self.camera_counts["frames" if not f.error else "refused"] += 1
             await self.publish("hw.camera.frame", f, maxlen=CAMERA_STREAM_LEN)
 
     def world_time(self) -> float:
