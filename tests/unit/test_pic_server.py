@@ -25,6 +25,7 @@ from services.pic_server.core import (
 from services.pic_server.node import PicServerNode, PicServerSettings
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
+from shared.messages import PanTiltState
 from sim.node import SimNode, SimSettings
 
 
@@ -129,6 +130,14 @@ def test_pairs_in_lockstep_follow_the_robot():
         assert [e.msg.id for e in envs][-1] == b.id and envs[-1].msg.onboard_etag == b.etags[0]
         imgs = await bus.read({"pic.images": "0-0"})
         assert bytes(imgs[-1].msg.scene_jpeg) == b.scene.jpeg
+        # the on-board camera looks where the pan-tilt head points (hw.pantilt, robot frame)
+        await bus.publish("hw.pantilt", PanTiltState(t=clock.now(), pan=0.5, tilt=-0.1, target_pan=0.5,
+                                                     target_tilt=-0.1, source="interaction"))
+        pic.watch("alice", 2.0)                        # alice still watches (else bob's 5 s would rule)
+        await ls.run_for(2.0)
+        frames = [e.msg for e in await bus.read({"hw.camera.frame": "0-0"}) if e.msg.camera == "onboard"]
+        assert frames[-2].pose.theta == pytest.approx(math.pi / 2, abs=1e-3)
+        assert frames[-1].pose.theta == pytest.approx(math.pi / 2 + 0.5, abs=1e-3) and frames[-1].tilt == -0.1
         await ls.stop()
 
     asyncio.run(run())
