@@ -46,6 +46,7 @@ SKIRT_Z = 0.12
 PANEL_M = 2.5          # m between the wall's panel joints
 FLOOR_A = (0.66, 0.58, 0.47)
 FLOOR_B = (0.56, 0.49, 0.39)
+TILE_FADE_M = 0.8      # m of floor under one pixel row at which the 1 m tiles have faded to their mean
 CEIL_RGB = (0.80, 0.80, 0.82)
 FOG_RGB = (0.70, 0.70, 0.72)
 GLASS_RGB = (0.72, 0.90, 1.0)
@@ -199,14 +200,12 @@ def shade_columns(img, hit_t, hit_ref, n_hits, cx, cy, cz, yaw, tilt, f, offsets
                 px = cx + t * dx
                 py = cy + t * dy
                 k = 1.0 - math.exp(-t / fog_d)
-                if (int(math.floor(px)) + int(math.floor(py))) % 2 == 0:
-                    col[r, 0] = _fog(FLOOR_A[0], FOG_RGB[0], k)
-                    col[r, 1] = _fog(FLOOR_A[1], FOG_RGB[1], k)
-                    col[r, 2] = _fog(FLOOR_A[2], FOG_RGB[2], k)
-                else:
-                    col[r, 0] = _fog(FLOOR_B[0], FOG_RGB[0], k)
-                    col[r, 1] = _fog(FLOOR_B[1], FOG_RGB[1], k)
-                    col[r, 2] = _fog(FLOOR_B[2], FOG_RGB[2], k)
+                # the tiles fade to their mean where a pixel spans most of a tile (no moire far away)
+                w = max(0.0, 1.0 - t * t / (cz * f) / TILE_FADE_M)
+                sg = w if (int(math.floor(px)) + int(math.floor(py))) % 2 == 0 else -w
+                for ch in range(3):
+                    mid = 0.5 * (FLOOR_A[ch] + FLOOR_B[ch])
+                    col[r, ch] = _fog(mid + sg * 0.5 * (FLOOR_A[ch] - FLOOR_B[ch]), FOG_RGB[ch], k)
             elif y < horizon:
                 t = (ceil_z - cz) * f / (horizon - y) / cos_off
                 k = 1.0 - math.exp(-t / fog_d)

@@ -48,6 +48,7 @@ from sim.camera_kernels import (
     SKIRT_RGB,
     SKIRT_Z,
     T_MIN,
+    TILE_FADE_M,
     WALL_RGB,
 )
 
@@ -137,7 +138,10 @@ def shade_columns_ref(height: int, width: int, hit_t: np.ndarray, hit_ref: np.nd
         fl = y > horizon
         t = cz * f / (y[fl] - horizon) / cos_off
         tile = (np.floor(cx + t * dx).astype(np.int64) + np.floor(cy + t * dy).astype(np.int64)) % 2 == 0
-        col[fl] = _fog(np.where(tile[:, None], np.asarray(FLOOR_A), np.asarray(FLOOR_B)), 1.0 - np.exp(-t / fog_d))
+        w = np.maximum(0.0, 1.0 - t * t / (cz * f) / TILE_FADE_M)
+        sg = np.where(tile, w, -w)[:, None]
+        a, b = np.asarray(FLOOR_A), np.asarray(FLOOR_B)
+        col[fl] = _fog(0.5 * (a + b) + sg * 0.5 * (a - b), 1.0 - np.exp(-t / fog_d))
         ce = y < horizon
         t = (ceil_z - cz) * f / (horizon - y[ce]) / cos_off
         col[ce] = _fog(np.broadcast_to(np.asarray(CEIL_RGB), (int(ce.sum()), 3)), 1.0 - np.exp(-t / fog_d))
