@@ -60,6 +60,8 @@ class Lockstep:
         for spec in dep.ordered():
             if only is not None and spec.name not in only:
                 continue
+            if only is None and spec.role == "observer":   # e.g. the recorder: added by those who want it
+                continue
             settings = node_settings(spec, overrides or {}, env)
             nodes.append(_import(spec.node)(bus, clock, settings))
         return cls(nodes, bus, clock)
