@@ -393,17 +393,42 @@ def read_log(path: str | Path, beam_angles: str = "spread") -> tuple[list[Record
     return records, reader.problems
 
 
+def _rosbag2_dir(p: Path) -> Path | None:
+    """The rosbag2 folder a path names: the folder itself, or the folder of one of its .db3/.mcap files."""
+    if p.is_dir() and (p / "metadata.yaml").is_file():
+        return p
+    if p.is_file() and p.suffix in (".db3", ".mcap") and (p.parent / "metadata.yaml").is_file():
+        return p.parent
+    return None
+
+
 def read_records(path: str | Path, **kw) -> tuple[list[Record], list[LogProblem]]:
-    """Every record of a robot log by its suffix: a ROS 1 bag (.bag, shared.bags) or a CARMEN log (.log, .clf,
-    .gfs, any of them .gz). Keywords go to the reader (`beam_angles` for CARMEN; topics, `no_return_at` for
-    bags); OSError or ValueError (LogFormatError, BagError) when the file cannot be read at all."""
+    """Every record of a robot log by its kind: a ROS 1 bag (.bag) or a ROS 2 bag (its folder with
+    metadata.yaml, or one of its .db3/.mcap files; sqlite3 and MCAP storage) through `shared.bags`, a bare MCAP
+    file (Foxglove schemas as `rhino record` writes them, or ROS 2 messages) through `shared.mcaplog`, or a
+    CARMEN log (.log, .clf, .gfs, any of them .gz). Keywords go to the reader (`beam_angles` for CARMEN; topics,
+    `no_return_at` for bags and MCAP); OSError or ValueError (LogFormatError, BagError) when the file cannot be
+    read at all."""
     p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"{p}: no such log file")
-    if p.suffix == ".bag":
+    bag2 = _rosbag2_dir(p)
+    if bag2 is not None or p.suffix in (".bag", ".mcap"):
+        kw.pop("beam_angles", None)        # CARMEN's convention; bags and MCAP carry their beam angles
+    if bag2 is not None or p.suffix == ".bag":
         from shared.bags import read_bag
 
-        return read_bag(p, **kw)
+        if bag2 is None and not p.is_file():
+            raise FileNotFoundError(f"{p}: no such log file")
+        return read_bag(bag2 or p, **kw)
+    if p.is_dir():
+        raise FileNotFoundError(f"{p}: a folder, but not a ROS 2 bag (no metadata.yaml in it)")
+    if not p.is_file():
+        raise FileNotFoundError(f"{p}: no such log file")
+    if p.suffix == ".db3":
+        raise LogFormatError(f"{p}: a ROS 2 sqlite3 bag needs its metadata.yaml beside it")
+    if p.suffix == ".mcap":
+        from shared.mcaplog import read_mcap
+
+        return read_mcap(p, **kw)
     try:
         return read_log(p, **kw)
     except (UnicodeDecodeError, EOFError, gzip.BadGzipFile) as e:

@@ -83,10 +83,11 @@ class Sink:
         self.subscribed = subscribed
         self.messages = 0
 
-    def channel(self, topic: str) -> Any:
+    def channel(self, topic: str, metadata: dict[str, str] | None = None) -> Any:
         ch = self.channels.get(topic)
         if ch is None:
-            ch = self.channels[topic] = _CHANNEL_TYPES[CHANNELS[topic]](topic, context=self.ctx)
+            ch = self.channels[topic] = _CHANNEL_TYPES[CHANNELS[topic]](topic, context=self.ctx,
+                                                                         metadata=metadata or {})
         return ch
 
     def wants(self, topic: str, t: float) -> bool:
@@ -94,8 +95,8 @@ class Sink:
             return False
         return self.decimator is None or self.decimator.admit(topic, t)
 
-    def log(self, topic: str, msg: Any, t: float) -> None:
-        self.channel(topic).log(msg, log_time=convert.nanoseconds(t))
+    def log(self, topic: str, msg: Any, t: float, metadata: dict[str, str] | None = None) -> None:
+        self.channel(topic, metadata).log(msg, log_time=convert.nanoseconds(t))
         self.messages += 1
 
 
@@ -115,6 +116,11 @@ class _Subscriptions:
         self.counts[channel.topic] = n
         if n <= 0:
             self.topics.discard(channel.topic)
+
+
+def _range_metadata(msg: LaserScan | RangeScan) -> dict[str, str]:
+    """What Foxglove's LaserScan lacks and a log reader needs: the range limits (a reading at range_max: no echo)."""
+    return {"range_min": repr(float(msg.range_min)), "range_max": repr(float(msg.range_max))}
 
 
 class RecorderNode(Node):
@@ -211,7 +217,7 @@ class RecorderNode(Node):
         return {"recording": True, "path": str(self.path), "started_t": self.started_t,
                 "messages": self.recording.messages, "channels": sorted(self.recording.channels)}
 
-    def _log(self, topic: str, make: Callable[[], Any], t: float) -> None:
+    def _log(self, topic: str, make: Callable[[], Any], t: float, metadata: dict[str, str] | None = None) -> None:
         """Convert (only if some sink wants this topic now) and log to every sink that does."""
         wanting = [k for k in self.sinks if k.wants(topic, t)]
         if not wanting:
@@ -220,7 +226,7 @@ class RecorderNode(Node):
         if msg is None:
             return
         for sink in wanting:
-            sink.log(topic, msg, t)
+            sink.log(topic, msg, t, metadata)
 
     def _static(self, t: float) -> None:
         if not self.sinks:
@@ -233,12 +239,12 @@ class RecorderNode(Node):
     @on("laser.scan")
     def on_scan(self, msg: LaserScan) -> None:
         if self.sinks:
-            self._log("/laser/scan", lambda: convert.laser_scan(msg), msg.t)
+            self._log("/laser/scan", lambda: convert.laser_scan(msg), msg.t, _range_metadata(msg))
 
     @on("sonar")
     def on_sonar(self, msg: RangeScan) -> None:
         if self.sinks:
-            self._log("/sonar", lambda: convert.laser_scan(msg, frame=convert.BASE), msg.t)
+            self._log("/sonar", lambda: convert.laser_scan(msg, frame=convert.BASE), msg.t, _range_metadata(msg))
 
     @on("odom")
     def on_odom(self, msg: Odometry) -> None:
