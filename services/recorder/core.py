@@ -50,7 +50,8 @@ class Decimator:
     def admit(self, topic: str, t: float) -> bool:
         period = self.periods.get(topic, self.default)
         prev = self.last.get(topic)
-        if period > 0 and prev is not None and t - prev < period and t >= prev:
+        # a topic published at exactly 1/period must not lose every other message to rounding
+        if period > 0 and prev is not None and t - prev < period - 1e-3 and t >= prev:
             self.dropped[topic] = self.dropped.get(topic, 0) + 1
             return False
         self.last[topic] = t

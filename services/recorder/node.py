@@ -57,6 +57,7 @@ class RecorderSettings(Settings):
     scene_period: float = Field(10.0, gt=0, description="the museum scene is repeated this often, s")
     grid_period: float = Field(1.0, gt=0, description="the integrated map is written at most this often, s")
     out_dir: str = Field("", description="where recordings go (default: <var_dir>/recordings)")
+    compression: Literal["zstd", "lz4", "none"] = Field("zstd", description="how MCAP chunks are compressed")
 
 
 SETTINGS = RecorderSettings
@@ -190,7 +191,8 @@ class RecorderNode(Node):
         if path.suffix != ".mcap":
             raise InvalidInput(f"a recording is an .mcap file, got {path.name!r}")
         sink = Sink()
-        opts = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=1 << 20, compression_threads=0)
+        codec = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}[self.settings.compression]
+        opts = MCAPWriteOptions(compression=codec, chunk_size=1 << 20, compression_threads=0)
         self.writer = foxglove.open_mcap(path, allow_overwrite=True, context=sink.ctx, writer_options=opts)
         self.recording, self.path, self.started_t = sink, path, self.clock.now()
         self.sinks.append(sink)
