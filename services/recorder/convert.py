@@ -65,23 +65,38 @@ def planar_pose(x: float, y: float, theta: float, z: float = 0.0) -> Pose:
     return Pose(position=Vector3(x=float(x), y=float(y), z=float(z)), orientation=yaw_quaternion(float(theta)))
 
 
+_IDENTITY = planar_pose(0.0, 0.0, 0.0)
+
+
 def _rgba(r: float, g: float, b: float, a: float = 1.0) -> Color:
     return Color(r=r, g=g, b=b, a=a)
 
 
+_RING_GEOMETRY: dict[bytes, tuple[float, float] | None] = {}
+
+
+def _even_ring(angles: np.ndarray) -> tuple[float, float] | None:
+    """(start, step) of evenly spaced beam angles, None otherwise; rings repeat, so the answer is cached."""
+    key = angles.tobytes()
+    if key not in _RING_GEOMETRY:
+        a = angles.astype(np.float64)
+        even = a.size >= 2 and bool(np.allclose(np.diff(a), a[1] - a[0], atol=1e-4))
+        _RING_GEOMETRY[key] = (float(a[0]), float(a[1] - a[0])) if even else None
+    return _RING_GEOMETRY[key]
+
+
 def laser_scan(msg: m.LaserScan | m.RangeScan, frame: str = LASER) -> LaserScan | None:
     """laser.scan (or an evenly spaced range ring) as a LaserScan; None for rings with uneven angles."""
-    r = np.asarray(msg.ranges, dtype=np.float64)
     if isinstance(msg, m.LaserScan):
-        start = float(msg.angle_min)
-        step = float(msg.angle_increment)
+        start, step = float(msg.angle_min), float(msg.angle_increment)
     else:
-        a = np.asarray(msg.angles, dtype=np.float64)
-        if a.size < 2 or not np.allclose(np.diff(a), a[1] - a[0], atol=1e-4):
+        geom = _even_ring(np.asarray(msg.angles))
+        if geom is None:
             return None
-        start, step = float(a[0]), float(a[1] - a[0])
-    return LaserScan(timestamp=stamp(msg.t), frame_id=frame, pose=planar_pose(0, 0, 0), start_angle=start,
-                     end_angle=start + step * max(0, r.size - 1), ranges=r.tolist())
+        start, step = geom
+    r = msg.ranges.tolist()
+    return LaserScan(timestamp=stamp(msg.t), frame_id=frame, pose=_IDENTITY, start_angle=start,
+                     end_angle=start + step * max(0, len(r) - 1), ranges=r)
 
 
 def odom_transform(msg: m.Odometry) -> FrameTransform:

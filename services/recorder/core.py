@@ -58,6 +58,9 @@ class Decimator:
         return True
 
 
+# what a recording thins out (pictures of the belief and of the crowd; the poses themselves keep every message)
+RECORD_PERIODS = {"/localize/hypotheses": 0.25, "/localize/uncertainty": 0.25, "/sim/visitors": 0.2}
+
 # what the live bridge lets through at most, s per message (a recording keeps everything)
 LIVE_PERIODS = {
     "/laser/scan": 0.125, "/sonar": 0.5, "/map/integrated": 2.0, "/camera/onboard": 1.0, "/camera/scene": 1.0,

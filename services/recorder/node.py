@@ -22,7 +22,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from pydantic import Field
 
 from services.recorder import convert
-from services.recorder.core import LIVE_PERIODS, Decimator, MapMosaic
+from services.recorder.core import LIVE_PERIODS, RECORD_PERIODS, Decimator, MapMosaic
 from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
@@ -190,7 +190,7 @@ class RecorderNode(Node):
         path = Path(path)
         if path.suffix != ".mcap":
             raise InvalidInput(f"a recording is an .mcap file, got {path.name!r}")
-        sink = Sink()
+        sink = Sink(Decimator(dict(RECORD_PERIODS)))
         codec = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}[self.settings.compression]
         opts = MCAPWriteOptions(compression=codec, chunk_size=1 << 20, compression_threads=0)
         self.writer = foxglove.open_mcap(path, allow_overwrite=True, context=sink.ctx, writer_options=opts)
