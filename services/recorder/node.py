@@ -40,7 +40,7 @@ from shared.messages import (
     TasksState,
     Truth,
 )
-from shared.museum import load_museum, museum_path
+from shared.museum import cad_map, load_museum, museum_path
 from shared.node import Node, on, periodic
 
 _CHANNEL_TYPES = {name[:-len("Channel")]: getattr(fc, name) for name in dir(fc) if name.endswith("Channel")}
@@ -67,6 +67,7 @@ SETTINGS = RecorderSettings
 CHANNELS: dict[str, str] = {
     "/laser/scan": "LaserScan", "/sonar": "LaserScan", "/odom": "PoseInFrame", "/tf/odom": "FrameTransform",
     "/tf/map": "FrameTransform", "/tf_static": "FrameTransforms", "/localize/pose": "PoseInFrame",
+    "/map/cad": "Grid",
     "/localize/hypotheses": "PosesInFrame", "/localize/uncertainty": "SceneUpdate", "/map/integrated": "Grid",
     "/boundary": "SceneUpdate", "/museum": "SceneUpdate", "/plan/path": "SceneUpdate", "/people": "SceneUpdate",
     "/tasks/log": "Log", "/sim/truth/pose": "PoseInFrame", "/sim/visitors": "SceneUpdate",
@@ -143,6 +144,7 @@ class RecorderNode(Node):
         self.server: Any = None
         self.skipped = 0
         self.live_error = ""
+        self._cad: tuple | None = None
         self._grid_t = -math.inf
         self._scene_t = -math.inf
         if "hw.camera.frame" in TOPICS:
@@ -236,6 +238,14 @@ class RecorderNode(Node):
         self._scene_t = t
         self._log("/museum", lambda: convert.museum_scene(t, self.museum), t)
         self._log("/tf_static", lambda: convert.static_transforms(t), t)
+        self._log("/map/cad", lambda: self._cad_grid(t), t)
+
+    def _cad_grid(self, t: float) -> Any:
+        if self._cad is None:
+            cad = cad_map(self.museum, 0.1)
+            self._cad = (cad.occupancy(), (cad.grid.origin_x, cad.grid.origin_y), cad.grid.resolution)
+        cells, origin, res = self._cad
+        return convert.occupancy_grid(t, cells, origin, res)
 
     # --- handlers --------------------------------------------------------------------------------
     @on("laser.scan")

@@ -67,7 +67,7 @@ def test_every_channel_present_with_its_schema_and_monotonic_stamps(recorded):
     summary, msgs = _messages(path)
     topics = {ch.topic: summary.schemas[ch.schema_id] for ch in summary.channels.values()}
     expected = {"/laser/scan", "/sonar", "/odom", "/tf/odom", "/tf/map", "/tf_static", "/localize/pose",
-                "/localize/hypotheses", "/localize/uncertainty", "/map/integrated", "/museum", "/plan/path",
+                "/localize/hypotheses", "/localize/uncertainty", "/map/integrated", "/map/cad", "/museum", "/plan/path",
                 "/sim/truth/pose", "/sim/visitors"}
     assert expected <= set(topics), expected - set(topics)
     for topic, schema in topics.items():
