@@ -320,7 +320,7 @@ class RecorderNode(Node):
                                                   (0.3, 0.8, 0.3, 0.6)), msg.t)
 
     def on_camera_frame(self, msg: Any) -> None:
-        if self.sinks:
+        if self.sinks and not getattr(msg, "error", "") and len(msg.jpeg):
             cam = "onboard" if str(msg.camera).startswith("onboard") else "scene"
             self._log(f"/camera/{cam}", lambda: convert.compressed_image(msg.t, bytes(np.asarray(msg.jpeg, np.uint8)),
                                                                  f"camera_{cam}"), msg.t)
