@@ -19,6 +19,7 @@ from typing import Annotated, Any, TypeVar
 from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from pydantic import BaseModel, Strict
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from shared.bus import Bus, RedisBus
@@ -31,6 +32,26 @@ S = TypeVar("S", bound=Settings)
 NodeFactory = Callable[[Bus, Clock, Any], Node]
 
 LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+
+# Numbers in request bodies: JSON numbers only. Pydantic's lax mode would take true for 1.0 and "0.5" for
+# 0.5; a body that breaks the schema must be refused, not reinterpreted.
+Real = Annotated[float, Strict()]
+Whole = Annotated[int, Strict()]
+
+
+class ErrorBody(BaseModel):
+    """Every 4xx and 503 answer: a stable code, what is wrong, and sometimes more fields."""
+
+    error: str
+    detail: Any = None
+
+
+ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
+    code: {"model": ErrorBody, "description": text} for code, text in (
+        (400, "bad request"), (401, "operator token missing or wrong"), (404, "no such thing"),
+        (405, "method not allowed"), (409, "conflict with the current state"), (413, "body too large"),
+        (422, "invalid input: the field and the reason"), (429, "too many requests"),
+        (503, "not ready yet (the node is starting, or what is asked for does not exist yet)"))}
 
 
 def configure_logging(level: str = "INFO") -> None:
@@ -111,7 +132,8 @@ def create_service(name: str, settings: Settings, make_node: NodeFactory,
                     log.error("%s: closing the bus connection timed out", name)
             app.state.node = None
 
-    app = FastAPI(title=f"rhino {name}", description=description, lifespan=lifespan, version="0.1.0")
+    app = FastAPI(title=f"rhino {name}", description=description, lifespan=lifespan, version="0.1.0",
+                  responses=ERROR_RESPONSES)
     app.state.node = None
     app.state.settings = settings
     app.state.service = name

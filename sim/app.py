@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from shared.errors import InvalidInput, NotFound
 from shared.museum import museum_to_json
-from shared.service import create_service, get_node, load_settings_or_exit
+from shared.service import Real, Whole, create_service, get_node, load_settings_or_exit
 from sim.node import SETTINGS, SimNode, SimSettings, make_node, validate_mix
 
 STATIC = Path(__file__).resolve().parent / "static"
@@ -21,8 +21,8 @@ SimDep = Annotated[SimNode, Depends(get_node)]
 
 class VisitorsRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    count: int = Field(ge=0, le=300)
-    mix: dict[str, float] = Field(default_factory=lambda: {"wander": 1.0},
+    count: Whole = Field(ge=0, le=300)
+    mix: dict[str, Real] = Field(default_factory=lambda: {"wander": 1.0},
                                   description="behaviour -> fraction: wander, follow, crowd, block, wall, herd")
 
     @field_validator("mix")
@@ -33,16 +33,16 @@ class VisitorsRequest(BaseModel):
 
 class PoseRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    x: float = Field(allow_inf_nan=False)
-    y: float = Field(allow_inf_nan=False)
-    theta: float = Field(0.0, allow_inf_nan=False)
+    x: Real = Field(allow_inf_nan=False)
+    y: Real = Field(allow_inf_nan=False)
+    theta: Real = Field(0.0, allow_inf_nan=False)
 
 
 class StoolMove(BaseModel):
     model_config = ConfigDict(extra="forbid")
     id: str
-    x: float = Field(allow_inf_nan=False)
-    y: float = Field(allow_inf_nan=False)
+    x: Real = Field(allow_inf_nan=False)
+    y: Real = Field(allow_inf_nan=False)
 
 
 def routes(app: FastAPI) -> None:

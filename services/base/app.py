@@ -10,13 +10,13 @@ from pydantic import BaseModel, ConfigDict, Field
 from services.base.node import SETTINGS, BaseNode, BaseSettings, make_node
 from shared.errors import InvalidInput
 from shared.messages import VelocityCommand
-from shared.service import create_service, get_node, load_settings_or_exit
+from shared.service import Real, create_service, get_node, load_settings_or_exit
 
 
 class TeleopCommand(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    v: float = Field(description="translational velocity, m/s")
-    w: float = Field(0.0, description="rotational velocity, rad/s")
+    v: Real = Field(description="translational velocity, m/s")
+    w: Real = Field(0.0, description="rotational velocity, rad/s")
 
 
 BaseDep = Annotated[BaseNode, Depends(get_node)]

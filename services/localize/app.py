@@ -13,7 +13,7 @@ from services.localize.errors import OutsideMap
 from services.localize.node import SETTINGS, LocalizeNode, LocalizeSettings, make_node
 from shared.errors import InvalidInput, NotFound
 from shared.imaging import gray_png, npy_bytes
-from shared.service import create_service, get_node, load_settings_or_exit
+from shared.service import Real, create_service, get_node, load_settings_or_exit
 
 
 class ResetRequest(BaseModel):
@@ -21,7 +21,7 @@ class ResetRequest(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     mode: Literal["global", "pose"]
-    pose: list[float] | None = Field(None, min_length=3, max_length=3, description="[x, y, theta], m and rad")
+    pose: list[Real] | None = Field(None, min_length=3, max_length=3, description="[x, y, theta], m and rad")
 
     @model_validator(mode="after")
     def _pose_for_pose_mode(self) -> ResetRequest:

@@ -12,7 +12,7 @@ from services.map.node import LAYERS, SETTINGS, MapNode, MapSettings, make_node
 from services.map.obstacles import InvalidPolygon, TooManyObstacles, UnknownObstacle
 from shared.errors import Conflict, InvalidInput, NotFound
 from shared.imaging import gray_png, npy_bytes
-from shared.service import create_service, get_node, load_settings_or_exit
+from shared.service import Real, create_service, get_node, load_settings_or_exit
 
 MapDep = Annotated[MapNode, Depends(get_node)]
 
@@ -21,7 +21,7 @@ class VirtualObstacleIn(BaseModel):
     """A virtual obstacle: a polygon in world coordinates (m), closed implicitly."""
 
     model_config = ConfigDict(extra="forbid")
-    polygon: list[tuple[float, float]] = Field(description="vertices [[x, y], ...], at least 3", max_length=500)
+    polygon: list[tuple[Real, Real]] = Field(description="vertices [[x, y], ...], at least 3", max_length=500)
     label: str = Field("", max_length=200)
 
 
@@ -29,7 +29,7 @@ class BoundaryIn(BaseModel):
     """The operational boundary: a polygon in world coordinates (m), closed implicitly; the robot must be inside."""
 
     model_config = ConfigDict(extra="forbid")
-    polygon: list[tuple[float, float]] = Field(description="vertices [[x, y], ...], at least 3", max_length=500)
+    polygon: list[tuple[Real, Real]] = Field(description="vertices [[x, y], ...], at least 3", max_length=500)
 
 
 def routes(app: FastAPI) -> None:

@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from services.pic_server.core import DEFAULT_PERIOD, MAX_PERIOD, MIN_PERIOD, Pair, PicError, etag_matches
 from services.pic_server.node import SETTINGS, PicServerNode, PicServerSettings, make_node
 from shared.errors import InvalidInput, NotFound
-from shared.service import create_service, get_node, load_settings_or_exit
+from shared.service import Real, create_service, get_node, load_settings_or_exit
 
 PicDep = Annotated[PicServerNode, Depends(get_node)]
 Camera = Literal["onboard", "scene"]
@@ -24,7 +24,7 @@ PAIR_CACHE = "public, max-age=31536000, immutable"         # a pair's images nev
 
 class ViewerRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    period: float = Field(DEFAULT_PERIOD, ge=MIN_PERIOD, le=MAX_PERIOD, allow_inf_nan=False,
+    period: Real = Field(DEFAULT_PERIOD, ge=MIN_PERIOD, le=MAX_PERIOD, allow_inf_nan=False,
                           description="seconds between images this viewer wants")
 
 

@@ -16,16 +16,16 @@ from services.plan.core import PlanError
 from services.plan.node import SETTINGS, PlanNode, PlanSettings, make_node
 from shared.errors import InvalidInput, NotFound
 from shared.imaging import gray_png, npy_bytes, rgb_png
-from shared.service import create_service, get_node, load_settings_or_exit
+from shared.service import Real, create_service, get_node, load_settings_or_exit
 
 PlanDep = Annotated[PlanNode, Depends(get_node)]
-PoseList = Annotated[list[tuple[float, float, float]], Field(min_length=1, max_length=64)]
+PoseList = Annotated[list[tuple[Real, Real, Real]], Field(min_length=1, max_length=64)]
 
 
 class GoalRequest(BaseModel):
     model_config = ConfigDict(extra="forbid")
     goals: PoseList = Field(description="one or more target poses [x, y, theta] (m, m, rad); the nearest wins")
-    tolerance: float = Field(0.3, gt=0, le=10, description="arrived when this close to a goal, m")
+    tolerance: Real = Field(0.3, gt=0, le=10, description="arrived when this close to a goal, m")
     label: str = Field("", max_length=200, description="echoed in plan.path")
 
 
