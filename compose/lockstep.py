@@ -1,6 +1,8 @@
 """The in-process lockstep deployment behind `rhino simulate` (DESIGN §3, §7).
 
-Every node of the deployment runs in one process on one InMemoryBus and a SimClock. Time jumps to
+Every node of the deployment runs in one process on a SimClock. `from_deployment` gives each side its
+own InMemoryBus (on-board, off-board, DESIGN §5) and runs the `link` service (the router) between
+them, so simulations see the radio link's delays and outages; a hand-made Lockstep may use one bus. Time jumps to
 the next instant a periodic handler is due; at each instant every node handles what waits on its
 topics, in deployment order, round after round until nothing is left, and only then does time move
 on. Same seed, same messages, same results: faster than real time and reproducible.
@@ -42,9 +44,11 @@ def node_settings(spec: ServiceSpec, overrides: dict[str, Any], env: dict[str, s
 class Lockstep:
     """Steps a set of nodes on one in-memory bus and a simulated clock."""
 
-    def __init__(self, nodes: list[Node], bus: InMemoryBus, clock: SimClock, max_rounds: int = 64) -> None:
+    def __init__(self, nodes: list[Node], bus: InMemoryBus, clock: SimClock, max_rounds: int = 64,
+                 buses: dict[str, InMemoryBus] | None = None) -> None:
         self.nodes = nodes
-        self.bus = bus
+        self.bus = bus                # the on-board bus (where the simulator's truth is)
+        self.buses = buses or {"onboard": bus, "offboard": bus}
         self.clock = clock
         self.max_rounds = max_rounds
         self.unsettled = 0
@@ -55,14 +59,22 @@ class Lockstep:
                         only: list[str] | None = None, env: dict[str, str] | None = None) -> Lockstep:
         dep = deployment or load_deployment()
         clock = SimClock()
-        bus = InMemoryBus(clock=clock)
+        buses = {side: InMemoryBus(clock=clock) for side in ("onboard", "offboard")}
         nodes = []
         for spec in dep.ordered():
             if only is not None and spec.name not in only:
                 continue
+            if spec.role == "link":     # the router: on both buses, reading its [link] table from `dep`
+                settings = node_settings(spec, {"deployment": str(dep.path), **(overrides or {})}, env)
+                nodes.append(_import(spec.node)(buses["onboard"], clock, settings, offboard=buses["offboard"]))
+                continue
             settings = node_settings(spec, overrides or {}, env)
-            nodes.append(_import(spec.node)(bus, clock, settings))
-        return cls(nodes, bus, clock)
+            nodes.append(_import(spec.node)(buses[spec.host], clock, settings))
+        return cls(nodes, buses["onboard"], clock, buses=buses)
+
+    def bus_for(self, side: str) -> InMemoryBus:
+        """The bus of one side: "onboard" or "offboard"."""
+        return self.buses[side]
 
     def node(self, name: str) -> Node:
         for n in self.nodes:

@@ -1,7 +1,8 @@
 """The supervisor behind `rhino up`, `rhino down`, `rhino status` (CARMEN's proccontrol, STYLE lesson 7).
 
-It keeps a process table (desired state, pid, health, restarts), starts the embedded Redis unless
-RHINO_ONBOARD_REDIS / RHINO_OFFBOARD_REDIS name one, starts the services of compose/museum.toml in
+It keeps a process table (desired state, pid, health, restarts), starts the embedded Redis (the
+on-board bus in database 0, the off-board bus in database 1) unless RHINO_ONBOARD_REDIS /
+RHINO_OFFBOARD_REDIS name servers, starts the services of compose/museum.toml in
 dependency order waiting for each `/health`, restarts a crashed service with backoff, and on Ctrl-C,
 SIGTERM or `rhino down` stops everything in reverse order, Redis last. Children die with it even if
 it is killed (PR_SET_PDEATHSIG). State for `rhino status` and `rhino down` is in var/run/.
@@ -120,14 +121,15 @@ class Supervisor:
     def start_redis(self) -> None:
         on, off = self.env.get("RHINO_ONBOARD_REDIS"), self.env.get("RHINO_OFFBOARD_REDIS")
         if on or off:
-            # one named Redis serves both sides until the router links two (DESIGN §5)
+            # two named servers are the two buses; one named alone serves both sides (the router idles)
             self.redis_urls = (on or off, off or on)
             self.say(f"using Redis {self.redis_urls[0]} (on-board) and {self.redis_urls[1]} (off-board)")
             return
         self.redis = start_redis_server(self.vdir / "redis", preexec_fn=_die_with_parent)
-        url = f"{self.redis.url}/0"
-        self.redis_urls = (url, url)
-        self.say(f"embedded redis-server pid {self.redis.proc.pid} on {self.redis.url}")
+        # one embedded server holds both buses as two databases; the router joins them (DESIGN §5)
+        self.redis_urls = (f"{self.redis.url}/0", f"{self.redis.url}/1")
+        self.say(f"embedded redis-server pid {self.redis.proc.pid} on {self.redis.url} "
+                 f"(on-board bus /0, off-board bus /1)")
 
     # --- processes -----------------------------------------------------------------------------
     def child_env(self, p: Proc) -> dict[str, str]:

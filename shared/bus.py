@@ -77,6 +77,10 @@ class Bus(Protocol):
     async def pending(self, queue: str, group: str) -> int: ...
     async def claim_stale(self, queue: str, group: str, consumer: str, min_idle: float,
                           count: int = 10) -> list[Envelope]: ...
+    async def read_raw(self, streams: Mapping[str, str], count: int | None = None) -> list[tuple[str, str, dict]]: ...
+    async def consume_raw(self, queue: str, group: str, consumer: str, count: int = 10,
+                          pending: bool = False) -> list[tuple[str, dict]]: ...
+    async def tail_raw(self, topic: str, count: int) -> list[tuple[str, dict]]: ...
     async def trim(self, topic: str, maxlen: int) -> int: ...
     async def length(self, topic: str) -> int: ...
     async def delete(self, *topics: str) -> None: ...
@@ -271,6 +275,36 @@ class InMemoryBus(_Decoding):
         return await self._deliver(queue, group, [(k, self._entry(queue, k)) for k in stale
                                                   if self._entry(queue, k) is not None])
 
+    async def read_raw(self, streams: Mapping[str, str], count: int | None = None) -> list[tuple[str, str, dict]]:
+        """Entries after each given id, undecoded: (topic, id, fields), in id order (for the router)."""
+        rows = []
+        for t, s in streams.items():
+            since = parse_id(await self.last_id(t) if s == NEW else s)
+            rows += [(k, t, f) for k, f in self._after(t, since, count)]
+        rows.sort(key=lambda r: r[0])
+        return [(t, f"{k[0]}-{k[1]}", dict(f)) for k, t, f in rows]
+
+    async def consume_raw(self, queue: str, group: str, consumer: str, count: int = 10,
+                          pending: bool = False) -> list[tuple[str, dict]]:
+        """Undecoded, without dead-lettering: this consumer's pending entries (`pending`) or new ones, which
+        become pending; (id, fields); the caller acks."""
+        g = self._groups.get((queue, group))
+        if g is None:
+            raise BusError(f"no consumer group {group} on {queue}; call create_group first")
+        if pending:
+            mine = sorted(k for k, (c, _) in g.pending.items() if c == consumer)[:count]
+            return [(f"{k[0]}-{k[1]}", dict(e)) for k in mine if (e := self._entry(queue, k)) is not None]
+        rows = self._after(queue, g.last, count)
+        for k, _ in rows:
+            g.pending[k] = (consumer, self._now())
+            g.last = max(g.last, k)
+        return [(f"{k[0]}-{k[1]}", dict(f)) for k, f in rows]
+
+    async def tail_raw(self, topic: str, count: int) -> list[tuple[str, dict]]:
+        """The newest `count` entries, newest first, undecoded."""
+        s = self._streams.get(topic, [])
+        return [(f"{k[0]}-{k[1]}", dict(f)) for k, f in reversed(s[-count:])] if count > 0 else []
+
     async def trim(self, topic: str, maxlen: int) -> int:
         s = self._streams.get(topic, [])
         n = max(0, len(s) - maxlen)
@@ -429,6 +463,40 @@ class RedisBus(_Decoding):
         resp = await self._call(self._redis.xautoclaim(queue, group, consumer,
                                                        min_idle_time=int(min_idle * 1000), count=count))
         return await self._deliver(queue, group, resp[1])
+
+    async def read_raw(self, streams: Mapping[str, str], count: int | None = None) -> list[tuple[str, str, dict]]:
+        """Entries after each given id, undecoded: (topic, id, fields), in id order (for the router)."""
+        if not streams:
+            return []
+        resp = await self._call(self._redis.xread(dict(streams), count=count))
+        rows = []
+        for name, entries in resp or []:
+            topic = self._sid(name)
+            for rid, fields in entries:
+                rows.append((parse_id(self._sid(rid)), topic, self._sid(rid), fields))
+        rows.sort(key=lambda r: r[0])
+        return [(t, rid, dict(f)) for _, t, rid, f in rows]
+
+    async def consume_raw(self, queue: str, group: str, consumer: str, count: int = 10,
+                          pending: bool = False) -> list[tuple[str, dict]]:
+        """Undecoded, without dead-lettering: this consumer's pending entries (`pending`) or new ones, which
+        become pending; (id, fields); the caller acks."""
+        import redis.asyncio as aioredis
+
+        try:
+            resp = await self._call(self._redis.xreadgroup(group, consumer, {queue: "0" if pending else ">"},
+                                                           count=count))
+        except aioredis.ResponseError as e:
+            if "NOGROUP" in str(e):
+                raise BusError(f"no consumer group {group} on {queue}; call create_group first") from e
+            raise
+        entries = resp[0][1] if resp else []
+        return [(self._sid(rid), dict(f or {})) for rid, f in entries]
+
+    async def tail_raw(self, topic: str, count: int) -> list[tuple[str, dict]]:
+        """The newest `count` entries, newest first, undecoded."""
+        rows = await self._call(self._redis.xrevrange(topic, count=count)) if count > 0 else []
+        return [(self._sid(rid), dict(f)) for rid, f in rows]
 
     async def trim(self, topic: str, maxlen: int) -> int:
         return int(await self._call(self._redis.xtrim(topic, maxlen=maxlen, approximate=False)))

@@ -1,0 +1,1 @@
+"""router: the communication pipeline over the low-bandwidth radio link of Table 1 (§2)."""
