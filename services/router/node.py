@@ -140,7 +140,7 @@ class RouterNode(Node):
         st.failures += 1
         st.error = str(e)[:300]
         st.retry_at = now + st.backoff
-        st.backoff = min(st.backoff * 2, 5.0)
+        st.backoff = min(st.backoff * 2, 2.0)
 
     async def _ensure(self, side: str, now: float) -> bool:
         st = self.sides[side]
