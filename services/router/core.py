@@ -1,11 +1,12 @@
 """The radio link between the on-board and the off-board computers (§2, Table 1 `router`), emulated.
 
 Pure: packets (the real encoded bytes of each message) in, deliveries out, time given by the caller.
-One shared channel of `bandwidth_bps` (the radio Ethernet is one medium for both directions) sends
-one packet at a time, then the packet travels `latency_s` plus up to `jitter_s`; a packet is lost with
-probability `loss`, or when an outage (scheduled, random with a seed, or commanded) overlaps its
-sending. What waits is chosen by priority class (safety and pose first, images last), oldest first
-within a class. Per-topic policy decides what waits at all:
+One shared channel of `bandwidth_bps` (the radio Ethernet is one medium for both directions) sends one
+frame (`mtu_bytes`) at a time, each next frame chosen by priority again; a message then travels
+`latency_s` plus up to `jitter_s`. A message is lost with probability `loss`, or when an outage
+(scheduled, random with a seed, or commanded) overlaps its sending. What waits is chosen by priority
+class (safety and pose first, images last), oldest first within a class. Per-topic policy decides
+what waits at all:
   * state    only the newest message waits (nothing stale floods through when the link returns);
   * scan     like state, and while the link is saturated or down only every `decimate`-th is taken;
   * diagnostic like state, and at most one per `min_interval_s` crosses (big payloads, decimated);
@@ -70,6 +71,7 @@ class LinkParams:
     jitter_s: float = 0.0
     loss: float = 0.0
     overhead_bytes: int = 64       # framing per message (radio, IP, TCP, stream entry)
+    mtu_bytes: int = 1500          # messages go in frames of this size: a big one does not block the rest
     saturated_s: float = 0.05      # waiting send time above which the link counts as saturated
     outages: tuple[tuple[float, float], ...] = ()   # scheduled (start, end), clock time
     outage_rate_per_h: float = 0.0                   # random outages, Poisson, seeded
@@ -81,6 +83,7 @@ class LinkParams:
                   ("jitter_s", 0 <= self.jitter_s <= 60, "0..60 s"),
                   ("loss", 0 <= self.loss <= 0.99, "0..0.99"),
                   ("overhead_bytes", 0 <= self.overhead_bytes <= 10_000, "0..10000"),
+                  ("mtu_bytes", 64 <= self.mtu_bytes <= 1_000_000, "64..1000000"),
                   ("saturated_s", 0 < self.saturated_s <= 60, "0..60 s"),
                   ("outage_rate_per_h", 0 <= self.outage_rate_per_h <= 3600, "0..3600 per hour"),
                   ("outage_mean_s", 0 < self.outage_mean_s <= 3600, "0..3600 s"))
@@ -102,6 +105,7 @@ class Packet:
     t_offer: float
     order: int
     arrive_at: float = math.inf
+    sent: int = 0                  # bytes of it already sent (frames)
 
 
 @dataclass
@@ -148,6 +152,7 @@ class RadioLink:
         self.sending: Packet | None = None
         self.send_start = 0.0
         self.send_done = math.inf
+        self._frame = 0
         self.flight: list[Packet] = []
         self.arrived: list[Packet] = []
         self._last_arrival: dict[tuple[str, str], float] = {}
@@ -229,7 +234,7 @@ class RadioLink:
 
     def waiting_s(self) -> float:
         """Send time of everything waiting (the backlog), s."""
-        n = sum(len(p.data) + self.params.overhead_bytes for q in self.queues.values() for p in q)
+        n = sum(self._wire(p) - p.sent for q in self.queues.values() for p in q)
         return n * 8.0 / self.params.bandwidth_bps
 
     def saturated(self, now: float) -> bool:
@@ -256,8 +261,10 @@ class RadioLink:
                 fig.decimated += 1
                 return False
         if pol.kind in ("state", "scan", "diagnostic") and q:
-            fig.superseded += len(q)
+            begun = [x for x in q if x.sent > 0]     # a message half sent is finished, not starved
+            fig.superseded += len(q) - len(begun)
             q.clear()
+            q.extend(begun)
         if pol.kind == "reliable" and len(q) >= pol.max_queue:
             q.popleft()
             fig.overflow += 1
@@ -275,8 +282,8 @@ class RadioLink:
                     best_key, best = key, rank
         return None if best_key is None else self.queues[best_key].popleft()
 
-    def _tx_s(self, p: Packet) -> float:
-        return (len(p.data) + self.params.overhead_bytes) * 8.0 / self.params.bandwidth_bps
+    def _wire(self, p: Packet) -> int:
+        return len(p.data) + self.params.overhead_bytes
 
     # --- time ------------------------------------------------------------------------------------------
     def advance(self, now: float) -> None:
@@ -298,8 +305,9 @@ class RadioLink:
                 self.t = back
                 continue
             p = self._next_packet()
+            self._frame = min(self.params.mtu_bytes, self._wire(p) - p.sent)
             self.sending, self.send_start = p, self.t
-            self.send_done = self.t + self._tx_s(p)
+            self.send_done = self.t + self._frame * 8.0 / self.params.bandwidth_bps
         keep = []
         for p in self.flight:
             (self.arrived if p.arrive_at <= now else keep).append(p)
@@ -314,10 +322,15 @@ class RadioLink:
         self.send_done = math.inf
         key = (p.direction, p.topic)
         fig = self._fig(key)
-        lost = self._cut(self.send_start, t) or (self.params.loss > 0 and self.rng.random() < self.params.loss)
-        if lost:
+        p.sent += self._frame
+        cut = self._cut(self.send_start, t)
+        if not cut and p.sent < self._wire(p):      # more frames: the next frame is chosen by priority again
+            self.queues.setdefault(key, deque()).appendleft(p)
+            return
+        if cut or (self.params.loss > 0 and self.rng.random() < self.params.loss):
             if self.policy(p.topic).kind == "work":     # sent again, first of its queue: order kept
                 fig.resent += 1
+                p.sent = 0
                 self.queues.setdefault(key, deque()).appendleft(p)
             else:
                 fig.lost += 1
@@ -342,12 +355,16 @@ class RadioLink:
         return out
 
     def next_event(self) -> float:
-        """The next instant something happens without a new offer (a send ends, a packet arrives, the
-        link comes back while something waits); inf if none."""
-        t = min([self.send_done] + [p.arrive_at for p in self.flight])
+        """The next instant something arrives or may (inf if none): the earliest packet in flight, the end
+        of the message being sent (its remaining frames, then the latency), or the link's return while
+        something waits. Frames in between need no instant of their own: `advance` decides them."""
         if self.arrived:
             return self.t
-        if self.sending is None and any(self.queues.values()):
+        t = min((p.arrive_at for p in self.flight), default=math.inf)
+        if self.sending is not None:
+            rest = self._wire(self.sending) - self.sending.sent - self._frame
+            t = min(t, self.send_done + rest * 8.0 / self.params.bandwidth_bps + self.params.latency_s)
+        elif any(self.queues.values()):
             back = self.down_until(self.t)
             t = min(t, self.t if back is None else back)
         return t

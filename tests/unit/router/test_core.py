@@ -32,9 +32,8 @@ def drive(link: RadioLink, offers: list[tuple[float, str, str, bytes]], until: f
 def test_one_message_takes_its_send_time_plus_latency():
     link = RadioLink(LinkParams(bandwidth_bps=1e6, latency_s=0.02, overhead_bytes=0))
     link.offer(UP, "odom", "1-0", b"x" * 1250, 0.0, 0.0)      # 10 000 bits at 1 Mbit/s: 10 ms
-    assert link.next_event() == pytest.approx(0.01)
+    assert link.next_event() == pytest.approx(0.03)            # sent by 0.01, then 20 ms on the way
     assert link.collect(0.0299) == []
-    link.advance(0.01)
     assert link.next_event() == pytest.approx(0.03)
     (p,) = link.collect(0.03)
     assert p.data == b"x" * 1250 and p.arrive_at == pytest.approx(0.03)
@@ -106,7 +105,7 @@ def test_work_topics_cross_in_order_exactly_once_across_an_outage_and_losses():
     got = drive(link, work + noise, 40.0, dt=0.005)
     req = [p.data for p in got if p.topic == "tasks.request"]
     assert req == [b"req%03d" % k for k in range(110)]
-    assert not [p for p in got if 2.0 <= p.arrive_at < 32.0]
+    assert not [p for p in got if 2.0 + 0.02 < p.arrive_at < 32.0]       # in flight before it may land
     f = link.figures(40.0)["topics"][UP]
     assert f["tasks.request"]["resent"] > 10 and f["tasks.request"]["drops"]["lost"] == 0
     assert f["odom"]["drops"]["lost"] > 0
@@ -147,3 +146,17 @@ def test_absurd_parameters_are_refused_naming_the_field(bad):
         with pytest.raises(LinkError):
             link.configure(**bad)
         assert link.params == LinkParams()
+
+
+def test_a_big_message_goes_in_frames_and_does_not_hold_up_the_pose():
+    link = RadioLink(LinkParams(bandwidth_bps=256e3, latency_s=0.02), {"pic.image": CLASSES["image"],
+                                                                        "localize.belief": CLASSES["pose"]})
+    link.offer(DOWN, "pic.image", "1-0", bytes(64_000), 0.0, 0.0)           # 2 s on the air
+    link.offer(DOWN, "localize.belief", "2-0", bytes(400), 0.1, 0.1)
+    got = []
+    for k in range(300):
+        got += link.collect(k * 0.01)
+    arrived = {p.topic: p.arrive_at for p in got}
+    frame = 1500 * 8 / 256e3
+    assert arrived["localize.belief"] < 0.1 + frame + (464 * 8 / 256e3) + 0.02 + 1e-9
+    assert arrived["pic.image"] == pytest.approx((64_064 + 464) * 8 / 256e3 + 0.02, abs=1e-6)
