@@ -17,7 +17,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
-from pydantic import Field, ValidationError
+from pydantic import Field, ValidationError, field_validator
 
 from services.router.core import DIRECTIONS, ENDS, FIFO, LinkError, LinkParams, Packet, RadioLink
 from services.router.routes import DEFAULT_DEPLOYMENT, Routes, load_routes
@@ -45,9 +45,17 @@ class RouterSettings(Settings):
     outage_rate_per_h: float = Field(0.0, ge=0, le=3600, description="random outages per hour (seeded)")
     outage_mean_s: float = Field(10.0, gt=0, le=3600, description="mean length of a random outage, s")
     priorities: bool = Field(True, description="per-topic classes; False: one FIFO queue (the baseline)")
-    tick_s: float = Field(0.005, gt=0, le=1, description="real time: how often the router looks at both buses")
+    tick_s: float = Field(0.01, gt=0, le=1, description="real time: how often the router looks at both buses")
     batch: int = Field(500, ge=1, le=100_000, description="entries read per topic and look")
     deployment: str = Field("", description="deployment file whose [link] table says what crosses")
+
+    @field_validator("outages")
+    @classmethod
+    def _outages(cls, v: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        for a, b in v:
+            if not (math.isfinite(a) and math.isfinite(b) and 0 <= a < b):
+                raise ValueError(f"outages as [start, end] s with 0 <= start < end, not {[a, b]}")
+        return v
 
 
 SETTINGS = RouterSettings
