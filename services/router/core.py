@@ -56,8 +56,9 @@ CLASSES: dict[str, TopicPolicy] = {
     "work": TopicPolicy("work", 2),
     "status": TopicPolicy("state", 3),
     "scan": TopicPolicy("scan", 4),
-    "diagnostic": TopicPolicy("diagnostic", 5),
-    "image": TopicPolicy("state", 6),
+    "labels": TopicPolicy("scan", 5),          # derived per-scan data (beam labels): after the scans
+    "diagnostic": TopicPolicy("diagnostic", 6),
+    "image": TopicPolicy("state", 7),
 }
 FIFO = TopicPolicy("reliable", 0, max_queue=10**9)   # the baseline: one queue, first come first served
 
@@ -232,13 +233,15 @@ class RadioLink:
             f = self.figs[key] = TopicFigures()
         return f
 
-    def waiting_s(self) -> float:
-        """Send time of everything waiting (the backlog), s."""
-        n = sum(self._wire(p) - p.sent for q in self.queues.values() for p in q)
+    def waiting_s(self, priority: int | None = None) -> float:
+        """Send time of what waits (of this priority class or more urgent ones), s."""
+        n = sum(self._wire(p) - p.sent for (_, topic), q in self.queues.items()
+                if priority is None or self.policy(topic).priority <= priority for p in q)
         return n * 8.0 / self.params.bandwidth_bps
 
-    def saturated(self, now: float) -> bool:
-        return self.waiting_s() > self.params.saturated_s or not self.is_up(now)
+    def saturated(self, now: float, priority: int | None = None) -> bool:
+        """Down, or more than `saturated_s` of sending waits ahead of a message of this class."""
+        return not self.is_up(now) or self.waiting_s(priority) > self.params.saturated_s
 
     def offer(self, direction: str, topic: str, src_id: str, data: bytes, t_msg: float, now: float) -> bool:
         """A message to cross; False when the policy does not let it wait (it is counted)."""
@@ -255,7 +258,7 @@ class RadioLink:
                 fig.decimated += 1
                 return False
             fig.last_offer = now
-        if pol.kind == "scan" and self.saturated(now):
+        if pol.kind == "scan" and self.saturated(now, pol.priority):
             fig.taken += 1
             if fig.taken % pol.decimate != 1 % pol.decimate:
                 fig.decimated += 1

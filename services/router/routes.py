@@ -1,8 +1,8 @@
 """What crosses the radio link, declared once in the deployment file's [link] table (§2, DESIGN §5).
 
 `to_offboard` lists the topics the off-board side reads from the on-board side, `to_onboard` the
-reverse; `[link.classes]` gives each topic its class (safety, pose, plan, command, work, status,
-scan, diagnostic, image: services/router/core.py). Only messages published on a side itself cross:
+reverse; `[link.classes]` gives each topic its class (safety, pose, plan, command, work, status, scan,
+labels, diagnostic, image: services/router/core.py). Only messages published on a side itself cross:
 what the router delivered carries a `via` field and never goes back.
 """
 
