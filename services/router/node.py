@@ -317,6 +317,9 @@ class RouterNode(Node):
     async def _loop(self) -> None:
         while True:
             await self._call("pump", self.pump)
+            me = asyncio.current_task()
+            if me is not None and me.cancelling():   # a Redis call turned the cancel into a lost connection
+                raise asyncio.CancelledError
             now = self.clock.now()
             await self.clock.sleep(max(0.0, min(self.settings.tick_s, self.link.next_event() - now)) or 1e-4)
 
