@@ -62,7 +62,7 @@ class Lockstep:
         buses = {side: InMemoryBus(clock=clock) for side in ("onboard", "offboard")}
         nodes = []
         for spec in dep.ordered():
-            if only is not None and spec.name not in only:
+            if only is not None and spec.name not in only and spec.role != "link":   # the link always runs
                 continue
             if spec.role == "link":     # the router: on both buses, reading its [link] table from `dep`
                 settings = node_settings(spec, {"deployment": str(dep.path), **(overrides or {})}, env)

@@ -80,9 +80,11 @@ class Supervisor:
         specs = deployment.ordered()
         if only:
             wanted = set(only)
-            for s in list(specs):
+            for s in reversed(specs):       # dependents first: dependencies of dependencies too
                 if s.name in wanted:
                     wanted |= set(s.depends)
+            if len({s.host for s in specs if s.name in wanted}) > 1:   # both sides: the router joins them
+                wanted |= {s.name for s in specs if s.role == "link"}
             specs = [s for s in specs if s.name in wanted]
         self.procs = [Proc(s, s.port + port_offset) for s in specs]
         self.redis: RedisServer | None = None
