@@ -162,10 +162,12 @@ def main() -> None:
                                    ("fifo_2M", 2e6, False, True), ("fifo_256k", 256e3, False, False)]:
         runs = [asyncio.run(run(bw, prio, s, outage)) for s in seeds]
         results[name] = summarise(runs)
-        print(f"{name}: " + json.dumps({k: round(v, 3) for k, v in results[name].items()}), file=sys.stderr,
+        print(f"{name}: " + ", ".join(f"{k} {v:.3f}" for k, v in results[name].items()), file=sys.stderr,
               flush=True)
     print(f"took {time.monotonic() - t0:.0f} s wall, seeds {seeds}", file=sys.stderr)
-    print(json.dumps({"variants": results}, indent=1))
+    finite = {n: {k: (round(v, 3) if math.isfinite(v) else None) for k, v in r.items()} for n, r in results.items()}
+    print(json.dumps({"variants": finite, "note": "None: not measured (no outage) or never (did not move again)"},
+                     indent=1))
     r, k = results["router_2M"], results["router_256k"]
     print(json.dumps({"pose_age_ms_p50": round(r["pose_age_ms_p50"], 1),
                       "pose_age_ms_p99": round(r["pose_age_ms_p99"], 1),
