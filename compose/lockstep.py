@@ -68,6 +68,8 @@ class Lockstep:
                 settings = node_settings(spec, {"deployment": str(dep.path), **(overrides or {})}, env)
                 nodes.append(_import(spec.node)(buses["onboard"], clock, settings, offboard=buses["offboard"]))
                 continue
+            if only is None and spec.role == "observer":   # e.g. the recorder: added by those who want it
+                continue
             settings = node_settings(spec, overrides or {}, env)
             nodes.append(_import(spec.node)(buses[spec.host], clock, settings))
         return cls(nodes, buses["onboard"], clock, buses=buses)

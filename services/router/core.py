@@ -58,7 +58,7 @@ CLASSES: dict[str, TopicPolicy] = {
     "scan": TopicPolicy("scan", 4),
     "labels": TopicPolicy("scan", 5),          # derived per-scan data (beam labels): after the scans
     "diagnostic": TopicPolicy("diagnostic", 6),
-    "image": TopicPolicy("state", 7),
+    "image": TopicPolicy("reliable", 7, max_queue=8),   # frames of one pair in order; the oldest go first
 }
 FIFO = TopicPolicy("reliable", 0, max_queue=10**9)   # the baseline: one queue, first come first served
 
