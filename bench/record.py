@@ -46,8 +46,8 @@ async def _deployment(seed: int) -> Lockstep:
     ls = Lockstep.from_deployment(overrides={"seed": seed})
     await ls.start()
     far = load_default_museum().exhibit("12").approach
-    await ls.bus.publish("plan.goal", PlanGoal(t=ls.clock.now(), goals=[Pose(x=far[0], y=far[1], theta=far[2])],
-                                               label="bench", source="bench"))
+    await ls.bus_for("offboard").publish("plan.goal", PlanGoal(  # the planner's side of the link
+        t=ls.clock.now(), goals=[Pose(x=far[0], y=far[1], theta=far[2])], label="bench", source="bench"))
     return ls
 
 
@@ -67,7 +67,7 @@ async def run_once(seconds: float, seed: int, out: Path | None, compressed: bool
     ls = await _deployment(seed)
     rec = None
     if out is not None:
-        rec = RecorderNode(ls.bus, ls.clock, RecorderSettings(live=False,
+        rec = RecorderNode(ls.bus_for("offboard"), ls.clock, RecorderSettings(live=False,
                                                               compression="zstd" if compressed else "none"))
         ls.nodes.append(rec)
         await rec.start_lockstep()

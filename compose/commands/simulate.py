@@ -26,7 +26,8 @@ async def simulate(museum: str, minutes: float, seed: int, visitors: int | None 
     if mcap:
         from services.recorder.node import RecorderNode, RecorderSettings
 
-        recorder = RecorderNode(ls.bus, ls.clock, RecorderSettings(museum=museum, seed=seed, live=False))
+        recorder = RecorderNode(ls.bus_for("offboard"), ls.clock,     # its side of the link, as in museum.toml
+                                RecorderSettings(museum=museum, seed=seed, live=False))
         ls.nodes.append(recorder)
     await ls.start()
     if recorder is not None:

@@ -30,7 +30,8 @@ def recorded(tmp_path_factory):
 
     async def run():
         ls = Lockstep.from_deployment(overrides={"seed": 3, "visitors": 6})
-        rec = RecorderNode(ls.bus, ls.clock, RecorderSettings(live=True, live_port=0))
+        bus = ls.bus_for("offboard")           # the recorder's side (compose/museum.toml), behind the router
+        rec = RecorderNode(bus, ls.clock, RecorderSettings(live=True, live_port=0))
         ls.nodes.append(rec)
         await ls.start()
         client = LiveClient(f"ws://127.0.0.1:{rec.server.port}", "/laser/scan").start()
@@ -45,7 +46,7 @@ def recorded(tmp_path_factory):
         info = rec.stop_recording()
         time.sleep(0.5)
         client.stop()
-        scans = [e.msg for e in await ls.bus.read({"laser.scan": START}, count=100_000) if e.ok]
+        scans = [e.msg for e in await bus.read({"laser.scan": START}, count=100_000) if e.ok]
         await ls.stop()
         return info, scans, client
 
