@@ -2,8 +2,8 @@
 
 The whole deployment of compose/museum.toml in lockstep (sim, base, laser, localize, map, plan, colli
 and the router between the two buses), every node the real one, lasers, sonars, odometry, beliefs,
-beam labels, plans and colli's state flowing (no camera topics exist yet, so no images). The robot
-guides from home to exhibit 6 in the Bonn museum. Per run:
+beam labels, plans, colli's state and camera images (a web viewer asks pic_server for the on-board and
+scene pair every second) flowing. The robot guides from home to exhibit 6 in the Bonn museum. Per run:
   * pose age on board: for each localize.belief that reaches on-board colli, the time from the laser
     scan it was computed from to its arrival on board (scan → link → localize → link → colli), ms;
     also, at each of colli's decisions, the age of the belief colli holds (adds the scan period, stderr);
@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from compose.lockstep import Lockstep  # noqa: E402
-from shared.messages import Belief, LaserScan, PlanGoal, Pose, Truth  # noqa: E402
+from shared.messages import Belief, LaserScan, PicViewer, PlanGoal, Pose, Truth  # noqa: E402
 from shared.museum import load_default_museum  # noqa: E402
 from shared.node import Node, on, periodic  # noqa: E402
 
@@ -115,6 +115,9 @@ async def run(bandwidth: float, priorities: bool, seed: int, outage: bool) -> di
     target = MUSEUM.exhibit("6").approach
     await ls.bus_for("offboard").publish("plan.goal", PlanGoal(
         t=ls.clock.now(), goals=[Pose(x=target[0], y=target[1], theta=0.0)], label="6", source="bench"))
+    # a web viewer watching the camera pair every second: on-board and scene JPEGs cross the link
+    await ls.bus_for("offboard").publish("pic.viewer", PicViewer(t=ls.clock.now(), viewer="bench", period=1.0,
+                                                                 source="bench"))
     await ls.settle()
     busy0 = 0.0
     if outage:
@@ -131,7 +134,8 @@ async def run(bandwidth: float, priorities: bool, seed: int, outage: bool) -> di
             "scan_age_ms": np.array(off_eye.scan_age) * 1e3,
             "utilisation": (router.link.busy_s - busy0) / up_time,
             "recovery_s": moving - back if outage else math.nan,
-            "moved_m": sum(v * 0.1 for _, v in on_eye.speeds)}
+            "image_bytes_per_s": router.link.figs.get(("to_offboard", "hw.camera.frame")) and
+            router.link.figs[("to_offboard", "hw.camera.frame")].bytes_delivered / t_end}
 
 
 def pct(a: np.ndarray, q: float) -> float:
@@ -148,7 +152,8 @@ def summarise(runs: list[dict]) -> dict:
             "scan_age_ms_p99": med(pct(r["scan_age_ms"], 99) for r in runs),
             "link_utilisation": med(r["utilisation"] for r in runs),
             "recovery_s": med(r["recovery_s"] for r in runs),
-            "beliefs_on_board": med(len(r["pose_age_ms"]) for r in runs)}
+            "beliefs_on_board": med(len(r["pose_age_ms"]) for r in runs),
+            "image_bytes_per_s": med(float(r["image_bytes_per_s"] or 0.0) for r in runs)}
 
 
 def main() -> None:
