@@ -60,6 +60,7 @@ class OnBoard(Node):
         self.speeds: list[tuple[float, float]] = []
         self.pose_age: list[float] = []
         self.held_age: list[float] = []
+        self.truth_hz = 10.0    # sim.truth rate (SimSettings.truth_hz)
 
     @on("sim.truth")
     def on_truth(self, msg: Truth) -> None:
@@ -134,6 +135,7 @@ async def run(bandwidth: float, priorities: bool, seed: int, outage: bool) -> di
             "scan_age_ms": np.array(off_eye.scan_age) * 1e3,
             "utilisation": (router.link.busy_s - busy0) / up_time,
             "recovery_s": moving - back if outage else math.nan,
+            "driven_m": sum(v for _, v in on_eye.speeds) / on_eye.truth_hz,
             "image_bytes_per_s": router.link.figs.get(("to_offboard", "hw.camera.frame")) and
             router.link.figs[("to_offboard", "hw.camera.frame")].bytes_delivered / t_end}
 
@@ -153,7 +155,8 @@ def summarise(runs: list[dict]) -> dict:
             "link_utilisation": med(r["utilisation"] for r in runs),
             "recovery_s": med(r["recovery_s"] for r in runs),
             "beliefs_on_board": med(len(r["pose_age_ms"]) for r in runs),
-            "image_bytes_per_s": med(float(r["image_bytes_per_s"] or 0.0) for r in runs)}
+            "image_bytes_per_s": med(float(r["image_bytes_per_s"] or 0.0) for r in runs),
+            "driven_m": med(r["driven_m"] for r in runs)}
 
 
 def main() -> None:
