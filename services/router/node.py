@@ -105,6 +105,7 @@ class RouterNode(Node):
         self.acks: dict[str, list[tuple[str, str]]] = {"onboard": [], "offboard": []}
         self.rejected: dict[str, int] = {}
         self.duplicates = 0
+        self.unreachable = 0               # stream messages not offered while their side's bus was away
         self._task: asyncio.Task | None = None
         self.owned: list[Bus] = []         # buses this node connected itself (closed at teardown)
         self.stats.setdefault("pump", HandlerStats())
@@ -176,6 +177,9 @@ class RouterNode(Node):
         if fields.get(VIA):
             if work:
                 self.acks[src].append((topic, rid))
+            return False
+        if not work and not self.sides[ENDS[d][1]].ok:
+            self.unreachable += 1          # state for a side that is away would only be stale when it returns
             return False
         if work:
             if (d, topic, rid) in self.inflight:
@@ -349,7 +353,7 @@ class RouterNode(Node):
         now = self.clock.now()
         return {"single_bus": self.single, "sides": {k: v.as_dict() for k, v in self.sides.items()},
                 "link": self.link_figures(now), "rejected_messages": dict(self.rejected),
-                "duplicates_skipped": self.duplicates,
+                "duplicates_skipped": self.duplicates, "skipped_side_away": self.unreachable,
                 "waiting_for_side": {k: len(v) for k, v in self.outbox.items()}}
 
     def link_figures(self, now: float | None = None) -> dict:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pytest
 import redis
 from fastapi.testclient import TestClient
@@ -14,7 +15,7 @@ from compose.redis_server import start_redis_server
 from services.router.app import create_app
 from services.router.node import RouterSettings
 from shared import codec
-from shared.messages import ButtonPress, Odometry, TourRequest
+from shared.messages import Belief, ButtonPress, Odometry, Pose, TourRequest
 from tests.contract.probe import Probe
 
 
@@ -124,8 +125,12 @@ def test_a_bus_that_goes_away_is_retried_and_nothing_waiting_for_it_is_lost(tmp_
                 time.sleep(0.05)
             s = side()
             assert s["connected"] is False and s["error"] and s["down_since"] is not None
+            p = Pose(x=1.0, y=2.0, theta=0.0)
+            poff.publish("localize.belief", Belief(t=time.time(), pose=p, mean=p, cov=np.eye(3) * 0.01, entropy=1.0,
+                                                   updated_cells=0, hypotheses=np.zeros((1, 4)), source="localize"))
             time.sleep(0.5)
-            assert client.get("/status").json()["waiting_for_side"]["onboard"] == 1
+            st = client.get("/status").json()
+            assert st["waiting_for_side"]["onboard"] == 1 and st["skipped_side_away"] >= 1
             onboard = start_redis_server(tmp_path / "onboard", port=onboard.port)
             pon = Probe(on)
             msg = pon.wait_for("hw.buttons", timeout=15)
@@ -134,6 +139,7 @@ def test_a_bus_that_goes_away_is_retried_and_nothing_waiting_for_it_is_lost(tmp_
             assert s["connected"] and s["reconnects"] >= 1
             time.sleep(0.2)
             assert len(pon.read("hw.buttons")) == 1
+            assert pon.read("localize.belief") == []          # no stale pose when the side comes back
             pon.close()
     finally:
         poff.close()
