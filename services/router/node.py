@@ -19,7 +19,7 @@ from typing import Any, ClassVar, Literal
 
 from pydantic import Field, ValidationError, field_validator
 
-from services.router.core import DIRECTIONS, ENDS, FIFO, LinkError, LinkParams, Packet, RadioLink
+from services.router.core import CLASSES, DIRECTIONS, ENDS, FIFO, LinkError, LinkParams, Packet, RadioLink
 from services.router.routes import DEFAULT_DEPLOYMENT, Routes, load_routes
 from shared import codec
 from shared.bus import FIELD, Bus, BusError, parse_id
@@ -95,8 +95,8 @@ class RouterNode(Node):
         params = LinkParams(bandwidth_bps=s.bandwidth_bps, latency_s=s.latency_s, jitter_s=s.jitter_s, loss=s.loss,
                             outages=tuple((t0 + a, t0 + b) for a, b in s.outages),
                             outage_rate_per_h=s.outage_rate_per_h, outage_mean_s=s.outage_mean_s)
-        self.link = RadioLink(params, policies, default=FIFO if not s.priorities else RadioLink().default,
-                              seed=s.seed, start=t0)
+        self.link = RadioLink(params, policies, default=CLASSES["status"] if s.priorities else FIFO, seed=s.seed,
+                              start=t0)
         self.sides = {side: SideState() for side in ("onboard", "offboard")}
         self.since: dict[str, dict[str, str]] = {d: {} for d in DIRECTIONS}
         self.delivered: dict[tuple[str, str], tuple[int, int]] = {}     # newest source id on the far side
