@@ -1,0 +1,97 @@
+"""The tour-guide domain theory (§4.3): fluents, primitive actions and the cost of driving.
+
+Fluents: robotLocation (a place: "home" or a tour item), request (the pending web items), explained,
+tour (the on-board tour's remaining exhibits, in order) and wants_more (exhibits whose visitors asked for
+the long text). Primitive actions: drive(l), explain(e), offer_more(e) (a sensing action: GOLEX waits for a
+button and adds e to wants_more on "more") and explain_more(e). Derived predicates: next(e) (e can be
+reached from where the robot is), tour_next(e) (the tour's next exhibit), place(l).
+Places are item keys: an exhibit id ("9"), or an exhibit seen from one of its viewpoints ("9@3").
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from services.tasks.golog import ActionType, Domain, Effect, Library, State
+from services.tasks.syntax import load, parse
+
+HOME = "home"
+PROGRAMS = Path(__file__).parent / "programs"
+PROGRAM_FILES = ("internet_tourguide.golog", "visitor_tour.golog", "home.golog")
+
+
+def item_key(exhibit: str, viewpoint: int | None = None) -> str:
+    """The place of a request item: the exhibit's approach pose or one of its viewpoints (§5.2)."""
+    return exhibit if viewpoint is None else f"{exhibit}@{viewpoint}"
+
+
+def split_key(key: str) -> tuple[str, int | None]:
+    ex, _, vp = key.partition("@")
+    return ex, (int(vp) if vp else None)
+
+
+def _formula(text: str, params: tuple[str, ...], domain: Domain):
+    """A precondition written in the program syntax, parsed as the test of a one-line procedure."""
+    head = f"proc poss({', '.join(params)})" if params else "proc poss"
+    procs = parse(f"{head} ?({text}) endProc", "<domain>", domain)
+    return procs["poss"].body.cond
+
+
+class Places:
+    """The places the robot can be at and the travel cost between them (from plan's distance matrix)."""
+
+    def __init__(self, keys: list[str], matrix: np.ndarray) -> None:
+        m = np.asarray(matrix, dtype=np.float64)
+        if m.shape != (len(keys), len(keys)):
+            raise ValueError(f"a {len(keys)} x {len(keys)} matrix is needed, got {m.shape}")
+        self.keys = list(keys)
+        self.index = {k: i for i, k in enumerate(keys)}
+        self.matrix = m
+
+    def cost(self, a: str, b: str) -> float:
+        if a == b:
+            return 0.0
+        i, j = self.index.get(a), self.index.get(b)
+        return math.inf if i is None or j is None else float(self.matrix[i, j])
+
+
+def tour_domain(places: Places) -> Domain:
+    """The domain theory over the given places."""
+    fluents = {"robotLocation": HOME, "request": frozenset(), "explained": frozenset(), "tour": (),
+               "wants_more": frozenset()}
+    predicates = {
+        "next": lambda s, e: math.isfinite(places.cost(s["robotLocation"], e)),
+        "tour_next": lambda s, e: bool(s["tour"]) and s["tour"][0] == e,
+        "place": lambda s, loc: loc in places.index,
+    }
+
+    def cost(a: tuple, s: State) -> float:
+        return places.cost(s["robotLocation"], a[1]) if a[0] == "drive" else 0.0
+
+    d = Domain(fluents=fluents, actions={}, predicates=predicates, cost=cost, constants=frozenset({HOME}))
+    d.actions = {
+        "drive": ActionType("drive", ("l",), _formula("place(l)", ("l",), d),
+                            (Effect("set", "robotLocation", "l"),)),
+        "explain": ActionType("explain", ("e",), _formula("robotLocation(e)", ("e",), d),
+                              (Effect("del", "request", "e"), Effect("add", "explained", "e"),
+                               Effect("del", "tour", "e"))),
+        "offer_more": ActionType("offer_more", ("e",), _formula("robotLocation(e)", ("e",), d)),
+        "explain_more": ActionType("explain_more", ("e",), _formula("robotLocation(e) and wants_more(e)",
+                                                                     ("e",), d),
+                                   (Effect("del", "wants_more", "e"),)),
+    }
+    return d
+
+
+def library(places: Places, files: tuple[str, ...] = PROGRAM_FILES) -> Library:
+    """The domain with the procedures of the program files."""
+    d = tour_domain(places)
+    return Library(d, load([PROGRAMS / f for f in files], d))
+
+
+def initial(lib: Library, at: str = HOME, request: Mapping | list = (), tour: tuple = ()) -> State:
+    return lib.domain.initial(robotLocation=at, request=frozenset(request), tour=tuple(tour))

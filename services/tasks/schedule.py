@@ -1,0 +1,258 @@
+"""The scheduler (§4.3, §5.2: "the task planner schedules exhibits so as to minimize the travel distance"):
+Table 4's internet_tourguide program, searched for its least-cost execution.
+
+Up to `exact_limit` pending items the search is exact (A* with memoisation on the fluent state, pruned by
+a minimum-spanning-tree bound of the cost to go). Beyond that GOLOG's choice is limited to the k nearest
+continuations, and the order of the visits found is improved by 2-opt and Or-opt moves on the distance
+matrix and replayed through the program (it stays one of its executions); a Lagrangian (Held-Karp)
+spanning-tree bound says how far from the optimum it can at most be.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.tasks import kernels
+from services.tasks.domain import HOME, Places, initial
+from services.tasks.golog import Action, Call, Library, State
+from services.tasks.search import bounded, follow, least_cost
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """The plan: the visits in order, the actions, the travel cost and what is known of the optimum."""
+    order: tuple[str, ...]
+    actions: tuple[Action, ...]
+    cost: float
+    bound: float                 # a lower bound of the optimal cost (= cost when exact)
+    exact: bool
+    legs: tuple[float, ...]      # travel cost to each visit, then home
+    unreachable: tuple[str, ...] = ()
+    ms: float = 0.0
+    expanded: int = 0
+    method: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------------------------------
+# Bounds
+
+def mst_weight(d: np.ndarray) -> float:
+    """Weight of a minimum spanning tree of the complete graph with symmetric weights d (Prim)."""
+    return float(kernels.mst_degrees(np.ascontiguousarray(d, dtype=np.float64), np.zeros(len(d), np.int64)))
+
+
+def _tree_degrees(w: np.ndarray) -> tuple[float, np.ndarray]:
+    deg = np.zeros(len(w), np.int64)
+    return float(kernels.mst_degrees(np.ascontiguousarray(w, dtype=np.float64), deg)), deg
+
+
+def path_bound(d: np.ndarray, start: int, end: int, upper: float | None = None, iterations: int = 80) -> float:
+    """A lower bound of the cheapest path start → every node → end (Held-Karp's Lagrangian relaxation):
+    a Hamiltonian path is a spanning tree with degree 1 at its ends and 2 elsewhere, so for any node
+    penalties π, MST(d_ij + π_i + π_j) - Σ π_i·deg*_i is a lower bound; subgradient ascent raises it
+    (step λ (upper - bound) / |g|², λ halved when the bound stalls). Asymmetric costs: min(d_ij, d_ji)."""
+    n = len(d)
+    if n <= 2:
+        return float(d[start, end]) if start != end else 0.0
+    sym = np.minimum(d, d.T)
+    np.fill_diagonal(sym, np.inf)
+    target = np.full(n, 2)
+    target[start] = target[end] = 1
+    pi = np.zeros(n)
+    best, lam, stall = -math.inf, 2.0, 0
+    for _ in range(iterations):
+        tree, deg = _tree_degrees(sym + pi[:, None] + pi[None, :])
+        lb = tree - float(np.dot(pi, target))
+        if lb > best + 1e-9:
+            best, stall = lb, 0
+        else:
+            stall += 1
+            if stall >= 5:
+                lam, stall = lam / 2.0, 0
+        g = deg - target
+        gg = float(np.dot(g, g))
+        if gg == 0 or lam < 1e-4:
+            break               # a tree with the degrees of a path: the bound is the optimum
+        gap = (upper - lb) if upper is not None and upper > lb else 0.01 * abs(lb) + 1e-6
+        pi = pi + lam * gap / gg * g
+    return best
+
+
+def _remaining(state: State, places: Places) -> list[str]:
+    here = state["robotLocation"]
+    return [here] + [e for e in state["request"] if math.isfinite(places.cost(here, e))] + [HOME]
+
+
+def mst_heuristic(places: Places):
+    """h(s): MST over where the robot is, the reachable pending requests and home (admissible: every
+    execution's remaining drives form a path through them, a spanning tree)."""
+    sym = np.ascontiguousarray(np.minimum(places.matrix, places.matrix.T))
+    index = places.index
+
+    def h(state: State) -> float:
+        idx = np.fromiter(dict.fromkeys(index[k] for k in _remaining(state, places)), np.int64)
+        return float(kernels.mst_subset(sym, idx))
+
+    return h
+
+
+# --------------------------------------------------------------------------------------------------
+# Improving a visiting order (start and end fixed)
+
+def path_cost(d: np.ndarray, path: np.ndarray) -> float:
+    return float(d[path[:-1], path[1:]].sum())
+
+
+def two_opt(d: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Reverse the segment whose reversal shortens the path most, until none does (ends fixed; costs may be
+    asymmetric: a reversed segment is costed in its new direction)."""
+    path = path.copy()
+    n = len(path)
+    while n > 3:
+        fwd = d[path[:-1], path[1:]]               # edge k: path[k] -> path[k+1]
+        bwd = d[path[1:], path[:-1]]
+        F = np.concatenate([[0.0], np.cumsum(fwd)])
+        B = np.concatenate([[0.0], np.cumsum(bwd)])
+        i = np.arange(1, n - 1)[:, None]           # segment path[i..j], 1 <= i < j <= n-2
+        j = np.arange(1, n - 1)[None, :]
+        ok = j > i
+        ii, jj = np.broadcast_to(i, ok.shape), np.broadcast_to(j, ok.shape)
+        old = d[path[ii - 1], path[ii]] + (F[jj] - F[ii]) + d[path[jj], path[jj + 1]]
+        new = d[path[ii - 1], path[jj]] + (B[jj] - B[ii]) + d[path[ii], path[jj + 1]]
+        gain = np.where(ok, old - new, -np.inf)
+        gain = np.where(np.isfinite(gain), gain, -np.inf)
+        k = int(np.argmax(gain))
+        if gain.flat[k] <= 1e-9:
+            break
+        a, b = int(ii.flat[k]), int(jj.flat[k])
+        path[a:b + 1] = path[a:b + 1][::-1]
+    return path
+
+
+def or_opt(d: np.ndarray, path: np.ndarray, max_len: int = 3) -> tuple[np.ndarray, bool]:
+    """Move a run of up to max_len visits (either direction) to the best other place in the path."""
+    path = path.copy()
+    n = len(path)
+    improved = False
+    for L in range(1, max_len + 1):
+        i = 1
+        while i + L <= n - 1:
+            seg = path[i:i + L]
+            prev, nxt = path[i - 1], path[i + L]
+            inner = path_cost(d, seg) if L > 1 else 0.0
+            remove = d[prev, seg[0]] + inner + d[seg[-1], nxt] - d[prev, nxt]
+            rest = np.concatenate([path[:i], path[i + L:]])
+            a, b = rest[:-1], rest[1:]
+            ins_f = d[a, seg[0]] + inner + d[seg[-1], b] - d[a, b]
+            rinner = path_cost(d, seg[::-1]) if L > 1 else 0.0
+            ins_r = d[a, seg[-1]] + rinner + d[seg[0], b] - d[a, b]
+            ins = np.minimum(ins_f, ins_r)
+            ins[i - 1] = np.inf                       # its own place
+            k = int(np.argmin(ins))
+            if np.isfinite(ins[k]) and ins[k] < remove - 1e-9:
+                s = seg if ins_f[k] <= ins_r[k] else seg[::-1]
+                path = np.concatenate([rest[:k + 1], s, rest[k + 1:]])
+                improved = True
+            else:
+                i += 1
+    return path, improved
+
+
+def improve(d: np.ndarray, path: np.ndarray, rounds: int = 20) -> np.ndarray:
+    """2-opt and Or-opt, alternately, until neither shortens the path."""
+    for _ in range(rounds):
+        path = two_opt(d, path)
+        path, better = or_opt(d, path)
+        if not better:
+            break
+    return path
+
+
+# --------------------------------------------------------------------------------------------------
+# The scheduler
+
+def visits(actions: tuple[Action, ...]) -> tuple[str, ...]:
+    return tuple(a[1] for a in actions if a[0] == "explain")
+
+
+def legs_of(places: Places, start: str, order: tuple[str, ...]) -> tuple[float, ...]:
+    stops = (start,) + order + (HOME,)
+    return tuple(places.cost(a, b) for a, b in zip(stops[:-1], stops[1:], strict=True))
+
+
+def tour_actions(start: str, order: tuple[str, ...]) -> tuple[Action, ...]:
+    """Table 4's actions for a visiting order: drive(e), explain(e) for each, then drive(home)."""
+    out: list[Action] = []
+    here = start
+    for e in order:
+        if e != here:
+            out.append(("drive", e))
+        out.append(("explain", e))
+        here = e
+    if here != HOME:
+        out.append(("drive", HOME))
+    return tuple(out)
+
+
+def plan_schedule(lib: Library, places: Places, start: str, pending: list[str], exact_limit: int = 12,
+                  k: int = 3, program: str = "internet_tourguide") -> Schedule:
+    """The least-cost execution of Table 4 for the pending items from `start` (see the module docstring)."""
+    t0 = time.perf_counter()
+    reach = [e for e in dict.fromkeys(pending) if math.isfinite(places.cost(start, e))
+             and math.isfinite(places.cost(e, HOME))]
+    unreachable = tuple(e for e in dict.fromkeys(pending) if e not in reach)
+    s0 = initial(lib, at=start, request=reach)
+    prog = Call(program)
+    h = mst_heuristic(places)
+    if len(reach) <= exact_limit:
+        ex = least_cost(prog, s0, lib, heuristic=h)
+        if ex is None:
+            raise ValueError("the program has no execution")
+        order = visits(ex.actions)
+        return Schedule(order, ex.actions, ex.cost, ex.cost, True, legs_of(places, start, order), unreachable,
+                        (time.perf_counter() - t0) * 1000.0, ex.expanded, "exact")
+    def nearest(state: State, o: str) -> float:
+        return places.cost(state["robotLocation"], o)
+
+    with lib.limited(nearest, k):
+        ex = bounded(prog, s0, lib, k=k, max_expansions=2 * len(reach) + 4)
+    if ex is None:
+        raise ValueError("the program has no execution")
+    idx = [places.index[start]] + [places.index[e] for e in visits(ex.actions)] + [places.index[HOME]]
+    d = places.matrix
+    better = improve(d, np.array(idx))
+    order = tuple(places.keys[i] for i in better[1:-1])
+    actions, cost, method = ex.actions, ex.cost, "bounded"
+    if order != visits(ex.actions):
+        # The improved order must still be an execution of the program.
+        rank = {e: i for i, e in enumerate(order)}
+        with lib.limited(lambda state, o: rank.get(o, len(rank)), 1):
+            rep = follow(prog, s0, lib, tour_actions(start, order))
+        if rep is not None and rep.cost < ex.cost:
+            actions, cost, method = rep.actions, rep.cost, "bounded+2opt+oropt"
+        else:
+            order = visits(ex.actions)
+    sub = [places.index[start]] + [places.index[e] for e in reach] + [places.index[HOME]]
+    uniq = list(dict.fromkeys(sub))
+    dm = d[np.ix_(uniq, uniq)]
+    bound = path_bound(dm, 0, len(uniq) - 1, cost) if places.index[start] != places.index[HOME] else \
+        _closed_bound(dm, cost)
+    return Schedule(order, actions, cost, min(bound, cost), False, legs_of(places, start, order), unreachable,
+                    (time.perf_counter() - t0) * 1000.0, ex.expanded, method)
+
+
+def _closed_bound(d: np.ndarray, upper: float) -> float:
+    """From home back to home: a closed tour through home; bound it as a path home → ... → a copy of home."""
+    n = len(d)
+    e = np.zeros((n + 1, n + 1))
+    e[:n, :n] = d
+    e[n, :n] = d[0]
+    e[:n, n] = d[:, 0]
+    e[0, n] = e[n, 0] = np.inf
+    e[n, n] = 0.0
+    return path_bound(e, 0, n, upper)

@@ -1,0 +1,87 @@
+"""The scheduler's pieces: the MST kernels against a reference, the Lagrangian bound below the optimum,
+2-opt/Or-opt never worse, and the live scheduler exact up to 12 items and bounded beyond (§4.3)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from scipy.sparse.csgraph import minimum_spanning_tree
+
+from services.tasks import kernels
+from services.tasks.domain import HOME, Places, library
+from services.tasks.schedule import improve, path_bound, path_cost, plan_schedule
+
+
+def reference_mst(d: np.ndarray) -> float:
+    """scipy's MST (zero weights would be read as missing edges: shift every weight by a constant)."""
+    n = len(d)
+    w = d + 1.0
+    np.fill_diagonal(w, 0.0)
+    return float(minimum_spanning_tree(w).sum()) - (n - 1)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 7, 20])
+def test_mst_kernels_match_the_reference(n):
+    rng = np.random.default_rng(n)
+    xy = rng.uniform(0, 10, (n, 2))
+    d = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1))
+    deg = np.zeros(n, np.int64)
+    assert math.isclose(kernels.mst_degrees(d, deg), reference_mst(d) if n > 1 else 0.0, abs_tol=1e-9)
+    assert deg.sum() == 2 * max(n - 1, 0)
+    idx = np.arange(n)[::2].copy()
+    assert math.isclose(kernels.mst_subset(d, idx), reference_mst(d[np.ix_(idx, idx)]) if len(idx) > 1 else 0.0,
+                        abs_tol=1e-9)
+
+
+def brute_path(d: np.ndarray, start: int, end: int) -> float:
+    mid = [i for i in range(len(d)) if i not in (start, end)]
+    return min(path_cost(d, np.array([start, *p, end])) for p in itertools.permutations(mid))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_bound_is_below_the_optimum_and_improvement_never_worse(seed):
+    rng = np.random.default_rng(seed)
+    n = 8
+    xy = rng.uniform(0, 20, (n, 2))
+    d = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1)) * rng.uniform(1, 1.2, (n, n))
+    np.fill_diagonal(d, 0)
+    opt = brute_path(d, 0, n - 1)
+    lb = path_bound(d, 0, n - 1, upper=opt * 1.1)
+    assert lb <= opt + 1e-9 and lb >= 0.8 * opt
+    start = np.array([0, *rng.permutation(np.arange(1, n - 1)), n - 1])
+    better = improve(d, start)
+    assert better[0] == 0 and better[-1] == n - 1 and sorted(better) == list(range(n))
+    assert path_cost(d, better) <= path_cost(d, start) + 1e-9
+    assert path_cost(d, better) >= opt - 1e-9
+
+
+def grid_places(n: int, seed: int) -> Places:
+    rng = np.random.default_rng(seed)
+    keys = [HOME] + [str(i) for i in range(1, n + 1)]
+    xy = rng.uniform(0, 30, (len(keys), 2))
+    return Places(keys, np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1)))
+
+
+def test_exact_up_to_the_limit_then_bounded_with_a_known_gap():
+    places = grid_places(30, 4)
+    lib = library(places)
+    small = plan_schedule(lib, places, HOME, [str(i) for i in range(1, 8)])
+    assert small.exact and small.bound == small.cost and small.method == "exact"
+    d = places.matrix[:8, :8]                  # home and items 1..7
+    assert math.isclose(small.cost, brute_path(d, 0, 0))
+    big = plan_schedule(lib, places, HOME, [str(i) for i in range(1, 31)])
+    assert not big.exact and sorted(big.order) == sorted(str(i) for i in range(1, 31))
+    assert big.bound <= big.cost and big.cost <= 1.15 * big.bound          # the gap is known and small
+    assert math.isclose(big.cost, sum(big.legs))
+    assert big.actions[-1] == ("drive", HOME)
+
+
+def test_unreachable_items_are_reported_not_scheduled():
+    places = grid_places(5, 1)
+    places.matrix[:, places.index["3"]] = np.inf
+    lib = library(places)
+    s = plan_schedule(lib, places, HOME, ["1", "3", "5"])
+    assert s.unreachable == ("3",) and sorted(s.order) == ["1", "5"]
