@@ -18,20 +18,11 @@ import numpy as np
 
 from services.tasks.golog import ActionType, Domain, Effect, Library, State
 from services.tasks.syntax import load, parse
+from shared.requests import item_key, split_key  # noqa: F401  (the place of an item)
 
 HOME = "home"
 PROGRAMS = Path(__file__).parent / "programs"
 PROGRAM_FILES = ("internet_tourguide.golog", "visitor_tour.golog", "home.golog")
-
-
-def item_key(exhibit: str, viewpoint: int | None = None) -> str:
-    """The place of a request item: the exhibit's approach pose or one of its viewpoints (§5.2)."""
-    return exhibit if viewpoint is None else f"{exhibit}@{viewpoint}"
-
-
-def split_key(key: str) -> tuple[str, int | None]:
-    ex, _, vp = key.partition("@")
-    return ex, (int(vp) if vp else None)
 
 
 def _formula(text: str, params: tuple[str, ...], domain: Domain):

@@ -18,7 +18,7 @@ import numpy as np
 
 from services.tasks import kernels
 from services.tasks.domain import HOME, Places, initial
-from services.tasks.golog import Action, Call, Library, State
+from services.tasks.golog import Action, Call, Library, Program, State
 from services.tasks.search import bounded, follow, least_cost
 
 
@@ -200,14 +200,16 @@ def tour_actions(start: str, order: tuple[str, ...]) -> tuple[Action, ...]:
 
 
 def plan_schedule(lib: Library, places: Places, start: str, pending: list[str], exact_limit: int = 12,
-                  k: int = 3, program: str = "internet_tourguide") -> Schedule:
-    """The least-cost execution of Table 4 for the pending items from `start` (see the module docstring)."""
+                  k: int = 3, program: str | Program = "internet_tourguide", state: dict | None = None) -> Schedule:
+    """The least-cost execution of a program (Table 4's by default) for the pending items from `start`, or
+    from the fluents `state` (see the module docstring)."""
     t0 = time.perf_counter()
     reach = [e for e in dict.fromkeys(pending) if math.isfinite(places.cost(start, e))
              and math.isfinite(places.cost(e, HOME))]
     unreachable = tuple(e for e in dict.fromkeys(pending) if e not in reach)
-    s0 = initial(lib, at=start, request=reach)
-    prog = Call(program)
+    s0 = initial(lib, at=start, request=reach) if state is None else lib.domain.initial(
+        **{**state, "robotLocation": start, "request": frozenset(reach)})
+    prog = Call(program) if isinstance(program, str) else program
     h = mst_heuristic(places)
     if len(reach) <= exact_limit:
         ex = least_cost(prog, s0, lib, heuristic=h)

@@ -333,3 +333,55 @@ def load(paths: list[Path], domain: Domain) -> dict[str, Proc]:
                 raise GologSyntaxError(file, proc.line, f"procedure {name} already defined")
             out[name] = proc
     return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Printing: a remaining program as text (the journal keeps GOLEX's position in the program this way)
+
+def _term_text(t) -> str:
+    return t.name if isinstance(t, Var) else '"' + str(t.value) + '"'
+
+
+def _args_text(args: tuple) -> str:
+    return "(" + ", ".join(_term_text(t) for t in args) + ")" if args else ""
+
+
+def formula_text(f) -> str:
+    if isinstance(f, Atom):
+        return f.name + _args_text(f.args)
+    if isinstance(f, Eq):
+        return f"{_term_text(f.left)} {'!=' if f.negated else '='} {_term_text(f.right)}"
+    if isinstance(f, Not):
+        return f"not ({formula_text(f.arg)})"
+    if isinstance(f, And):
+        return f"({formula_text(f.left)} and {formula_text(f.right)})"
+    if isinstance(f, Or):
+        return f"({formula_text(f.left)} or {formula_text(f.right)})"
+    if isinstance(f, Exists):
+        return f"((some {f.var}) {formula_text(f.body)})"
+    return "true" if f.value else "false"
+
+
+def program_text(p) -> str:
+    """The program in the syntax above; `parse_program(program_text(p))` gives p back."""
+    if isinstance(p, (Prim, Call)):
+        return p.name + _args_text(p.args)
+    if isinstance(p, Test):
+        return f"?({formula_text(p.cond)})"
+    if isinstance(p, Seq):
+        return f"[{program_text(p.first)} ; {program_text(p.second)}]"
+    if isinstance(p, Choice):
+        return f"[{program_text(p.left)} | {program_text(p.right)}]"
+    if isinstance(p, If):
+        return f"if {formula_text(p.cond)} then {program_text(p.then)} else {program_text(p.orelse)} endIf"
+    if isinstance(p, While):
+        return f"while {formula_text(p.cond)} do {program_text(p.body)} endWhile"
+    if isinstance(p, Pi):
+        return f"[(pi {p.var}) {program_text(p.body)}]"
+    return "nil"
+
+
+def parse_program(text: str, domain: Domain, known_procs: dict[str, int]):
+    """A program printed by program_text, read back."""
+    return parse(f"proc remaining_program {text} endProc", "<journal>", domain, known_procs)[
+        "remaining_program"].body

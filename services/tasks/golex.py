@@ -1,0 +1,723 @@
+"""GOLEX (§4.3, Table 5): the runtime between GOLOG's plans and the robot, as a pure decision core.
+
+`TaskControl.step(now, inputs)` says what to do next given the queue, the schedule, the action in
+progress and what the robot reports (plan.path, localize.belief, button presses); it returns the
+directives to publish (topic, message). No I/O and no clock: the node only wires it.
+
+  * Primitive actions become macro sequences of directives (Table 5): drive(L) = point the camera at L,
+    horn, music, speed mode, plan.goal to L's pose; when plan.path says "arrived", colli.turn to the
+    pose's heading (done within the tolerance or after a timeout). explain(E) = screen and speech for
+    shared.speech.speech_seconds(text), then for web users a stop for the camera images (§5.2).
+  * Monitoring: every phase has a timeout; an unreachable goal (plan "unreachable" for unreachable_s,
+    "invalid_goal", or no progress for stall_s) is skipped with its reason and the tour goes on; a lost
+    localization (entropy above entropy_max) pauses the tour until it is below entropy_ok.
+  * Exogenous events: requests arriving while the robot explains make updateSchedule re-plan what is
+    left (Figs. 21-22); a request while it drives home re-plans at once.
+  * The on-board tour flow of §5.1 (buttons, lamps, "more or move on" with a 5 s default).
+The whole state round-trips through `snapshot`/`restore` (the journal: kill -9 loses nothing).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from services.tasks.core import Queue
+from services.tasks.domain import HOME, Places, library
+from services.tasks.golog import Action, Call, Library, Program, show_action, steps
+from services.tasks.schedule import Schedule, plan_schedule
+from services.tasks.syntax import parse_program, program_text
+from shared.geometry import angle_diff
+from shared.messages import (
+    ColliModeRequest,
+    DistanceQuery,
+    Message,
+    PanTiltRequest,
+    PlanGoal,
+    Pose,
+    SayRequest,
+    ScheduledItem,
+    ScreenRequest,
+    SoundRequest,
+    TasksState,
+    TurnRequest,
+)
+from shared.museum import Museum
+from shared.requests import split_key
+from shared.speech import speech_seconds
+
+Directive = tuple[str, Message]
+
+HELP_TEXT = ("Hello, I am RHINO, a tour-guide robot. Press the red button for tour one or the yellow "
+             "button for tour two and I will show you the exhibits. People on the Internet can send me "
+             "to exhibits too. I find my way with my lasers and sonars and I will not bump into you.")
+IDLE_LAMPS = ["red", "yellow", "green"]
+
+
+@dataclass(frozen=True)
+class GolexParams:
+    web_v_max: float = 0.4
+    guide_v_max: float = 0.8
+    camera_stop_s: float = 30.0          # §5.2: web users wait at the exhibit for the camera images
+    offer_s: float = 5.0                 # §5.1: no press within five seconds = move on
+    turn_tolerance: float = math.radians(10.0)
+    turn_timeout_s: float = 20.0
+    unreachable_s: float = 15.0
+    stall_s: float = 90.0
+    drive_timeout_s: float = 900.0
+    explain_margin_s: float = 1.0        # beyond the speech's duration
+    entropy_max: float = 6.0             # nats: above this the localization is lost
+    entropy_ok: float = 4.0
+    belief_stale_s: float = 5.0
+    distance_wait_s: float = 20.0        # then straight-line estimates stand in for the planner's costs
+    distance_max_age_s: float = 300.0
+    goal_tolerance: float = 0.3
+    exact_limit: int = 12
+    k: int = 3
+
+
+@dataclass
+class PathInfo:
+    state: str
+    label: str
+    cost: float
+    t: float
+
+
+@dataclass
+class PoseInfo:
+    x: float
+    y: float
+    theta: float
+    entropy: float
+    t: float
+
+
+@dataclass
+class Inputs:
+    path: PathInfo | None = None
+    pose: PoseInfo | None = None
+    presses: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Current:
+    """The primitive action being executed and how far it got."""
+    action: tuple
+    phase: str                 # drive, turn, explain, camera, offer, more
+    t: float                   # when the phase began
+    label: str = ""
+    until: float = 0.0         # the end of a timed phase
+    progress_cost: float = math.inf
+    progress_t: float = 0.0
+    unreachable_t: float | None = None
+    started: bool = False      # False after a restart: its directives are sent again
+
+    def as_dict(self) -> dict:
+        return {"action": list(self.action), "phase": self.phase, "t": self.t, "label": self.label,
+                "until": self.until, "progress_cost": _num(self.progress_cost), "progress_t": self.progress_t,
+                "unreachable_t": self.unreachable_t}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Current:
+        return cls(tuple(d["action"]), d["phase"], float(d["t"]), d.get("label", ""), float(d.get("until", 0.0)),
+                   _unnum(d.get("progress_cost")), float(d.get("progress_t", 0.0)), d.get("unreachable_t"), False)
+
+
+def _num(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def _unnum(x) -> float:
+    return math.inf if x is None else float(x)
+
+
+class TaskControl:
+    """The queue, the schedule and its execution (GOLOG's plan run by GOLEX)."""
+
+    def __init__(self, museum: Museum, params: GolexParams | None = None, queue: Queue | None = None) -> None:
+        self.museum = museum
+        self.p = params or GolexParams()
+        self.queue = queue or Queue()
+        self.poses = _place_poses(museum)
+        self.dist: dict[tuple[str, str], float] = {}
+        self.dist_source = "none"
+        self.dist_t = 0.0
+        self.query: dict | None = None        # the distance query out: id, keys, t
+        # Execution state (journalled)
+        self.program = ""                     # internet_tourguide | visitor_tour | home | "" (idle)
+        self.location = HOME                  # robotLocation: the last place reached
+        self.tour = ""                        # the museum-file tour running on board
+        self.tour_left: list[str] = []
+        self.wants_more: set[str] = set()
+        self.todo: list[tuple] = []
+        self.remaining: Program | None = None  # what is left of the GOLOG program being executed
+        self.lib: Library | None = None
+        self.current: Current | None = None
+        self.schedule: Schedule | None = None
+        self.dirty = True                     # the queue changed since the schedule was made
+        self.paused = ""                      # why paused ("" running)
+        self.speed_mode = ""
+        self.seq = 0
+        self.event = ""
+        self.reason = ""
+        self.text = "waiting for visitors at the entrance"
+        self.lamps: list[str] = []
+        self.counts = {"visits": 0, "skipped": 0, "replans": 0, "presses": 0, "pauses": 0}
+        self.last_plan_ms = 0.0
+
+    # --- requests (from tasks.request / HTTP) -----------------------------------------------------
+    def add_request(self, request_id: str, user: str, keys: list[str], origin: str, now: float,
+                    idempotency_key: str = ""):
+        added = self.queue.add(request_id, user, keys, origin, now, idempotency_key)
+        if not added.duplicate:
+            self.dirty = True
+        return added
+
+    def cancel_request(self, request_id: str, now: float) -> list[str]:
+        dropped = self.queue.cancel(request_id, now)
+        if dropped:
+            self.dirty = True
+        return dropped
+
+    def start_tour(self, name: str, now: float) -> str:
+        """Start a museum-file tour for visitors on board; '' or why it cannot start now."""
+        if self.tour:
+            return f"tour {self.tour} is running"
+        if self.program == "internet_tourguide" and self.queue.pending():
+            return self.busy_text()
+        self.tour, self.tour_left = name, list(self.museum.tours[name])
+        self.wants_more.clear()
+        self.dirty, self.remaining = True, None
+        if self.current is not None and self.current.action == ("drive", HOME):
+            self.current = None               # it was going home: the tour starts from here
+        return ""
+
+    def busy_text(self) -> str:
+        n = len(self.queue.pending())
+        return (f"I am showing exhibits to web visitors right now; {n} item{'s' if n != 1 else ''} "
+                f"{'are' if n != 1 else 'is'} queued; please try again in a few minutes")
+
+    # --- distances (plan.distances.reply) ---------------------------------------------------------
+    def on_distances(self, query_id: str, matrix: np.ndarray, now: float, error: str = "") -> bool:
+        """plan.distances.reply: the planner's costs between the queried places (straight lines if it failed)."""
+        q = self.query
+        if q is None or q["id"] != query_id:
+            return False
+        self.query = None
+        keys = q["keys"]
+        ok = not error and matrix.shape == (len(keys), len(keys))
+        if not ok:
+            self.reason = f"distances from plan failed ({error or matrix.shape}); straight lines instead"
+        for i, a in enumerate(keys):
+            for j, b in enumerate(keys):
+                self.dist[(a, b)] = float(matrix[i, j]) if ok else self._straight(a, b)
+        self.dist_source = "plan" if ok else "straight-line estimate"
+        self.dist_t = now
+        self.dirty = True
+        return True
+
+    def _places(self, keys: list[str], now: float) -> tuple[Places | None, Directive | None]:
+        """The places with the planner's costs; a query when some are missing (straight lines after a wait)."""
+        keys = list(dict.fromkeys(keys))
+        if self.dist and now - self.dist_t > self.p.distance_max_age_s and self.query is None:
+            self.dist.clear()              # the map changes (people, stools): ask again now and then
+        missing = [k for k in keys if any((k, o) not in self.dist for o in keys)]
+        if missing:
+            if self.query is None:
+                self.seq += 1
+                qid = f"tasks-d{self.seq}"
+                self.query = {"id": qid, "keys": keys, "t": now}
+                poses = np.array([self.poses[k] for k in keys], dtype=np.float64)
+                return None, ("plan.distances.request", DistanceQuery(t=now, query_id=qid, poses=poses))
+            if now - self.query["t"] < self.p.distance_wait_s:
+                return None, None
+            self.query = None
+            self.dist_source = "straight-line estimate"
+            self.reason = "no distances from plan in time; straight lines instead"
+        m = np.array([[self.dist.get((a, b), self._straight(a, b)) for b in keys] for a in keys])
+        return Places(keys, m), None
+
+    def _straight(self, a: str, b: str) -> float:
+        pa, pb = self.poses[a], self.poses[b]
+        return math.hypot(pa[0] - pb[0], pa[1] - pb[1])
+
+    # --- the step ---------------------------------------------------------------------------------
+    def step(self, now: float, inputs: Inputs) -> list[Directive]:
+        """What to do now (monitoring, button presses, the next action); the directives to publish."""
+        out: list[Directive] = []
+        self.event = ""
+        for colour in inputs.presses:
+            out += self._press(colour, now)
+        out += self._monitor_localization(now, inputs.pose)
+        if self.paused:
+            return out
+        for _ in range(8):                 # zero-time actions (offer done, skips) follow at once
+            before = (self.current, len(self.todo))
+            out += self._advance(now, inputs)
+            if (self.current, len(self.todo)) == before:
+                break
+        return out
+
+    def _advance(self, now: float, inputs: Inputs) -> list[Directive]:
+        cur = self.current
+        if cur is not None and cur.action == ("drive", HOME) and self.dirty and self._work_waiting():
+            self.current = None            # new requests while going home: re-plan at once
+            cur = None
+        if cur is None:
+            out: list[Directive] = []
+            if self.dirty or not self.todo:
+                out += self._plan(now)
+                if self.dirty:             # waiting for the planner's distances
+                    return out
+            if self.todo:
+                out += self._start(self.todo.pop(0), now)
+            return out
+        if not cur.started:
+            return self._restart(cur, now)
+        return _PHASES[cur.phase](self, cur, now, inputs)
+
+    def _work_waiting(self) -> bool:
+        return bool(self.queue.pending()) or bool(self.tour_left)
+
+    # --- planning (GOLOG) -------------------------------------------------------------------------
+    def _choose_program(self) -> str:
+        if self.tour_left:
+            return "visitor_tour"
+        if self.queue.pending():
+            return "internet_tourguide"
+        return "home" if self.location != HOME else ""
+
+    def _plan(self, now: float, depth: int = 0) -> list[Directive]:
+        """updateSchedule: the least-cost execution of what is left of the program (Table 4 / §5.1), from
+        the fluents as they are now (new requests, skipped items, the visitors' choices)."""
+        if self.remaining is None:
+            program = self._choose_program()
+            if not program:
+                if self.program or self.dirty:
+                    self._finish(now)
+                self.dirty = False
+                return self._idle_screen() if self.lamps != IDLE_LAMPS else []
+            self.program, self.remaining = program, Call(program)
+        pending = [k for k in self.queue.pending() if k in self.poses]
+        places, query = self._places([self.location, HOME] + pending + list(self.tour_left), now)
+        if places is None:
+            self.text = "planning the tour"
+            return [query] if query is not None else []
+        self.lib = lib = library(places)
+        sched = plan_schedule(lib, places, self.location, pending, self.p.exact_limit, self.p.k,
+                              program=self.remaining, state=self._gstate())
+        for k in sched.unreachable:
+            self._skip_item(k, now, "no path to it on the current map")
+        nxt = self._choose_program()
+        ends = not sched.actions or (all(a == ("drive", HOME) for a in sched.actions) and nxt not in ("", "home"))
+        if ends and depth < 3 and not (isinstance(self.remaining, Call) and self.remaining.name == nxt):
+            self.remaining = None              # nothing left of this program (but going home): the next one
+            return self._plan(now, depth + 1)
+        self.last_plan_ms = sched.ms
+        self.counts["replans"] += 1
+        self.schedule, self.dirty = sched, False
+        self.todo = [tuple(a) for a in sched.actions]
+        for k in sched.order:
+            if self.queue.state_of(k) == "pending":
+                self.queue.mark(k, "scheduled", now)
+        return self._mode_directives(self.program)
+
+    def _gstate(self) -> dict:
+        """The fluents as GOLEX knows them: where the robot is, what is asked for, the tour, the choices."""
+        return {"robotLocation": self.location,
+                "request": frozenset(k for k in self.queue.pending() if k in self.poses),
+                "tour": tuple(self.tour_left), "wants_more": frozenset(self.wants_more)}
+
+    def _advance_program(self, action: tuple) -> None:
+        """The action is done: what remains of the program is what its transition leaves (online execution)."""
+        if self.remaining is None or self.lib is None:
+            return
+        state = self.lib.domain.initial(**self._gstate())
+        for a, rest, _ in steps(self.remaining, state, self.lib):
+            if a == action:
+                self.remaining = rest
+                return
+        # The world moved on under the program (a cancelled item, a new tour): start it again from here.
+        self.remaining = None
+        self.dirty = True
+
+    def _mode_directives(self, program: str) -> list[Directive]:
+        mode = "guide" if program == "visitor_tour" else "web"
+        if mode == self.speed_mode:
+            return []
+        self.speed_mode = mode
+        v = self.p.guide_v_max if mode == "guide" else self.p.web_v_max
+        return [("colli.mode", ColliModeRequest(t=0.0, mode=mode, v_max=v))]
+
+    def _finish(self, now: float) -> None:
+        self.event = "done" if self.program else self.event
+        self.program, self.tour, self.todo, self.schedule, self.remaining = "", "", [], None, None
+        self.text = "waiting for visitors at the entrance"
+
+    def _idle_screen(self) -> list[Directive]:
+        self.lamps = list(IDLE_LAMPS)
+        return [("interaction.screen", ScreenRequest(t=0.0, title="Welcome", text="Red: tour 1. Yellow: tour 2. "
+                                                     "Green: about me. Blue: what I am doing.", lit=IDLE_LAMPS))]
+
+    # --- starting actions (Table 5's macros) ------------------------------------------------------
+    def _start(self, action: tuple, now: float) -> list[Directive]:
+        self.current = Current(action, _FIRST_PHASE[action[0]], now, started=True)
+        return _STARTS[action[0]](self, self.current, now)
+
+    def _restart(self, cur: Current, now: float) -> list[Directive]:
+        """After a restart: the action in progress is taken up again from the beginning of its phase."""
+        cur.started = True
+        if cur.phase in ("drive", "turn"):
+            cur.phase, cur.t = "drive", now
+            return self._start_drive(cur, now)
+        if cur.phase in ("explain", "more", "offer"):
+            cur.t = now
+            return _STARTS[cur.action[0]](self, cur, now)
+        return []                              # camera stop: the time simply goes on
+
+    def _start_drive(self, cur: Current, now: float) -> list[Directive]:
+        target = cur.action[1]
+        self.seq += 1
+        cur.label = f"tasks-{self.seq}-{target}"
+        cur.progress_cost, cur.progress_t, cur.unreachable_t = math.inf, now, None
+        x, y, th = self.poses[target]
+        out: list[Directive] = []
+        if target == HOME:
+            self.text = "returning to the entrance"
+            out.append(("interaction.pantilt", PanTiltRequest(t=now, mode="hold", pan=0.0)))
+        else:
+            ex, vp = self._exhibit(target)
+            self.text = f"approaching exhibit {ex.id}: {ex.name}" + (f" (viewpoint {vp})" if vp is not None else "")
+            self.queue.mark(target, "visiting", now)
+            out.append(("interaction.pantilt", PanTiltRequest(t=now, mode="track", x=ex.position[0],
+                                                              y=ex.position[1])))
+            if self.tour:
+                out.append(("interaction.screen", ScreenRequest(t=now, title=f"Next: {ex.name}", text=self.text,
+                                                                image=ex.id, lit=["blue"])))
+                self.lamps = ["blue"]
+        if self.location != target:
+            self.event = "left" if self.location != HOME else ""
+        out += [("interaction.sound", SoundRequest(t=now, name="horn")),
+                ("interaction.sound", SoundRequest(t=now, name="music")),
+                ("plan.goal", PlanGoal(t=now, goals=[Pose(x=x, y=y, theta=th)], tolerance=self.p.goal_tolerance,
+                                       label=cur.label))]
+        return out
+
+    def _start_explain(self, cur: Current, now: float) -> list[Directive]:
+        ex, _ = self._exhibit(cur.action[1])
+        self.queue.mark(cur.action[1], "visiting", now)
+        return self._say(cur, now, ex.name, ex.short_text, ex.id, f"explaining exhibit {ex.id}: {ex.name}")
+
+    def _start_more(self, cur: Current, now: float) -> list[Directive]:
+        ex, _ = self._exhibit(cur.action[1])
+        return self._say(cur, now, ex.name, ex.long_text, ex.id, f"explaining exhibit {ex.id} in detail: {ex.name}")
+
+    def _say(self, cur: Current, now: float, title: str, text: str, image: str, ticker: str) -> list[Directive]:
+        self.seq += 1
+        cur.label = f"tasks-say-{self.seq}"
+        cur.until = now + speech_seconds(text) + self.p.explain_margin_s
+        self.text = ticker
+        self.lamps = ["blue"] if self.tour else []
+        return [("interaction.screen", ScreenRequest(t=now, title=title, text=text[:4000], image=image,
+                                                     lit=self.lamps)),
+                ("interaction.say", SayRequest(t=now, text=text, id=cur.label))]
+
+    def _start_offer(self, cur: Current, now: float) -> list[Directive]:
+        ex, _ = self._exhibit(cur.action[1])
+        cur.until = now + self.p.offer_s
+        self.lamps = ["green", "blue"]
+        self.text = f"at exhibit {ex.id}: {ex.name}"
+        return [("interaction.screen", ScreenRequest(t=now, title=ex.name, image=ex.id, lit=self.lamps,
+                                                     text="Green: tell me more. Blue: move on."))]
+
+    # --- phases -----------------------------------------------------------------------------------
+    def _phase_drive(self, cur: Current, now: float, inputs: Inputs) -> list[Directive]:
+        path = inputs.path
+        target = cur.action[1]
+        if now - cur.t > self.p.drive_timeout_s:
+            return self._drive_failed(cur, now, f"not there after {self.p.drive_timeout_s:.0f} s")
+        if path is None or path.label != cur.label:
+            if now - cur.t > self.p.unreachable_s + self.p.stall_s:
+                return self._drive_failed(cur, now, "the planner does not answer")
+            return []
+        if path.state == "arrived":
+            self.event = "arrived"
+            out: list[Directive] = [("interaction.sound", SoundRequest(t=now, name="stop"))]
+            if target == HOME:
+                return out + self._done(cur, now)
+            cur.phase, cur.t = "turn", now
+            self.text = self.text.replace("approaching", "arrived at")
+            return out + [("colli.turn", TurnRequest(t=now, theta=self.poses[target][2],
+                                                     tolerance=self.p.turn_tolerance, id=cur.label))]
+        if path.state == "invalid_goal":
+            return self._drive_failed(cur, now, "the planner refused the goal")
+        if path.state == "unreachable":
+            if cur.unreachable_t is None:
+                cur.unreachable_t = now
+            elif now - cur.unreachable_t >= self.p.unreachable_s:
+                return self._drive_failed(cur, now, f"unreachable for {self.p.unreachable_s:.0f} s")
+            return []
+        cur.unreachable_t = None
+        if math.isfinite(path.cost) and path.cost < cur.progress_cost - 0.25:
+            cur.progress_cost, cur.progress_t = path.cost, now
+        elif now - cur.progress_t > self.p.stall_s:
+            return self._drive_failed(cur, now, f"no progress for {self.p.stall_s:.0f} s")
+        return []
+
+    def _phase_turn(self, cur: Current, now: float, inputs: Inputs) -> list[Directive]:
+        theta = self.poses[cur.action[1]][2]
+        pose = inputs.pose
+        if pose is not None and pose.t >= cur.t and abs(float(angle_diff(pose.theta, theta))) <= self.p.turn_tolerance:
+            return self._done(cur, now)
+        if now - cur.t > self.p.turn_timeout_s:
+            self.reason = (f"did not face exhibit {cur.action[1]} within {self.p.turn_timeout_s:.0f} s; "
+                           "explaining anyway")
+            return self._done(cur, now)
+        return []
+
+    def _phase_timed(self, cur: Current, now: float, inputs: Inputs) -> list[Directive]:
+        if now < cur.until:
+            return []
+        if cur.phase == "explain" and not self.tour and self._web_item(cur.action[1]):
+            cur.phase, cur.t, cur.until = "camera", now, now + self.p.camera_stop_s
+            ex, _ = self._exhibit(cur.action[1])
+            self.text = f"at exhibit {ex.id}: {ex.name}, for the cameras"
+            return []
+        return self._done(cur, now)
+
+    def _web_item(self, key: str) -> bool:
+        return bool(self.queue.origins(key) & {"web", "demo", "operator"})
+
+    # --- completion and failure -------------------------------------------------------------------
+    def _done(self, cur: Current, now: float) -> list[Directive]:
+        """The action succeeded: its effects on the fluents (the domain's successor state)."""
+        name, arg = cur.action[0], cur.action[1]
+        self._advance_program(cur.action)
+        if name == "drive":
+            self.location = arg
+        elif name == "explain":
+            self.counts["visits"] += 1
+            self.queue.mark(arg, "explained", now)
+            if arg in self.tour_left:
+                self.tour_left.remove(arg)
+        elif name == "explain_more":
+            self.wants_more.discard(arg)
+        self.current = None
+        return []
+
+    def _drive_failed(self, cur: Current, now: float, why: str) -> list[Directive]:
+        target = cur.action[1]
+        self.current = None
+        out: list[Directive] = [("interaction.sound", SoundRequest(t=now, name="stop")),
+                                ("plan.goal", PlanGoal(t=now, goals=[], label=cur.label))]
+        if target == HOME:
+            self.reason = f"cannot return home: {why}"
+            self.todo = []
+            self._finish(now)
+            self.location = HOME         # nothing more to do; the operator is needed
+            return out
+        self._skip_item(target, now, why)
+        # Its explanation (and the offer) go with it; the rest is re-planned.
+        self.todo = [a for a in self.todo if a[1] != target]
+        self.dirty = True
+        return out
+
+    def _skip_item(self, key: str, now: float, why: str) -> None:
+        self.counts["skipped"] += 1
+        self.event = "skipped"
+        self.reason = f"skipped {key}: {why}"
+        self.queue.mark(key, "skipped", now, why)
+        if key in self.tour_left:
+            self.tour_left.remove(key)
+
+    # --- localization monitoring ------------------------------------------------------------------
+    def _monitor_localization(self, now: float, pose: PoseInfo | None) -> list[Directive]:
+        if pose is None:
+            return []
+        lost = pose.entropy > self.p.entropy_max
+        if not self.paused and lost and self.current is not None and self.current.phase == "drive":
+            self.paused = f"localization lost (entropy {pose.entropy:.1f} nats); waiting for it to recover"
+            self.counts["pauses"] += 1
+            return [("colli.mode", ColliModeRequest(t=now, mode="stop")),
+                    ("interaction.sound", SoundRequest(t=now, name="stop"))]
+        if self.paused and pose.entropy < self.p.entropy_ok:
+            self.paused = ""
+            mode, self.speed_mode = self.speed_mode, ""
+            out = self._mode_directives("visitor_tour" if mode == "guide" else "internet_tourguide")
+            if self.current is not None and self.current.phase == "drive":
+                self.current.t = now
+                out += self._start_drive(self.current, now)
+            return out
+        return []
+
+    # --- buttons (§5.1) ---------------------------------------------------------------------------
+    def _press(self, colour: str, now: float) -> list[Directive]:
+        self.counts["presses"] += 1
+        cur = self.current
+        if cur is not None and cur.phase == "offer":
+            if colour == "green":
+                out = self._done(cur, now)        # offer_more done; its sensing result enters the fluents
+                self.wants_more.add(cur.action[1])
+                self.dirty = True
+                return out
+            if colour == "blue":
+                return self._done(cur, now)
+            return []
+        if self.tour:
+            if colour == "blue":
+                self.tour_left, self.wants_more = [], set()
+                self.todo, self.dirty = [], True
+                if cur is not None and cur.phase in ("drive", "turn", "explain", "more"):
+                    self.current = None
+                self.reason = "the visitors ended the tour"
+                return [("interaction.sound", SoundRequest(t=now, name="stop"))]
+            return []
+        if self.program == "internet_tourguide" or self.queue.pending():
+            return [("interaction.screen", ScreenRequest(t=now, title="Busy", text=self.busy_text(),
+                                                         lit=self.lamps))]
+        if colour in ("red", "yellow"):
+            names = sorted(self.museum.tours)
+            name = "tour1" if colour == "red" else "tour2"
+            if name not in self.museum.tours:
+                name = names[0] if colour == "red" or len(names) < 2 else names[1]
+            why = self.start_tour(name, now)
+            return [] if not why else [("interaction.screen", ScreenRequest(t=now, title="Busy", text=why))]
+        if colour == "green":
+            return [("interaction.say", SayRequest(t=now, text=HELP_TEXT, id="help")),
+                    ("interaction.screen", ScreenRequest(t=now, title="About me", text=HELP_TEXT, lit=IDLE_LAMPS))]
+        return [("interaction.screen", ScreenRequest(t=now, title="What I am doing", text=self.queue_text(),
+                                                     lit=IDLE_LAMPS))]
+
+    def queue_text(self) -> str:
+        pend = self.queue.pending()
+        if not pend:
+            return "Nobody on the web has asked for an exhibit; I am waiting for visitors."
+        return f"Web visitors asked for {len(pend)} item(s): {', '.join(pend[:12])}"
+
+    # --- helpers ----------------------------------------------------------------------------------
+    def _exhibit(self, key: str):
+        ex_id, vp = split_key(key)
+        return self.museum.exhibit(ex_id), vp
+
+    def mode(self) -> str:
+        cur = self.current
+        if self.paused:
+            return "paused"
+        if cur is None:
+            return "waiting" if self.dirty and self.query is not None else "idle"
+        if cur.action[0] == "drive":
+            return "returning" if cur.action[1] == HOME else "driving"
+        if cur.phase in ("camera", "offer"):
+            return "waiting"
+        return "explaining"
+
+    def scheduled(self, now: float) -> tuple[ScheduledItem | None, list[ScheduledItem]]:
+        """The item in progress and the visits still to come, with the time each is expected."""
+        v = self.p.guide_v_max if self.speed_mode == "guide" else self.p.web_v_max
+        t = now
+        here = self.location
+        cur_item = None
+        if self.current is not None and self.current.action[1] != HOME:
+            key = self.current.action[1]
+            cur_item = self._item(key, now, 0.0)
+            here = key
+        items = []
+        for a in self.todo:
+            if a[0] == "drive":
+                leg = self._cost(here, a[1])
+                t += (leg / v if math.isfinite(leg) else 0.0)
+                if a[1] != HOME:
+                    items.append(self._item(a[1], t, leg))
+                here = a[1]
+            elif a[0] == "explain":
+                ex, _ = self._exhibit(a[1])
+                t += speech_seconds(ex.short_text) + (self.p.camera_stop_s if not self.tour else 0.0)
+        return cur_item, items
+
+    def _cost(self, a: str, b: str) -> float:
+        return self.dist.get((a, b), self._straight(a, b)) if a != b else 0.0
+
+    def _item(self, key: str, eta: float, leg: float) -> ScheduledItem:
+        ex_id, vp = split_key(key)
+        users, ids = self.queue.who(key)
+        return ScheduledItem(exhibit=ex_id, viewpoint=vp, users=users, request_ids=ids, eta=eta,
+                             cost=leg if math.isfinite(leg) else 0.0)
+
+    def state_message(self, now: float) -> TasksState:
+        cur, items = self.scheduled(now)
+        s = self.schedule
+        return TasksState(t=now, mode=self.mode(), text=self.text, current=cur, schedule=items,
+                          schedule_cost=s.cost if s is not None and math.isfinite(s.cost) else 0.0,
+                          schedule_bound=s.bound if s is not None and math.isfinite(s.bound) else 0.0,
+                          pending_items=len(self.queue.pending()), pending_requests=len(self.queue.open_requests()),
+                          tour=self.tour, speed_mode=self.speed_mode, event=self.event,
+                          reason=self.paused or self.reason)
+
+    def signature(self) -> tuple:
+        """What tasks.state shows, without the clock: a change of it is published at once."""
+        cur = self.current
+        return (self.mode(), self.text, None if cur is None else (cur.action, cur.phase), tuple(self.todo),
+                len(self.queue.pending()), len(self.queue.open_requests()), self.tour, self.paused, self.reason,
+                self.event)
+
+    # --- the journal ------------------------------------------------------------------------------
+    def snapshot(self) -> dict:
+        s = self.schedule
+        return {"version": 1, "queue": self.queue.snapshot(), "program": self.program, "location": self.location,
+                "tour": self.tour, "tour_left": list(self.tour_left), "wants_more": sorted(self.wants_more),
+                "todo": [list(a) for a in self.todo],
+                "remaining": program_text(self.remaining) if self.remaining is not None else None,
+                "current": self.current.as_dict() if self.current is not None else None,
+                "schedule": None if s is None else {"order": list(s.order), "cost": _num(s.cost),
+                                                    "bound": _num(s.bound), "exact": s.exact, "method": s.method},
+                "dirty": self.dirty, "paused": self.paused, "speed_mode": self.speed_mode, "seq": self.seq,
+                "counts": dict(self.counts), "reason": self.reason, "text": self.text}
+
+    def restore(self, snap: dict) -> None:
+        self.queue = Queue.restore(snap.get("queue", {}), self.queue.history)
+        self.program, self.location = snap.get("program", ""), snap.get("location", HOME)
+        self.tour, self.tour_left = snap.get("tour", ""), list(snap.get("tour_left", []))
+        self.wants_more = set(snap.get("wants_more", []))
+        self.todo = [tuple(a) for a in snap.get("todo", [])]
+        text = snap.get("remaining")
+        self.remaining = None
+        if text:
+            keys = list(self.poses)
+            self.lib = library(Places(keys, np.zeros((len(keys), len(keys)))))
+            procs = {k: len(v.params) for k, v in self.lib.procs.items()}
+            self.remaining = parse_program(text, self.lib.domain, procs)
+        cur = snap.get("current")
+        self.current = Current.from_dict(cur) if cur else None
+        sd = snap.get("schedule")
+        self.schedule = None if not sd else Schedule(tuple(sd["order"]), tuple(self.todo), _unnum(sd["cost"]),
+                                                     _unnum(sd["bound"]), bool(sd["exact"]), (), (), 0.0, 0,
+                                                     sd.get("method", ""))
+        self.dirty, self.paused = bool(snap.get("dirty", True)), snap.get("paused", "")
+        self.speed_mode = ""            # sent again: colli may have restarted too
+        self.seq = int(snap.get("seq", 0)) + 1000     # fresh labels: nothing stale matches them
+        self.counts.update(snap.get("counts", {}))
+        self.reason, self.text = snap.get("reason", ""), snap.get("text", self.text)
+        if self.program and not self.dirty:
+            self.dirty = self.current is None and not self.todo
+
+
+def _place_poses(museum: Museum) -> dict[str, tuple[float, float, float]]:
+    out = {HOME: tuple(museum.home)}
+    for e in museum.exhibits:
+        out[e.id] = tuple(e.approach)
+        for i, v in enumerate(e.viewpoints):
+            out[f"{e.id}@{i}"] = tuple(v)
+    return out
+
+
+_FIRST_PHASE = {"drive": "drive", "explain": "explain", "offer_more": "offer", "explain_more": "more"}
+_STARTS = {"drive": TaskControl._start_drive, "explain": TaskControl._start_explain,
+           "offer_more": TaskControl._start_offer, "explain_more": TaskControl._start_more}
+_PHASES = {"drive": TaskControl._phase_drive, "turn": TaskControl._phase_turn, "explain": TaskControl._phase_timed,
+           "camera": TaskControl._phase_timed, "offer": TaskControl._phase_timed, "more": TaskControl._phase_timed}
+
+__all__ = ["TaskControl", "GolexParams", "Inputs", "PathInfo", "PoseInfo", "Directive", "HELP_TEXT", "Action",
+           "show_action"]

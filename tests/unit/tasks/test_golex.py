@@ -1,0 +1,263 @@
+"""GOLEX's decision core (Table 5, §5.1, §5.2) driven step by step with what plan and localize would report;
+the queue's merging, cancellation and idempotency; the journal's round trip."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from services.tasks.core import Queue
+from services.tasks.golex import GolexParams, Inputs, PathInfo, PoseInfo, TaskControl
+from shared.museum import load_default_museum
+
+MUSEUM = load_default_museum()
+
+
+class FakeRobot:
+    """Answers GOLEX's directives as plan and localize would: a goal is reached `drive_s` later, a turn at
+    once; goals in `unreachable` are reported unreachable. Distances: 1.2 x the straight line."""
+
+    def __init__(self, ctl: TaskControl, drive_s: float = 10.0, unreachable: set[str] = frozenset()) -> None:
+        self.ctl = ctl
+        self.drive_s = drive_s
+        self.unreachable = unreachable
+        self.t = 0.0
+        self.goal = None
+        self.goal_t = 0.0
+        self.theta = 0.0
+        self.entropy = 1.0
+        self.log: list[tuple[str, object]] = []
+        self.presses: list[str] = []
+
+    def inputs(self) -> Inputs:
+        path = None
+        if self.goal is not None and self.goal.goals:
+            g = self.goal
+            key = g.label.split("-", 2)[2]
+            if key in self.unreachable:
+                state = "unreachable"
+            else:
+                state = "arrived" if self.t - self.goal_t >= self.drive_s else "ok"
+            path = PathInfo(state, g.label, max(0.0, 10.0 - (self.t - self.goal_t)), self.t)
+        pose = PoseInfo(0.0, 0.0, self.theta, self.entropy, self.t)
+        presses, self.presses = self.presses, []
+        return Inputs(path=path, pose=pose, presses=presses)
+
+    def run(self, seconds: float, dt: float = 0.5) -> None:
+        end = self.t + seconds
+        while self.t < end:
+            for topic, msg in self.ctl.step(self.t, self.inputs()):
+                self.log.append((topic, msg))
+                if topic == "plan.goal":
+                    self.goal, self.goal_t = msg, self.t
+                elif topic == "colli.turn":
+                    self.theta = msg.theta
+                elif topic == "plan.distances.request":
+                    p = msg.poses
+                    m = 1.2 * np.hypot(*(p[:, None, :2] - p[None, :, :2]).transpose(2, 0, 1))
+                    self.ctl.on_distances(msg.query_id, m, self.t)
+            self.t += dt
+
+    def actions(self) -> list[str]:
+        """drive(x) for each plan.goal with a goal, explain(x) for each say of an exhibit text."""
+        out = []
+        for topic, msg in self.log:
+            if topic == "plan.goal" and msg.goals:
+                out.append(f"drive({msg.label.split('-', 2)[2]})")
+            elif topic == "interaction.say" and msg.id.startswith("tasks-say"):
+                ex = next(e for e in MUSEUM.exhibits if e.short_text == msg.text or e.long_text == msg.text)
+                out.append(f"{'explain' if ex.short_text == msg.text else 'more'}({ex.id})")
+        return out
+
+
+def control(**kw) -> TaskControl:
+    return TaskControl(MUSEUM, GolexParams(**kw))
+
+
+def test_fig_21_requests_for_1_and_12_from_home():
+    ctl = control()
+    bot = FakeRobot(ctl)
+    ctl.add_request("r1", "ada", ["1", "12"], "web", 0.0)
+    bot.run(200)
+    assert bot.actions() == ["drive(1)", "explain(1)", "drive(12)", "explain(12)", "drive(home)"]
+    rec = ctl.queue.get("r1")
+    assert rec.items == {"1": "explained", "12": "explained"}
+    assert ctl.mode() == "idle" and ctl.location == "home"
+    topics = [t for t, _ in bot.log]
+    first_goal = topics.index("plan.goal")
+    # Table 5's drive macro: pan-tilt track, horn, music, then the goal; a turn after arrival.
+    assert topics[first_goal - 3:first_goal] == ["interaction.pantilt", "interaction.sound", "interaction.sound"]
+    assert "colli.turn" in topics and ("colli.mode", "web") in [(t, getattr(m, "mode", "")) for t, m in bot.log]
+    turn = next(m for t, m in bot.log if t == "colli.turn")
+    assert math.isclose(turn.theta, MUSEUM.exhibit("1").approach[2]) and turn.tolerance <= math.radians(10)
+
+
+def test_fig_22_a_request_for_5_while_explaining_1_is_served_before_12():
+    ctl = control()
+    bot = FakeRobot(ctl)
+    ctl.add_request("r1", "ada", ["1", "12"], "web", 0.0)
+    while ctl.mode() != "explaining":
+        bot.run(0.5)
+    ctl.add_request("r2", "bob", ["5"], "web", bot.t)
+    bot.run(300)
+    assert bot.actions() == ["drive(1)", "explain(1)", "drive(5)", "explain(5)", "drive(12)", "explain(12)",
+                             "drive(home)"]
+
+
+def test_web_items_get_the_camera_stop_and_the_speech_duration():
+    ctl = control()
+    bot = FakeRobot(ctl, drive_s=5.0)
+    ctl.add_request("r1", "ada", ["3"], "web", 0.0)
+    bot.run(120)
+    from shared.speech import speech_seconds
+
+    say = next(m for t, m in bot.log if t == "interaction.say")
+    i_say = next(i for i, (t, _) in enumerate(bot.log) if t == "interaction.say")
+    goals = [i for i, (t, m) in enumerate(bot.log) if t == "plan.goal" and m.goals]
+    assert len(goals) == 2 and goals[1] > i_say
+    # drive(home) only after speech + 30 s for the cameras: recorded by the control's own timeline
+    assert ctl.queue.get("r1").done_t["3"] >= 5.0 + speech_seconds(say.text) + 30.0
+
+
+def test_an_unreachable_exhibit_is_skipped_with_its_reason_and_the_tour_goes_on():
+    ctl = control(unreachable_s=5.0)
+    bot = FakeRobot(ctl, unreachable={"5"})
+    ctl.add_request("r1", "ada", ["5", "1"], "web", 0.0)
+    bot.run(300)
+    rec = ctl.queue.get("r1")
+    assert rec.items["5"] == "skipped" and "unreachable" in rec.reasons["5"]
+    assert rec.items["1"] == "explained"
+    assert "explain(5)" not in bot.actions() and bot.actions()[-1] == "drive(home)"
+
+
+def test_lost_localization_pauses_until_it_recovers():
+    ctl = control()
+    bot = FakeRobot(ctl, drive_s=20.0)
+    ctl.add_request("r1", "ada", ["2"], "web", 0.0)
+    bot.run(3)
+    assert ctl.mode() == "driving"
+    bot.entropy = 9.0
+    bot.run(2)
+    assert ctl.mode() == "paused" and ("colli.mode", "stop") in [(t, getattr(m, "mode", "")) for t, m in bot.log]
+    bot.run(30)
+    assert ctl.mode() == "paused"                      # it waits, however long
+    bot.entropy = 1.0
+    bot.run(1)
+    assert ctl.mode() == "driving"
+    assert [(t, m.mode) for t, m in bot.log if t == "colli.mode"][-1] == ("colli.mode", "web")
+    bot.run(200)
+    assert ctl.queue.get("r1").items["2"] == "explained"
+
+
+def test_several_users_asking_for_one_item_are_served_by_one_visit():
+    ctl = control()
+    bot = FakeRobot(ctl)
+    ctl.add_request("r1", "ada", ["9@3", "1"], "web", 0.0)
+    ctl.add_request("r2", "bob", ["9@3"], "web", 0.0)
+    assert ctl.queue.pending() == ["9@3", "1"]
+    bot.run(300)
+    assert bot.actions().count("drive(9@3)") == 1
+    assert ctl.queue.get("r1").items["9@3"] == ctl.queue.get("r2").items["9@3"] == "explained"
+
+
+def test_cancel_drops_items_nobody_else_wants():
+    q = Queue()
+    q.add("a", "ada", ["1", "2"], "web", 0.0)
+    q.add("b", "bob", ["2"], "web", 0.0)
+    assert q.cancel("a", 1.0) == ["1"]                 # 2 stays: bob wants it
+    assert q.pending() == ["2"] and q.get("a").items == {"1": "cancelled", "2": "cancelled"}
+    assert q.cancel("a", 2.0) == []                    # twice: nothing more
+
+
+def test_idempotency_keys_and_request_ids_queue_nothing_twice():
+    q = Queue()
+    first = q.add("a", "ada", ["1"], "web", 0.0, idempotency_key="k1")
+    again = q.add("b", "ada", ["1", "3"], "web", 1.0, idempotency_key="k1")
+    assert again.duplicate and again.record is first.record and q.pending() == ["1"]
+    assert q.add("a", "ada", ["5"], "web", 2.0).duplicate
+
+
+def test_the_queue_is_bounded_by_the_distinct_items():
+    q = Queue(history=10)
+    for i in range(300):
+        q.add(f"r{i}", f"u{i}", ["1", "9@2"], "web", float(i))
+    assert q.pending() == ["1", "9@2"]
+    q.mark("1", "explained", 400.0)
+    q.mark("9@2", "explained", 400.0)
+    q.add("new", "x", ["2"], "web", 401.0)
+    assert len(q.records) <= 11
+
+
+def test_the_journal_round_trip_continues_mid_drive_without_revisiting():
+    ctl = control()
+    bot = FakeRobot(ctl)
+    ctl.add_request("r1", "ada", ["1", "12", "5"], "web", 0.0)
+    while not (ctl.mode() == "driving" and ctl.queue.get("r1").items.get("1") == "explained"):
+        bot.run(0.5)
+    snap = ctl.snapshot()
+    import json
+
+    snap = json.loads(json.dumps(snap))                # what the journal carries
+    ctl2 = TaskControl(MUSEUM, GolexParams())
+    ctl2.restore(snap)
+    bot.ctl = ctl2
+    done_before = bot.actions()
+    bot.run(400)
+    after = bot.actions()[len(done_before):]
+    assert after[0] == done_before[-1]                 # the same drive, taken up again
+    visits = [a for a in done_before + after if a.startswith("explain")]
+    assert sorted(visits) == ["explain(1)", "explain(12)", "explain(5)"]     # each once
+    assert ctl2.queue.get("r1").items == {"1": "explained", "12": "explained", "5": "explained"}
+
+
+def press(bot: FakeRobot, colour: str, then: float = 0.5) -> None:
+    bot.presses.append(colour)
+    bot.run(then)
+
+
+def test_on_board_tour_buttons_more_or_move_on_and_the_5_s_default():
+    ctl = control()
+    bot = FakeRobot(ctl, drive_s=3.0)
+    bot.run(1)
+    assert ctl.lamps == ["red", "yellow", "green"]
+    press(bot, "red", then=1.5)                            # Tour 1
+    assert ctl.tour == "tour1" and ctl.speed_mode == "guide"
+    tour = list(MUSEUM.tours["tour1"])
+    while ctl.current is None or ctl.current.phase != "offer":
+        bot.run(0.5)
+    assert ctl.lamps == ["green", "blue"]
+    press(bot, "green")                                    # more: the long text of the first exhibit
+    while ctl.current is None or ctl.current.phase != "offer" or ctl.current.action[1] != tour[1]:
+        bot.run(0.5)
+    press(bot, "blue")                                     # move on
+    while ctl.current is None or ctl.current.phase != "offer" or ctl.current.action[1] != tour[2]:
+        bot.run(0.5)
+    t_offer = bot.t
+    while ctl.current is not None and ctl.current.phase == "offer":
+        bot.run(0.5)
+    assert 4.5 <= bot.t - t_offer <= 6.0                  # no press: move on after five seconds
+    acts = bot.actions()
+    assert acts[:4] == [f"drive({tour[0]})", f"explain({tour[0]})", f"more({tour[0]})", f"drive({tour[1]})"]
+    assert f"more({tour[1]})" not in acts
+    # Blue while driving ends the tour: home.
+    while ctl.mode() != "driving":
+        bot.run(0.5)
+    press(bot, "blue")
+    bot.run(100)
+    assert ctl.tour == "" and ctl.location == "home" and bot.actions()[-1] == "drive(home)"
+
+
+def test_idle_buttons_help_and_queue_and_a_press_during_a_web_tour_is_answered():
+    ctl = control()
+    bot = FakeRobot(ctl)
+    bot.run(1)
+    press(bot, "green")
+    assert any(t == "interaction.say" and m.id == "help" for t, m in bot.log)
+    press(bot, "blue")
+    assert any(t == "interaction.screen" and m.title == "What I am doing" for t, m in bot.log)
+    ctl.add_request("r1", "ada", ["13", "8"], "web", bot.t)
+    bot.run(3)
+    press(bot, "red")
+    answer = [m for t, m in bot.log if t == "interaction.screen" and m.title == "Busy"]
+    assert answer and "2 items are queued" in answer[-1].text and ctl.tour == ""
