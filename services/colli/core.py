@@ -697,3 +697,19 @@ def motion_between(odom_then: tuple[float, float, float], odom_now: tuple[float,
 def world_to_robot(pose: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """World points (N, 2) in the frame of the robot at `pose`."""
     return transform_points(inverse(pose), np.asarray(pts, dtype=np.float64).reshape(-1, 2))
+
+
+# --------------------------------------------------------------------------------------------------
+# Turning on the spot (GOLEX's robotTurnToPoint, §4.3 Table 5)
+
+def turn_on_spot(v: float, w: float, error: float, tolerance: float, params: DwaParams) -> tuple[float, float]:
+    """The next (v, w) of a turn on the spot by `error` rad: v brakes to 0, w heads for the wanted heading as
+    fast as the window allows and slow enough to stop on it (braking at brake_factor of the torque limit);
+    within `tolerance` / 2 the turn stops."""
+    window = dynamic_window(v, w, params, v_limit=0.0)
+    if abs(error) <= 0.5 * tolerance:
+        w_want = 0.0
+    else:
+        brake = params.brake_factor * params.acc_rot
+        w_want = math.copysign(min(params.w_max, math.sqrt(2.0 * brake * abs(error)), abs(error) / params.dt), error)
+    return window.v_lo, min(max(w_want, window.w_lo), window.w_hi)

@@ -40,6 +40,7 @@ from shared.messages import (
     BeamLabels,
     Belief,
     BoundaryUpdate,
+    ColliModeRequest,
     ColliState,
     LaserScan,
     Odometry,
@@ -47,6 +48,7 @@ from shared.messages import (
     Pose,
     RangeScan,
     Tactile,
+    TurnRequest,
     VelocityCommand,
 )
 from shared.museum import cad_map, load_museum, museum_path, outside_boundary
@@ -200,6 +202,7 @@ class ColliNode(Node):
         self.path_target: np.ndarray | None = None  # the last target on the path (robot frame)
         self.people = PeopleWatch(core.KnownSolids.from_cad(cad), self.params, unexpected_m=s.unexpected_m,
                                   brace_enabled=s.brace_pushes)
+        self.turn: TurnRequest | None = None       # colli.turn: the heading to face once arrived
 
     # --- modes -----------------------------------------------------------------------------------
     @property
@@ -297,6 +300,38 @@ class ColliNode(Node):
         self.boundary_source = "museum file" if msg.museum_default else "drawn"
         self.log.info("operational boundary now the %s one (%d corners)", self.boundary_source, poly.shape[0])
 
+    @on("colli.mode")
+    def on_mode(self, msg: ColliModeRequest) -> None:
+        """tasks sets the speed mode: guide 0.8 m/s on-board tours, web 0.3-0.5 m/s (§5.2)."""
+        try:
+            self.set_mode(msg.mode, msg.v_max)
+        except ModeError as e:
+            self._reject(f"colli.mode: {e}")
+
+    @on("colli.turn")
+    def on_turn(self, msg: TurnRequest) -> None:
+        """Once plan.path says arrived, turn on the spot to face msg.theta (GOLEX, Table 5)."""
+        if not (math.isfinite(msg.theta) and math.isfinite(msg.tolerance)):
+            self._reject("colli.turn with a non-finite heading")
+            return
+        self.turn = msg
+
+    def _turning(self, now: float, cmd: tuple[float, float]) -> tuple[float, float] | None:
+        """The turn's command in place of the stop at the goal, while a turn is wanted and not done."""
+        t = self.turn
+        if t is None or self.plan is None or self.plan.state != "arrived" or self.mode in ("stop", "manual"):
+            return None
+        pose, _ = self._pose_now(self.odom.latest())
+        if pose is None or now - t.t > 60.0 or (t.id and self.plan.label != t.id):
+            self.turn = None
+            return None
+        err = float(angle_diff(t.theta, pose[2]))
+        v, w = self._velocity(now)
+        nxt = core.turn_on_spot(v, w, err, t.tolerance, self.params)
+        if abs(err) <= 0.5 * t.tolerance and abs(nxt[1]) < 1e-6:
+            self.turn = None                  # faced it: done
+        return nxt
+
     @on("plan.path", latest_only=True)
     def on_plan(self, msg: PlanPath) -> None:
         pts = msg.points
@@ -360,6 +395,10 @@ class ColliNode(Node):
             # Inputs the core cannot use: stop under control rather than not at all.
             self.log.warning("cycle at t=%.3f: %s", now, e)
             state, cmd = self._emergency_stop(now, f"{e.code}: {e}")
+        turn = self._turning(now, cmd) if cmd is not None else None
+        if turn is not None:
+            cmd = turn
+            state.v, state.w, state.reason = turn[0], turn[1], "turning to face the exhibit"
         self.cycle_ms.append((time.perf_counter() - t0) * 1000.0)
         self.cycles += 1
         if cmd is not None:

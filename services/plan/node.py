@@ -27,7 +27,7 @@ from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
 from shared.geometry import GridSpec
-from shared.messages import Belief, MapUpdate, PlanGoal, PlanPath, Pose
+from shared.messages import Belief, DistanceQuery, DistanceReply, MapUpdate, PlanGoal, PlanPath, Pose
 from shared.museum import cad_map, load_museum, museum_path
 from shared.node import Node, on, periodic
 from shared.robot import DEFAULT_ROBOT
@@ -159,6 +159,23 @@ class PlanNode(Node):
                 self.label = msg.label
                 self.rejected_goal = str(e)
         await self.replan()
+
+    @on("plan.distances.request")
+    async def on_distances(self, msg: DistanceQuery) -> None:
+        """The task planner's question (§4.3): the cost between every pair of poses on the current map, as
+        POST /distances answers it; a bad query is answered with the reason instead of a matrix."""
+        poses, error, m = msg.poses, "", np.zeros((0, 0))
+        if poses.ndim != 2 or poses.shape[1] != 3 or not 1 <= len(poses) <= 64:
+            error = f"poses must be (N, 3) with 1 <= N <= 64, got {poses.shape}"
+        else:
+            try:
+                m = self.planner.distances([tuple(p) for p in poses])
+            except PlanError as e:
+                error = f"{e.code}: {e}"
+        if error:
+            self.log.warning("plan.distances.request %s refused: %s", msg.query_id, error)
+        await self.publish("plan.distances.reply", DistanceReply(t=self.clock.now(), query_id=msg.query_id,
+                                                                 matrix=m, error=error))
 
     # --- commands (also used by the HTTP routes) -----------------------------------------------
     def set_goals(self, poses: list[tuple[float, float, float]], tolerance: float | None = None,
