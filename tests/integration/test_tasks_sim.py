@@ -2,8 +2,9 @@
 real one: sim → base/laser → localize → map → plan → colli, and tasks on top (§4.3, §5.1). The robot
 physically arrives at each approach pose (checked against sim truth) and faces the exhibit before it
 explains. Fig. 21/22: requests {1, 12} planned 1 then 12; 5 asked for while explaining 1 → 5 before 12.
-A passage blocked by stools: the exhibit behind it is skipped with its reason and the tour goes on. §5.1: a visitor's presses
-start tour 1, let the five seconds pass at the first exhibit, and end the tour (the robot goes home)."""
+A passage blocked by stools: the exhibit behind it is skipped with its reason and the tour goes on.
+§5.1: a visitor's presses start tour 1, let the five seconds pass at the first exhibit, and end the tour
+(the robot goes home)."""
 
 from __future__ import annotations
 
