@@ -65,3 +65,23 @@ def mst_subset(w: np.ndarray, idx: np.ndarray) -> float:
             if not in_tree[i] and w[idx[j], idx[i]] < key[i]:
                 key[i] = w[idx[j], idx[i]]
     return total
+
+
+@njit(cache=True)
+def path_bound(w: np.ndarray, here: int, home: int, rest: np.ndarray) -> float:
+    """A lower bound of a path here → all of rest → home (rest excludes both): the larger of MST(rest ∪
+    {here, home}) and MST(rest) + the cheapest edge here → rest + the cheapest edge rest → home."""
+    n = rest.shape[0]
+    if n == 0:
+        return 0.0 if here == home else w[here, home]
+    idx = np.empty(n + 2, np.int64)
+    idx[0] = here
+    idx[1] = home
+    idx[2:] = rest
+    tree = mst_subset(w, idx) if here != home else mst_subset(w, idx[1:])
+    a = np.inf
+    b = np.inf
+    for i in range(n):
+        a = min(a, w[here, rest[i]])
+        b = min(b, w[rest[i], home])
+    return max(tree, mst_subset(w, rest) + a + b)

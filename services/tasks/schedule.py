@@ -89,14 +89,19 @@ def _remaining(state: State, places: Places) -> list[str]:
 
 
 def mst_heuristic(places: Places):
-    """h(s): MST over where the robot is, the reachable pending requests and home (admissible: every
-    execution's remaining drives form a path through them, a spanning tree)."""
+    """h(s): a lower bound of the travel left. The remaining drives are a path from where the robot is,
+    through the reachable pending requests R, to home; such a path is a spanning tree of R ∪ {here, home}
+    (≥ its MST), and also a spanning path of R (≥ MST(R)) plus one edge from here into R and one from R
+    home. The larger of the two is admissible."""
     sym = np.ascontiguousarray(np.minimum(places.matrix, places.matrix.T))
     index = places.index
+    home = index[HOME]
 
     def h(state: State) -> float:
-        idx = np.fromiter(dict.fromkeys(index[k] for k in _remaining(state, places)), np.int64)
-        return float(kernels.mst_subset(sym, idx))
+        here = index[state["robotLocation"]]
+        rest = np.fromiter((r for r in dict.fromkeys(index[k] for k in _remaining(state, places)[1:-1])
+                            if r != here and r != home), np.int64)
+        return float(kernels.path_bound(sym, here, home, rest))
 
     return h
 

@@ -85,3 +85,19 @@ def test_unreachable_items_are_reported_not_scheduled():
     lib = library(places)
     s = plan_schedule(lib, places, HOME, ["1", "3", "5"])
     assert s.unreachable == ("3",) and sorted(s.order) == ["1", "5"]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_path_bound_kernel_is_its_reference_and_below_every_path(seed):
+    rng = np.random.default_rng(seed)
+    n = 7
+    xy = rng.uniform(0, 20, (n, 2))
+    d = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1))
+    here, home = (0, 1) if seed % 2 == 0 else (1, 1)
+    rest = np.array([i for i in range(n) if i not in (here, home)], np.int64)
+    ref_tree = reference_mst(d[np.ix_([here, home, *rest], [here, home, *rest])]) if here != home else \
+        reference_mst(d[np.ix_([home, *rest], [home, *rest])])
+    ref = max(ref_tree, reference_mst(d[np.ix_(rest, rest)]) + d[here, rest].min() + d[rest, home].min())
+    assert math.isclose(kernels.path_bound(d, here, home, rest), ref, abs_tol=1e-9)
+    best = min(path_cost(d, np.array([here, *p, home])) for p in itertools.permutations(rest))
+    assert kernels.path_bound(d, here, home, rest) <= best + 1e-9
