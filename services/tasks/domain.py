@@ -78,10 +78,18 @@ def tour_domain(places: Places) -> Domain:
     return d
 
 
+_PROCS: dict[tuple, dict] = {}
+
+
 def library(places: Places, files: tuple[str, ...] = PROGRAM_FILES) -> Library:
-    """The domain with the procedures of the program files."""
+    """The domain with the procedures of the program files (parsed once; GologSyntaxError names the file
+    and line of a program that does not parse)."""
     d = tour_domain(places)
-    return Library(d, load([PROGRAMS / f for f in files], d))
+    key = tuple((f, (PROGRAMS / f).stat().st_mtime_ns) for f in files)
+    procs = _PROCS.get(key)
+    if procs is None:
+        procs = _PROCS[key] = load([PROGRAMS / f for f in files], d)
+    return Library(d, procs)
 
 
 def initial(lib: Library, at: str = HOME, request: Mapping | list = (), tour: tuple = ()) -> State:

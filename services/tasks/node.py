@@ -16,8 +16,10 @@ from __future__ import annotations
 import math
 from typing import ClassVar, Literal
 
+import numpy as np
 from pydantic import Field
 
+from services.tasks.domain import HOME, Places, library
 from services.tasks.golex import GolexParams, Inputs, PathInfo, PoseInfo, TaskControl
 from shared.bus import Bus, BusError
 from shared.clock import Clock
@@ -72,6 +74,7 @@ class TasksNode(Node):
                                   drive_timeout_s=s.drive_timeout_s, turn_timeout_s=s.turn_timeout_s,
                                   entropy_max=s.entropy_max, entropy_ok=s.entropy_ok, exact_limit=s.exact_limit,
                                   k=s.k, distance_wait_s=s.distance_wait_s)
+        library(Places([HOME], np.zeros((1, 1))))      # the GOLOG programs load, or the service does not start
         self.control = TaskControl(self.museum, self.params)
         self.path: PathInfo | None = None
         self.pose: PoseInfo | None = None
