@@ -226,8 +226,14 @@ async def bench_lockstep(minutes: float, drain: float, mean_interval_s: float, s
         if rec is not None and all(st == "explained" for st in rec.items.values()):
             served += 1
             waits.append(max(rec.done_t.values()) - t0)
-    skipped = sum(1 for rid in sent if tasks.control.queue.get(rid) and any(
-        st == "skipped" for st in tasks.control.queue.get(rid).items.values()))
+    skipped = 0
+    for rid in sent:
+        rec = tasks.control.queue.get(rid)
+        if rec is not None and any(st == "skipped" for st in rec.items.values()):
+            skipped += 1
+            log(f"(d) {rid}: skipped {', '.join(f'{k} ({why})' for k, why in rec.reasons.items())}")
+        elif rec is not None and not all(st == "explained" for st in rec.items.values()):
+            log(f"(d) {rid}: not served by the end: {rec.items}")
     log(f"(d) ran {ls.clock.now() / 60:.1f} simulated minutes ({minutes} with arrivals) in "
         f"{time.monotonic() - wall0:.0f} s wall: {len(sent)} requests, {served} served, {skipped} with a skipped "
         f"item; counts {tasks.control.counts}")

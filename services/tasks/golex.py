@@ -437,6 +437,11 @@ class TaskControl:
     def _phase_drive(self, cur: Current, now: float, inputs: Inputs) -> list[Directive]:
         path = inputs.path
         target = cur.action[1]
+        if target != HOME and target not in self.tour_left and not self.queue.wanted(target):
+            self.current, self.dirty = None, True         # cancelled by everyone who wanted it: re-plan
+            self.todo = [a for a in self.todo if a[1] != target]
+            self.reason = f"{target} was cancelled on the way"
+            return [("interaction.sound", SoundRequest(t=now, name="stop"))]
         if now - cur.t > self.p.drive_timeout_s:
             return self._drive_failed(cur, now, f"not there after {self.p.drive_timeout_s:.0f} s")
         if path is None or path.label != cur.label:

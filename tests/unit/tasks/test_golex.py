@@ -261,3 +261,16 @@ def test_idle_buttons_help_and_queue_and_a_press_during_a_web_tour_is_answered()
     press(bot, "red")
     answer = [m for t, m in bot.log if t == "interaction.screen" and m.title == "Busy"]
     assert answer and "2 items are queued" in answer[-1].text and ctl.tour == ""
+
+
+def test_cancelling_the_item_driven_to_turns_the_robot_to_the_next():
+    ctl = control()
+    bot = FakeRobot(ctl, drive_s=20.0)
+    ctl.add_request("r1", "ada", ["1"], "web", 0.0)
+    ctl.add_request("r2", "bob", ["12"], "web", 0.0)
+    bot.run(3)
+    assert ctl.current.action == ("drive", "1")
+    assert ctl.cancel_request("r1", bot.t) == ["1"]
+    bot.run(100)
+    assert bot.actions()[:3] == ["drive(1)", "drive(12)", "explain(12)"]
+    assert ctl.queue.get("r1").items == {"1": "cancelled"} and ctl.queue.get("r2").items == {"12": "explained"}
