@@ -73,6 +73,8 @@ class GolexParams:
     belief_stale_s: float = 5.0
     distance_wait_s: float = 20.0        # then straight-line estimates stand in for the planner's costs
     distance_max_age_s: float = 300.0
+    defer_s: float = 180.0               # an item without a path this long is skipped
+    retry_s: float = 15.0                # distances to such items are asked for again this often
     goal_tolerance: float = 0.3
     exact_limit: int = 12
     k: int = 3
@@ -145,6 +147,7 @@ class TaskControl:
         self.dist: dict[tuple[str, str], float] = {}
         self.dist_source = "none"
         self.dist_t = 0.0
+        self.deferred: dict[str, float] = {}  # items without a path now -> since when
         self.query: dict | None = None        # the distance query out: id, keys, t
         # Execution state (journalled)
         self.program = ""                     # internet_tourguide | visitor_tour | home | "" (idle)
@@ -224,6 +227,12 @@ class TaskControl:
         keys = list(dict.fromkeys(keys))
         if self.dist and now - self.dist_t > self.p.distance_max_age_s and self.query is None:
             self.dist.clear()              # the map changes (people, stools): ask again now and then
+        if self.query is None:
+            for k in self.deferred:           # no path last time: ask the planner again now and then
+                if now - self.dist_t >= self.p.retry_s:
+                    for o in keys:
+                        self.dist.pop((k, o), None)
+                        self.dist.pop((o, k), None)
         missing = [k for k in keys if any((k, o) not in self.dist for o in keys)]
         if missing:
             if self.query is None:
@@ -310,7 +319,13 @@ class TaskControl:
         sched = plan_schedule(lib, places, self.location, pending, self.p.exact_limit, self.p.k,
                               program=self.remaining, state=self._gstate())
         for k in sched.unreachable:
-            self._skip_item(k, now, "no path to it on the current map")
+            # Visitors standing at a viewpoint make it unreachable for a while: ask again before giving up.
+            first = self.deferred.setdefault(k, now)
+            if now - first >= self.p.defer_s:
+                self.deferred.pop(k)
+                self._skip_item(k, now, f"no path to it on the map for {self.p.defer_s:.0f} s")
+        for k in [k for k in self.deferred if k not in sched.unreachable]:
+            self.deferred.pop(k)
         nxt = self._choose_program()
         ends = not sched.actions or (all(a == ("drive", HOME) for a in sched.actions) and nxt not in ("", "home"))
         if ends and depth < 3 and not (isinstance(self.remaining, Call) and self.remaining.name == nxt):
@@ -457,13 +472,13 @@ class TaskControl:
             self.text = self.text.replace("approaching", "arrived at")
             return out + [("colli.turn", TurnRequest(t=now, theta=self.poses[target][2],
                                                      tolerance=self.p.turn_tolerance, id=cur.label))]
-        if path.state == "invalid_goal":
-            return self._drive_failed(cur, now, "the planner refused the goal")
-        if path.state == "unreachable":
+        if path.state in ("unreachable", "invalid_goal"):
+            # invalid_goal: the goal cell is occupied on the map, often by visitors standing there.
             if cur.unreachable_t is None:
                 cur.unreachable_t = now
             elif now - cur.unreachable_t >= self.p.unreachable_s:
-                return self._drive_failed(cur, now, f"unreachable for {self.p.unreachable_s:.0f} s")
+                what = "unreachable" if path.state == "unreachable" else "the goal occupied on the map"
+                return self._drive_failed(cur, now, f"{what} for {self.p.unreachable_s:.0f} s")
             return []
         cur.unreachable_t = None
         if math.isfinite(path.cost) and path.cost < cur.progress_cost - 0.25:
@@ -501,6 +516,8 @@ class TaskControl:
         """The action succeeded: its effects on the fluents (the domain's successor state)."""
         name, arg = cur.action[0], cur.action[1]
         self._advance_program(cur.action)
+        if self.deferred:
+            self.dirty = True                 # try the items without a path again
         if name == "drive":
             self.location = arg
         elif name == "explain":

@@ -55,6 +55,8 @@ class TasksSettings(Settings):
     exact_limit: int = Field(12, ge=0, le=14, description="pending items planned exactly (A*)")
     k: int = Field(3, ge=1, le=20, description="beyond: GOLOG's choice limited to the k nearest")
     distance_wait_s: float = Field(20.0, gt=0, le=600)
+    defer_s: float = Field(180.0, ge=0, le=3600, description="an item without a path this long is skipped")
+    retry_s: float = Field(15.0, gt=0, le=600, description="distances to such items asked for again this often")
     journal_keep: int = Field(20, ge=2, le=1000, description="snapshots kept on tasks.journal")
 
 
@@ -73,7 +75,7 @@ class TasksNode(Node):
                                   offer_s=s.offer_s, unreachable_s=s.unreachable_s, stall_s=s.stall_s,
                                   drive_timeout_s=s.drive_timeout_s, turn_timeout_s=s.turn_timeout_s,
                                   entropy_max=s.entropy_max, entropy_ok=s.entropy_ok, exact_limit=s.exact_limit,
-                                  k=s.k, distance_wait_s=s.distance_wait_s)
+                                  k=s.k, distance_wait_s=s.distance_wait_s, defer_s=s.defer_s, retry_s=s.retry_s)
         library(Places([HOME], np.zeros((1, 1))))      # the GOLOG programs load, or the service does not start
         self.control = TaskControl(self.museum, self.params)
         self.path: PathInfo | None = None

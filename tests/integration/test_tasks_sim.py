@@ -118,7 +118,8 @@ async def test_fig_21_then_a_request_for_5_while_explaining_1_is_served_before_1
 
 
 async def test_an_exhibit_behind_a_blocked_passage_is_skipped_and_the_tour_goes_on():
-    ls, bus, clock, sim, obs = stack(TasksSettings(camera_stop_s=1.0, web_v_max=0.5, unreachable_s=8.0))
+    ls, bus, clock, sim, obs = stack(TasksSettings(camera_stop_s=1.0, web_v_max=0.5, unreachable_s=8.0,
+                                                  defer_s=10.0, retry_s=3.0))
     await ls.start()
     # Three stools across the lobby's way into the hall: nothing beyond it can be reached from home.
     for sid, x in (("s1", 7.35), ("s2", 7.8), ("s3", 8.25)):

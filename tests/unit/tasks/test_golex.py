@@ -274,3 +274,31 @@ def test_cancelling_the_item_driven_to_turns_the_robot_to_the_next():
     bot.run(100)
     assert bot.actions()[:3] == ["drive(1)", "drive(12)", "explain(12)"]
     assert ctl.queue.get("r1").items == {"1": "cancelled"} and ctl.queue.get("r2").items == {"12": "explained"}
+
+
+def test_an_item_without_a_path_is_asked_for_again_before_it_is_skipped():
+    ctl = control(defer_s=60.0, retry_s=5.0)
+    bot = FakeRobot(ctl, drive_s=5.0)
+    blocked = {"on": True}
+    answer = ctl.on_distances
+
+    def distances(qid, m, now, error=""):
+        keys = ctl.query["keys"] if ctl.query else []
+        if blocked["on"] and "5" in keys:
+            m = m.copy()
+            m[:, keys.index("5")] = np.inf              # visitors stand at 5's pose
+        return answer(qid, m, now, error)
+
+    ctl.on_distances = distances
+    ctl.add_request("r1", "ada", ["5", "1"], "web", 0.0)
+    bot.run(55)
+    assert ctl.queue.get("r1").items == {"5": "pending", "1": "explained"}      # 5 waits, 1 is served
+    bot.run(30)
+    assert ctl.queue.get("r1").items == {"5": "skipped", "1": "explained"}      # still no path after 60 s
+    assert "60 s" in ctl.queue.get("r1").reasons["5"]
+    ctl.add_request("r2", "bob", ["5"], "web", bot.t)
+    bot.run(20)
+    assert ctl.queue.get("r2").items == {"5": "pending"}
+    blocked["on"] = False                                                      # the visitors walked away
+    bot.run(80)
+    assert ctl.queue.get("r2").items == {"5": "explained"}
