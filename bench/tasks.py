@@ -187,7 +187,8 @@ def bench_ortools_49(places: Places, seeds: int) -> float:
 
 # --- (d) the whole stack ----------------------------------------------------------------------------
 
-async def bench_lockstep(minutes: float, drain: float, mean_interval_s: float, seed: int) -> tuple[float, float]:
+async def bench_lockstep(minutes: float, drain: float, mean_interval_s: float, seed: int,
+                         max_wall_s: float) -> tuple[float, float]:
     from compose.lockstep import Lockstep
     from shared.messages import TourRequest
 
@@ -202,8 +203,12 @@ async def bench_lockstep(minutes: float, drain: float, mean_interval_s: float, s
     next_t = float(rng.exponential(mean_interval_s))
     wall0 = time.monotonic()
     n = 0
+    cut = False
     while ls.clock.now() < t_end + drain * 60.0:
         now = ls.clock.now()
+        if time.monotonic() - wall0 > max_wall_s:
+            cut = True                  # out of wall time: count only what had `drain` minutes to finish
+            break
         if now < t_end and now >= next_t:
             k = int(rng.integers(1, 4))
             pick = [web_items[i] for i in rng.choice(len(web_items), k, replace=False)]
@@ -220,6 +225,12 @@ async def bench_lockstep(minutes: float, drain: float, mean_interval_s: float, s
         if int(ls.clock.now()) % 300 == 0:
             log(f"(d) t={ls.clock.now() / 60:.0f} min sim, {time.monotonic() - wall0:.0f} s wall, {n} requests, "
                 f"{len(tasks.control.queue.pending())} items pending, mode {tasks.control.mode()}")
+    t_run = ls.clock.now()
+    if cut:
+        late = [rid for rid, t0 in sent.items() if t0 > t_run - drain * 60.0]
+        log(f"(d) CUT SHORT by --max-wall-s at {t_run / 60:.1f} simulated minutes: {len(late)} requests of the "
+            f"last {drain} minutes are left out of the ratio")
+        sent = {rid: t0 for rid, t0 in sent.items() if rid not in late}
     served, waits = 0, []
     for rid, t0 in sent.items():
         rec = tasks.control.queue.get(rid)
@@ -250,6 +261,7 @@ def main() -> None:
     ap.add_argument("--drain", type=float, default=10.0, help="simulated minutes to finish the queue after")
     ap.add_argument("--interval", type=float, default=180.0, help="mean seconds between web requests in (d)")
     ap.add_argument("--seed", type=int, default=1999)
+    ap.add_argument("--max-wall-s", type=float, default=7200.0, help="stop (d) after this much wall time")
     args = ap.parse_args()
     places = planner_matrix()
     rng = np.random.default_rng(args.seed)
@@ -257,7 +269,8 @@ def main() -> None:
     a = bench_schedule_100(places, args.reps, rng)
     b = bench_optimal_12(places, args.seeds)
     c = bench_ortools_49(places, args.seeds)
-    served, wait = asyncio.run(bench_lockstep(args.minutes, args.drain, args.interval, args.seed))
+    served, wait = asyncio.run(bench_lockstep(args.minutes, args.drain, args.interval, args.seed,
+                                                     args.max_wall_s))
     out = {"schedule_ms_100_requests": round(a, 2), "cost_ratio_vs_optimal_12": round(b, 4),
            "cost_ratio_vs_ortools_49": round(c, 4), "requests_served_ratio_1h": None if math.isnan(served) else
            round(served, 4), "mean_wait_s_1h": None if math.isnan(wait) else round(wait, 1)}
