@@ -395,7 +395,8 @@ class ColliNode(Node):
             # Inputs the core cannot use: stop under control rather than not at all.
             self.log.warning("cycle at t=%.3f: %s", now, e)
             state, cmd = self._emergency_stop(now, f"{e.code}: {e}")
-        turn = self._turning(now, cmd) if cmd is not None else None
+        # Only where µDWA stops at the goal: with stale data or anything else in the way, no turn.
+        turn = self._turning(now, cmd) if cmd is not None and state.reason == "arrived" else None
         if turn is not None:
             cmd = turn
             state.v, state.w, state.reason = turn[0], turn[1], "turning to face the exhibit"
