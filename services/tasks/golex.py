@@ -8,9 +8,13 @@ directives to publish (topic, message). No I/O and no clock: the node only wires
     horn, music, speed mode, plan.goal to L's pose; when plan.path says "arrived", colli.turn to the
     pose's heading (done within the tolerance or after a timeout). explain(E) = screen and speech for
     shared.speech.speech_seconds(text), then for web users a stop for the camera images (§5.2).
-  * Monitoring: every phase has a timeout; an unreachable goal (plan "unreachable" for unreachable_s,
-    "invalid_goal", or no progress for stall_s) is skipped with its reason and the tour goes on; a lost
-    localization (entropy above entropy_max) pauses the tour until it is below entropy_ok.
+  * Monitoring: every phase has a timeout; an unreachable goal (plan "unreachable" or "invalid_goal" for
+    unreachable_s, or no progress for stall_s) is skipped with its reason and the tour goes on; an item
+    with no path when the schedule is made (visitors standing at a viewpoint) is asked for again every
+    retry_s and skipped after defer_s; a lost localization (entropy above entropy_max) pauses the tour
+    until it is below entropy_ok.
+  * GOLOG runs online: what is left of the program after each action (its transition) is kept, and
+    updateSchedule searches it again from the fluents as they are (new requests, the visitors' choices).
   * Exogenous events: requests arriving while the robot explains make updateSchedule re-plan what is
     left (Figs. 21-22); a request while it drives home re-plans at once.
   * The on-board tour flow of §5.1 (buttons, lamps, "more or move on" with a 5 s default).

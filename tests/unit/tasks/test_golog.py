@@ -272,3 +272,17 @@ def test_a_broken_program_file_fails_to_load_with_its_path(tmp_path):
     bad.write_text("# a comment\nproc broken\n  drive(home) ;;\nendProc\n")
     with pytest.raises(GologSyntaxError, match=r"broken.golog:3: "):
         load([PROGRAMS / "internet_tourguide.golog", bad], tour_domain(museum_places()))
+
+
+def test_a_remaining_program_prints_and_parses_back_for_the_journal():
+    from services.tasks.syntax import parse_program, program_text
+
+    lib = library(museum_places())
+    arity = {k: len(v.params) for k, v in lib.procs.items()}
+    s = lib.domain.initial(tour=("3", "1"), request=frozenset({"9"}))
+    p = Call("visitor_tour")
+    for _ in range(5):
+        assert parse_program(program_text(p), lib.domain, arity) == p
+        (a, p, s), = list(steps(p, s, lib))
+    text = program_text(lib.procs["internet_tourguide"].body)
+    assert parse_program(text, lib.domain, arity) == lib.procs["internet_tourguide"].body
