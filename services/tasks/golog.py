@@ -20,7 +20,6 @@ every object of the active domain.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -469,8 +468,10 @@ def substitute(p: Program, x: str, o: Any) -> Program:
         return type(p)(p.name, tuple(_sub_term(t, x, o) for t in p.args))
     if isinstance(p, Test):
         return Test(sub_formula(p.cond, x, o))
-    if isinstance(p, (Seq, Choice)):
-        return type(p)(substitute(p.__dict__[_A[type(p)][0]], x, o), substitute(p.__dict__[_A[type(p)][1]], x, o))
+    if isinstance(p, Seq):
+        return Seq(substitute(p.first, x, o), substitute(p.second, x, o))
+    if isinstance(p, Choice):
+        return Choice(substitute(p.left, x, o), substitute(p.right, x, o))
     if isinstance(p, If):
         return If(sub_formula(p.cond, x, o), substitute(p.then, x, o), substitute(p.orelse, x, o))
     if isinstance(p, While):
@@ -478,9 +479,6 @@ def substitute(p: Program, x: str, o: Any) -> Program:
     if isinstance(p, Pi):
         return p if p.var == x else Pi(p.var, substitute(p.body, x, o))
     return p
-
-
-_A = {Seq: ("first", "second"), Choice: ("left", "right")}
 
 
 def ground(args: tuple[Term, ...], where: str) -> tuple:
@@ -769,5 +767,3 @@ def executions(p: Program, s: Situation, lib: Library, limit: int = 100000) -> I
             return
         yield s1.actions[len(s.actions):]
 
-
-INF = math.inf
