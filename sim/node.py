@@ -3,6 +3,8 @@
 In: `hw.motor` (set-points for the synchro drive). Out, as the robot's firmware would send them:
 `hw.encoders` (cumulative ticks), `hw.laser` (two raw 180° frames per scan), `hw.sonar`, `hw.ir`,
 `hw.bumpers`. Ground truth goes to `sim.truth` only, for tests, benchmarks and statistics.
+Cameras (§5.2): each `hw.camera.request` is answered with one `hw.camera.frame` per camera, every
+one rendered at the same instant (sim/cameras.py); the on-board camera looks where `hw.pantilt` says.
 """
 
 from __future__ import annotations
@@ -17,10 +19,12 @@ from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
 from shared.messages import (
+    CameraRequest,
     Contact,
     EncoderTicks,
     HazardEntry,
     MotorCommand,
+    PanTiltState,
     Pose,
     RawBumpers,
     RawLaserFrame,
@@ -30,6 +34,7 @@ from shared.messages import (
 from shared.museum import load_museum, museum_path, static_segments
 from shared.node import Node, on, periodic
 from shared.robot import DEFAULT_ROBOT
+from sim.cameras import Cameras
 from sim.sensors import Infrared, Laser, Sonar
 from sim.visitors import BEHAVIOURS
 from sim.world import World
@@ -44,6 +49,8 @@ class SimSettings(Settings):
     step_hz: float = Field(50.0, ge=20, le=500, description="physics steps per simulated second")
     truth_hz: float = Field(10.0, gt=0, le=100)
     start: list[float] | None = Field(None, description="robot start pose [x, y, theta]; default: home")
+    camera_width: int = Field(320, ge=64, le=1280, description="camera images' width, pixels")
+    camera_height: int = Field(240, ge=48, le=960, description="camera images' height, pixels")
 
     @field_validator("mix")
     @classmethod
@@ -52,6 +59,7 @@ class SimSettings(Settings):
 
 
 SETTINGS = SimSettings
+CAMERA_STREAM_LEN = 40          # frames kept on the bus (each some 10 kB)
 
 
 def validate_mix(mix: dict[str, float]) -> dict[str, float]:
@@ -92,6 +100,9 @@ class SimNode(Node):
         self._bumpers = np.zeros(self.robot.bumpers.count, dtype=bool)
         self.last_truth: Truth | None = None
         self.steps = 0
+        self._cameras: Cameras | None = None      # built at the first request (numba, plaque textures)
+        self._head = (0.0, 0.0)                   # pan, tilt: looking ahead until hw.pantilt says more
+        self.camera_counts = {"requests": 0, "frames": 0, "refused": 0}
 
     async def setup(self) -> None:
         self.t0 = self.clock.now()
@@ -99,6 +110,27 @@ class SimNode(Node):
     @on("hw.motor")
     def on_motor(self, msg: MotorCommand) -> None:
         self.world.set_motor(msg.v, msg.w)
+
+    @on("hw.pantilt", latest_only=True, start="latest")
+    def on_pantilt(self, msg: PanTiltState) -> None:
+        if math.isfinite(msg.pan) and math.isfinite(msg.tilt):
+            self._head = (msg.pan, msg.tilt)
+
+    @property
+    def cameras(self) -> Cameras:
+        if self._cameras is None:
+            self._cameras = Cameras(self.world, self.settings.camera_width, self.settings.camera_height)
+        return self._cameras
+
+    @on("hw.camera.request")
+    async def on_camera_request(self, msg: CameraRequest) -> None:
+        """Render every camera asked for before publishing any, so all show one instant (a pair)."""
+        self.camera_counts["requests"] += 1
+        self.cameras.head = self._head
+        frames = self.cameras.take(msg.cameras, self.clock.now(), msg.id, msg.quality)
+        for f in frames:
+            self.camera_counts["frames" if not f.error else "refused"] += 1
+            await self.publish("hw.camera.frame", f, maxlen=CAMERA_STREAM_LEN)
 
     def world_time(self) -> float:
         return self.clock.now() - (self.t0 or 0.0)
@@ -172,7 +204,8 @@ class SimNode(Node):
 
     def figures(self) -> dict:
         return {"world_t": self.world.t, "steps": self.steps, "visitors": len(self.world.truth()["behaviours"]),
-                "contacts": len(self.world.all_contacts), "hazard_entries": len(self.world.all_hazards)}
+                "contacts": len(self.world.all_contacts), "hazard_entries": len(self.world.all_hazards),
+                "cameras": dict(self.camera_counts)}
 
     def report(self) -> dict:
         r = super().report()
