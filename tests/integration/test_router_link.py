@@ -1,8 +1,9 @@
 """The whole deployment on two buses joined by the router (§2, DESIGN §5), in lockstep with every real
 node: the robot guides towards an exhibit; a 30 s outage of the radio link makes on-board colli and
 base stop it within their stale-data bound without touching anything, and it drives on by itself
-when the link returns; a later 5 s outage at walking speed ends without a collision; a work message
-sent during an outage crosses exactly once afterwards."""
+when the link returns; a later 5 s outage at walking speed ends without a collision; a tour request
+sent on board during the outage crosses exactly once afterwards and the real task control serves it
+(its state, back on board through the router, says it is guiding tour 1 to its first exhibit)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import math
 
 from compose.lockstep import Lockstep
 from services.router.routes import load_routes
-from shared.messages import PlanGoal, Pose, TourRequest, Truth
+from shared.messages import PlanGoal, Pose, TasksState, TourRequest, Truth
 from shared.museum import load_default_museum
 from shared.node import Node, on
 
@@ -27,6 +28,11 @@ class Truthful(Node):
         self.speeds: list[tuple[float, float]] = []
         self.contacts: list = []
         self.truth: Truth | None = None
+        self.tasks: list[TasksState] = []
+
+    @on("tasks.state")
+    def on_tasks(self, msg: TasksState) -> None:
+        self.tasks.append(msg)
 
     @on("sim.truth")
     def on_truth(self, msg: Truth) -> None:
@@ -87,6 +93,11 @@ async def test_outages_stop_the_robot_safely_and_it_drives_on_by_itself():
     assert eye.max_speed(t_back + 3.0, t_back + 6.0) > 0.5
     requests = await off_bus.read({"tasks.request": "0-0"})
     assert [e.msg.request_id for e in requests] == ["during-outage"]
+    # served after the outage by the real task control: tour 1 begins with exhibit 1 (on-board view of tasks.state)
+    first = MUSEUM.tours["tour1"][0]
+    serving = [m for m in eye.tasks if m.t >= t_back and m.current is not None and m.current.exhibit == first]
+    assert serving and serving[0].mode in ("driving", "explaining")
+    assert await off_bus.pending("tasks.request", "tasks") == 0
 
     # 5 s outage at walking speed
     assert eye.truth.v > 0.5
