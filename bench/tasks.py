@@ -214,7 +214,7 @@ async def bench_lockstep(minutes: float, drain: float, mean_interval_s: float, s
             pick = [web_items[i] for i in rng.choice(len(web_items), k, replace=False)]
             rid = f"bench-{n}"
             n += 1
-            await ls.bus.enqueue("tasks.request", TourRequest(
+            await ls.bus_for("offboard").enqueue("tasks.request", TourRequest(   # web requests: off board
                 t=now, request_id=rid, user=f"web{n}", items=[{"exhibit": e, "viewpoint": v} for e, v in pick],
                 origin="web", source="bench"))
             sent[rid] = now
