@@ -51,15 +51,11 @@ async def _deployment(seed: int) -> Lockstep:
     return ls
 
 
-async def _ask_for_images(ls: Lockstep, n: int) -> None:
-    if "hw.camera.request" not in TOPICS:
-        return
-    schema = TOPICS["hw.camera.request"]
-    for cam in ("onboard", "scene"):
-        fields = {"t": ls.clock.now(), "camera": cam, "source": "bench"}
-        if "id" in schema.model_fields:
-            fields["id"] = f"bench-{n}-{cam}"
-        await ls.bus.publish("hw.camera.request", schema(**fields))
+async def _watch_cameras(ls: Lockstep) -> None:
+    """A web viewer at the paper's default refresh: pic_server then asks the simulator for image pairs."""
+    if "pic.viewer" in TOPICS:
+        await ls.bus_for("offboard").publish("pic.viewer", TOPICS["pic.viewer"](
+            t=ls.clock.now(), viewer="bench", period=WEB_REFRESH_S, source="bench"))
 
 
 async def run_once(seconds: float, seed: int, out: Path | None, compressed: bool = True) -> tuple[float, int]:
@@ -76,7 +72,7 @@ async def run_once(seconds: float, seed: int, out: Path | None, compressed: bool
     n = 0
     while ls.clock.now() < seconds:
         if ls.clock.now() >= n * WEB_REFRESH_S:
-            await _ask_for_images(ls, n)
+            await _watch_cameras(ls)
             n += 1
         await ls.run_for(min(1.0, seconds - ls.clock.now()))
     wall = time.perf_counter() - t0
@@ -143,7 +139,7 @@ def main() -> None:
     ratio = statistics.median(rec) / statistics.median(base)
     mb_h = statistics.median(sizes) / args.seconds * 3600.0 / 1e6
     log(f"uncompressed: {raw / args.seconds * 3600 / 1e6:.1f} MB per hour; zstd: {mb_h:.1f} MB per hour; "
-        f"images {'on' if 'hw.camera.request' in TOPICS else 'absent (no camera topic)'}")
+        f"images {'every 15 s' if 'pic.viewer' in TOPICS else 'absent (no camera topic)'}")
     lat = asyncio.run(bridge_latency(args.bridge_seconds, args.seed))
     p50, p99 = (float(np.percentile(lat, q)) for q in (50, 99)) if lat else (float("nan"),) * 2
     log(f"bridge latency p50 {p50:.2f} ms, p99 {p99:.2f} ms over {len(lat)} scans")
