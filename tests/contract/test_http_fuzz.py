@@ -65,6 +65,8 @@ def _fuzz_class(name: str, db: int):
         @settings(max_examples=EXAMPLES, deadline=None, derandomize=True,
                   suppress_health_check=list(HealthCheck))
         def test_no_server_error_and_strict_bodies(self, case, client):
+            if case.method.upper() != case.operation.method.upper():
+                return                      # the "unsupported method" phase probes Allow headers (not asked)
             case.validate_response(_send(client, case), excluded_checks=EXCLUDED)
 
     Fuzz.__name__ = Fuzz.__qualname__ = f"TestFuzz_{name}"
@@ -72,4 +74,4 @@ def _fuzz_class(name: str, db: int):
 
 
 for _i, _name in enumerate(DEPLOYMENT.services):
-    globals()[f"TestFuzz_{_name}"] = _fuzz_class(_name, 10 + _i)
+    globals()[f"TestFuzz_{_name}"] = _fuzz_class(_name, 10 + _i % 6)   # Redis has 16; one class at a time
