@@ -37,6 +37,7 @@ LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 # 0.5; a body that breaks the schema must be refused, not reinterpreted.
 Real = Annotated[float, Strict()]
 Whole = Annotated[int, Strict()]
+Flag = Annotated[bool, Strict()]
 
 
 class ErrorBody(BaseModel):

@@ -12,7 +12,7 @@ from services.colli import collgraph
 from services.colli.node import SETTINGS, ColliNode, ColliSettings, ModeError, make_node
 from shared.errors import InvalidInput, NotReady
 from shared.imaging import rgb_png
-from shared.service import Real, create_service, get_node, load_settings_or_exit
+from shared.service import Flag, Real, create_service, get_node, load_settings_or_exit
 
 ColliDep = Annotated[ColliNode, Depends(get_node)]
 
@@ -23,7 +23,7 @@ class ModeRequest(BaseModel):
         description="guide: tours at up to 0.8 m/s; web: web control at 0.3-0.5 m/s; stop: controlled "
                     "stop and stay; manual: colli sends no commands (tele-operation through the base)")
     v_max: Real | None = Field(None, description="speed limit of the guide or web mode, m/s")
-    virtual_sensors: bool | None = Field(None, description="µDWA (true) or the purely sensor-based DWA")
+    virtual_sensors: Flag | None = Field(None, description="µDWA (true) or the purely sensor-based DWA")
 
 
 def routes(app: FastAPI) -> None:

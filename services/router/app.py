@@ -10,7 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from services.router.core import LinkError
 from services.router.node import SETTINGS, RouterNode, RouterSettings, make_node
 from shared.errors import InvalidInput
-from shared.service import create_service, get_node, load_settings_or_exit
+from shared.service import Flag, Real, create_service, get_node, load_settings_or_exit
 
 RouterDep = Annotated[RouterNode, Depends(get_node)]
 
@@ -19,12 +19,12 @@ class LinkChange(BaseModel):
     """What the operator may change; fields left out stay as they are."""
 
     model_config = ConfigDict(extra="forbid")
-    bandwidth_bps: float | None = Field(None, ge=1e3, le=1e10, description="bit/s")
-    latency_s: float | None = Field(None, ge=0, le=60, description="one-way latency, s")
-    jitter_s: float | None = Field(None, ge=0, le=60, description="extra random latency up to this, s")
-    loss: float | None = Field(None, ge=0, le=0.99, description="probability a packet is lost")
-    outage: bool | None = Field(None, description="true: the link goes down now; false: it comes back")
-    outage_s: float | None = Field(None, gt=0, le=86_400, description="with outage=true: how long, s (else until "
+    bandwidth_bps: Real | None = Field(None, ge=1e3, le=1e10, description="bit/s")
+    latency_s: Real | None = Field(None, ge=0, le=60, description="one-way latency, s")
+    jitter_s: Real | None = Field(None, ge=0, le=60, description="extra random latency up to this, s")
+    loss: Real | None = Field(None, ge=0, le=0.99, description="probability a packet is lost")
+    outage: Flag | None = Field(None, description="true: the link goes down now; false: it comes back")
+    outage_s: Real | None = Field(None, gt=0, le=86_400, description="with outage=true: how long, s (else until "
                                                                        "outage=false)")
 
 

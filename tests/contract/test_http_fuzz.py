@@ -54,7 +54,9 @@ def _fuzz_class(name: str, db: int):
             r.flushdb()
             r.close()
             cls = _node_settings(name)
-            extra = {"var_dir": str(tmp_path_factory.mktemp(f"var-{name}"))} if "var_dir" in cls.model_fields else {}
+            extra = {}                   # the default var dir: the localizer's tables are cached there
+            if "out_dir" in cls.model_fields:
+                extra["out_dir"] = str(tmp_path_factory.mktemp(f"out-{name}"))
             if "live_port" in cls.model_fields:
                 extra["live_port"] = 0
             app = mod.create_app(cls(onboard_redis=url, offboard_redis=url, **extra))
