@@ -475,6 +475,17 @@ class DetectedPeople(Message):
     blocking: bool = False          # an unexpected obstacle in the way while progress fails
 
 
+# --- the web (§5.2: the forum) ---------------------------------------------------------------------
+
+class ForumPost(Message):
+    """web.forum: a post or a reply (`parent` the post it answers) in the web visitors' forum, shown as text."""
+    post_id: str = Field(min_length=1, max_length=32)
+    parent: str = Field("", max_length=32)
+    author: str = Field("", max_length=40)
+    title: str = Field("", max_length=120)
+    text: str = Field(min_length=1, max_length=2000)
+
+
 TOPICS: dict[str, type[Message]] = {
     "hw.motor": MotorCommand,
     "hw.encoders": EncoderTicks,
@@ -515,6 +526,7 @@ TOPICS: dict[str, type[Message]] = {
     "interaction.pantilt": PanTiltRequest,
     "interaction.state": InteractionState,
     "detection.people": DetectedPeople,
+    "web.forum": ForumPost,
 }
 
 
