@@ -20,6 +20,7 @@ $(TESTSTAMP): pyproject.toml | $(BIN)/python
 	touch $@ $(STAMP)
 
 up: $(STAMP)
+	@test -x /usr/bin/espeak-ng || $(MAKE) -s /usr/bin/espeak-ng || echo "no espeak-ng: the kiosk page shows captions only"
 	$(BIN)/rhino up
 
 down: $(STAMP)
@@ -33,7 +34,12 @@ status: $(STAMP)
 	(apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium) > /tmp/rhino-chromium-install.log 2>&1 \
 	  || (tail -20 /tmp/rhino-chromium-install.log; exit 1)
 
-test: $(TESTSTAMP) /usr/bin/chromium
+/usr/bin/espeak-ng:
+	@echo "installing Debian's espeak-ng for the robot's recorded speech (kiosk page)"
+	(apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q espeak-ng) > /tmp/rhino-espeak-install.log 2>&1 \
+	  || (tail -20 /tmp/rhino-espeak-install.log; exit 1)
+
+test: $(TESTSTAMP) /usr/bin/chromium /usr/bin/espeak-ng
 	$(BIN)/python -m ruff check .
 	$(BIN)/python -m pytest
 

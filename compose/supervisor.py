@@ -12,6 +12,7 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import secrets
 import signal
 import subprocess
 import sys
@@ -150,7 +151,8 @@ class Supervisor:
         log = open(self.logdir / f"{p.spec.name}.log", "ab")
         log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} starting {p.spec.name} on port {p.port}\n".encode())
         log.flush()
-        cmd = [sys.executable, "-m", "uvicorn", p.spec.app, "--host", "127.0.0.1", "--port", str(p.port),
+        host = "0.0.0.0" if p.spec.role == "public" else "127.0.0.1"   # only the web face is public (DESIGN §8)
+        cmd = [sys.executable, "-m", "uvicorn", p.spec.app, "--host", host, "--port", str(p.port),
                "--log-level", "warning", "--no-access-log", "--timeout-graceful-shutdown", "5"]
         p.popen = subprocess.Popen(cmd, cwd=str(ROOT), env=self.child_env(p), stdout=log, stderr=subprocess.STDOUT,
                                    stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
@@ -219,6 +221,9 @@ class Supervisor:
             self.say(f"{p.spec.name:<12} {p.spec.host:<9} {p.port:>5}  {p.state:<8} {p.pid or '-':>7}")
         web = next((p for p in self.procs if p.spec.name == self.dep.web), None)
         self.say(f"\nup in {took:.1f} s. Web page: {web.url + '/' if web else '(no web service listed)'}")
+        token = self.env.get("RHINO_OPERATOR_TOKEN", "")
+        if web and token:
+            self.say(f"Operator page: {web.url}/operator.html#token={token}  (RHINO_OPERATOR_TOKEN={token})")
         self.say("Stop with Ctrl-C or `rhino down`; `rhino status` shows health.")
 
     def monitor_once(self) -> None:
@@ -389,4 +394,8 @@ def main_up(port_offset: int = 0, only: list[str] | None = None, deployment: str
               f"`rhino status` shows it, `rhino down` stops it", file=sys.stderr)
         return 1
     dep = load_deployment(deployment) if deployment else load_deployment()
-    return Supervisor(dep, port_offset=port_offset, only=only).run()
+    env = dict(os.environ)
+    # the operator's token for this run (DESIGN §8), unless one is given; the demo is on unless RHINO_DEMO=0
+    env.setdefault("RHINO_OPERATOR_TOKEN", secrets.token_urlsafe(18))
+    env.setdefault("RHINO_DEMO", "1")
+    return Supervisor(dep, port_offset=port_offset, only=only, env=env).run()

@@ -80,7 +80,7 @@ def test_up_kill_restart_down(deployment_env, tmp_path):
     try:
         st = wait(lambda: all_healthy(env, names), 180, "every service healthy")
         assert set(st["services"]) == set(names)
-        assert st["web"] == f"http://127.0.0.1:{8700 + offset}/"
+        assert st["web"] == f"http://127.0.0.1:{8720 + offset}/"      # web_position (§5.2)
         out = (tmp_path / "up.out").read_text()
         assert "Web page: http://127.0.0.1:" in out
         table = rhino("status", env=env).stdout
