@@ -3,7 +3,9 @@
 
 const GLASS_FILL = "rgba(150, 210, 255, 0.28)";
 const GLASS_EDGE = "rgba(60, 140, 210, 0.9)";
-const ANIM_MS = 300;
+const ANIM_MS = 300;      // one update period: the marker glides from where it is to the newest belief
+const MAX_LAG = 0.25;     // m; the marker never trails the belief by more (a late or bunched update snaps closer)
+const JUMP = 2.0;         // m; a relocalization jumps rather than glides across the hall
 
 function pointInPolygon(x, y, poly) {
   let inside = false;
@@ -99,9 +101,16 @@ export class MapView {
   setState(st) {
     this.state = st;
     if (!st.pose) return;
-    const now = performance.now();
-    this.from = this.shown ? { ...this.shown } : { ...st.pose };
-    this.to = st.pose;
+    const now = performance.now(), to = st.pose;
+    let from = this.shown ? { ...this.shown } : { ...to };
+    const d = Math.hypot(from.x - to.x, from.y - to.y);
+    if (d > JUMP) from = { ...to };
+    else if (d > MAX_LAG) {
+      const k = MAX_LAG / d;
+      from = { x: to.x + (from.x - to.x) * k, y: to.y + (from.y - to.y) * k, theta: from.theta };
+    }
+    this.from = from;
+    this.to = to;
     this.t0 = now;
   }
 

@@ -220,6 +220,8 @@ def ticker_text(tasks: TasksState | None, path: PlanPath | None) -> str:
         return {"idle": "waiting for visitors", "paused": "paused"}.get(tasks.mode, tasks.mode)
     if path is not None and path.state == "ok":
         return f"driving{' to ' + path.label if path.label else ''}"
+    if path is not None and path.state == "arrived" and path.label:
+        return f"arrived at {path.label}"
     return "waiting for visitors"
 
 

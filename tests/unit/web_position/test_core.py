@@ -154,6 +154,8 @@ def test_ticker_and_event():
     assert ev["current"]["text"] == MUSEUM.exhibit("5").short_text and ev["ticker"] == "explaining exhibit 5"
     path = PlanPath(t=0, state="ok", points=np.zeros((2, 2)), label="exhibit 3")
     assert ticker_text(None, path) == "driving to exhibit 3" and ticker_text(None, None) == "waiting for visitors"
+    arrived = PlanPath(t=0, state="arrived", points=np.zeros((0, 2)), label="exhibit 3")
+    assert ticker_text(None, arrived) == "arrived at exhibit 3" and ticker_text(ts, arrived) == "explaining exhibit 5"
 
 
 def test_forum_threads_and_names():

@@ -1,0 +1,227 @@
+"""The web interface in a real browser (Debian's Chromium) against web_position and the real navigation nodes
+(sim, base, laser, localize, plan, colli in lockstep on a real Redis, paced to the wall clock; §5.2).
+
+Injected: the goal on plan.goal (standing in for tasks, not on main yet); everything the page shows of the
+robot comes from the real nodes. Screenshots of every page go to var/artifacts/screenshots/."""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+import redis
+
+from compose.redis_server import free_port
+from shared.messages import PlanGoal, Pose
+from shared.museum import load_default_museum, museum_to_json
+from tests.contract.probe import Probe
+
+ROOT = Path(__file__).resolve().parents[2]
+SHOTS = ROOT / "var" / "artifacts" / "screenshots"
+MUSEUM = load_default_museum()
+WORLD = museum_to_json(MUSEUM)
+TOKEN = "browser-test-token-91c3"
+
+
+def _wait_http(url: str, proc: subprocess.Popen, log: Path, timeout: float = 90) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(url, timeout=0.5).status_code == 200:
+                return
+        except httpx.HTTPError:
+            pass
+        if proc.poll() is not None:
+            raise RuntimeError(log.read_text()[-3000:])
+        time.sleep(0.1)
+    raise RuntimeError(f"{url} not healthy: {log.read_text()[-2000:]}")
+
+
+@pytest.fixture(scope="module")
+def site(redis_server_url, tmp_path_factory):
+    """web_position and the navigation stack on a fresh Redis database; yields (base URL, probe)."""
+    url = f"{redis_server_url}/12"
+    r = redis.Redis.from_url(url)
+    r.flushdb()
+    r.close()
+    tmp = tmp_path_factory.mktemp("web_site")
+    env = dict(os.environ, RHINO_ONBOARD_REDIS=url, RHINO_OFFBOARD_REDIS=url, PYTHONPATH=str(ROOT),
+               RHINO_OPERATOR_TOKEN=TOKEN, RHINO_VAR_DIR=str(tmp), RHINO_WEB_POSITION_REQUEST_BURST="20")
+    env.pop("RHINO_DEMO", None)
+    stack_log = tmp / "stack.log"
+    stack = subprocess.Popen([sys.executable, "-m", "tests.browser.stack", url, "1.0"], cwd=ROOT, env=env,
+                             stdout=open(stack_log, "wb"), stderr=subprocess.STDOUT)
+    port = free_port()
+    web_log = tmp / "web.log"
+    web = subprocess.Popen([sys.executable, "-m", "uvicorn", "services.web_position.app:app", "--host", "127.0.0.1",
+                            "--port", str(port), "--log-level", "warning"], cwd=ROOT, env=env,
+                           stdout=open(web_log, "wb"), stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}"
+    probe = Probe(url)
+    try:
+        _wait_http(base + "/health", web, web_log)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not probe.read("localize.belief"):
+            assert stack.poll() is None, stack_log.read_text()[-3000:]
+            time.sleep(0.2)
+        yield base, probe
+    finally:
+        probe.close()
+        for p in (web, stack):
+            p.terminate()
+        for p in (web, stack):
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+@pytest.fixture
+def page(browser):
+    pg = browser.new_page(viewport={"width": 1200, "height": 900})
+    errors: list[str] = []
+    pg.on("pageerror", lambda e: errors.append(str(e)))
+    yield pg
+    pg.close()
+    assert errors == []
+
+
+def shot(pg, name: str) -> None:
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    pg.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)
+
+
+def canvas_point(pg, x: float, y: float) -> tuple[float, float]:
+    """The page coordinates of world point (x, y) on the map canvas (the map's own transform)."""
+    box = pg.locator("#map").bounding_box()
+    x0, y0, x1, y1 = WORLD["bounds"]
+    s = box["width"] / (x1 - x0 + 1)
+    return box["x"] + (x - (x0 - 0.5)) * s, box["y"] + ((y1 + 0.5) - y) * s
+
+
+def open_main(pg, base: str) -> None:
+    pg.goto(base + "/")
+    pg.wait_for_function("() => document.getElementById('map').dataset.robotX !== undefined",
+                         timeout=20000)
+
+
+def test_click_an_exhibit_queues_it_with_the_name(site, page):
+    base, probe = site
+    open_main(page, base)
+    since = probe.last_id("tasks.request")
+    page.fill("#name", "<b>Ada</b>")
+    ex = MUSEUM.exhibit("5")
+    page.mouse.click(*canvas_point(page, *ex.position))
+    assert page.is_checked("#ex-5")
+    page.click("#select")
+    page.wait_for_function("() => document.getElementById('queue').textContent.includes('CFC-free refrigerator')",
+                           timeout=10000)
+    row = page.text_content("#queue li")
+    assert "CFC-free refrigerator" in row and "<b>Ada</b>" in row          # the name as text, not markup
+    assert page.locator("#queue b").count() == 0
+    msg = probe.wait_for("tasks.request", since=since)
+    assert msg.user == "<b>Ada</b>" and [(i.exhibit, i.viewpoint) for i in msg.items] == [("5", None)]
+    shot(page, "main")
+
+
+def test_viewpoint_picked_around_the_exhibit_reaches_tasks_request(site, page):
+    base, probe = site
+    open_main(page, base)
+    since = probe.last_id("tasks.request")
+    ex = MUSEUM.exhibit("9")
+    vx, vy, _ = ex.viewpoints[3]
+    # a click between the exhibit and its 4th viewpoint, in that viewpoint's direction
+    cx, cy = ex.position
+    page.mouse.click(*canvas_point(page, cx + 0.8 * (vx - cx), cy + 0.8 * (vy - cy)))
+    assert "view 4 of 9" in page.text_content("#exhibit-list")
+    page.check("#ex-1")                                                    # several at once from the list
+    page.click("#select")
+    msg = probe.wait_for("tasks.request", since=since)
+    assert sorted((i.exhibit, i.viewpoint) for i in msg.items) == [("1", None), ("9", 3)]
+    page.wait_for_function("() => document.getElementById('queue').textContent.includes('(view 4)')", timeout=10000)
+
+
+def test_marker_follows_the_belief_while_driving_and_the_ticker_changes(site, page):
+    base, probe = site
+    open_main(page, base)
+    ticker0 = page.text_content("#ticker")
+    start = probe.read("localize.belief")[-1][1].pose
+    goal = MUSEUM.exhibit("1").approach
+    probe.publish("plan.goal", PlanGoal(t=0.0, goals=[Pose(x=goal[0], y=goal[1], theta=goal[2])], label="exhibit 1",
+                                        source="test"))
+    samples, tickers = [], []
+    t_end = time.monotonic() + 25.0
+    while time.monotonic() < t_end:
+        d = page.evaluate("(() => { const d = document.getElementById('map').dataset;"
+                          " return [+d.robotX, +d.robotY, +d.beliefX, +d.beliefY,"
+                          " document.getElementById('ticker').textContent]; })()")
+        samples.append(d[:4])
+        if not tickers or tickers[-1] != d[4]:
+            tickers.append(d[4])
+        if d[4] == "arrived at exhibit 1":
+            break
+        page.wait_for_timeout(100)
+    moved = math.hypot(samples[-1][0] - samples[0][0], samples[-1][1] - samples[0][1])
+    off = max(math.hypot(mx - bx, my - by) for mx, my, bx, by in samples)
+    assert moved > 1.0, (start, samples[-1])          # the robot (as localized) drove at web speed
+    assert off < 0.3                                  # the animated marker stays within 0.3 m of the belief
+    # the page's belief is the bus's (never the simulator's truth)
+    last = probe.read("localize.belief")[-1][1].pose
+    assert math.hypot(samples[-1][2] - last.x, samples[-1][3] - last.y) < 0.5
+    # the ticker follows the plan (until tasks is on main, plan.path's state and label say what the robot does)
+    assert tickers == [ticker0, "driving to exhibit 1", "arrived at exhibit 1"], tickers
+    shot(page, "main_driving")
+    phone = page.context.browser.new_page(viewport={"width": 390, "height": 844})
+    phone.goto(base + "/")
+    phone.wait_for_function("() => document.getElementById('map').dataset.robotX !== undefined", timeout=20000)
+    width = phone.evaluate("document.documentElement.scrollWidth")
+    assert width <= 390                               # usable on a phone: nothing wider than the screen
+    shot(phone, "main_phone")
+    phone.close()
+
+
+def test_kiosk_buttons_publish_presses(site, page):
+    base, probe = site
+    page.goto(base + "/kiosk.html")
+    page.wait_for_function("() => document.getElementById('link').textContent === 'live'", timeout=10000)
+    since = probe.last_id("hw.buttons")
+    page.click("#btn-red")
+    msg = probe.wait_for("hw.buttons", since=since)
+    assert msg.colour == "red" and msg.source == "kiosk"
+    page.click("#btn-green")
+    assert probe.wait_for("hw.buttons", lambda m: m.colour == "green", since=since).source == "kiosk"
+    shot(page, "kiosk")
+
+
+def test_forum_post_with_script_shows_as_text(site, page):
+    base, _ = site
+    page.goto(base + "/forum.html")
+    evil = "<script>window.pwned = 1</script><img src=x onerror=\"window.pwned=2\"> hello"
+    page.fill("#f-author", "<b>Mallory</b>")
+    page.fill("#f-text", evil)
+    page.click("#f-post")
+    page.wait_for_function("() => document.getElementById('threads').textContent.includes('hello')", timeout=10000)
+    assert page.text_content(".post .body") == evil
+    assert page.evaluate("window.pwned") is None
+    assert page.locator("#threads script, #threads img, #threads b").count() == 0
+    shot(page, "forum")
+
+
+def test_operator_page_refuses_without_the_token(site, page):
+    base, _ = site
+    page.goto(base + "/operator.html")
+    page.wait_for_selector("#refused:not([hidden])", timeout=10000)
+    assert "Refused" in page.text_content("#refused") and page.is_hidden("#op")
+    shot(page, "operator_refused")
+    page.goto(base + f"/operator.html#token={TOKEN}")
+    page.reload()
+    page.wait_for_selector("#op:not([hidden])", timeout=10000)
+    page.wait_for_function("() => document.querySelectorAll('#health tr').length >= 7", timeout=10000)
+    page.wait_for_function("() => document.getElementById('vinfo').textContent.includes('mode')", timeout=10000)
+    shot(page, "operator")
