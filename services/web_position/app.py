@@ -48,8 +48,9 @@ from shared.service import create_service, get_node, load_settings_or_exit
 ROOT = Path(__file__).resolve().parents[2]
 FRONTEND = ROOT / "frontend"
 WebDep = Annotated[WebPositionNode, Depends(get_node)]
-IMAGE_PATH = re.compile(r"^[A-Za-z0-9_-]{1,40}(/[A-Za-z0-9_.-]{1,60}){0,2}$")
+IMAGE_PATH = re.compile(r"^[A-Za-z0-9_-]{1,40}(/[A-Za-z0-9_.:-]{1,64}){0,2}$")
 CLIP = re.compile(r"^[0-9a-f]{20}$")
+VIEWER = re.compile(r"^[A-Za-z0-9_.:-]{1,64}$")
 
 CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
        "media-src 'self' blob:; connect-src 'self' ws: wss:; object-src 'none'; base-uri 'none'; "
@@ -239,9 +240,9 @@ def routes(app: FastAPI) -> None:
     async def post_request(body: RequestIn, request: Request, node: WebDep) -> JSONResponse:
         """Queue exhibits (optionally from a viewpoint) for a visitor: validated, then put on the durable
         tasks.request stream (202). 422 names the field and the reason; 429 beyond the client's rate."""
-        limit(limits.requests, request)
         rid = uuid.uuid4().hex[:16]
         req = tour_request(body, rid, node.clock.now(), node.museum, origin="web")
+        limit(limits.requests, request)        # what reaches the bus is limited (invalid ones cost a 422 only)
         rid, new = await node.submit(req)
         return JSONResponse({"request_id": rid, "queued": new, "user": req.user,
                              "items": [it.model_dump() for it in req.items]}, status_code=202)
@@ -260,18 +261,31 @@ def routes(app: FastAPI) -> None:
     # --- images (frame.cgi; from pic_server on loopback) ------------------------------------------------
     @app.get("/api/images/{path:path}", tags=["web"], responses={200: {"content": {"image/jpeg": {}}}})
     async def images(path: str, request: Request) -> Response:
-        """The camera images of pic_server (on-board and scene camera), with its caching headers."""
+        """The camera images of pic_server (GET /images/{onboard|scene}/latest.jpg?viewer=&period=, the pairs),
+        with its caching headers; a viewer's `period` is the refresh rate the visitor chose (frame.cgi)."""
         if not IMAGE_PATH.match(path) or ".." in path:
             raise NotFound(f"no image {path!r}")
-        base = service_url("pic_server", settings.pic_server_url, 8721)
+        params = {}
+        viewer, period = request.query_params.get("viewer"), request.query_params.get("period")
+        if viewer is not None:
+            if not VIEWER.match(viewer):
+                raise InvalidInput("viewer: expected 1-64 letters, digits or _.:-", field="viewer")
+            params["viewer"] = viewer
+        if period is not None:
+            try:
+                params["period"] = str(float(period))
+            except ValueError:
+                raise InvalidInput(f"period: expected seconds, got {period[:20]!r}", field="period") from None
+        base = service_url("pic_server", settings.pic_server_url, 8717)
         fwd = {k: v for k, v in request.headers.items() if k in ("if-none-match", "if-modified-since")}
         try:
-            r = await client().get(f"{base}/images/{path}", headers=fwd)
+            r = await client().get(f"{base}/images/{path}", headers=fwd, params=params)
         except httpx.HTTPError:
             raise NotReady("the camera images are not available right now (pic_server does not answer)") from None
         if r.status_code >= 500:
             raise NotReady("the camera images are not available right now")
-        keep = {k: v for k, v in r.headers.items() if k in ("etag", "cache-control", "last-modified", "content-type")}
+        keep = {k: v for k, v in r.headers.items()
+                if k in ("etag", "cache-control", "last-modified", "content-type", "x-pair-id", "x-taken")}
         return Response(r.content, status_code=r.status_code, headers=keep)
 
     # --- the kiosk (the on-board screen and buttons, §5.1) -------------------------------------------

@@ -71,7 +71,7 @@ class WebPositionSettings(Settings):
     demo_request_every_s: float = Field(25.0, gt=0, le=3600, description="mean time between demo web requests")
     demo_button_every_s: float = Field(90.0, gt=0, le=3600, description="mean time between demo button presses")
     demo_start_s: float = Field(3.0, ge=0, le=600, description="first demo request after this, s")
-    pic_server_url: str = Field("", description="default RHINO_URL_PIC_SERVER or http://127.0.0.1:8721")
+    pic_server_url: str = Field("", description="default RHINO_URL_PIC_SERVER or http://127.0.0.1:8717")
     map_url: str = Field("", description="default RHINO_URL_MAP or http://127.0.0.1:8711")
     self_url: str = Field("", description="where the demo's web users reach this service (RHINO_URL_WEB_POSITION)")
     speech: bool = Field(True, description="record the robot's speech with espeak-ng for the kiosk page")

@@ -45,7 +45,7 @@ def web(redis_server_url, tmp_path_factory):
     var = tmp_path_factory.mktemp("web_var")
     env = dict(os.environ, RHINO_ONBOARD_REDIS=url, RHINO_OFFBOARD_REDIS=url, PYTHONPATH=str(ROOT),
                RHINO_OPERATOR_TOKEN=TOKEN, RHINO_VAR_DIR=str(var), RHINO_WEB_POSITION_REQUEST_BURST="4",
-               RHINO_WEB_POSITION_REQUEST_RATE="0.2", RHINO_WEB_POSITION_PIC_SERVER_URL=f"http://127.0.0.1:{free_port()}")
+               RHINO_WEB_POSITION_REQUEST_RATE="0.05", RHINO_WEB_POSITION_PIC_SERVER_URL=f"http://127.0.0.1:{free_port()}")
     env.pop("RHINO_DEMO", None)
     log = open(var / "web.log", "wb")
     proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "services.web_position.app:app", "--host", "127.0.0.1",
@@ -209,7 +209,7 @@ def test_bad_requests_422_413_and_rate_limit_429(web):
                      headers={"content-type": "application/json"})
     assert big.status_code == 413 and big.json()["error"] == "too_large"
     codes = [httpx.post(base + "/api/requests", json={"items": [{"exhibit": "5"}]}).status_code for _ in range(8)]
-    assert 202 in codes and codes[-1] == 429
+    assert codes[:2] == [202, 202] and codes[-1] == 429      # 2 of the burst of 4 left after the test above
     r = httpx.post(base + "/api/requests", json={"items": [{"exhibit": "5"}]})
     assert r.status_code == 429 and r.json()["error"] == "rate_limited" and r.json()["retry_after"] >= 1
 
