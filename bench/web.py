@@ -54,11 +54,13 @@ async def _clients(url: str, n: int, ready, go, done, out) -> None:
     from websockets.asyncio.client import connect
 
     delays: list[float] = []
+    server_part: list[float] = []   # bus -> the server's send (the rest is the network and this client)
     per_client = []          # (first seq, last seq, frames received) during the measurement
 
     async def one(k: int) -> None:
         try:
-            ws = await connect(url, open_timeout=CONNECT_S, max_size=2**22, ping_interval=None)
+            ws = await connect(url, open_timeout=CONNECT_S, max_size=2**22, ping_interval=None, compression=None,
+                               close_timeout=1)
         except Exception as e:  # noqa: BLE001 - any failure is a client not connected
             log(f"client {k}: {type(e).__name__}: {e}")
             return
@@ -66,11 +68,7 @@ async def _clients(url: str, n: int, ready, go, done, out) -> None:
         first = last = None
         got = 0
         try:
-            while not done.is_set():
-                try:
-                    raw = await asyncio.wait_for(ws.recv(), timeout=1.0)
-                except TimeoutError:
-                    continue
+            async for raw in ws:
                 if not go.is_set():
                     continue
                 now = time.time()
@@ -78,15 +76,19 @@ async def _clients(url: str, n: int, ready, go, done, out) -> None:
                 i = raw.index('"seq":') + 6
                 seq = int(raw[i:raw.index(",", i)])
                 if raw.startswith('{"type":"event"'):
-                    delays.append(now - json.loads(raw)["bus_t"])
+                    ev = json.loads(raw)
+                    delays.append(now - ev["bus_t"])
+                    server_part.append(ev["t"] - ev["bus_t"])
                 first = seq if first is None else first
                 last = seq
                 got += 1
+        except asyncio.CancelledError:
+            pass
         except Exception:  # noqa: BLE001 - the server closed the connection (a dropped client)
             pass
         finally:
             per_client.append((first, last, got))
-            await ws.close()
+            ws.transport.abort()
 
     connected: list[int] = []
     tasks = []
@@ -100,8 +102,10 @@ async def _clients(url: str, n: int, ready, go, done, out) -> None:
     ready.put(len(connected))
     while not done.is_set():
         await asyncio.sleep(0.1)
+    for t in tasks:
+        t.cancel()
     await asyncio.gather(*tasks, return_exceptions=True)
-    out.put({"delays": delays, "clients": per_client})
+    out.put({"delays": delays, "server": server_part, "clients": per_client})
 
 
 # --- one run --------------------------------------------------------------------------------------------
@@ -114,7 +118,8 @@ def run(n: int, fanout: str, redis_url: str, procs: int) -> dict:
     env.pop("RHINO_DEMO", None)
     server = subprocess.Popen([sys.executable, "-m", "uvicorn", "services.web_position.app:app", "--host",
                                "127.0.0.1", "--port", str(port), "--log-level", "error", "--backlog", "4096",
-                               "--ws-ping-interval", "0"], cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+                               "--ws-ping-interval", "0", "--ws-per-message-deflate", "false"], cwd=ROOT, env=env,
+                              stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
     probe = Probe(redis_url)
     try:
@@ -169,6 +174,7 @@ def run(n: int, fanout: str, redis_url: str, procs: int) -> dict:
         except subprocess.TimeoutExpired:
             server.kill()
     delays = np.array([d for r in results for d in r["delays"]]) * 1000.0
+    server_ms = np.array([d for r in results for d in r["server"]]) * 1000.0
     expected = received = 0
     span = [c for r in results for c in r["clients"]]
     top = max((c[1] for c in span if c[1] is not None), default=0)
@@ -181,7 +187,9 @@ def run(n: int, fanout: str, redis_url: str, procs: int) -> dict:
     return {"n": n, "fanout": fanout, "connected": connected,
             "p50_ms": round(float(np.percentile(delays, 50)), 2) if len(delays) else None,
             "p99_ms": round(float(np.percentile(delays, 99)), 2) if len(delays) else None,
-            "missed_ratio": round(max(0.0, missed), 4), "events_missed_ratio": round(max(0.0, ev_missed), 4)}
+            "missed_ratio": round(max(0.0, missed), 4), "events_missed_ratio": round(max(0.0, ev_missed), 4),
+            "server_p50_ms": round(float(np.percentile(server_ms, 50)), 2) if len(server_ms) else None,
+            "load": round(os.getloadavg()[0], 1)}
 
 
 def camera_fps() -> float | None:
@@ -214,7 +222,8 @@ def main() -> None:
                         r = run(n, fanout, url, min(args.procs, max(1, n // 50)))
                         log(f"  {fanout:<11} N={n:<5} connected {r['connected']:<5} p50 {r['p50_ms']} ms "
                             f"p99 {r['p99_ms']} ms missed {r['missed_ratio']:.4f} "
-                            f"(events missed {r['events_missed_ratio']:.4f})")
+                            f"(events missed {r['events_missed_ratio']:.4f}; bus->server send p50 "
+                            f"{r['server_p50_ms']} ms; load {r['load']})")
                         rows[fanout].setdefault(n, []).append(r)
         finally:
             server.stop()

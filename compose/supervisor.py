@@ -154,6 +154,8 @@ class Supervisor:
         host = "0.0.0.0" if p.spec.role == "public" else "127.0.0.1"   # only the web face is public (DESIGN §8)
         cmd = [sys.executable, "-m", "uvicorn", p.spec.app, "--host", host, "--port", str(p.port),
                "--log-level", "warning", "--no-access-log", "--timeout-graceful-shutdown", "5"]
+        if p.spec.role == "public":    # one encoded frame for every viewer: no per-client compression
+            cmd += ["--ws-per-message-deflate", "false"]
         p.popen = subprocess.Popen(cmd, cwd=str(ROOT), env=self.child_env(p), stdout=log, stderr=subprocess.STDOUT,
                                    stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
         log.close()
