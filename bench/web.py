@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from compose.redis_server import free_port, start_redis_server  # noqa: E402
+from compose.supervisor import PUBLIC_WS_ARGS as WS_ARGS  # noqa: E402  (the uvicorn options `rhino up` uses)
 from shared.messages import Belief, Pose, ScheduledItem, TasksState  # noqa: E402
 from tests.contract.probe import Probe  # noqa: E402
 
@@ -118,7 +119,7 @@ def run(n: int, fanout: str, redis_url: str, procs: int) -> dict:
     env.pop("RHINO_DEMO", None)
     server = subprocess.Popen([sys.executable, "-m", "uvicorn", "services.web_position.app:app", "--host",
                                "127.0.0.1", "--port", str(port), "--log-level", "error", "--backlog", "4096",
-                               "--ws-ping-interval", "0", "--ws-per-message-deflate", "false"], cwd=ROOT, env=env,
+                               "--ws-ping-interval", "0", *WS_ARGS], cwd=ROOT, env=env,
                               stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
     probe = Probe(redis_url)

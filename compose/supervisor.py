@@ -28,6 +28,9 @@ from compose.redis_server import RedisServer, start_redis_server
 HEALTH_TIMEOUT = 90.0        # s a service may take to become healthy (the first run compiles numba kernels)
 BACKOFF = (0.5, 1.0, 2.0, 4.0, 8.0, 15.0)
 STABLE_AFTER = 60.0          # s healthy after which the backoff starts over
+# the public web service's WebSockets: the sans-I/O implementation (bench/web.py: 1,000 viewers p50 63 ms
+# against 1.25 s with the legacy one on a loaded machine) and no per-client compression of the one frame
+PUBLIC_WS_ARGS = ["--ws", "websockets-sansio", "--ws-per-message-deflate", "false"]
 
 
 def _die_with_parent() -> None:
@@ -154,8 +157,8 @@ class Supervisor:
         host = "0.0.0.0" if p.spec.role == "public" else "127.0.0.1"   # only the web face is public (DESIGN §8)
         cmd = [sys.executable, "-m", "uvicorn", p.spec.app, "--host", host, "--port", str(p.port),
                "--log-level", "warning", "--no-access-log", "--timeout-graceful-shutdown", "5"]
-        if p.spec.role == "public":    # one encoded frame for every viewer: no per-client compression
-            cmd += ["--ws-per-message-deflate", "false"]
+        if p.spec.role == "public":
+            cmd += PUBLIC_WS_ARGS
         p.popen = subprocess.Popen(cmd, cwd=str(ROOT), env=self.child_env(p), stdout=log, stderr=subprocess.STDOUT,
                                    stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
         log.close()

@@ -18,6 +18,7 @@ import pytest
 import redis
 
 from compose.redis_server import free_port
+from compose.supervisor import PUBLIC_WS_ARGS
 from shared.messages import PlanGoal, Pose
 from shared.museum import load_default_museum, museum_to_json
 from tests.contract.probe import Probe
@@ -60,7 +61,7 @@ def site(redis_server_url, tmp_path_factory):
     port = free_port()
     web_log = tmp / "web.log"
     web = subprocess.Popen([sys.executable, "-m", "uvicorn", "services.web_position.app:app", "--host", "127.0.0.1",
-                            "--port", str(port), "--log-level", "warning"], cwd=ROOT, env=env,
+                            "--port", str(port), "--log-level", "warning", *PUBLIC_WS_ARGS], cwd=ROOT, env=env,
                            stdout=open(web_log, "wb"), stderr=subprocess.STDOUT)
     base = f"http://127.0.0.1:{port}"
     probe = Probe(url)

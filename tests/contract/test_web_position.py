@@ -23,6 +23,7 @@ import redis
 from websockets.sync.client import connect
 
 from compose.redis_server import free_port
+from compose.supervisor import PUBLIC_WS_ARGS
 from shared.messages import Belief, Pose, ScheduledItem, SpeakerState, TasksState
 from shared.museum import load_default_museum
 from shared.speech import speech_seconds
@@ -49,8 +50,8 @@ def web(redis_server_url, tmp_path_factory):
     env.pop("RHINO_DEMO", None)
     log = open(var / "web.log", "wb")
     proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "services.web_position.app:app", "--host", "127.0.0.1",
-                             "--port", str(port), "--log-level", "warning"], cwd=ROOT, env=env, stdout=log,
-                            stderr=subprocess.STDOUT)
+                             "--port", str(port), "--log-level", "warning", *PUBLIC_WS_ARGS], cwd=ROOT, env=env,
+                            stdout=log, stderr=subprocess.STDOUT)
     base = f"http://127.0.0.1:{port}"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
