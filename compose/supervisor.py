@@ -29,8 +29,9 @@ HEALTH_TIMEOUT = 90.0        # s a service may take to become healthy (the first
 BACKOFF = (0.5, 1.0, 2.0, 4.0, 8.0, 15.0)
 STABLE_AFTER = 60.0          # s healthy after which the backoff starts over
 # the public web service's WebSockets: the sans-I/O implementation (bench/web.py: 1,000 viewers p50 63 ms
-# against 1.25 s with the legacy one on a loaded machine) and no per-client compression of the one frame
-PUBLIC_WS_ARGS = ["--ws", "websockets-sansio", "--ws-per-message-deflate", "false"]
+# against 1.25 s with the legacy one on a loaded machine), no per-client compression of the one frame, and
+# frames from the public above 64 KiB close the connection (smaller malformed ones are ignored and counted)
+PUBLIC_WS_ARGS = ["--ws", "websockets-sansio", "--ws-per-message-deflate", "false", "--ws-max-size", "65536"]
 
 
 def _die_with_parent() -> None:

@@ -78,6 +78,29 @@ class SecurityHeaders:
             resp = JSONResponse({"error": "too_large", "detail": f"request bodies are limited to {self.max_body} "
                                  "bytes"}, status_code=413)
             return await resp(scope, receive, send)
+        if length is None and scope["method"] in ("POST", "PUT", "PATCH"):
+            # a chunked body: read it here up to the limit, then hand it on as one piece
+            body, more = b"", True
+            while more:
+                msg = await receive()
+                if msg["type"] != "http.request":
+                    return
+                body += msg.get("body", b"")
+                more = msg.get("more_body", False)
+                if len(body) > self.max_body:
+                    resp = JSONResponse({"error": "too_large", "detail": f"request bodies are limited to "
+                                         f"{self.max_body} bytes"}, status_code=413)
+                    return await resp(scope, receive, send)
+            sent = False
+
+            async def replay() -> dict:
+                nonlocal sent
+                if sent:
+                    return await receive()
+                sent = True
+                return {"type": "http.request", "body": body, "more_body": False}
+
+            receive = replay
         docs = scope["path"].startswith(("/docs", "/redoc"))
 
         async def send_with_headers(message: dict) -> None:

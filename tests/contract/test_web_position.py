@@ -154,7 +154,7 @@ def test_bad_frames_are_ignored_and_counted(web):
         frames(ws, 1)
         ws.send("not json")
         ws.send(json.dumps({"type": "shutdown"}))
-        ws.send("x" * 100_000)
+        ws.send("x" * 50_000)                                 # (above 64 KiB uvicorn closes the connection)
         ws.send(b"\x00\x01")
         assert frames(ws, 2)[-1][1]["type"] == "state"       # still served
     after = httpx.get(base + "/status").json()
@@ -209,6 +209,12 @@ def test_bad_requests_422_413_and_rate_limit_429(web):
     big = httpx.post(base + "/api/requests", content=b"{" + b" " * 100_000 + b"}",
                      headers={"content-type": "application/json"})
     assert big.status_code == 413 and big.json()["error"] == "too_large"
+    chunked = httpx.post(base + "/api/forum", content=iter([b'{"text": "', b"y" * 40_000, b'"}']),
+                         headers={"content-type": "application/json"})          # no content-length
+    assert chunked.status_code == 413
+    small = httpx.post(base + "/api/requests", content=iter([b'{"items": [{"exhibit": ', b'"nope"}]}']),
+                       headers={"content-type": "application/json"})
+    assert small.status_code == 422 and small.json()["field"] == "items.0.exhibit"
     codes = [httpx.post(base + "/api/requests", json={"items": [{"exhibit": "5"}]}).status_code for _ in range(8)]
     assert codes[:2] == [202, 202] and codes[-1] == 429      # 2 of the burst of 4 left after the test above
     r = httpx.post(base + "/api/requests", json={"items": [{"exhibit": "5"}]})
