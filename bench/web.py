@@ -38,7 +38,7 @@ SIZES = (100, 1000, 5000)
 BASELINE_SIZES = (100, 1000)
 MEASURE_S = 10.0          # seconds of feed measured per run
 EVENT_EVERY_S = 0.5       # arrival events published this often during the measurement
-CONNECT_S = 60.0          # at most this long to connect every client
+CONNECT_S = 150.0         # at most this long to connect every client
 
 
 def log(*a) -> None:
@@ -59,11 +59,16 @@ async def _clients(url: str, n: int, ready, go, done, out) -> None:
     per_client = []          # (first seq, last seq, frames received) during the measurement
 
     async def one(k: int) -> None:
-        try:
-            ws = await connect(url, open_timeout=CONNECT_S, max_size=2**22, ping_interval=None, compression=None,
-                               close_timeout=1)
-        except Exception as e:  # noqa: BLE001 - any failure is a client not connected
-            log(f"client {k}: {type(e).__name__}: {e}")
+        ws = None
+        for _attempt in range(3):
+            async with handshakes:             # a bounded number of handshakes at once: no SYN flood
+                try:
+                    ws = await connect(url, open_timeout=30, max_size=2**22, ping_interval=None, compression=None,
+                                       close_timeout=1)
+                    break
+                except Exception as e:  # noqa: BLE001 - any failure is a try that did not connect
+                    errors[type(e).__name__] = errors.get(type(e).__name__, 0) + 1
+        if ws is None:
             return
         connected.append(1)
         first = last = None
@@ -92,14 +97,14 @@ async def _clients(url: str, n: int, ready, go, done, out) -> None:
             ws.transport.abort()
 
     connected: list[int] = []
-    tasks = []
-    for k in range(n):
-        tasks.append(asyncio.create_task(one(k)))
-        if k % 50 == 49:
-            await asyncio.sleep(0.05)          # do not SYN-flood the listen backlog
+    errors: dict[str, int] = {}
+    handshakes = asyncio.Semaphore(32)
+    tasks = [asyncio.create_task(one(k)) for k in range(n)]
     t0 = time.monotonic()
     while len(connected) < n and time.monotonic() - t0 < CONNECT_S and not all(t.done() for t in tasks):
         await asyncio.sleep(0.1)
+    if errors:
+        log(f"client process: {len(connected)} of {n} connected; failed tries {errors}")
     ready.put(len(connected))
     while not done.is_set():
         await asyncio.sleep(0.1)
