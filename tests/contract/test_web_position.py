@@ -305,3 +305,32 @@ def test_speech_clip_for_what_the_robot_says(web):
     assert speech_seconds(text) - 0.05 <= seconds <= 1.1 * speech_seconds(text)
     assert httpx.get(f"{base}/api/speech/{'0' * 20}.wav").status_code == 404
     assert httpx.get(f"{base}/api/speech/..%2Fx.wav").status_code == 404
+
+
+def test_demo_queues_through_the_rest_api_and_presses_buttons(redis_server_url, tmp_path):
+    """RHINO_DEMO: simulated web users' requests reach tasks.request through POST /api/requests, and simulated
+    visitors press the robot's buttons (hw.buttons, source "demo")."""
+    url = f"{redis_server_url}/13"
+    r = redis.Redis.from_url(url)
+    r.flushdb()
+    r.close()
+    port = free_port()
+    env = dict(os.environ, RHINO_ONBOARD_REDIS=url, RHINO_OFFBOARD_REDIS=url, PYTHONPATH=str(ROOT),
+               RHINO_VAR_DIR=str(tmp_path), RHINO_DEMO="1", RHINO_WEB_POSITION_SELF_URL=f"http://127.0.0.1:{port}",
+               RHINO_WEB_POSITION_DEMO_START_S="0", RHINO_WEB_POSITION_DEMO_REQUEST_EVERY_S="1",
+               RHINO_WEB_POSITION_DEMO_BUTTON_EVERY_S="1")
+    proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "services.web_position.app:app", "--host", "127.0.0.1",
+                             "--port", str(port), "--log-level", "warning"], cwd=ROOT, env=env,
+                            stdout=open(tmp_path / "demo.log", "wb"), stderr=subprocess.STDOUT)
+    probe = Probe(url)
+    try:
+        req = probe.wait_for("tasks.request", timeout=60)
+        assert req.origin == "web" and req.source == "web_position" and req.user and req.items
+        press = probe.wait_for("hw.buttons", timeout=20)
+        assert press.source == "demo" and press.colour in ("red", "yellow", "green")
+        q = httpx.get(f"http://127.0.0.1:{port}/api/queue").json()
+        assert any(w["users"] == [req.user] for w in q["waiting"])
+    finally:
+        probe.close()
+        proc.terminate()
+        proc.wait(10)
