@@ -1,8 +1,9 @@
 """The web interface in a real browser (Debian's Chromium) against web_position and the real navigation nodes
 (sim, base, laser, localize, plan, colli in lockstep on a real Redis, paced to the wall clock; §5.2).
 
-Injected: the goal on plan.goal (standing in for tasks, not on main yet); everything the page shows of the
-robot comes from the real nodes. Screenshots of every page go to var/artifacts/screenshots/."""
+Injected: the goal on plan.goal (standing in for tasks), the kiosk's screen and speech (interaction.state,
+hw.speaker: standing in for interaction), neither on main yet; where the robot is and goes comes from the
+real nodes. Screenshots of every page go to var/artifacts/screenshots/."""
 
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ import redis
 
 from compose.redis_server import free_port
 from compose.supervisor import PUBLIC_WS_ARGS
-from shared.messages import PlanGoal, Pose
+from shared.messages import InteractionState, PlanGoal, Pose, ScreenRequest, SpeakerState
 from shared.museum import load_default_museum, museum_to_json
 from tests.contract.probe import Probe
 
@@ -197,6 +198,19 @@ def test_kiosk_buttons_publish_presses(site, page):
     assert msg.colour == "red" and msg.source == "kiosk"
     page.click("#btn-green")
     assert probe.wait_for("hw.buttons", lambda m: m.colour == "green", since=since).source == "kiosk"
+    # what the robot shows and says (standing in for interaction, not on main yet): the screen, the lit
+    # buttons and the speech as a caption
+    now = time.time()
+    probe.publish("interaction.state", InteractionState(t=now, source="interaction", screen=ScreenRequest(
+        t=now, title="Tour 1", text="Follow me to the Zuse Z22.", lit=["blue"])))
+    text = MUSEUM.exhibit("1").short_text
+    probe.publish("hw.speaker", SpeakerState(t=now, playing="speech", kind="speech", text=text, started=now,
+                                             until=now + 10, id="s1", source="sim"))
+    page.wait_for_function("() => document.getElementById('caption').textContent.length > 20", timeout=10000)
+    assert page.text_content("#caption") == text
+    assert page.text_content("#screen-title") == "Tour 1"
+    assert page.get_attribute("#btn-blue", "class") == "blue lit" and "lit" not in page.get_attribute("#btn-red",
+                                                                                                    "class")
     shot(page, "kiosk")
 
 
