@@ -1,5 +1,6 @@
 """The real navigation nodes in lockstep on a real Redis, paced to the wall clock, for the web tests:
-sim (the robot's body), base, laser, localize (from the home pose), plan and colli (web speed, §5.2).
+sim (the robot's body, cameras included), base, laser, localize (from the home pose), plan and colli (web
+speed, §5.2).
 
     python -m tests.browser.stack redis://127.0.0.1:port/db [speed]
 
@@ -31,7 +32,7 @@ async def main(url: str, speed: float) -> None:
     home = list(load_default_museum().home)
     common = {"onboard_redis": url, "offboard_redis": url}
     bus = RedisBus(url)
-    clock = SimClock()
+    clock = SimClock(start=time.time())     # stamps read as dates, as from the wall clock of `rhino up`
     nodes = [SimNode(bus, clock, SimSettings(visitors=0, seed=5, **common)),
              BaseNode(bus, clock, BaseSettings(**common)),
              LaserNode(bus, clock, LaserSettings(**common)),

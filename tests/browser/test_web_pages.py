@@ -1,6 +1,7 @@
 """The web interface in a real browser (Debian's Chromium) against web_position and the real navigation nodes
 (sim, base, laser, localize, plan, colli in lockstep on a real Redis, paced to the wall clock; §5.2).
 
+pic_server runs beside them (its own process) and the simulator's cameras answer it.
 Injected: the goal on plan.goal (standing in for tasks), the kiosk's screen and speech (interaction.state,
 hw.speaker: standing in for interaction), neither on main yet; where the robot is and goes comes from the
 real nodes. Screenshots of every page go to var/artifacts/screenshots/."""
@@ -59,6 +60,13 @@ def site(redis_server_url, tmp_path_factory):
     stack_log = tmp / "stack.log"
     stack = subprocess.Popen([sys.executable, "-m", "tests.browser.stack", url, "1.0"], cwd=ROOT, env=env,
                              stdout=open(stack_log, "wb"), stderr=subprocess.STDOUT)
+    pic_port = free_port()
+    pic_log = tmp / "pic.log"
+    pic = subprocess.Popen([sys.executable, "-m", "uvicorn", "services.pic_server.app:app", "--host", "127.0.0.1",
+                            "--port", str(pic_port), "--log-level", "warning"], cwd=ROOT,
+                           env={**env, "RHINO_PIC_SERVER_REQUEST_TIMEOUT": "60"}, stdout=open(pic_log, "wb"),
+                           stderr=subprocess.STDOUT)
+    env["RHINO_WEB_POSITION_PIC_SERVER_URL"] = f"http://127.0.0.1:{pic_port}"
     port = free_port()
     web_log = tmp / "web.log"
     web = subprocess.Popen([sys.executable, "-m", "uvicorn", "services.web_position.app:app", "--host", "127.0.0.1",
@@ -68,6 +76,7 @@ def site(redis_server_url, tmp_path_factory):
     probe = Probe(url)
     try:
         _wait_http(base + "/health", web, web_log)
+        _wait_http(f"http://127.0.0.1:{pic_port}/health", pic, pic_log)
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not probe.read("localize.belief"):
             assert stack.poll() is None, stack_log.read_text()[-3000:]
@@ -75,9 +84,9 @@ def site(redis_server_url, tmp_path_factory):
         yield base, probe
     finally:
         probe.close()
-        for p in (web, stack):
+        for p in (web, pic, stack):
             p.terminate()
-        for p in (web, stack):
+        for p in (web, pic, stack):
             try:
                 p.wait(10)
             except subprocess.TimeoutExpired:
@@ -240,3 +249,15 @@ def test_operator_page_refuses_without_the_token(site, page):
     page.wait_for_function("() => document.querySelectorAll('#health tr').length >= 7", timeout=10000)
     page.wait_for_function("() => document.getElementById('vinfo').textContent.includes('mode')", timeout=10000)
     shot(page, "operator")
+
+
+def test_both_camera_images_at_the_chosen_rate(site, page):
+    base, probe = site
+    open_main(page, base)
+    page.select_option("#cam-rate", "2")              # every 2 s: pic_server takes pictures that often now
+    page.wait_for_function("() => ['onboard', 'scene'].every((k) => document.getElementById('cam-' + k)"
+                           ".naturalWidth === 320)", timeout=30000)
+    assert page.locator(".cams figure.missing").count() == 0
+    pair = probe.wait_for("pic.pair", timeout=10)
+    assert pair.width == 320 and pair.height == 240 and pair.onboard_bytes > 1000 and pair.scene_bytes > 1000
+    shot(page, "main_cameras")
