@@ -467,11 +467,25 @@ def routes(app: FastAPI) -> None:
     app.mount("/", StaticFiles(directory=FRONTEND, html=True, check_dir=False), name="frontend")
 
 
+DESCRIPTION = """web_position: the live web interface, REST API, kiosk, operator page and forum (§5.2).
+
+**GET /ws/live** (WebSocket) pushes JSON text frames:
+
+* every 0.3 s `{"type": "state", "seq", "t", "pose": {x, y, theta, t, status, a, b, angle, sd_theta} | null,
+  "mode", "ticker", "tour", "path": [[x, y], ...], "path_state", "people": [[id, x, y, vx, vy], ...],
+  "current": {exhibit, name, text, long_text, links, ...} | null, "queue": {schedule, waiting, ...},
+  "onboard": {title, text, image, lit, sound}}` (pose from localize.belief; a, b, angle: its 1-sigma ellipse);
+* at once when the robot reaches or leaves an exhibit `{"type": "event", "seq", "t", "event", "bus_t",
+  "current", "ticker", "mode"}`.
+
+Clients may send `{"type": "ping"}`; anything else is ignored and counted. Routes under /api/operator/ need
+the operator token (`Authorization: Bearer <token>` or `X-Operator-Token`)."""
+
+
 def create_app(settings: WebPositionSettings | None = None, **kw) -> FastAPI:
     settings = settings or load_settings_or_exit(SETTINGS)
     app = create_service("web_position", settings, make_node, routes,
-                         description="web_position: the live web interface, REST API, kiosk, operator page and "
-                                     "forum (§5.2)", **kw)
+                         description=DESCRIPTION, **kw)
     app.state.settings = settings
     return app
 
