@@ -120,6 +120,7 @@ def run(n: int, fanout: str, redis_url: str, procs: int) -> dict:
     port = free_port()
     env = dict(os.environ, RHINO_ONBOARD_REDIS=redis_url, RHINO_OFFBOARD_REDIS=redis_url, PYTHONPATH=str(ROOT),
                RHINO_WEB_POSITION_FANOUT=fanout, RHINO_WEB_POSITION_MAX_CLIENTS=str(2 * n + 100),
+               RHINO_WEB_POSITION_WS_PER_CLIENT=str(2 * n + 100),
                RHINO_LOG_LEVEL="WARNING", RHINO_WEB_POSITION_SPEECH="false")
     env.pop("RHINO_DEMO", None)
     server = subprocess.Popen([sys.executable, "-m", "uvicorn", "services.web_position.app:app", "--host",

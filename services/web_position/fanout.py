@@ -44,12 +44,14 @@ class Fanout:
 
     name = "latest_slot"
 
-    def __init__(self, drop_after_s: float = 10.0, max_clients: int = 20_000) -> None:
+    def __init__(self, drop_after_s: float = 10.0, max_clients: int = 20_000, per_peer: int = 100) -> None:
         self.clients: set[Client] = set()
         self.drop_after_s = drop_after_s
         self.max_clients = max_clients
-        self.counts = {"connected": 0, "dropped_slow": 0, "refused_full": 0, "missed": 0, "sent": 0,
-                       "broadcasts": 0, "events": 0}
+        self.per_peer = per_peer
+        self.peers: dict[str, int] = {}
+        self.counts = {"connected": 0, "dropped_slow": 0, "refused_full": 0, "refused_peer": 0, "missed": 0,
+                       "sent": 0, "broadcasts": 0, "events": 0}
 
     def __len__(self) -> int:
         return len(self.clients)
@@ -58,14 +60,24 @@ class Fanout:
         if len(self.clients) >= self.max_clients:
             self.counts["refused_full"] += 1
             return False
+        if self.peers.get(client.peer, 0) >= self.per_peer:
+            self.counts["refused_peer"] += 1
+            return False
         self.clients.add(client)
+        self.peers[client.peer] = self.peers.get(client.peer, 0) + 1
         self.counts["connected"] += 1
         return True
 
     def remove(self, client: Client) -> None:
         client.closed = True
         client.wake.set()
-        self.clients.discard(client)
+        if client in self.clients:
+            self.clients.discard(client)
+            left = self.peers.get(client.peer, 1) - 1
+            if left > 0:
+                self.peers[client.peer] = left
+            else:
+                self.peers.pop(client.peer, None)
 
     def broadcast(self, frame: str, event: bool = False, now: float | None = None) -> list[Client]:
         """Put one encoded frame in every client's slot (or event queue); returns the clients to drop

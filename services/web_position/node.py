@@ -59,6 +59,7 @@ class WebPositionSettings(Settings):
     fanout: Literal["latest_slot", "naive"] = Field("latest_slot", description="naive: the bench's baseline")
     drop_after_s: float = Field(10.0, gt=0, le=300, description="a client whose send hangs this long is dropped")
     max_clients: int = Field(20_000, ge=1, le=200_000)
+    ws_per_client: int = Field(100, ge=1, le=200_000, description="live connections one address may hold")
     request_rate: float = Field(0.5, gt=0, le=1000, description="requests per second per client (sustained)")
     request_burst: float = Field(6, ge=1, le=10_000)
     forum_rate: float = Field(0.2, gt=0, le=1000, description="forum posts per second per client")
@@ -94,8 +95,8 @@ class WebPositionNode(Node):
         self.tick_period = s.period * float(getattr(clock, "scale", 1.0))
         self.museum = load_museum(museum_path(s.museum))
         self.exhibits = exhibit_index(self.museum)
-        self.fanout: Fanout = NaiveFanout(s.drop_after_s, s.max_clients) if s.fanout == "naive" else Fanout(
-            s.drop_after_s, s.max_clients)
+        fan = NaiveFanout if s.fanout == "naive" else Fanout
+        self.fanout: Fanout = fan(s.drop_after_s, s.max_clients, s.ws_per_client)
         self.belief: Belief | None = None
         self.path: PlanPath | None = None
         self.path_points: list[list[float]] = []

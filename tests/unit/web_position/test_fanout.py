@@ -73,7 +73,12 @@ async def test_gone_client_is_removed():
     assert c.closed and len(fan) == 0
 
 
-def test_full_fanout_refuses():
-    fan = Fanout(max_clients=2)
-    assert fan.add(Client(Recorder())) and fan.add(Client(Recorder())) and not fan.add(Client(Recorder()))
-    assert fan.counts["refused_full"] == 1
+def test_full_fanout_and_greedy_peers_are_refused():
+    fan = Fanout(max_clients=3, per_peer=2)
+    a = [Client(Recorder(), "1.2.3.4") for _ in range(3)]
+    assert fan.add(a[0]) and fan.add(a[1]) and not fan.add(a[2])          # two per address
+    assert fan.add(Client(Recorder(), "5.6.7.8")) and not fan.add(Client(Recorder(), "9.9.9.9"))
+    assert fan.counts["refused_peer"] == 1 and fan.counts["refused_full"] == 1
+    fan.remove(a[0])
+    fan.remove(a[0])                                                      # twice: counted once
+    assert fan.peers == {"1.2.3.4": 1, "5.6.7.8": 1} and fan.add(a[2])
