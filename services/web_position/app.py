@@ -151,6 +151,7 @@ OperatorDep = Depends(operator)
 
 
 def service_url(name: str, configured: str, default_port: int) -> str:
+    """Where another service answers on loopback: the setting, else what the supervisor says, else its port."""
     return (configured or os.environ.get(f"RHINO_URL_{name.upper()}") or f"http://127.0.0.1:{default_port}").rstrip("/")
 
 

@@ -7,6 +7,7 @@ caller passes the time in. Nothing here reads a clock, the bus or the network.
 
 from __future__ import annotations
 
+import json
 import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -378,8 +379,6 @@ CLIENT_FRAME_MAX = 1024        # bytes; the page sends only tiny frames (ping)
 
 def parse_client_frame(data: str | bytes | None, max_bytes: int = CLIENT_FRAME_MAX) -> tuple[str, dict | None]:
     """('ok', frame) for {"type": "ping"}, else ('oversized' | 'malformed', None)."""
-    import json
-
     if data is None:
         return "malformed", None
     if len(data) > max_bytes:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import subprocess
 import time
 from pathlib import Path
 from typing import Any, ClassVar, Literal
@@ -182,7 +183,7 @@ class WebPositionNode(Node):
         async with self._speech_lock:
             try:
                 path = await asyncio.to_thread(speech.record, text, self.speech_dir)
-            except (OSError, speech.subprocess.SubprocessError) as e:
+            except (OSError, subprocess.SubprocessError) as e:
                 self.log.warning("recording a clip failed (captions only): %s", e)
                 return
             if path is not None:
