@@ -230,10 +230,8 @@ def routes(app: FastAPI) -> None:
 
         rtask = asyncio.create_task(receiver())
         try:
-            await send(json_state(node))           # the newest state at once, then every period
-            await node.fanout.run_client(c)        # returns when the client is gone or dropped
-        except ClientGone:
-            pass
+            node.fanout.offer(c, json_state(node))   # the newest state at once, then every period
+            await node.fanout.run_client(c)          # returns when the client is gone or dropped
         finally:
             node.fanout.remove(c)
             rtask.cancel()

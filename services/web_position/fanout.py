@@ -1,11 +1,14 @@
 """One live feed for many viewers (§5.2: thousands watched at once): one reader of the bus, one encoded
 message, fanned out to every client through a per-client latest slot.
 
-Each client has a slot holding the newest state not yet sent and a short queue of events (arrivals are
-never overwritten); its own sender task sends what is in the slot. A slow client therefore skips to the
-newest state (counted as missed) and is dropped when one send takes longer than `drop_after_s`; it never
-slows the tick or the other clients. `NaiveFanout` is the baseline of bench/web.py: it encodes for every
-client and sends to one after the other, so the slowest client sets everyone's pace.
+A broadcast hands the one frame to every client. A client whose connection takes it at once (the usual
+case: the socket's buffer has room) is done within the broadcast, without a task of its own. A client whose
+send has to wait (a slow link, a full buffer) gets a task that finishes that send; meanwhile its slot keeps
+only the newest state (the ones in between are counted as missed) and its event queue keeps the arrivals
+(never overwritten); the task sends those when the link frees. A client whose send hangs for longer than
+`drop_after_s` is dropped. So a slow client skips to the newest state and never slows the tick or the others.
+`NaiveFanout` is the baseline of bench/web.py: it encodes for every client and awaits the sends one after the
+other, so the slowest client sets everyone's pace.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import asyncio
 import json
 import time
 from collections import deque
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any
 
 Send = Callable[[str], Awaitable[None]]
@@ -25,14 +28,15 @@ class ClientGone(Exception):
 
 
 class Client:
-    __slots__ = ("send", "slot", "events", "wake", "sending_since", "sent", "missed", "closed", "peer")
+    __slots__ = ("send", "slot", "events", "gone", "sending_since", "task", "sent", "missed", "closed", "peer")
 
     def __init__(self, send: Send, peer: str = "") -> None:
         self.send = send
         self.slot: str | None = None
         self.events: deque[str] = deque(maxlen=16)
-        self.wake = asyncio.Event()
-        self.sending_since: float | None = None
+        self.gone = asyncio.Event()
+        self.sending_since: float | None = None      # a send is under way (it had to wait)
+        self.task: asyncio.Task | None = None
         self.sent = 0
         self.missed = 0
         self.closed = False
@@ -51,7 +55,7 @@ class Fanout:
         self.per_peer = per_peer
         self.peers: dict[str, int] = {}
         self.counts = {"connected": 0, "dropped_slow": 0, "refused_full": 0, "refused_peer": 0, "missed": 0,
-                       "sent": 0, "broadcasts": 0, "events": 0}
+                       "sent": 0, "sent_waiting": 0, "broadcasts": 0, "events": 0}
 
     def __len__(self) -> int:
         return len(self.clients)
@@ -70,7 +74,9 @@ class Fanout:
 
     def remove(self, client: Client) -> None:
         client.closed = True
-        client.wake.set()
+        client.gone.set()
+        if client.task is not None and client.task is not asyncio.current_task():
+            client.task.cancel()
         if client in self.clients:
             self.clients.discard(client)
             left = self.peers.get(client.peer, 1) - 1
@@ -80,47 +86,89 @@ class Fanout:
                 self.peers.pop(client.peer, None)
 
     def broadcast(self, frame: str, event: bool = False, now: float | None = None) -> list[Client]:
-        """Put one encoded frame in every client's slot (or event queue); returns the clients to drop
-        because their send has hung for longer than `drop_after_s`."""
+        """Hand one encoded frame to every client (a state, or an event that is never overwritten); returns
+        the clients dropped because their send has hung for longer than `drop_after_s`."""
         now = time.monotonic() if now is None else now
         slow = []
         self.counts["events" if event else "broadcasts"] += 1
-        for c in self.clients:
-            if c.sending_since is not None and now - c.sending_since > self.drop_after_s:
+        for c in list(self.clients):
+            if c.sending_since is None:
+                self._start(c, frame, now)
+            elif now - c.sending_since > self.drop_after_s:
                 slow.append(c)
-                continue
-            if event:
+            elif event:
                 c.events.append(frame)
             else:
                 if c.slot is not None:
                     c.missed += 1
                     self.counts["missed"] += 1
                 c.slot = frame
-            c.wake.set()
         for c in slow:
             self.counts["dropped_slow"] += 1
             self.remove(c)
         return slow
 
-    async def run_client(self, client: Client) -> None:
-        """The client's sender: events first, then the newest state; returns when the client is closed."""
-        while not client.closed:
-            await client.wake.wait()
-            client.wake.clear()
-            while not client.closed and (client.events or client.slot is not None):
-                if client.events:
-                    frame = client.events.popleft()
-                else:
-                    frame, client.slot = client.slot, None
-                client.sending_since = time.monotonic()
+    def offer(self, c: Client, frame: str) -> None:
+        """One frame for one client (the newest state on connecting), by the same rules as a broadcast."""
+        if c.sending_since is None:
+            self._start(c, frame, time.monotonic())
+        else:
+            c.slot = frame
+
+    def _start(self, c: Client, frame: str, now: float) -> None:
+        """Run the send as far as it goes now; if it has to wait, a task finishes it."""
+        coro = c.send(frame)
+        try:
+            waiting = coro.send(None)               # type: ignore[union-attr]
+        except StopIteration:
+            c.sent += 1
+            self.counts["sent"] += 1
+            return
+        except ClientGone:
+            self.remove(c)
+            return
+        c.sending_since = now
+        c.task = asyncio.get_running_loop().create_task(self._finish(c, coro, waiting))  # type: ignore[arg-type]
+
+    async def _finish(self, c: Client, coro: Coroutine, waiting: Any) -> None:
+        """Drive a send that had to wait to its end, then send what came meanwhile (events first)."""
+        try:
+            while True:
                 try:
-                    await client.send(frame)
-                except ClientGone:
-                    self.remove(client)
-                    return
-                client.sending_since = None
-                client.sent += 1
+                    if waiting is None:             # a bare yield: just give the loop a turn
+                        await asyncio.sleep(0)
+                    else:
+                        await asyncio.shield(waiting)
+                except asyncio.CancelledError:
+                    coro.close()
+                    raise
+                except Exception:  # noqa: BLE001 - the send sees the same outcome when resumed below
+                    pass
+                try:
+                    waiting = coro.send(None)
+                except StopIteration:
+                    break
+            c.sent += 1
+            self.counts["sent"] += 1
+            self.counts["sent_waiting"] += 1
+            while not c.closed and (c.events or c.slot is not None):
+                if c.events:
+                    frame = c.events.popleft()
+                else:
+                    frame, c.slot = c.slot, None
+                c.sending_since = time.monotonic()
+                await c.send(frame)
+                c.sent += 1
                 self.counts["sent"] += 1
+        except ClientGone:
+            self.remove(c)
+        finally:
+            c.sending_since = None
+            c.task = None
+
+    async def run_client(self, client: Client) -> None:
+        """Returns when the client is gone (closed, dropped or refused a frame)."""
+        await client.gone.wait()
 
 
 class NaiveFanout(Fanout):
@@ -136,8 +184,3 @@ class NaiveFanout(Fanout):
                 self.counts["sent"] += 1
             except ClientGone:
                 self.remove(c)
-
-    async def run_client(self, client: Client) -> None:
-        while not client.closed:
-            await client.wake.wait()
-            client.wake.clear()

@@ -23,21 +23,22 @@ async def test_slow_client_skips_to_the_newest_and_does_not_slow_the_others():
     gate = asyncio.Event()
     slow_rec = Recorder(gate)
     slow = Client(slow_rec)
-    tasks = [asyncio.create_task(fan.run_client(c)) for c in fast + [slow]]
     for c in fast + [slow]:
         fan.add(c)
     for i in range(10):
-        fan.broadcast(f"s{i}")
-        await asyncio.sleep(0)          # every fast client's sender runs once per frame
-        await asyncio.sleep(0)
-    assert all(c.send.frames == [f"s{i}" for i in range(10)] for c in fast)
-    assert slow_rec.frames == []        # stuck in its first send
+        fan.broadcast(f"s{i}")                       # the fast ones are served within the broadcast
+        if i == 4:
+            fan.broadcast("e", event=True)
+    assert all(c.send.frames == [f"s{i}" for i in range(5)] + ["e"] + [f"s{i}" for i in range(5, 10)] for c in fast)
+    assert slow_rec.frames == [] and slow.sending_since is not None      # stuck in its first send
+    assert fan.counts["sent_waiting"] == 0
     gate.set()
     await asyncio.sleep(0.01)
-    # the slow client got its first frame and then only the newest one: 8 skipped, counted
-    assert slow_rec.frames == ["s0", "s9"] and slow.missed == 8 and fan.counts["missed"] == 8
-    for t in tasks:
-        t.cancel()
+    # the slow client got its first frame, then the event, then only the newest state: 8 skipped, counted
+    assert slow_rec.frames == ["s0", "e", "s9"] and slow.missed == 8 and fan.counts["missed"] == 8
+    assert slow.sending_since is None and slow.task is None and fan.counts["sent_waiting"] == 1
+    fan.broadcast("s10")
+    assert slow_rec.frames[-1] == "s10" and fast[0].send.frames[-1] == "s10"
 
 
 async def test_hung_client_is_dropped_and_events_are_kept():
@@ -46,31 +47,35 @@ async def test_hung_client_is_dropped_and_events_are_kept():
     ok = Client(Recorder())
     for c in (hung, ok):
         fan.add(c)
-    tasks = [asyncio.create_task(fan.run_client(c)) for c in (hung, ok)]
     fan.broadcast("a", now=0.0)
-    await asyncio.sleep(0)
     fan.broadcast("e1", event=True, now=1.0)
     fan.broadcast("b", now=2.0)
     fan.broadcast("e2", event=True, now=3.0)
-    await asyncio.sleep(0.01)
-    assert ok.send.frames == ["a", "e1", "e2", "b"]       # events first, never overwritten
-    dropped = fan.broadcast("c", now=hung.sending_since + 6.0)
+    assert ok.send.frames == ["a", "e1", "b", "e2"] and list(hung.events) == ["e1", "e2"] and hung.slot == "b"
+    assert fan.broadcast("c", now=4.0) == []
+    task = hung.task
+    dropped = fan.broadcast("d", now=6.0)
     assert dropped == [hung] and hung.closed and len(fan) == 1 and fan.counts["dropped_slow"] == 1
-    for t in tasks:
-        t.cancel()
+    await asyncio.sleep(0)
+    assert task.cancelled() and hung.gone.is_set() and ok.send.frames[-2:] == ["c", "d"]
 
 
 async def test_gone_client_is_removed():
     async def gone(frame: str) -> None:
         raise ClientGone("closed")
 
+    async def gone_later(frame: str) -> None:
+        await asyncio.sleep(0.01)
+        raise ClientGone("closed")
+
     fan = Fanout()
-    c = Client(gone)
+    c, d = Client(gone), Client(gone_later)
     fan.add(c)
-    task = asyncio.create_task(fan.run_client(c))
+    fan.add(d)
     fan.broadcast("x")
-    await asyncio.wait_for(task, 1.0)
-    assert c.closed and len(fan) == 0
+    assert c.closed and c.gone.is_set() and len(fan) == 1
+    await asyncio.wait_for(fan.run_client(d), 1.0)
+    assert d.closed and len(fan) == 0
 
 
 def test_full_fanout_and_greedy_peers_are_refused():
