@@ -21,7 +21,7 @@ from typing import Annotated, Any, Literal
 
 import httpx
 import numpy as np
-from fastapi import Depends, FastAPI, Request, WebSocket, WebSocketDisconnect
+from fastapi import Body, Depends, FastAPI, Header, Request, WebSocket, WebSocketDisconnect
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field
@@ -30,7 +30,6 @@ from services.web_position import speech
 from services.web_position.core import (
     ForumPostIn,
     RateLimited,
-    RequestIn,
     TokenBucket,
     Unauthorized,
     clean_name,
@@ -259,11 +258,14 @@ def routes(app: FastAPI) -> None:
                              for e in node.museum.exhibits]}
 
     @app.post("/api/requests", tags=["web"], status_code=202)
-    async def post_request(body: RequestIn, request: Request, node: WebDep) -> JSONResponse:
-        """Queue exhibits (optionally from a viewpoint) for a visitor: validated, then put on the durable
-        tasks.request stream (202). 422 names the field and the reason; 429 beyond the client's rate."""
+    async def post_request(request: Request, node: WebDep, body: Annotated[Any, Body()] = None,
+                           idempotency_key: Annotated[str | None, Header(max_length=128)] = None) -> JSONResponse:
+        """Queue exhibits for a visitor: `{"user": "ada", "items": [{"exhibit": "9", "viewpoint": 3},
+        {"exhibit": "crew"}]}`, validated exactly as tasks validates (shared/requests.py), then put on the
+        durable tasks.request stream (202). 422 names the field and the reason; 429 beyond the client's rate;
+        the same `Idempotency-Key` (header, or `idempotency_key` in the body) again queues nothing new."""
         rid = uuid.uuid4().hex[:16]
-        req = tour_request(body, rid, node.clock.now(), node.museum, origin="web")
+        req = tour_request(body, rid, node.clock.now(), node.museum, idempotency_key or "", origin="web")
         limit(limits.requests, request)        # what reaches the bus is limited (invalid ones cost a 422 only)
         rid, new = await node.submit(req)
         return JSONResponse({"request_id": rid, "queued": new, "user": req.user,

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from services.web_position.kernels import rdp_keep
 from shared.errors import RhinoError
@@ -30,11 +30,13 @@ from shared.messages import (
     TourRequest,
 )
 from shared.museum import Museum
+from shared.requests import InvalidRequest, validate_request
 
 MAX_PATH_POINTS = 60          # a path is drawn from at most this many points (the page only draws it)
 PATH_TOLERANCE = 0.05         # m; Douglas-Peucker tolerance of the decimation (a few pixels on a phone)
 MAX_PEOPLE = 60               # people sent per update
 TICKER_MAX = 300              # characters of ticker text
+REQUEST_FIELDS = {"user", "items", "idempotency_key"}
 
 
 class RateLimited(RhinoError):
@@ -49,13 +51,6 @@ class Unauthorized(RhinoError):
 
     code = "unauthorized"
     status = 401
-
-
-class InvalidRequest(RhinoError):
-    """A tour request that names unknown exhibits or viewpoints (422 with the field and the reason)."""
-
-    code = "invalid_input"
-    status = 422
 
 
 # --------------------------------------------------------------------------------------------------
@@ -256,50 +251,26 @@ def event_json(seq: int, now: float, tasks: TasksState, exhibits: dict[str, Exhi
 # requests (tour_select.cgi): validated like the task control validates them
 # --------------------------------------------------------------------------------------------------
 
-class RequestIn(BaseModel):
-    """POST /api/requests: one or more exhibits (optionally from a viewpoint) for a visitor by name."""
-
-    model_config = ConfigDict(extra="forbid")
-    user: str = Field("", max_length=40, description="the name shown in the queue (shown as text)")
-    items: list[RequestItem] = Field(min_length=1, max_length=49)
-    idempotency_key: str = Field("", max_length=128, description="the same key again queues nothing new")
-
-
-def validate_items(items: list[RequestItem], museum: Museum) -> None:
-    """Every exhibit must exist, every viewpoint index must be one of the exhibit's, no item twice."""
-    known = {e.id: e for e in museum.exhibits}
-    seen: set[tuple[str, int | None]] = set()
-    for i, it in enumerate(items):
-        ex = known.get(it.exhibit)
-        if ex is None:
-            raise InvalidRequest(f"items.{i}.exhibit: no exhibit {it.exhibit!r}; exhibits are {sorted(known)}",
-                                 field=f"items.{i}.exhibit", reason="unknown_exhibit")
-        if it.viewpoint is not None and it.viewpoint >= len(ex.viewpoints):
-            raise InvalidRequest(f"items.{i}.viewpoint: exhibit {ex.id} has {len(ex.viewpoints)} viewpoints, "
-                                 f"got index {it.viewpoint}", field=f"items.{i}.viewpoint",
-                                 reason="unknown_viewpoint")
-        key = (it.exhibit, it.viewpoint)
-        if key in seen:
-            raise InvalidRequest(f"items.{i}: exhibit {it.exhibit} (viewpoint {it.viewpoint}) twice",
-                                 field=f"items.{i}", reason="duplicate_item")
-        seen.add(key)
-
-
 def clean_name(text: str) -> str:
     """A visitor's name or a forum field: control characters removed, whitespace collapsed (shown as text)."""
     return " ".join("".join(ch for ch in text if ch.isprintable() or ch in "\n\t").split())
 
 
-def tour_request(body: RequestIn, request_id: str, now: float, museum: Museum, origin: str = "web") -> TourRequest:
-    """The tasks.request message for a validated web request (422 InvalidRequest otherwise)."""
-    validate_items(body.items, museum)
-    try:
-        return TourRequest(t=now, kind="add", request_id=request_id, user=clean_name(body.user), items=body.items,
-                           origin=origin, idempotency_key=body.idempotency_key, source="web_position")
-    except ValidationError as e:
-        err = e.errors()[0]
-        raise InvalidRequest(f"{'.'.join(map(str, err['loc']))}: {err['msg']}",
-                             field=".".join(map(str, err["loc"])), reason=err["type"]) from None
+def tour_request(body: Any, request_id: str, now: float, museum: Museum, idempotency_key: str = "",
+                 origin: str = "web") -> TourRequest:
+    """The tasks.request message for a web request, validated by the one validator tasks uses
+    (shared/requests.py: 422 InvalidRequest naming the field and the reason otherwise)."""
+    if not isinstance(body, dict):
+        raise InvalidRequest("body", 'expected {"user": name, "items": [{"exhibit": id, "viewpoint": n}]}')
+    unknown = set(body) - REQUEST_FIELDS
+    if unknown:
+        raise InvalidRequest(sorted(unknown)[0], "unknown field")
+    key = idempotency_key or body.get("idempotency_key", "")
+    if not isinstance(key, str) or len(key) > 128:
+        raise InvalidRequest("idempotency_key", "a string of at most 128 characters")
+    user, items = validate_request(museum, body.get("user", ""), body.get("items"), origin)
+    return TourRequest(t=now, kind="add", request_id=request_id, user=user, items=items, origin=origin,
+                       idempotency_key=key, source="web_position")
 
 
 # --------------------------------------------------------------------------------------------------

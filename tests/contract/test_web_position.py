@@ -195,15 +195,15 @@ def test_requests_go_onto_tasks_request_with_names(web):
 
 def test_bad_requests_422_413_and_rate_limit_429(web):
     base, _ = web
-    bad = [({"items": []}, "items"), ({"items": [{"exhibit": "99"}]}, "items.0.exhibit"),
-           ({"items": [{"exhibit": "1", "viewpoint": 0}]}, "items.0.viewpoint"),
-           ({"items": [{"exhibit": "5"}], "user": "x" * 41}, "user"), ({"items": [{"exhibit": "5"}], "admin": 1}, None),
-           ({"items": [{"exhibit": "5", "viewpoint": -1}]}, None), ({"items": "5"}, None)]
+    bad = [({"items": []}, "items"), ({"items": [{"exhibit": "99"}]}, "items[0].exhibit"),
+           ({"items": [{"exhibit": "1", "viewpoint": 0}]}, "items[0].viewpoint"),
+           ({"items": [{"exhibit": "5"}], "user": "x" * 41}, "user"),
+           ({"items": [{"exhibit": "5"}], "admin": 1}, "admin"),
+           ({"items": [{"exhibit": "5", "viewpoint": -1}]}, "items[0].viewpoint"), ({"items": "5"}, "items"),
+           ([], "body"), ({"user": "tab\u0007", "items": [{"exhibit": "5"}]}, "user")]
     for body, field in bad:
-        r = httpx.post(base + "/api/requests", json=body, headers={"x-forwarded-for": "1.2.3.4"})
-        assert r.status_code == 422, body
-        if field and r.json().get("field"):
-            assert r.json()["field"] == field
+        r = httpx.post(base + "/api/requests", json=body)
+        assert r.status_code == 422 and r.json()["field"] == field and r.json()["reason"], body
     assert httpx.post(base + "/api/requests", content=b"{nope", headers={"content-type": "application/json"}
                       ).status_code == 422
     big = httpx.post(base + "/api/requests", content=b"{" + b" " * 100_000 + b"}",
@@ -214,7 +214,7 @@ def test_bad_requests_422_413_and_rate_limit_429(web):
     assert chunked.status_code == 413
     small = httpx.post(base + "/api/requests", content=iter([b'{"items": [{"exhibit": ', b'"nope"}]}']),
                        headers={"content-type": "application/json"})
-    assert small.status_code == 422 and small.json()["field"] == "items.0.exhibit"
+    assert small.status_code == 422 and small.json()["field"] == "items[0].exhibit"
     codes = [httpx.post(base + "/api/requests", json={"items": [{"exhibit": "5"}]}).status_code for _ in range(8)]
     assert codes[:2] == [202, 202] and codes[-1] == 429      # 2 of the burst of 4 left after the test above
     r = httpx.post(base + "/api/requests", json={"items": [{"exhibit": "5"}]})

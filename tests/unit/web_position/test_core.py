@@ -8,8 +8,6 @@ import pytest
 from services.web_position.core import (
     Awaiting,
     Forum,
-    InvalidRequest,
-    RequestIn,
     Submitted,
     TokenBucket,
     clean_name,
@@ -25,6 +23,7 @@ from services.web_position.core import (
 from services.web_position.kernels import rdp_keep
 from shared.messages import PlanPath, RequestItem, ScheduledItem, TasksState
 from shared.museum import load_default_museum
+from shared.requests import InvalidRequest
 
 MUSEUM = load_default_museum()
 EXHIBITS = exhibit_index(MUSEUM)
@@ -96,19 +95,25 @@ def test_cov_ellipse_axes_and_angle():
     assert cov_ellipse(np.full((3, 3), np.nan))["a"] == 0.0
 
 
-def test_validation_like_tasks():
-    ok = RequestIn(user="  Ada\x00 <b>L</b> ",
-                   items=[RequestItem(exhibit="9", viewpoint=8), RequestItem(exhibit="crew")])
-    msg = tour_request(ok, "r1", 12.0, MUSEUM)
+def test_validation_is_the_one_of_tasks():
+    body = {"user": "  Ada <b>L</b> ", "items": [{"exhibit": "9", "viewpoint": 8}, {"exhibit": "crew"},
+                                                 {"exhibit": "9", "viewpoint": 8}]}
+    msg = tour_request(body, "r1", 12.0, MUSEUM, idempotency_key="k")
     assert msg.user == "Ada <b>L</b>" and msg.origin == "web" and msg.kind == "add" and msg.t == 12.0
-    bad = [([RequestItem(exhibit="99")], "unknown_exhibit", "items.0.exhibit"),
-           ([RequestItem(exhibit="1", viewpoint=0)], "unknown_viewpoint", "items.0.viewpoint"),
-           ([RequestItem(exhibit="9", viewpoint=9)], "unknown_viewpoint", "items.0.viewpoint"),
-           ([RequestItem(exhibit="5"), RequestItem(exhibit="5")], "duplicate_item", "items.1")]
-    for items, reason, field in bad:
+    assert [(i.exhibit, i.viewpoint) for i in msg.items] == [("9", 8), ("crew", None)]     # the same item once
+    assert msg.idempotency_key == "k" and msg.source == "web_position"
+    bad = [({"items": [{"exhibit": "99"}]}, "items[0].exhibit"),
+           ({"items": [{"exhibit": "1", "viewpoint": 0}]}, "items[0].viewpoint"),
+           ({"items": [{"exhibit": "9", "viewpoint": 9}]}, "items[0].viewpoint"),
+           ({"items": []}, "items"), ({"items": "5"}, "items"), ({}, "items"),
+           ({"user": "a\x07b", "items": [{"exhibit": "5"}]}, "user"),
+           ({"user": "x" * 41, "items": [{"exhibit": "5"}]}, "user"),
+           ({"items": [{"exhibit": "5"}], "admin": True}, "admin"), ([1], "body"),
+           ({"items": [{"exhibit": "5"}], "idempotency_key": 5}, "idempotency_key")]
+    for b, field in bad:
         with pytest.raises(InvalidRequest) as e:
-            tour_request(RequestIn(items=items), "r", 0.0, MUSEUM)
-        assert e.value.extra["reason"] == reason and e.value.extra["field"] == field
+            tour_request(b, "r", 0.0, MUSEUM)
+        assert e.value.field == field and e.value.status == 422, b
 
 
 def test_token_bucket_rate_burst_and_bounded_memory():
