@@ -9,16 +9,17 @@ export class QueueView {
     if (key === this.last) return;
     this.last = key;
     clear(this.root);
-    const rows = [...(queue.schedule || []), ...(queue.waiting || [])];
+    const now = current && current.users && current.users.length ? [{ ...current, now: true }] : [];
+    const rows = [...now, ...(queue.schedule || []), ...(queue.waiting || [])];
     if (!rows.length) { this.root.append(el("li", { class: "empty", text: "nothing queued: pick an exhibit" })); return; }
     for (const it of rows) {
       const who = it.users && it.users.length ? it.users.join(", ") : "anonymous";
       const vp = it.viewpoint !== null && it.viewpoint !== undefined ? ` (view ${it.viewpoint + 1})` : "";
       const eta = it.eta ? ` · ${Math.max(0, Math.round((it.eta - Date.now() / 1000) / 60))} min` : "";
-      this.root.append(el("li", { class: it.waiting ? "waiting" : "" },
+      this.root.append(el("li", { class: it.now ? "now" : it.waiting ? "waiting" : "" },
         el("span", { class: "qname", text: it.name + vp }),
         el("span", { class: "quser", text: ` — ${who}` }),
-        el("span", { class: "qeta", text: it.waiting ? " · sent" : eta })));
+        el("span", { class: "qeta", text: it.now ? " · now" : it.waiting ? " · sent" : eta })));
     }
   }
 }

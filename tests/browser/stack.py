@@ -1,6 +1,6 @@
 """The real navigation nodes in lockstep on a real Redis, paced to the wall clock, for the web tests:
-sim (the robot's body, cameras included), base, laser, localize (from the home pose), plan and colli (web
-speed, §5.2).
+sim (the robot's body, cameras included), base, laser, localize (from the home pose), plan, colli (web
+speed, §5.2) and tasks (the web visitors' requests, scheduled and driven to).
 
     python -m tests.browser.stack redis://127.0.0.1:port/db [speed]
 
@@ -22,6 +22,7 @@ from services.colli.node import ColliNode, ColliSettings
 from services.laser.node import LaserNode, LaserSettings
 from services.localize.node import LocalizeNode, LocalizeSettings
 from services.plan.node import PlanNode, PlanSettings
+from services.tasks.node import TasksNode, TasksSettings
 from shared.bus import RedisBus
 from shared.clock import SimClock
 from shared.museum import load_default_museum
@@ -38,7 +39,8 @@ async def main(url: str, speed: float) -> None:
              LaserNode(bus, clock, LaserSettings(**common)),
              LocalizeNode(bus, clock, LocalizeSettings(initial_pose=home, **common)),
              PlanNode(bus, clock, PlanSettings(**common)),
-             ColliNode(bus, clock, ColliSettings(mode="web", **common))]
+             ColliNode(bus, clock, ColliSettings(mode="web", **common)),
+             TasksNode(bus, clock, TasksSettings(camera_stop_s=3.0, **common))]
     ls = Lockstep(nodes, bus, clock)
     await ls.start()
     print("stack ready", flush=True)

@@ -2,9 +2,9 @@
 (sim, base, laser, localize, plan, colli in lockstep on a real Redis, paced to the wall clock; §5.2).
 
 pic_server runs beside them (its own process) and the simulator's cameras answer it.
-Injected: the goal on plan.goal (standing in for tasks), the kiosk's screen and speech (interaction.state,
-hw.speaker: standing in for interaction), neither on main yet; where the robot is and goes comes from the
-real nodes. Screenshots of every page go to var/artifacts/screenshots/."""
+Injected: the kiosk's screen and speech (interaction.state, hw.speaker: standing in for interaction, not on
+main yet). Where the robot is, where it goes and what the ticker says come from the real nodes (tasks
+schedules the requests the page makes). Screenshots of every page go to var/artifacts/screenshots/."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ import redis
 
 from compose.redis_server import free_port
 from compose.supervisor import PUBLIC_WS_ARGS
-from shared.messages import InteractionState, PlanGoal, Pose, ScreenRequest, SpeakerState
+from shared.messages import InteractionState, ScreenRequest, SpeakerState
 from shared.museum import load_default_museum, museum_to_json
 from tests.contract.probe import Probe
 
@@ -141,6 +141,48 @@ def test_click_an_exhibit_queues_it_with_the_name(site, page):
     shot(page, "main")
 
 
+def test_marker_follows_the_belief_while_driving_and_the_ticker_changes(site, page):
+    """The request queued above (exhibit 5) is scheduled by tasks, which sends the robot there."""
+    base, probe = site
+    open_main(page, base)
+    samples, tickers = [], []
+    t_end = time.monotonic() + 60.0
+    while time.monotonic() < t_end:
+        d = page.evaluate("(() => { const d = document.getElementById('map').dataset;"
+                          " return [+d.robotX, +d.robotY, +d.beliefX, +d.beliefY,"
+                          " document.getElementById('ticker').textContent]; })()")
+        if d[4].startswith("approaching exhibit 5") or samples:
+            samples.append(d[:4])
+        if not tickers or tickers[-1] != d[4]:
+            tickers.append(d[4])
+        if d[4].startswith("arrived at exhibit 5"):
+            break
+        page.wait_for_timeout(100)
+    assert samples, tickers
+    moved = math.hypot(samples[-1][0] - samples[0][0], samples[-1][1] - samples[0][1])
+    off = max(math.hypot(mx - bx, my - by) for mx, my, bx, by in samples)
+    assert moved > 1.0, samples[-1]                    # the robot (as localized) drove at web speed
+    assert off < 0.3                                  # the animated marker stays within 0.3 m of the belief
+    # the page's belief is the bus's (never the simulator's truth)
+    last = probe.read("localize.belief")[-1][1].pose
+    assert math.hypot(samples[-1][2] - last.x, samples[-1][3] - last.y) < 0.5
+    # the ticker says what tasks does, and changes on arrival; the exhibit's text is shown (§5.2)
+    ex = MUSEUM.exhibit("5")
+    assert f"approaching exhibit 5: {ex.name}" in tickers and tickers[-1] == f"arrived at exhibit 5: {ex.name}"
+    page.wait_for_function("() => document.getElementById('last-event').textContent.startsWith('arrived at')",
+                           timeout=10000)
+    assert page.text_content("#last-event") == f"arrived at {ex.name}"
+    assert ex.short_text in page.text_content("#exhibit")
+    shot(page, "main_driving")
+    phone = page.context.browser.new_page(viewport={"width": 390, "height": 844})
+    phone.goto(base + "/")
+    phone.wait_for_function("() => document.getElementById('map').dataset.robotX !== undefined", timeout=20000)
+    width = phone.evaluate("document.documentElement.scrollWidth")
+    assert width <= 390                               # usable on a phone: nothing wider than the screen
+    shot(phone, "main_phone")
+    phone.close()
+
+
 def test_viewpoint_picked_around_the_exhibit_reaches_tasks_request(site, page):
     base, probe = site
     open_main(page, base)
@@ -156,45 +198,6 @@ def test_viewpoint_picked_around_the_exhibit_reaches_tasks_request(site, page):
     msg = probe.wait_for("tasks.request", since=since)
     assert sorted((i.exhibit, i.viewpoint) for i in msg.items) == [("1", None), ("9", 3)]
     page.wait_for_function("() => document.getElementById('queue').textContent.includes('(view 4)')", timeout=10000)
-
-
-def test_marker_follows_the_belief_while_driving_and_the_ticker_changes(site, page):
-    base, probe = site
-    open_main(page, base)
-    ticker0 = page.text_content("#ticker")
-    start = probe.read("localize.belief")[-1][1].pose
-    goal = MUSEUM.exhibit("1").approach
-    probe.publish("plan.goal", PlanGoal(t=0.0, goals=[Pose(x=goal[0], y=goal[1], theta=goal[2])], label="exhibit 1",
-                                        source="test"))
-    samples, tickers = [], []
-    t_end = time.monotonic() + 25.0
-    while time.monotonic() < t_end:
-        d = page.evaluate("(() => { const d = document.getElementById('map').dataset;"
-                          " return [+d.robotX, +d.robotY, +d.beliefX, +d.beliefY,"
-                          " document.getElementById('ticker').textContent]; })()")
-        samples.append(d[:4])
-        if not tickers or tickers[-1] != d[4]:
-            tickers.append(d[4])
-        if d[4] == "arrived at exhibit 1":
-            break
-        page.wait_for_timeout(100)
-    moved = math.hypot(samples[-1][0] - samples[0][0], samples[-1][1] - samples[0][1])
-    off = max(math.hypot(mx - bx, my - by) for mx, my, bx, by in samples)
-    assert moved > 1.0, (start, samples[-1])          # the robot (as localized) drove at web speed
-    assert off < 0.3                                  # the animated marker stays within 0.3 m of the belief
-    # the page's belief is the bus's (never the simulator's truth)
-    last = probe.read("localize.belief")[-1][1].pose
-    assert math.hypot(samples[-1][2] - last.x, samples[-1][3] - last.y) < 0.5
-    # the ticker follows the plan (until tasks is on main, plan.path's state and label say what the robot does)
-    assert tickers == [ticker0, "driving to exhibit 1", "arrived at exhibit 1"], tickers
-    shot(page, "main_driving")
-    phone = page.context.browser.new_page(viewport={"width": 390, "height": 844})
-    phone.goto(base + "/")
-    phone.wait_for_function("() => document.getElementById('map').dataset.robotX !== undefined", timeout=20000)
-    width = phone.evaluate("document.documentElement.scrollWidth")
-    assert width <= 390                               # usable on a phone: nothing wider than the screen
-    shot(phone, "main_phone")
-    phone.close()
 
 
 def test_kiosk_buttons_publish_presses(site, page):
