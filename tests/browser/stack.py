@@ -37,7 +37,9 @@ async def main(url: str, speed: float) -> None:
     nodes = [SimNode(bus, clock, SimSettings(visitors=0, seed=5, **common)),
              BaseNode(bus, clock, BaseSettings(**common)),
              LaserNode(bus, clock, LaserSettings(**common)),
-             LocalizeNode(bus, clock, LocalizeSettings(initial_pose=home, **common)),
+             # a coarser state grid than the default (0.15 m, 2°): it starts and tracks faster, and the page shows it
+             LocalizeNode(bus, clock, LocalizeSettings(initial_pose=home, resolution=0.25, angular_resolution_deg=4.0,
+                                                       **common)),
              PlanNode(bus, clock, PlanSettings(**common)),
              ColliNode(bus, clock, ColliSettings(mode="web", **common)),
              TasksNode(bus, clock, TasksSettings(camera_stop_s=3.0, **common))]
