@@ -42,7 +42,7 @@ from services.web_position.node import SETTINGS, WebPositionNode, WebPositionSet
 from shared.errors import Conflict, InvalidInput, NotFound, NotReady
 from shared.messages import BUTTON_COLOURS, ButtonPress, ColliModeRequest, ForumPost, VelocityCommand
 from shared.museum import museum_to_json
-from shared.service import create_service, get_node, load_settings_or_exit
+from shared.service import Real, create_service, get_node, load_settings_or_exit
 
 ROOT = Path(__file__).resolve().parents[2]
 FRONTEND = ROOT / "frontend"
@@ -157,18 +157,18 @@ def service_url(name: str, configured: str, default_port: int) -> str:
 class ModeIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     mode: Literal["guide", "web", "stop", "manual"]
-    v_max: float | None = Field(None, gt=0, le=1.5)
+    v_max: Real | None = Field(None, gt=0, le=1.5)
 
 
 class DriveIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    v: float = Field(ge=-DRIVE_V_MAX, le=DRIVE_V_MAX, allow_inf_nan=False)
-    w: float = Field(ge=-DRIVE_W_MAX, le=DRIVE_W_MAX, allow_inf_nan=False)
+    v: Real = Field(ge=-DRIVE_V_MAX, le=DRIVE_V_MAX, allow_inf_nan=False)
+    w: Real = Field(ge=-DRIVE_W_MAX, le=DRIVE_W_MAX, allow_inf_nan=False)
 
 
 class PolygonIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    polygon: list[tuple[float, float]] = Field(min_length=3, max_length=200)
+    polygon: list[tuple[Real, Real]] = Field(min_length=3, max_length=200)
     label: str = Field("", max_length=100)
 
 
