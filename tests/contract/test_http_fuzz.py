@@ -12,6 +12,7 @@ import redis
 import schemathesis
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, settings
+from schemathesis.checks import not_a_server_error
 from schemathesis.specs.openapi.checks import positive_data_acceptance, unsupported_method
 
 from compose.deployment import load_deployment
@@ -19,7 +20,17 @@ from compose.deployment import load_deployment
 EXAMPLES = 12
 # Not asked of our services: that every schema-valid body is accepted (a goal inside a wall is valid JSON
 # and rightly refused with 422), and Allow headers on 405 answers.
-EXCLUDED = [positive_data_acceptance, unsupported_method]
+# 503 is "not ready / a dependency does not answer" (e.g. the image proxy without pic_server): documented on
+# every route and allowed; any other 5xx is a failure.
+EXCLUDED = [positive_data_acceptance, unsupported_method, not_a_server_error]
+
+
+def no_server_error_but_not_ready(ctx, response, case) -> bool | None:
+    """Like schemathesis' not_a_server_error, with 503 (documented: not ready) allowed."""
+    if response.status_code >= 500 and response.status_code != 503:
+        raise AssertionError(f"{case.method} {case.formatted_path}: server error {response.status_code}: "
+                             f"{response.text[:300]}")
+    return None
 BASE_URL = "http://testserver"
 DEPLOYMENT = load_deployment()
 
@@ -38,8 +49,10 @@ def _send(client: TestClient, case):
     body = {k: kw[k] for k in ("json", "data", "files") if kw.get(k) is not None}
     if "data" in body:
         body["content"] = body.pop("data")
-    return client.request(kw["method"], kw["url"], headers=kw.get("headers"), params=kw.get("params"),
-                          cookies=kw.get("cookies"), **body)
+    if kw.get("cookies"):
+        client.cookies.clear()
+        client.cookies.update(kw["cookies"])
+    return client.request(kw["method"], kw["url"], headers=kw.get("headers"), params=kw.get("params"), **body)
 
 
 def _fuzz_class(name: str, db: int):
@@ -48,7 +61,8 @@ def _fuzz_class(name: str, db: int):
 
     class Fuzz:
         @pytest.fixture(scope="class")
-        def client(self, redis_server_url, tmp_path_factory):
+        @classmethod
+        def client(cls_, redis_server_url, tmp_path_factory):
             url = f"{redis_server_url}/{db}"
             r = redis.Redis.from_url(url)
             r.flushdb()
@@ -69,7 +83,8 @@ def _fuzz_class(name: str, db: int):
         def test_no_server_error_and_strict_bodies(self, case, client):
             if case.method.upper() != case.operation.method.upper():
                 return                      # the "unsupported method" phase probes Allow headers (not asked)
-            case.validate_response(_send(client, case), excluded_checks=EXCLUDED)
+            case.validate_response(_send(client, case), excluded_checks=EXCLUDED,
+                                   additional_checks=[no_server_error_but_not_ready])
 
     Fuzz.__name__ = Fuzz.__qualname__ = f"TestFuzz_{name}"
     return Fuzz
