@@ -430,11 +430,12 @@ class ScreenRequest(Message):
 
 class PanTiltRequest(Message):
     """interaction.pantilt: track a world point or hold a direction relative to the robot (rad)."""
-    mode: Literal["track", "hold"] = "hold"
+    mode: Literal["track", "hold", "travel"] = "hold"   # travel: along plan.path's desired direction (§5.3)
     x: float | None = None
     y: float | None = None
     pan: float | None = None
     tilt: float = 0.0
+    for_s: float | None = Field(None, gt=0, le=600)   # a passing directive: the previous one returns after it
 
 
 class PanTiltState(Message):
@@ -452,6 +453,24 @@ class SpeakerState(Message):
     text: str = ""
     started: float = 0.0
     until: float = 0.0
+    id: str = ""
+
+
+class PanTiltCommand(Message):
+    """hw.pantilt.cmd: the angles the camera head should move to (robot frame, rad; the head clips them)."""
+    pan: float = Field(allow_inf_nan=False)
+    tilt: float = Field(0.0, allow_inf_nan=False)
+
+
+class SpeakerCommand(Message):
+    """hw.speaker.cmd: play a clip (speech of `text`, or the sound `name`) for `seconds`, or stop."""
+    action: Literal["play", "stop"] = "play"
+    kind: Literal["horn", "speech", "music", "sound"] = "sound"
+    name: str = ""
+    text: str = Field("", max_length=20000)
+    seconds: float = Field(0.0, ge=0, le=3600, allow_inf_nan=False)
+    priority: int = Field(1, ge=0, le=9)
+    loops: bool = False
     id: str = ""
 
 
@@ -508,6 +527,8 @@ TOPICS: dict[str, type[Message]] = {
     "hw.screen": ScreenRequest,
     "hw.pantilt": PanTiltState,
     "hw.speaker": SpeakerState,
+    "hw.pantilt.cmd": PanTiltCommand,
+    "hw.speaker.cmd": SpeakerCommand,
     "interaction.buttons": ButtonPress,
     "interaction.say": SayRequest,
     "interaction.sound": SoundRequest,

@@ -2,7 +2,8 @@
 
 In: `hw.motor` (set-points for the synchro drive). Out, as the robot's firmware would send them:
 `hw.encoders` (cumulative ticks), `hw.laser` (two raw 180° frames per scan), `hw.sonar`, `hw.ir`,
-`hw.bumpers`. Ground truth goes to `sim.truth` only, for tests, benchmarks and statistics.
+`hw.bumpers`; the on-board interface (buttons, lamps, screen, speaker, pan-tilt head: sim.hmi).
+Ground truth goes to `sim.truth` only, for tests, benchmarks and statistics.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from shared.messages import (
 from shared.museum import load_museum, museum_path, static_segments
 from shared.node import Node, on, periodic
 from shared.robot import DEFAULT_ROBOT
+from sim.hmi import HmiHardware
 from sim.sensors import Infrared, Laser, Sonar
 from sim.visitors import BEHAVIOURS
 from sim.world import World
@@ -63,7 +65,7 @@ def validate_mix(mix: dict[str, float]) -> dict[str, float]:
     return dict(mix)
 
 
-class SimNode(Node):
+class SimNode(HmiHardware, Node):
     name = "sim"
 
     def __init__(self, bus: Bus, clock: Clock, settings: SimSettings | None = None) -> None:
@@ -92,6 +94,7 @@ class SimNode(Node):
         self._bumpers = np.zeros(self.robot.bumpers.count, dtype=bool)
         self.last_truth: Truth | None = None
         self.steps = 0
+        self.hmi_init()        # buttons, lamps, screen, speaker, pan-tilt head (sim.hmi)
 
     async def setup(self) -> None:
         self.t0 = self.clock.now()
@@ -143,6 +146,7 @@ class SimNode(Node):
                 await self.publish("hw.ir", RawRangeFrame(t=now, ranges=r))
         if "truth" in due:
             await self.publish("sim.truth", self.truth_message())
+        await self.hmi_tick(now)
 
     def truth_message(self) -> Truth:
         tr = self.world.truth()
@@ -168,7 +172,7 @@ class SimNode(Node):
                 "visitors": np.asarray(tr["visitors"]).reshape(-1, 2).tolist(), "behaviours": list(tr["behaviours"]),
                 "stools": np.asarray(tr["stools"]).reshape(-1, 2).tolist(),
                 "contacts": [{**c, "t": c["t"] + t0} for c in self.world.all_contacts],
-                "hazards": [{**h, "t": h["t"] + t0} for h in self.world.all_hazards]}
+                "hazards": [{**h, "t": h["t"] + t0} for h in self.world.all_hazards], "hmi": self.hmi_truth()}
 
     def figures(self) -> dict:
         return {"world_t": self.world.t, "steps": self.steps, "visitors": len(self.world.truth()["behaviours"]),
