@@ -127,3 +127,29 @@ class GridSpec:
         nx = int(math.ceil((x_max + margin - x0) / resolution - 1e-9))
         ny = int(math.ceil((y_max + margin - y0) / resolution - 1e-9))
         return GridSpec(x0, y0, resolution, max(nx, 1), max(ny, 1))
+
+
+def path_ahead(points: np.ndarray, pose: tuple[float, float, float] | np.ndarray, ahead: float) -> np.ndarray:
+    """The part of a path (N, 2) from the point nearest `pose` to `ahead` metres along it, the pose's own
+    position first (the way the robot is about to take)."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if not len(p):
+        return np.zeros((0, 2))
+    k = int(np.argmin(np.hypot(p[:, 0] - pose[0], p[:, 1] - pose[1])))
+    rest = np.vstack([[pose[0], pose[1]], p[k:]])
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(rest, axis=0).T))])
+    return rest[: int(np.searchsorted(along, ahead)) + 1]
+
+
+def travel_direction(points: np.ndarray, pose: tuple[float, float, float] | np.ndarray,
+                     lookahead: float = 1.5) -> float | None:
+    """The desired direction of travel (world angle) along a path: toward its point `lookahead` metres on
+    from the point nearest the pose; None when that point is (almost) where the robot stands."""
+    ahead = path_ahead(points, pose, lookahead)
+    if len(ahead) < 2:
+        return None
+    dx, dy = ahead[-1, 0] - pose[0], ahead[-1, 1] - pose[1]
+    if math.hypot(dx, dy) < 0.05:
+        return None
+    return math.atan2(dy, dx)
+

@@ -75,23 +75,6 @@ def validate_pantilt(req: PanTiltRequest, limits: HeadLimits = HEAD_LIMITS) -> P
     return req
 
 
-def travel_direction(points: np.ndarray, pose: tuple[float, float, float], lookahead: float = 1.5) -> float | None:
-    """World angle from the robot to the point `lookahead` metres along the path beyond its nearest point
-    (the desired direction of travel), or None for a path shorter than a step."""
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if len(p) < 2:
-        return None
-    k = int(np.argmin(np.hypot(p[:, 0] - pose[0], p[:, 1] - pose[1])))
-    rest = p[k:]
-    seg = np.hypot(*np.diff(rest, axis=0).T) if len(rest) > 1 else np.zeros(0)
-    along = np.concatenate([[0.0], np.cumsum(seg)])
-    j = min(int(np.searchsorted(along, lookahead)), len(rest) - 1)
-    dx, dy = rest[j, 0] - pose[0], rest[j, 1] - pose[1]
-    if math.hypot(dx, dy) < 0.05:
-        return None
-    return math.atan2(dy, dx)
-
-
 @dataclass
 class HeadTarget:
     pan: float

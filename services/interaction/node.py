@@ -21,13 +21,13 @@ from services.interaction.core import (
     PoseEstimate,
     say_command,
     sound_command,
-    travel_direction,
     validate_colour,
 )
 from shared.bus import START, Bus
 from shared.clock import Clock
 from shared.config import Settings
 from shared.errors import InvalidInput
+from shared.geometry import travel_direction
 from shared.messages import (
     Belief,
     ButtonLamps,

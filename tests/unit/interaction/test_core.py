@@ -10,11 +10,11 @@ from services.interaction.core import (
     PoseEstimate,
     say_command,
     sound_command,
-    travel_direction,
     validate_colour,
     validate_pantilt,
 )
 from shared.errors import InvalidInput
+from shared.geometry import travel_direction
 from shared.hmi import HEAD_LIMITS
 from shared.messages import PanTiltRequest, SayRequest, SoundRequest
 from shared.speech import speech_seconds

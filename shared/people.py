@@ -1,0 +1,164 @@
+"""The one definition of "is this a person" (§3.1.7, §5.3): laser endpoints the map does not explain,
+clustered into people, and people followed over time (position, velocity, how long each has stood still).
+
+The unexpected endpoints come from the inverse of the entropy gain filter (localize's label 2: a reading
+that raises the belief's entropy by more than γ and is shorter than the map allows), so people are found
+whether or not they move, and while the robot moves; a track survives a few scans without a reading
+(occlusion, beams the localizer skipped), so a visitor who stands still stays found. Pure numpy.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class PeopleParams:
+    """What a person looks like to the laser and how people move (m, s)."""
+
+    gap: float = 0.35            # consecutive endpoints (scan order) farther apart: a different person
+    min_points: int = 2          # fewer endpoints: noise, not a person
+    max_width: float = 1.0       # a cluster wider than this is not one person (a wall, a mislocalized scan)
+    body_radius: float = 0.2     # the centre lies about this far behind the seen surface
+    gate: float = 0.7            # a detection this close to a track's prediction continues it
+    max_speed: float = 2.0       # people walk no faster; faster looking motion is a mismatch
+    alpha: float = 0.6           # position gain of the alpha-beta filter
+    beta: float = 0.25           # velocity gain
+    still_speed: float = 0.2     # slower than this counts as standing still
+    keep_s: float = 1.5          # a track unseen this long is dropped
+    confirm_hits: int = 2        # detections before a track is reported
+
+
+def cluster_endpoints(xy: np.ndarray, gap: float) -> np.ndarray:
+    """Labels (N,) splitting endpoints given in scan order into groups: a new group wherever two consecutive
+    points lie more than `gap` apart (the scan wraps round: the last group may continue the first)."""
+    p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if len(p) == 0:
+        return np.zeros(0, dtype=np.int64)
+    step = np.hypot(*np.diff(p, axis=0).T)
+    labels = np.concatenate([[0], np.cumsum(step > gap)]).astype(np.int64)
+    if len(p) > 2 and labels[-1] > 0 and math.hypot(*(p[-1] - p[0])) <= gap:
+        labels[labels == labels[-1]] = 0
+        labels = np.unique(labels, return_inverse=True)[1].astype(np.int64)
+    return labels
+
+
+def people_from_endpoints(xy: np.ndarray, sensor: tuple[float, float], params: PeopleParams = PeopleParams()
+                          ) -> np.ndarray:
+    """People (M, 2) from unexpected endpoints (N, 2, scan order, world frame) seen from `sensor`: each group
+    of at least min_points and at most max_width across, its centre body_radius behind the seen surface."""
+    p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    labels = cluster_endpoints(p, params.gap)
+    if not len(labels):
+        return np.zeros((0, 2))
+    m = int(labels.max()) + 1
+    out = []
+    for k in range(m):
+        pts = p[labels == k]
+        if len(pts) < params.min_points:
+            continue
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        if math.hypot(*(hi - lo)) > params.max_width:
+            continue
+        c = pts.mean(axis=0)
+        d = c - np.asarray(sensor, dtype=np.float64)
+        n = math.hypot(*d)
+        out.append(c + (d / n) * params.body_radius if n > 1e-9 else c)
+    return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+
+
+def match_nearest(pred: np.ndarray, det: np.ndarray, gate: np.ndarray | float) -> np.ndarray:
+    """For each detection (M, 2) the index of the prediction (P, 2) it continues, -1 for none: one to one,
+    nearest pairs first, no pair farther apart than the prediction's gate."""
+    a = np.asarray(pred, dtype=np.float64).reshape(-1, 2)
+    b = np.asarray(det, dtype=np.float64).reshape(-1, 2)
+    out = np.full(len(b), -1, dtype=np.int64)
+    if not len(a) or not len(b):
+        return out
+    g = np.broadcast_to(np.asarray(gate, dtype=np.float64), (len(a),))
+    d = np.hypot(b[:, None, 0] - a[None, :, 0], b[:, None, 1] - a[None, :, 1])
+    taken = np.zeros(len(a), dtype=bool)
+    for flat in np.argsort(d, axis=None, kind="stable"):
+        i, j = divmod(int(flat), len(a))
+        if d[i, j] > g[j]:
+            continue
+        if out[i] < 0 and not taken[j]:
+            out[i], taken[j] = j, True
+    return out
+
+
+@dataclass
+class PeopleTracker:
+    """People followed from scan to scan (world frame): constant velocity prediction, nearest-neighbour
+    association, an alpha-beta filter; unseen tracks coast for keep_s, then go."""
+
+    params: PeopleParams = field(default_factory=PeopleParams)
+    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    state: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))       # x, y, vx, vy
+    last_seen: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    still_since: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    hits: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    t: float | None = None
+    next_id: int = 1
+    created: int = 0
+
+    def update(self, t: float, detections: np.ndarray) -> None:
+        """Advance to time t and take in this scan's people (M, 2)."""
+        p = self.params
+        det = np.asarray(detections, dtype=np.float64).reshape(-1, 2)
+        dt = 0.0 if self.t is None else max(0.0, t - self.t)
+        self.t = t
+        s = self.state
+        pred = s[:, :2] + s[:, 2:] * dt
+        age = t - self.last_seen
+        gate = p.gate + 0.5 * p.max_speed * np.minimum(age, p.keep_s)
+        j = match_nearest(pred, det, gate)
+        seen = np.zeros(len(s), dtype=bool)
+        new_state = s.copy()
+        new_state[:, :2] = pred
+        for i in np.flatnonzero(j >= 0):
+            k = int(j[i])
+            seen[k] = True
+            gap_t = max(t - self.last_seen[k], 1e-3)
+            r = det[i] - pred[k]
+            new_state[k, :2] = pred[k] + p.alpha * r
+            v = s[k, 2:] + p.beta * r / gap_t
+            sp = math.hypot(*v)
+            new_state[k, 2:] = v * (p.max_speed / sp) if sp > p.max_speed else v
+        # coasting tracks slow down: an unseen person more likely stopped than walked on
+        new_state[~seen, 2:] *= 0.5 ** dt if dt > 0 else 1.0
+        self.state = new_state
+        self.last_seen = np.where(seen, t, self.last_seen)
+        self.hits = self.hits + seen
+        speed = np.hypot(new_state[:, 2], new_state[:, 3])
+        self.still_since = np.where(speed < p.still_speed, self.still_since, t)
+        fresh = det[j < 0]
+        if len(fresh):
+            n = len(fresh)
+            self.ids = np.concatenate([self.ids, np.arange(self.next_id, self.next_id + n, dtype=np.int64)])
+            self.next_id += n
+            self.created += n
+            self.state = np.vstack([self.state, np.column_stack([fresh, np.zeros((n, 2))])])
+            self.last_seen = np.concatenate([self.last_seen, np.full(n, t)])
+            self.still_since = np.concatenate([self.still_since, np.full(n, t)])
+            self.hits = np.concatenate([self.hits, np.ones(n, dtype=np.int64)])
+        keep = (t - self.last_seen) <= p.keep_s
+        self.ids, self.state, self.last_seen = self.ids[keep], self.state[keep], self.last_seen[keep]
+        self.still_since, self.hits = self.still_since[keep], self.hits[keep]
+
+    def confirmed(self) -> np.ndarray:
+        """Which tracks are reported (seen at least confirm_hits times)."""
+        return self.hits >= self.params.confirm_hits
+
+    def tracks(self) -> tuple[np.ndarray, np.ndarray]:
+        """The reported people: (N, 6) x, y, vx, vy, still_s, confidence and their ids (N,)."""
+        m = self.confirmed()
+        t = self.t if self.t is not None else 0.0
+        p = self.params
+        unseen = t - self.last_seen[m]
+        conf = (1.0 - 0.5 ** self.hits[m]) * np.clip(1.0 - unseen / p.keep_s, 0.0, 1.0)
+        out = np.column_stack([self.state[m], t - self.still_since[m], conf]) if m.any() else np.zeros((0, 6))
+        return out.astype(np.float64).reshape(-1, 6), self.ids[m].copy()

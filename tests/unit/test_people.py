@@ -1,0 +1,77 @@
+"""shared.people (§3.1.7): unexpected endpoints clustered into people, and people tracked over time."""
+
+import math
+
+import numpy as np
+import pytest
+
+from shared.people import PeopleParams, PeopleTracker, cluster_endpoints, match_nearest, people_from_endpoints
+
+
+def arc(cx: float, cy: float, sensor=(0.0, 0.0), r: float = 0.25, step_deg: float = 1.0) -> np.ndarray:
+    """The laser endpoints on the near side of a disc (a person) seen from `sensor`, in scan order."""
+    d = math.hypot(cx - sensor[0], cy - sensor[1])
+    b = math.atan2(cy - sensor[1], cx - sensor[0])
+    half = math.asin(r / d)
+    angs = np.arange(b - half + 1e-3, b + half, math.radians(step_deg))
+    pts = []
+    for a in angs:
+        ux, uy = math.cos(a), math.sin(a)
+        ox, oy = sensor[0] - cx, sensor[1] - cy
+        bq = ox * ux + oy * uy
+        disc = bq * bq - (ox * ox + oy * oy - r * r)
+        if disc >= 0:
+            t = -bq - math.sqrt(disc)
+            pts.append((sensor[0] + t * ux, sensor[1] + t * uy))
+    return np.array(pts)
+
+
+def test_two_people_apart_are_two_and_each_centre_lies_behind_the_seen_surface():
+    a, b = arc(3.0, 0.0), arc(3.0, 1.2)
+    people = people_from_endpoints(np.vstack([a, b]), (0.0, 0.0))
+    assert people.shape == (2, 2)
+    assert np.hypot(*(people[0] - (3.0, 0.0))) < 0.08 and np.hypot(*(people[1] - (3.0, 1.2))) < 0.08
+
+
+def test_single_points_and_wide_clusters_are_not_people():
+    wall = np.column_stack([np.full(40, 4.0), np.linspace(-1.0, 1.0, 40)])     # 2 m of something flat
+    lone = np.array([[2.0, 3.0]])
+    assert people_from_endpoints(np.vstack([wall, lone]), (0.0, 0.0)).shape == (0, 2)
+
+
+def test_cluster_wraps_round_the_scan():
+    pts = np.array([[1.0, 0.05], [1.0, 0.1], [0.0, 3.0], [1.0, -0.05]])
+    assert cluster_endpoints(pts, 0.3).tolist() == [0, 0, 1, 0]
+
+
+def test_match_is_one_to_one_nearest_first_within_the_gate():
+    pred = np.array([[0.0, 0.0], [1.0, 0.0]])
+    det = np.array([[0.9, 0.0], [0.2, 0.0], [5.0, 5.0]])
+    assert match_nearest(pred, det, 0.5).tolist() == [1, 0, -1]
+
+
+def test_a_walker_gets_its_velocity_a_stander_its_still_time_and_a_lost_one_goes():
+    tr = PeopleTracker(PeopleParams(keep_s=1.0))
+    for k in range(17):                          # 2 s at 8 Hz: one walks at 1 m/s along x, one stands
+        t = k / 8.0
+        tr.update(t, np.array([[t * 1.0, 0.0], [3.0, 3.0]]))
+    tracks, ids = tr.tracks()
+    assert ids.tolist() == [1, 2]
+    walker, stander = tracks
+    assert walker[2] == pytest.approx(1.0, abs=0.1) and abs(walker[3]) < 0.05
+    assert walker[4] == 0.0 and stander[4] == pytest.approx(2.0, abs=0.2)
+    assert stander[5] > 0.9
+    tr.update(2.5, np.array([[3.0, 3.05]]))      # the walker is not seen for 0.5 s: it coasts on
+    tracks, ids = tr.tracks()
+    assert ids.tolist() == [1, 2] and tracks[0, 0] > 2.0
+    tr.update(3.2, np.array([[3.0, 3.0]]))       # 1.2 s unseen: gone; the stander keeps its id
+    tracks, ids = tr.tracks()
+    assert ids.tolist() == [2]
+
+
+def test_a_new_track_is_reported_only_once_confirmed():
+    tr = PeopleTracker()
+    tr.update(0.0, np.array([[1.0, 1.0]]))
+    assert tr.tracks()[0].shape == (0, 6)
+    tr.update(0.125, np.array([[1.0, 1.0]]))
+    assert tr.tracks()[1].tolist() == [1]
