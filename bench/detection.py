@@ -1,0 +1,352 @@
+"""detection benchmark (paper §3.1.7, §5.3): finding people, the horn and the reaction to a blocker.
+
+Runs: RUNS seeded runs (in 2 processes) of RUN_S simulated seconds each (>= 10 simulated minutes in all) in
+the Bonn museum with 30 visitors of the simulator's default mix, every node the real one in lockstep (sim,
+base, laser, localize, map, plan, colli, interaction, detection). A tour driver takes the robot through the
+museum file's tours (tour1, then tour2, then home): for each exhibit plan.goal to its approach pose, the
+camera head tracking the exhibit, a pause at the exhibit; a leg not arrived within LEG_TIMEOUT is skipped and
+its tour counts as not completed. Every STAGE_EVERY seconds while it drives, a wandering visitor steps into
+its way (1.6 m ahead) and stands there for STAND_S seconds (§5.3's visitors who block the robot on purpose).
+
+Reference: the simulator's truth, never the system's estimate.
+- precision / recall: per detection.people, the visitors within 5 m of the robot in its laser's line of
+  sight (a ray to the visitor's centre hits that visitor first) and the reported people within 5 m; a
+  detection counts when within 0.5 m of a visitor (a stool is not a person: it counts against precision).
+- baseline, same run, same scans: plain scan differencing (endpoints that moved by more than DIFF_M against
+  the scan 0.5 s before, in the world frame of the belief), clustered and tracked by the same shared.people.
+- horn latency: from a visitor stepping into the way to the first horn (events with no horn within 10 s are
+  counted as missed, stderr).
+- global detour: from the visitor stepping into the way until the robot drives on (truth speed > 0.3 m/s)
+  along a plan.path that keeps clear of the visitor (> 0.6 m): the way round was found.
+- tour_completed_ratio: tours finished (every leg arrived) / tours started and ended in the run.
+Medians over the runs' values (horn latency and detour: the median over every event of every run).
+Last line of stdout: one JSON object.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import multiprocessing
+import statistics
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from compose.lockstep import Lockstep  # noqa: E402
+from services.base.node import BaseNode, BaseSettings  # noqa: E402
+from services.colli.node import ColliNode, ColliSettings  # noqa: E402
+from services.detection.node import DetectionNode, DetectionSettings  # noqa: E402
+from services.interaction.node import InteractionNode, InteractionSettings  # noqa: E402
+from services.laser.node import LaserNode, LaserSettings  # noqa: E402
+from services.localize.node import LocalizeNode, LocalizeSettings  # noqa: E402
+from services.map.node import MapNode, MapSettings  # noqa: E402
+from services.plan.node import PlanNode, PlanSettings  # noqa: E402
+from shared.bus import InMemoryBus  # noqa: E402
+from shared.clock import SimClock  # noqa: E402
+from shared.messages import BeamLabels, DetectedPeople, PanTiltRequest, PlanGoal, PlanPath, Pose  # noqa: E402
+from shared.museum import load_default_museum, solid_clearance, static_segments  # noqa: E402
+from shared.node import Node, on, periodic  # noqa: E402
+from shared.people import PeopleParams, PeopleTracker, people_from_endpoints  # noqa: E402
+from shared.robot import DEFAULT_ROBOT  # noqa: E402
+from sim.node import SimNode, SimSettings  # noqa: E402
+from sim.sensors import LASER_MASK, cast_rays  # noqa: E402
+from sim.staging import release_visitor, stand_visitor  # noqa: E402
+from sim.visitors import WANDER  # noqa: E402
+
+RUNS = 3
+RUN_S = 210.0              # simulated s per run (3 x 210 s = 10.5 simulated minutes)
+VISITORS = 30
+SEED = 1999
+NEAR_M = 5.0
+MATCH_M = 0.5
+DIFF_M = 0.15
+LEG_TIMEOUT = 90.0
+PAUSE_S = 4.0
+STAGE_EVERY = 25.0
+STAND_S = 15.0
+MUSEUM = load_default_museum()
+SEGS, SEG_CLS = static_segments(MUSEUM)
+
+
+def log(*a) -> None:
+    print(*a, file=sys.stderr, flush=True)
+
+
+class TourDriver(Node):
+    """Drives the museum file's tours: plan.goal per exhibit, the head on it, a pause, the next (§5.1)."""
+
+    name = "tourdriver"
+
+    def __init__(self, bus, clock) -> None:
+        super().__init__(bus, clock)
+        self.legs = [(tour, e) for tour in ("tour1", "tour2") for e in MUSEUM.tours[tour]] + [("home", None)]
+        self.k = -1
+        self.leg_t = 0.0
+        self.pause_until = -math.inf
+        self.path: PlanPath | None = None
+        self.failed: set[str] = set()
+        self.done: list[tuple[str, bool]] = []
+        self.arrivals = 0
+
+    @on("plan.path")
+    def on_path(self, msg: PlanPath) -> None:
+        self.path = msg
+
+    def current(self) -> tuple[str, object] | None:
+        return self.legs[self.k] if 0 <= self.k < len(self.legs) else None
+
+    async def _next(self) -> None:
+        prev = self.current()
+        self.k += 1
+        cur = self.current()
+        if prev is not None and prev[0] != "home" and (cur is None or cur[0] != prev[0]):
+            self.done.append((prev[0], prev[0] not in self.failed))
+        if cur is None:
+            return
+        now = self.clock.now()
+        self.leg_t = now
+        tour, ex = cur
+        if ex is None:
+            x, y, th = MUSEUM.home
+        else:
+            e = MUSEUM.exhibit(ex)
+            x, y, th = e.approach
+            await self.publish("interaction.pantilt", PanTiltRequest(t=now, mode="track", x=e.position[0],
+                                                                     y=e.position[1]))
+        await self.publish("plan.goal", PlanGoal(t=now, goals=[Pose(x=x, y=y, theta=th)], label=f"{tour}:{ex}"))
+
+    @periodic(0.25)
+    async def drive(self) -> None:
+        now = self.clock.now()
+        if self.k < 0:
+            await self._next()
+            return
+        cur = self.current()
+        if cur is None:
+            return
+        if now < self.pause_until:
+            return
+        if self.pause_until > -math.inf:
+            self.pause_until = -math.inf
+            await self._next()
+            return
+        p = self.path
+        label = f"{cur[0]}:{cur[1]}"
+        if p is not None and p.label == label and p.state == "arrived" and p.t >= self.leg_t:
+            self.arrivals += 1
+            self.pause_until = now + PAUSE_S
+        elif now - self.leg_t > LEG_TIMEOUT:
+            self.failed.add(cur[0])
+            self.pause_until = now
+
+    def driving(self) -> bool:
+        return self.current() is not None and self.pause_until == -math.inf
+
+
+class Referee(Node):
+    """Scores every detection.people and the scan-differencing baseline against the truth; stages blockers."""
+
+    name = "referee"
+
+    def __init__(self, bus, clock, sim: SimNode, driver: TourDriver) -> None:
+        super().__init__(bus, clock)
+        self.sim, self.driver = sim, driver
+        self.counts = {k: 0 for k in ("ours_tp", "ours_det", "ours_found", "base_tp", "base_det", "base_found",
+                                      "visible")}
+        self.tracker = PeopleTracker(PeopleParams())
+        self.history: list[tuple[float, np.ndarray]] = []
+        self.path: PlanPath | None = None
+        self.horns: list[float] = []
+        self.events: list[dict] = []
+        self.next_stage = STAGE_EVERY
+        self.standing: tuple[int, float] | None = None
+        self.truth_scan: dict | None = None
+
+    def visible(self, tr: dict) -> np.ndarray:
+        """Visitors (K, 2) within NEAR_M of the robot in the laser's line of sight."""
+        vis = np.asarray(tr["visitors"], dtype=np.float64).reshape(-1, 2)
+        rx, ry = tr["x"], tr["y"]
+        d = np.hypot(vis[:, 0] - rx, vis[:, 1] - ry)
+        cand = np.flatnonzero(d < NEAR_M)
+        if not len(cand):
+            return np.zeros((0, 2))
+        circles, circ_cls, _ = self.sim.world.geometry()
+        ang = np.arctan2(vis[cand, 1] - ry, vis[cand, 0] - rx)
+        r, _, _ = cast_rays(rx, ry, ang, NEAR_M + 1.0, SEGS, SEG_CLS, circles.copy(), circ_cls.copy(), LASER_MASK)
+        rad = self.sim.world.crowd.radius[cand]
+        ok = r >= d[cand] - rad - 0.05
+        return vis[cand[ok]]
+
+    def score(self, prefix: str, tracks: np.ndarray, tr: dict, visible: np.ndarray) -> None:
+        vis = np.asarray(tr["visitors"], dtype=np.float64).reshape(-1, 2)
+        rx, ry = tr["x"], tr["y"]
+        t = np.asarray(tracks, dtype=np.float64).reshape(-1, 2)
+        t = t[np.hypot(t[:, 0] - rx, t[:, 1] - ry) < NEAR_M]
+        if len(t) and len(vis):
+            dmin = np.hypot(t[:, None, 0] - vis[None, :, 0], t[:, None, 1] - vis[None, :, 1]).min(axis=1)
+            self.counts[prefix + "_tp"] += int((dmin < MATCH_M).sum())
+        self.counts[prefix + "_det"] += len(t)
+        if len(visible) and len(t):
+            dv = np.hypot(visible[:, None, 0] - t[None, :, 0], visible[:, None, 1] - t[None, :, 1]).min(axis=1)
+            self.counts[prefix + "_found"] += int((dv < MATCH_M).sum())
+
+    @on("detection.people")
+    def on_people(self, msg: DetectedPeople) -> None:
+        tr = self.sim.world.truth()
+        visible = self.visible(tr)
+        self.counts["visible"] += len(visible)
+        self.score("ours", msg.tracks[:, :2], tr, visible)
+        self.truth_scan = tr
+
+    @on("localize.beams")
+    def on_beams(self, msg: BeamLabels) -> None:
+        """The baseline: plain scan differencing in the world frame, then the same clustering and tracking."""
+        r = msg.ranges.astype(np.float64)
+        a = msg.angles.astype(np.float64) + msg.pose.theta
+        ok = r < DEFAULT_ROBOT.laser.max_range - 1e-3
+        pts = np.column_stack([msg.pose.x + r * np.cos(a), msg.pose.y + r * np.sin(a)])[ok]
+        self.history.append((msg.t, pts))
+        while len(self.history) > 2 and self.history[1][0] <= msg.t - 0.5:
+            self.history.pop(0)
+        old_t, old = self.history[0]
+        moved = np.zeros((0, 2))
+        if msg.t - old_t >= 0.4 and len(old) and len(pts):
+            d = np.hypot(pts[:, None, 0] - old[None, :, 0], pts[:, None, 1] - old[None, :, 1]).min(axis=1)
+            moved = pts[d > DIFF_M]
+        self.tracker.update(msg.t, people_from_endpoints(moved, (msg.pose.x, msg.pose.y)))
+        tracks, _ = self.tracker.tracks()
+        tr = self.sim.world.truth()
+        self.score("base", tracks[:, :2], tr, self.visible(tr))
+
+    @on("interaction.sound")
+    def on_sound(self, msg) -> None:
+        if msg.name == "horn":
+            self.horns.append(self.clock.now())
+
+    @on("plan.path")
+    def on_path(self, msg: PlanPath) -> None:
+        self.path = msg
+        now = self.clock.now()
+        tr = self.sim.world.truth()
+        for ev in self.events:
+            if ev["detour"] is None and now - ev["t"] < 30.0 and msg.state == "ok" and len(msg.points) \
+                    and tr["v"] > 0.3:
+                d = np.hypot(msg.points[:, 0] - ev["x"], msg.points[:, 1] - ev["y"]).min()
+                if d > 0.6:
+                    ev["detour"] = now - ev["t"]
+
+    @periodic(0.5)
+    def stage(self) -> None:
+        """A wanderer steps into the robot's way while it drives, and stands there STAND_S seconds."""
+        now = self.clock.now()
+        w = self.sim.world
+        if self.standing is not None and now >= self.standing[1]:
+            release_visitor(w, self.standing[0])
+            self.standing = None
+        if self.standing is not None or now < self.next_stage or not self.driver.driving():
+            return
+        tr = w.truth()
+        if tr["v"] < 0.5:
+            return
+        ahead = (tr["x"] + 1.6 * math.cos(tr["theta"]), tr["y"] + 1.6 * math.sin(tr["theta"]))
+        if solid_clearance(MUSEUM, np.array([ahead]))[0] < 0.6:
+            return
+        vis = np.asarray(tr["visitors"]).reshape(-1, 2)
+        if (np.hypot(vis[:, 0] - ahead[0], vis[:, 1] - ahead[1]) < 0.7).any():
+            return
+        cand = [i for i in np.argsort(-np.hypot(vis[:, 0] - tr["x"], vis[:, 1] - tr["y"]))
+                if w.crowd.behaviour[i] == WANDER]
+        if not cand:
+            return
+        i = int(cand[0])
+        try:
+            stand_visitor(w, i, *ahead)
+        except ValueError:
+            return
+        self.standing = (i, now + STAND_S)
+        self.next_stage = now + STAGE_EVERY
+        self.events.append({"t": now, "x": ahead[0], "y": ahead[1], "visitor": i, "detour": None})
+
+
+async def run(seed: int, run_s: float = RUN_S) -> dict:
+    clock = SimClock()
+    bus = InMemoryBus(clock=clock)
+    start = list(MUSEUM.home)
+    sim = SimNode(bus, clock, SimSettings(museum="bonn", seed=seed, visitors=VISITORS, start=start))
+    driver = TourDriver(bus, clock)
+    ref = Referee(bus, clock, sim, driver)
+    det = DetectionNode(bus, clock, DetectionSettings())
+    nodes = [sim, BaseNode(bus, clock, BaseSettings()), LaserNode(bus, clock, LaserSettings()),
+             LocalizeNode(bus, clock, LocalizeSettings(initial_pose=start)), MapNode(bus, clock, MapSettings()),
+             PlanNode(bus, clock, PlanSettings()), ColliNode(bus, clock, ColliSettings()),
+             InteractionNode(bus, clock, InteractionSettings()), det, driver, ref]
+    ls = Lockstep(nodes, bus, clock)
+    await ls.start()
+    await ls.run_for(run_s)
+    lat = []
+    for ev in ref.events:
+        h = [t - ev["t"] for t in ref.horns if 0.0 <= t - ev["t"] <= 10.0]
+        ev["horn"] = min(h) if h else None
+        lat.append(ev["horn"])
+    c = ref.counts
+    return {"seed": seed, "counts": c, "events": ref.events, "horn_latency": lat,
+            "detour": [ev["detour"] for ev in ref.events], "tours": driver.done, "arrivals": driver.arrivals,
+            "horns": len(ref.horns), "contacts": len(sim.world.all_contacts), "legs": driver.k}
+
+
+def run_sync(args: tuple[int, float]) -> dict:
+    return asyncio.run(run(*args))
+
+
+def ratio(a: int, b: int) -> float:
+    return a / b if b else float("nan")
+
+
+def main() -> None:
+    global RUNS, RUN_S
+    if "--quick" in sys.argv:       # a smoke run: one short run
+        RUNS, RUN_S = 1, 40.0
+    wall0 = time.perf_counter()
+    seeds = [SEED + k for k in range(RUNS)]
+    log(f"{RUNS} runs x {RUN_S:.0f} simulated s, Bonn, {VISITORS} visitors (default mix), blocker every "
+        f"{STAGE_EVERY:.0f} s while driving")
+    with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        results = list(pool.map(run_sync, [(s, RUN_S) for s in seeds]))
+    per_run = []
+    for r in results:
+        c = r["counts"]
+        row = {"prec": ratio(c["ours_tp"], c["ours_det"]), "rec": ratio(c["ours_found"], c["visible"]),
+               "base_prec": ratio(c["base_tp"], c["base_det"]), "base_rec": ratio(c["base_found"], c["visible"])}
+        per_run.append(row)
+        done = r["tours"]
+        log(f"seed {r['seed']}: precision {row['prec']:.3f} recall {row['rec']:.3f} | scan differencing "
+            f"precision {row['base_prec']:.3f} recall {row['base_rec']:.3f} | blockers {len(r['events'])}, horn "
+            f"latencies {[None if x is None else round(x, 2) for x in r['horn_latency']]}, detours "
+            f"{[None if x is None else round(x, 1) for x in r['detour']]}, horns {r['horns']}, tours {done}, "
+            f"arrivals {r['arrivals']}, legs {r['legs']}, contacts {r['contacts']}")
+    lat = [x for r in results for x in r["horn_latency"] if x is not None]
+    missed = sum(x is None for r in results for x in r["horn_latency"])
+    det = [x for r in results for x in r["detour"] if x is not None]
+    no_det = sum(x is None for r in results for x in r["detour"])
+    tours = [ok for r in results for _, ok in r["tours"]]
+    med = {k: statistics.median([row[k] for row in per_run]) for k in per_run[0]}
+    log(f"median over runs: ours precision {med['prec']:.3f} recall {med['rec']:.3f}; scan differencing "
+        f"precision {med['base_prec']:.3f} recall {med['base_rec']:.3f}")
+    log(f"horn: {len(lat)} blockers got it, {missed} did not within 10 s; global detour found in {len(det)}, "
+        f"not within 30 s in {no_det}; tours finished {sum(tours)}/{len(tours)}; wall "
+        f"{time.perf_counter() - wall0:.0f} s")
+    print(json.dumps({"people_precision": round(med["prec"], 4), "people_recall": round(med["rec"], 4),
+                      "horn_latency_s_p50": round(statistics.median(lat), 3) if lat else None,
+                      "global_detour_s_p50": round(statistics.median(det), 3) if det else None,
+                      "tour_completed_ratio": round(sum(tours) / len(tours), 4) if tours else None}))
+
+
+if __name__ == "__main__":
+    main()
