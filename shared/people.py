@@ -21,7 +21,8 @@ class PeopleParams:
 
     gap: float = 0.35            # consecutive endpoints (scan order) farther apart: a different person
     min_points: int = 2          # fewer endpoints: noise, not a person
-    max_width: float = 1.0       # a cluster wider than this is not one person (a wall, a mislocalized scan)
+    max_width: float = 1.2       # a cluster wider than this is not people (a wall, a mislocalized scan)
+    person_width: float = 0.65   # a narrower one is one person; a wider one is split (people side by side)
     body_radius: float = 0.2     # the centre lies about this far behind the seen surface
     gate: float = 0.7            # a detection this close to a track's prediction continues it
     max_speed: float = 2.0       # people walk no faster; faster looking motion is a mismatch
@@ -30,6 +31,10 @@ class PeopleParams:
     still_speed: float = 0.2     # slower than this counts as standing still
     keep_s: float = 1.5          # a track unseen this long is dropped
     confirm_hits: int = 2        # detections before a track is reported
+    object_radius: float = 0.196  # a round thing whose near side fits a circle smaller than this on average is
+    #                               furniture (a stool, 0.2 m, fits ~0.187 m), not a person (>= 0.22 m fits >= 0.205)
+    size_points: int = 5         # endpoints a group needs for its circle fit to count
+    size_fits: int = 6           # fits a track needs before its size decides
 
 
 def cluster_endpoints(xy: np.ndarray, gap: float) -> np.ndarray:
@@ -46,28 +51,57 @@ def cluster_endpoints(xy: np.ndarray, gap: float) -> np.ndarray:
     return labels
 
 
-def people_from_endpoints(xy: np.ndarray, sensor: tuple[float, float], params: PeopleParams = PeopleParams()
-                          ) -> np.ndarray:
+def fit_radius(pts: np.ndarray) -> float:
+    """The radius of the circle that fits points on an arc best (algebraic least squares, Kasa)."""
+    x, y = pts[:, 0], pts[:, 1]
+    mx, my = x.mean(), y.mean()
+    u, v = x - mx, y - my
+    a = np.column_stack([u, v, np.ones(len(u))])
+    sol = np.linalg.lstsq(a, u * u + v * v, rcond=None)[0]
+    cx, cy = sol[0] / 2.0, sol[1] / 2.0
+    return float(math.sqrt(max(sol[2] + cx * cx + cy * cy, 0.0)))
+
+
+def people_from_endpoints(xy: np.ndarray, sensor: tuple[float, float], params: PeopleParams = PeopleParams(),
+                          with_size: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """People (M, 2) from unexpected endpoints (N, 2, scan order, world frame) seen from `sensor`: each group
-    of at least min_points and at most max_width across, its centre body_radius behind the seen surface."""
+    of at least min_points and at most max_width across, its centre body_radius behind the seen surface.
+    with_size: also each one's fitted radius (M,), NaN with fewer than size_points endpoints."""
     p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
     labels = cluster_endpoints(p, params.gap)
     if not len(labels):
-        return np.zeros((0, 2))
+        return (np.zeros((0, 2)), np.zeros(0)) if with_size else np.zeros((0, 2))
     m = int(labels.max()) + 1
-    out = []
+    out, size = [], []
     for k in range(m):
         pts = p[labels == k]
-        if len(pts) < params.min_points:
+        if len(pts) < params.min_points or _width(pts) > params.max_width:
             continue
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        if math.hypot(*(hi - lo)) > params.max_width:
-            continue
-        c = pts.mean(axis=0)
-        d = c - np.asarray(sensor, dtype=np.float64)
-        n = math.hypot(*d)
-        out.append(c + (d / n) * params.body_radius if n > 1e-9 else c)
-    return np.asarray(out, dtype=np.float64).reshape(-1, 2)
+        for part in split_people(pts, params.person_width):
+            if len(part) < params.min_points:
+                continue
+            c = part.mean(axis=0)
+            d = c - np.asarray(sensor, dtype=np.float64)
+            n = math.hypot(*d)
+            out.append(c + (d / n) * params.body_radius if n > 1e-9 else c)
+            size.append(fit_radius(part) if len(part) >= params.size_points else math.nan)
+    people = np.asarray(out, dtype=np.float64).reshape(-1, 2)
+    return (people, np.asarray(size, dtype=np.float64)) if with_size else people
+
+
+def _width(pts: np.ndarray) -> float:
+    return math.hypot(*(pts[-1] - pts[0])) if len(pts) > 1 else 0.0
+
+
+def split_people(pts: np.ndarray, width: float) -> list[np.ndarray]:
+    """A group of endpoints (scan order) wider than one person, split where consecutive points jump most
+    (where one body ends and the next begins), until every part is at most `width` across."""
+    if len(pts) < 4 or _width(pts) <= width:
+        return [pts]
+    step = np.hypot(*np.diff(pts, axis=0).T)
+    inner = step[1:-1]
+    i = int(np.argmax(inner)) + 2
+    return split_people(pts[:i], width) + split_people(pts[i:], width)
 
 
 def match_nearest(pred: np.ndarray, det: np.ndarray, gate: np.ndarray | float) -> np.ndarray:
@@ -101,14 +135,17 @@ class PeopleTracker:
     last_seen: np.ndarray = field(default_factory=lambda: np.zeros(0))
     still_since: np.ndarray = field(default_factory=lambda: np.zeros(0))
     hits: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    size_sum: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    size_n: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     t: float | None = None
     next_id: int = 1
     created: int = 0
 
-    def update(self, t: float, detections: np.ndarray) -> None:
-        """Advance to time t and take in this scan's people (M, 2)."""
+    def update(self, t: float, detections: np.ndarray, sizes: np.ndarray | None = None) -> None:
+        """Advance to time t and take in this scan's people (M, 2) with their fitted radii (M,; NaN unknown)."""
         p = self.params
         det = np.asarray(detections, dtype=np.float64).reshape(-1, 2)
+        sz = np.full(len(det), np.nan) if sizes is None else np.asarray(sizes, dtype=np.float64).reshape(-1)
         dt = 0.0 if self.t is None else max(0.0, t - self.t)
         self.t = t
         s = self.state
@@ -122,6 +159,9 @@ class PeopleTracker:
         for i in np.flatnonzero(j >= 0):
             k = int(j[i])
             seen[k] = True
+            if math.isfinite(sz[i]):
+                self.size_sum[k] += sz[i]
+                self.size_n[k] += 1
             gap_t = max(t - self.last_seen[k], 1e-3)
             r = det[i] - pred[k]
             new_state[k, :2] = pred[k] + p.alpha * r
@@ -145,13 +185,24 @@ class PeopleTracker:
             self.last_seen = np.concatenate([self.last_seen, np.full(n, t)])
             self.still_since = np.concatenate([self.still_since, np.full(n, t)])
             self.hits = np.concatenate([self.hits, np.ones(n, dtype=np.int64)])
+            fs = sz[j < 0]
+            self.size_sum = np.concatenate([self.size_sum, np.where(np.isfinite(fs), fs, 0.0)])
+            self.size_n = np.concatenate([self.size_n, np.isfinite(fs).astype(np.int64)])
         keep = (t - self.last_seen) <= p.keep_s
         self.ids, self.state, self.last_seen = self.ids[keep], self.state[keep], self.last_seen[keep]
         self.still_since, self.hits = self.still_since[keep], self.hits[keep]
+        self.size_sum, self.size_n = self.size_sum[keep], self.size_n[keep]
+
+    def objects(self) -> np.ndarray:
+        """Which tracks are too small to be people (furniture, such as a stool), by their mean fitted radius."""
+        p = self.params
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = self.size_sum / np.maximum(self.size_n, 1)
+        return (self.size_n >= p.size_fits) & (mean < p.object_radius)
 
     def confirmed(self) -> np.ndarray:
-        """Which tracks are reported (seen at least confirm_hits times)."""
-        return self.hits >= self.params.confirm_hits
+        """Which tracks are reported as people (seen at least confirm_hits times and not furniture-sized)."""
+        return (self.hits >= self.params.confirm_hits) & ~self.objects()
 
     def tracks(self) -> tuple[np.ndarray, np.ndarray]:
         """The reported people: (N, 6) x, y, vx, vy, still_s, confidence and their ids (N,)."""

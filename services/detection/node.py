@@ -103,8 +103,8 @@ class DetectionNode(Node):
                                    s.gamma, self.max_range, s.p_short_min)
         if len(pts) and s.wall_margin_m > 0:
             pts = pts[solid_clearance(self.museum, pts) >= s.wall_margin_m]
-        found = people_from_endpoints(pts, pose[:2], self.people_params)
-        self.tracker.update(msg.t, found)
+        found, size = people_from_endpoints(pts, pose[:2], self.people_params, with_size=True)
+        self.tracker.update(msg.t, found, size)
         tracks, ids = self.tracker.tracks()
         self.counts["scans"] += 1
         self.counts["detections"] += len(tracks)
@@ -152,6 +152,7 @@ class DetectionNode(Node):
         up = self.clock.now() - (self.started_t if self.started_t is not None else self.clock.now())
         return {**self.counts, "detections_per_s": round(self.counts["detections"] / up, 3) if up > 0 else 0.0,
                 "tracks": int(self.tracker.confirmed().sum()), "tracks_created": self.tracker.created,
+                "objects": int(self.tracker.objects().sum()),
                 "horns_suppressed": self.horn.suppressed, "last_horns": list(self.horns)[-5:],
                 "blocked_since": self.blocked_since}
 

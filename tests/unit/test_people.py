@@ -75,3 +75,26 @@ def test_a_new_track_is_reported_only_once_confirmed():
     assert tr.tracks()[0].shape == (0, 6)
     tr.update(0.125, np.array([[1.0, 1.0]]))
     assert tr.tracks()[1].tolist() == [1]
+
+
+def test_two_people_side_by_side_are_split_where_one_body_ends():
+    a, b = arc(3.0, 0.0), arc(3.0, 0.55)          # surfaces 5 cm apart: one group of endpoints
+    pts = np.vstack([a, b])
+    assert cluster_endpoints(pts, 0.35).max() == 0
+    people = people_from_endpoints(pts, (0.0, 0.0))
+    assert people.shape == (2, 2)
+    assert np.hypot(*(people[0] - (3.0, 0.0))) < 0.12 and np.hypot(*(people[1] - (3.0, 0.55))) < 0.12
+
+
+def test_a_stool_sized_object_is_not_reported_once_its_size_is_known():
+    """The laser's range noise (about 1.6 cm at 2 m, sim.sensors) makes a fit of the near side a little short."""
+    tr = PeopleTracker()
+    rng = np.random.default_rng(7)
+    for k in range(10):
+        pts = np.vstack([arc(2.0, 0.0, r=0.2), arc(2.0, 1.5, r=0.25)])
+        pts += rng.normal(0.0, 0.016, (len(pts), 1)) * pts / np.hypot(*pts.T)[:, None]
+        people, size = people_from_endpoints(pts, (0.0, 0.0), with_size=True)
+        tr.update(k / 8.0, people, size)
+    tracks, ids = tr.tracks()
+    assert ids.tolist() == [2] and tr.objects().tolist() == [True, False]
+    assert np.hypot(tracks[0, 0] - 2.0, tracks[0, 1] - 1.5) < 0.1
