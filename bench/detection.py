@@ -16,8 +16,12 @@ Reference: the simulator's truth, never the system's estimate.
   the scan 0.5 s before, in the world frame of the belief), clustered and tracked by the same shared.people.
 - horn latency: from a visitor stepping into the way to the first horn (events with no horn within 10 s are
   counted as missed, stderr).
-- global detour: from the visitor stepping into the way until the robot drives on (truth speed > 0.3 m/s)
-  along a plan.path that keeps clear of the visitor (> 0.6 m): the way round was found.
+- drive-on time (stderr): from the visitor stepping into the way until the robot drives on (truth speed
+  > 0.3 m/s) along a plan.path that keeps clear of the visitor (> 0.6 m).
+- global detour (§5.3 (3)): PASSAGE_RUNS trials in which two visitors close the east gallery's 1.6 m door
+  for good as the robot, guiding to exhibit 8 through it, comes within 3 m: the time from the closing to
+  the first plan.path round the gallery's north end (the second best global path), and whether the robot
+  then arrives.
 - tour_completed_ratio: tours finished (every leg arrived) / tours started and ended in the run.
 Medians over the runs' values (horn latency and detour: the median over every event of every run).
 Last line of stdout: one JSON object.
@@ -71,6 +75,11 @@ LEG_TIMEOUT = 90.0
 PAUSE_S = 4.0
 STAGE_EVERY = 25.0
 STAND_S = 15.0
+PASSAGE_RUNS = 3
+PASSAGE_S = 60.0
+GAP = (23.65, 11.0)                        # the east gallery's door, between gallery-south and gallery-north
+GAP_CLOSERS = ((23.7, 10.75), (23.7, 11.3))
+PASSAGE_START = (22.2, 10.9, 0.0)         # 1.5 m before the door
 MUSEUM = load_default_museum()
 SEGS, SEG_CLS = static_segments(MUSEUM)
 
@@ -296,13 +305,87 @@ async def run(seed: int, run_s: float = RUN_S) -> dict:
         ev["horn"] = min(h) if h else None
         lat.append(ev["horn"])
     c = ref.counts
-    return {"seed": seed, "counts": c, "events": ref.events, "horn_latency": lat,
+    return {"kind": "tour", "seed": seed, "counts": c, "events": ref.events, "horn_latency": lat,
             "detour": [ev["detour"] for ev in ref.events], "tours": driver.done, "arrivals": driver.arrivals,
             "horns": len(ref.horns), "contacts": len(sim.world.all_contacts), "legs": driver.k}
 
 
-def run_sync(args: tuple[int, float]) -> dict:
-    return asyncio.run(run(*args))
+async def run_passage(seed: int, run_s: float = PASSAGE_S) -> dict:
+    """One closed-passage trial: the door closes for good as the robot comes; when does it go round?"""
+    clock = SimClock()
+    bus = InMemoryBus(clock=clock)
+    start = list(PASSAGE_START)
+    sim = SimNode(bus, clock, SimSettings(museum="bonn", seed=seed, visitors=VISITORS, start=start))
+    nodes = [sim, BaseNode(bus, clock, BaseSettings()), LaserNode(bus, clock, LaserSettings()),
+             LocalizeNode(bus, clock, LocalizeSettings(initial_pose=start)), MapNode(bus, clock, MapSettings()),
+             PlanNode(bus, clock, PlanSettings()), ColliNode(bus, clock, ColliSettings()),
+             InteractionNode(bus, clock, InteractionSettings()), DetectionNode(bus, clock, DetectionSettings())]
+    watch = PassageWatch(bus, clock, sim)
+    ls = Lockstep([*nodes, watch], bus, clock)
+    await ls.start()
+    ax, ay, ath = MUSEUM.exhibit("8").approach
+    await bus.publish("plan.goal", PlanGoal(t=clock.now(), goals=[Pose(x=ax, y=ay, theta=ath)], label="8",
+                                            source="bench"))
+    t0 = clock.now()
+    while clock.now() - t0 < run_s and watch.arrived is None:
+        await ls.run_for(0.5)
+    return {"kind": "passage", "seed": seed, "closed": watch.closed, "detour": watch.detour,
+            "arrived": watch.arrived, "through_gap_first": watch.through_gap, "horns": watch.horns}
+
+
+class PassageWatch(Node):
+    """Closes the door when the robot, on a path through it, is 3 m away; times the global detour."""
+
+    name = "passagewatch"
+
+    def __init__(self, bus, clock, sim: SimNode) -> None:
+        super().__init__(bus, clock)
+        self.sim = sim
+        self.closed: float | None = None
+        self.detour: float | None = None
+        self.arrived: float | None = None
+        self.through_gap = False
+        self.horns = 0
+        self.path: PlanPath | None = None
+
+    @on("interaction.sound")
+    def on_sound(self, msg) -> None:
+        self.horns += msg.name == "horn" and self.closed is not None
+
+    @on("plan.path")
+    def on_path(self, msg: PlanPath) -> None:
+        self.path = msg
+        now = self.clock.now()
+        if msg.state == "arrived" and self.closed is not None and self.arrived is None:
+            self.arrived = now - self.closed
+        if msg.state != "ok" or not len(msg.points):
+            return
+        via_gap = np.hypot(msg.points[:, 0] - GAP[0], msg.points[:, 1] - GAP[1]).min() < 0.8
+        if self.closed is None:
+            self.through_gap = self.through_gap or via_gap
+        elif self.detour is None and msg.points[:, 1].max() > 19.0:
+            self.detour = now - self.closed
+
+    @periodic(0.25)
+    def close(self) -> None:
+        if self.closed is not None or not self.through_gap:
+            return
+        tr = self.sim.world.truth()
+        if math.hypot(tr["x"] - GAP[0], tr["y"] - GAP[1]) > 3.0:
+            return
+        w = self.sim.world
+        vis = np.asarray(tr["visitors"]).reshape(-1, 2)
+        order = [int(i) for i in np.argsort(np.hypot(vis[:, 0] - GAP[0], vis[:, 1] - GAP[1]))
+                 if w.crowd.behaviour[i] == WANDER]
+        for i, (x, y) in zip(order, GAP_CLOSERS, strict=False):
+            stand_visitor(w, i, x, y)
+        self.closed = self.clock.now()
+
+
+def run_sync(args: tuple) -> dict:
+    if args[0] == "passage":
+        return asyncio.run(run_passage(*args[1:]))
+    return asyncio.run(run(*args[1:]))
 
 
 def ratio(a: int, b: int) -> float:
@@ -318,7 +401,11 @@ def main() -> None:
     log(f"{RUNS} runs x {RUN_S:.0f} simulated s, Bonn, {VISITORS} visitors (default mix), blocker every "
         f"{STAGE_EVERY:.0f} s while driving")
     with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        results = list(pool.map(run_sync, [(s, RUN_S) for s in seeds]))
+        jobs = [("tour", s, RUN_S) for s in seeds] + [("passage", SEED + 100 + k, PASSAGE_S)
+                                                      for k in range(PASSAGE_RUNS)]
+        out = list(pool.map(run_sync, jobs))
+    results = [r for r in out if r.get("kind") != "passage"]
+    passages = [r for r in out if r.get("kind") == "passage"]
     per_run = []
     for r in results:
         c = r["counts"]
@@ -333,14 +420,20 @@ def main() -> None:
             f"arrivals {r['arrivals']}, legs {r['legs']}, contacts {r['contacts']}")
     lat = [x for r in results for x in r["horn_latency"] if x is not None]
     missed = sum(x is None for r in results for x in r["horn_latency"])
-    det = [x for r in results for x in r["detour"] if x is not None]
-    no_det = sum(x is None for r in results for x in r["detour"])
+    drive_on = [x for r in results for x in r["detour"] if x is not None]
+    for r in passages:
+        log(f"passage seed {r['seed']}: first path through the door {r['through_gap_first']}, closed at "
+            f"{r['closed']}, global detour after {r['detour']} s, arrived {r['arrived']} s after the closing, "
+            f"horns {r['horns']}")
+    det = [r["detour"] for r in passages if r["detour"] is not None]
+    no_det = sum(r["detour"] is None for r in passages)
     tours = [ok for r in results for _, ok in r["tours"]]
     med = {k: statistics.median([row[k] for row in per_run]) for k in per_run[0]}
     log(f"median over runs: ours precision {med['prec']:.3f} recall {med['rec']:.3f}; scan differencing "
         f"precision {med['base_prec']:.3f} recall {med['base_rec']:.3f}")
-    log(f"horn: {len(lat)} blockers got it, {missed} did not within 10 s; global detour found in {len(det)}, "
-        f"not within 30 s in {no_det}; tours finished {sum(tours)}/{len(tours)}; wall "
+    log(f"horn: {len(lat)} blockers got it, {missed} did not within 10 s; drive-on p50 "
+        f"{statistics.median(drive_on) if drive_on else None} s; global detour in {len(det)} passage trials, "
+        f"none in {no_det}; tours finished {sum(tours)}/{len(tours)}; wall "
         f"{time.perf_counter() - wall0:.0f} s")
     print(json.dumps({"people_precision": round(med["prec"], 4), "people_recall": round(med["rec"], 4),
                       "horn_latency_s_p50": round(statistics.median(lat), 3) if lat else None,
