@@ -162,3 +162,30 @@ async def test_a_visitor_beside_a_wall_is_found_and_the_wall_is_not_a_person_and
 @pytest.fixture(autouse=True)
 def _quiet(caplog):
     caplog.set_level("WARNING")
+
+
+async def test_visitors_closing_a_door_for_good_get_the_horn_and_the_robot_takes_the_global_detour():
+    """§5.3: colli stops it, the horn blows, the people enter the map and the planner's next path goes the
+    second best way (round the east gallery's north end); the robot turns away and drives on."""
+    door = (23.65, 11.0)                 # the east gallery's 1.6 m door
+    ls, bus, clock, sim, obs = await stack((22.2, 10.9, 0.0))
+    await goal(bus, clock, *MUSEUM.exhibit("8").approach)
+    await ls.run_for(0.5)
+    assert obs.path.state == "ok" and np.hypot(*(obs.path.points - door).T).min() < 0.5     # through the door
+    stand_visitor(sim.world, 0, 23.7, 10.75)
+    stand_visitor(sim.world, 1, 23.7, 11.3)
+    t_closed = clock.now()
+    detour = None
+    track = []
+    while clock.now() - t_closed < 30.0 and sim.world.truth()["y"] < 14.0:
+        await ls.run_for(0.5)
+        p = obs.path
+        if detour is None and p.state == "ok" and len(p.points) and p.points[:, 1].max() > 19.0:
+            detour = clock.now() - t_closed
+        tr = sim.world.truth()
+        track.append((round(clock.now() - t_closed, 1), round(tr["x"], 2), round(tr["y"], 2), round(tr["v"], 2)))
+    assert obs.horns and obs.horns[0][0] - t_closed < 2.0
+    assert detour is not None and detour < 10.0
+    tr = sim.world.truth()
+    assert tr["y"] >= 14.0 and tr["v"] > 0.3, track    # on its way round, 3 m north of the door
+    assert [c for c in sim.world.all_contacts if c["what"] != "person"] == []
