@@ -74,6 +74,15 @@ def routes(app: FastAPI) -> None:
             raise InvalidInput(str(e)) from None
         return {"x": req.x, "y": req.y, "theta": req.theta}
 
+    @app.post("/buttons/{colour}", tags=["sim"])
+    async def press(colour: str, node: SimDep) -> dict:
+        """A visitor presses one of the robot's four buttons (red, yellow, green, blue): hw.buttons."""
+        try:
+            msg = await node.press_button(colour)
+        except ValueError as e:
+            raise InvalidInput(str(e), field="colour") from None
+        return {"pressed": msg.colour, "t": msg.t}
+
     @app.post("/stools/move", tags=["sim"])
     async def move_stool(req: StoolMove, node: SimDep) -> dict:
         if req.id not in node.world.stool_ids:
