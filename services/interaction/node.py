@@ -57,6 +57,7 @@ class InteractionSettings(Settings):
     head_deadband_deg: float = Field(0.5, ge=0, le=10, description="smaller changes of the target are not sent")
     lookahead_m: float = Field(1.5, gt=0, le=10, description="the direction of travel: toward the path this far on")
     path_stale_s: float = Field(3.0, gt=0, le=60, description="an older plan.path gives no direction of travel")
+    press_max_age_s: float = Field(10.0, gt=0, le=600, description="an older press is not forwarded")
     history: int = Field(30, ge=1, le=1000, description="sounds remembered for GET /sound")
 
 
@@ -85,10 +86,14 @@ class InteractionNode(Node):
         self._sent: tuple[float, float] | None = None
         self._state_key: tuple | None = None
         self.head_target = None
+        self._forwarded_t = -math.inf
 
     async def setup(self) -> None:
         # The group exists before the first press, so none is lost before task control starts reading.
         await self.bus.create_group(BUTTONS_QUEUE, BUTTONS_GROUP, START)
+        # After a restart (kill -9) the presses of the last seconds that were not forwarded yet still are.
+        last = await self.bus.latest(BUTTONS_QUEUE)
+        self._forwarded_t = last.msg.t if last is not None and last.ok else -math.inf
 
     # --- rejecting ---------------------------------------------------------------------------------
     def _reject(self, topic: str, e: InvalidInput, msg: object) -> None:
@@ -98,9 +103,12 @@ class InteractionNode(Node):
         self.log.warning("%s from %r skipped: %s", topic, getattr(msg, "source", ""), e.detail)
 
     # --- buttons -----------------------------------------------------------------------------------
-    @on("hw.buttons")
+    @on("hw.buttons", start="all")
     async def on_button(self, msg: ButtonPress) -> None:
         """A press on the robot (or the kiosk page): task control decides what it means (CONTRACTS)."""
+        if msg.t <= self._forwarded_t or self.clock.now() - msg.t > self.settings.press_max_age_s:
+            return              # forwarded before a restart, or too old to mean anything now
+        self._forwarded_t = msg.t
         self.counts["presses"] += 1
         self.last_button = msg.colour
         await self.bus.enqueue(BUTTONS_QUEUE, ButtonPress(t=msg.t, seq=msg.seq, colour=msg.colour,

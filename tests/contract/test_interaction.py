@@ -167,3 +167,19 @@ def test_head_tracks_a_world_point_while_the_robot_moves(service):
         time.sleep(0.05)
     view = client.get("/pantilt").json()
     assert view["head"]["pan"] == 0.3 and view["directive"]["mode"] == "track" and view["target"]["reachable"]
+
+
+def test_a_press_not_yet_forwarded_when_the_service_died_is_forwarded_after_the_restart(redis_url):
+    probe = Probe(redis_url)
+    settings = InteractionSettings(onboard_redis=redis_url, offboard_redis=redis_url)
+    with TestClient(create_app(settings)) as client:
+        client.post("/buttons/red")
+        probe.wait_for("interaction.buttons", lambda m: m.colour == "red")
+    # the service is down: a press arrives on the hardware topic; an old one from before is not news
+    probe.publish("hw.buttons", ButtonPress(t=time.time() - 60.0, colour="blue", source="sim"))
+    probe.publish("hw.buttons", ButtonPress(t=time.time(), colour="yellow", source="sim"))
+    with TestClient(create_app(settings)):
+        probe.wait_for("interaction.buttons", lambda m: m.colour == "yellow")
+        time.sleep(0.3)
+    assert [m.colour for _, m in probe.read("interaction.buttons")] == ["red", "yellow"]
+    probe.close()
