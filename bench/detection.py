@@ -2,10 +2,11 @@
 
 Runs: RUNS seeded runs (in 2 processes) of RUN_S simulated seconds each (>= 10 simulated minutes in all) in
 the Bonn museum with 30 visitors of the simulator's default mix, every node the real one in lockstep (sim,
-base, laser, localize, map, plan, colli, interaction, detection). A tour driver takes the robot through the
-museum file's tours (tour1, then tour2, then home): for each exhibit plan.goal to its approach pose, the
-camera head tracking the exhibit, a pause at the exhibit; a leg not arrived within LEG_TIMEOUT is skipped and
-its tour counts as not completed. Every STAGE_EVERY seconds while it drives, a wandering visitor steps into
+base, laser, localize, map, plan, colli, interaction, detection, tasks). Visitors press Tour 1 / Tour 2 on
+the simulated robot whenever it waits at home, and task control gives the museum file's tours (§5.1; nobody
+presses "more", so each exhibit gets its short text and the five-second offer). Without services/tasks the
+bench drives the tours itself (plan.goal per exhibit, the head tracking it, a pause; a leg not arrived within
+LEG_TIMEOUT is skipped and its tour counts as not completed). Every STAGE_EVERY seconds while it drives, a wandering visitor steps into
 its way (1.6 m ahead) and stands there for STAND_S seconds (§5.3's visitors who block the robot on purpose).
 
 Reference: the simulator's truth, never the system's estimate.
@@ -22,7 +23,8 @@ Reference: the simulator's truth, never the system's estimate.
   for good as the robot, guiding to exhibit 8 through it, comes within 3 m: the time from the closing to
   the first plan.path round the gallery's north end (the second best global path), and whether the robot
   then arrives.
-- tour_completed_ratio: tours finished (every leg arrived) / tours started and ended in the run.
+- tour_completed_ratio: tours completed (every exhibit explained, the robot home again) / tours that ended
+  within the run.
 Medians over the runs' values (horn latency and detour: the median over every event of every run).
 Last line of stdout: one JSON object.
 """
@@ -64,8 +66,8 @@ from sim.sensors import LASER_MASK, cast_rays  # noqa: E402
 from sim.staging import release_visitor, stand_visitor  # noqa: E402
 from sim.visitors import WANDER  # noqa: E402
 
-RUNS = 3
-RUN_S = 210.0              # simulated s per run (3 x 210 s = 10.5 simulated minutes)
+RUNS = 2
+RUN_S = 360.0              # simulated s per run (2 x 360 s = 12 simulated minutes of tours)
 VISITORS = 30
 SEED = 1999
 NEAR_M = 5.0
@@ -157,6 +159,50 @@ class TourDriver(Node):
 
     def driving(self) -> bool:
         return self.current() is not None and self.pause_until == -math.inf
+
+
+class ButtonVisitor(Node):
+    """Visitors at the robot (§5.1): whenever it waits at home they press Tour 1 or Tour 2 (alternately) on the
+    simulated buttons and let task control (services/tasks) give the tour; nobody presses "more". A tour is
+    completed when every one of its exhibits was explained and the robot is home again."""
+
+    name = "buttonvisitor"
+
+    def __init__(self, bus, clock, sim: SimNode) -> None:
+        super().__init__(bus, clock)
+        self.sim = sim
+        self.state = None
+        self.k = 0
+        self.pressed_t = -math.inf
+        self.tour = ""
+        self.explained: list[str] = []
+        self.done: list[tuple[str, bool]] = []
+        self.arrivals = 0
+
+    @on("tasks.state")
+    def on_state(self, msg) -> None:
+        prev, self.state = self.state, msg
+        if msg.mode == "explaining" and (prev is None or prev.mode != "explaining") and msg.current is not None:
+            self.explained.append(msg.current.exhibit)
+            self.arrivals += 1
+        if msg.tour:
+            self.tour = msg.tour
+        elif self.tour and msg.mode == "idle":
+            want = list(MUSEUM.tours[self.tour])
+            self.done.append((self.tour, [e for e in self.explained if e in want] == want))
+            self.tour, self.explained = "", []
+
+    @periodic(0.5)
+    async def visit(self) -> None:
+        st, now = self.state, self.clock.now()
+        if st is None or st.mode != "idle" or st.tour or now - self.pressed_t < 10.0:
+            return
+        self.pressed_t = now
+        await self.sim.press_button("red" if self.k % 2 == 0 else "yellow")
+        self.k += 1
+
+    def driving(self) -> bool:
+        return self.state is not None and self.state.mode in ("driving", "returning")
 
 
 class Referee(Node):
@@ -289,13 +335,22 @@ async def run(seed: int, run_s: float = RUN_S) -> dict:
     bus = InMemoryBus(clock=clock)
     start = list(MUSEUM.home)
     sim = SimNode(bus, clock, SimSettings(museum="bonn", seed=seed, visitors=VISITORS, start=start))
-    driver = TourDriver(bus, clock)
+    try:
+        from services.tasks.node import TasksNode, TasksSettings
+    except ImportError:        # without task control the bench drives the tours itself
+        TasksNode = None
+    if TasksNode is not None:
+        driver = ButtonVisitor(bus, clock, sim)
+        extra = [TasksNode(bus, clock, TasksSettings()), driver]
+    else:
+        driver = TourDriver(bus, clock)
+        extra = [driver]
     ref = Referee(bus, clock, sim, driver)
     det = DetectionNode(bus, clock, DetectionSettings())
     nodes = [sim, BaseNode(bus, clock, BaseSettings()), LaserNode(bus, clock, LaserSettings()),
              LocalizeNode(bus, clock, LocalizeSettings(initial_pose=start)), MapNode(bus, clock, MapSettings()),
              PlanNode(bus, clock, PlanSettings()), ColliNode(bus, clock, ColliSettings()),
-             InteractionNode(bus, clock, InteractionSettings()), det, driver, ref]
+             InteractionNode(bus, clock, InteractionSettings()), det, *extra, ref]
     ls = Lockstep(nodes, bus, clock)
     await ls.start()
     await ls.run_for(run_s)
@@ -307,7 +362,8 @@ async def run(seed: int, run_s: float = RUN_S) -> dict:
     c = ref.counts
     return {"kind": "tour", "seed": seed, "counts": c, "events": ref.events, "horn_latency": lat,
             "detour": [ev["detour"] for ev in ref.events], "tours": driver.done, "arrivals": driver.arrivals,
-            "horns": len(ref.horns), "contacts": len(sim.world.all_contacts), "legs": driver.k}
+            "horns": len(ref.horns), "contacts": len(sim.world.all_contacts), "legs": driver.k,
+            "tasks": TasksNode is not None}
 
 
 async def run_passage(seed: int, run_s: float = PASSAGE_S) -> dict:
