@@ -6,8 +6,9 @@ base, laser, localize, map, plan, colli, interaction, detection, tasks). Visitor
 the simulated robot whenever it waits at home, and task control gives the museum file's tours (§5.1; nobody
 presses "more", so each exhibit gets its short text and the five-second offer). Without services/tasks the
 bench drives the tours itself (plan.goal per exhibit, the head tracking it, a pause; a leg not arrived within
-LEG_TIMEOUT is skipped and its tour counts as not completed). Every STAGE_EVERY seconds while it drives, a wandering visitor steps into
-its way (1.6 m ahead) and stands there for STAND_S seconds (§5.3's visitors who block the robot on purpose).
+LEG_TIMEOUT is skipped and its tour counts as not completed). Every STAGE_EVERY seconds while it drives, a
+wandering visitor steps into its way (1.6 m ahead) and stands there for STAND_S seconds (§5.3's visitors who
+block the robot on purpose).
 
 Reference: the simulator's truth, never the system's estimate.
 - precision / recall: per detection.people, the visitors within 5 m of the robot in its laser's line of
