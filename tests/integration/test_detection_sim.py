@@ -20,6 +20,7 @@ from services.map.node import MapNode, MapSettings
 from services.plan.node import PlanNode, PlanSettings
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
+from shared.geometry import angle_diff, travel_direction
 from shared.messages import DetectedPeople, PanTiltRequest, PlanGoal, PlanPath, Pose, SoundRequest, Truth
 from shared.museum import load_default_museum, solid_clearance
 from shared.node import Node, on
@@ -176,16 +177,20 @@ async def test_visitors_closing_a_door_for_good_get_the_horn_and_the_robot_takes
     stand_visitor(sim.world, 1, 23.7, 11.3)
     t_closed = clock.now()
     detour = None
-    track = []
+    track, look = [], []
     while clock.now() - t_closed < 30.0 and sim.world.truth()["y"] < 14.0:
         await ls.run_for(0.5)
         p = obs.path
         if detour is None and p.state == "ok" and len(p.points) and p.points[:, 1].max() > 19.0:
             detour = clock.now() - t_closed
         tr = sim.world.truth()
+        way = travel_direction(p.points, (tr["x"], tr["y"], tr["theta"])) if p.state == "ok" else None
+        if obs.horns and way is not None:      # where the head looks against the desired direction of travel
+            look.append(abs(math.degrees(float(angle_diff(tr["theta"] + sim.hmi.head.pan, way)))))
         track.append((round(clock.now() - t_closed, 1), round(tr["x"], 2), round(tr["y"], 2), round(tr["v"], 2)))
     assert obs.horns and obs.horns[0][0] - t_closed < 2.0
     assert detour is not None and detour < 10.0
+    assert look and min(look) < 15.0 and np.median(look) < 30.0, np.round(look)   # §5.3: it shows the way
     tr = sim.world.truth()
     assert tr["y"] >= 14.0 and tr["v"] > 0.3, track    # on its way round, 3 m north of the door
     assert [c for c in sim.world.all_contacts if c["what"] != "person"] == []
