@@ -1,0 +1,128 @@
+"""The §5.1 on-board tour, end to end in the simulator (lockstep, simulated time), every node the real one:
+sim (its buttons, speaker, screen and head) → interaction → tasks → plan/colli → base, with localize, map
+and detection. A visitor presses Tour 1 on the robot; the museum file's whole tour is given (a copy of the
+Bonn file whose tour 1 is its first two exhibits, to keep the test short): at the first exhibit the visitor
+presses "more" and hears the long text, at the second nobody presses and after five seconds the robot moves
+on with the short version only; then it returns home and waits. The simulator's speaker and truth decide."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import pytest
+
+from compose.lockstep import Lockstep
+from services.base.node import BaseNode, BaseSettings
+from services.colli.node import ColliNode, ColliSettings
+from services.detection.node import DetectionNode, DetectionSettings
+from services.interaction.node import InteractionNode, InteractionSettings
+from services.laser.node import LaserNode, LaserSettings
+from services.localize.node import LocalizeNode, LocalizeSettings
+from services.map.node import MapNode, MapSettings
+from services.plan.node import PlanNode, PlanSettings
+from shared.bus import InMemoryBus
+from shared.clock import SimClock
+from shared.messages import SpeakerState, TasksState, Truth
+from shared.museum import load_museum, museum_path
+from shared.node import Node, on
+from sim.node import SimNode, SimSettings
+
+tasks_node = pytest.importorskip("services.tasks.node", reason="task control (services/tasks) not merged yet")
+TasksNode, TasksSettings = tasks_node.TasksNode, tasks_node.TasksSettings
+TOUR = ["1", "2"]
+
+
+class Listener(Node):
+    """What the visitors hear (the simulated speaker) and see, and where the robot truly is."""
+
+    name = "listener"
+
+    def __init__(self, bus, clock) -> None:
+        super().__init__(bus, clock)
+        self.heard: list[tuple[float, str, str]] = []      # started, kind, text
+        self.truth: Truth | None = None
+        self.state: TasksState | None = None
+
+    @on("hw.speaker")
+    def on_speaker(self, msg: SpeakerState) -> None:
+        if msg.playing and (not self.heard or self.heard[-1][0] != msg.started):
+            self.heard.append((msg.started, msg.kind, msg.text))
+
+    @on("sim.truth")
+    def on_truth(self, msg: Truth) -> None:
+        self.truth = msg
+
+    @on("tasks.state")
+    def on_state(self, msg: TasksState) -> None:
+        self.state = msg
+
+
+@pytest.fixture(scope="module")
+def museum_file(tmp_path_factory):
+    text = museum_path("bonn").read_text(encoding="utf-8")
+    short = re.sub(r"^tour1 = \[.*\]$", "tour1 = [" + ", ".join(f'"{e}"' for e in TOUR) + "]", text, flags=re.M)
+    p = tmp_path_factory.mktemp("museum") / "bonn-short-tour.toml"
+    p.write_text(short, encoding="utf-8")
+    return str(p)
+
+
+async def run_until(ls: Lockstep, cond, limit_s: float, step: float = 0.25) -> bool:
+    t0 = ls.clock.now()
+    while ls.clock.now() - t0 < limit_s:
+        await ls.run_for(step)
+        if cond():
+            return True
+    return False
+
+
+async def test_tour_1_by_the_buttons_more_at_one_exhibit_the_fast_tour_at_the_next_then_home(museum_file):
+    museum = load_museum(museum_file)
+    home = list(museum.home)
+    clock = SimClock()
+    bus = InMemoryBus(clock=clock)
+    m = {"museum": museum_file}
+    sim = SimNode(bus, clock, SimSettings(seed=5, visitors=0, start=home, **m))
+    lis = Listener(bus, clock)
+    nodes = [sim, BaseNode(bus, clock, BaseSettings(**m)), LaserNode(bus, clock, LaserSettings(**m)),
+             LocalizeNode(bus, clock, LocalizeSettings(initial_pose=home, **m)), MapNode(bus, clock, MapSettings(**m)),
+             PlanNode(bus, clock, PlanSettings(**m)), ColliNode(bus, clock, ColliSettings(**m)),
+             InteractionNode(bus, clock, InteractionSettings(**m)), DetectionNode(bus, clock, DetectionSettings(**m)),
+             TasksNode(bus, clock, TasksSettings(**m)), lis]
+    ls = Lockstep(nodes, bus, clock)
+    await ls.start()
+    await ls.run_for(1.0)
+    assert set(sim.hmi.lit) >= {"red", "yellow", "green"}          # idle: the tour and help buttons lit
+    await sim.press_button("red")                                  # Tour 1, on the robot itself
+    ex1, ex2 = (museum.exhibit(e) for e in TOUR)
+
+    def offering() -> bool:          # the short text is over and "more" / "move on" are lit
+        sp = sim.hmi.speaker.current()
+        return (sp is None or sp.kind != "speech") and set(sim.hmi.lit) == {"green", "blue"}
+
+    def spoken(text: str) -> bool:
+        return any(k == "speech" and t == text for _, k, t in lis.heard)
+
+    assert await run_until(ls, lambda: spoken(ex1.short_text) and offering(), 90)
+    p = lis.truth.pose
+    assert math.hypot(p.x - ex1.approach[0], p.y - ex1.approach[1]) < 0.45
+    await sim.press_button("green")                                # "more"
+    assert await run_until(ls, lambda: spoken(ex1.long_text), 5)
+    t_more = next(s for s, k, t in lis.heard if t == ex1.long_text)
+    assert await run_until(ls, lambda: spoken(ex2.short_text) and offering(), 120)
+    # the long text was heard out before the robot left for the next exhibit
+    left = next(s for s, k, t in lis.heard if t == ex2.short_text)
+    assert left - t_more > 0.9 * len(ex1.long_text.split()) / 2.5
+    t_offer = clock.now()
+    # nobody presses: after five seconds it moves on (home: the tour's last exhibit)
+    assert await run_until(ls, lambda: lis.state.mode in ("driving", "returning"), 10)
+    assert 4.5 <= clock.now() - t_offer <= 6.5
+    assert await run_until(ls, lambda: lis.state is not None and lis.state.mode == "idle"
+                           and lis.state.tour == "", 90)
+    p = lis.truth.pose
+    assert math.hypot(p.x - home[0], p.y - home[1]) < 0.45           # home again, waiting
+    speech = [t for _, k, t in lis.heard if k == "speech"]
+    assert [t for t in speech if t in {ex1.short_text, ex1.long_text, ex2.short_text, ex2.long_text}] == [
+        ex1.short_text, ex1.long_text, ex2.short_text]                # the fast version at the second
+    assert [c for c in sim.world.all_contacts if c["what"] != "person"] == []
+    await ls.stop()
