@@ -131,8 +131,8 @@ class DetectionNode(Node):
         if due:
             self.counts["horns"] += 1
             self.horns.append({"t": msg.t, "ids": due, "progress": self.progress.progress(msg.t)})
-            await self.publish("interaction.sound", SoundRequest(t=self.clock.now(), name="horn",
-                                                                 id=f"horn-{due[0]}"))
+            # stamped with the scan's time: the interval counts in the time of the data (a late scan is late)
+            await self.publish("interaction.sound", SoundRequest(t=msg.t, name="horn", id=f"horn-{due[0]}"))
         if blocked and self.clock.now() >= self.look_until - 0.5 * s.look_s:
             # §5.3: during all this the cameras indicate the desired direction of travel
             self.look_until = self.clock.now() + s.look_s
