@@ -88,7 +88,8 @@ class HeadDirector:
 
     def __init__(self, limits: HeadLimits = HEAD_LIMITS) -> None:
         self.limits = limits
-        self.base = PanTiltRequest(t=0.0, mode="hold", pan=0.0)
+        # until told otherwise the head shows where the robot is going (along the path, else straight ahead)
+        self.base = PanTiltRequest(t=0.0, mode="travel")
         self.passing: PanTiltRequest | None = None
         self.passing_until = -math.inf
 

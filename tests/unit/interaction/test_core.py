@@ -54,7 +54,9 @@ def test_bad_pantilt_directives_name_the_field(req, field):
 
 def test_track_keeps_the_point_as_the_robot_moves_and_passing_directives_expire():
     d = HeadDirector()
-    assert d.target(0.0, None, None).pan == 0.0                # hold straight ahead by default
+    assert d.target(0.0, None, None) is None                   # by default along the way: needs the pose
+    assert d.target(0.0, (0.0, 0.0, 1.0), 1.5).pan == pytest.approx(0.5)
+    assert d.target(0.0, (0.0, 0.0, 1.0), None).pan == 0.0     # no path: straight ahead
     d.set(PanTiltRequest(t=0, mode="track", x=10.0, y=10.0), 0.0)
     assert d.target(0.0, None, None) is None                   # no pose yet: no world-frame target
     assert d.target(0.0, (0.0, 0.0, 0.0), None).pan == pytest.approx(math.pi / 4)
