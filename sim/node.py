@@ -2,9 +2,11 @@
 
 In: `hw.motor` (set-points for the synchro drive). Out, as the robot's firmware would send them:
 `hw.encoders` (cumulative ticks), `hw.laser` (two raw 180° frames per scan), `hw.sonar`, `hw.ir`,
-`hw.bumpers`. Ground truth goes to `sim.truth` only, for tests, benchmarks and statistics.
+`hw.bumpers`; the on-board interface (buttons, lamps, screen, speaker, pan-tilt head: sim.hmi).
+Ground truth goes to `sim.truth` only, for tests, benchmarks and statistics.
 Cameras (§5.2): each `hw.camera.request` is answered with one `hw.camera.frame` per camera, every
-one rendered at the same instant (sim/cameras.py); the on-board camera looks where `hw.pantilt` says.
+one rendered at the same instant (sim/cameras.py); the on-board camera looks where the pan-tilt head
+(sim.hmi, commanded on `hw.pantilt.cmd`, reported on `hw.pantilt`) points.
 """
 
 from __future__ import annotations
@@ -24,7 +26,6 @@ from shared.messages import (
     EncoderTicks,
     HazardEntry,
     MotorCommand,
-    PanTiltState,
     Pose,
     RawBumpers,
     RawLaserFrame,
@@ -35,6 +36,7 @@ from shared.museum import load_museum, museum_path, static_segments
 from shared.node import Node, on, periodic
 from shared.robot import DEFAULT_ROBOT
 from sim.cameras import Cameras
+from sim.hmi import HmiHardware
 from sim.sensors import Infrared, Laser, Sonar
 from sim.visitors import BEHAVIOURS
 from sim.world import World
@@ -71,7 +73,7 @@ def validate_mix(mix: dict[str, float]) -> dict[str, float]:
     return dict(mix)
 
 
-class SimNode(Node):
+class SimNode(HmiHardware, Node):
     name = "sim"
 
     def __init__(self, bus: Bus, clock: Clock, settings: SimSettings | None = None) -> None:
@@ -100,8 +102,8 @@ class SimNode(Node):
         self._bumpers = np.zeros(self.robot.bumpers.count, dtype=bool)
         self.last_truth: Truth | None = None
         self.steps = 0
+        self.hmi_init()        # buttons, lamps, screen, speaker, pan-tilt head (sim.hmi)
         self._cameras: Cameras | None = None      # built at the first request (numba, plaque textures)
-        self._head = (0.0, 0.0)                   # pan, tilt: looking ahead until hw.pantilt says more
         self.camera_counts = {"requests": 0, "frames": 0, "refused": 0}
 
     async def setup(self) -> None:
@@ -110,11 +112,6 @@ class SimNode(Node):
     @on("hw.motor")
     def on_motor(self, msg: MotorCommand) -> None:
         self.world.set_motor(msg.v, msg.w)
-
-    @on("hw.pantilt", latest_only=True, start="latest")
-    def on_pantilt(self, msg: PanTiltState) -> None:
-        if math.isfinite(msg.pan) and math.isfinite(msg.tilt):
-            self._head = (msg.pan, msg.tilt)
 
     @property
     def cameras(self) -> Cameras:
@@ -126,7 +123,8 @@ class SimNode(Node):
     async def on_camera_request(self, msg: CameraRequest) -> None:
         """Render every camera asked for before publishing any, so all show one instant (a pair)."""
         self.camera_counts["requests"] += 1
-        self.cameras.head = self._head
+        self.hmi.advance(self.clock.now())
+        self.cameras.head = (self.hmi.head.pan, self.hmi.head.tilt)      # where the head points now
         frames = self.cameras.take(msg.cameras, self.clock.now(), msg.id, msg.quality)
         for f in frames:
             self.camera_counts["frames" if not f.error else "refused"] += 1
@@ -175,6 +173,7 @@ class SimNode(Node):
                 await self.publish("hw.ir", RawRangeFrame(t=now, ranges=r))
         if "truth" in due:
             await self.publish("sim.truth", self.truth_message())
+        await self.hmi_tick(now)
 
     def truth_message(self) -> Truth:
         tr = self.world.truth()
@@ -200,7 +199,7 @@ class SimNode(Node):
                 "visitors": np.asarray(tr["visitors"]).reshape(-1, 2).tolist(), "behaviours": list(tr["behaviours"]),
                 "stools": np.asarray(tr["stools"]).reshape(-1, 2).tolist(),
                 "contacts": [{**c, "t": c["t"] + t0} for c in self.world.all_contacts],
-                "hazards": [{**h, "t": h["t"] + t0} for h in self.world.all_hazards]}
+                "hazards": [{**h, "t": h["t"] + t0} for h in self.world.all_hazards], "hmi": self.hmi_truth()}
 
     def figures(self) -> dict:
         return {"world_t": self.world.t, "steps": self.steps, "visitors": len(self.world.truth()["behaviours"]),
