@@ -10,7 +10,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from services.interaction.node import SETTINGS, InteractionNode, InteractionSettings, make_node
 from shared.messages import PanTiltRequest, SayRequest, SoundRequest
-from shared.service import create_service, get_node, load_settings_or_exit
+from shared.service import Real, Whole, create_service, get_node, load_settings_or_exit
 
 InteractionDep = Annotated[InteractionNode, Depends(get_node)]
 
@@ -18,7 +18,7 @@ InteractionDep = Annotated[InteractionNode, Depends(get_node)]
 class SoundBody(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: str = Field(min_length=1, max_length=40, description="horn, music, chime or stop")
-    priority: int | None = Field(None, ge=0, le=9)
+    priority: Whole | None = Field(None, ge=0, le=9)
 
 
 class SayBody(BaseModel):
@@ -30,11 +30,11 @@ class SayBody(BaseModel):
 class PanTiltBody(BaseModel):
     model_config = ConfigDict(extra="forbid")
     mode: Literal["track", "hold", "travel"] = "hold"
-    x: float | None = Field(None, description="world point to track, m")
-    y: float | None = None
-    pan: float | None = Field(None, description="hold: pan relative to the robot, rad")
-    tilt: float = 0.0
-    for_s: float | None = Field(None, gt=0, le=600)
+    x: Real | None = Field(None, description="world point to track, m")
+    y: Real | None = None
+    pan: Real | None = Field(None, description="hold: pan relative to the robot, rad")
+    tilt: Real = 0.0
+    for_s: Real | None = Field(None, gt=0, le=600)
 
 
 def routes(app: FastAPI) -> None:
