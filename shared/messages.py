@@ -287,6 +287,16 @@ class PlanGoal(Message):
     label: str = ""
 
 
+class PlanValue(Message):
+    """plan.value: the value function V (Fig. 20: cost to the nearest goal, m; NaN where no path), on the
+    planner's grid, at most every few seconds while a goal is set: for pictures and recordings only."""
+    values: F32_2D                 # (ny, nx), rows = y
+    resolution: float
+    origin_x: float
+    origin_y: float
+    label: str = ""
+
+
 # --- collision avoidance (§4.1) ------------------------------------------------------------------
 
 class ColliState(Message):
@@ -586,6 +596,7 @@ TOPICS: dict[str, type[Message]] = {
     "map.boundary": BoundaryUpdate,
     "plan.path": PlanPath,
     "plan.goal": PlanGoal,
+    "plan.value": PlanValue,
     "colli.state": ColliState,
     "colli.mode": ColliModeRequest,
     "colli.turn": TurnRequest,

@@ -158,6 +158,17 @@ def occupancy_grid(t: float, cells: np.ndarray, origin: tuple[float, float], res
                 data=np.ascontiguousarray(data).tobytes())
 
 
+def value_grid(msg: m.PlanValue, frame: str = MAP) -> Grid:
+    """The planner's value function as a one-field float32 Grid (NaN: no path to a goal)."""
+    v = np.ascontiguousarray(np.asarray(msg.values, dtype=np.float32))
+    ny, nx = v.shape
+    return Grid(timestamp=stamp(msg.t), frame_id=frame, pose=planar_pose(msg.origin_x, msg.origin_y, 0.0),
+                column_count=nx, cell_size=Vector2(x=msg.resolution, y=msg.resolution), row_stride=4 * nx,
+                cell_stride=4, fields=[PackedElementField(name="value", offset=0,
+                                                          type=PackedElementFieldNumericType.Float32)],
+                data=v.tobytes())
+
+
 def path_line(msg: m.PlanPath) -> SceneUpdate:
     """plan.path as a line strip on the floor, the goal as a small cube."""
     pts = np.asarray(msg.points, dtype=np.float64).reshape(-1, 2)

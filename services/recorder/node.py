@@ -36,6 +36,7 @@ from shared.messages import (
     MapUpdate,
     Odometry,
     PlanPath,
+    PlanValue,
     RangeScan,
     TasksState,
     Truth,
@@ -67,7 +68,7 @@ SETTINGS = RecorderSettings
 CHANNELS: dict[str, str] = {
     "/laser/scan": "LaserScan", "/sonar": "LaserScan", "/odom": "PoseInFrame", "/tf/odom": "FrameTransform",
     "/tf/map": "FrameTransform", "/tf_static": "FrameTransforms", "/localize/pose": "PoseInFrame",
-    "/map/cad": "Grid",
+    "/map/cad": "Grid", "/plan/value": "Grid",
     "/localize/hypotheses": "PosesInFrame", "/localize/uncertainty": "SceneUpdate", "/map/integrated": "Grid",
     "/boundary": "SceneUpdate", "/museum": "SceneUpdate", "/plan/path": "SceneUpdate", "/people": "SceneUpdate",
     "/tasks/log": "Log", "/sim/truth/pose": "PoseInFrame", "/sim/visitors": "SceneUpdate",
@@ -299,6 +300,11 @@ class RecorderNode(Node):
     def on_path(self, msg: PlanPath) -> None:
         if self.sinks:
             self._log("/plan/path", lambda: convert.path_line(msg), msg.t)
+
+    @on("plan.value", latest_only=True)
+    def on_value(self, msg: PlanValue) -> None:
+        if self.sinks:
+            self._log("/plan/value", lambda: convert.value_grid(msg), msg.t)
 
     @on("detection.people", latest_only=True)
     def on_people(self, msg: DetectedPeople) -> None:
