@@ -217,12 +217,64 @@ class LaserRayModel:
     max_range: float = 10.0        # m; beams are walked at most this far
 
 
-class LaserMapper:
-    """Integrates laser scans into a grid by walking each beam's cells (`kernels.laser_evidence`)."""
+class Persistence:
+    """How long each cell has been seen occupied without a break (§3.2 changing environments): what
+    tells an obstacle that stays put (a stool, a crowd standing for good) from people, who move.
 
-    def __init__(self, grid: OccupancyGrid, model: LaserRayModel | None = None) -> None:
+    A run begins at the first scan whose beam ends in the cell; it continues while every later scan that
+    sees the cell ends a beam there or in one of its 8 neighbours (the echo stayed in the same cells; a
+    beam through the cell with no echo beside it breaks the run: the view is not consistent) and no more
+    than `gap_s` passes between such scans (occlusion by a passer-by). A cell is persistent once its run
+    is `persist_s` long; readings in persistent cells are mapped at full confidence even when no CAD
+    solid explains them or the localizer labelled them as people. The neighbours keep the rim of a stool
+    (grazed by beams that pass it) in the run; a person walking at 0.5 m/s leaves a cell's neighbourhood
+    within a second."""
+
+    def __init__(self, shape: tuple[int, int], persist_s: float = 3.0, gap_s: float = 1.0) -> None:
+        if not (persist_s > 0 and gap_s > 0 and math.isfinite(persist_s) and math.isfinite(gap_s)):
+            raise MapError(f"persist_s and gap_s must be positive seconds, got {persist_s}, {gap_s}")
+        self.persist_s = float(persist_s)
+        self.gap_s = float(gap_s)
+        self.since = np.full(shape, np.nan)        # start of the current run of hits (nan: none)
+        self.last = np.full(shape, -np.inf)        # time of the last hit
+
+    def observe(self, t: float, iy: np.ndarray, ix: np.ndarray, hit: np.ndarray) -> np.ndarray:
+        """One scan at time t: cells (iy, ix) it saw, `hit` where a beam ended there. Returns, per cell,
+        whether it is persistent after this scan."""
+        iy, ix, hit = np.asarray(iy), np.asarray(ix), np.asarray(hit, dtype=bool)
+        ny, nx = self.since.shape
+        hits = np.zeros((ny + 2, nx + 2), dtype=bool)       # this scan's echoes, padded by one cell
+        hits[iy[hit] + 1, ix[hit] + 1] = True
+        near = np.zeros(iy.shape, dtype=bool)
+        for dy in (0, 1, 2):
+            for dx in (0, 1, 2):
+                near |= hits[iy + dy, ix + dx]
+        since = self.since[iy, ix]
+        going = near & ~np.isnan(since) & (t - self.last[iy, ix] <= self.gap_s)
+        since = np.where(going, since, np.where(hit, t, np.nan))
+        self.since[iy, ix] = since
+        self.last[iy[near], ix[near]] = t
+        return hit & (t - since >= self.persist_s - 1e-9)
+
+    def forget(self, iy: np.ndarray, ix: np.ndarray) -> None:
+        """End the runs of cells (iy, ix), where a tracked person moves: people never become obstacles."""
+        self.since[iy, ix] = np.nan
+
+    def persistent(self, t: float) -> np.ndarray:
+        """Cells whose run is at least persist_s long and still going at time t."""
+        with np.errstate(invalid="ignore"):
+            return (t - self.since >= self.persist_s - 1e-9) & (t - self.last <= self.gap_s)
+
+
+class LaserMapper:
+    """Integrates laser scans into a grid by walking each beam's cells (`kernels.laser_evidence`); with
+    a `Persistence`, readings capped as people reach full confidence where they stay put."""
+
+    def __init__(self, grid: OccupancyGrid, model: LaserRayModel | None = None,
+                 persistence: Persistence | None = None) -> None:
         self.grid = grid
         self.model = model or LaserRayModel()
+        self.persistence = persistence
         g = grid.grid
         self._stamp = np.zeros(g.shape, dtype=np.int32)
         self._slot = np.zeros(g.shape, dtype=np.int32)
@@ -241,8 +293,9 @@ class LaserMapper:
 
     def integrate(self, pose: tuple[float, float, float], ranges: np.ndarray, angle_min: float,
                   angle_increment: float, range_min: float, range_max: float,
-                  people: np.ndarray | None = None) -> Region | None:
-        """One laser scan at a world pose (§3.2.1: the most likely pose); returns the changed region."""
+                  people: np.ndarray | None = None, t: float | None = None) -> Region | None:
+        """One laser scan at a world pose (§3.2.1: the most likely pose), taken at time t (needed for the
+        persistence); returns the changed region."""
         x, y, theta = (float(v) for v in pose)
         r = np.ascontiguousarray(ranges, dtype=np.float64).reshape(-1)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
@@ -262,7 +315,13 @@ class LaserMapper:
         m = self.model
         kernels.kinds_to_evidence(kind[:n], logit(m.p_free), logit(m.p_occ), logit(m.p_occ),
                                   self.grid.l_people, dl[:n], cap[:n])
+        if self.persistence is not None and t is not None:
+            stays = self.persistence.observe(float(t), iy[:n], ix[:n], kind[:n] >= kernels.PEOPLE)
+            cap[:n][stays] = np.inf
         return self.grid.apply_logodds(iy[:n], ix[:n], dl[:n], cap[:n])
+
+
+VETO_P = 0.4     # P(c | o) of a cell on a sonar arc the laser explains and sees free: the arc's echo is elsewhere
 
 
 class RingMapper:
@@ -296,8 +355,16 @@ class RingMapper:
         return iy[near], ix[near], dx[near], dy[near]
 
     def integrate(self, pose: tuple[float, float, float], ranges: np.ndarray,
-                  people: np.ndarray | None = None) -> Region | None:
-        """One scan of the ring at a world pose; returns the changed region."""
+                  people: np.ndarray | None = None, explained: np.ndarray | None = None,
+                  seen_free: np.ndarray | None = None) -> Region | None:
+        """One scan of the ring at a world pose; returns the changed region.
+
+        With `explained` (per reading: its echo lies on an obstacle another sensor sees, e.g. the laser)
+        and `seen_free` (cells that sensor sees as free), a cell whose occupancy comes from an explained
+        reading (the one of its two nearest whose range matches the cell's distance) takes weak free
+        evidence (VETO_P) where it is seen free, as the echo belongs to what the other sensor sees: the
+        wide cone's arc is not spread over free space the laser sees through (a 1.6 m passage between two
+        wall ends), while echoes nothing else explains (glass at normal incidence) keep their full weight."""
         x, y, theta = (float(v) for v in pose)
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
             raise InvalidScan(f"pose must be finite, got {pose}")
@@ -316,6 +383,15 @@ class RingMapper:
             seen = rho <= reach
             iy, ix, feats, k0 = iy[seen], ix[seen], feats[seen], k0[seen]
         p = self.model.predict(feats)
+        if explained is not None and seen_free is not None:
+            ex = np.asarray(explained, dtype=bool)
+            if ex.shape != r.shape:
+                raise InvalidScan(f"{r.shape[0]} readings but {ex.shape[0]} explained flags")
+            rho = feats[:, 0] * self.ring.perceptual_range
+            z0, z1 = feats[:, 3] * self.ring.range_max, feats[:, 4] * self.ring.range_max
+            k = np.where(np.abs(rho - z0) <= np.abs(rho - z1), k0, (k0 + 1) % self.ring.count)
+            veto = ex[k] & seen_free[iy, ix] & (p > VETO_P)
+            p = np.where(veto, np.float32(VETO_P), p)
         flags = None
         if people is not None:
             ppl = np.asarray(people, dtype=bool)

@@ -29,6 +29,7 @@ from services.map.core import (
     LaserMapper,
     LaserRayModel,
     OccupancyGrid,
+    Persistence,
     PoseEstimate,
     PoseHistory,
     RingMapper,
@@ -36,6 +37,7 @@ from services.map.core import (
     changed_region,
     dilate,
     integrate_maps,
+    logit,
     scan_pose,
     unexplained_readings,
 )
@@ -52,7 +54,16 @@ from services.map.obstacles import InvalidPolygon, ObstacleServer, VirtualObstac
 from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
-from shared.messages import BeamLabels, Belief, BoundaryUpdate, LaserScan, MapUpdate, Odometry, RangeScan
+from shared.messages import (
+    BeamLabels,
+    Belief,
+    BoundaryUpdate,
+    DetectedPeople,
+    LaserScan,
+    MapUpdate,
+    Odometry,
+    RangeScan,
+)
 from shared.museum import cad_map, load_museum, museum_path
 from shared.node import Node, on, periodic
 
@@ -77,7 +88,19 @@ class MapSettings(Settings):
     # Readings of things the CAD map does not explain count as people too (the localizer labels as people only
     # readings of high entropy gain, and no sonar ones): escorts mapped at full confidence enclosed the robot.
     cap_unexplained: bool = Field(True, description="readings no CAD obstacle explains are capped like people")
+    # ... unless they stay put: a stool or a crowd standing for good closes a way (§3.2, Fig. 13).
+    persist_s: float = Field(4.0, gt=0, le=600, description="s a laser echo must stay in its cell, seen "
+                             "consistently, before it counts at full confidence (0.55 cap lifted)")
+    persist_gap_s: float = Field(1.0, gt=0, le=60, description="s without a hit that end a cell's persistence")
+    track_radius: float = Field(0.45, ge=0, le=2, description="m round a moving tracked person "
+                                "(detection.people) whose cells never become persistent")
     explain_margin: float = Field(0.3, ge=0, le=2, description="m round the CAD solids that explains an echo")
+    # The max rule (eq. 19) lets the sonar's wide cones close a 1.6 m passage the laser sees through; a sonar
+    # echo the laser sees too does not spread occupancy over cells the laser sees free.
+    laser_veto: bool = Field(True, description="laser free space vetoes the arcs of sonar echoes the laser "
+                             "explains")
+    laser_veto_free_p: float = Field(0.05, gt=0, lt=0.5, description="laser P below this: seen free")
+    laser_veto_occ_p: float = Field(0.6, gt=0.5, lt=1, description="laser P above this explains a sonar echo")
     laser_p_occ: float = Field(0.9, gt=0.5, lt=1)
     laser_p_free: float = Field(0.3, gt=0, lt=0.5)
     laser_range: float = Field(10.0, gt=0, le=50, description="m; laser beams are mapped this far")
@@ -127,6 +150,7 @@ class MapNode(Node):
         # "toward free"), 0.5 where it has a solid or lies beyond the boundary (the max covers those).
         prior = np.where(self.cad.solid | self.cad.outside, 0.5, s.free_prior).astype(np.float32)
         self.laser_grid = OccupancyGrid(self.grid, params, prior)
+        self.persistence = Persistence(self.grid.shape, s.persist_s, s.persist_gap_s)
         self.sonar_grid = OccupancyGrid(self.grid, params, prior)
         self.laser_mapper = self._laser_mapper()
         self.sonar_mapper = RingMapper(self.sonar_grid, self._model("sonar", s.sonar_model), s.hidden_margin)
@@ -146,6 +170,8 @@ class MapNode(Node):
         self.integrated_scans = {"laser": 0, "sonar": 0}
         self.skipped = {"uncertain": 0, "no_pose": 0, "invalid": 0, "dropped": 0}
         self.people_beams = 0
+        self.tracked_people = 0
+        self.laser_vetoed = 0
         self.label_mismatch = 0
         self.beams_seen = 0
         self.ms = {"laser": 0.0, "sonar": 0.0, "update": 0.0}
@@ -167,7 +193,8 @@ class MapNode(Node):
         s = self.settings
         if s.laser_model == "network":
             return RingMapper(self.laser_grid, self._model("laser", "network"), s.hidden_margin)
-        return LaserMapper(self.laser_grid, LaserRayModel(s.laser_p_occ, s.laser_p_free, s.laser_range))
+        return LaserMapper(self.laser_grid, LaserRayModel(s.laser_p_occ, s.laser_p_free, s.laser_range),
+                           self.persistence)
 
     # --- inputs --------------------------------------------------------------------------------
     @on("odom")
@@ -198,6 +225,30 @@ class MapNode(Node):
         self.labels[msg.scan_seq] = msg
         while len(self.labels) > 64:
             self.labels.popitem(last=False)
+
+    @on("detection.people", latest_only=True)
+    def on_people(self, msg: DetectedPeople) -> None:
+        """Tracked people who moved within persist_s never become obstacles that stay put (§3.2, §5.3)."""
+        tr = np.asarray(msg.tracks, dtype=np.float64)
+        if tr.size == 0:
+            return
+        if tr.ndim != 2 or tr.shape[1] != 6:
+            self.log.warning("detection.people with tracks of shape %s skipped (expected (N, 6))", tr.shape)
+            return
+        moving = tr[np.isfinite(tr[:, :5]).all(axis=1) & (tr[:, 4] < self.settings.persist_s)]
+        r = self.settings.track_radius
+        g = self.grid
+        k = int(math.ceil(r / g.resolution))
+        for x, y in moving[:, :2]:
+            cx, cy = g.world_to_cell(x, y)
+            x0, y0, x1, y1 = max(cx - k, 0), max(cy - k, 0), min(cx + k + 1, g.nx), min(cy + k + 1, g.ny)
+            if x0 >= x1 or y0 >= y1:
+                continue
+            xs, ys = g.cell_to_world(np.arange(x0, x1)[None, :], np.arange(y0, y1)[:, None])
+            near = np.hypot(xs - x, ys - y) <= r + 0.5 * g.resolution
+            yy, xx = np.nonzero(near)
+            self.persistence.forget(yy + y0, xx + x0)
+        self.tracked_people = len(moving)
 
     @on("laser.scan")
     def on_laser(self, msg: LaserScan) -> None:
@@ -277,21 +328,42 @@ class MapNode(Node):
             people = odd if people is None else (people | odd)
         if isinstance(self.laser_mapper, LaserMapper):
             self.laser_mapper.integrate(pose, msg.ranges, msg.angle_min, msg.angle_increment, msg.range_min,
-                                        msg.range_max, people)
+                                        msg.range_max, people, msg.t)
         else:
             self._check_ring(self.laser_mapper, angles, msg.range_max)
             self.laser_mapper.integrate(pose, np.nan_to_num(msg.ranges, nan=msg.range_max), people)
 
     def _integrate_sonar(self, msg: RangeScan, pose: tuple[float, float, float]) -> None:
+        """A sonar scan, judged against what the laser sees (§3.2.3: the two see different obstacles): an echo
+        whose arc lies on a laser obstacle spreads no occupancy over cells the laser sees free (the wide cone
+        does not close a passage the laser sees through); an echo of something the laser sees only as a
+        person (capped, not yet persistent) is capped too; echoes only the sonar sees (glass) count fully."""
+        s = self.settings
         self._check_ring(self.sonar_mapper, msg.angles, msg.range_max)
+        ring = self.sonar_mapper.ring
+        half = 0.5 * (ring.cone if ring.cone > 0 else ring.spacing)
+
+        def on_arc(mask: np.ndarray) -> np.ndarray:
+            return ~unexplained_readings(mask, self.grid, pose, msg.angles, msg.ranges, msg.range_max, half, 5,
+                                         ring.rim_radius)
+
+        echo = np.isfinite(msg.ranges) & (msg.ranges < msg.range_max - 1e-6)
         people = None
-        if self.settings.cap_unexplained:
-            ring = self.sonar_mapper.ring
-            half = 0.5 * (ring.cone if ring.cone > 0 else ring.spacing)
-            people = unexplained_readings(self.explains, self.grid, pose, msg.angles, msg.ranges, msg.range_max,
-                                          half, 5, ring.rim_radius)
+        if s.cap_unexplained:
+            people = echo & ~on_arc(self.explains)
             self.unexplained["sonar"] += int(people.sum())
-        self.sonar_mapper.integrate(pose, msg.ranges, people)
+        explained = seen_free = None
+        if s.laser_veto and s.use_laser:
+            lo = self.laser_grid.logodds
+            l_occ = logit(s.laser_veto_occ_p)
+            by_laser = echo & on_arc(dilate(lo > l_occ, 1))
+            by_person = echo & on_arc(dilate((lo > 0.0) & (lo <= l_occ), 1))   # may be a person: capped
+            if s.cap_unexplained:
+                people = people | by_person
+            explained = by_laser | by_person
+            seen_free = lo < logit(s.laser_veto_free_p)
+            self.laser_vetoed += int(explained.sum())
+        self.sonar_mapper.integrate(pose, msg.ranges, people, explained, seen_free)
 
     def _check_ring(self, mapper: RingMapper, angles: np.ndarray, range_max: float) -> None:
         key = np.asarray(angles, np.float32).tobytes() + np.float32(range_max).tobytes()
@@ -421,6 +493,9 @@ class MapNode(Node):
             "pending_scans": len(self.pending),
             "people_beams": self.people_beams,
             "unexplained_readings": dict(self.unexplained),
+            "persistent_cells": int(self.persistence.persistent(self.clock.now()).sum()),
+            "tracked_moving_people": self.tracked_people,
+            "sonar_readings_explained_by_laser": self.laser_vetoed,
             "label_mismatches": self.label_mismatch,
             "virtual_obstacles": len(self.obstacles.obstacles),
             "version": self.version,

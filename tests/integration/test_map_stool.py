@@ -1,5 +1,6 @@
 """The map in the simulator with the real localizer (§3.2 changing environments): a stool put into a
-passage appears in the integrated map within 2 s, and is gone within 60 s after it is taken away."""
+passage appears in the integrated map within 2 s, closes the passage for the planner once it has stood
+there for the map's persistence (Fig. 13), and is gone within 60 s after it is taken away."""
 
 from __future__ import annotations
 
@@ -12,6 +13,8 @@ from services.base.node import BaseNode, BaseSettings
 from services.laser.node import LaserNode, LaserSettings
 from services.localize.node import LocalizeNode, LocalizeSettings
 from services.map.node import MapNode, MapSettings
+from services.plan.core import MotionPlanner
+from services.plan.node import PlanSettings
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
 from shared.messages import Belief, MapUpdate, Truth
@@ -58,7 +61,7 @@ async def first_time(ls: Lockstep, pred, limit: float, step: float = 0.05) -> fl
     return None
 
 
-async def test_a_stool_in_a_passage_appears_within_2_s_and_goes_within_60_s():
+async def test_a_stool_in_a_passage_appears_within_2_s_closes_it_and_goes_within_60_s():
     clock = SimClock()
     bus = InMemoryBus(clock=clock)
     sim = SimNode(bus, clock, SimSettings(museum="bonn", seed=3, visitors=0, start=START))
@@ -84,10 +87,18 @@ async def test_a_stool_in_a_passage_appears_within_2_s_and_goes_within_60_s():
     appeared = await first_time(ls, lambda: view.map[footprint].max() > 0.5, 2.0)
     assert appeared is not None, f"the stool is not in the integrated map 2 s later: {view.map[footprint].max()}"
     assert appeared <= 2.0
+    # the planner's view: occupied (above its threshold) once the stool has stood for the persistence,
+    # and the passage, the lobby's only way into the hall, is closed: the hall is unreachable
+    occ = PlanSettings().occupied_threshold
+    closed = await first_time(ls, lambda: view.map[footprint].max() > occ, mapper.settings.persist_s + 3.0)
+    assert closed is not None, f"the stool never exceeds P = {occ}: {view.map[footprint].max()}"
     await ls.run_for(10.0)                                     # it stays while it is there
-    assert view.map[footprint].max() > 0.5
-    # the planner's view: the passage is blocked (some footprint cell occupied in the integrated map)
-    assert (view.map[footprint] > 0.5).sum() >= 2
+    assert (view.map[footprint] > occ).sum() >= 2
+    planner = MotionPlanner(g, view.map, mapper.museum.boundary)
+    planner.set_goals([(7.8, 8.6, 0.0)])
+    planner.iterate()
+    b = view.beliefs[-1].pose
+    assert planner.plan(b.x, b.y).state == "unreachable"
 
     sim.world.move_stool("s1", *home)
     gone = await first_time(ls, lambda: view.map[footprint].max() < 0.5, 60.0, step=0.25)

@@ -20,6 +20,7 @@ from shared.clock import SimClock
 from shared.messages import Belief, PlanGoal, PlanPath, Pose, Truth
 from shared.museum import load_default_museum
 from shared.node import Node, on
+from shared.robot import DEFAULT_ROBOT
 from sim.node import SimNode, SimSettings
 
 MUSEUM = load_default_museum()
@@ -38,11 +39,13 @@ class Observer(Node):
         self.pos_err: list[float] = []
         self.path: PlanPath | None = None
         self.paths: list[PlanPath] = []
+        self.track: list[tuple[float, float, float]] = []      # (t, x, y) of the true pose
 
     @on("sim.truth")
     def on_truth(self, msg: Truth) -> None:
         self.truth = msg
         self.contacts += [c for c in msg.contacts if c.what in SOLIDS]
+        self.track.append((msg.t, msg.pose.x, msg.pose.y))
 
     @on("localize.belief")
     def on_belief(self, msg: Belief) -> None:
@@ -111,12 +114,24 @@ async def test_a_stool_put_on_the_planned_path_is_seen_mapped_and_driven_round()
     stool = pts[int(np.searchsorted(along, 0.5 * along[-1]))]
     assert np.hypot(*(stool - MUSEUM.home[:2])) > 3.0
     sim.world.move_stool("s2", float(stool[0]), float(stool[1]))
+    t_put = clock.now()
     r = next(s.radius for s in sim.museum.stools if s.id == "s2")
     took = await run_until_arrived(ls, obs, 150.0)
     assert took < 150.0, f"not arrived; last state {obs.path.state if obs.path else None}"
-    round_it = [p for p in obs.paths[obs.paths.index(first):] if p.state == "ok" and len(p.points)
-                and np.hypot(p.points[:, 0] - stool[0], p.points[:, 1] - stool[1]).min() > r + 0.3]
-    assert round_it, "no later path kept clear of the stool"
+
+    def clear(p: PlanPath) -> float:
+        return float(np.hypot(p.points[:, 0] - stool[0], p.points[:, 1] - stool[1]).min()) - r
+
+    track = np.array(obs.track)
+    gap = np.hypot(track[:, 1] - stool[0], track[:, 2] - stool[1]) - r - DEFAULT_ROBOT.radius
+    t_pass = float(track[np.argmin(gap), 0])          # the robot's closest approach: the stool is behind after it
+    ahead = [p for p in obs.paths if t_put < p.t < t_pass and p.state == "ok" and len(p.points) > 1]
+    detour = next((p for p in ahead if clear(p) > 0.3), None)
+    assert detour is not None, "no path round the stool while it was ahead"
+    later = [p for p in ahead if p.t >= detour.t]
+    assert all(clear(p) > DEFAULT_ROBOT.radius for p in later), \
+        f"a path planned while the stool was ahead passes {min(clear(p) for p in later):.2f} m from it"
+    assert gap.min() > 0.1, f"the robot came within {gap.min():.2f} m of the stool"     # simulator truth
     p = obs.truth.pose
     assert math.hypot(p.x - target[0], p.y - target[1]) < 0.5
     assert obs.contacts == []

@@ -1,9 +1,10 @@
 """The planner in the simulator (lockstep, simulated time): the robot reaches an exhibit along plan.path
 without touching anything, and takes the other way round when a stool blocks a passage (Fig. 13).
 
-The planner in isolation, so that a failure here is the planner's: the pose comes from sim.truth as a
-sharp localize.belief, a pure-pursuit follower drives instead of colli, and the stool is put into the
-integrated map by the test (the map module's map.update contract). The same with every real module is
+The planner with the map module but without localization and collision avoidance, so that a failure
+here is the planner's or the map's: the pose comes from sim.truth as a sharp localize.belief, a
+pure-pursuit follower drives instead of colli, and stools are put into the simulator and seen by the
+laser and sonar (the map's own evidence). The same with every real module is
 tests/integration/test_navigation_stack.py."""
 
 import math
@@ -14,6 +15,7 @@ import pytest
 from compose.lockstep import Lockstep
 from services.base.node import BaseNode, BaseSettings
 from services.laser.node import LaserNode, LaserSettings
+from services.map.node import MapNode, MapSettings
 from services.plan.node import PlanNode, PlanSettings
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
@@ -85,13 +87,17 @@ class Follower(Node):
         await self.publish("base.cmd", VelocityCommand(t=self.clock.now(), v=v, w=w))
 
 
-def deployment(start, settings: PlanSettings | None = None):
+def deployment(start, settings: PlanSettings | None = None, mapper: bool = False, visitors: int = 0,
+               mix: dict | None = None):
     clock = SimClock()
     bus = InMemoryBus(clock=clock)
-    sim = SimNode(bus, clock, SimSettings(museum="bonn", seed=3, visitors=0, start=list(start)))
+    sim = SimNode(bus, clock, SimSettings(museum="bonn", seed=3, visitors=visitors, start=list(start),
+                                          **({"mix": mix} if mix else {})))
     plan = PlanNode(bus, clock, settings or PlanSettings())
     truth, follower = TruthPose(bus, clock), Follower(bus, clock)
     nodes = [sim, BaseNode(bus, clock, BaseSettings()), LaserNode(bus, clock, LaserSettings()), truth, plan, follower]
+    if mapper:
+        nodes.insert(4, MapNode(bus, clock, MapSettings()))
     return Lockstep(nodes, bus, clock), bus, clock, sim, plan, truth, follower
 
 
@@ -120,48 +126,68 @@ async def test_robot_reaches_exhibit_6_from_home_along_the_plan():
     assert "ok" in follower.states and follower.path.label == "6"
 
 
-def stools_map(stools: np.ndarray, radius: float, t: float) -> MapUpdate:
-    """The integrated map with the stools where they stand, as the map module would publish it after
-    seeing them (CAD plus stools), as a full map."""
-    cad = cad_map(MUSEUM, 0.15)
-    g = cad.grid
-    occ = (cad.solid | cad.outside).astype(np.float32)
-    xs, ys = g.cell_centers()
-    for x, y in stools:
-        occ[np.hypot(xs - x, ys - y) <= radius + 0.5 * g.resolution] = 0.95
-    return MapUpdate(t=t, ix0=0, iy0=0, ix1=g.nx, iy1=g.ny, cells=occ, resolution=g.resolution,
-                     origin_x=g.origin_x, origin_y=g.origin_y, nx=g.nx, ny=g.ny, full=True, source="map")
+async def first_time(ls, pred, limit: float, step: float = 0.25) -> float:
+    """Simulated seconds until pred() holds (checked every `step`), inf if not within `limit`."""
+    t0 = ls.clock.now()
+    while ls.clock.now() - t0 < limit + 1e-9:
+        if pred():
+            return ls.clock.now() - t0
+        await ls.run_for(step)
+    return math.inf
 
 
-async def test_stool_in_the_gallery_passage_makes_the_robot_go_round():
-    """Start west of the east gallery's narrow passage, goal inside the gallery: the short way is the
-    passage; with a stool in it the robot must go round by the gallery's north end."""
-    start, goal = (21.0, 11.0, 0.0), (26.5, 8.5, 0.0)
-    ls, bus, clock, sim, plan, truth, follower = deployment(start)
+def through_passage(path: PlanPath | None) -> bool:
+    """The path goes east through the east gallery's 1.6 m passage (not round the gallery's north end)."""
+    return (path is not None and path.state == "ok" and len(path.points) > 1 and path.points[:, 1].max() < 12.5
+            and path.points[:, 0].max() > 24.0)
+
+
+async def test_a_stool_seen_in_the_gallery_passage_makes_the_robot_go_round_and_the_way_reopens():
+    """Fig. 13 with the map's own evidence: the passage is open with nothing in it (the sonar's wide cones
+    do not close it); a stool put into it on the robot's route closes it once it has stood there for the
+    map's persistence, and the plan goes round by the gallery's north end within 10 s of the robot seeing
+    it; taken away, the way reopens within 60 s and the robot drives through."""
+    start, goal = (17.0, 11.0, 0.0), (26.5, 8.5, 0.0)
+    ls, bus, clock, sim, plan, truth, follower = deployment(start, mapper=True)
     await ls.start()
-    await ls.run_for(0.5)
-    await bus.publish("map.update", stools_map(sim.world.truth()["stools"], 0.2, clock.now()))
     await bus.publish("plan.goal", PlanGoal(t=clock.now(), goals=[Pose(x=goal[0], y=goal[1], theta=0.0)],
                                             source="test"))
-    await ls.run_for(0.5)
-    direct = follower.path
-    assert direct.state == "ok" and direct.cost < 7.5
+    await ls.run_for(2.0)
+    assert through_passage(follower.path) and follower.path.map_source == "map"
     stool = (23.65, 11.0)
-    sim.world.move_stool("s3", *stool)
-    await bus.publish("map.update", stools_map(sim.world.truth()["stools"], 0.2, clock.now()))
-    await ls.run_for(0.5)
-    detour = follower.path
-    assert detour.state == "ok" and detour.map_source == "map"
-    assert detour.cost > direct.cost + 8.0
-    assert np.hypot(detour.points[:, 0] - stool[0], detour.points[:, 1] - stool[1]).min() > 1.0
-    assert detour.points[:, 1].max() > 18.5                      # round by the gallery's north end
-    took = await run_until_arrived(ls, follower, 150.0)
-    assert took < 150.0
+    sim.world.move_stool("s3", *stool)               # in sight: 5.6 m straight ahead along the passage's axis
+    took = await first_time(ls, lambda: follower.path.state == "ok" and follower.path.points[:, 1].max() > 18.5,
+                            10.0)
+    assert took <= 10.0, f"no detour 10 s after the stool was put in sight: {follower.path.state}"
+    g = plan.planner.grid
+    xs, ys = g.cell_centers()
+    footprint = np.hypot(xs - stool[0], ys - stool[1]) <= 0.2 + 0.5 * g.resolution
+    assert plan.planner.costmap.occupied[footprint].any()          # in the planner's C-space: it closes the way
     p = truth.truth.pose
-    assert math.hypot(p.x - goal[0], p.y - goal[1]) < 0.45
-    assert truth.contacts == []
-    stools = dict(zip(sim.world.stool_ids, sim.world.truth()["stools"], strict=True))
-    assert np.hypot(*(stools["s3"] - np.array(stool))) < 0.05     # nobody pushed the stool away
+    assert math.hypot(p.x - stool[0], p.y - stool[1]) > 1.0 and truth.contacts == []
+    sim.world.move_stool("s3", 21.5, 14.6)             # taken back to its place
+    reopened = await first_time(ls, lambda: through_passage(follower.path), 60.0)
+    assert reopened <= 60.0, "the way did not reopen within 60 s after the stool was taken away"
+    took = await run_until_arrived(ls, follower, 60.0)
+    assert took < 60.0
+    p = truth.truth.pose
+    assert math.hypot(p.x - goal[0], p.y - goal[1]) < 0.45 and truth.contacts == []
+
+
+async def test_escorts_walking_with_the_robot_never_make_its_goal_unreachable():
+    """Four visitors following the robot are seen by its sensors all the way; they are people (they move),
+    so the map never lets them close the way or enclose the robot (§3.2, §5.3)."""
+    start, goal = (12.0, 10.0, 0.0), MUSEUM.exhibit("8").approach
+    ls, bus, clock, sim, plan, truth, follower = deployment(start, mapper=True, visitors=4, mix={"follow": 1.0})
+    await ls.start()
+    await bus.publish("plan.goal", PlanGoal(t=clock.now(), goals=[Pose(x=goal[0], y=goal[1], theta=0.0)],
+                                            source="test"))
+    took = await run_until_arrived(ls, follower, 90.0)
+    assert took < 90.0, f"not arrived; last state {follower.path.state}"
+    assert "unreachable" not in follower.states and "planning" not in follower.states[5:]
+    p = truth.truth.pose
+    near = [math.hypot(v[0] - p.x, v[1] - p.y) for v in truth.truth.visitors]
+    assert min(near) < 2.5                                # they did escort it
 
 
 @pytest.mark.parametrize("blocked", [True])

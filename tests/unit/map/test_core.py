@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 
 from services.map.core import (
+    VETO_P,
     GridParams,
     InvalidScan,
     LaserMapper,
     LaserRayModel,
     MapError,
     OccupancyGrid,
+    Persistence,
     PoseEstimate,
     PoseHistory,
     RingMapper,
@@ -177,6 +179,44 @@ def test_laser_mapper_one_beam_hand_computed():
     assert g.probability()[0, 2] == pytest.approx(0.8, abs=1e-6)
 
 
+def test_persistence_runs_break_on_a_free_view_or_a_gap():
+    pe = Persistence((4, 6), persist_s=3.0, gap_s=1.0)
+    iy, ix = np.array([0, 0, 3, 0]), np.array([0, 3, 5, 1])      # (0, 1) is the rim beside (0, 0)
+    for t in (0.0, 1.0, 2.0):
+        assert not pe.observe(t, iy, ix, np.array([True, True, True, True])).any()
+    # at 3 s: (0, 0) hit again -> persistent; (0, 1) seen through beside it -> its run goes on (an echo in
+    # the neighbourhood); (0, 3) seen through, nothing beside -> run broken; (3, 5) not seen (occluded for
+    # less than the gap: its run goes on)
+    out = pe.observe(3.0, iy[[0, 1, 3]], ix[[0, 1, 3]], np.array([True, False, False]))
+    assert out.tolist() == [True, False, False]                  # only cells with an echo now count
+    assert np.argwhere(pe.persistent(3.0)).tolist() == [[0, 0], [0, 1], [3, 5]]
+    assert np.isnan(pe.since[0, 3])
+    assert pe.observe(3.5, iy[2:3], ix[2:3], np.array([True])).tolist() == [False]   # 1.5 s gap: a new run
+    assert pe.since[3, 5] == 3.5
+    assert not pe.persistent(4.6)[0, 0]                                            # no echo for 1.6 s
+    pe.forget(np.array([3]), np.array([5]))
+    assert np.isnan(pe.since[3, 5])
+    with pytest.raises(MapError):
+        Persistence((2, 2), persist_s=0.0)
+
+
+def test_an_echo_that_stays_put_reaches_full_confidence_a_moving_one_stays_capped():
+    """§3.2: a stool closes a way; people (capped readings that move) never do."""
+    params = GridParams(p_min=0.02, p_max=0.98, people_cap=0.55, decay_tau=10.0)
+    g = small_grid(nx=8, ny=3, params=params)
+    m = LaserMapper(g, LaserRayModel(p_occ=0.9, p_free=0.3, max_range=10.0), Persistence(g.grid.shape, 1.0, 0.5))
+    people = np.array([True])
+    for k in range(4):                                  # 0.0 .. 0.75 s: capped
+        m.integrate((0.5, 1.5, 0.0), np.array([4.0]), 0.0, 0.0, 0.05, 10.0, people, t=0.25 * k)
+        assert g.probability()[1, 4] == pytest.approx(0.55, abs=1e-6)
+    m.integrate((0.5, 1.5, 0.0), np.array([4.0]), 0.0, 0.0, 0.05, 10.0, people, t=1.0)
+    assert g.probability()[1, 4] == pytest.approx(odds_update(0.55, 0.9), abs=1e-5)   # cap lifted at 1 s
+    # a person walking along: every cell is hit once and then seen through; none leaves the cap
+    for k in range(12):
+        m.integrate((0.5, 0.5, 0.0), np.array([1.0 + 0.5 * k]), 0.0, 0.0, 0.05, 10.0, people, t=2.0 + 0.25 * k)
+    assert g.probability()[0].max() <= 0.55 + 1e-6
+
+
 def test_laser_mapper_rejects_bad_scans():
     m = LaserMapper(small_grid())
     with pytest.raises(InvalidScan):
@@ -195,6 +235,26 @@ class ConstantModel:
 
     def predict(self, features: np.ndarray) -> np.ndarray:
         return np.full(len(features), self.p, np.float32)
+
+
+def test_ring_mapper_veto_only_where_the_laser_explains_the_echo_and_sees_free():
+    """§3.2.3: an echo the laser sees too puts no occupancy into cells the laser sees free; an echo the laser
+    does not explain (glass) keeps its weight there."""
+    ring = RingGeometry("sonar", 24, 0.0, 2 * math.pi / 24, 6.5, 3.0)
+    seen_free = np.zeros((7, 7), dtype=bool)
+    seen_free[:, 4:] = True                           # the laser sees the east half free
+    explained = np.zeros(24, dtype=bool)
+    explained[:12] = True                             # readings 0..11 (headings 0..165°) lie on laser obstacles
+    g = small_grid(nx=7, ny=7)
+    RingMapper(g, ConstantModel(ring, 0.7)).integrate((3.5, 3.5, 0.0), np.full(24, 2.0), None, explained,
+                                                      seen_free)
+    p = g.probability()
+    assert p[5, 5] == pytest.approx(odds_update(0.5, VETO_P), abs=1e-6)    # north-east: explained and seen free
+    assert p[1, 5] == pytest.approx(0.7, abs=1e-6)                          # south-east: not explained (glass)
+    assert p[5, 1] == pytest.approx(0.7, abs=1e-6)                          # north-west: explained, not seen free
+    with pytest.raises(InvalidScan):
+        RingMapper(g, ConstantModel(ring, 0.7)).integrate((3.5, 3.5, 0.0), np.full(24, 2.0), None,
+                                                          explained[:5], seen_free)
 
 
 def test_ring_mapper_updates_exactly_the_cells_in_perceptual_range():
