@@ -595,9 +595,11 @@ def cell_path_cost(cm: CostMap, cells: np.ndarray) -> float:
 def smooth_path(cm: CostMap, cells: np.ndarray, start: tuple[float, float], goal: tuple[float, float],
                 params: PlannerParams) -> np.ndarray:
     """Fig. 20's post-processing: the descent's cell centres pushed toward `clearance` from obstacles, the
-    string pulled tight where the straight line keeps that clearance, then resampled every path_spacing.
-    The robot's own position and the goal's are the ends. Never crosses an impassable cell that the
-    cell path did not cross itself."""
+    string pulled tight where the straight line keeps that clearance and costs no more, then resampled
+    every path_spacing. The robot's own position and the goal's are the ends. Never crosses an impassable
+    cell that the cell path did not cross itself, and never costs more (`path_cost`, per metre of the
+    step-cost field) than the descent's polyline it replaces: when the pushed points would, the string is
+    pulled over the unpushed ones."""
     g = cm.grid
     xs, ys = g.cell_to_world(cells[:, 0], cells[:, 1])
     pts = np.column_stack([np.atleast_1d(xs), np.atleast_1d(ys)]).astype(np.float64)
@@ -606,15 +608,31 @@ def smooth_path(cm: CostMap, cells: np.ndarray, start: tuple[float, float], goal
         pts = np.vstack([pts, goal])
     else:
         pts[-1] = goal
-    passable = cm.passable
     if len(pts) > 2:
-        kernels.push_clear(pts, cm.clearance, passable, g.origin_x, g.origin_y, g.resolution,
+        passable = cm.passable
+        per_m = cm.cost_per_m()
+        look = int(math.ceil(1.0 / g.resolution)) + 2
+        descent = pts.copy()
+        budget = path_cost(cm, descent)
+        pushed = pts.copy()
+        kernels.push_clear(pushed, cm.clearance, passable, g.origin_x, g.origin_y, g.resolution,
                            params.clearance, 8)
-        keep = np.zeros(len(pts), dtype=np.bool_)
-        kernels.shortcut(pts, cm.clearance, passable, g.origin_x, g.origin_y, g.resolution, params.clearance,
-                         int(math.ceil(1.0 / g.resolution)) + 2, keep)
-        pts = pts[keep]
+        for cand in (pushed, descent):
+            keep = np.zeros(len(cand), dtype=np.bool_)
+            kernels.shortcut(cand, cm.clearance, passable, per_m, g.origin_x, g.origin_y, g.resolution,
+                             params.clearance, look, keep)
+            pts = cand[keep]
+            if path_cost(cm, pts) <= budget * (1.0 + 1e-9):
+                break
     return resample(pts, params.path_spacing)
+
+
+def path_cost(cm: CostMap, pts: np.ndarray) -> float:
+    """The cost of a polyline in world coordinates: the line integral of the cost per metre (inf through
+    an impassable cell)."""
+    g = cm.grid
+    return float(kernels.path_cost(np.ascontiguousarray(pts, dtype=np.float64), cm.cost_per_m(), g.origin_x,
+                                   g.origin_y, g.resolution))
 
 
 def resample(pts: np.ndarray, spacing: float) -> np.ndarray:

@@ -426,10 +426,11 @@ def _segment_min_clearance(clearance, passable, ox, oy, res, ax, ay, bx, by):
 
 
 @njit(cache=True)
-def shortcut(pts, clearance, passable, ox, oy, res, want, lookahead, keep):
+def shortcut(pts, clearance, passable, cost_per_m, ox, oy, res, want, lookahead, keep):
     """Greedy string pulling: from each kept point, the farthest later point whose straight segment keeps
-    min(want, the clearance of the points it replaces) and touches no impassable cell. keep (N,) bool
-    receives which points stay. Returns how many."""
+    min(want, the clearance of the points it replaces), touches no impassable cell and costs no more
+    under `cost_per_m` than the points it replaces (so cheap-but-occupied cells are not cut through).
+    keep (N,) bool receives which points stay. Returns how many."""
     n = pts.shape[0]
     for i in range(n):
         keep[i] = False
@@ -440,14 +441,17 @@ def shortcut(pts, clearance, passable, ox, oy, res, want, lookahead, keep):
     while i < n - 1:
         best = i + 1
         lowest = INF
+        chain = 0.0
         j = i + 1
         misses = 0
         while j < n:
             dj = _sample(clearance, ox, oy, res, pts[j, 0], pts[j, 1])
             lowest = min(lowest, dj)
+            chain += segment_cost(cost_per_m, ox, oy, res, pts[j - 1, 0], pts[j - 1, 1], pts[j, 0], pts[j, 1])
             need = min(want, lowest) - 0.25 * res
             m = _segment_min_clearance(clearance, passable, ox, oy, res, pts[i, 0], pts[i, 1], pts[j, 0], pts[j, 1])
-            if m >= 0.0 and m >= need:
+            if (m >= 0.0 and m >= need and segment_cost(cost_per_m, ox, oy, res, pts[i, 0], pts[i, 1], pts[j, 0],
+                                                         pts[j, 1]) <= chain * (1.0 + 1e-12)):
                 best = j
                 misses = 0
             else:
@@ -462,18 +466,57 @@ def shortcut(pts, clearance, passable, ox, oy, res, want, lookahead, keep):
 
 
 @njit(cache=True)
+def segment_cost(cost_per_m, ox, oy, res, ax, ay, bx, by):
+    """Exact line integral of a per-cell cost (per metre) along a straight segment: the length inside each
+    cell it crosses (Amanatides-Woo) times that cell's cost; points off the grid take the nearest cell's.
+    Additive: a segment split in two costs the sum of its halves."""
+    ny, nx = cost_per_m.shape
+    L = math.hypot(bx - ax, by - ay)
+    if L == 0.0:
+        return 0.0
+    gx = (ax - ox) / res
+    gy = (ay - oy) / res
+    dx = (bx - ax) / res
+    dy = (by - ay) / res
+    ix = int(math.floor(gx))
+    iy = int(math.floor(gy))
+    sx = 1 if dx > 0 else -1
+    sy = 1 if dy > 0 else -1
+    if dx != 0.0:
+        tdx = abs(1.0 / dx)
+        tmx = ((ix + 1 - gx) if dx > 0 else (gx - ix)) * tdx
+    else:
+        tdx = INF
+        tmx = INF
+    if dy != 0.0:
+        tdy = abs(1.0 / dy)
+        tmy = ((iy + 1 - gy) if dy > 0 else (gy - iy)) * tdy
+    else:
+        tdy = INF
+        tmy = INF
+    t = 0.0
+    total = 0.0
+    while t < 1.0:
+        t_next = min(tmx, tmy, 1.0)
+        cx = min(max(ix, 0), nx - 1)
+        cy = min(max(iy, 0), ny - 1)
+        if t_next > t:                    # (inf * 0 where a segment only touches an impassable corner)
+            total += cost_per_m[cy, cx] * (t_next - t) * L
+        t = t_next
+        if tmx < tmy:
+            ix += sx
+            tmx += tdx
+        else:
+            iy += sy
+            tmy += tdy
+    return total
+
+
+@njit(cache=True)
 def path_cost(pts, cost_per_m, ox, oy, res):
-    """Cost of a polyline under the step-cost field (per metre), sampled every quarter cell: the
-    published path's own cost, to compare with the value function's."""
+    """Cost of a polyline under the step-cost field (per metre), exactly (`segment_cost`): the published
+    path's own cost, to compare with the descent it replaces."""
     total = 0.0
     for i in range(pts.shape[0] - 1):
-        ax, ay, bx, by = pts[i, 0], pts[i, 1], pts[i + 1, 0], pts[i + 1, 1]
-        L = math.hypot(bx - ax, by - ay)
-        k = max(int(math.ceil(L / (0.25 * res))), 1)
-        for j in range(k):
-            t = (j + 0.5) / k
-            ny, nx = cost_per_m.shape
-            ix = min(max(int(math.floor((ax + t * (bx - ax) - ox) / res)), 0), nx - 1)
-            iy = min(max(int(math.floor((ay + t * (by - ay) - oy) / res)), 0), ny - 1)
-            total += cost_per_m[iy, ix] * L / k
+        total += segment_cost(cost_per_m, ox, oy, res, pts[i, 0], pts[i, 1], pts[i + 1, 0], pts[i + 1, 1])
     return total

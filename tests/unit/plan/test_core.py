@@ -17,6 +17,7 @@ from services.plan.core import (
     PlannerParams,
     cell_path_cost,
     descend_cells,
+    path_cost,
     resample,
 )
 from shared.geometry import GridSpec
@@ -248,3 +249,40 @@ def test_params_are_validated():
         PlannerParams(occupied_threshold=1.5)
     with pytest.raises(ValueError):
         PlannerParams(robot_radius=0.3, clearance=0.2)
+
+
+def test_the_smoothed_path_never_costs_more_than_the_descent_it_replaces():
+    """Fig. 20's post-processing may shorten and clear the path, but never make it dearer (path_cost, the
+    line integral of the cost per metre): a stool-like blob at P = 0.55 (below the occupied threshold, so
+    the clearance field does not see it) is not cut through."""
+    rng = np.random.default_rng(17)
+    gx, gy = GRID.cell_centers()
+    for trial in range(6):
+        occ = room()
+        for _ in range(5):
+            cx, cy = rng.uniform([0.5, 0.5], [5.5, 3.5])
+            occ[(np.hypot(gx - cx, gy - cy) < rng.uniform(0.15, 0.4)) & (occ < 1)] = 0.55
+        pl = MotionPlanner(GRID, occ, params=SMALL)
+        try:
+            pl.set_goals([(5.2, 1.0, 0.0)])
+        except GoalOccupied:
+            continue
+        pl.iterate()
+        for sx, sy in rng.uniform([0.3, 0.3], [2.7, 3.7], (15, 2)):
+            res = pl.plan(float(sx), float(sy))
+            if res.state != "ok":
+                continue
+            xs, ys = GRID.cell_to_world(res.cells[:, 0], res.cells[:, 1])
+            descent = np.column_stack([xs, ys])
+            descent[0], descent[-1] = (sx, sy), (5.2, 1.0)
+            budget = path_cost(pl.costmap, descent)
+            assert path_cost(pl.costmap, res.points) <= budget * (1 + 1e-9), (trial, sx, sy)
+
+
+def test_path_cost_of_a_straight_free_line_is_its_length_times_the_cost_per_metre():
+    occ = np.zeros(GRID.shape, dtype=np.float32)
+    occ[10:20, 10:20] = 0.5
+    cm = CostMap(GRID, occ, SMALL)
+    pts = np.array([[0.05, 0.05], [0.05, 3.05], [0.55, 1.55], [1.55, 1.55]])
+    want = 3.0 * 1.0 + math.hypot(0.5, 1.5) * 1.0 + 0.45 * 1.0 + 0.55 * 11.0
+    assert path_cost(cm, pts) == pytest.approx(want, rel=1e-12)

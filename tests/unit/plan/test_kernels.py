@@ -317,9 +317,59 @@ def test_push_and_shortcut_keep_out_of_impassable_cells_and_gain_clearance():
     after = min(kernels._sample(clearance, 0.0, 0.0, res, x, y) for x, y in pts[1:-1])
     assert after > before
     keep = np.zeros(len(pts), dtype=np.bool_)
-    n = kernels.shortcut(pts, clearance, passable, 0.0, 0.0, res, 0.6, 12, keep)
+    n = kernels.shortcut(pts, clearance, passable, np.ones(occ.shape), 0.0, 0.0, res, 0.6, 12, keep)
     assert keep[0] and keep[-1] and 2 <= n < len(pts)
     kept = pts[keep]
     for a, b in zip(kept[:-1], kept[1:], strict=True):
         m = kernels._segment_min_clearance(clearance, passable, 0.0, 0.0, res, a[0], a[1], b[0], b[1])
         assert m >= 0.26
+
+
+def _segment_cost_reference(cost_per_m, ox, oy, res, a, b, samples=200_000):
+    """numpy reference: the midpoint rule with very many samples."""
+    t = (np.arange(samples) + 0.5) / samples
+    x, y = a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])
+    ny, nx = cost_per_m.shape
+    ix = np.clip(np.floor((x - ox) / res).astype(int), 0, nx - 1)
+    iy = np.clip(np.floor((y - oy) / res).astype(int), 0, ny - 1)
+    return float(cost_per_m[iy, ix].sum() * math.hypot(b[0] - a[0], b[1] - a[1]) / samples)
+
+
+def test_segment_cost_is_the_exact_line_integral_and_additive():
+    rng = np.random.default_rng(7)
+    cost = 1.0 + 20.0 * rng.random((30, 40))
+    for _ in range(20):
+        a, b = rng.uniform([-0.2, -0.2], [4.2, 3.2], (2, 2))
+        got = kernels.segment_cost(cost, 0.0, 0.0, 0.1, a[0], a[1], b[0], b[1])
+        assert got == pytest.approx(_segment_cost_reference(cost, 0.0, 0.0, 0.1, a, b), rel=2e-4)
+        m = a + rng.random() * (b - a)
+        halves = (kernels.segment_cost(cost, 0.0, 0.0, 0.1, a[0], a[1], m[0], m[1])
+                  + kernels.segment_cost(cost, 0.0, 0.0, 0.1, m[0], m[1], b[0], b[1]))
+        assert halves == pytest.approx(got, rel=1e-9)
+    assert kernels.segment_cost(cost, 0.0, 0.0, 0.1, 0.05, 0.05, 0.35, 0.05) == pytest.approx(
+        0.05 * cost[0, 0] + 0.1 * cost[0, 1] + 0.1 * cost[0, 2] + 0.05 * cost[0, 3])
+    pts = np.array([[0.05, 0.05], [0.35, 0.05], [0.35, 0.25]])
+    assert kernels.path_cost(pts, cost, 0.0, 0.0, 0.1) == pytest.approx(
+        0.05 * cost[0, 0] + 0.1 * cost[0, 1] + 0.1 * cost[0, 2] + 0.1 * cost[0, 3] + 0.1 * cost[1, 3]
+        + 0.05 * cost[2, 3])
+
+
+def test_shortcut_does_not_cut_through_cheap_but_occupied_cells():
+    """A patch of P = 0.55 (below the occupied threshold: no clearance loss) on the straight line: the string
+    is pulled round it, not through it (the patch costs 12 per metre, the way round less)."""
+    res = 0.1
+    clearance = np.full((30, 60), 0.8)
+    passable = np.ones((30, 60), dtype=np.bool_)
+    cost = np.full((30, 60), 1.4)
+    cost[8:14, 25:35] = 12.0                  # the patch, y 0.8-1.4, x 2.5-3.5
+    xs = np.linspace(0.55, 5.55, 51)
+    ys = np.where(np.abs(xs - 3.0) < 0.9, 0.55, 1.05)    # a descent that goes below the patch
+    pts = np.column_stack([xs, ys])
+    keep = np.zeros(len(pts), dtype=np.bool_)
+    kernels.shortcut(pts, clearance, passable, cost, 0.0, 0.0, res, 0.6, 60, keep)
+    kept = pts[keep]
+    assert kernels.path_cost(kept, cost, 0.0, 0.0, res) <= kernels.path_cost(pts, cost, 0.0, 0.0, res) + 1e-9
+    assert len(kept) > 2                       # not the straight line through the patch
+    for a, b in zip(kept[:-1], kept[1:], strict=True):
+        seg = kernels.segment_cost(cost, 0.0, 0.0, res, a[0], a[1], b[0], b[1])
+        assert seg == pytest.approx(1.4 * math.hypot(*(b - a)))          # no segment enters the patch
