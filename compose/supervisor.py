@@ -75,6 +75,8 @@ class Supervisor:
         self.vdir = vdir or var_dir()
         self.logdir = self.vdir / "log"
         self.env = dict(os.environ if env is None else env)
+        # one clock epoch for the whole deployment, so that scaled clocks agree between processes
+        self.env.setdefault("RHINO_CLOCK_EPOCH", f"{time.time():.6f}")
         self.out = out
         specs = deployment.ordered()
         if only:

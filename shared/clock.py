@@ -23,14 +23,24 @@ class WallClock:
     """Real time, optionally scaled: with scale 2, one wall second is two clock seconds.
 
     Time starts at the Unix time of creation so that stamps read as dates; it is monotonic after that.
+    With an `epoch` (a Unix time, the deployment's: RHINO_CLOCK_EPOCH, handed to every process by the
+    supervisor) the clock reads epoch + (Unix time - epoch) * scale, so that scaled clocks of processes
+    started at different moments agree (and a restarted process rejoins the same time line).
     """
 
-    def __init__(self, scale: float = 1.0, start: float | None = None) -> None:
+    def __init__(self, scale: float = 1.0, start: float | None = None, epoch: float | None = None) -> None:
         if not scale > 0:
             raise ValueError(f"clock scale must be > 0, got {scale}")
+        if start is not None and epoch is not None:
+            raise ValueError("give a clock either a start or an epoch, not both")
         self.scale = float(scale)
-        self._t0 = time.time() if start is None else float(start)
         self._m0 = time.monotonic()
+        if epoch is None:
+            self._t0 = time.time() if start is None else float(start)
+        else:
+            # the monotonic instant of the epoch: now - (wall time since the epoch)
+            self._t0 = float(epoch)
+            self._m0 -= time.time() - self._t0
 
     def now(self) -> float:
         return self._t0 + (time.monotonic() - self._m0) * self.scale

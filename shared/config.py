@@ -34,6 +34,8 @@ class Settings(BaseModel):
     side: Literal["onboard", "offboard"] = "offboard"
     museum: str = Field("bonn", description="museum name in sim/museums or a path to a museum file")
     clock_scale: float = Field(1.0, gt=0, le=1000, description="simulated seconds per wall second")
+    clock_epoch: float | None = Field(None, gt=0, description="Unix time the deployment's clocks count from "
+                                      "(set by the supervisor for every process, so scaled clocks agree)")
     log_level: Literal["DEBUG", "INFO", "WARNING", "ERROR"] = "INFO"
     var_dir: str = "var"
     seed: int = Field(0, ge=0)

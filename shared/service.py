@@ -91,7 +91,7 @@ def create_service(name: str, settings: Settings, make_node: NodeFactory,
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         the_bus = bus if bus is not None else await connect_bus(settings)
-        the_clock = clock if clock is not None else WallClock(settings.clock_scale)
+        the_clock = clock if clock is not None else WallClock(settings.clock_scale, epoch=settings.clock_epoch)
         node = make_node(the_bus, the_clock, settings)
         app.state.bus = the_bus
         app.state.clock = the_clock
