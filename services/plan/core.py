@@ -26,6 +26,7 @@ from shared.polygons import points_in_polygon
 from shared.robot import DEFAULT_ROBOT
 
 SQRT2 = math.sqrt(2.0)
+SMOOTH_SPACING = 0.1     # m; the post-processing pulls the string over descent points about this far apart
 
 
 # --- errors ----------------------------------------------------------------------------------------
@@ -135,24 +136,77 @@ class PlannerParams:
 
 # --- the cost map ----------------------------------------------------------------------------------
 
-class CostMap:
-    """The integrated map as step costs: P, clearance, passable cells, c (axis step) and cd (diagonal)."""
+def tile_cells(reach: int) -> int:
+    """Cells per side of the tiles the smoothing's clearance field is computed in, on demand (those within
+    the clearance's reach of the path): twice the reach, so that a tile's computation window (the tile
+    grown by the reach) is not much larger than the tile."""
+    return max(8, 2 * int(reach))
 
-    def __init__(self, grid: GridSpec, occupancy: np.ndarray, params: PlannerParams | None = None) -> None:
+
+class CostMap:
+    """The integrated map as step costs: P, the configuration space (cells closer than the robot's radius
+    to an occupied cell are impassable), c (axis step) and cd (diagonal), and the clearance field the
+    path's post-processing reads, computed by tiles only where it reads it.
+
+    `step_costs`: a precomputed configuration-space grid (the c an earlier CostMap made of the same map),
+    so that nothing is computed twice (the C-space transform runs when an update first needs it)."""
+
+    def __init__(self, grid: GridSpec, occupancy: np.ndarray, params: PlannerParams | None = None,
+                 step_costs: np.ndarray | None = None) -> None:
         self.grid = grid
         self.params = params or PlannerParams()
         p = self.params
-        self.cap = p.clearance + grid.resolution                       # clearance is only needed up to here
-        self.reach = int(math.ceil(self.cap / grid.resolution + 0.5))  # cells within which it can change
+        res = grid.resolution
+        self.cap = p.clearance + res                       # the smoothing's clearance is only needed up to here
+        self.reach = int(math.ceil(self.cap / res + 0.5))  # cells within which it can change
+        self.cs_cap = p.robot_radius + res                 # ... the C-space's up to here
+        self.cs_reach = int(math.ceil(self.cs_cap / res + 0.5))
         self.P = _check_cells(occupancy, grid.shape).copy()
         self.occupied = (self.P > p.occupied_threshold).astype(np.uint8)
-        self.clearance = np.empty(grid.shape, dtype=np.float64)
-        kernels.clearance_window(self.occupied, 0, 0, grid.nx - 1, grid.ny - 1, self.reach, grid.resolution,
-                                 self.cap, self.clearance)
-        self.c = np.empty(grid.shape, dtype=np.float64)
-        self.cd = np.empty(grid.shape, dtype=np.float64)
-        self._costs(Box(0, 0, grid.nx - 1, grid.ny - 1))
+        self._clear = np.zeros(grid.shape, dtype=np.float64)
+        self.tile = tile_cells(self.reach)
+        self._tiles = np.zeros((-(-grid.ny // self.tile), -(-grid.nx // self.tile)), dtype=np.bool_)
+        self._cs_clear: np.ndarray | None = None
+        if step_costs is None:
+            self.c = np.empty(grid.shape, dtype=np.float64)
+            self.cd = np.empty(grid.shape, dtype=np.float64)
+            self._costs(Box(0, 0, grid.nx - 1, grid.ny - 1))
+        else:
+            c = np.asarray(step_costs, dtype=np.float64)
+            if c.shape != grid.shape:
+                raise InvalidMap(f"step costs of shape {c.shape} for a grid of shape {grid.shape}")
+            self.c = c.copy()
+            self.cd = SQRT2 * self.c
         self.version = 0
+
+    @property
+    def cspace_clearance(self) -> np.ndarray:
+        """Distance of each cell centre to the nearest occupied cell's square, capped at radius + resolution."""
+        if self._cs_clear is None:
+            g = self.grid
+            self._cs_clear = np.empty(g.shape, dtype=np.float64)
+            kernels.clearance_window(self.occupied, 0, 0, g.nx - 1, g.ny - 1, self.cs_reach, g.resolution,
+                                     self.cs_cap, self._cs_clear)
+        return self._cs_clear
+
+    @property
+    def clearance(self) -> np.ndarray:
+        """The whole clearance field (every tile computed)."""
+        self._tiles_needed_all()
+        return self._clear
+
+    def _tiles_needed_all(self) -> None:
+        kernels.clearance_tiles(self.occupied, np.ones(self._tiles.shape, dtype=np.bool_), self._tiles,
+                                self.tile, self.reach, self.grid.resolution, self.cap, self._clear)
+
+    def _forget_tiles(self, box: Box) -> None:
+        """The clearance of the tiles that meet `box` (grown by reach) is recomputed when next read."""
+        g = self.grid
+        b = box.grow(self.reach, g.nx, g.ny)
+        t = self.tile
+        ty0, ty1, tx0, tx1 = b.y0 // t, b.y1 // t, b.x0 // t, b.x1 // t
+        self._tiles[ty0:ty1 + 1, tx0:tx1 + 1] = False
+        self._clear[ty0 * t:(ty1 + 1) * t, tx0 * t:(tx1 + 1) * t] = 0.0
 
     @property
     def passable(self) -> np.ndarray:
@@ -167,7 +221,7 @@ class CostMap:
         p = self.params
         per_m = 1.0 + p.alpha * self.P[ys, xs].astype(np.float64)
         c = self.grid.resolution * per_m
-        c[self.clearance[ys, xs] < p.robot_radius] = np.inf
+        c[self.cspace_clearance[ys, xs] < p.robot_radius] = np.inf
         self.c[ys, xs] = c
         self.cd[ys, xs] = SQRT2 * c
 
@@ -191,10 +245,12 @@ class CostMap:
         region = changed
         flip_box = Box.of_mask(flips, ix0, iy0)
         if not flip_box.empty:
+            cs = self.cspace_clearance                      # (built from the old occupancy if it was not yet)
             self.occupied[iy0:iy1, ix0:ix1] = occ_new
-            near = flip_box.grow(self.reach, g.nx, g.ny)
-            kernels.clearance_window(self.occupied, near.x0, near.y0, near.x1, near.y1, self.reach,
-                                     g.resolution, self.cap, self.clearance)
+            near = flip_box.grow(self.cs_reach, g.nx, g.ny)
+            kernels.clearance_window(self.occupied, near.x0, near.y0, near.x1, near.y1, self.cs_reach,
+                                     g.resolution, self.cs_cap, cs)
+            self._forget_tiles(flip_box)
             region = region.union(near)
         ys, xs = region.slices()
         before = self.c[ys, xs].copy()
@@ -349,9 +405,10 @@ class MotionPlanner:
     """The plan module's core: a cost map, the goals, their value function, paths and distances."""
 
     def __init__(self, grid: GridSpec, occupancy: np.ndarray, boundary: np.ndarray | None = None,
-                 params: PlannerParams | None = None, static: np.ndarray | None = None) -> None:
+                 params: PlannerParams | None = None, static: np.ndarray | None = None,
+                 step_costs: np.ndarray | None = None) -> None:
         self.params = params or PlannerParams()
-        self.costmap = CostMap(grid, occupancy, self.params)
+        self.costmap = CostMap(grid, occupancy, self.params, step_costs)
         # The obstacles that never move (CAD solids, beyond the boundary): where the robot can be at all.
         # Without them given, the first map stands in (a planner built from the CAD map, as the node does).
         self.static_passable = (self.costmap.passable.copy() if static is None
@@ -382,7 +439,7 @@ class MotionPlanner:
         cm = self.costmap
         if not cm.passable[iy, ix]:
             what = "inside an obstacle" if cm.occupied[iy, ix] else (
-                f"{cm.clearance[iy, ix]:.2f} m from an obstacle, closer than the robot's radius "
+                f"{cm.cspace_clearance[iy, ix]:.2f} m from an obstacle, closer than the robot's radius "
                 f"{self.params.robot_radius:g} m")
             raise GoalOccupied(f"goal {k} ({x:.2f}, {y:.2f}) lies {what}; choose a pose in free space")
         return Goal(float(x), float(y), float(theta), (ix, iy))
@@ -594,37 +651,47 @@ def cell_path_cost(cm: CostMap, cells: np.ndarray) -> float:
 
 def smooth_path(cm: CostMap, cells: np.ndarray, start: tuple[float, float], goal: tuple[float, float],
                 params: PlannerParams) -> np.ndarray:
+    """Fig. 20's post-processing of a descent on a cost map (see smooth_cells); its clearance tiles are
+    kept until the map changes near them."""
+    return smooth_cells(cm.grid, cm.c, cm.occupied, cells, start, goal, params, cm._clear, cm._tiles, cm.tile)
+
+
+def smooth_cells(grid: GridSpec, c: np.ndarray, occupied: np.ndarray, cells: np.ndarray,
+                 start: tuple[float, float], goal: tuple[float, float], params: PlannerParams,
+                 clearance: np.ndarray | None = None, done: np.ndarray | None = None,
+                 tile: int | None = None) -> np.ndarray:
     """Fig. 20's post-processing: the descent's cell centres pushed toward `clearance` from obstacles, the
     string pulled tight where the straight line keeps that clearance and costs no more, then resampled
     every path_spacing. The robot's own position and the goal's are the ends. Never crosses an impassable
-    cell that the cell path did not cross itself, and never costs more (`path_cost`, per metre of the
-    step-cost field) than the descent's polyline it replaces: when the pushed points would, the string is
-    pulled over the unpushed ones."""
-    g = cm.grid
-    xs, ys = g.cell_to_world(cells[:, 0], cells[:, 1])
-    pts = np.column_stack([np.atleast_1d(xs), np.atleast_1d(ys)]).astype(np.float64)
-    pts[0] = start
-    if len(pts) == 1:
-        pts = np.vstack([pts, goal])
-    else:
-        pts[-1] = goal
-    if len(pts) > 2:
-        passable = cm.passable
-        per_m = cm.cost_per_m()
-        look = int(math.ceil(1.0 / g.resolution)) + 2
-        descent = pts.copy()
-        budget = path_cost(cm, descent)
-        pushed = pts.copy()
-        kernels.push_clear(pushed, cm.clearance, passable, g.origin_x, g.origin_y, g.resolution,
-                           params.clearance, 8)
-        for cand in (pushed, descent):
-            keep = np.zeros(len(cand), dtype=np.bool_)
-            kernels.shortcut(cand, cm.clearance, passable, per_m, g.origin_x, g.origin_y, g.resolution,
-                             params.clearance, look, keep)
-            pts = cand[keep]
-            if path_cost(cm, pts) <= budget * (1.0 + 1e-9):
-                break
-    return resample(pts, params.path_spacing)
+    cell (c = inf) that the cell path did not cross itself, and never costs more (`path_cost`, the line
+    integral of the step-cost field) than the descent's polyline it replaces: when the pushed points
+    would, the string is pulled over the unpushed ones. On fine grids the string is pulled over every
+    k-th cell (about every SMOOTH_SPACING m), checked for impassable cells, with every cell as the
+    fallback. The clearance field (capped at clearance + resolution) is computed only on the tiles round
+    the cells (`done` marks tiles already computed in `clearance`, which holds 0 elsewhere: nothing is
+    shortcut through where it was not computed)."""
+    res = grid.resolution
+    cap = params.clearance + res
+    reach = int(math.ceil(cap / res + 0.5))
+    if tile is None:
+        tile = tile_cells(reach)
+    if clearance is None:
+        clearance = np.zeros(grid.shape, dtype=np.float64)
+    if done is None:
+        done = np.zeros((-(-grid.ny // tile), -(-grid.nx // tile)), dtype=np.bool_)
+    cells = np.ascontiguousarray(cells, dtype=np.int64)
+    stride = max(1, int(round(SMOOTH_SPACING / res)))
+    length = float(np.hypot(*np.diff(cells, axis=0).T).sum()) * res if len(cells) > 1 else 0.0
+    size = int((length + math.hypot(start[0] - goal[0], start[1] - goal[1])) / params.path_spacing) + len(cells) + 8
+    for _ in range(3):
+        out = np.empty((size, 2))
+        n = kernels.smooth_descent(cells, float(start[0]), float(start[1]), float(goal[0]), float(goal[1]), c,
+                                   occupied, clearance, done, tile, reach, cap, grid.origin_x, grid.origin_y, res,
+                                   params.clearance, stride, params.path_spacing, out)
+        if n > 0:
+            return out[:n].copy()
+        size = -n
+    raise PlanError("path post-processing: the resampled path does not fit its buffer")
 
 
 def path_cost(cm: CostMap, pts: np.ndarray) -> float:
@@ -637,15 +704,105 @@ def path_cost(cm: CostMap, pts: np.ndarray) -> float:
 
 def resample(pts: np.ndarray, spacing: float) -> np.ndarray:
     """The polyline with points added so that consecutive points are at most `spacing` apart."""
-    out = [pts[:1]]
-    for a, b in zip(pts[:-1], pts[1:], strict=True):
-        n = max(int(math.ceil(math.hypot(*(b - a)) / spacing)), 1)
-        t = (np.arange(1, n + 1) / n)[:, None]
-        out.append(a + t * (b - a))
-    return np.vstack(out)
+    pts = np.asarray(pts, dtype=np.float64)
+    if len(pts) < 2:
+        return pts.copy()
+    seg = np.diff(pts, axis=0)
+    n = np.maximum(np.ceil(np.hypot(seg[:, 0], seg[:, 1]) / spacing).astype(np.int64), 1)
+    k = np.repeat(np.arange(len(seg)), n)                       # the segment of each new point
+    first = np.cumsum(n) - n
+    t = (np.arange(int(n.sum())) - first[k] + 1) / n[k]
+    out = np.empty((len(k) + 1, 2))
+    out[0] = pts[0]
+    out[1:] = pts[k] + t[:, None] * seg[k]
+    return out
 
 
 def occupancy_from_cad(solid: np.ndarray, outside: np.ndarray) -> np.ndarray:
     """The CAD map as the planner's occupancy before the first map.update: solids and everything beyond
     the operational boundary occupied (P = 1), the rest free (P = 0)."""
     return (np.asarray(solid, dtype=bool) | np.asarray(outside, dtype=bool)).astype(np.float32)
+
+
+# --- one query on a new map ------------------------------------------------------------------------
+
+def configuration_space(grid: GridSpec, occupancy: np.ndarray, params: PlannerParams | None = None
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """The configuration-space grid of a map: the axis step cost into each cell (inf where the robot's
+    centre would come closer than its radius to an occupied cell) and the occupied cells (uint8)."""
+    cm = CostMap(grid, occupancy, params)
+    return cm.c, cm.occupied
+
+
+class QueryPlanner:
+    """A path from one pose on a map given as its configuration-space grid (§4.2 without keeping V):
+    the values are value iteration's, found from the goals toward the robot (exact A* on the reversed
+    graph, stopping when the robot's cell is final), the path follows them, and Fig. 20's post-processing
+    reads a clearance field computed only by the tiles round the path. The scratch arrays are kept
+    between queries on grids of one shape."""
+
+    def __init__(self, params: PlannerParams | None = None) -> None:
+        self.params = params or PlannerParams()
+        self._shape: tuple[int, int] | None = None
+        self.settled = 0
+
+    def _scratch(self, shape: tuple[int, int]) -> None:
+        if self._shape != shape:
+            n = shape[0] * shape[1]
+            self._shape = shape
+            self._stamp = np.zeros(n, dtype=np.int32)
+            self._gen = 0
+            self._V = np.empty(n, dtype=np.float64)
+            self._key = np.empty(n, dtype=np.float64)
+            self._nxt = np.empty(n, dtype=np.int64)
+            self._heap = np.empty(n, dtype=np.int64)
+            self._pos = np.empty(n, dtype=np.int64)
+            self._clear = np.zeros(shape, dtype=np.float64)
+            self._done: np.ndarray | None = None
+            self._tile = 0
+        self._gen += 1
+        if self._gen >= 2 ** 31 - 1:
+            self._stamp[:] = 0
+            self._gen = 1
+
+    def plan(self, grid: GridSpec, c: np.ndarray, occupied: np.ndarray, start: tuple[float, float],
+             goals: list[tuple[float, float]]) -> PlanResult:
+        """The path from `start` to the nearest goal on the map (c, occupied) of `configuration_space`."""
+        empty = np.zeros((0, 2))
+        if c.shape != grid.shape or occupied.shape != grid.shape:
+            raise InvalidMap(f"expected grids of shape {grid.shape}, got {c.shape} and {occupied.shape}")
+        if not goals:
+            return PlanResult("no_goal", empty, converged=True)
+        x, y = (float(v) for v in start)
+        sx, sy = grid.world_to_cell(x, y)
+        if not grid.contains_cell(sx, sy):
+            raise OutsideMap(f"start ({x:.2f}, {y:.2f}) lies outside the map")
+        cells = []
+        for k, (gx, gy) in enumerate(goals):
+            ix, iy = grid.world_to_cell(float(gx), float(gy))
+            if not grid.contains_cell(ix, iy):
+                raise OutsideMap(f"goal {k} ({gx:.2f}, {gy:.2f}) lies outside the map")
+            cells.append((ix, iy))
+        self._scratch(grid.shape)
+        cost, self.settled = kernels.astar_values(c, np.array(cells, dtype=np.int64), sx, sy, grid.resolution,
+                                                  self._stamp, self._gen, self._V, self._nxt, self._key,
+                                                  self._heap, self._pos)
+        if not math.isfinite(cost):
+            return PlanResult("unreachable", empty, converged=True,
+                              reason="no path from the robot to any goal: passages blocked or the robot is enclosed")
+        buf = np.empty((grid.nx * grid.ny, 2), dtype=np.int64)
+        n = kernels.follow_next(self._nxt, grid.nx, sy * grid.nx + sx, buf)
+        path = buf[:n].copy()
+        k_goal = cells.index((int(path[-1, 0]), int(path[-1, 1])))
+        tile = tile_cells(int(math.ceil((self.params.clearance + grid.resolution) / grid.resolution + 0.5)))
+        if self._done is None or self._tile != tile:
+            self._tile = tile
+            self._clear[:] = 0.0
+            self._done = np.zeros((-(-grid.ny // tile), -(-grid.nx // tile)), dtype=np.bool_)
+        else:
+            kernels.reset_tiles(self._clear, self._done, tile)      # a new map: its clearance is not known
+        pts = smooth_cells(grid, c, occupied, path, (x, y), tuple(goals[k_goal]), self.params, self._clear,
+                           self._done, tile)
+        direction = math.atan2(pts[1, 1] - pts[0, 1], pts[1, 0] - pts[0, 0]) if len(pts) > 1 else None
+        return PlanResult("ok", pts, goal=k_goal, cost=float(cost), converged=True, direction=direction,
+                          cells=path)

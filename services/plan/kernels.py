@@ -34,6 +34,16 @@ def _sq_off(k):
 def clearance_window(occ, x0, y0, x1, y1, m, res, cap, out):
     """Clearance (m) of the cells in the box: distance from the centre to the nearest occupied cell's
     square, min(., cap); cells farther than m cells on both axes do not count (m >= cap / res + 0.5)."""
+    h = y1 - y0 + 1
+    w = x1 - x0 + 1 + 2 * m
+    _clearance_box(occ, x0, y0, x1, y1, m, res, cap, out, np.empty((h, w), dtype=np.int64),
+                   np.empty(h + 2 * m, dtype=np.int64), np.empty(w, dtype=np.int64), np.empty(w, dtype=np.int64))
+
+
+@njit(cache=True)
+def _clearance_box(occ, x0, y0, x1, y1, m, res, cap, out, g, col, left, right):
+    """clearance_window with its scratch arrays given (g at least (rows, cols + 2m), col rows + 2m,
+    left and right cols + 2m)."""
     ny, nx = occ.shape
     cx0 = max(x0 - m, 0)
     cx1 = min(x1 + m, nx - 1)
@@ -41,8 +51,6 @@ def clearance_window(occ, x0, y0, x1, y1, m, res, cap, out):
     ry1 = min(y1 + m, ny - 1)
     nr = ry1 - ry0 + 1
     big = m + 1
-    g = np.empty((y1 - y0 + 1, cx1 - cx0 + 1), dtype=np.int64)
-    col = np.empty(nr, dtype=np.int64)
     for xc in range(cx0, cx1 + 1):
         last = -big - 1
         for r in range(nr):                       # distance to the last occupied cell below
@@ -60,16 +68,40 @@ def clearance_window(occ, x0, y0, x1, y1, m, res, cap, out):
             g[y - y0, xc - cx0] = col[y - ry0]
     cap_c = cap / res
     cap2 = cap_c * cap_c
+    w = cx1 - cx0 + 1
+    # left/right: the nearest column at or left (right) of each with an occupied cell within m rows
     for y in range(y0, y1 + 1):
+        last = -(1 << 40)
+        for k in range(w):
+            if g[y - y0, k] <= m:
+                last = k
+            left[k] = last
+        last = 1 << 40
+        for k in range(w - 1, -1, -1):
+            if g[y - y0, k] <= m:
+                last = k
+            right[k] = last
         for x in range(x0, x1 + 1):
             best = cap2
-            for xc in range(max(x - m, 0), min(x + m, nx - 1) + 1):
-                gy = g[y - y0, xc - cx0]
-                if gy > m:
-                    continue
-                d = _sq_off(xc - x) + _sq_off(gy)
-                if d < best:
-                    best = d
+            k = x - cx0
+            d0 = min(k - left[k], right[k] - k)
+            if d0 > m:                            # nothing occupied within m columns: the cap
+                out[y, x] = cap
+                continue
+            # columns outward from the nearest one that counts; a column d away cannot beat `best`
+            # once _sq_off(d) >= best
+            for d in range(d0, m + 1):
+                if _sq_off(d) >= best:
+                    break
+                for xc in (x - d, x + d):            # (twice the same column at d = 0: harmless)
+                    if xc < cx0 or xc > cx1:
+                        continue
+                    gy = g[y - y0, xc - cx0]
+                    if gy > m:
+                        continue
+                    v = _sq_off(d) + _sq_off(gy)
+                    if v < best:
+                        best = v
             out[y, x] = min(math.sqrt(best) * res, cap)
 
 
@@ -369,17 +401,18 @@ def _sample(F, ox, oy, res, x, y):
 
 
 @njit(cache=True)
-def _cell_ok(passable, ox, oy, res, x, y):
-    ny, nx = passable.shape
+def _cell_ok(c, ox, oy, res, x, y):
+    """The cell of world point (x, y) is passable (its step cost c is finite)."""
+    ny, nx = c.shape
     ix = int(math.floor((x - ox) / res))
     iy = int(math.floor((y - oy) / res))
     if ix < 0 or iy < 0 or ix >= nx or iy >= ny:
         return False
-    return passable[iy, ix]
+    return c[iy, ix] != INF
 
 
 @njit(cache=True)
-def push_clear(pts, clearance, passable, ox, oy, res, want, rounds):
+def push_clear(pts, clearance, c, ox, oy, res, want, rounds):
     """Move interior points up the clearance gradient until they have `want` metres (or cannot gain),
     never into an impassable cell; pts (N, 2) is changed in place."""
     n = pts.shape[0]
@@ -399,7 +432,7 @@ def push_clear(pts, clearance, passable, ox, oy, res, want, rounds):
             step = min(want - d, 0.5 * res)
             nx_ = x + gx / g * step
             ny_ = y + gy / g * step
-            if _cell_ok(passable, ox, oy, res, nx_, ny_) and _sample(clearance, ox, oy, res, nx_, ny_) > d:
+            if _cell_ok(c, ox, oy, res, nx_, ny_) and _sample(clearance, ox, oy, res, nx_, ny_) > d:
                 pts[i, 0] = nx_
                 pts[i, 1] = ny_
                 moved = True
@@ -408,28 +441,100 @@ def push_clear(pts, clearance, passable, ox, oy, res, want, rounds):
 
 
 @njit(cache=True)
-def _segment_min_clearance(clearance, passable, ox, oy, res, ax, ay, bx, by):
-    """Least clearance along the segment, sampled every quarter cell; -1 if it crosses an impassable cell."""
+def _segment_min_clearance(clearance, c, ox, oy, res, ax, ay, bx, by, step=0.0, floor=-INF):
+    """Least clearance along the segment, sampled every `step` m (default and at least a quarter cell);
+    -1 if it crosses an impassable cell or (early exit) falls below `floor`."""
     L = math.hypot(bx - ax, by - ay)
-    k = max(int(math.ceil(L / (0.25 * res))), 1)
+    k = max(int(math.ceil(L / max(step, 0.25 * res))), 1)
     lo = INF
     for j in range(k + 1):
         t = j / k
         x = ax + t * (bx - ax)
         y = ay + t * (by - ay)
-        if not _cell_ok(passable, ox, oy, res, x, y):
+        if not _cell_ok(c, ox, oy, res, x, y):
             return -1.0
         d = _sample(clearance, ox, oy, res, x, y)
         if d < lo:
             lo = d
+            if lo < floor:
+                return -1.0
     return lo
 
 
 @njit(cache=True)
-def shortcut(pts, clearance, passable, cost_per_m, ox, oy, res, want, lookahead, keep):
+def segment_scan(clearance, c, ox, oy, res, ax, ay, bx, by, floor):
+    """One walk over the cells a segment crosses (Amanatides-Woo): (the least clearance of their centres,
+    the segment's cost as segment_cost gives it). (-1, inf) when it crosses an impassable cell or a cell
+    whose clearance is below `floor` (early exit). Round-off touches of a corner do not count."""
+    ny, nx = c.shape
+    L = math.hypot(bx - ax, by - ay)
+    gx = (ax - ox) / res
+    gy = (ay - oy) / res
+    dx = (bx - ax) / res
+    dy = (by - ay) / res
+    ix = int(math.floor(gx))
+    iy = int(math.floor(gy))
+    sx = 1 if dx > 0 else -1
+    sy = 1 if dy > 0 else -1
+    if dx != 0.0:
+        tdx = abs(1.0 / dx)
+        tmx = ((ix + 1 - gx) if dx > 0 else (gx - ix)) * tdx
+    else:
+        tdx = INF
+        tmx = INF
+    if dy != 0.0:
+        tdy = abs(1.0 / dy)
+        tmy = ((iy + 1 - gy) if dy > 0 else (gy - iy)) * tdy
+    else:
+        tdy = INF
+        tmy = INF
+    t = 0.0
+    total = 0.0
+    lo = INF
+    while True:
+        t_next = min(tmx, tmy, 1.0)
+        cx = min(max(ix, 0), nx - 1)
+        cy = min(max(iy, 0), ny - 1)
+        w = c[cy, cx]
+        frac = t_next - t
+        if w != INF or frac > 1e-9 or L == 0.0:
+            if w == INF or ix != cx or iy != cy:
+                return -1.0, INF
+            d = clearance[cy, cx]
+            if d < lo:
+                lo = d
+                if lo < floor:
+                    return -1.0, INF
+            total += w * frac * L
+        if t_next >= 1.0:
+            break
+        t = t_next
+        if tmx < tmy:
+            ix += sx
+            tmx += tdx
+        else:
+            iy += sy
+            tmy += tdy
+    return lo, total
+
+
+SCAN_STEP = 0.025      # m; string pulling samples a candidate segment at most this densely (a quarter cell
+#                        on coarse grids); the kept path is checked every quarter cell (segments_passable)
+
+
+@njit(cache=True)
+def segments_passable(pts, c, ox, oy, res):
+    """No segment of the polyline crosses an impassable cell (exactly, by cell traversal; a round-off touch
+    of a corner does not count, as in segment_cost)."""
+    return path_cost(pts, c, ox, oy, res) < INF
+
+
+@njit(cache=True)
+def shortcut(pts, clearance, c, ox, oy, res, want, lookahead, keep):
     """Greedy string pulling: from each kept point, the farthest later point whose straight segment keeps
     min(want, the clearance of the points it replaces), touches no impassable cell and costs no more
-    under `cost_per_m` than the points it replaces (so cheap-but-occupied cells are not cut through).
+    under the step costs c (proportional to the cost per metre) than the points it replaces (so
+    cheap-but-occupied cells are not cut through).
     keep (N,) bool receives which points stay. Returns how many."""
     n = pts.shape[0]
     for i in range(n):
@@ -447,11 +552,11 @@ def shortcut(pts, clearance, passable, cost_per_m, ox, oy, res, want, lookahead,
         while j < n:
             dj = _sample(clearance, ox, oy, res, pts[j, 0], pts[j, 1])
             lowest = min(lowest, dj)
-            chain += segment_cost(cost_per_m, ox, oy, res, pts[j - 1, 0], pts[j - 1, 1], pts[j, 0], pts[j, 1])
-            need = min(want, lowest) - 0.25 * res
-            m = _segment_min_clearance(clearance, passable, ox, oy, res, pts[i, 0], pts[i, 1], pts[j, 0], pts[j, 1])
-            if (m >= 0.0 and m >= need and segment_cost(cost_per_m, ox, oy, res, pts[i, 0], pts[i, 1], pts[j, 0],
-                                                         pts[j, 1]) <= chain * (1.0 + 1e-12)):
+            chain += segment_cost(c, ox, oy, res, pts[j - 1, 0], pts[j - 1, 1], pts[j, 0], pts[j, 1])
+            # the cells' centre clearance may lie up to half a cell diagonal below the points' own
+            need = min(want, lowest) - 0.75 * res
+            m, cost = segment_scan(clearance, c, ox, oy, res, pts[i, 0], pts[i, 1], pts[j, 0], pts[j, 1], need)
+            if m >= 0.0 and cost <= chain * (1.0 + 1e-12):
                 best = j
                 misses = 0
             else:
@@ -500,8 +605,11 @@ def segment_cost(cost_per_m, ox, oy, res, ax, ay, bx, by):
         t_next = min(tmx, tmy, 1.0)
         cx = min(max(ix, 0), nx - 1)
         cy = min(max(iy, 0), ny - 1)
-        if t_next > t:                    # (inf * 0 where a segment only touches an impassable corner)
-            total += cost_per_m[cy, cx] * (t_next - t) * L
+        w = cost_per_m[cy, cx]
+        # a segment through the corner two cells share may touch a third for a round-off length: an
+        # impassable cell touched for less than 1e-9 of the segment does not count
+        if t_next > t and (w != INF or t_next - t > 1e-9):
+            total += w * (t_next - t) * L
         t = t_next
         if tmx < tmy:
             ix += sx
@@ -520,3 +628,278 @@ def path_cost(pts, cost_per_m, ox, oy, res):
     for i in range(pts.shape[0] - 1):
         total += segment_cost(cost_per_m, ox, oy, res, pts[i, 0], pts[i, 1], pts[i + 1, 0], pts[i + 1, 1])
     return total
+
+
+# --------------------------------------------------------------------------------------------------
+# One query on a new map (a path from one pose, no value function kept): the same graph and values as
+# value iteration, searched from the goals toward the robot (A* on the reversed graph, exact: the
+# heuristic, straight octile distance at cost 1 per metre, never overestimates a step's cost), and the
+# clearance field computed by tiles where the smoothing reads it.
+# --------------------------------------------------------------------------------------------------
+
+@njit(cache=True)
+def _before(key, V, a, b):
+    """Heap order: the smaller f first; among f equal to round-off (1e-12), the larger g (V) first, so that
+    the search runs straight down the many equally short ways of open floor instead of widening."""
+    ka = key[a]
+    kb = key[b]
+    tol = 1e-12 * max(abs(ka), abs(kb))
+    if ka < kb - tol:
+        return True
+    if ka > kb + tol:
+        return False
+    return V[a] > V[b]
+
+
+@njit(cache=True)
+def _heap_up(heap, pos, key, V, i):
+    n = heap[i]
+    while i > 0:
+        p = (i - 1) >> 1
+        m = heap[p]
+        if not _before(key, V, n, m):
+            break
+        heap[i] = m
+        pos[m] = i
+        i = p
+    heap[i] = n
+    pos[n] = i
+
+
+@njit(cache=True)
+def _heap_down(heap, pos, key, V, i, size):
+    n = heap[i]
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and _before(key, V, heap[c + 1], heap[c]):
+            c += 1
+        m = heap[c]
+        if not _before(key, V, m, n):
+            break
+        heap[i] = m
+        pos[m] = i
+        i = c
+    heap[i] = n
+    pos[n] = i
+
+
+@njit(cache=True)
+def astar_values(c, goals, sx, sy, res, stamp, gen, V, nxt, key, heap, pos):
+    """Values V (cost to the nearest goal, as value iteration defines them) from the goals (K, 2) cells
+    (ix, iy) until the robot's cell (sx, sy) is final; `nxt[k]` is the next cell toward the goal.
+
+    c is the axis step cost into each cell (inf: impassable), a diagonal step costs SQRT2 * c. Scratch
+    grids are valid where stamp == gen (no clearing between queries). Returns V at the start (inf when
+    no goal is reachable) and the number of cells settled."""
+    ny, nx = c.shape
+    sq2 = math.sqrt(2.0)
+    size = 0
+    for k in range(goals.shape[0]):
+        gx, gy = goals[k, 0], goals[k, 1]
+        i = gy * nx + gx
+        if c[gy, gx] == INF or stamp[i] == gen:
+            continue
+        stamp[i] = gen
+        V[i] = 0.0
+        nxt[i] = -1
+        dx, dy = abs(gx - sx), abs(gy - sy)
+        key[i] = res * (max(dx, dy) + (sq2 - 1.0) * min(dx, dy))
+        heap[size] = i
+        pos[i] = size
+        size += 1
+        _heap_up(heap, pos, key, V, size - 1)
+    settled = 0
+    target = sy * nx + sx
+    while size > 0:
+        n = heap[0]
+        size -= 1
+        pos[n] = -2                                  # closed
+        if size > 0:
+            heap[0] = heap[size]
+            pos[heap[0]] = 0
+            _heap_down(heap, pos, key, V, 0, size)
+        settled += 1
+        if n == target:
+            return V[n], settled
+        y = n // nx
+        x = n - y * nx
+        vn = V[n]
+        cn = c[y, x]
+        for dy in (-1, 0, 1):
+            yy = y + dy
+            if yy < 0 or yy >= ny:
+                continue
+            for dx in (-1, 0, 1):
+                xx = x + dx
+                if (dx == 0 and dy == 0) or xx < 0 or xx >= nx or c[yy, xx] == INF:
+                    continue
+                j = yy * nx + xx
+                t = vn + (sq2 * cn if dx != 0 and dy != 0 else cn)
+                if stamp[j] != gen:
+                    stamp[j] = gen
+                    pos[j] = -1
+                elif pos[j] == -2 or t >= V[j]:
+                    continue
+                V[j] = t
+                nxt[j] = n
+                ax, ay = abs(xx - sx), abs(yy - sy)
+                key[j] = t + res * (max(ax, ay) + (sq2 - 1.0) * min(ax, ay))
+                if pos[j] == -1:
+                    heap[size] = j
+                    pos[j] = size
+                    size += 1
+                    _heap_up(heap, pos, key, V, size - 1)
+                else:                                # a shorter way: up (and down, for the tie order)
+                    _heap_up(heap, pos, key, V, pos[j])
+                    _heap_down(heap, pos, key, V, pos[j], size)
+    return INF, settled
+
+
+@njit(cache=True)
+def follow_next(nxt, nx, start, out):
+    """The cells (ix, iy) from `start` (a flat index) along nxt until -1; returns how many."""
+    n = 0
+    k = start
+    while k >= 0 and n < out.shape[0]:
+        out[n, 0] = k % nx
+        out[n, 1] = k // nx
+        n += 1
+        k = nxt[k]
+    return n
+
+
+@njit(cache=True)
+def clearance_tiles(occ, need, done, tile, m, res, cap, out):
+    """Compute the clearance (as clearance_window) of every tile marked in `need` and not yet `done`."""
+    nty, ntx = need.shape
+    ny, nx = occ.shape
+    count = 0
+    g = np.empty((tile, tile + 2 * m), dtype=np.int64)
+    col = np.empty(tile + 2 * m, dtype=np.int64)
+    left = np.empty(tile + 2 * m, dtype=np.int64)
+    right = np.empty(tile + 2 * m, dtype=np.int64)
+    for ty in range(nty):
+        for tx in range(ntx):
+            if need[ty, tx] and not done[ty, tx]:
+                x0 = tx * tile
+                y0 = ty * tile
+                _clearance_box(occ, x0, y0, min(x0 + tile, nx) - 1, min(y0 + tile, ny) - 1, m, res, cap, out,
+                               g, col, left, right)
+                done[ty, tx] = True
+                count += 1
+    return count
+
+
+@njit(cache=True)
+def _shortcut_keep(cand, clearance, c, ox, oy, res, want, look):
+    keep = np.zeros(cand.shape[0], dtype=np.bool_)
+    shortcut(cand, clearance, c, ox, oy, res, want, look, keep)
+    m = 0
+    for i in range(cand.shape[0]):
+        if keep[i]:
+            m += 1
+    kept = np.empty((m, 2))
+    m = 0
+    for i in range(cand.shape[0]):
+        if keep[i]:
+            kept[m, 0] = cand[i, 0]
+            kept[m, 1] = cand[i, 1]
+            m += 1
+    return kept
+
+
+@njit(cache=True)
+def smooth_descent(cells, sx, sy, gx, gy, c, occ, clearance, done, tile, m, cap, ox, oy, res, want, stride,
+                   spacing, out):
+    """Fig. 20's post-processing in one call (core.smooth_cells documents the rule): the clearance tiles
+    round the cells are computed first (those not `done`), then push, string pulling with the cost guard
+    and resampling every `spacing` into out (K, 2). Returns the number of points, or minus the number
+    needed when out is too small."""
+    n = cells.shape[0]
+    ny, nx = c.shape
+    nty, ntx = done.shape
+    need = np.zeros((nty, ntx), dtype=np.bool_)
+    for k in range(n):                    # the tiles within m cells of a cell of the path
+        ty0 = max(cells[k, 1] - m, 0) // tile
+        ty1 = min(cells[k, 1] + m, ny - 1) // tile
+        tx0 = max(cells[k, 0] - m, 0) // tile
+        tx1 = min(cells[k, 0] + m, nx - 1) // tile
+        for ty in range(ty0, ty1 + 1):
+            for tx in range(tx0, tx1 + 1):
+                need[ty, tx] = True
+    clearance_tiles(occ, need, done, tile, m, res, cap, clearance)
+    npt = max(n, 2)
+    pts = np.empty((npt, 2))
+    for k in range(n):
+        pts[k, 0] = ox + (cells[k, 0] + 0.5) * res
+        pts[k, 1] = oy + (cells[k, 1] + 0.5) * res
+    pts[0, 0] = sx
+    pts[0, 1] = sy
+    pts[npt - 1, 0] = gx
+    pts[npt - 1, 1] = gy
+    kept = pts
+    if npt > 2:
+        budget = path_cost(pts, c, ox, oy, res)
+        look_full = int(math.ceil(1.0 / res)) + 2
+        done_ok = False
+        if stride > 1 and npt > 2 * stride:
+            ns = (npt - 2) // stride + 2
+            sub = np.empty((ns, 2))
+            for k in range(ns - 1):
+                sub[k, 0] = pts[k * stride, 0]
+                sub[k, 1] = pts[k * stride, 1]
+            sub[ns - 1, 0] = pts[npt - 1, 0]
+            sub[ns - 1, 1] = pts[npt - 1, 1]
+            look_sub = int(math.ceil(1.0 / (res * stride))) + 2
+            for attempt in range(2):
+                cand = sub.copy()
+                if attempt == 0:
+                    push_clear(cand, clearance, c, ox, oy, res, want, 8)
+                kept = _shortcut_keep(cand, clearance, c, ox, oy, res, want, look_sub)
+                if segments_passable(kept, c, ox, oy, res) and path_cost(kept, c, ox, oy, res) <= budget * (1.0 + 1e-9):
+                    done_ok = True
+                    break
+        else:
+            cand = pts.copy()
+            push_clear(cand, clearance, c, ox, oy, res, want, 8)
+            kept = _shortcut_keep(cand, clearance, c, ox, oy, res, want, look_full)
+            done_ok = (segments_passable(kept, c, ox, oy, res)
+                       and path_cost(kept, c, ox, oy, res) <= budget * (1.0 + 1e-9))
+        if not done_ok:
+            kept = _shortcut_keep(pts.copy(), clearance, c, ox, oy, res, want, look_full)
+            if not segments_passable(kept, c, ox, oy, res):
+                kept = pts                         # the descent itself: cell to neighbouring cell
+    # resample: consecutive points at most `spacing` apart
+    total = 1
+    for k in range(kept.shape[0] - 1):
+        L = math.hypot(kept[k + 1, 0] - kept[k, 0], kept[k + 1, 1] - kept[k, 1])
+        total += max(int(math.ceil(L / spacing)), 1)
+    if total > out.shape[0]:
+        return -total
+    out[0, 0] = kept[0, 0]
+    out[0, 1] = kept[0, 1]
+    w = 1
+    for k in range(kept.shape[0] - 1):
+        ax, ay, bx, by = kept[k, 0], kept[k, 1], kept[k + 1, 0], kept[k + 1, 1]
+        q = max(int(math.ceil(math.hypot(bx - ax, by - ay) / spacing)), 1)
+        for j in range(1, q + 1):
+            t = j / q
+            out[w, 0] = ax + t * (bx - ax)
+            out[w, 1] = ay + t * (by - ay)
+            w += 1
+    return w
+
+
+@njit(cache=True)
+def reset_tiles(clearance, done, tile):
+    """Zero the clearance of the tiles marked done and unmark them (a new map: nothing computed)."""
+    ny, nx = clearance.shape
+    for ty in range(done.shape[0]):
+        for tx in range(done.shape[1]):
+            if done[ty, tx]:
+                for y in range(ty * tile, min((ty + 1) * tile, ny)):
+                    for x in range(tx * tile, min((tx + 1) * tile, nx)):
+                        clearance[y, x] = 0.0
+                done[ty, tx] = False

@@ -15,7 +15,9 @@ from services.plan.core import (
     OutsideBoundary,
     OutsideMap,
     PlannerParams,
+    QueryPlanner,
     cell_path_cost,
+    configuration_space,
     descend_cells,
     path_cost,
     resample,
@@ -200,6 +202,9 @@ def test_smoothed_path_keeps_clear_and_ends_exactly():
     assert seg.max() <= pl.params.path_spacing + 1e-9
     cm = pl.costmap
     fine = resample(r.points, 0.02)
+    # a point exactly on a cell corner belongs to no cell more than to the others: touching is not crossing
+    corner = np.isclose(np.remainder(fine / RES + 1e-9, 1.0), 0.0, atol=1e-6).all(axis=1)
+    fine = fine[~corner]
     ix, iy = GRID.world_to_cell(fine[:, 0], fine[:, 1])
     assert cm.passable[iy, ix].all()
     raw_clear = cm.clearance[r.cells[1:-1, 1], r.cells[1:-1, 0]].min()
@@ -286,3 +291,39 @@ def test_path_cost_of_a_straight_free_line_is_its_length_times_the_cost_per_metr
     pts = np.array([[0.05, 0.05], [0.05, 3.05], [0.55, 1.55], [1.55, 1.55]])
     want = 3.0 * 1.0 + math.hypot(0.5, 1.5) * 1.0 + 0.45 * 1.0 + 0.55 * 11.0
     assert path_cost(cm, pts) == pytest.approx(want, rel=1e-12)
+
+
+def test_one_query_on_a_cspace_grid_gives_value_iterations_cost_and_a_path_of_that_cost():
+    """QueryPlanner (goal-directed, exact) against value iteration on random maps: the same V at the start,
+    a cell path whose step costs sum to it, unreachable where V is inf; and scratch reuse across queries."""
+    rng = np.random.default_rng(5)
+    gx, gy = GRID.cell_centers()
+    q = QueryPlanner(SMALL)
+    for trial in range(8):
+        occ = room(door=trial % 4 != 3)
+        for _ in range(6):
+            cx, cy = rng.uniform([0.5, 0.5], [5.5, 3.5])
+            occ[(np.hypot(gx - cx, gy - cy) < rng.uniform(0.1, 0.4)) & (occ < 1)] = rng.choice([0.3, 0.55, 1.0])
+        pl = MotionPlanner(GRID, occ, params=SMALL)
+        c, occupied = configuration_space(GRID, occ, SMALL)
+        assert np.array_equal(c, pl.costmap.c)
+        try:
+            pl.set_goals([(5.2, 1.0, 0.0), (4.5, 3.2, 0.0)])
+        except GoalOccupied:
+            continue
+        pl.iterate()
+        for sx, sy in rng.uniform([0.3, 0.3], [2.7, 3.7], (10, 2)):
+            ix, iy = GRID.world_to_cell(sx, sy)
+            if not pl.costmap.passable[iy, ix]:
+                continue
+            r = q.plan(GRID, c, occupied, (sx, sy), [(5.2, 1.0), (4.5, 3.2)])
+            v = pl.vf.V[iy, ix]
+            if not np.isfinite(v):
+                assert r.state == "unreachable"
+                continue
+            assert r.state == "ok" and r.cost == pytest.approx(v, rel=1e-12)
+            assert cell_path_cost(pl.costmap, r.cells) == pytest.approx(v, rel=1e-12)
+            assert q.settled < GRID.nx * GRID.ny
+            assert np.allclose(r.points[0], (sx, sy)) and tuple(r.points[-1]) in {(5.2, 1.0), (4.5, 3.2)}
+            assert path_cost(pl.costmap, r.points) <= path_cost(pl.costmap, np.column_stack(
+                GRID.cell_to_world(r.cells[:, 0], r.cells[:, 1]))) + 2 * RES * 21    # ends moved by < 1 cell

@@ -313,15 +313,16 @@ def test_push_and_shortcut_keep_out_of_impassable_cells_and_gain_clearance():
     ys = np.where(np.abs(xs - 3.05) < 0.5, 2.55, 1.0 + 1.55 * (1 - np.abs(xs - 3.05) / 2.55))
     pts = np.column_stack([xs, ys])
     before = min(kernels._sample(clearance, 0.0, 0.0, res, x, y) for x, y in pts[1:-1])
-    kernels.push_clear(pts, clearance, passable, 0.0, 0.0, res, 0.6, 8)
+    c = np.where(passable, 1.0, np.inf)
+    kernels.push_clear(pts, clearance, c, 0.0, 0.0, res, 0.6, 8)
     after = min(kernels._sample(clearance, 0.0, 0.0, res, x, y) for x, y in pts[1:-1])
     assert after > before
     keep = np.zeros(len(pts), dtype=np.bool_)
-    n = kernels.shortcut(pts, clearance, passable, np.ones(occ.shape), 0.0, 0.0, res, 0.6, 12, keep)
+    n = kernels.shortcut(pts, clearance, c, 0.0, 0.0, res, 0.6, 12, keep)
     assert keep[0] and keep[-1] and 2 <= n < len(pts)
     kept = pts[keep]
     for a, b in zip(kept[:-1], kept[1:], strict=True):
-        m = kernels._segment_min_clearance(clearance, passable, 0.0, 0.0, res, a[0], a[1], b[0], b[1])
+        m = kernels._segment_min_clearance(clearance, c, 0.0, 0.0, res, a[0], a[1], b[0], b[1])
         assert m >= 0.26
 
 
@@ -359,14 +360,13 @@ def test_shortcut_does_not_cut_through_cheap_but_occupied_cells():
     is pulled round it, not through it (the patch costs 12 per metre, the way round less)."""
     res = 0.1
     clearance = np.full((30, 60), 0.8)
-    passable = np.ones((30, 60), dtype=np.bool_)
     cost = np.full((30, 60), 1.4)
     cost[8:14, 25:35] = 12.0                  # the patch, y 0.8-1.4, x 2.5-3.5
     xs = np.linspace(0.55, 5.55, 51)
     ys = np.where(np.abs(xs - 3.0) < 0.9, 0.55, 1.05)    # a descent that goes below the patch
     pts = np.column_stack([xs, ys])
     keep = np.zeros(len(pts), dtype=np.bool_)
-    kernels.shortcut(pts, clearance, passable, cost, 0.0, 0.0, res, 0.6, 60, keep)
+    kernels.shortcut(pts, clearance, cost, 0.0, 0.0, res, 0.6, 60, keep)
     kept = pts[keep]
     assert kernels.path_cost(kept, cost, 0.0, 0.0, res) <= kernels.path_cost(pts, cost, 0.0, 0.0, res) + 1e-9
     assert len(kept) > 2                       # not the straight line through the patch
