@@ -4,6 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TESTSTAMP := $(VENV)/.installed-test
+BENCHSTAMP := $(VENV)/.installed-bench
 
 .PHONY: up down status test lint bench clean
 
@@ -40,7 +41,11 @@ test: $(TESTSTAMP) /usr/bin/chromium
 lint: $(TESTSTAMP)
 	$(BIN)/python -m ruff check .
 
-bench: $(TESTSTAMP)
+$(BENCHSTAMP): pyproject.toml $(TESTSTAMP)
+	$(BIN)/python -m pip install -q -e '.[test,bench]'
+	touch $@
+
+bench: $(BENCHSTAMP)
 	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b | tail -1; done
 
 clean:

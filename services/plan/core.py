@@ -26,6 +26,7 @@ from shared.polygons import points_in_polygon
 from shared.robot import DEFAULT_ROBOT
 
 SQRT2 = math.sqrt(2.0)
+UNREACHABLE = "no path from the robot to any goal: passages blocked or the robot is enclosed"
 SMOOTH_SPACING = 0.1     # m; the post-processing pulls the string over descent points about this far apart
 
 
@@ -681,8 +682,8 @@ def smooth_cells(grid: GridSpec, c: np.ndarray, occupied: np.ndarray, cells: np.
         done = np.zeros((-(-grid.ny // tile), -(-grid.nx // tile)), dtype=np.bool_)
     cells = np.ascontiguousarray(cells, dtype=np.int64)
     stride = max(1, int(round(SMOOTH_SPACING / res)))
-    length = float(np.hypot(*np.diff(cells, axis=0).T).sum()) * res if len(cells) > 1 else 0.0
-    size = int((length + math.hypot(start[0] - goal[0], start[1] - goal[1])) / params.path_spacing) + len(cells) + 8
+    length = SQRT2 * res * len(cells) + 2 * res           # at least the descent's length (pushed: a little more)
+    size = int(length / params.path_spacing) + 2 * len(cells) // stride + 16
     for _ in range(3):
         out = np.empty((size, 2))
         n = kernels.smooth_descent(cells, float(start[0]), float(start[1]), float(goal[0]), float(goal[1]), c,
@@ -760,6 +761,8 @@ class QueryPlanner:
             self._clear = np.zeros(shape, dtype=np.float64)
             self._done: np.ndarray | None = None
             self._tile = 0
+            self._cells: np.ndarray | None = None
+            self._pts = np.empty((4096, 2))
         self._gen += 1
         if self._gen >= 2 ** 31 - 1:
             self._stamp[:] = 0
@@ -774,35 +777,48 @@ class QueryPlanner:
         if not goals:
             return PlanResult("no_goal", empty, converged=True)
         x, y = (float(v) for v in start)
-        sx, sy = grid.world_to_cell(x, y)
-        if not grid.contains_cell(sx, sy):
+        ox, oy, res = grid.origin_x, grid.origin_y, grid.resolution
+        sx, sy = math.floor((x - ox) / res), math.floor((y - oy) / res)
+        if not (0 <= sx < grid.nx and 0 <= sy < grid.ny):
             raise OutsideMap(f"start ({x:.2f}, {y:.2f}) lies outside the map")
         cells = []
         for k, (gx, gy) in enumerate(goals):
-            ix, iy = grid.world_to_cell(float(gx), float(gy))
-            if not grid.contains_cell(ix, iy):
+            ix, iy = math.floor((float(gx) - ox) / res), math.floor((float(gy) - oy) / res)
+            if not (0 <= ix < grid.nx and 0 <= iy < grid.ny):
                 raise OutsideMap(f"goal {k} ({gx:.2f}, {gy:.2f}) lies outside the map")
             cells.append((ix, iy))
         self._scratch(grid.shape)
-        cost, self.settled = kernels.astar_values(c, np.array(cells, dtype=np.int64), sx, sy, grid.resolution,
-                                                  self._stamp, self._gen, self._V, self._nxt, self._key,
-                                                  self._heap, self._pos)
-        if not math.isfinite(cost):
-            return PlanResult("unreachable", empty, converged=True,
-                              reason="no path from the robot to any goal: passages blocked or the robot is enclosed")
-        buf = np.empty((grid.nx * grid.ny, 2), dtype=np.int64)
-        n = kernels.follow_next(self._nxt, grid.nx, sy * grid.nx + sx, buf)
-        path = buf[:n].copy()
-        k_goal = cells.index((int(path[-1, 0]), int(path[-1, 1])))
-        tile = tile_cells(int(math.ceil((self.params.clearance + grid.resolution) / grid.resolution + 0.5)))
+        p = self.params
+        cap = p.clearance + res
+        reach = int(math.ceil(cap / res + 0.5))
+        tile = tile_cells(reach)
         if self._done is None or self._tile != tile:
             self._tile = tile
             self._clear[:] = 0.0
             self._done = np.zeros((-(-grid.ny // tile), -(-grid.nx // tile)), dtype=np.bool_)
+        if self._cells is None or len(self._cells) < 1024:
+            self._cells = np.empty((4096, 2), dtype=np.int64)
+        goal_xy = np.array([(float(gx), float(gy)) for gx, gy in goals])
+        stride = max(1, int(round(SMOOTH_SPACING / res)))
+        for _ in range(3):
+            cost, n, npts, self.settled = kernels.query(
+                c, occupied, np.array(cells, dtype=np.int64), sx, sy, x, y, goal_xy, res, ox, oy, self._stamp,
+                self._gen, self._V, self._nxt, self._key, self._heap, self._pos, self._clear, self._done, tile, reach,
+                cap, p.clearance, stride, p.path_spacing, self._cells, self._pts)
+            if not math.isfinite(cost):
+                return PlanResult("unreachable", empty, converged=True, reason=UNREACHABLE)
+            if n >= len(self._cells):                         # the path did not fit: a longer buffer, again
+                self._cells = np.empty((2 * self.settled + 2, 2), dtype=np.int64)
+            elif npts < 0:
+                self._pts = np.empty((-npts + 16, 2))
+            else:
+                break
+            self._gen += 1
         else:
-            kernels.reset_tiles(self._clear, self._done, tile)      # a new map: its clearance is not known
-        pts = smooth_cells(grid, c, occupied, path, (x, y), tuple(goals[k_goal]), self.params, self._clear,
-                           self._done, tile)
+            raise PlanError("query: the path does not fit its buffers")
+        path = self._cells[:n].copy()
+        pts = self._pts[:npts].copy()
+        k_goal = cells.index((int(path[-1, 0]), int(path[-1, 1])))
         direction = math.atan2(pts[1, 1] - pts[0, 1], pts[1, 0] - pts[0, 0]) if len(pts) > 1 else None
         return PlanResult("ok", pts, goal=k_goal, cost=float(cost), converged=True, direction=direction,
                           cells=path)

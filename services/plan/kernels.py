@@ -638,26 +638,13 @@ def path_cost(pts, cost_per_m, ox, oy, res):
 # --------------------------------------------------------------------------------------------------
 
 @njit(cache=True)
-def _before(key, V, a, b):
-    """Heap order: the smaller f first; among f equal to round-off (1e-12), the larger g (V) first, so that
-    the search runs straight down the many equally short ways of open floor instead of widening."""
-    ka = key[a]
-    kb = key[b]
-    tol = 1e-12 * max(abs(ka), abs(kb))
-    if ka < kb - tol:
-        return True
-    if ka > kb + tol:
-        return False
-    return V[a] > V[b]
-
-
-@njit(cache=True)
-def _heap_up(heap, pos, key, V, i):
+def _heap_up(heap, pos, key, i):
     n = heap[i]
+    k = key[n]
     while i > 0:
         p = (i - 1) >> 1
         m = heap[p]
-        if not _before(key, V, n, m):
+        if key[m] <= k:
             break
         heap[i] = m
         pos[m] = i
@@ -667,16 +654,17 @@ def _heap_up(heap, pos, key, V, i):
 
 
 @njit(cache=True)
-def _heap_down(heap, pos, key, V, i, size):
+def _heap_down(heap, pos, key, i, size):
     n = heap[i]
+    k = key[n]
     while True:
         c = 2 * i + 1
         if c >= size:
             break
-        if c + 1 < size and _before(key, V, heap[c + 1], heap[c]):
+        if c + 1 < size and key[heap[c + 1]] < key[heap[c]]:
             c += 1
         m = heap[c]
-        if not _before(key, V, m, n):
+        if key[m] >= k:
             break
         heap[i] = m
         pos[m] = i
@@ -685,31 +673,44 @@ def _heap_down(heap, pos, key, V, i, size):
     pos[n] = i
 
 
+# The heuristic is scaled by 1 + TIE: among cells whose f = g + h ties (the many equally short ways over
+# open floor), the one nearer the robot comes first, so the search runs straight instead of widening. A
+# solution can cost at most TIE (relatively) more than the optimum: far below the round-off of summing V.
+TIE = 1e-11
+
+
 @njit(cache=True)
-def astar_values(c, goals, sx, sy, res, stamp, gen, V, nxt, key, heap, pos):
+def astar_values(c2, goals, sx, sy, res, stamp, gen, V, nxt, key, heap, pos):
     """Values V (cost to the nearest goal, as value iteration defines them) from the goals (K, 2) cells
     (ix, iy) until the robot's cell (sx, sy) is final; `nxt[k]` is the next cell toward the goal.
 
-    c is the axis step cost into each cell (inf: impassable), a diagonal step costs SQRT2 * c. Scratch
-    grids are valid where stamp == gen (no clearing between queries). Returns V at the start (inf when
-    no goal is reachable) and the number of cells settled."""
-    ny, nx = c.shape
+    c2 is the axis step cost into each cell (inf: impassable), a diagonal step costs SQRT2 * c. Scratch
+    arrays (flat) are valid where stamp == gen (no clearing between queries). Returns V at the start (inf
+    when no goal is reachable) and the number of cells settled."""
+    ny, nx = c2.shape
+    c = c2.ravel()
     sq2 = math.sqrt(2.0)
+    hs = res * (1.0 + TIE)
+    hd = (sq2 - 1.0) * hs
+    offs = np.array([-nx - 1, -nx, -nx + 1, -1, 1, nx - 1, nx, nx + 1], dtype=np.int64)
+    diag = np.array([True, False, True, False, False, True, False, True])
+    ddx = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
+    ddy = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
     size = 0
     for k in range(goals.shape[0]):
         gx, gy = goals[k, 0], goals[k, 1]
         i = gy * nx + gx
-        if c[gy, gx] == INF or stamp[i] == gen:
+        if c[i] == INF or stamp[i] == gen:
             continue
         stamp[i] = gen
         V[i] = 0.0
         nxt[i] = -1
         dx, dy = abs(gx - sx), abs(gy - sy)
-        key[i] = res * (max(dx, dy) + (sq2 - 1.0) * min(dx, dy))
+        key[i] = hs * max(dx, dy) + hd * min(dx, dy)
         heap[size] = i
         pos[i] = size
         size += 1
-        _heap_up(heap, pos, key, V, size - 1)
+        _heap_up(heap, pos, key, size - 1)
     settled = 0
     target = sy * nx + sx
     while size > 0:
@@ -719,41 +720,45 @@ def astar_values(c, goals, sx, sy, res, stamp, gen, V, nxt, key, heap, pos):
         if size > 0:
             heap[0] = heap[size]
             pos[heap[0]] = 0
-            _heap_down(heap, pos, key, V, 0, size)
+            _heap_down(heap, pos, key, 0, size)
         settled += 1
         if n == target:
             return V[n], settled
         y = n // nx
         x = n - y * nx
         vn = V[n]
-        cn = c[y, x]
-        for dy in (-1, 0, 1):
-            yy = y + dy
-            if yy < 0 or yy >= ny:
+        cn = c[n]
+        tax = vn + cn
+        tdi = vn + sq2 * cn
+        inner = 0 < x < nx - 1 and 0 < y < ny - 1
+        for q in range(8):
+            if not inner:
+                xx = x + ddx[q]
+                yy = y + ddy[q]
+                if xx < 0 or xx >= nx or yy < 0 or yy >= ny:
+                    continue
+            j = n + offs[q]
+            if c[j] == INF:
                 continue
-            for dx in (-1, 0, 1):
-                xx = x + dx
-                if (dx == 0 and dy == 0) or xx < 0 or xx >= nx or c[yy, xx] == INF:
-                    continue
-                j = yy * nx + xx
-                t = vn + (sq2 * cn if dx != 0 and dy != 0 else cn)
-                if stamp[j] != gen:
-                    stamp[j] = gen
-                    pos[j] = -1
-                elif pos[j] == -2 or t >= V[j]:
-                    continue
-                V[j] = t
-                nxt[j] = n
-                ax, ay = abs(xx - sx), abs(yy - sy)
-                key[j] = t + res * (max(ax, ay) + (sq2 - 1.0) * min(ax, ay))
-                if pos[j] == -1:
-                    heap[size] = j
-                    pos[j] = size
-                    size += 1
-                    _heap_up(heap, pos, key, V, size - 1)
-                else:                                # a shorter way: up (and down, for the tie order)
-                    _heap_up(heap, pos, key, V, pos[j])
-                    _heap_down(heap, pos, key, V, pos[j], size)
+            t = tdi if diag[q] else tax
+            if stamp[j] != gen:
+                stamp[j] = gen
+                pos[j] = -1
+            elif pos[j] == -2 or t >= V[j]:
+                continue
+            V[j] = t
+            nxt[j] = n
+            jy = j // nx
+            ax = abs(j - jy * nx - sx)
+            ay = abs(jy - sy)
+            key[j] = t + (hs * ax + hd * ay if ax >= ay else hs * ay + hd * ax)
+            if pos[j] == -1:
+                heap[size] = j
+                pos[j] = size
+                size += 1
+                _heap_up(heap, pos, key, size - 1)
+            else:                                    # a shorter way: up
+                _heap_up(heap, pos, key, pos[j])
     return INF, settled
 
 
@@ -810,6 +815,9 @@ def _shortcut_keep(cand, clearance, c, ox, oy, res, want, look):
     return kept
 
 
+HALO = 6     # cells round the path whose clearance the post-processing computes (at least)
+
+
 @njit(cache=True)
 def smooth_descent(cells, sx, sy, gx, gy, c, occ, clearance, done, tile, m, cap, ox, oy, res, want, stride,
                    spacing, out):
@@ -821,11 +829,13 @@ def smooth_descent(cells, sx, sy, gx, gy, c, occ, clearance, done, tile, m, cap,
     ny, nx = c.shape
     nty, ntx = done.shape
     need = np.zeros((nty, ntx), dtype=np.bool_)
-    for k in range(n):                    # the tiles within m cells of a cell of the path
-        ty0 = max(cells[k, 1] - m, 0) // tile
-        ty1 = min(cells[k, 1] + m, ny - 1) // tile
-        tx0 = max(cells[k, 0] - m, 0) // tile
-        tx1 = min(cells[k, 0] + m, nx - 1) // tile
+    # the tiles within HALO cells of a cell of the path: what the push reads (it moves a point at most 4
+    # cells); a chord that leaves them reads 0 there and is not taken
+    for k in range(n):
+        ty0 = max(cells[k, 1] - HALO, 0) // tile
+        ty1 = min(cells[k, 1] + HALO, ny - 1) // tile
+        tx0 = max(cells[k, 0] - HALO, 0) // tile
+        tx1 = min(cells[k, 0] + HALO, nx - 1) // tile
         for ty in range(ty0, ty1 + 1):
             for tx in range(tx0, tx1 + 1):
                 need[ty, tx] = True
@@ -903,3 +913,26 @@ def reset_tiles(clearance, done, tile):
                     for x in range(tx * tile, min((tx + 1) * tile, nx)):
                         clearance[y, x] = 0.0
                 done[ty, tx] = False
+
+
+@njit(cache=True)
+def query(c, occ, goals, sx, sy, x, y, goal_xy, res, ox, oy, stamp, gen, V, nxt, key, heap, pos, clearance, done,
+          tile, m, cap, want, stride, spacing, cells_out, pts_out):
+    """One whole query in one call: astar_values, the cells along nxt, a new map's clearance tiles
+    forgotten, smooth_descent. Returns (cost, cells, points, settled); points < 0: pts_out too small
+    (minus the size needed); cost inf: unreachable."""
+    nx = c.shape[1]
+    cost, settled = astar_values(c, goals, sx, sy, res, stamp, gen, V, nxt, key, heap, pos)
+    if cost == INF:
+        return cost, 0, 0, settled
+    n = follow_next(nxt, nx, sy * nx + sx, cells_out)
+    gi = 0
+    last = cells_out[n - 1]
+    for k in range(goals.shape[0]):
+        if goals[k, 0] == last[0] and goals[k, 1] == last[1]:
+            gi = k
+            break
+    reset_tiles(clearance, done, tile)
+    npts = smooth_descent(cells_out[:n], x, y, goal_xy[gi, 0], goal_xy[gi, 1], c, occ, clearance, done, tile, m, cap,
+                          ox, oy, res, want, stride, spacing, pts_out)
+    return cost, n, npts, settled

@@ -321,8 +321,8 @@ def test_one_query_on_a_cspace_grid_gives_value_iterations_cost_and_a_path_of_th
             if not np.isfinite(v):
                 assert r.state == "unreachable"
                 continue
-            assert r.state == "ok" and r.cost == pytest.approx(v, rel=1e-12)
-            assert cell_path_cost(pl.costmap, r.cells) == pytest.approx(v, rel=1e-12)
+            assert r.state == "ok" and r.cost == pytest.approx(v, rel=1e-10)
+            assert cell_path_cost(pl.costmap, r.cells) == pytest.approx(v, rel=1e-10)
             assert q.settled < GRID.nx * GRID.ny
             assert np.allclose(r.points[0], (sx, sy)) and tuple(r.points[-1]) in {(5.2, 1.0), (4.5, 3.2)}
             assert path_cost(pl.costmap, r.points) <= path_cost(pl.costmap, np.column_stack(
