@@ -8,8 +8,6 @@ from pydantic import Field
 
 from services.laser.core import (
     FrameError,
-    OdomHistory,
-    OdomSample,
     frame_to_ranges,
     merge_frames,
     scan_angles,
@@ -17,6 +15,7 @@ from services.laser.core import (
 from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
+from shared.history import PoseEstimate, PoseHistory
 from shared.messages import LaserScan, Odometry, Pose, RawLaserFrame
 from shared.node import Node, on
 from shared.robot import DEFAULT_ROBOT
@@ -39,7 +38,7 @@ class LaserNode(Node):
         self.settings = settings or LaserSettings()
         self.spec = DEFAULT_ROBOT.laser
         self.angle_min, self.angle_inc = scan_angles(self.spec.beams_per_device)
-        self.odom = OdomHistory()
+        self.odom = PoseHistory(horizon=2.0, max_len=2000)
         self.pending: dict[str, RawLaserFrame] = {}
         self.latest: LaserScan | None = None
         self.rejected = 0
@@ -47,7 +46,7 @@ class LaserNode(Node):
 
     @on("odom")
     def on_odom(self, msg: Odometry) -> None:
-        self.odom.add(OdomSample(msg.t, msg.x, msg.y, msg.theta))
+        self.odom.add(PoseEstimate(msg.t, msg.x, msg.y, msg.theta))
 
     @on("hw.laser")
     async def on_frame(self, msg: RawLaserFrame) -> None:
@@ -67,7 +66,7 @@ class LaserNode(Node):
         ranges = merge_frames(frame_to_ranges(front.ranges_mm, front.max_range_mm, self.spec.beams_per_device),
                               frame_to_ranges(rear.ranges_mm, rear.max_range_mm, self.spec.beams_per_device))
         t = max(front.t, rear.t)
-        o = self.odom.at(t)
+        o = self.odom.interpolate(t)
         pose = Pose(x=o.x, y=o.y, theta=o.theta) if o is not None else Pose(x=0.0, y=0.0, theta=0.0)
         scan = LaserScan(t=t, ranges=ranges, angle_min=self.angle_min, angle_increment=self.angle_inc,
                          range_min=self.spec.min_range, range_max=front.max_range_mm / 1000.0, odom=pose)

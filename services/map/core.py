@@ -16,7 +16,6 @@ Everything here is pure: arrays and dataclasses in, arrays out; the node owns th
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass, field
 
@@ -25,6 +24,7 @@ import numpy as np
 from services.map import kernels
 from services.map.interpretation import InverseSensorModel, RingGeometry, encode_cells
 from shared.geometry import GridSpec, compose, relative
+from shared.history import PoseEstimate, PoseHistory  # noqa: F401  (re-exported for the map's users)
 
 
 class MapError(ValueError):
@@ -404,68 +404,6 @@ class RingMapper:
 # --------------------------------------------------------------------------------------------------
 # Where the robot was when it took a scan (§3.2.1: the maximum likelihood pose, eq. 14)
 # --------------------------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class PoseEstimate:
-    t: float
-    x: float
-    y: float
-    theta: float
-    entropy: float = 0.0
-
-
-class PoseHistory:
-    """Time-stamped poses (beliefs or odometry), oldest first, for lookup by time."""
-
-    def __init__(self, horizon: float = 10.0, max_len: int = 400) -> None:
-        self.horizon = horizon
-        self.max_len = max_len
-        self._t: list[float] = []
-        self._p: list[PoseEstimate] = []
-
-    def __len__(self) -> int:
-        return len(self._p)
-
-    def add(self, p: PoseEstimate) -> None:
-        if self._t and p.t < self._t[-1]:
-            # Out of order (or a restarted source): start again rather than mix two time lines.
-            if self._t[-1] - p.t > 1.0:
-                self._t.clear()
-                self._p.clear()
-            else:
-                return
-        self._t.append(p.t)
-        self._p.append(p)
-        while self._t and (self._t[0] < p.t - self.horizon or len(self._t) > self.max_len):
-            self._t.pop(0)
-            self._p.pop(0)
-
-    def latest(self) -> PoseEstimate | None:
-        return self._p[-1] if self._p else None
-
-    def nearest(self, t: float) -> PoseEstimate | None:
-        """The entry closest in time to t."""
-        if not self._p:
-            return None
-        i = bisect.bisect_left(self._t, t)
-        cands = [j for j in (i - 1, i) if 0 <= j < len(self._p)]
-        return self._p[min(cands, key=lambda j: abs(self._t[j] - t))]
-
-    def interpolate(self, t: float) -> PoseEstimate | None:
-        """Linear interpolation at t (clamped to the ends), angles along the short way."""
-        if not self._p:
-            return None
-        i = bisect.bisect_left(self._t, t)
-        if i == 0:
-            return self._p[0]
-        if i >= len(self._p):
-            return self._p[-1]
-        a, b = self._p[i - 1], self._p[i]
-        f = 0.0 if b.t == a.t else (t - a.t) / (b.t - a.t)
-        dth = math.remainder(b.theta - a.theta, 2 * math.pi)
-        return PoseEstimate(t, a.x + f * (b.x - a.x), a.y + f * (b.y - a.y),
-                            math.remainder(a.theta + f * dth, 2 * math.pi), a.entropy)
-
 
 def scan_pose(belief: PoseEstimate, odom_at_belief: tuple[float, float, float] | None,
               odom_at_scan: tuple[float, float, float] | None) -> tuple[float, float, float]:
