@@ -81,7 +81,7 @@ class Supervisor:
         specs = deployment.ordered()
         if only:
             wanted = set(only)
-            for s in list(specs):
+            for s in reversed(specs):    # dependents before their dependencies: the closure in one pass
                 if s.name in wanted:
                     wanted |= set(s.depends)
             specs = [s for s in specs if s.name in wanted]
