@@ -553,8 +553,7 @@ def shortcut(pts, clearance, c, ox, oy, res, want, lookahead, keep):
             dj = _sample(clearance, ox, oy, res, pts[j, 0], pts[j, 1])
             lowest = min(lowest, dj)
             chain += segment_cost(c, ox, oy, res, pts[j - 1, 0], pts[j - 1, 1], pts[j, 0], pts[j, 1])
-            # the cells' centre clearance may lie up to half a cell diagonal below the points' own
-            need = min(want, lowest) - 0.75 * res
+            need = min(want, lowest) - 0.25 * res
             m, cost = segment_scan(clearance, c, ox, oy, res, pts[i, 0], pts[i, 1], pts[j, 0], pts[j, 1], need)
             if m >= 0.0 and cost <= chain * (1.0 + 1e-12):
                 best = j
