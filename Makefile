@@ -5,6 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TESTSTAMP := $(VENV)/.installed-test
 LOCK := requirements.lock
+BENCHSTAMP := $(VENV)/.installed-bench
 
 .PHONY: up down status test lint bench clean lock
 
@@ -48,8 +49,11 @@ test: $(TESTSTAMP) /usr/bin/chromium /usr/bin/espeak-ng
 lint: $(TESTSTAMP)
 	$(BIN)/python -m ruff check .
 
-bench: $(TESTSTAMP)
+$(BENCHSTAMP): pyproject.toml $(LOCK) $(TESTSTAMP)
 	$(BIN)/python -m pip install -q -c $(LOCK) -e '.[test,bench]'
+	touch $@
+
+bench: $(BENCHSTAMP)
 	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b | tail -1; done
 
 # A fresh venv resolves pyproject.toml's ranges (runtime, test and bench extras) anew and pins what it got.
