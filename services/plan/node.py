@@ -27,7 +27,7 @@ from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
 from shared.geometry import GridSpec
-from shared.messages import Belief, DistanceQuery, DistanceReply, MapUpdate, PlanGoal, PlanPath, Pose
+from shared.messages import Belief, DistanceQuery, DistanceReply, MapUpdate, PlanGoal, PlanPath, PlanValue, Pose
 from shared.museum import cad_map, load_museum, museum_path
 from shared.node import Node, on, periodic
 from shared.robot import DEFAULT_ROBOT
@@ -47,9 +47,21 @@ class PlanSettings(Settings):
     stale_map_s: float = Field(30.0, gt=0, description="a map.update older than this makes the plan stale_map")
     tolerance: float = Field(0.3, gt=0, le=10, description="default goal tolerance, m")
     move_eps: float = Field(0.02, gt=0, description="the robot moved when its pose changed by this much, m")
+    value_period: float = Field(5.0, gt=0, le=600, description="plan.value (V, for pictures) at most this often, s")
+    value_cells: int = Field(400, ge=16, le=4000, description="plan.value is thinned to at most this many cells a side")
 
 
 SETTINGS = PlanSettings
+
+
+def value_thumbnail(V: np.ndarray, k: int) -> np.ndarray:
+    """V in blocks of k x k cells, each the least finite value in it (NaN: no path from any of them)."""
+    v = np.where(np.isfinite(V), V, np.inf).astype(np.float32)
+    ny, nx = v.shape
+    pad = np.full((-(-ny // k) * k, -(-nx // k) * k), np.inf, np.float32)
+    pad[:ny, :nx] = v
+    out = pad.reshape(pad.shape[0] // k, k, pad.shape[1] // k, k).min(axis=(1, 3))
+    return np.where(np.isfinite(out), out, np.nan).astype(np.float32)
 
 
 def _grid_of(msg: MapUpdate) -> GridSpec:
@@ -69,6 +81,7 @@ class PlanNode(Node):
         super().__init__(bus, clock)
         self.settings = s = settings or PlanSettings()
         self.period = s.period
+        self.value_period = s.value_period
         self.params = PlannerParams(robot_radius=DEFAULT_ROBOT.radius, alpha=s.alpha,
                                     occupied_threshold=s.occupied_threshold, clearance=s.clearance,
                                     deadband=s.deadband)
@@ -246,6 +259,17 @@ class PlanNode(Node):
         base["points"] = res.points
         return PlanPath(state=state, goal=goal, cost=res.cost, converged=res.converged,
                         direction=res.direction, reason=reason, **base)
+
+    @periodic("value_period")
+    async def publish_value(self) -> None:
+        """V as a picture for recordings (Fig. 20), thinned by block minimum to `value_cells` a side."""
+        vf, g = self.planner.vf, self.planner.grid
+        if vf is None or not self.planner.goals:
+            return
+        k = max(1, math.ceil(max(g.nx, g.ny) / self.settings.value_cells))
+        v = value_thumbnail(vf.V, k)
+        await self.publish("plan.value", PlanValue(t=self.clock.now(), values=v, resolution=g.resolution * k,
+                                                   origin_x=g.origin_x, origin_y=g.origin_y, label=self.label))
 
     # --- status --------------------------------------------------------------------------------
     def figures(self) -> dict:

@@ -18,6 +18,8 @@ from compose.lockstep import Lockstep
 from services.recorder.node import CHANNELS, RecorderNode, RecorderSettings
 from shared.bus import START
 from shared.logs import OdomRecord, ScanRecord, TruthRecord, read_records
+from shared.messages import PlanGoal, Pose
+from shared.museum import load_default_museum
 from tests.integration.foxglove_ws_client import LiveClient
 
 SECONDS = 30.0
@@ -40,6 +42,9 @@ def recorded(tmp_path_factory):
         while "/laser/scan" not in rec.live.subscribed and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
         rec.start_recording(path)
+        goal = load_default_museum().exhibit("6").approach       # the robot drives: the planner has a V
+        await bus.publish("plan.goal", PlanGoal(t=ls.clock.now(), goals=[Pose(x=goal[0], y=goal[1], theta=goal[2])],
+                                                source="test"))
         while ls.clock.now() < SECONDS:        # leave the client's thread time to read between chunks
             await ls.run_for(0.5)
             await asyncio.sleep(0.01)
@@ -69,6 +74,7 @@ def test_every_channel_present_with_its_schema_and_monotonic_stamps(recorded):
     topics = {ch.topic: summary.schemas[ch.schema_id] for ch in summary.channels.values()}
     expected = {"/laser/scan", "/sonar", "/odom", "/tf/odom", "/tf/map", "/tf_static", "/localize/pose",
                 "/localize/hypotheses", "/localize/uncertainty", "/map/integrated", "/map/cad", "/museum", "/plan/path",
+                "/plan/value",
                 "/sim/truth/pose", "/sim/visitors"}
     assert expected <= set(topics), expected - set(topics)
     for topic, schema in topics.items():
@@ -79,6 +85,9 @@ def test_every_channel_present_with_its_schema_and_monotonic_stamps(recorded):
         last[topic] = log_time
     assert info["messages"] == len(msgs)
     assert max(last.values()) <= SECONDS * 1e9 + 1
+    value = next(p for topic, _, _, p in msgs if topic == "/plan/value")
+    v = np.frombuffer(value.data, np.float32).reshape(-1, value.column_count)
+    assert np.nanmin(v) == 0.0 and np.isfinite(v).mean() > 0.3      # the goal's cell, and most of the hall
 
 
 def test_scan_ranges_are_what_the_bus_carried(recorded):
@@ -107,8 +116,9 @@ def test_a_recording_is_a_robot_log(recorded):
         s = by_t[round(r.t, 6)]
         np.testing.assert_allclose(r.ranges, s.ranges, atol=1e-6)
         assert r.range_max == pytest.approx(s.range_max)
-        # the interpolated odometry at the scan's stamp is the pose the laser service stamped it with
-        assert abs(r.odom[0] - s.odom.x) < 0.02 and abs(r.odom[1] - s.odom.y) < 0.02
+        # the odometry interpolated at the scan's stamp is the pose the laser service stamped it with, to
+        # within what the link's thinning of odometry leaves (the robot drives at <= 0.8 m/s)
+        assert abs(r.odom[0] - s.odom.x) < 0.05 and abs(r.odom[1] - s.odom.y) < 0.05
     assert all(a.t <= b.t for a, b in zip(records, records[1:], strict=False))
 
 
