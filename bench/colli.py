@@ -10,10 +10,20 @@
    blocker), on the real sim, base, laser, localize, map, plan and colli nodes in lockstep. A trial ends
    when the planner reports arrival (and the robot truly is within 0.5 m of the goal) or at TIMEOUT.
    The same pairs and seeds for both variants; trials run in 2 processes.
-   A collision is a contact the robot drove into (driving forward, its own speed toward the contact point
-   > 0.05 m/s) at the start of the contact; contacts with the same object less than SAME_CONTACT_S apart
-   are one collision; visitors walking into the robot or pushing it into something are counted apart (stderr).
+   Every contact is the simulator's (sim.world: the instant of impact, each body's speed toward the other
+   along the line from the robot's centre to the contact point). It is the robot's when the robot drove
+   forward (> 0.05 m/s) and moved toward the contact faster (> 0.05 m/s) than the other body moved toward
+   it: a collision the robot drove into; otherwise the other moved into the robot (a visitor walking into
+   it, pushing it into something). Contacts with the same object less than SAME_CONTACT_S apart are one.
    Classes: glass, plates, people, walls (walls, exhibits and stools: the obstacles the lasers see).
+   The baseline is the purely sensor-based DWA as it was before people were predicted: no virtual
+   sensors, only people's current points, no personal space (speed and separation kept).
+3. The single corridor (sim/museums/corridor.toml): N_CORRIDOR µDWA trials between an exhibit in the hall
+   and one in the back room, VISITORS_CORRIDOR visitors; in every other trial a stool stands in the
+   corridor until STOOL_UNTIL s and is then taken away: the robot must wait and go on.
+4. A permanent blockage: a stool put into the east gallery's passage of the Bonn museum ahead of the
+   robot (start west of it, goal in the gallery); the time from placing it until the path the robot
+   follows keeps 1 m from it (a global detour), None if none within DETOUR_TIMEOUT s.
 Last line of stdout: one JSON object.
 """
 
@@ -45,7 +55,7 @@ from services.plan.node import PlanNode, PlanSettings  # noqa: E402
 from shared.bus import InMemoryBus  # noqa: E402
 from shared.clock import SimClock  # noqa: E402
 from shared.messages import PlanGoal, PlanPath, Pose, Truth  # noqa: E402
-from shared.museum import load_default_museum  # noqa: E402
+from shared.museum import load_default_museum, load_museum, museum_path  # noqa: E402
 from shared.node import Node, on, periodic  # noqa: E402
 from sim.node import SimNode, SimSettings  # noqa: E402
 from sim.visitors import DEFAULT_MIX  # noqa: E402
@@ -59,6 +69,15 @@ SEED = 1999
 SAME_CONTACT_S = 1.0       # s: contacts with one object closer in time than this are one collision
 CLASSES = {"glass": "glass", "plate": "plates", "person": "people", "wall": "walls", "exhibit": "walls",
            "stool": "walls"}
+N_CORRIDOR = 20
+VISITORS_CORRIDOR = 20
+CORRIDOR_STOOL = ("s1", 17.0, 5.0)       # in the middle of the corridor
+STOOL_UNTIL = 40.0                       # s the stool stands there in the blocked corridor trials
+DETOUR_START, DETOUR_GOAL = (19.5, 11.0, 0.0), (26.5, 8.5, 0.0)   # Bonn: west of the east gallery's passage
+DETOUR_STOOL = ("s3", 23.65, 11.0)       # in that passage
+DETOUR_TIMEOUT = 60.0
+MOVED = 0.05                             # m/s: slower than this toward a contact is not moving into it
+BASELINE = {"virtual_sensors": False, "predict_people": False, "people_space": 0.0, "people_space_gain": 0.0}
 
 
 def log(msg: str) -> None:
@@ -99,8 +118,8 @@ class Harness(Node):
 class RecordingColli(ColliNode):
     """ColliNode that keeps a copy of every cycle's inputs, for replaying the cycle in the timing phase."""
 
-    FIELDS = ("odom_msg", "scan", "sonar", "ir", "tactile", "base_state", "belief", "beams", "plan", "last_path",
-              "last_path_t", "candidate", "candidate_t", "path_target", "cmd", "mode")
+    FIELDS = ("odom_msg", "scan", "sonar", "ir", "tactile", "base_state", "belief", "beams", "plan", "path_target",
+              "cmd", "mode")
 
     def __init__(self, *a, **kw) -> None:
         super().__init__(*a, **kw)
@@ -110,52 +129,72 @@ class RecordingColli(ColliNode):
         snap = {k: getattr(self, k) for k in self.FIELDS}
         snap["odom"] = copy.deepcopy(self.odom)
         snap["people"] = copy.copy(self.people)          # the brace held and last cycle's people points
+        snap["route"] = copy.copy(self.route)            # the route followed and the candidate
+        snap["passage"] = copy.copy(self.passage)        # a blockage waited for
         self.recorded.append((now, snap))
         return super().decide(now)
 
 
-def build(variant: str, start, goal, seed: int, record: bool = False):
+def build(variant: str, start, goal, seed: int, record: bool = False, museum: str = "bonn",
+          visitors: int = VISITORS):
     clock = SimClock()
     bus = InMemoryBus(clock=clock)
-    sim = SimNode(bus, clock, SimSettings(museum="bonn", seed=seed, visitors=VISITORS, mix=dict(DEFAULT_MIX),
-                                          start=list(start)))
+    m = {"museum": museum}
+    sim = SimNode(bus, clock, SimSettings(seed=seed, visitors=visitors, mix=dict(DEFAULT_MIX), start=list(start),
+                                          **m))
     cls = RecordingColli if record else ColliNode
-    colli = cls(bus, clock, ColliSettings(virtual_sensors=(variant == "mudwa"), seed=seed))
+    colli = cls(bus, clock, ColliSettings(seed=seed, **m, **({} if variant == "mudwa" else BASELINE)))
     harness = Harness(bus, clock, goal)
-    nodes = [sim, BaseNode(bus, clock, BaseSettings()), LaserNode(bus, clock, LaserSettings()),
-             LocalizeNode(bus, clock, LocalizeSettings(initial_pose=list(start), seed=seed)),
-             MapNode(bus, clock, MapSettings(seed=seed)), PlanNode(bus, clock, PlanSettings()), colli, harness]
+    nodes = [sim, BaseNode(bus, clock, BaseSettings(**m)), LaserNode(bus, clock, LaserSettings(**m)),
+             LocalizeNode(bus, clock, LocalizeSettings(initial_pose=list(start), seed=seed, **m)),
+             MapNode(bus, clock, MapSettings(seed=seed, **m)), PlanNode(bus, clock, PlanSettings(**m)), colli,
+             harness]
     return Lockstep(nodes, bus, clock), sim, colli, harness
 
 
-async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool = False):
-    museum = load_default_museum()
-    start, goal = museum.exhibit(a).approach, museum.exhibit(b).approach
-    ls, sim, colli, harness = build(variant, start, goal, seed, record)
+def who_moved(c: dict) -> str:
+    """"robot" if the robot drove into the contact (forward, and toward it faster than the other body came
+    toward it), else "other" (the simulator's speeds at the impact)."""
+    rt, ot, v = c.get("robot_toward", 0.0), c.get("other_toward", 0.0), c.get("robot_v", 0.0)
+    return "robot" if v > MOVED and rt > MOVED and rt >= ot else "other"
+
+
+async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool = False, museum: str = "bonn",
+                 stool: tuple | None = None):
+    """One trial from exhibit a's approach pose to b's; stool: (id, x, y, until) stands there until `until` s."""
+    m = load_museum(museum_path(museum))
+    start, goal = m.exhibit(a).approach, m.exhibit(b).approach
+    ls, sim, colli, harness = build(variant, start, goal, seed, record, museum,
+                                    VISITORS if museum == "bonn" else VISITORS_CORRIDOR)
+    home = None
+    if stool is not None:
+        home = tuple(sim.world.truth()["stools"][sim.world.stool_ids.index(stool[0])])
+        sim.world.move_stool(stool[0], stool[1], stool[2])
     await ls.start()
     d0 = sim.world.truth()["odometer"]
+    reasons: dict[str, int] = {}
     while ls.clock.now() < TIMEOUT and harness.arrived_t is None:
         await ls.run_for(1.0)
+        if colli.state is not None and colli.state.reason:
+            key = colli.state.reason.split(" (")[0]
+            reasons[key] = reasons.get(key, 0) + 1
+        if home is not None and ls.clock.now() >= stool[3]:
+            sim.world.move_stool(stool[0], *home)
+            home = None
     t_end = ls.clock.now()
     truths = harness.truths
-    moving = sum(0.1 for m in truths if abs(m.v) > 0.05)       # sim.truth comes at 10 Hz
+    moving = sum(0.1 for q in truths if abs(q.v) > 0.05)       # sim.truth comes at 10 Hz
     hits: dict[str, int] = {}
     touches: dict[str, int] = {}
     for c in collisions(sim.world.all_contacts):
-        m = min(truths, key=lambda q: abs(q.t - c["t"])) if truths else None
-        toward = 0.0
-        if m is not None:
-            bearing = math.atan2(c["y"] - m.pose.y, c["x"] - m.pose.x)
-            toward = m.v * math.cos(bearing - m.pose.theta)
+        bucket = hits if who_moved(c) == "robot" else touches
         cls = CLASSES.get(c["what"], "walls")
-        # Driven into: moving forward (a synchro drive never reverses on command: backwards it is pushed)
-        # and toward the contact point.
-        bucket = hits if toward > 0.05 and m is not None and m.v > 0.05 else touches
         bucket[cls] = bucket.get(cls, 0) + 1
     out = {"variant": variant, "k": k, "pair": [a, b], "seed": seed, "arrived": harness.arrived_t is not None,
-           "time": harness.arrived_t if harness.arrived_t is not None else t_end,
+           "time": harness.arrived_t if harness.arrived_t is not None else t_end, "museum": museum,
            "distance": float(sim.world.truth()["odometer"] - d0), "moving_s": moving, "hits": hits,
-           "touches": touches, "cycle_ms": list(colli.cycle_ms), "braces": colli.people.braces}
+           "touches": touches, "cycle_ms": list(colli.cycle_ms), "braces": colli.people.braces,
+           "reasons": reasons}
     if record:
         out["recorded"] = colli.recorded
         out["node"] = colli
@@ -176,7 +215,30 @@ def collisions(contacts: list[dict], gap: float = SAME_CONTACT_S) -> list[dict]:
 
 
 def run_trial(args) -> dict:
-    return asyncio.run(_trial(*args))
+    return asyncio.run(_trial(*args[:5], museum=args[5], stool=args[6]) if len(args) > 5 else _trial(*args))
+
+
+async def _detour(seed: int) -> float | None:
+    """Seconds from putting a stool into the east gallery's passage ahead of the robot until the route it
+    follows keeps 1 m from the stool; None if that takes longer than DETOUR_TIMEOUT."""
+    ls, sim, colli, harness = build("mudwa", DETOUR_START, DETOUR_GOAL, seed, visitors=0)
+    await ls.start()
+    while colli.route.followed is None and ls.clock.now() < 10.0:
+        await ls.run_for(0.25)
+    sid, x, y = DETOUR_STOOL
+    sim.world.move_stool(sid, x, y)
+    t0 = ls.clock.now()
+    while ls.clock.now() - t0 < DETOUR_TIMEOUT and harness.arrived_t is None:
+        await ls.run_for(0.25)
+        route = colli.route.followed
+        if route is not None and route.t >= t0 and len(route.points) and \
+                np.hypot(route.points[:, 0] - x, route.points[:, 1] - y).min() > 1.0:
+            return round(ls.clock.now() - t0, 2)
+    return None
+
+
+def run_detour(seed: int) -> float | None:
+    return asyncio.run(_detour(seed))
 
 
 # --------------------------------------------------------------------------------------------------
@@ -291,6 +353,7 @@ def kernel_speedup(inputs: list, p: core.DwaParams) -> None:
 
 def summarise(results: list[dict]) -> dict:
     km = sum(r["distance"] for r in results) / 1000.0
+    people_in = sum(r["touches"].get("people", 0) for r in results)
     per_km = {}
     for cls in ("glass", "plates", "people", "walls"):
         n = sum(r["hits"].get(cls, 0) for r in results)
@@ -300,6 +363,7 @@ def summarise(results: list[dict]) -> dict:
     return {"km": km, "per_km": per_km, "hits": {c: sum(r["hits"].get(c, 0) for r in results)
                                                   for c in ("glass", "plates", "people", "walls")},
             "touches": sum(sum(r["touches"].values()) for r in results),
+            "people_into_robot_per_km": round(people_in / km, 3) if km > 0 else 0.0,
             "reached": sum(r["arrived"] for r in results) / len(results),
             "mean_speed": (sum(r["distance"] for r in results) / moving) if moving > 0 else 0.0,
             "time": sum(r["time"] for r in results)}
@@ -311,6 +375,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--trials", type=int, default=N_TRIALS, help="trials per variant (>= 30 for the figures)")
     ap.add_argument("--seed", type=int, default=SEED, help="seed of the exhibit pairs and the trials' seeds")
+    ap.add_argument("--corridor", type=int, default=N_CORRIDOR, help="trials in the corridor museum")
     args = ap.parse_args()
     n_trials = args.trials
     museum = load_default_museum()
@@ -328,29 +393,56 @@ def main() -> None:
     p50, p99, inputs = replay_cycles(node, rec["recorded"])
     kernel_speedup(inputs, node.params)
 
-    log(f"trials: {n_trials} per variant, Bonn, {VISITORS} visitors {DEFAULT_MIX}, timeout {TIMEOUT:.0f} s")
+    log(f"trials: {n_trials} per variant, Bonn, {VISITORS} visitors {DEFAULT_MIX}, timeout {TIMEOUT:.0f} s; "
+        f"{args.corridor} in the corridor museum ({VISITORS_CORRIDOR} visitors, a stool in the corridor for "
+        f"{STOOL_UNTIL:.0f} s in every other one); a permanent blockage for the detour")
+    corridor = load_museum(museum_path("corridor"))
+    hall = [e.id for e in corridor.exhibits if not e.web_only and e.position[0] < 14.0]
+    room = [e.id for e in corridor.exhibits if not e.web_only and e.position[0] > 20.0]
+    crng = np.random.default_rng(args.seed + 1)
+    cpairs = []
+    for k in range(args.corridor):
+        a, b = str(crng.choice(hall)), str(crng.choice(room))
+        cpairs.append((a, b) if k % 4 < 2 else (b, a))
+    cseeds = [int(s) for s in crng.integers(1, 2**31 - 1, args.corridor)]
     tasks = [(v, k, pairs[k][0], pairs[k][1], seeds[k]) for k in range(n_trials) for v in ("mudwa", "sensor-only")]
-    results: dict[str, list[dict]] = {"mudwa": [], "sensor-only": []}
+    tasks += [("corridor", k, *cpairs[k], cseeds[k], "corridor", (*CORRIDOR_STOOL, STOOL_UNTIL) if k % 2 else None)
+              for k in range(args.corridor)]
+    results: dict[str, list[dict]] = {"mudwa": [], "sensor-only": [], "corridor": []}
     # spawn, not fork: the localizer's parallel kernels have started OpenMP threads in this process
     with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
-        for r in pool.map(run_trial, tasks):
-            results[r["variant"]].append(r)
-            log(f"  {r['variant']:11s} #{r['k']:2d} {r['pair'][0]:>2s} -> {r['pair'][1]:>2s}: "
+        detour = pool.submit(run_detour, args.seed)
+        for task, r in zip(tasks, pool.map(run_trial, tasks), strict=True):
+            results[task[0]].append(r)
+            log(f"  {task[0]:11s} #{r['k']:2d} {r['pair'][0]:>2s} -> {r['pair'][1]:>2s}: "
                 f"{'arrived' if r['arrived'] else 'TIMEOUT'} at {r['time']:6.1f} s, {r['distance']:5.1f} m, "
-                f"hits {r['hits'] or '-'}, touched by visitors {sum(r['touches'].values())}, "
+                f"hits {r['hits'] or '-'}, moved into by others {r['touches'] or '-'}, "
                 f"braces {r['braces']}  [{time.perf_counter() - wall0:.0f} s]")
+            if task[0] == "corridor":
+                log(f"      said: {r['reasons']}")
+        detour_s = detour.result()
     mu, base = summarise(results["mudwa"]), summarise(results["sensor-only"])
+    corr = summarise(results["corridor"]) if results["corridor"] else None
     live = [c for r in results["mudwa"] for c in r["cycle_ms"]]
     log(f"live cycle times in the trials (2 processes on 2 cores): p50 {np.percentile(live, 50):.3f} ms, "
         f"p99 {np.percentile(live, 99):.3f} ms")
-    for name, s in (("µDWA", mu), ("sensor-only", base)):
-        log(f"{name}: {s['km']:.2f} km, collisions {s['hits']} ({s['per_km']} per km), touched by visitors "
-            f"{s['touches']}, goals reached {s['reached']:.3f}, mean speed while moving {s['mean_speed']:.3f} m/s")
+    for name, s in (("µDWA", mu), ("sensor-only", base), ("corridor µDWA", corr)):
+        if s is None:
+            continue
+        log(f"{name}: {s['km']:.2f} km, collisions it drove into {s['hits']} ({s['per_km']} per km), moved into "
+            f"by others {s['touches']} (people {s['people_into_robot_per_km']} per km), goals reached "
+            f"{s['reached']:.3f}, mean speed while moving {s['mean_speed']:.3f} m/s")
+    log(f"permanent blockage to global detour: {detour_s} s")
     log(f"paper: 6 collisions in 18.6 km (0.32 per km), mean speed 0.366 m/s; wall time "
         f"{time.perf_counter() - wall0:.0f} s")
     print(json.dumps({"colli_cycle_ms_p50": round(p50, 4), "colli_cycle_ms_p99": round(p99, 4),
                       "collisions_per_km": mu["per_km"], "baseline_collisions_per_km": base["per_km"],
-                      "goals_reached_ratio": round(mu["reached"], 4), "mean_speed_mps": round(mu["mean_speed"], 4)}))
+                      "robot_into_people_per_km": mu["per_km"]["people"],
+                      "people_into_robot_per_km": mu["people_into_robot_per_km"],
+                      "baseline_robot_into_people_per_km": base["per_km"]["people"],
+                      "goals_reached_ratio": round(mu["reached"], 4), "mean_speed_mps": round(mu["mean_speed"], 4),
+                      "corridor_goals_reached_ratio": round(corr["reached"], 4) if corr else None,
+                      "blockage_to_detour_s": detour_s}))
 
 
 if __name__ == "__main__":

@@ -378,13 +378,25 @@ class World:
             cx, cy = float(c.x), float(c.y)
         else:
             cx, cy = float(self._robot.position.x), float(self._robot.position.y)
+        # Who moved into whom: each body's velocity toward the other along the line from the robot's centre
+        # to the contact point, at the instant before the impact is resolved (ground truth for bench/colli).
+        rx, ry = float(robot_shape.body.position.x), float(robot_shape.body.position.y)
+        ux, uy = cx - rx, cy - ry
+        un = math.hypot(ux, uy)
+        ux, uy = (ux / un, uy / un) if un > 1e-9 else (float(n.x), float(n.y))
+        robot_toward = float(va.x * ux + va.y * uy)
+        th = float(robot_shape.body.angle)
+        robot_v = float(va.x * math.cos(th) + va.y * math.sin(th))       # forward speed (< 0: pushed back)
+        other_toward = float(-(vb.x * ux + vb.y * uy))
         contact = {"t": self._t_contact, "what": KIND_NAMES[kind], "id": ident, "speed": float(speed),
-                   "x": cx, "y": cy}
+                   "x": cx, "y": cy, "robot_toward": robot_toward, "other_toward": other_toward, "robot_v": robot_v}
         self.contacts.append(contact)
         self.all_contacts.append(contact)
 
     def pop_contacts(self) -> list[dict[str, Any]]:
-        """The robot's new contacts since the last call: {"t", "what", "id", "speed", "x", "y"}."""
+        """The robot's new contacts since the last call: {"t", "what", "id", "speed", "x", "y", "robot_toward",
+        "other_toward", "robot_v"} (each body's speed toward the other at the impact and the robot's forward
+        speed, m/s)."""
         out, self.contacts = self.contacts, []
         return out
 

@@ -30,8 +30,8 @@ from shared.museum import CadMap
 from shared.robot import DEFAULT_ROBOT
 
 # Kinds of obstacle points (ColliState.obstacle_kind).
-LASER, SONAR, INFRARED, TACTILE, VIRTUAL, BOUNDARY = range(6)
-KIND_NAMES = ("laser", "sonar", "infrared", "tactile", "virtual", "boundary")
+LASER, SONAR, INFRARED, TACTILE, VIRTUAL, BOUNDARY, PREDICTED = range(7)
+KIND_NAMES = ("laser", "sonar", "infrared", "tactile", "virtual", "boundary", "predicted")
 MIN_TARGET = 0.3          # m: the nearest a target on the path may lie
 _COS_FREE = math.cos(math.radians(45.0))   # a target this far off straight ahead does not slow the robot
 
@@ -88,6 +88,11 @@ class DwaParams:
     people_margin: float = 0.05           # m the robot keeps from a person on top of its stopping distance
     people_cone: float = math.radians(88.0)   # people within this of straight ahead slow it
     people_corridor: float = 0.8          # m either side of the line ahead: the nearest person "ahead"
+    people_space: float = 0.05            # m of personal space kept round people at a standstill (§5.3) ...
+    people_space_gain: float = 0.2        # ... plus this many m per m/s of the robot's speed
+    predict_noise: float = 0.2            # m/s: a person tracked slower than this is standing (no sweep)
+    predict_speed: float = 1.6            # m/s: the fastest a person is predicted to walk
+    predict_step: float = 0.25            # s between the predicted positions of a walking person
     goal_creep: float = 0.12              # m/s the robot may still creep at when almost at its goal
     touch_tolerance: float = 0.01         # m a point already inside its radius may still come closer
     spacing: float = 0.08                 # m between obstacle points kept along one contour
@@ -102,7 +107,7 @@ class DwaParams:
 
     def __post_init__(self) -> None:
         positive = ("radius", "v_max", "w_max", "acc_trans", "acc_rot", "dt", "clearance_cap", "people_slow",
-                    "comfort_decel", "people_cone")
+                    "comfort_decel", "people_cone", "predict_step")
         for name in positive:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -110,7 +115,8 @@ class DwaParams:
         for name in ("margin", "boundary_clearance", "pose_slack", "reaction", "spacing", "brace", "brace_range",
                      "press", "pushed_speed", "push_speed", "brace_hold", "yield_after", "yield_hold", "heading_weight",
                      "clearance_weight", "velocity_weight", "people_margin", "people_corridor",
-                     "goal_creep", "touch_tolerance"):
+                     "goal_creep", "touch_tolerance", "people_space", "people_space_gain", "predict_noise",
+                     "predict_speed"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 raise InvalidParameters(f"{name}: expected a number >= 0, got {v!r}")
@@ -127,6 +133,15 @@ class DwaParams:
     def obstacle_radius(self) -> float:
         """How close the centre may come to an obstacle point: the robot's radius plus the margin."""
         return self.radius + self.margin
+
+    def personal_space(self, v: float) -> float:
+        """The room (m, beyond the margin) kept round a person when driving at v (§5.3: people are slowed
+        for, never touched): people_space at a standstill, growing with the speed."""
+        return self.people_space + self.people_space_gain * max(float(v), 0.0)
+
+    def stopping_time(self, v: float) -> float:
+        """s until the robot, driving at v now, could stand still: the reaction plus braking as planned."""
+        return self.reaction + max(float(v), 0.0) / (self.brake_factor * self.acc_trans)
 
     def braking_need(self, v: float, w: float) -> float:
         """Arc length needed to stop from (v, w) after the reaction time (the safety constraint)."""
@@ -231,6 +246,22 @@ def merge(parts: list[Obstacles], reach: float) -> Obstacles:
     kind = np.concatenate([p.kind for p in parts])
     keep = np.hypot(xy[:, 0], xy[:, 1]) <= reach + radius
     return Obstacles(np.ascontiguousarray(xy[keep]), radius[keep], kind[keep])
+
+
+def with_people(obstacles: Obstacles, is_person: np.ndarray, predicted: Obstacles, space: float
+                ) -> tuple[Obstacles, np.ndarray]:
+    """The obstacle points the safety check uses near people (§5.3): every point of a person keeps `space`
+    more room (the personal space), and the predicted positions of walking people are obstacles too.
+    Returns the points and which of them are people (predicted ones included)."""
+    mask = np.asarray(is_person, dtype=bool).ravel()
+    if mask.shape[0] != len(obstacles):
+        raise InvalidReading(f"is_person: {mask.shape[0]} flags for {len(obstacles)} points")
+    radius = np.where(mask, obstacles.radius + max(float(space), 0.0), obstacles.radius)
+    if not len(predicted):
+        return Obstacles(obstacles.xy, radius, obstacles.kind), mask
+    return (Obstacles(np.ascontiguousarray(np.vstack([obstacles.xy, predicted.xy])),
+                      np.concatenate([radius, predicted.radius]), np.concatenate([obstacles.kind, predicted.kind])),
+            np.concatenate([mask, np.ones(len(predicted), dtype=bool)]))
 
 
 def _check_ring(ranges: np.ndarray, angles: np.ndarray, what: str) -> tuple[np.ndarray, np.ndarray]:
@@ -548,6 +579,17 @@ def visible_target(path: np.ndarray, obstacles: Obstacles, lookahead: float) -> 
     return cand[-1].copy()
 
 
+def route_target(points: np.ndarray, goal_xy: np.ndarray | None, pose: np.ndarray, static: Obstacles,
+                 lookahead: float) -> tuple[np.ndarray | None, float]:
+    """The target on a route (world points (N, 2)) in the frame of the robot at `pose` (visible_target,
+    with only what people do not hide: `static`), and the distance to the route's goal (its last point
+    when goal_xy is None)."""
+    path = world_to_robot(pose, points)
+    target = visible_target(path, static, lookahead)
+    goal = np.asarray(goal_xy, dtype=np.float64) if goal_xy is not None else np.asarray(points, np.float64)[-1]
+    return target, float(math.hypot(goal[0] - pose[0], goal[1] - pose[1]))
+
+
 def same_route(a: np.ndarray, b: np.ndarray, length: float, tolerance: float) -> bool:
     """Whether path b (N, 2) follows path a (M, 2) over `length` metres of a from its point nearest b's start
     (where the robot was for b), no point of that stretch farther than `tolerance` from b's points: the
@@ -561,6 +603,165 @@ def same_route(a: np.ndarray, b: np.ndarray, length: float, tolerance: float) ->
     head = a[run <= length]
     d = np.hypot(head[:, None, 0] - b[None, :, 0], head[:, None, 1] - b[None, :, 1]).min(axis=1)
     return bool((d <= tolerance).all())
+
+
+class RouteLike(Protocol):
+    """What route commitment reads of a planned path (shared.messages.PlanPath has it all)."""
+
+    t: float
+    state: str
+    points: np.ndarray
+    cost: float
+    label: str
+    goal: object          # with .x, .y, or None
+    goals: list           # of objects with .x, .y
+
+
+FOLLOW_STATES = ("ok", "stale_map", "planning")   # plan states with a path to follow (any-time, §4.2)
+
+
+def same_goal(last: RouteLike, now: RouteLike) -> bool:
+    """Whether `now` still pursues the goal `last` led to (same request, that goal among its goals)."""
+    if last.goal is None or last.label != now.label:
+        return False
+    goals = now.goals or ([now.goal] if now.goal is not None else [])
+    return any(math.hypot(g.x - last.goal.x, g.y - last.goal.y) < 1e-6 for g in goals)
+
+
+@dataclass
+class RouteCommitment:
+    """The route followed (§4.2, §5.3): kept while the planner offers a different, costlier way round for
+    less than switch_s seconds (visitors who escort the robot enter and leave the map, and every change
+    would otherwise swing it about); the same route (its cost refreshed), a new request, a cheaper route
+    (by more than `tolerance`) or a different one planned that long is taken. When the planner calls the
+    goal unreachable the last route to the same goal stays good to follow for hold_s seconds."""
+
+    switch_s: float = 3.0
+    tolerance: float = 1.0         # m: routes this close over `length` are one; cost margin of "cheaper"
+    length: float = 3.0
+    hold_s: float = 300.0
+    followed: RouteLike | None = None
+    followed_t: float = -math.inf  # when a path to follow last came
+    candidate: RouteLike | None = None
+    candidate_t: float = -math.inf
+    switches: int = 0
+
+    def offer(self, path: RouteLike) -> None:
+        """A new plan.path: commit to it, refresh the route, or remember it as a candidate."""
+        if path.state not in FOLLOW_STATES or not np.asarray(path.points).size:
+            return
+        self.followed_t = path.t
+        route = self.followed
+        same = route is not None and same_goal(route, path) and same_route(
+            route.points, path.points, self.length, self.tolerance)
+        # A cheaper way round is taken at once: the expensive detours are the ones people cause for a moment.
+        cheaper = route is not None and math.isfinite(path.cost) and path.cost < route.cost - self.tolerance
+        if route is None or same or cheaper or not same_goal(route, path):
+            self.switches += int(cheaper and not same)
+            self.followed, self.candidate = path, None
+            return
+        if self.candidate is not None and same_route(self.candidate.points, path.points, self.length,
+                                                     self.tolerance):
+            self.candidate = path
+            if path.t - self.candidate_t >= self.switch_s:
+                self.followed, self.candidate = path, None
+                self.switches += 1
+            return
+        self.candidate, self.candidate_t = path, path.t
+
+    def route_for(self, plan: RouteLike, now: float) -> tuple[RouteLike | None, bool, str]:
+        """The route to follow given the latest plan: (route, held, why not). held: the plan is unreachable
+        and this is the last route to its goal (within hold_s); route None: stand still, and why."""
+        if plan.state == "arrived":
+            return None, False, "arrived"
+        if plan.state in FOLLOW_STATES and np.asarray(plan.points).size and self.followed is not None:
+            return self.followed, False, ""
+        last = self.followed
+        if (plan.state == "unreachable" and last is not None and same_goal(last, plan)
+                and now - self.followed_t <= self.hold_s):
+            return last, True, ""
+        return None, False, "plan without points" if plan.state in FOLLOW_STATES else f"plan {plan.state}"
+
+
+def first_blocked(path: np.ndarray, xy: np.ndarray, clearance: float, reach: float) -> int | None:
+    """The index of the first point of a route (robot frame, (N, 2)), from its point nearest the robot on and
+    at most `reach` metres along it, that lies within `clearance` of an obstacle point (xy (M, 2), robot
+    frame); None if that stretch is clear."""
+    p = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    q = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    if not len(p) or not len(q):
+        return None
+    i0 = int(np.argmin(np.hypot(p[:, 0], p[:, 1])))
+    run = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p[i0:], axis=0).T))])
+    head = p[i0:][run <= reach]
+    near = q[np.hypot(q[:, 0], q[:, 1]) <= reach + clearance + math.hypot(*p[i0])]
+    if not len(head) or not len(near):
+        return None
+    d = np.hypot(head[:, None, 0] - near[None, :, 0], head[:, None, 1] - near[None, :, 1]).min(axis=1)
+    hit = np.flatnonzero(d <= clearance)
+    return i0 + int(hit[0]) if len(hit) else None
+
+
+def back_along(path: np.ndarray, i: int, back: float) -> int:
+    """The index of the route point `back` metres (along the route) before point i, not before the point
+    nearest the robot (robot frame: the origin)."""
+    p = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    i0 = int(np.argmin(np.hypot(p[:, 0], p[:, 1])))
+    if i <= i0:
+        return i0
+    run = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(p[i0:i + 1], axis=0).T))])
+    ok = np.flatnonzero(run <= run[-1] - back)
+    return i0 + int(ok[-1]) if len(ok) else i0
+
+
+@dataclass
+class PassageWait:
+    """Waiting for a blocked passage to open (§5.3; issue 17's single corridor). When the planner finds no
+    way to the goal and the route last followed is blocked ahead by something the laser sees, the robot
+    drives no closer than `back` metres (along the route) before it, stops there and says why and for how
+    long; it does not nose about in front of it. When the way opens (the planner has a path again, or
+    nothing blocks the route for `forget_s` seconds) it goes on."""
+
+    clearance: float = 0.21        # m: a route point this close to an obstacle point is blocked
+    reach: float = 4.0             # m along the route watched
+    back: float = 1.0              # m before the blockage where it waits
+    arrive: float = 0.25           # m from the waiting place at which it stops
+    forget_s: float = 2.0          # s without seeing the blockage before it counts as gone
+    same_m: float = 1.0            # m: a blockage seen this near the last one is the same one
+    since: float = -math.inf       # when the current blockage was first seen
+    seen: float = -math.inf        # when it was last seen
+    where: np.ndarray | None = None   # world frame
+    waits: int = 0                 # blockages waited for
+
+    def update(self, now: float, held: bool, points: np.ndarray, pose: np.ndarray, laser_xy: np.ndarray
+               ) -> tuple[np.ndarray | None, str] | None:
+        """None: not blocked (follow the route). Else (target, reason): target the waiting place (robot
+        frame) or None (stand still there); points: the route (world), pose: the robot's, laser_xy: laser
+        points (robot frame)."""
+        if not held:
+            self.where = None
+            return None
+        path = world_to_robot(pose, points)
+        i = first_blocked(path, laser_xy, self.clearance, self.reach)
+        if i is None:
+            if self.where is None or now - self.seen > self.forget_s:
+                self.where = None
+                return None
+            i = int(np.argmin(np.hypot(points[:, 0] - self.where[0], points[:, 1] - self.where[1])))
+        else:
+            w = np.asarray(points[i], dtype=np.float64)
+            if self.where is None or math.hypot(*(w - self.where)) > self.same_m:
+                self.since = now
+                self.waits += 1
+            self.where, self.seen = w, now
+        reason = (f"passage blocked by an obstacle at ({self.where[0]:.1f}, {self.where[1]:.1f}) for "
+                  f"{now - self.since:.0f} s")
+        j = back_along(path, i, self.back)
+        spot = path[j]
+        i0 = int(np.argmin(np.hypot(path[:, 0], path[:, 1])))
+        if j <= i0 or math.hypot(*spot) <= self.arrive:
+            return None, reason + ": waiting for it to clear"
+        return spot.copy(), reason + ": driving to a place to wait"
 
 
 def speed_limit(mode_limit: float, params: DwaParams, people_v: float = math.inf,

@@ -57,7 +57,6 @@ Mode = Literal["guide", "web", "stop", "manual"]
 MODES: tuple[str, ...] = ("guide", "web", "stop", "manual")
 WEB_V_RANGE = (0.3, 0.5)          # §5.2: web users drive the robot slower than tours do
 PERSON_LABEL = 2                  # localize.beams: "unexpected obstacle" (§3.1.7)
-FOLLOW_STATES = ("ok", "stale_map", "planning")   # plan states with a path to follow (any-time, §4.2)
 
 
 class ColliSettings(Settings):
@@ -99,6 +98,10 @@ class ColliSettings(Settings):
     people_margin: float = Field(0.05, ge=0, le=1, description="m kept from a person beyond the stopping distance")
     people_cone: float = Field(88.0, gt=0, le=90, description="degrees either side of ahead people slow it")
     people_corridor: float = Field(0.8, gt=0, le=5, description="m either side of the way: the nearest person ahead")
+    predict_people: bool = Field(True, description="walking people's positions over the stopping time are "
+                                 "obstacles too (§5.3); False: only where they are now")
+    people_space: float = Field(0.05, ge=0, le=1, description="m of personal space round people at a standstill")
+    people_space_gain: float = Field(0.2, ge=0, le=2, description="m more personal space per m/s of speed")
 
 
 SETTINGS = ColliSettings
@@ -161,7 +164,8 @@ class ColliNode(Node):
                                 heading_weight=s.heading_weight, clearance_weight=s.clearance_weight,
                                 velocity_weight=s.velocity_weight, people_slow=s.people_slow,
                                 people_margin=s.people_margin, people_cone=math.radians(s.people_cone),
-                                people_corridor=s.people_corridor)
+                                people_corridor=s.people_corridor, people_space=s.people_space,
+                                people_space_gain=s.people_space_gain)
         self.museum = load_museum(museum_path(s.museum))
         reach = self.params.clearance_cap + self.params.obstacle_radius
         cad = cad_map(self.museum, s.map_resolution)
@@ -183,11 +187,9 @@ class ColliNode(Node):
         self.belief: Belief | None = None
         self.beams: BeamLabels | None = None
         self.plan: PlanPath | None = None
-        self.last_path: PlanPath | None = None      # the route followed: the last path there was to follow
-        self.last_path_t = -math.inf                # when a path to follow last came
-        self.candidate: PlanPath | None = None      # a different route the planner offers, since when
-        self.candidate_t = -math.inf
-        self.route_switches = 0
+        self.route = core.RouteCommitment(switch_s=s.route_switch_s, tolerance=s.route_tolerance,
+                                          length=s.route_length, hold_s=s.hold_path_s)
+        self.passage = core.PassageWait()
         self.cmd = (0.0, 0.0)
         self.decision: Decision | None = None
         self.inputs: dict | None = None          # what the last decision saw (for GET /velocity-space)
@@ -199,7 +201,7 @@ class ColliNode(Node):
         self.laser_far = np.zeros((0, 2))           # this cycle's laser points out to the people range
         self.path_target: np.ndarray | None = None  # the last target on the path (robot frame)
         self.people = PeopleWatch(core.KnownSolids.from_cad(cad), self.params, unexpected_m=s.unexpected_m,
-                                  brace_enabled=s.brace_pushes)
+                                  brace_enabled=s.brace_pushes, predict=s.predict_people)
 
     # --- modes -----------------------------------------------------------------------------------
     @property
@@ -304,32 +306,7 @@ class ColliNode(Node):
             self._reject(f"plan path with points of shape {pts.shape}")
             return
         self.plan = msg
-        if msg.state in FOLLOW_STATES and pts.size:
-            self._commit(msg)
-            self.last_path_t = msg.t
-
-    def _commit(self, msg: PlanPath) -> None:
-        """Keep to the route followed while the planner offers a different, costlier way round for less than
-        route_switch_s: visitors who escort the robot enter and leave the map, and every change would
-        otherwise swing it about. The same route (its cost refreshed), a new request, a cheaper route, or a
-        different one planned that long: taken."""
-        s, route = self.settings, self.last_path
-        same = route is not None and _same_goal(route, msg) and core.same_route(
-            route.points, msg.points, s.route_length, s.route_tolerance)
-        # A cheaper way round is taken at once: the expensive detours are the ones people cause for a moment.
-        cheaper = route is not None and math.isfinite(msg.cost) and msg.cost < route.cost - s.route_tolerance
-        if route is None or same or cheaper or not _same_goal(route, msg):
-            self.route_switches += int(cheaper and not same)
-            self.last_path, self.candidate = msg, None
-            return
-        if self.candidate is not None and core.same_route(self.candidate.points, msg.points, s.route_length,
-                                                          s.route_tolerance):
-            self.candidate = msg
-            if msg.t - self.candidate_t >= s.route_switch_s:
-                self.last_path, self.candidate = msg, None
-                self.route_switches += 1
-            return
-        self.candidate, self.candidate_t = msg, msg.t
+        self.route.offer(msg)
 
     def _ring_ok(self, msg: RangeScan, what: str) -> bool:
         if msg.ranges.shape != msg.angles.shape or not np.isfinite(msg.angles).all():
@@ -408,10 +385,11 @@ class ColliNode(Node):
         # Last cycle's path target says where making way should rather lead (this cycle's needs the people).
         view = self.people.update(now, obstacles, pose_now, odom_now, v_now, readings,
                                   self._labelled_people(odom_now), room, self.laser_far, self.path_target)
+        # People keep a personal space that grows with the speed, and walkers are where they are heading.
+        obstacles, is_person = core.with_people(obstacles, view.is_person, view.predicted, p.personal_space(v_now))
         if not reason:
             # People move: what hides the path is the map's solids, not a visitor in front (§5.3, 4.2).
-            static = Obstacles(obstacles.xy[~view.is_person], obstacles.radius[~view.is_person],
-                               obstacles.kind[~view.is_person])
+            static = Obstacles(obstacles.xy[~is_person], obstacles.radius[~is_person], obstacles.kind[~is_person])
             target, goal_dist, reason, steer = self._target(pose_now, static, now)
             self.path_target = target
             if view.brace_target is not None:     # even at the goal: people must not push it about (§5.3)
@@ -465,25 +443,21 @@ class ColliNode(Node):
     def _target(self, pose_now: np.ndarray, obstacles: Obstacles, now: float
                 ) -> tuple[np.ndarray | None, float, str, bool]:
         """The target point on the route followed (robot frame), the distance to the goal, what to say and
-        whether to steer at all. The planner calls the goal unreachable when people ring the robot in its
-        map; the last path to the same goal stays good to follow for a while (the DWA keeps it safe)."""
-        plan, note = self.plan, ""
-        if plan.state == "arrived":
-            return None, math.inf, "arrived", False
-        if plan.state in FOLLOW_STATES and plan.points.size and self.last_path is not None:
-            plan = self.last_path                 # the committed route (see _commit)
-        else:
-            last = self.last_path
-            held = (plan.state == "unreachable" and last is not None and _same_goal(last, plan)
-                    and now - self.last_path_t <= self.settings.hold_path_s)
-            if not held:
-                why = "plan without points" if plan.state in FOLLOW_STATES else f"plan {plan.state}"
-                return None, math.inf, why, False
-            plan, note = last, "plan unreachable: following the last path"
-        path = core.world_to_robot(pose_now, plan.points)
-        target = core.visible_target(path, obstacles, self.settings.lookahead)
-        goal = np.array([plan.goal.x, plan.goal.y]) if plan.goal is not None else plan.points[-1]
-        return target, float(math.hypot(goal[0] - pose_now[0], goal[1] - pose_now[1])), note, True
+        whether to steer at all (core.RouteCommitment chooses the route; while the planner finds no way
+        and the route is blocked ahead, core.PassageWait says where to wait)."""
+        route, held, why = self.route.route_for(self.plan, now)
+        if route is None:
+            self.passage.update(now, False, np.zeros((0, 2)), pose_now, np.zeros((0, 2)))
+            return None, math.inf, why, False
+        wait = self.passage.update(now, held, route.points, pose_now, self.laser_far)
+        if wait is not None:
+            spot, reason = wait
+            if spot is None:
+                return None, math.inf, reason, False
+            return spot, float(math.hypot(*spot)), reason, True
+        goal = np.array([route.goal.x, route.goal.y]) if route.goal is not None else None
+        target, goal_dist = core.route_target(route.points, goal, pose_now, obstacles, self.settings.lookahead)
+        return target, goal_dist, "plan unreachable: following the last path" if held else "", True
 
     def _real_obstacles(self, odom_now) -> Obstacles:
         """Laser, sonar, infrared and tactile points, moved from each reading's time into the frame of now."""
@@ -562,14 +536,6 @@ class ColliNode(Node):
         r.update({"cycles": self.cycles, "stops": dict(sorted(self.stops.items())), "mode": self.mode,
                   "rejected_messages": self.rejected, "braces": self.people.braces})
         return r
-
-
-def _same_goal(last: PlanPath, now: PlanPath) -> bool:
-    """Whether `now` still pursues the goal `last` led to (same request, that goal among its goals)."""
-    if last.goal is None or last.label != now.label:
-        return False
-    goals = now.goals or ([now.goal] if now.goal is not None else [])
-    return any(math.hypot(g.x - last.goal.x, g.y - last.goal.y) < 1e-6 for g in goals)
 
 
 def make_node(bus: Bus, clock: Clock, settings: ColliSettings | None = None) -> ColliNode:

@@ -135,6 +135,39 @@ def nearest_person(points: np.ndarray, params: DwaParams) -> float:
     return float(max(np.hypot(ahead[:, 0], ahead[:, 1]).min() - params.radius, 0.0))
 
 
+def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horizon: float, v_robot: float,
+                 params: DwaParams) -> Obstacles:
+    """Where walking people will be over the next `horizon` seconds (§5.3: predict, do not only react):
+    each person's points (xy (N, 2) robot frame, labels (N,) into velocity (M, 2) robot frame) moved along
+    their velocity every params.predict_step up to the horizon (the robot's stopping time), as obstacle
+    points of kind PREDICTED with the personal space kept at v_robot. People slower than
+    params.predict_noise stand (their points are there already), motion in the robot's direction of
+    travel is left out (escorts walk along with it) and speeds are capped at params.predict_speed.
+    Positions within half the robot's radius of its centre are left out: they would rule out every
+    motion, escape included."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    u = np.asarray(velocity, dtype=np.float64).reshape(-1, 2)
+    lab = np.asarray(labels, dtype=np.int64).ravel()
+    if not len(xy) or not len(u) or horizon <= 0:
+        return Obstacles.empty()
+    # The robot drives forward: what people walk in its direction (ahead of it: away; beside or behind it:
+    # along with it, as escorts do) brings nobody into its way. Their motion toward it and across stays.
+    u = np.column_stack([np.minimum(u[:, 0], 0.0), u[:, 1]])
+    speed = np.hypot(u[:, 0], u[:, 1])
+    u = u * (np.minimum(speed, params.predict_speed) / np.maximum(speed, 1e-9))[:, None]
+    walking = (speed >= params.predict_noise)[lab]
+    if not walking.any():
+        return Obstacles.empty()
+    taus = np.arange(1, int(math.floor(horizon / params.predict_step + 1e-9)) + 1) * params.predict_step
+    if taus.size == 0 or taus[-1] < horizon - 1e-9:
+        taus = np.append(taus, horizon)
+    base, vel = xy[walking], u[lab[walking]]
+    pts = (base[None, :, :] + taus[:, None, None] * vel[None, :, :]).reshape(-1, 2)
+    pts = pts[np.hypot(pts[:, 0], pts[:, 1]) > 0.5 * params.radius]
+    r = params.obstacle_radius + params.personal_space(v_robot)
+    return Obstacles(np.ascontiguousarray(pts), np.full(len(pts), r), np.full(len(pts), core.PREDICTED, np.uint8))
+
+
 @dataclass
 class PeopleView:
     """What the watch makes of one cycle: which obstacle points are people, the nearest person ahead (rim
@@ -146,6 +179,7 @@ class PeopleView:
     people_v: float
     brace_target: np.ndarray | None
     make_way: np.ndarray | None = None
+    predicted: Obstacles = field(default_factory=Obstacles.empty)   # swept_people: where walkers will be
 
 
 @dataclass
@@ -159,6 +193,7 @@ class PeopleWatch:
     max_speed: float = 2.0              # m/s: a faster "person" is a new one (two people merged or parted)
     smoothing: float = 0.5              # share of the last velocity estimate kept each cycle
     brace_enabled: bool = True
+    predict: bool = True                # sweep walking people over the stopping time (swept_people)
     brace: float | None = None          # the odometry-frame heading held against a push
     brace_until: float = -math.inf
     braces: int = 0
@@ -187,6 +222,12 @@ class PeopleWatch:
     def track(self, now: float, laser_xy: np.ndarray, odom: tuple | None) -> tuple[np.ndarray, np.ndarray]:
         """People from unexpected laser points (robot frame, scan order): each one's point nearest the
         robot and velocity (M, 2 each, robot frame), followed from last cycle in the odometry frame."""
+        nearest, vel, _ = self.track_labelled(now, laser_xy, odom)
+        return nearest, vel
+
+    def track_labelled(self, now: float, laser_xy: np.ndarray, odom: tuple | None
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """track(), and which person (N,) each point belongs to."""
         xy = np.asarray(laser_xy, dtype=np.float64).reshape(-1, 2)
         labels = group_people(xy, self.group_gap)
         m = int(labels.max()) + 1 if len(labels) else 0
@@ -201,7 +242,7 @@ class PeopleWatch:
         vel = np.zeros((m, 2))
         if odom is None:
             self._prev = (-math.inf, np.zeros((0, 2)), np.zeros((0, 2)))
-            return nearest, vel
+            return nearest, vel, labels
         world = transform_points(odom, centroid)
         prev_t, prev_c, prev_v = self._prev
         dt = now - prev_t
@@ -212,7 +253,7 @@ class PeopleWatch:
             vel[ok] = self.smoothing * prev_v[j[ok]] + (1.0 - self.smoothing) * measured
         self._prev = (now, world, vel.copy())
         c, s = math.cos(odom[2]), math.sin(odom[2])
-        return nearest, np.column_stack([c * vel[:, 0] + s * vel[:, 1], -s * vel[:, 0] + c * vel[:, 1]])
+        return nearest, np.column_stack([c * vel[:, 0] + s * vel[:, 1], -s * vel[:, 0] + c * vel[:, 1]]), labels
 
     def update(self, now: float, obstacles: Obstacles, pose: np.ndarray | None, odom: tuple | None,
                v_odom: float, readings: VirtualReadings | None,
@@ -232,12 +273,14 @@ class PeopleWatch:
             far = far[self.known.unexpected(transform_points(pose, far), self.unexpected_m)] if len(far) else far
         else:
             far = laser
-        nearest, vel = self.track(now, far, odom)
+        nearest, vel, labels = self.track_labelled(now, far, odom)
         shown = laser if labelled is None else np.vstack([laser, np.asarray(labelled, np.float64).reshape(-1, 2)])
         people = Obstacles(obstacles.xy[mask], obstacles.radius[mask], obstacles.kind[mask])
         brace = self._brace(now, people, odom, v_odom, readings, room)
         way = None if brace is not None else self._make_way(now, people, v_odom, target)
-        return PeopleView(mask, nearest_person(shown, p), stop_short_speed(nearest, vel, p), brace, way)
+        predicted = swept_people(far, labels, vel, p.stopping_time(v_odom), v_odom, p) if self.predict \
+            else Obstacles.empty()
+        return PeopleView(mask, nearest_person(shown, p), stop_short_speed(nearest, vel, p), brace, way, predicted)
 
     def _brace(self, now: float, people: Obstacles, odom: tuple | None, v_odom: float,
                readings: VirtualReadings | None, room: Callable[[float], float] | None) -> np.ndarray | None:

@@ -227,37 +227,6 @@ async def test_uncertain_belief_keeps_the_robot_farther_from_unseen_glass_fig19(
     assert robot.pose[1] < certain.pose[1] - 0.2 and robot.v == pytest.approx(0.0, abs=1e-6)
 
 
-def _path(t: float, pts, cost: float, goal=(8.0, 10.0), label: str = "tour") -> PlanPath:
-    return PlanPath(t=t, state="ok", points=np.asarray(pts, dtype=float), cost=cost, label=label,
-                    goal=Pose(x=goal[0], y=goal[1], theta=0.0), goals=[Pose(x=goal[0], y=goal[1], theta=0.0)])
-
-
-def test_route_commitment_against_a_flapping_planner():
-    """A costlier detour the planner offers for a moment is not followed; offered for route_switch_s it is;
-    a cheaper route or a new request is taken at once."""
-    colli = ColliNode(InMemoryBus(clock=SimClock()), SimClock(), ColliSettings(map_resolution=0.1))
-    east = np.column_stack([np.linspace(2, 8, 40), np.full(40, 10.0)])
-    north = np.vstack([np.column_stack([np.full(20, 2.0), np.linspace(10, 13, 20)]),
-                       np.column_stack([np.linspace(2, 8, 20), np.full(20, 13.0)])])
-    colli.on_plan(_path(0.0, east, 20.0))
-    assert colli.last_path.cost == 20.0
-    colli.on_plan(_path(0.25, north, 26.0))                     # people block the way east for a moment
-    assert colli.last_path.cost == 20.0 and colli.candidate is not None
-    colli.on_plan(_path(0.5, east + [0.1, 0.0], 19.5))         # and it is back: the same route, refreshed
-    assert colli.last_path.cost == 19.5 and colli.candidate is None
-    s = colli.settings.route_switch_s
-    for k in range(int(s / 0.25) + 1):                          # the detour, planned that long: taken
-        colli.on_plan(_path(1.0 + 0.25 * k, north, 26.0))
-    assert colli.last_path.cost == 26.0 and colli.route_switches == 1
-    colli.on_plan(_path(9.0, east, 20.0))                       # cheaper: at once
-    assert colli.last_path.cost == 20.0
-    colli.on_plan(_path(9.25, north, 30.0, goal=(2.0, 13.0), label="next"))   # a new request: at once
-    assert colli.last_path.label == "next"
-    # an unreachable plan keeps the route for the target (see _target); it does not replace it
-    colli.on_plan(PlanPath(t=9.5, state="unreachable", points=np.zeros((0, 2)), label="next"))
-    assert colli.last_path.label == "next" and colli.last_path.points.size
-
-
 class BoundaryDrawer(Node):
     """Publishes one map.boundary at t = 0.2 s, as the map service does when the operator draws one."""
 

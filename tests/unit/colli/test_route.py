@@ -1,0 +1,145 @@
+"""Route following in colli's core (§4.2, §5.3): route commitment, the target on the route, waiting at a
+blocked passage; and the people terms of the safety check (personal space, predicted walkers)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.colli import core, people
+from services.colli.core import DwaParams, Obstacles, PassageWait, RouteCommitment
+from shared.messages import PlanPath, Pose
+
+P = DwaParams()
+
+
+def _path(t: float, pts, cost: float, goal=(8.0, 10.0), label: str = "tour", state: str = "ok") -> PlanPath:
+    return PlanPath(t=t, state=state, points=np.asarray(pts, dtype=float), cost=cost, label=label,
+                    goal=Pose(x=goal[0], y=goal[1], theta=0.0), goals=[Pose(x=goal[0], y=goal[1], theta=0.0)])
+
+
+EAST = np.column_stack([np.linspace(2, 8, 40), np.full(40, 10.0)])
+NORTH = np.vstack([np.column_stack([np.full(20, 2.0), np.linspace(10, 13, 20)]),
+                   np.column_stack([np.linspace(2, 8, 20), np.full(20, 13.0)])])
+
+
+def test_route_commitment_against_a_flapping_planner():
+    """A costlier detour the planner offers for a moment is not followed; offered for switch_s it is;
+    a cheaper route or a new request is taken at once."""
+    rc = RouteCommitment(switch_s=3.0, tolerance=1.0, length=3.0)
+    rc.offer(_path(0.0, EAST, 20.0))
+    assert rc.followed.cost == 20.0
+    rc.offer(_path(0.25, NORTH, 26.0))                          # people block the way east for a moment
+    assert rc.followed.cost == 20.0 and rc.candidate is not None
+    rc.offer(_path(0.5, EAST + [0.1, 0.0], 19.5))              # and it is back: the same route, refreshed
+    assert rc.followed.cost == 19.5 and rc.candidate is None
+    for k in range(12):                                         # the detour for 2.75 s: not yet
+        rc.offer(_path(1.0 + 0.25 * k, NORTH, 26.0))
+    assert rc.followed.cost == 19.5 and rc.switches == 0
+    rc.offer(_path(4.0, NORTH, 26.0))                           # planned 3 s: taken
+    assert rc.followed.cost == 26.0 and rc.switches == 1
+    rc.offer(_path(9.0, EAST, 20.0))                            # cheaper: at once
+    assert rc.followed.cost == 20.0 and rc.switches == 2
+    rc.offer(_path(9.25, NORTH, 30.0, goal=(2.0, 13.0), label="next"))   # a new request: at once
+    assert rc.followed.label == "next"
+    # an unreachable plan does not replace the route; it is held for that goal, not for another
+    gone = _path(9.5, np.zeros((0, 2)), math.inf, goal=(2.0, 13.0), label="next", state="unreachable")
+    rc.offer(gone)
+    assert rc.followed.label == "next" and rc.followed.points.size
+    route, held, why = rc.route_for(gone, 10.0)
+    assert route is rc.followed and held and why == ""
+    other = _path(9.5, np.zeros((0, 2)), math.inf, goal=(5.0, 5.0), label="other", state="unreachable")
+    assert rc.route_for(other, 10.0) == (None, False, "plan unreachable")
+    assert rc.route_for(gone, 9.25 + rc.hold_s + 1.0) == (None, False, "plan unreachable")   # held so long
+    assert rc.route_for(_path(11.0, EAST, 20.0, state="arrived"), 11.0) == (None, False, "arrived")
+    ok = _path(11.0, EAST, 20.0, goal=(2.0, 13.0), label="next")
+    assert rc.route_for(ok, 11.0)[:2] == (rc.followed, False)
+
+
+def test_route_target_and_goal_distance():
+    """The target lies on the route in the robot's frame, at most lookahead beyond its nearest point."""
+    pose = np.array([2.0, 10.0, math.pi / 2])                   # on the route's start, facing north
+    target, goal_dist = core.route_target(EAST, np.array([8.0, 10.0]), pose, Obstacles.empty(), 1.2)
+    assert target[1] == pytest.approx(-1.2, abs=0.16) and abs(target[0]) < 1e-9    # to its right: east
+    assert goal_dist == pytest.approx(6.0)
+    assert core.route_target(EAST, None, pose, Obstacles.empty(), 1.2)[1] == pytest.approx(6.0)
+
+
+def test_first_blocked_and_back_along():
+    path = np.column_stack([np.linspace(-1.0, 6.0, 71), np.zeros(71)])   # straight ahead, 0.1 m apart
+    assert core.first_blocked(path, np.array([[3.0, 0.1]]), 0.21, 4.0) == 39      # x = 2.9: 0.14 m off
+    assert core.first_blocked(path, np.array([[3.0, 0.3]]), 0.21, 4.0) is None    # beside the way
+    assert core.first_blocked(path, np.array([[4.5, 0.0]]), 0.21, 4.0) is None    # beyond the reach
+    assert core.first_blocked(path, np.array([[-0.5, 0.0]]), 0.21, 4.0) is None   # behind the robot
+    assert core.first_blocked(path, np.zeros((0, 2)), 0.21, 4.0) is None
+    assert path[core.back_along(path, 40, 1.0)][0] == pytest.approx(2.0)
+    assert core.back_along(path, 40, 5.0) == 10                 # not behind the robot: where it is
+    assert core.back_along(path, 5, 1.0) == 10
+
+
+def test_passage_wait_drives_to_a_place_before_the_blockage_waits_and_goes_on():
+    """Route east along y = 5; a stool at x = 17 that the planner cannot get past."""
+    route = np.column_stack([np.linspace(10.0, 25.0, 151), np.full(151, 5.0)])
+    stool_world = np.array([[17.0, 5.0]])
+    w = PassageWait()
+    pose = np.array([14.0, 5.0, 0.0])
+    seen = core.world_to_robot(pose, stool_world)
+    assert w.update(0.0, False, route, pose, seen) is None                 # the planner has a way: follow
+    spot, why = w.update(1.0, True, route, pose, seen)
+    assert spot[0] == pytest.approx(2.0 - w.clearance, abs=0.06) and abs(spot[1]) < 1e-9   # 1 m before it
+    assert why.startswith("passage blocked by an obstacle at (16.8, 5.0) for 0 s")
+    pose = np.array([15.8, 5.0, 0.0])                                      # there: it stands
+    spot, why = w.update(41.0, True, route, pose, core.world_to_robot(pose, stool_world))
+    assert spot is None and "for 40 s: waiting" in why and w.waits == 1
+    # the laser turned away from it for a moment: still waiting; for longer than forget_s: it is gone
+    assert w.update(42.0, True, route, pose, np.zeros((0, 2)))[0] is None
+    assert w.update(45.0, True, route, pose, np.zeros((0, 2))) is None
+    assert w.update(46.0, False, route, pose, np.zeros((0, 2))) is None   # and the planner found the way
+
+
+def test_personal_space_grows_with_speed_and_people_points_keep_it():
+    assert P.personal_space(0.0) == P.people_space
+    assert P.personal_space(0.8) == pytest.approx(P.people_space + 0.8 * P.people_space_gain)
+    obs = Obstacles(np.array([[1.0, 0.0], [2.0, 0.0]]), np.full(2, P.obstacle_radius), np.zeros(2, np.uint8))
+    pred = Obstacles(np.array([[1.5, 0.5]]), np.array([0.5]), np.full(1, core.PREDICTED, np.uint8))
+    out, mask = core.with_people(obs, np.array([True, False]), pred, 0.2)
+    assert out.radius.tolist() == pytest.approx([P.obstacle_radius + 0.2, P.obstacle_radius, 0.5])
+    assert mask.tolist() == [True, False, True] and out.kind[-1] == core.PREDICTED
+    with pytest.raises(core.InvalidReading):
+        core.with_people(obs, np.array([True]), pred, 0.2)
+
+
+def test_swept_people_over_the_stopping_time():
+    """A walker 2 m ahead crossing from the left at 1 m/s is an obstacle all along the next horizon s of
+    its way; a standing one (below predict_noise) adds nothing; speeds are capped."""
+    xy = np.array([[2.0, 1.0], [2.0, 1.1], [3.0, -2.0]])
+    labels = np.array([0, 0, 1])
+    vel = np.array([[0.5, -1.0], [0.05, 0.0]])          # its motion along the robot's heading is left out
+    out = people.swept_people(xy, labels, vel, 1.0, 0.5, P)
+    steps = int(round(1.0 / P.predict_step))
+    assert len(out) == 2 * steps and (out.kind == core.PREDICTED).all()
+    assert out.xy[:, 1].min() == pytest.approx(0.0) and np.allclose(out.xy[:, 0], 2.0)
+    assert out.radius[0] == pytest.approx(P.obstacle_radius + P.personal_space(0.5))
+    fast = people.swept_people(xy[:1], labels[:1], np.array([[0.0, -5.0]]), 1.0, 0.0, P)
+    assert fast.xy[:, 1].min() == pytest.approx(1.0 - P.predict_speed)
+    assert len(people.swept_people(xy, labels, np.zeros((2, 2)), 1.0, 0.5, P)) == 0
+    # never inside the robot's own centre: that would rule out every escape
+    into = people.swept_people(np.array([[0.5, 0.0]]), np.array([0]), np.array([[-1.0, 0.0]]), 1.0, 0.0, P)
+    assert (np.hypot(into.xy[:, 0], into.xy[:, 1]) > 0.5 * P.radius).all()
+
+
+def test_a_walker_crossing_ahead_slows_the_evaluation_only_with_prediction():
+    """Straight ahead at 0.8 m/s the robot could stop before a walker 2.5 m off its line now; swept over the
+    stopping time the walker stands on the line and the fastest straight pairs lose their clearance."""
+    xy = np.array([[1.6, 1.4]])
+    vel = np.array([[0.0, -1.2]])
+    now = Obstacles(xy, np.full(1, P.obstacle_radius), np.zeros(1, np.uint8))
+    vs, ws = np.array([0.8]), np.array([0.0])
+    free = core.evaluate(vs, ws, now, np.array([3.0, 0.0]), P)
+    pred = people.swept_people(xy, np.array([0]), vel, P.stopping_time(0.8), 0.8, P)
+    both, _ = core.with_people(now, np.array([True]), pred, P.personal_space(0.8))
+    swept = core.evaluate(vs, ws, both, np.array([3.0, 0.0]), P)
+    assert free.dist[0, 0] == P.clearance_cap
+    assert swept.dist[0, 0] < 1.6
