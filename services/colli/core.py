@@ -717,45 +717,61 @@ def back_along(path: np.ndarray, i: int, back: float) -> int:
 @dataclass
 class PassageWait:
     """Waiting for a blocked passage to open (§5.3; issue 17's single corridor). When the planner finds no
-    way to the goal and the route last followed is blocked ahead by something the laser sees, the robot
-    drives no closer than `back` metres (along the route) before it, stops there and says why and for how
-    long; it does not nose about in front of it. When the way opens (the planner has a path again, or
-    nothing blocks the route for `forget_s` seconds) it goes on."""
+    way to the goal and the route last followed is blocked ahead by something the CAD map does not explain,
+    the robot drives no closer than `back` metres (along the route) before it, stops there and says why and
+    for how long; it does not nose about in front of it. When the way opens (the planner has a path again,
+    or nothing blocks the route for `forget_s` seconds) it goes on. People may stand there because the robot
+    does (visitors who follow it or block it on purpose): it waits for people_wait_s, then follows the route
+    as before (slowly, making way) for retry_s before it waits for them again; an obstacle that stays put it
+    waits for as long as the route is held."""
 
-    clearance: float = 0.21        # m: a route point this close to an obstacle point is blocked
+    clearance: float = 0.32        # m: a route point this close to an obstacle point is blocked (radius + margin)
     reach: float = 4.0             # m along the route watched
     back: float = 1.0              # m before the blockage where it waits
     arrive: float = 0.25           # m from the waiting place at which it stops
     forget_s: float = 2.0          # s without seeing the blockage before it counts as gone
     same_m: float = 1.0            # m: a blockage seen this near the last one is the same one
+    people_wait_s: float = 10.0
+    retry_s: float = 10.0
     since: float = -math.inf       # when the current blockage was first seen
     seen: float = -math.inf        # when it was last seen
     where: np.ndarray | None = None   # world frame
+    by_people: bool = False
+    retry_until: float = -math.inf
     waits: int = 0                 # blockages waited for
 
-    def update(self, now: float, held: bool, points: np.ndarray, pose: np.ndarray, laser_xy: np.ndarray
-               ) -> tuple[np.ndarray | None, str] | None:
+    def update(self, now: float, held: bool, points: np.ndarray, pose: np.ndarray, xy: np.ndarray,
+               moved: np.ndarray | None = None) -> tuple[np.ndarray | None, str] | None:
         """None: not blocked (follow the route). Else (target, reason): target the waiting place (robot
-        frame) or None (stand still there); points: the route (world), pose: the robot's, laser_xy: laser
-        points (robot frame)."""
+        frame) or None (stand still there). points: the route (world); pose: the robot's; xy: points no
+        solid explains (robot frame); moved (N,): which of them belong to people seen walking."""
         if not held:
-            self.where = None
+            self.where, self.retry_until = None, -math.inf
             return None
+        if now < self.retry_until:
+            return None
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        moved = np.zeros(len(xy), dtype=bool) if moved is None else np.asarray(moved, dtype=bool).ravel()
         path = world_to_robot(pose, points)
-        i = first_blocked(path, laser_xy, self.clearance, self.reach)
+        i = first_blocked(path, xy, self.clearance, self.reach)
         if i is None:
             if self.where is None or now - self.seen > self.forget_s:
                 self.where = None
                 return None
             i = int(np.argmin(np.hypot(points[:, 0] - self.where[0], points[:, 1] - self.where[1])))
         else:
-            w = np.asarray(points[i], dtype=np.float64)
-            if self.where is None or math.hypot(*(w - self.where)) > self.same_m:
-                self.since = now
+            near = np.hypot(xy[:, 0] - path[i, 0], xy[:, 1] - path[i, 1]) <= self.clearance
+            w = transform_points(pose, xy[near]).mean(axis=0)        # where the blockage is (world)
+            people = bool(moved[near].any())
+            if self.where is None or math.hypot(*(w - self.where)) > self.same_m or people != self.by_people:
+                self.since, self.by_people = now, people
                 self.waits += 1
             self.where, self.seen = w, now
-        reason = (f"passage blocked by an obstacle at ({self.where[0]:.1f}, {self.where[1]:.1f}) for "
-                  f"{now - self.since:.0f} s")
+        if self.by_people and now - self.since > self.people_wait_s:
+            self.where, self.retry_until = None, now + self.retry_s
+            return None
+        what = "people" if self.by_people else "an obstacle"
+        reason = f"passage blocked by {what} at ({self.where[0]:.1f}, {self.where[1]:.1f}) for {now - self.since:.0f} s"
         j = back_along(path, i, self.back)
         spot = path[j]
         i0 = int(np.argmin(np.hypot(path[:, 0], path[:, 1])))

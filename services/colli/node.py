@@ -30,7 +30,7 @@ from services.colli.core import (
     VirtualReadings,
     VirtualSensors,
 )
-from services.colli.people import PeopleWatch
+from services.colli.people import PeopleView, PeopleWatch
 from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
@@ -390,7 +390,7 @@ class ColliNode(Node):
         if not reason:
             # People move: what hides the path is the map's solids, not a visitor in front (§5.3, 4.2).
             static = Obstacles(obstacles.xy[~is_person], obstacles.radius[~is_person], obstacles.kind[~is_person])
-            target, goal_dist, reason, steer = self._target(pose_now, static, now)
+            target, goal_dist, reason, steer = self._target(pose_now, static, now, view)
             self.path_target = target
             if view.brace_target is not None:     # even at the goal: people must not push it about (§5.3)
                 target, goal_dist, steer, reason = view.brace_target, math.inf, True, "bracing against a push"
@@ -440,7 +440,7 @@ class ColliNode(Node):
             h = np.array([[b.pose.x, b.pose.y, b.pose.theta, 1.0]])
         return pose, core.move_hypotheses(h, motion)
 
-    def _target(self, pose_now: np.ndarray, obstacles: Obstacles, now: float
+    def _target(self, pose_now: np.ndarray, obstacles: Obstacles, now: float, view: PeopleView
                 ) -> tuple[np.ndarray | None, float, str, bool]:
         """The target point on the route followed (robot frame), the distance to the goal, what to say and
         whether to steer at all (core.RouteCommitment chooses the route; while the planner finds no way
@@ -449,7 +449,7 @@ class ColliNode(Node):
         if route is None:
             self.passage.update(now, False, np.zeros((0, 2)), pose_now, np.zeros((0, 2)))
             return None, math.inf, why, False
-        wait = self.passage.update(now, held, route.points, pose_now, self.laser_far)
+        wait = self.passage.update(now, held, route.points, pose_now, view.unexpected, view.moved)
         if wait is not None:
             spot, reason = wait
             if spot is None:

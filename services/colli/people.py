@@ -180,6 +180,8 @@ class PeopleView:
     brace_target: np.ndarray | None
     make_way: np.ndarray | None = None
     predicted: Obstacles = field(default_factory=Obstacles.empty)   # swept_people: where walkers will be
+    unexpected: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))   # laser points no solid explains
+    moved: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))  # per point: of a person who moved
 
 
 @dataclass
@@ -201,9 +203,11 @@ class PeopleWatch:
     yield_heading: np.ndarray | None = None
     yield_until: float = -math.inf
     yields: int = 0
-    # last cycle's people: time, centroids and velocities in the odometry frame
-    _prev: tuple[float, np.ndarray, np.ndarray] = field(
-        default=(-math.inf, np.zeros((0, 2)), np.zeros((0, 2))), repr=False)
+    moved_speed: float = 0.4            # m/s: a track once this fast is a person, never an obstacle that stays put
+    # last cycle's people: time, centroids and velocities in the odometry frame, whether each has moved
+    _prev: tuple[float, np.ndarray, np.ndarray, np.ndarray] = field(
+        default=(-math.inf, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool)), repr=False)
+    moved: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)   # per person now
 
     def unexpected_mask(self, obstacles: Obstacles, pose: np.ndarray | None) -> np.ndarray:
         """Which obstacle points are real readings no solid of the CAD map explains, given the map pose."""
@@ -240,18 +244,23 @@ class PeopleWatch:
         first = np.flatnonzero(np.r_[True, np.diff(labels[order]) != 0]) if m else np.zeros(0, dtype=np.int64)
         nearest = xy[order[first]]
         vel = np.zeros((m, 2))
+        moved = np.zeros(m, dtype=bool)
         if odom is None:
-            self._prev = (-math.inf, np.zeros((0, 2)), np.zeros((0, 2)))
+            self._prev = (-math.inf, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool))
+            self.moved = moved
             return nearest, vel, labels
         world = transform_points(odom, centroid)
-        prev_t, prev_c, prev_v = self._prev
+        prev_t, prev_c, prev_v, prev_moved = self._prev
         dt = now - prev_t
         if 0.0 < dt <= 1.0 and len(prev_c):
             j = match_people(world, prev_c, self.max_speed * dt)
             ok = j >= 0
             measured = (world[ok] - prev_c[j[ok]]) / dt
             vel[ok] = self.smoothing * prev_v[j[ok]] + (1.0 - self.smoothing) * measured
-        self._prev = (now, world, vel.copy())
+            moved[ok] = prev_moved[j[ok]]
+        moved |= np.hypot(vel[:, 0], vel[:, 1]) >= self.moved_speed
+        self.moved = moved
+        self._prev = (now, world, vel.copy(), moved.copy())
         c, s = math.cos(odom[2]), math.sin(odom[2])
         return nearest, np.column_stack([c * vel[:, 0] + s * vel[:, 1], -s * vel[:, 0] + c * vel[:, 1]]), labels
 
@@ -280,7 +289,8 @@ class PeopleWatch:
         way = None if brace is not None else self._make_way(now, people, v_odom, target)
         predicted = swept_people(far, labels, vel, p.stopping_time(v_odom), v_odom, p) if self.predict \
             else Obstacles.empty()
-        return PeopleView(mask, nearest_person(shown, p), stop_short_speed(nearest, vel, p), brace, way, predicted)
+        return PeopleView(mask, nearest_person(shown, p), stop_short_speed(nearest, vel, p), brace, way, predicted,
+                          far, self.moved[labels] if len(labels) else np.zeros(0, dtype=bool))
 
     def _brace(self, now: float, people: Obstacles, odom: tuple | None, v_odom: float,
                readings: VirtualReadings | None, room: Callable[[float], float] | None) -> np.ndarray | None:

@@ -11,6 +11,7 @@ import pytest
 from services.colli import core, people
 from services.colli.core import DwaParams, Obstacles, PassageWait, RouteCommitment
 from shared.messages import PlanPath, Pose
+from shared.museum import cad_map, load_default_museum
 
 P = DwaParams()
 
@@ -89,7 +90,7 @@ def test_passage_wait_drives_to_a_place_before_the_blockage_waits_and_goes_on():
     assert w.update(0.0, False, route, pose, seen) is None                 # the planner has a way: follow
     spot, why = w.update(1.0, True, route, pose, seen)
     assert spot[0] == pytest.approx(2.0 - w.clearance, abs=0.06) and abs(spot[1]) < 1e-9   # 1 m before it
-    assert why.startswith("passage blocked by an obstacle at (16.8, 5.0) for 0 s")
+    assert why.startswith("passage blocked by an obstacle at (17.0, 5.0) for 0 s")
     pose = np.array([15.8, 5.0, 0.0])                                      # there: it stands
     spot, why = w.update(41.0, True, route, pose, core.world_to_robot(pose, stool_world))
     assert spot is None and "for 40 s: waiting" in why and w.waits == 1
@@ -143,3 +144,41 @@ def test_a_walker_crossing_ahead_slows_the_evaluation_only_with_prediction():
     swept = core.evaluate(vs, ws, both, np.array([3.0, 0.0]), P)
     assert free.dist[0, 0] == P.clearance_cap
     assert swept.dist[0, 0] < 1.6
+
+
+def test_passage_wait_for_people_is_limited_then_it_tries_again():
+    """People who stand in the way because the robot stands (escorts, blockers) are waited for people_wait_s,
+    then it follows the route for retry_s (the DWA keeps it safe), then it waits again."""
+    route = np.column_stack([np.linspace(10.0, 25.0, 151), np.full(151, 5.0)])
+    w = PassageWait(people_wait_s=10.0, retry_s=5.0)
+    pose = np.array([15.8, 5.0, 0.0])
+    person = core.world_to_robot(pose, np.array([[17.0, 5.0]]))
+    spot, why = w.update(0.0, True, route, pose, person, np.array([True]))
+    assert spot is None and why.startswith("passage blocked by people at (17.0, 5.0) for 0 s")
+    assert w.update(10.0, True, route, pose, person, np.array([True]))[0] is None
+    assert w.update(10.5, True, route, pose, person, np.array([True])) is None          # tries again ...
+    assert w.update(15.0, True, route, pose, person, np.array([True])) is None
+    assert w.update(15.75, True, route, pose, person, np.array([True]))[1].endswith("for 0 s: waiting for it to clear")
+    # an obstacle that stays put is waited for as long as the route is held
+    s = PassageWait(people_wait_s=10.0)
+    assert s.update(0.0, True, route, pose, person, np.array([False]))[1].startswith("passage blocked by an obstacle")
+    assert s.update(100.0, True, route, pose, person, np.array([False]))[0] is None
+
+
+def test_the_watch_tells_people_who_walked_from_obstacles_that_stay_put(known):
+    """A track that was once walking stays a person when it stands; a stool never moved."""
+    from services.colli.people import PeopleWatch
+    watch = PeopleWatch(known, P)
+    pose = np.array([10.0, 8.5, 0.0])
+    blob = lambda x, y: np.array([[x, y - 0.1], [x - 0.03, y], [x, y + 0.1]])  # noqa: E731
+    obs = lambda xy: Obstacles(xy, np.full(len(xy), P.obstacle_radius), np.zeros(len(xy), np.uint8))  # noqa: E731
+    for k, x in enumerate((2.0, 1.8, 1.6, 1.6, 1.6)):                  # walks 0.8 m/s, then stands
+        both = np.vstack([blob(x, 0.0), blob(2.5, 1.5)])
+        view = watch.update(0.25 * k, obs(both), pose, (0.0, 0.0, 0.0), 0.0, None)
+    assert view.moved.tolist() == [True] * 3 + [False] * 3
+    assert view.unexpected.shape == (6, 2)
+
+
+@pytest.fixture(scope="module")
+def known():
+    return core.KnownSolids.from_cad(cad_map(load_default_museum(), 0.1))
