@@ -555,6 +555,20 @@ class World:
         self.crowd = crowd
         self._index_bodies()
 
+    def move_visitor(self, i: int, x: float, y: float) -> None:
+        """Teleport visitor i (tests: a scripted walker starts here); refuses unknown indices and solid spots."""
+        if not (isinstance(i, int | np.integer) and 0 <= i < len(self._vis_bodies)):
+            raise ValueError(f"move_visitor: expected a visitor index in [0, {len(self._vis_bodies)}), got {i!r}")
+        self._check_inside("move_visitor", x, y)
+        body = self._vis_bodies[i]
+        hit = self._static_overlap(x, y, float(self._vis_shapes[i].radius))
+        if hit is not None:
+            raise ValueError(f"move_visitor: visitor {i} at ({x:.2f}, {y:.2f}) would overlap {hit}")
+        body.position = (float(x), float(y))
+        body.velocity = (0.0, 0.0)
+        self._space.reindex_shapes_for_body(body)
+        self._read_state()
+
     def move_stool(self, stool_id: str, x: float, y: float) -> None:
         """Teleport a stool (a carried one is taken from its carrier); refuses unknown ids and solid spots."""
         if stool_id not in self.stool_ids:

@@ -17,11 +17,12 @@ from services.base.node import BaseNode, BaseSettings
 from services.colli.node import ColliNode, ColliSettings
 from services.laser.node import LaserNode, LaserSettings
 from services.localize.node import LocalizeNode, LocalizeSettings
+from services.map.node import MapNode, MapSettings
 from services.plan.node import PlanNode, PlanSettings
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
 from shared.messages import ColliState, PlanGoal, Pose, Truth
-from shared.museum import load_default_museum, points_in_polygon
+from shared.museum import load_default_museum, load_museum, museum_path, points_in_polygon
 from shared.node import Node, on, periodic
 from shared.robot import DEFAULT_ROBOT
 from sim.node import SimNode, SimSettings
@@ -58,17 +59,21 @@ class Observer(Node):
 
 
 class Scenario:
-    def __init__(self, start, goal, visitors=0, mix=None, seed=1, colli=None, plan=None) -> None:
+    def __init__(self, start, goal, visitors=0, mix=None, seed=1, colli=None, plan=None, museum="bonn",
+                 mapping=False) -> None:
         self.clock = SimClock()
         self.bus = InMemoryBus(clock=self.clock)
         c, b = self.clock, self.bus
-        self.sim = SimNode(b, c, SimSettings(museum="bonn", seed=seed, visitors=visitors, start=list(start),
-                                             **({"mix": mix} if mix else {})))
-        self.localize = LocalizeNode(b, c, LocalizeSettings(initial_pose=list(start)))
-        self.colli = ColliNode(b, c, ColliSettings(**(colli or {})))
+        m = {"museum": museum}
+        self.sim = SimNode(b, c, SimSettings(seed=seed, visitors=visitors, start=list(start),
+                                             **({"mix": mix} if mix else {}), **m))
+        self.localize = LocalizeNode(b, c, LocalizeSettings(initial_pose=list(start), **m))
+        self.colli = ColliNode(b, c, ColliSettings(**(colli or {}), **m))
         self.observer = Observer(b, c, goal)
-        self.nodes = [self.sim, BaseNode(b, c, BaseSettings()), LaserNode(b, c, LaserSettings()), self.localize,
-                      PlanNode(b, c, PlanSettings(**(plan or {}))), self.colli, self.observer]
+        self.nodes = [self.sim, BaseNode(b, c, BaseSettings(**m)), LaserNode(b, c, LaserSettings(**m)),
+                      self.localize, PlanNode(b, c, PlanSettings(**(plan or {}), **m)), self.colli, self.observer]
+        if mapping:       # the sensors' map: what they see enters the planner's map (§3.2)
+            self.nodes.insert(4, MapNode(b, c, MapSettings(**m)))
         self.ls = Lockstep(self.nodes, b, c)
         self.started = False
 
@@ -177,3 +182,87 @@ async def test_stale_pose_stops_under_control_and_resumes():
     assert sc.observer.states[-1].reason == "" and sc.sim.world.truth()["v"] > 0.3
     assert not sc.contacts
     sc.assert_commands_in_window()
+
+
+class ScriptedWalker:
+    """Visitor i of the simulated crowd walks a straight line at a set velocity (world frame): the scene's
+    script, not anything the robot's modules see other than through their sensors."""
+
+    def __init__(self, world, i: int, velocity) -> None:
+        crowd, steer = world.crowd, world.crowd.steer
+        self.velocity = np.asarray(velocity, dtype=np.float64)
+
+        def scripted(*args, **kw):
+            actions = steer(*args, **kw)
+            crowd.v_des[i] = self.velocity
+            return actions
+
+        crowd.steer = scripted
+
+
+async def _crossing(colli: dict | None) -> tuple[Scenario, float]:
+    """At 0.8 m/s on open floor a visitor walks across the robot's way at 1.2 m/s from 3.6 m to its left,
+    timed to meet it 3 m ahead (it gets there in 3 s, the robot at full speed in 3.75 s)."""
+    sc = Scenario((9.5, 8.5, 0.0), (17.5, 12.15, 0.24), seed=1, colli=colli)
+    await sc.run(0.5)
+    while sc.sim.world.truth()["v"] < 0.78:
+        await sc.run(0.1)
+        assert sc.clock.now() < 15.0
+    x, y, th = sc.sim.world.truth()["pose"]
+    ahead, left = np.array([math.cos(th), math.sin(th)]), np.array([-math.sin(th), math.cos(th)])
+    sc.sim.world.set_visitors(1, {"wander": 1.0})
+    start = np.array([x, y]) + 3.0 * ahead + 3.6 * left
+    sc.sim.world.move_visitor(0, float(start[0]), float(start[1]))
+    ScriptedWalker(sc.sim.world, 0, -1.2 * left)
+    t_in = sc.clock.now()
+    await sc.run(6.0)
+    return sc, t_in
+
+
+async def test_a_walker_crossing_its_way_is_predicted_and_not_touched():
+    """§5.3: people are slowed for and not touched. Swept over its stopping time the walker's way is an
+    obstacle (predicted points in colli.state), so the robot slows before it reaches it and lets it pass."""
+    sc, t_in = await _crossing(None)
+    people = [c for c in sc.contacts if c["what"] == "person"]
+    assert not people, people
+    slow = min(m.v for m in sc.observer.truths if m.t > t_in)
+    assert slow < 0.5                                                    # it slowed for the walker
+    assert any((s.obstacle_kind == 6).any() for s in sc.observer.states if s.t > t_in)   # predicted points
+    sc.assert_commands_in_window()
+
+
+CORRIDOR = load_museum(museum_path("corridor"))
+
+
+async def test_a_blocked_corridor_is_waited_for_and_driven_through_once_open():
+    """The back room's only way is the 2 m corridor; two stools side by side close it (the map closes it
+    and the planner finds no way). The robot stops about a metre before them and stands still, saying why
+    in operator words; when the stools are taken away it goes on and arrives, touching nothing."""
+    goal = CORRIDOR.exhibit("4").approach
+    sc = Scenario((10.0, 5.0, 0.0), goal, museum="corridor", mapping=True)
+    homes = {}
+    for sid, y in (("s1", 4.5), ("s2", 5.5)):
+        homes[sid] = tuple(sc.sim.world.truth()["stools"][sc.sim.world.stool_ids.index(sid)])
+        sc.sim.world.move_stool(sid, 17.0, y)
+    await sc.run(22.0)
+    waiting = [s for s in sc.observer.states if s.reason.startswith("passage blocked by an obstacle at (")]
+    assert waiting, sorted({s.reason for s in sc.observer.states})
+    t_wait = waiting[0].t
+    x, y = (float(v) for v in waiting[-1].reason.split("(")[1].split(")")[0].split(","))
+    assert abs(x - 17.0) < 0.4 and abs(y - 5.0) < 0.6                   # where the stools are
+    still = [m for m in sc.observer.truths if m.t > t_wait + 6.0]
+    assert len(still) > 30 and max(abs(m.v) for m in still) < 0.02     # standing, not nosing about
+    assert max(abs(m.w) for m in still) < 0.05
+    assert all(m.pose.x < 16.3 for m in still)                         # short of the stools (at 16.8)
+    assert sc.observer.states[-1].reason.endswith("waiting for it to clear")
+    for sid, (hx, hy) in homes.items():
+        sc.sim.world.move_stool(sid, hx, hy)
+    t_open = sc.clock.now()
+    while sc.clock.now() - t_open < 30.0:
+        await sc.run(1.0)
+        p = sc.observer.truths[-1].pose
+        if math.hypot(p.x - goal[0], p.y - goal[1]) < 0.4:
+            break
+    p = sc.observer.truths[-1].pose
+    assert math.hypot(p.x - goal[0], p.y - goal[1]) < 0.4, (p, sc.observer.states[-1].reason)
+    assert not sc.contacts
