@@ -746,38 +746,59 @@ class PassageWait:
         frame) or None (stand still there). points: the route (world); pose: the robot's; xy: points no
         solid explains (robot frame); moved (N,): which of them belong to people seen walking."""
         if not held:
-            self.where, self.retry_until = None, -math.inf
+            self.retry_until = -math.inf      # the blockage itself is remembered: the plan may flip back
             return None
         if now < self.retry_until:
             return None
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        moved = np.zeros(len(xy), dtype=bool) if moved is None else np.asarray(moved, dtype=bool).ravel()
         path = world_to_robot(pose, points)
-        i = first_blocked(path, xy, self.clearance, self.reach)
+        i = self._blockage(now, path, pose, xy, moved)
         if i is None:
-            if self.where is None or now - self.seen > self.forget_s:
-                self.where = None
-                return None
-            i = int(np.argmin(np.hypot(points[:, 0] - self.where[0], points[:, 1] - self.where[1])))
-        else:
-            near = np.hypot(xy[:, 0] - path[i, 0], xy[:, 1] - path[i, 1]) <= self.clearance
-            w = transform_points(pose, xy[near]).mean(axis=0)        # where the blockage is (world)
-            people = bool(moved[near].any())
-            if self.where is None or math.hypot(*(w - self.where)) > self.same_m or people != self.by_people:
-                self.since, self.by_people = now, people
-                self.waits += 1
-            self.where, self.seen = w, now
+            return None
         if self.by_people and now - self.since > self.people_wait_s:
             self.where, self.retry_until = None, now + self.retry_s
             return None
-        what = "people" if self.by_people else "an obstacle"
-        reason = f"passage blocked by {what} at ({self.where[0]:.1f}, {self.where[1]:.1f}) for {now - self.since:.0f} s"
+        reason = self._reason(now)
         j = back_along(path, i, self.back)
         spot = path[j]
         i0 = int(np.argmin(np.hypot(path[:, 0], path[:, 1])))
         if j <= i0 or math.hypot(*spot) <= self.arrive:
             return None, reason + ": waiting for it to clear"
         return spot.copy(), reason + ": driving to a place to wait"
+
+    def explain(self, now: float, points: np.ndarray, pose: np.ndarray, xy: np.ndarray,
+                moved: np.ndarray | None = None) -> str:
+        """Why a robot that has a path but stands still does not get on ('' if its route is clear): people or
+        an obstacle on the route, for how long (the planner may flip between a path and none meanwhile)."""
+        path = world_to_robot(pose, points)
+        if self._blockage(now, path, pose, xy, moved) is None:
+            return ""
+        return self._reason(now)
+
+    def _blockage(self, now: float, path: np.ndarray, pose: np.ndarray, xy: np.ndarray,
+                  moved: np.ndarray | None) -> int | None:
+        """The index of the route point (robot frame) first blocked, remembering the blockage (where, since
+        when, by whom) for forget_s after it was last seen; None if there is none."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        moved = np.zeros(len(xy), dtype=bool) if moved is None else np.asarray(moved, dtype=bool).ravel()
+        i = first_blocked(path, xy, self.clearance, self.reach)
+        if i is None:
+            if self.where is None or now - self.seen > self.forget_s:
+                self.where = None
+                return None
+            w = world_to_robot(pose, self.where.reshape(1, 2))[0]
+            return int(np.argmin(np.hypot(path[:, 0] - w[0], path[:, 1] - w[1])))
+        near = np.hypot(xy[:, 0] - path[i, 0], xy[:, 1] - path[i, 1]) <= self.clearance
+        w = transform_points(pose, xy[near]).mean(axis=0)        # where the blockage is (world)
+        people = bool(moved[near].any())
+        if self.where is None or math.hypot(*(w - self.where)) > self.same_m or people != self.by_people:
+            self.since, self.by_people = now, people
+            self.waits += 1
+        self.where, self.seen = w, now
+        return i
+
+    def _reason(self, now: float) -> str:
+        what = "people" if self.by_people else "an obstacle"
+        return f"passage blocked by {what} at ({self.where[0]:.1f}, {self.where[1]:.1f}) for {now - self.since:.0f} s"
 
 
 def speed_limit(mode_limit: float, params: DwaParams, people_v: float = math.inf,

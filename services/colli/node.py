@@ -450,6 +450,9 @@ class ColliNode(Node):
             self.passage.update(now, False, np.zeros((0, 2)), pose_now, np.zeros((0, 2)))
             return None, math.inf, why, False
         wait = self.passage.update(now, held, route.points, pose_now, view.unexpected, view.moved)
+        note = "plan unreachable: following the last path" if held else ""
+        if not held and abs(self._velocity(now)[0]) < self.params.pushed_speed:
+            note = self.passage.explain(now, route.points, pose_now, view.unexpected, view.moved)
         if wait is not None:
             spot, reason = wait
             if spot is None:
@@ -457,7 +460,7 @@ class ColliNode(Node):
             return spot, float(math.hypot(*spot)), reason, True
         goal = np.array([route.goal.x, route.goal.y]) if route.goal is not None else None
         target, goal_dist = core.route_target(route.points, goal, pose_now, obstacles, self.settings.lookahead)
-        return target, goal_dist, "plan unreachable: following the last path" if held else "", True
+        return target, goal_dist, note, True
 
     def _real_obstacles(self, odom_now) -> Obstacles:
         """Laser, sonar, infrared and tactile points, moved from each reading's time into the frame of now."""

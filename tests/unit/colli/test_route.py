@@ -182,3 +182,19 @@ def test_the_watch_tells_people_who_walked_from_obstacles_that_stay_put(known):
 @pytest.fixture(scope="module")
 def known():
     return core.KnownSolids.from_cad(cad_map(load_default_museum(), 0.1))
+
+
+def test_passage_explain_keeps_the_time_across_a_flipping_plan():
+    """People standing in the corridor: the planner flips between a path and none; the robot says how long
+    the passage has been blocked, counted from the first sighting, whichever the plan said."""
+    route = np.column_stack([np.linspace(10.0, 25.0, 151), np.full(151, 5.0)])
+    w = PassageWait()
+    pose = np.array([15.8, 5.0, 0.0])
+    crowd = core.world_to_robot(pose, np.array([[16.9, 4.9], [16.9, 5.1]]))
+    assert w.explain(0.0, route, pose, crowd, np.array([True, True])).startswith("passage blocked by people at (16.9")
+    assert w.update(3.0, True, route, pose, crowd, np.array([True, True]))[1].startswith(
+        "passage blocked by people at (16.9, 5.0) for 3 s")
+    assert w.update(5.0, False, route, pose, crowd, np.array([True, True])) is None      # a path again
+    assert w.explain(6.0, route, pose, crowd, np.array([True, True])).endswith("for 6 s")
+    assert w.explain(6.0, route, pose, np.zeros((0, 2))).endswith("for 6 s")            # unseen a moment
+    assert w.explain(9.0, route, pose, np.zeros((0, 2))) == ""                          # gone
