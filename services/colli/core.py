@@ -717,13 +717,13 @@ def back_along(path: np.ndarray, i: int, back: float) -> int:
 @dataclass
 class PassageWait:
     """Waiting for a blocked passage to open (§5.3; issue 17's single corridor). When the planner finds no
-    way to the goal and the route last followed is blocked ahead by something the CAD map does not explain,
-    the robot drives no closer than `back` metres (along the route) before it, stops there and says why and
-    for how long; it does not nose about in front of it. When the way opens (the planner has a path again,
-    or nothing blocks the route for `forget_s` seconds) it goes on. People may stand there because the robot
-    does (visitors who follow it or block it on purpose): it waits for people_wait_s, then follows the route
-    as before (slowly, making way) for retry_s before it waits for them again; an obstacle that stays put it
-    waits for as long as the route is held."""
+    way to the goal and the route last followed is blocked ahead by something the CAD map does not explain
+    (seen at least first_m away), the robot drives no closer than `back` metres (along the route) before it,
+    stops there and says why and for how long; it does not nose about in front of it. When the way opens
+    (the planner has a path again, or nothing blocks the route for `forget_s` seconds) it goes on. People
+    may stand there because the robot does (visitors who follow it or block it on purpose): it waits for
+    people_wait_s, then follows the route as before (slowly, making way) for retry_s before it waits for
+    them again; an obstacle that stays put it waits for as long as the route is held."""
 
     clearance: float = 0.32        # m: a route point this close to an obstacle point is blocked (radius + margin)
     reach: float = 4.0             # m along the route watched
@@ -731,6 +731,7 @@ class PassageWait:
     arrive: float = 0.25           # m from the waiting place at which it stops
     forget_s: float = 2.0          # s without seeing the blockage before it counts as gone
     same_m: float = 1.0            # m: a blockage seen this near the last one is the same one
+    first_m: float = 1.5           # m from the robot: a blockage first seen nearer is not a passage's
     people_wait_s: float = 10.0
     retry_s: float = 10.0
     since: float = -math.inf       # when the current blockage was first seen
@@ -790,7 +791,12 @@ class PassageWait:
         near = np.hypot(xy[:, 0] - path[i, 0], xy[:, 1] - path[i, 1]) <= self.clearance
         w = transform_points(pose, xy[near]).mean(axis=0)        # where the blockage is (world)
         people = bool(moved[near].any())
-        if self.where is None or math.hypot(*(w - self.where)) > self.same_m or people != self.by_people:
+        new = self.where is None or math.hypot(*(w - self.where)) > self.same_m
+        if new and float(np.hypot(xy[near, 0], xy[near, 1]).min()) < self.first_m:
+            # Met at the robot's elbows, not seen ahead: visitors crowding it (the DWA and making way deal
+            # with them); a passage's blockage is seen from afar.
+            return None
+        if new or people != self.by_people:
             self.since, self.by_people = now, people
             self.waits += 1
         self.where, self.seen = w, now

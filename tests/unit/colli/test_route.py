@@ -151,18 +151,18 @@ def test_passage_wait_for_people_is_limited_then_it_tries_again():
     then it follows the route for retry_s (the DWA keeps it safe), then it waits again."""
     route = np.column_stack([np.linspace(10.0, 25.0, 151), np.full(151, 5.0)])
     w = PassageWait(people_wait_s=10.0, retry_s=5.0)
-    pose = np.array([15.8, 5.0, 0.0])
+    pose = np.array([15.0, 5.0, 0.0])
     person = core.world_to_robot(pose, np.array([[17.0, 5.0]]))
-    spot, why = w.update(0.0, True, route, pose, person, np.array([True]))
-    assert spot is None and why.startswith("passage blocked by people at (17.0, 5.0) for 0 s")
-    assert w.update(10.0, True, route, pose, person, np.array([True]))[0] is None
-    assert w.update(10.5, True, route, pose, person, np.array([True])) is None          # tries again ...
-    assert w.update(15.0, True, route, pose, person, np.array([True])) is None
-    assert w.update(15.75, True, route, pose, person, np.array([True]))[1].endswith("for 0 s: waiting for it to clear")
+    walked = np.array([True])
+    assert w.update(0.0, True, route, pose, person, walked)[1].startswith("passage blocked by people at (17.0, 5.0)")
+    assert w.update(10.0, True, route, pose, person, walked) is not None
+    assert w.update(10.5, True, route, pose, person, walked) is None          # tries again ...
+    assert w.update(15.0, True, route, pose, person, walked) is None
+    assert "for 0 s" in w.update(15.75, True, route, pose, person, walked)[1]  # ... and waits again
     # an obstacle that stays put is waited for as long as the route is held
     s = PassageWait(people_wait_s=10.0)
     assert s.update(0.0, True, route, pose, person, np.array([False]))[1].startswith("passage blocked by an obstacle")
-    assert s.update(100.0, True, route, pose, person, np.array([False]))[0] is None
+    assert s.update(100.0, True, route, pose, person, np.array([False])) is not None
 
 
 def test_the_watch_tells_people_who_walked_from_obstacles_that_stay_put(known):
@@ -189,7 +189,7 @@ def test_passage_explain_keeps_the_time_across_a_flipping_plan():
     the passage has been blocked, counted from the first sighting, whichever the plan said."""
     route = np.column_stack([np.linspace(10.0, 25.0, 151), np.full(151, 5.0)])
     w = PassageWait()
-    pose = np.array([15.8, 5.0, 0.0])
+    pose = np.array([15.0, 5.0, 0.0])
     crowd = core.world_to_robot(pose, np.array([[16.9, 4.9], [16.9, 5.1]]))
     assert w.explain(0.0, route, pose, crowd, np.array([True, True])).startswith("passage blocked by people at (16.9")
     assert w.update(3.0, True, route, pose, crowd, np.array([True, True]))[1].startswith(
@@ -198,3 +198,17 @@ def test_passage_explain_keeps_the_time_across_a_flipping_plan():
     assert w.explain(6.0, route, pose, crowd, np.array([True, True])).endswith("for 6 s")
     assert w.explain(6.0, route, pose, np.zeros((0, 2))).endswith("for 6 s")            # unseen a moment
     assert w.explain(9.0, route, pose, np.zeros((0, 2))) == ""                          # gone
+
+
+def test_passage_wait_ignores_what_it_first_meets_at_its_elbows():
+    """Visitors crowding the robot block its route within first_m: that is no passage to wait for."""
+    route = np.column_stack([np.linspace(10.0, 25.0, 151), np.full(151, 5.0)])
+    w = PassageWait(first_m=1.5)
+    pose = np.array([15.8, 5.0, 0.0])
+    near = core.world_to_robot(pose, np.array([[16.9, 5.0]]))              # 1.1 m ahead
+    assert w.update(0.0, True, route, pose, near) is None and w.where is None
+    assert w.explain(0.0, route, pose, near) == ""
+    pose = np.array([14.0, 5.0, 0.0])                                      # seen from 2.9 m: waited for
+    assert w.update(1.0, True, route, pose, core.world_to_robot(pose, np.array([[16.9, 5.0]]))) is not None
+    pose = np.array([15.8, 5.0, 0.0])                                      # and still when it comes near
+    assert w.update(3.0, True, route, pose, near)[0] is None
