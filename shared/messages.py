@@ -304,7 +304,8 @@ class ColliState(Message):
     window_w: F64 = Field(default_factory=lambda: np.zeros(0))
     window_score: F32_2D = Field(default_factory=lambda: np.zeros((0, 0), np.float32))
     obstacles: F32_2D = Field(default_factory=lambda: np.zeros((0, 2), np.float32))  # (N, 2) robot frame
-    obstacle_kind: U8 = Field(default_factory=lambda: np.zeros(0, np.uint8))  # laser sonar ir tactile virtual boundary
+    # laser sonar ir tactile virtual boundary predicted (colli.core's kinds)
+    obstacle_kind: U8 = Field(default_factory=lambda: np.zeros(0, np.uint8))
     virtual_angles: F32 = Field(default_factory=lambda: np.zeros(0, np.float32))   # robot frame, rad
     virtual_ranges: F32 = Field(default_factory=lambda: np.zeros(0, np.float32))   # o* to unseen solids (eq. 24)
     virtual_boundary: F32 = Field(default_factory=lambda: np.zeros(0, np.float32))  # o* to the boundary

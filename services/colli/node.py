@@ -532,7 +532,8 @@ class ColliNode(Node):
         return {"mode": self.mode_info(), "cycles": self.cycles, "cycle_ms": self.cycle_percentiles(),
                 "command": {"v": self.cmd[0], "w": self.cmd[1]}, "reason": st.reason if st else "",
                 "stops": dict(self.stops), "rejected_messages": self.rejected, "braces": self.people.braces,
-                "virtual_sensors": self.sensors.name, "boundary": self.boundary_source}
+                "virtual_sensors": self.sensors.name, "boundary": self.boundary_source,
+                "route_switches": self.route.switches, "passage_waits": self.passage.waits}
 
     def report(self) -> dict:
         r = super().report()
