@@ -19,8 +19,8 @@
    The baseline is the purely sensor-based DWA as it was before people were predicted: no virtual
    sensors, only people's current points, no personal space (speed and separation kept).
 3. The single corridor (sim/museums/corridor.toml): N_CORRIDOR µDWA trials between an exhibit in the hall
-   and one in the back room, VISITORS_CORRIDOR visitors; in every other trial a stool stands in the
-   corridor until STOOL_UNTIL s and is then taken away: the robot must wait and go on.
+   and one in the back room, VISITORS_CORRIDOR visitors; in every other trial two stools stand side by
+   side across the corridor until STOOL_UNTIL s and are then taken away: the robot must wait and go on.
 4. A permanent blockage: a stool put into the east gallery's passage of the Bonn museum ahead of the
    robot (start west of it, goal in the gallery); the time from placing it until the path the robot
    follows keeps 1 m from it (a global detour), None if none within DETOUR_TIMEOUT s.
@@ -71,7 +71,7 @@ CLASSES = {"glass": "glass", "plate": "plates", "person": "people", "wall": "wal
            "stool": "walls"}
 N_CORRIDOR = 20
 VISITORS_CORRIDOR = 20
-CORRIDOR_STOOL = ("s1", 17.0, 5.0)       # in the middle of the corridor
+CORRIDOR_STOOLS = (("s1", 17.0, 4.5), ("s2", 17.0, 5.5))   # side by side across the corridor: closed
 STOOL_UNTIL = 40.0                       # s the stool stands there in the blocked corridor trials
 DETOUR_START, DETOUR_GOAL = (19.5, 11.0, 0.0), (26.5, 8.5, 0.0)   # Bonn: west of the east gallery's passage
 DETOUR_STOOL = ("s3", 23.65, 11.0)       # in that passage
@@ -160,16 +160,16 @@ def who_moved(c: dict) -> str:
 
 
 async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool = False, museum: str = "bonn",
-                 stool: tuple | None = None):
-    """One trial from exhibit a's approach pose to b's; stool: (id, x, y, until) stands there until `until` s."""
+                 stools: tuple | None = None):
+    """One trial from exhibit a's approach pose to b's; stools: ((id, x, y), ...) stand there until STOOL_UNTIL."""
     m = load_museum(museum_path(museum))
     start, goal = m.exhibit(a).approach, m.exhibit(b).approach
     ls, sim, colli, harness = build(variant, start, goal, seed, record, museum,
                                     VISITORS if museum == "bonn" else VISITORS_CORRIDOR)
-    home = None
-    if stool is not None:
-        home = tuple(sim.world.truth()["stools"][sim.world.stool_ids.index(stool[0])])
-        sim.world.move_stool(stool[0], stool[1], stool[2])
+    homes = {}
+    for sid, x, y in stools or ():
+        homes[sid] = tuple(sim.world.truth()["stools"][sim.world.stool_ids.index(sid)])
+        sim.world.move_stool(sid, x, y)
     await ls.start()
     d0 = sim.world.truth()["odometer"]
     reasons: dict[str, int] = {}
@@ -178,9 +178,10 @@ async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool =
         if colli.state is not None and colli.state.reason:
             key = colli.state.reason.split(" (")[0]
             reasons[key] = reasons.get(key, 0) + 1
-        if home is not None and ls.clock.now() >= stool[3]:
-            sim.world.move_stool(stool[0], *home)
-            home = None
+        if homes and ls.clock.now() >= STOOL_UNTIL:
+            for sid, xy in homes.items():
+                sim.world.move_stool(sid, *xy)
+            homes = {}
     t_end = ls.clock.now()
     truths = harness.truths
     moving = sum(0.1 for q in truths if abs(q.v) > 0.05)       # sim.truth comes at 10 Hz
@@ -215,7 +216,7 @@ def collisions(contacts: list[dict], gap: float = SAME_CONTACT_S) -> list[dict]:
 
 
 def run_trial(args) -> dict:
-    return asyncio.run(_trial(*args[:5], museum=args[5], stool=args[6]) if len(args) > 5 else _trial(*args))
+    return asyncio.run(_trial(*args[:5], museum=args[5], stools=args[6]) if len(args) > 5 else _trial(*args))
 
 
 async def _detour(seed: int) -> float | None:
@@ -394,7 +395,7 @@ def main() -> None:
     kernel_speedup(inputs, node.params)
 
     log(f"trials: {n_trials} per variant, Bonn, {VISITORS} visitors {DEFAULT_MIX}, timeout {TIMEOUT:.0f} s; "
-        f"{args.corridor} in the corridor museum ({VISITORS_CORRIDOR} visitors, a stool in the corridor for "
+        f"{args.corridor} in the corridor museum ({VISITORS_CORRIDOR} visitors, two stools closing the corridor for "
         f"{STOOL_UNTIL:.0f} s in every other one); a permanent blockage for the detour")
     corridor = load_museum(museum_path("corridor"))
     hall = [e.id for e in corridor.exhibits if not e.web_only and e.position[0] < 14.0]
@@ -406,7 +407,7 @@ def main() -> None:
         cpairs.append((a, b) if k % 4 < 2 else (b, a))
     cseeds = [int(s) for s in crng.integers(1, 2**31 - 1, args.corridor)]
     tasks = [(v, k, pairs[k][0], pairs[k][1], seeds[k]) for k in range(n_trials) for v in ("mudwa", "sensor-only")]
-    tasks += [("corridor", k, *cpairs[k], cseeds[k], "corridor", (*CORRIDOR_STOOL, STOOL_UNTIL) if k % 2 else None)
+    tasks += [("corridor", k, *cpairs[k], cseeds[k], "corridor", CORRIDOR_STOOLS if k % 2 else None)
               for k in range(args.corridor)]
     results: dict[str, list[dict]] = {"mudwa": [], "sensor-only": [], "corridor": []}
     # spawn, not fork: the localizer's parallel kernels have started OpenMP threads in this process
