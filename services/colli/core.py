@@ -714,6 +714,38 @@ def back_along(path: np.ndarray, i: int, back: float) -> int:
     return i0 + int(ok[-1]) if len(ok) else i0
 
 
+def passage_width(path: np.ndarray, i: int, solid: np.ndarray, other: np.ndarray, slab: float,
+                  half_width: float) -> float:
+    """The widest gap (m) across a route (N, 2) at its point i between the obstacle points within `slab` of
+    the line through point i across the route and within half_width either side of it. solid (M, 2): points
+    the map explains (walls: nothing lies beyond them for the robot); other (K, 2): points it does not
+    (people, stools: there may be floor beyond them). Where the outermost point on a side is not a wall,
+    or there is none, that side counts as open out to half_width."""
+    p = np.asarray(path, dtype=np.float64).reshape(-1, 2)
+    a, b = p[max(i - 1, 0)], p[min(i + 1, len(p) - 1)]
+    d = b - a
+    n = float(math.hypot(*d))
+    if n < 1e-9:
+        return 2.0 * half_width
+    d /= n
+
+    def across(q: np.ndarray) -> np.ndarray:
+        rel = np.asarray(q, dtype=np.float64).reshape(-1, 2) - p[i]
+        off = rel[:, 0] * -d[1] + rel[:, 1] * d[0]
+        return off[(np.abs(rel @ d) <= slab) & (np.abs(off) < half_width)]
+
+    walls, rest = across(solid), across(other)
+    cut = [walls, rest]
+    for side in (-1.0, 1.0):
+        w = walls[walls * side > 0]
+        r = rest[rest * side > 0]
+        outer_wall = float(np.abs(w).max()) if len(w) else -1.0
+        outer_rest = float(np.abs(r).max()) if len(r) else -1.0
+        if outer_rest > outer_wall or outer_wall < 0:
+            cut.append(np.array([side * half_width]))
+    return float(np.diff(np.sort(np.concatenate(cut))).max()) if sum(map(len, cut)) > 1 else 2.0 * half_width
+
+
 @dataclass
 class PassageWait:
     """Waiting for a blocked passage to open (§5.3; issue 17's single corridor). When the planner finds no
@@ -725,13 +757,17 @@ class PassageWait:
     people_wait_s, then follows the route as before (slowly, making way) for retry_s before it waits for
     them again; an obstacle that stays put it waits for as long as the route is held."""
 
-    clearance: float = 0.32        # m: a route point this close to an obstacle point is blocked (radius + margin)
+    clearance: float = 0.36        # m: a route point this close to an obstacle point is blocked (the radius, the
+                                   # margin and the personal space at a standstill: what the DWA keeps)
     reach: float = 4.0             # m along the route watched
     back: float = 1.0              # m before the blockage where it waits
     arrive: float = 0.25           # m from the waiting place at which it stops
     forget_s: float = 2.0          # s without seeing the blockage before it counts as gone
     same_m: float = 1.0            # m: a blockage seen this near the last one is the same one
     first_m: float = 1.5           # m from the robot: a blockage first seen nearer is not a passage's
+    passable: float = 0.7          # m: a gap this wide across the route lets it by (2 (radius + margin) + 6 cm)
+    slab: float = 0.3              # m along the route either side of the blockage where the gap is measured
+    half_width: float = 2.0        # m either side of the route watched for a way past
     people_wait_s: float = 10.0
     retry_s: float = 10.0
     since: float = -math.inf       # when the current blockage was first seen
@@ -742,17 +778,19 @@ class PassageWait:
     waits: int = 0                 # blockages waited for
 
     def update(self, now: float, held: bool, points: np.ndarray, pose: np.ndarray, xy: np.ndarray,
-               moved: np.ndarray | None = None) -> tuple[np.ndarray | None, str] | None:
+               moved: np.ndarray | None = None, walls: np.ndarray | None = None
+               ) -> tuple[np.ndarray | None, str] | None:
         """None: not blocked (follow the route). Else (target, reason): target the waiting place (robot
         frame) or None (stand still there). points: the route (world); pose: the robot's; xy: points no
-        solid explains (robot frame); moved (N,): which of them belong to people seen walking."""
+        solid explains (robot frame); moved (N,): which of them belong to people seen walking; walls: laser
+        points the map explains (robot frame), between which the gap past the blockage is measured."""
         if not held:
             self.retry_until = -math.inf      # the blockage itself is remembered: the plan may flip back
             return None
         if now < self.retry_until:
             return None
         path = world_to_robot(pose, points)
-        i = self._blockage(now, path, pose, xy, moved)
+        i = self._blockage(now, path, pose, xy, moved, walls)
         if i is None:
             return None
         if self.by_people and now - self.since > self.people_wait_s:
@@ -767,21 +805,29 @@ class PassageWait:
         return spot.copy(), reason + ": driving to a place to wait"
 
     def explain(self, now: float, points: np.ndarray, pose: np.ndarray, xy: np.ndarray,
-                moved: np.ndarray | None = None) -> str:
+                moved: np.ndarray | None = None, walls: np.ndarray | None = None) -> str:
         """Why a robot that has a path but stands still does not get on ('' if its route is clear): people or
         an obstacle on the route, for how long (the planner may flip between a path and none meanwhile)."""
         path = world_to_robot(pose, points)
-        if self._blockage(now, path, pose, xy, moved) is None:
+        if self._blockage(now, path, pose, xy, moved, walls) is None:
             return ""
         return self._reason(now)
 
     def _blockage(self, now: float, path: np.ndarray, pose: np.ndarray, xy: np.ndarray,
-                  moved: np.ndarray | None) -> int | None:
-        """The index of the route point (robot frame) first blocked, remembering the blockage (where, since
-        when, by whom) for forget_s after it was last seen; None if there is none."""
+                  moved: np.ndarray | None, walls: np.ndarray | None) -> int | None:
+        """The index of the route point (robot frame) first blocked with no gap past it the robot fits
+        through, remembering the blockage (where, since when, by whom) for forget_s after it was last seen;
+        None if there is none."""
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         moved = np.zeros(len(xy), dtype=bool) if moved is None else np.asarray(moved, dtype=bool).ravel()
         i = first_blocked(path, xy, self.clearance, self.reach)
+        if i is not None:
+            # The gap past it, measured across the route where the blockage stands.
+            c = xy[np.hypot(xy[:, 0] - path[i, 0], xy[:, 1] - path[i, 1]) <= self.clearance].mean(axis=0)
+            ic = int(np.argmin(np.hypot(path[:, 0] - c[0], path[:, 1] - c[1])))
+            solid = np.zeros((0, 2)) if walls is None else walls
+            if passage_width(path, ic, solid, xy, self.slab, self.half_width) >= self.passable:
+                i = None                   # something on the route, but a way past it: the DWA takes it
         if i is None:
             if self.where is None or now - self.seen > self.forget_s:
                 self.where = None

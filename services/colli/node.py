@@ -449,10 +449,11 @@ class ColliNode(Node):
         if route is None:
             self.passage.update(now, False, np.zeros((0, 2)), pose_now, np.zeros((0, 2)))
             return None, math.inf, why, False
-        wait = self.passage.update(now, held, route.points, pose_now, view.unexpected, view.moved)
+        seen = (view.unexpected, view.moved, view.explained)
+        wait = self.passage.update(now, held, route.points, pose_now, *seen)
         note = "plan unreachable: following the last path" if held else ""
         if not held and abs(self._velocity(now)[0]) < self.params.pushed_speed:
-            note = self.passage.explain(now, route.points, pose_now, view.unexpected, view.moved)
+            note = self.passage.explain(now, route.points, pose_now, *seen)
         if wait is not None:
             spot, reason = wait
             if spot is None:

@@ -182,6 +182,7 @@ class PeopleView:
     predicted: Obstacles = field(default_factory=Obstacles.empty)   # swept_people: where walkers will be
     unexpected: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))   # laser points no solid explains
     moved: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))  # per point: of a person who moved
+    explained: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))   # laser points a solid explains
 
 
 @dataclass
@@ -277,9 +278,12 @@ class PeopleWatch:
         p = self.params
         mask = self.unexpected_mask(obstacles, pose)
         laser = obstacles.xy[mask & (obstacles.kind == core.LASER)]
+        explained = np.zeros((0, 2))
         if laser_far is not None and pose is not None:
             far = np.asarray(laser_far, dtype=np.float64).reshape(-1, 2)
-            far = far[self.known.unexpected(transform_points(pose, far), self.unexpected_m)] if len(far) else far
+            if len(far):
+                odd = self.known.unexpected(transform_points(pose, far), self.unexpected_m)
+                far, explained = far[odd], far[~odd]
         else:
             far = laser
         nearest, vel, labels = self.track_labelled(now, far, odom)
@@ -290,7 +294,7 @@ class PeopleWatch:
         predicted = swept_people(far, labels, vel, p.stopping_time(v_odom), v_odom, p) if self.predict \
             else Obstacles.empty()
         return PeopleView(mask, nearest_person(shown, p), stop_short_speed(nearest, vel, p), brace, way, predicted,
-                          far, self.moved[labels] if len(labels) else np.zeros(0, dtype=bool))
+                          far, self.moved[labels] if len(labels) else np.zeros(0, dtype=bool), explained)
 
     def _brace(self, now: float, people: Obstacles, odom: tuple | None, v_odom: float,
                readings: VirtualReadings | None, room: Callable[[float], float] | None) -> np.ndarray | None:

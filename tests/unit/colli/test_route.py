@@ -21,6 +21,10 @@ def _path(t: float, pts, cost: float, goal=(8.0, 10.0), label: str = "tour", sta
                     goal=Pose(x=goal[0], y=goal[1], theta=0.0), goals=[Pose(x=goal[0], y=goal[1], theta=0.0)])
 
 
+_XS = np.arange(15.0, 19.0, 0.08)
+WALLS = np.vstack([np.column_stack([_XS, np.full(len(_XS), 4.0)]), np.column_stack([_XS, np.full(len(_XS), 6.0)])])
+TWO = np.array([[16.8, 4.5], [16.85, 4.35], [16.85, 4.65], [16.8, 5.5], [16.85, 5.35], [16.85, 5.65]])
+ONE = np.array([[16.8, 5.0], [16.85, 4.85], [16.85, 5.15]])
 EAST = np.column_stack([np.linspace(2, 8, 40), np.full(40, 10.0)])
 NORTH = np.vstack([np.column_stack([np.full(20, 2.0), np.linspace(10, 13, 20)]),
                    np.column_stack([np.linspace(2, 8, 20), np.full(20, 13.0)])])
@@ -80,24 +84,50 @@ def test_first_blocked_and_back_along():
     assert core.back_along(path, 5, 1.0) == 10
 
 
+LINE = np.column_stack([np.full(19, 17.0), np.linspace(4.1, 5.9, 19)])    # across the corridor at x = 17
+ROUTE = np.column_stack([np.linspace(10.0, 25.0, 151), np.full(151, 5.0)])    # along it, y = 5
+
+
+def _seen(pose, what=LINE):
+    """What the laser shows from pose (robot frame): the blockage and the corridor's walls."""
+    return core.world_to_robot(pose, what), core.world_to_robot(pose, WALLS)
+
+
 def test_passage_wait_drives_to_a_place_before_the_blockage_waits_and_goes_on():
-    """Route east along y = 5; a stool at x = 17 that the planner cannot get past."""
-    route = np.column_stack([np.linspace(10.0, 25.0, 151), np.full(151, 5.0)])
-    stool_world = np.array([[17.0, 5.0]])
+    """Route east along y = 5 through the corridor; something closes it at x = 17, the planner finds no way."""
     w = PassageWait()
     pose = np.array([14.0, 5.0, 0.0])
-    seen = core.world_to_robot(pose, stool_world)
-    assert w.update(0.0, False, route, pose, seen) is None                 # the planner has a way: follow
-    spot, why = w.update(1.0, True, route, pose, seen)
-    assert spot[0] == pytest.approx(2.0 - w.clearance, abs=0.06) and abs(spot[1]) < 1e-9   # 1 m before it
+    xy, walls = _seen(pose)
+    assert w.update(0.0, False, ROUTE, pose, xy, None, walls) is None          # the planner has a way: follow
+    spot, why = w.update(1.0, True, ROUTE, pose, xy, None, walls)
+    assert spot[0] == pytest.approx(3.0 - w.clearance - w.back, abs=0.06) and abs(spot[1]) < 1e-9   # 1 m before
     assert why.startswith("passage blocked by an obstacle at (17.0, 5.0) for 0 s")
     pose = np.array([15.8, 5.0, 0.0])                                      # there: it stands
-    spot, why = w.update(41.0, True, route, pose, core.world_to_robot(pose, stool_world))
+    xy, walls = _seen(pose)
+    spot, why = w.update(41.0, True, ROUTE, pose, xy, None, walls)
     assert spot is None and "for 40 s: waiting" in why and w.waits == 1
     # the laser turned away from it for a moment: still waiting; for longer than forget_s: it is gone
-    assert w.update(42.0, True, route, pose, np.zeros((0, 2)))[0] is None
-    assert w.update(45.0, True, route, pose, np.zeros((0, 2))) is None
-    assert w.update(46.0, False, route, pose, np.zeros((0, 2))) is None   # and the planner found the way
+    assert w.update(42.0, True, ROUTE, pose, np.zeros((0, 2)), None, walls)[0] is None
+    assert w.update(45.0, True, ROUTE, pose, np.zeros((0, 2)), None, walls) is None
+    assert w.update(46.0, False, ROUTE, pose, np.zeros((0, 2)), None, walls) is None   # the planner has a way
+
+
+def test_passage_wait_for_people_is_limited_then_it_tries_again():
+    """People who stand in the way because the robot stands (escorts, blockers) are waited for people_wait_s,
+    then it follows the route for retry_s (the DWA keeps it safe), then it waits again."""
+    w = PassageWait(people_wait_s=10.0, retry_s=5.0)
+    pose = np.array([15.0, 5.0, 0.0])
+    xy, walls = _seen(pose)
+    walked = np.ones(len(LINE), dtype=bool)
+    assert w.update(0.0, True, ROUTE, pose, xy, walked, walls)[1].startswith("passage blocked by people at (17.0, 5.0)")
+    assert w.update(10.0, True, ROUTE, pose, xy, walked, walls) is not None
+    assert w.update(10.5, True, ROUTE, pose, xy, walked, walls) is None          # tries again ...
+    assert w.update(15.0, True, ROUTE, pose, xy, walked, walls) is None
+    assert "for 0 s" in w.update(15.75, True, ROUTE, pose, xy, walked, walls)[1]  # ... and waits again
+    # an obstacle that stays put is waited for as long as the route is held
+    s = PassageWait(people_wait_s=10.0)
+    assert s.update(0.0, True, ROUTE, pose, xy, ~walked, walls)[1].startswith("passage blocked by an obstacle")
+    assert s.update(100.0, True, ROUTE, pose, xy, ~walked, walls) is not None
 
 
 def test_personal_space_grows_with_speed_and_people_points_keep_it():
@@ -146,25 +176,6 @@ def test_a_walker_crossing_ahead_slows_the_evaluation_only_with_prediction():
     assert swept.dist[0, 0] < 1.6
 
 
-def test_passage_wait_for_people_is_limited_then_it_tries_again():
-    """People who stand in the way because the robot stands (escorts, blockers) are waited for people_wait_s,
-    then it follows the route for retry_s (the DWA keeps it safe), then it waits again."""
-    route = np.column_stack([np.linspace(10.0, 25.0, 151), np.full(151, 5.0)])
-    w = PassageWait(people_wait_s=10.0, retry_s=5.0)
-    pose = np.array([15.0, 5.0, 0.0])
-    person = core.world_to_robot(pose, np.array([[17.0, 5.0]]))
-    walked = np.array([True])
-    assert w.update(0.0, True, route, pose, person, walked)[1].startswith("passage blocked by people at (17.0, 5.0)")
-    assert w.update(10.0, True, route, pose, person, walked) is not None
-    assert w.update(10.5, True, route, pose, person, walked) is None          # tries again ...
-    assert w.update(15.0, True, route, pose, person, walked) is None
-    assert "for 0 s" in w.update(15.75, True, route, pose, person, walked)[1]  # ... and waits again
-    # an obstacle that stays put is waited for as long as the route is held
-    s = PassageWait(people_wait_s=10.0)
-    assert s.update(0.0, True, route, pose, person, np.array([False]))[1].startswith("passage blocked by an obstacle")
-    assert s.update(100.0, True, route, pose, person, np.array([False])) is not None
-
-
 def test_the_watch_tells_people_who_walked_from_obstacles_that_stay_put(known):
     """A track that was once walking stays a person when it stands; a stool never moved."""
     from services.colli.people import PeopleWatch
@@ -187,28 +198,45 @@ def known():
 def test_passage_explain_keeps_the_time_across_a_flipping_plan():
     """People standing in the corridor: the planner flips between a path and none; the robot says how long
     the passage has been blocked, counted from the first sighting, whichever the plan said."""
-    route = np.column_stack([np.linspace(10.0, 25.0, 151), np.full(151, 5.0)])
     w = PassageWait()
     pose = np.array([15.0, 5.0, 0.0])
-    crowd = core.world_to_robot(pose, np.array([[16.9, 4.9], [16.9, 5.1]]))
-    assert w.explain(0.0, route, pose, crowd, np.array([True, True])).startswith("passage blocked by people at (16.9")
-    assert w.update(3.0, True, route, pose, crowd, np.array([True, True]))[1].startswith(
-        "passage blocked by people at (16.9, 5.0) for 3 s")
-    assert w.update(5.0, False, route, pose, crowd, np.array([True, True])) is None      # a path again
-    assert w.explain(6.0, route, pose, crowd, np.array([True, True])).endswith("for 6 s")
-    assert w.explain(6.0, route, pose, np.zeros((0, 2))).endswith("for 6 s")            # unseen a moment
-    assert w.explain(9.0, route, pose, np.zeros((0, 2))) == ""                          # gone
+    xy, walls = _seen(pose)
+    walked = np.ones(len(LINE), dtype=bool)
+    assert w.explain(0.0, ROUTE, pose, xy, walked, walls).startswith("passage blocked by people at (17.0, 5.0)")
+    assert w.update(3.0, True, ROUTE, pose, xy, walked, walls)[1].startswith(
+        "passage blocked by people at (17.0, 5.0) for 3 s")
+    assert w.update(5.0, False, ROUTE, pose, xy, walked, walls) is None      # a path again
+    assert w.explain(6.0, ROUTE, pose, xy, walked, walls).endswith("for 6 s")
+    assert w.explain(6.0, ROUTE, pose, np.zeros((0, 2)), None, walls).endswith("for 6 s")   # unseen a moment
+    assert w.explain(9.0, ROUTE, pose, np.zeros((0, 2)), None, walls) == ""                 # gone
 
 
 def test_passage_wait_ignores_what_it_first_meets_at_its_elbows():
     """Visitors crowding the robot block its route within first_m: that is no passage to wait for."""
-    route = np.column_stack([np.linspace(10.0, 25.0, 151), np.full(151, 5.0)])
     w = PassageWait(first_m=1.5)
-    pose = np.array([15.8, 5.0, 0.0])
-    near = core.world_to_robot(pose, np.array([[16.9, 5.0]]))              # 1.1 m ahead
-    assert w.update(0.0, True, route, pose, near) is None and w.where is None
-    assert w.explain(0.0, route, pose, near) == ""
-    pose = np.array([14.0, 5.0, 0.0])                                      # seen from 2.9 m: waited for
-    assert w.update(1.0, True, route, pose, core.world_to_robot(pose, np.array([[16.9, 5.0]]))) is not None
-    pose = np.array([15.8, 5.0, 0.0])                                      # and still when it comes near
-    assert w.update(3.0, True, route, pose, near)[0] is None
+    pose = np.array([16.0, 5.0, 0.0])                                      # 1 m before the line
+    xy, walls = _seen(pose)
+    assert w.update(0.0, True, ROUTE, pose, xy, None, walls) is None and w.where is None
+    assert w.explain(0.0, ROUTE, pose, xy, None, walls) == ""
+    far = np.array([14.0, 5.0, 0.0])                                       # seen from 3 m: waited for
+    assert w.update(1.0, True, ROUTE, far, *_seen(far)[:1], None, _seen(far)[1]) is not None
+    assert w.update(3.0, True, ROUTE, pose, xy, None, walls)[0] is None   # and still when it comes near
+
+
+def test_passage_width_and_a_blockage_with_a_way_past_it():
+    """Across a 2 m corridor (walls at y = 4 and 6, route along y = 5): two stools side by side leave 0.7 m
+    between their faces' points, too little for the robot; one stool in the middle leaves 0.85 m either
+    side: the DWA drives past it; in open floor nothing beyond a visitor is closed."""
+    route = np.column_stack([np.linspace(10.0, 25.0, 151), np.full(151, 5.0)])
+    pose = np.array([14.0, 5.0, 0.0])
+    rf = lambda q: core.world_to_robot(pose, q)  # noqa: E731
+    path = rf(route)
+    assert core.first_blocked(path, rf(TWO), 0.36, 4.0) is not None
+    assert core.first_blocked(path, rf(ONE), 0.36, 4.0) is not None
+    j = 68                                                                      # x = 16.8, across the stools
+    assert core.passage_width(path, j, rf(WALLS), rf(TWO), 0.3, 2.0) == pytest.approx(0.7, abs=0.01)
+    assert core.passage_width(path, j, rf(WALLS), rf(ONE), 0.3, 2.0) == pytest.approx(0.85, abs=0.01)
+    assert core.passage_width(path, j, np.zeros((0, 2)), rf(ONE), 0.3, 2.0) == pytest.approx(1.85, abs=0.01)
+    w = PassageWait(passable=0.75)
+    assert w.update(0.0, True, route, pose, rf(ONE), None, rf(WALLS)) is None
+    assert w.update(0.0, True, route, pose, rf(TWO), None, rf(WALLS)) is not None
