@@ -88,9 +88,9 @@ class DwaParams:
     people_margin: float = 0.05           # m the robot keeps from a person on top of its stopping distance
     people_cone: float = math.radians(88.0)   # people within this of straight ahead slow it
     people_corridor: float = 0.8          # m either side of the line ahead: the nearest person "ahead"
-    people_space: float = 0.05            # m of personal space kept round people at a standstill (§5.3) ...
-    people_space_gain: float = 0.2        # ... plus this many m per m/s of the robot's speed
-    predict_noise: float = 0.2            # m/s: a person tracked slower than this is standing (no sweep)
+    people_space: float = 0.0             # m of personal space kept round people at a standstill (§5.3) ...
+    people_space_gain: float = 0.25       # ... plus this many m per m/s of the robot's speed
+    predict_noise: float = 0.3            # m/s: a person tracked slower than this is standing (no sweep)
     predict_speed: float = 1.6            # m/s: the fastest a person is predicted to walk
     predict_step: float = 0.25            # s between the predicted positions of a walking person
     goal_creep: float = 0.12              # m/s the robot may still creep at when almost at its goal
@@ -757,8 +757,8 @@ class PassageWait:
     people_wait_s, then follows the route as before (slowly, making way) for retry_s before it waits for
     them again; an obstacle that stays put it waits for as long as the route is held."""
 
-    clearance: float = 0.36        # m: a route point this close to an obstacle point is blocked (the radius, the
-                                   # margin and the personal space at a standstill: what the DWA keeps)
+    clearance: float = 0.36        # m: a route point this close to an obstacle point is blocked (the radius and
+                                   # the margin the DWA keeps, and 4 cm)
     reach: float = 4.0             # m along the route watched
     back: float = 1.0              # m before the blockage where it waits
     arrive: float = 0.25           # m from the waiting place at which it stops

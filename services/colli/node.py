@@ -100,8 +100,8 @@ class ColliSettings(Settings):
     people_corridor: float = Field(0.8, gt=0, le=5, description="m either side of the way: the nearest person ahead")
     predict_people: bool = Field(True, description="walking people's positions over the stopping time are "
                                  "obstacles too (§5.3); False: only where they are now")
-    people_space: float = Field(0.05, ge=0, le=1, description="m of personal space round people at a standstill")
-    people_space_gain: float = Field(0.2, ge=0, le=2, description="m more personal space per m/s of speed")
+    people_space: float = Field(0.0, ge=0, le=1, description="m of personal space round people at a standstill")
+    people_space_gain: float = Field(0.25, ge=0, le=2, description="m more personal space per m/s of speed")
 
 
 SETTINGS = ColliSettings

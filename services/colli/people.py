@@ -155,6 +155,14 @@ def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horiz
     u = np.column_stack([np.minimum(u[:, 0], 0.0), u[:, 1]])
     speed = np.hypot(u[:, 0], u[:, 1])
     u = u * (np.minimum(speed, params.predict_speed) / np.maximum(speed, 1e-9))[:, None]
+    # Each person's outline by three points (its ends and the point nearest the robot; they are a person's
+    # width apart at most, and swept along they cover the way the person takes): fewer points to check.
+    order = np.lexsort((np.hypot(xy[:, 0], xy[:, 1]), lab))
+    keep = np.zeros(len(xy), dtype=bool)
+    keep[np.unique(lab, return_index=True)[1]] = True                           # first in scan order
+    keep[len(lab) - 1 - np.unique(lab[::-1], return_index=True)[1]] = True       # last
+    keep[order[np.r_[True, np.diff(lab[order]) != 0]]] = True                    # nearest the robot
+    xy, lab = xy[keep], lab[keep]
     walking = (speed >= params.predict_noise)[lab]
     if not walking.any():
         return Obstacles.empty()
