@@ -17,7 +17,8 @@
    it, pushing it into something). Contacts with the same object less than SAME_CONTACT_S apart are one.
    Classes: glass, plates, people, walls (walls, exhibits and stools: the obstacles the lasers see).
    The baseline is the purely sensor-based DWA as it was before people were predicted: no virtual
-   sensors, only people's current points, no personal space (speed and separation kept).
+   sensors, only people's current points, no personal space (speed and separation kept), no waiting at
+   blocked passages.
 3. The single corridor (sim/museums/corridor.toml): N_CORRIDOR µDWA trials between an exhibit in the hall
    and one in the back room, VISITORS_CORRIDOR visitors; in every other trial two stools stand side by
    side across the corridor until STOOL_UNTIL s and are then taken away: the robot must wait and go on.
@@ -77,7 +78,8 @@ DETOUR_START, DETOUR_GOAL = (19.5, 11.0, 0.0), (26.5, 8.5, 0.0)   # Bonn: west o
 DETOUR_STOOL = ("s3", 23.65, 11.0)       # in that passage
 DETOUR_TIMEOUT = 60.0
 MOVED = 0.05                             # m/s: slower than this toward a contact is not moving into it
-BASELINE = {"virtual_sensors": False, "predict_people": False, "people_space": 0.0, "people_space_gain": 0.0}
+BASELINE = {"virtual_sensors": False, "predict_people": False, "people_space": 0.0, "people_space_gain": 0.0,
+            "passage_wait": False}
 
 
 def log(msg: str) -> None:

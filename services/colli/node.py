@@ -100,6 +100,8 @@ class ColliSettings(Settings):
     people_corridor: float = Field(0.8, gt=0, le=5, description="m either side of the way: the nearest person ahead")
     predict_people: bool = Field(True, description="walking people's positions over the stopping time are "
                                  "obstacles too (§5.3); False: only where they are now")
+    passage_wait: bool = Field(True, description="when the planner finds no way and the route is blocked ahead, "
+                               "wait before the blockage (and say why) instead of following the last path into it")
     people_space: float = Field(0.0, ge=0, le=1, description="m of personal space round people at a standstill")
     people_space_gain: float = Field(0.25, ge=0, le=2, description="m more personal space per m/s of speed")
 
@@ -450,7 +452,7 @@ class ColliNode(Node):
             self.passage.update(now, False, np.zeros((0, 2)), pose_now, np.zeros((0, 2)))
             return None, math.inf, why, False
         seen = (view.unexpected, view.moved, view.explained)
-        wait = self.passage.update(now, held, route.points, pose_now, *seen)
+        wait = self.passage.update(now, held, route.points, pose_now, *seen) if self.settings.passage_wait else None
         note = "plan unreachable: following the last path" if held else ""
         if not held and abs(self._velocity(now)[0]) < self.params.pushed_speed:
             note = self.passage.explain(now, route.points, pose_now, *seen)
