@@ -301,8 +301,9 @@ def numpy_evaluate(vs: np.ndarray, ws: np.ndarray, obs: core.Obstacles, target, 
     return score.reshape(len(vs), len(ws))
 
 
-def replay_cycles(node: ColliNode, recorded: list[tuple[float, dict]]) -> tuple[float, float, list]:
-    """Each recorded cycle replayed REPEATS times; p50 and p99 (ms) per repeat, medians over the repeats."""
+def replay_cycles(node: ColliNode, recorded: list[tuple[float, dict]], repeats: int = REPEATS
+                  ) -> tuple[float, float, list]:
+    """Each recorded cycle replayed `repeats` times; p50 and p99 (ms) per repeat, medians over the repeats."""
     def restore(snap: dict) -> None:
         for k, v in snap.items():
             setattr(node, k, v)
@@ -310,7 +311,7 @@ def replay_cycles(node: ColliNode, recorded: list[tuple[float, dict]]) -> tuple[
     inputs = []
     p50s, p99s = [], []
     recorded = list(recorded)
-    for rep in range(REPEATS):
+    for rep in range(repeats):
         times = []
         for now, snap in recorded:
             restore(snap)
@@ -321,7 +322,7 @@ def replay_cycles(node: ColliNode, recorded: list[tuple[float, dict]]) -> tuple[
                 inputs.append((node.inputs["obstacles"], node.inputs["target"], node.decision.window))
         p50s.append(float(np.percentile(times, 50)))
         p99s.append(float(np.percentile(times, 99)))
-        log(f"  replay {rep + 1}/{REPEATS}: {len(times)} cycles, p50 {p50s[-1]:.3f} ms, p99 {p99s[-1]:.3f} ms")
+        log(f"  replay {rep + 1}/{repeats}: {len(times)} cycles, p50 {p50s[-1]:.3f} ms, p99 {p99s[-1]:.3f} ms")
     return statistics.median(p50s), statistics.median(p99s), inputs
 
 
@@ -379,6 +380,8 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=N_TRIALS, help="trials per variant (>= 30 for the figures)")
     ap.add_argument("--seed", type=int, default=SEED, help="seed of the exhibit pairs and the trials' seeds")
     ap.add_argument("--corridor", type=int, default=N_CORRIDOR, help="trials in the corridor museum")
+    ap.add_argument("--workers", type=int, default=2, help="processes the trials run in")
+    ap.add_argument("--repeats", type=int, default=REPEATS, help="replays of the recorded cycles (timing)")
     args = ap.parse_args()
     n_trials = args.trials
     museum = load_default_museum()
@@ -393,7 +396,7 @@ def main() -> None:
     log(f"  {len(rec['recorded'])} cycles recorded ({rec['distance']:.1f} m, arrived {rec['arrived']}); live "
         f"cycle p50 {np.percentile(rec['cycle_ms'], 50):.3f} ms, p99 {np.percentile(rec['cycle_ms'], 99):.3f} ms")
     node = rec["node"]
-    p50, p99, inputs = replay_cycles(node, rec["recorded"])
+    p50, p99, inputs = replay_cycles(node, rec["recorded"], args.repeats)
     kernel_speedup(inputs, node.params)
 
     log(f"trials: {n_trials} per variant, Bonn, {VISITORS} visitors {DEFAULT_MIX}, timeout {TIMEOUT:.0f} s; "
@@ -413,7 +416,7 @@ def main() -> None:
               for k in range(args.corridor)]
     results: dict[str, list[dict]] = {"mudwa": [], "sensor-only": [], "corridor": []}
     # spawn, not fork: the localizer's parallel kernels have started OpenMP threads in this process
-    with ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         detour = pool.submit(run_detour, args.seed)
         for task, r in zip(tasks, pool.map(run_trial, tasks), strict=True):
             results[task[0]].append(r)
