@@ -43,6 +43,7 @@ lint: $(TESTSTAMP)
 	$(BIN)/python -m ruff check .
 
 bench: $(TESTSTAMP)
+	$(BIN)/python -m pip install -q -c $(LOCK) -e '.[test,bench]'
 	for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b | tail -1; done
 
 # A fresh venv resolves pyproject.toml's ranges (runtime, test and bench extras) anew and pins what it got.
