@@ -199,6 +199,20 @@ def test_bonn_has_narrow_passages(bonn):
     assert (sizes > 20.0).sum() >= 3
 
 
+def test_the_corridor_museums_back_room_has_one_way_in():
+    """sim/museums/corridor.toml: closing the 2 m corridor (x 14-20) parts the hall from the back room."""
+    m = load_museum(museum_path("corridor"))
+    cad = cad_map(m, resolution=0.05)
+    free = ~(cad.solid | cad.outside)
+    cx, _ = cad.grid.cell_centers()
+    labels, _ = ndimage.label(free)
+    home, room = _cell(cad, *m.home[:2]), _cell(cad, *m.exhibit("4").approach[:2])
+    assert labels[home[1], home[0]] == labels[room[1], room[0]] != 0
+    cut, _ = ndimage.label(free & ~((cx > 16.9) & (cx < 17.1)))
+    assert cut[home[1], home[0]] != cut[room[1], room[0]]
+    assert {e.id for e in m.exhibits if e.position[0] > 20.0} == {"4", "5", "6"}
+
+
 def test_walls_are_closed(shipped):
     """No free 4-connected path leads from outside the building to its inside."""
     cad = cad_map(shipped, resolution=0.15)
