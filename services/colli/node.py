@@ -421,7 +421,9 @@ class ColliNode(Node):
         target, goal_dist, steer = None, math.inf, False
         v_now, w_now = self._velocity(now)
         room = None
-        if readings is not None and pose_now is not None and self.settings.boundary:
+        # Braced against pushes toward the boundary only where a hazard lies beyond it (the staircase, §5.3):
+        # elsewhere the boundary is the walls' offset, and bracing in a corridor would hold the robot fast.
+        if readings is not None and pose_now is not None and self.settings.boundary and self.museum.hazards:
             def room(bearing: float) -> float:
                 return self.map_sensors.boundary_along(pose_now, bearing, p.brace_range)
         # Last cycle's path target says where making way should rather lead (this cycle's needs the people).
