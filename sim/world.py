@@ -378,13 +378,25 @@ class World:
             cx, cy = float(c.x), float(c.y)
         else:
             cx, cy = float(self._robot.position.x), float(self._robot.position.y)
+        # Who moved into whom: each body's velocity toward the other along the line from the robot's centre
+        # to the contact point, at the instant before the impact is resolved (ground truth for bench/colli).
+        rx, ry = float(robot_shape.body.position.x), float(robot_shape.body.position.y)
+        ux, uy = cx - rx, cy - ry
+        un = math.hypot(ux, uy)
+        ux, uy = (ux / un, uy / un) if un > 1e-9 else (float(n.x), float(n.y))
+        robot_toward = float(va.x * ux + va.y * uy)
+        th = float(robot_shape.body.angle)
+        robot_v = float(va.x * math.cos(th) + va.y * math.sin(th))       # forward speed (< 0: pushed back)
+        other_toward = float(-(vb.x * ux + vb.y * uy))
         contact = {"t": self._t_contact, "what": KIND_NAMES[kind], "id": ident, "speed": float(speed),
-                   "x": cx, "y": cy}
+                   "x": cx, "y": cy, "robot_toward": robot_toward, "other_toward": other_toward, "robot_v": robot_v}
         self.contacts.append(contact)
         self.all_contacts.append(contact)
 
     def pop_contacts(self) -> list[dict[str, Any]]:
-        """The robot's new contacts since the last call: {"t", "what", "id", "speed", "x", "y"}."""
+        """The robot's new contacts since the last call: {"t", "what", "id", "speed", "x", "y", "robot_toward",
+        "other_toward", "robot_v"} (each body's speed toward the other at the impact and the robot's forward
+        speed, m/s)."""
         out, self.contacts = self.contacts, []
         return out
 
@@ -542,6 +554,20 @@ class World:
             self._space.add(*self._vis_bodies, *self._vis_shapes)
         self.crowd = crowd
         self._index_bodies()
+
+    def move_visitor(self, i: int, x: float, y: float) -> None:
+        """Teleport visitor i (tests: a scripted walker starts here); refuses unknown indices and solid spots."""
+        if not (isinstance(i, int | np.integer) and 0 <= i < len(self._vis_bodies)):
+            raise ValueError(f"move_visitor: expected a visitor index in [0, {len(self._vis_bodies)}), got {i!r}")
+        self._check_inside("move_visitor", x, y)
+        body = self._vis_bodies[i]
+        hit = self._static_overlap(x, y, float(self._vis_shapes[i].radius))
+        if hit is not None:
+            raise ValueError(f"move_visitor: visitor {i} at ({x:.2f}, {y:.2f}) would overlap {hit}")
+        body.position = (float(x), float(y))
+        body.velocity = (0.0, 0.0)
+        self._space.reindex_shapes_for_body(body)
+        self._read_state()
 
     def move_stool(self, stool_id: str, x: float, y: float) -> None:
         """Teleport a stool (a carried one is taken from its carrier); refuses unknown ids and solid spots."""
