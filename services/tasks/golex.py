@@ -58,6 +58,7 @@ HELP_TEXT = ("Hello, I am RHINO, a tour-guide robot. Press the red button for to
              "button for tour two and I will show you the exhibits. People on the Internet can send me "
              "to exhibits too. I find my way with my lasers and sonars and I will not bump into you.")
 IDLE_LAMPS = ["red", "yellow", "green"]
+HERE = "here"            # the place where a drive was given up (the robot's pose then)
 
 
 @dataclass(frozen=True)
@@ -152,6 +153,8 @@ class TaskControl:
         self.dist_source = "none"
         self.dist_t = 0.0
         self.deferred: dict[str, float] = {}  # items without a path now -> since when
+        self.retry_at: dict[str, float] = {}  # items whose goal failed -> when to try again
+        self.last_pose: tuple[float, float, float] | None = None
         self.query: dict | None = None        # the distance query out: id, keys, t
         # Execution state (journalled)
         self.program = ""                     # internet_tourguide | visitor_tour | home | "" (idle)
@@ -262,11 +265,16 @@ class TaskControl:
         """What to do now (monitoring, button presses, the next action); the directives to publish."""
         out: list[Directive] = []
         self.event = ""
+        if inputs.pose is not None:
+            self.last_pose = (inputs.pose.x, inputs.pose.y, inputs.pose.theta)
         for colour in inputs.presses:
             out += self._press(colour, now)
         out += self._monitor_localization(now, inputs.pose)
         if self.paused:
             return out
+        for k in [k for k, t in self.retry_at.items() if t <= now]:
+            del self.retry_at[k]               # its wait is over: plan it in again
+            self.dirty = True
         for _ in range(8):                 # zero-time actions (offer done, skips) follow at once
             before = (self.current, len(self.todo))
             out += self._advance(now, inputs)
@@ -314,7 +322,7 @@ class TaskControl:
                 self.dirty = False
                 return self._idle_screen() if self.lamps != IDLE_LAMPS else []
             self.program, self.remaining = program, Call(program)
-        pending = [k for k in self.queue.pending() if k in self.poses]
+        pending = [k for k in self.queue.pending() if k in self.poses and self.retry_at.get(k, 0.0) <= now]
         places, query = self._places([self.location, HOME] + pending + list(self.tour_left), now)
         if places is None:
             self.text = "planning the tour"
@@ -326,10 +334,8 @@ class TaskControl:
             # Visitors standing at a viewpoint make it unreachable for a while: ask again before giving up.
             first = self.deferred.setdefault(k, now)
             if now - first >= self.p.defer_s:
-                self.deferred.pop(k)
                 self._skip_item(k, now, f"no path to it on the map for {self.p.defer_s:.0f} s")
-        for k in [k for k in self.deferred if k not in sched.unreachable]:
-            self.deferred.pop(k)
+
         nxt = self._choose_program()
         ends = not sched.actions or (all(a == ("drive", HOME) for a in sched.actions) and nxt not in ("", "home"))
         if ends and depth < 3 and not (isinstance(self.remaining, Call) and self.remaining.name == nxt):
@@ -458,6 +464,7 @@ class TaskControl:
         target = cur.action[1]
         if target != HOME and target not in self.tour_left and not self.queue.wanted(target):
             self.current, self.dirty = None, True         # cancelled by everyone who wanted it: re-plan
+            self._stopped_on_the_way()
             self.todo = [a for a in self.todo if a[1] != target]
             self.reason = f"{target} was cancelled on the way"
             return [("interaction.sound", SoundRequest(t=now, name="stop"))]
@@ -482,7 +489,7 @@ class TaskControl:
                 cur.unreachable_t = now
             elif now - cur.unreachable_t >= self.p.unreachable_s:
                 what = "unreachable" if path.state == "unreachable" else "the goal occupied on the map"
-                return self._drive_failed(cur, now, f"{what} for {self.p.unreachable_s:.0f} s")
+                return self._drive_failed(cur, now, f"{what} for {self.p.unreachable_s:.0f} s", defer=True)
             return []
         cur.unreachable_t = None
         if math.isfinite(path.cost) and path.cost < cur.progress_cost - 0.25:
@@ -526,6 +533,7 @@ class TaskControl:
             self.location = arg
         elif name == "explain":
             self.counts["visits"] += 1
+            self.deferred.pop(arg, None)
             self.queue.mark(arg, "explained", now)
             if arg in self.tour_left:
                 self.tour_left.remove(arg)
@@ -534,9 +542,21 @@ class TaskControl:
         self.current = None
         return []
 
-    def _drive_failed(self, cur: Current, now: float, why: str) -> list[Directive]:
+    def _stopped_on_the_way(self) -> None:
+        """A drive given up: the robot is somewhere between places. It plans from where it is ("here")."""
+        if self.last_pose is None:
+            return
+        self.poses[HERE] = self.last_pose
+        self.location = HERE
+        for k in [k for k in self.dist if HERE in k]:
+            del self.dist[k]
+
+    def _drive_failed(self, cur: Current, now: float, why: str, defer: bool = False) -> list[Directive]:
+        """Give the drive up. An unreachable or occupied goal is tried again later (people move away)
+        until defer_s has passed since it first failed; then, or for other failures, it is skipped."""
         target = cur.action[1]
         self.current = None
+        self._stopped_on_the_way()
         out: list[Directive] = [("interaction.sound", SoundRequest(t=now, name="stop")),
                                 ("plan.goal", PlanGoal(t=now, goals=[], label=cur.label))]
         if target == HOME:
@@ -545,13 +565,22 @@ class TaskControl:
             self._finish(now)
             self.location = HOME         # nothing more to do; the operator is needed
             return out
-        self._skip_item(target, now, why)
+        first = self.deferred.get(target, now)
+        if defer and target not in self.tour_left and now - first < self.p.defer_s:
+            self.deferred[target] = first
+            self.retry_at[target] = now + self.p.retry_s
+            self.queue.mark(target, "pending", now)
+            self.reason = f"{target}: {why}; trying again later"
+        else:
+            self._skip_item(target, now, why)
         # Its explanation (and the offer) go with it; the rest is re-planned.
         self.todo = [a for a in self.todo if a[1] != target]
         self.dirty = True
         return out
 
     def _skip_item(self, key: str, now: float, why: str) -> None:
+        self.deferred.pop(key, None)
+        self.retry_at.pop(key, None)
         self.counts["skipped"] += 1
         self.event = "skipped"
         self.reason = f"skipped {key}: {why}"
@@ -693,6 +722,7 @@ class TaskControl:
     def snapshot(self) -> dict:
         s = self.schedule
         return {"version": 1, "queue": self.queue.snapshot(), "program": self.program, "location": self.location,
+                "here": list(self.poses[HERE]) if HERE in self.poses else None,
                 "tour": self.tour, "tour_left": list(self.tour_left), "wants_more": sorted(self.wants_more),
                 "todo": [list(a) for a in self.todo],
                 "remaining": program_text(self.remaining) if self.remaining is not None else None,
@@ -705,6 +735,10 @@ class TaskControl:
     def restore(self, snap: dict) -> None:
         self.queue = Queue.restore(snap.get("queue", {}), self.queue.history)
         self.program, self.location = snap.get("program", ""), snap.get("location", HOME)
+        if snap.get("here"):
+            self.poses[HERE] = tuple(snap["here"])
+        elif self.location == HERE:
+            self.location = HOME
         self.tour, self.tour_left = snap.get("tour", ""), list(snap.get("tour_left", []))
         self.wants_more = set(snap.get("wants_more", []))
         self.todo = [tuple(a) for a in snap.get("todo", [])]

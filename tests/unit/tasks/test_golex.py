@@ -18,10 +18,12 @@ class FakeRobot:
     """Answers GOLEX's directives as plan and localize would: a goal is reached `drive_s` later, a turn at
     once; goals in `unreachable` are reported unreachable. Distances: 1.2 x the straight line."""
 
-    def __init__(self, ctl: TaskControl, drive_s: float = 10.0, unreachable: set[str] = frozenset()) -> None:
+    def __init__(self, ctl: TaskControl, drive_s: float = 10.0, unreachable: set[str] = frozenset(),
+                 invalid: set[str] = frozenset()) -> None:
         self.ctl = ctl
         self.drive_s = drive_s
         self.unreachable = unreachable
+        self.invalid = invalid
         self.t = 0.0
         self.goal = None
         self.goal_t = 0.0
@@ -35,7 +37,9 @@ class FakeRobot:
         if self.goal is not None and self.goal.goals:
             g = self.goal
             key = g.label.split("-", 2)[2]
-            if key in self.unreachable:
+            if key in self.invalid:
+                state = "invalid_goal"
+            elif key in self.unreachable:
                 state = "unreachable"
             else:
                 state = "arrived" if self.t - self.goal_t >= self.drive_s else "ok"
@@ -121,7 +125,7 @@ def test_web_items_get_the_camera_stop_and_the_speech_duration():
 
 
 def test_an_unreachable_exhibit_is_skipped_with_its_reason_and_the_tour_goes_on():
-    ctl = control(unreachable_s=5.0)
+    ctl = control(unreachable_s=5.0, defer_s=30.0)
     bot = FakeRobot(ctl, unreachable={"5"})
     ctl.add_request("r1", "ada", ["5", "1"], "web", 0.0)
     bot.run(300)
@@ -302,3 +306,18 @@ def test_an_item_without_a_path_is_asked_for_again_before_it_is_skipped():
     blocked["on"] = False                                                      # the visitors walked away
     bot.run(80)
     assert ctl.queue.get("r2").items == {"5": "explained"}
+
+
+def test_an_occupied_goal_is_tried_again_after_the_others_and_skipped_only_after_defer_s():
+    ctl = control(unreachable_s=5.0, retry_s=10.0, defer_s=120.0)
+    bot = FakeRobot(ctl, drive_s=5.0, invalid={"5"})          # visitors stand on 5's pose
+    ctl.add_request("r1", "ada", ["5", "1"], "web", 0.0)
+    bot.run(70)
+    assert ctl.queue.get("r1").items == {"5": "pending", "1": "explained"}       # 1 first, 5 still wanted
+    bot.invalid = set()                                          # they walked on
+    bot.run(120)
+    assert ctl.queue.get("r1").items == {"5": "explained", "1": "explained"}
+    bot.invalid = {"5"}
+    ctl.add_request("r2", "bob", ["5"], "web", bot.t)
+    bot.run(250)
+    assert ctl.queue.get("r2").items == {"5": "skipped"} and "occupied" in ctl.queue.get("r2").reasons["5"]
