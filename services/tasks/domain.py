@@ -21,6 +21,7 @@ from services.tasks.syntax import load, parse
 from shared.requests import item_key, split_key  # noqa: F401  (the place of an item)
 
 HOME = "home"
+NO_PATH_COST = 1e6       # m: the cost of a drive the planner has no path for
 PROGRAMS = Path(__file__).parent / "programs"
 PROGRAM_FILES = ("internet_tourguide.golog", "visitor_tour.golog", "home.golog")
 
@@ -61,7 +62,12 @@ def tour_domain(places: Places) -> Domain:
     }
 
     def cost(a: tuple, s: State) -> float:
-        return places.cost(s["robotLocation"], a[1]) if a[0] == "drive" else 0.0
+        # No path (yet) is a very long way, not an impossible action: going home must stay possible when
+        # visitors crowd the way for a moment (requests without a path are left out by next(e)).
+        if a[0] != "drive":
+            return 0.0
+        c = places.cost(s["robotLocation"], a[1])
+        return c if math.isfinite(c) else NO_PATH_COST
 
     d = Domain(fluents=fluents, actions={}, predicates=predicates, cost=cost, constants=frozenset({HOME}))
     d.actions = {

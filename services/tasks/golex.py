@@ -31,7 +31,7 @@ import numpy as np
 from services.tasks.core import Queue
 from services.tasks.domain import HOME, Places, library
 from services.tasks.golog import Action, Call, Library, Program, show_action, steps
-from services.tasks.schedule import Schedule, plan_schedule
+from services.tasks.schedule import NoExecution, Schedule, plan_schedule
 from services.tasks.syntax import parse_program, program_text
 from shared.geometry import angle_diff
 from shared.messages import (
@@ -328,8 +328,18 @@ class TaskControl:
             self.text = "planning the tour"
             return [query] if query is not None else []
         self.lib = lib = library(places)
-        sched = plan_schedule(lib, places, self.location, pending, self.p.exact_limit, self.p.k,
-                              program=self.remaining, state=self._gstate())
+        try:
+            sched = plan_schedule(lib, places, self.location, pending, self.p.exact_limit, self.p.k,
+                                  program=self.remaining, state=self._gstate())
+        except NoExecution as e:
+            # Execution monitoring: what is left of the program cannot go on from here; start it again.
+            if depth < 3 and not isinstance(self.remaining, Call):
+                self.remaining = None
+                return self._plan(now, depth + 1)
+            self.reason = f"no plan: {e}"
+            self._finish(now)
+            self.dirty = False
+            return []
         for k in sched.unreachable:
             # Visitors standing at a viewpoint make it unreachable for a while: ask again before giving up.
             first = self.deferred.setdefault(k, now)

@@ -17,9 +17,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.tasks import kernels
-from services.tasks.domain import HOME, Places, initial
+from services.tasks.domain import HOME, NO_PATH_COST, Places, initial
 from services.tasks.golog import Action, Call, Library, Program, State
 from services.tasks.search import bounded, follow, least_cost
+from services.tasks.syntax import program_text
+
+
+class NoExecution(ValueError):
+    """The program has no execution from this situation."""
+
+    code = "no_execution"
 
 
 @dataclass(frozen=True)
@@ -93,7 +100,8 @@ def mst_heuristic(places: Places):
     through the reachable pending requests R, to home; such a path is a spanning tree of R ∪ {here, home}
     (≥ its MST), and also a spanning path of R (≥ MST(R)) plus one edge from here into R and one from R
     home. The larger of the two is admissible."""
-    sym = np.ascontiguousarray(np.minimum(places.matrix, places.matrix.T))
+    m = np.where(np.isfinite(places.matrix), places.matrix, NO_PATH_COST)     # as the domain costs it
+    sym = np.ascontiguousarray(np.minimum(m, m.T))
     index = places.index
     home = index[HOME]
 
@@ -209,8 +217,7 @@ def plan_schedule(lib: Library, places: Places, start: str, pending: list[str], 
     """The least-cost execution of a program (Table 4's by default) for the pending items from `start`, or
     from the fluents `state` (see the module docstring)."""
     t0 = time.perf_counter()
-    reach = [e for e in dict.fromkeys(pending) if math.isfinite(places.cost(start, e))
-             and math.isfinite(places.cost(e, HOME))]
+    reach = [e for e in dict.fromkeys(pending) if math.isfinite(places.cost(start, e))]
     unreachable = tuple(e for e in dict.fromkeys(pending) if e not in reach)
     s0 = initial(lib, at=start, request=reach) if state is None else lib.domain.initial(
         **{**state, "robotLocation": start, "request": frozenset(reach)})
@@ -219,7 +226,7 @@ def plan_schedule(lib: Library, places: Places, start: str, pending: list[str], 
     if len(reach) <= exact_limit:
         ex = least_cost(prog, s0, lib, heuristic=h)
         if ex is None:
-            raise ValueError("the program has no execution")
+            raise NoExecution(f"{program_text(prog)[:80]} has no execution from {start}")
         order = visits(ex.actions)
         return Schedule(order, ex.actions, ex.cost, ex.cost, True, legs_of(places, start, order), unreachable,
                         (time.perf_counter() - t0) * 1000.0, ex.expanded, "exact")
@@ -229,9 +236,9 @@ def plan_schedule(lib: Library, places: Places, start: str, pending: list[str], 
     with lib.limited(nearest, k):
         ex = bounded(prog, s0, lib, k=k, max_expansions=2 * len(reach) + 4)
     if ex is None:
-        raise ValueError("the program has no execution")
+        raise NoExecution(f"{program_text(prog)[:80]} has no execution from {start}")
     idx = [places.index[start]] + [places.index[e] for e in visits(ex.actions)] + [places.index[HOME]]
-    d = places.matrix
+    d = np.where(np.isfinite(places.matrix), places.matrix, NO_PATH_COST)
     better = improve(d, np.array(idx))
     order = tuple(places.keys[i] for i in better[1:-1])
     actions, cost, method = ex.actions, ex.cost, "bounded"
@@ -247,6 +254,7 @@ def plan_schedule(lib: Library, places: Places, start: str, pending: list[str], 
     sub = [places.index[start]] + [places.index[e] for e in reach] + [places.index[HOME]]
     uniq = list(dict.fromkeys(sub))
     dm = d[np.ix_(uniq, uniq)]
+    dm = np.where(np.isfinite(dm), dm, NO_PATH_COST)
     bound = path_bound(dm, 0, len(uniq) - 1, cost) if places.index[start] != places.index[HOME] else \
         _closed_bound(dm, cost)
     return Schedule(order, actions, cost, min(bound, cost), False, legs_of(places, start, order), unreachable,

@@ -101,3 +101,12 @@ def test_the_path_bound_kernel_is_its_reference_and_below_every_path(seed):
     assert math.isclose(kernels.path_bound(d, here, home, rest), ref, abs_tol=1e-9)
     best = min(path_cost(d, np.array([here, *p, home])) for p in itertools.permutations(rest))
     assert kernels.path_bound(d, here, home, rest) <= best + 1e-9
+
+
+def test_no_path_home_for_a_moment_still_leaves_a_schedule():
+    """Visitors crowding home make the planner's cost to it infinite: the tour is still planned, home last."""
+    places = grid_places(4, 2)
+    places.matrix[:, places.index[HOME]] = np.inf
+    lib = library(places)
+    s = plan_schedule(lib, places, "2", ["1", "3"])
+    assert sorted(s.order) == ["1", "3"] and s.actions[-1] == ("drive", HOME) and not s.unreachable
