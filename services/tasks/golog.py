@@ -506,6 +506,8 @@ def branches(p: Pi, state: State, lib: Library) -> list[tuple[Any, Program]]:
             objects, rest = domain.objects(state), body
     else:
         objects, rest = domain.objects(state), body
+    # A fixed order (not the sets' hash order): the same choices are tried first in every process.
+    objects = sorted(objects, key=str)
     if lib.rank is not None:
         objects = sorted(objects, key=lambda o: lib.rank(state, o))[:lib.k]
     return [(o, substitute(rest, p.var, o)) for o in objects]
