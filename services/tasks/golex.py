@@ -59,6 +59,7 @@ HELP_TEXT = ("Hello, I am RHINO, a tour-guide robot. Press the red button for to
              "to exhibits too. I find my way with my lasers and sonars and I will not bump into you.")
 IDLE_LAMPS = ["red", "yellow", "green"]
 HERE = "here"            # the place where a drive was given up (the robot's pose then)
+NUDGE_M = 0.2            # m an item's pose moves away from its exhibit when the map has no room there
 
 
 @dataclass(frozen=True)
@@ -155,6 +156,7 @@ class TaskControl:
         self.deferred: dict[str, float] = {}  # items without a path now -> since when
         self.retry_at: dict[str, float] = {}  # items whose goal failed -> when to try again
         self.last_pose: tuple[float, float, float] | None = None
+        self.nudged: dict[str, int] = {}      # items whose pose was moved off an obstacle (see _nudge)
         self.query: dict | None = None        # the distance query out: id, keys, t
         # Execution state (journalled)
         self.program = ""                     # internet_tourguide | visitor_tour | home | "" (idle)
@@ -343,6 +345,7 @@ class TaskControl:
         for k in sched.unreachable:
             # Visitors standing at a viewpoint make it unreachable for a while: ask again before giving up.
             first = self.deferred.setdefault(k, now)
+            self._nudge(k)
             if now - first >= self.p.defer_s:
                 self._skip_item(k, now, f"no path to it on the map for {self.p.defer_s:.0f} s")
 
@@ -552,6 +555,25 @@ class TaskControl:
         self.current = None
         return []
 
+    def _nudge(self, key: str) -> None:
+        """The item's pose has no path or lies too near an obstacle on the integrated map (which draws
+        exhibits and glass thicker than the CAD plan): try it NUDGE_M, then twice that, further from the
+        exhibit, heading kept; its distances are asked for again."""
+        n = self.nudged.get(key, 0)
+        if key == HOME or key == HERE or n >= 2:
+            return
+        ex, vp = self._exhibit(key)
+        base = ex.approach if vp is None else ex.viewpoints[vp]
+        dx, dy = base[0] - ex.position[0], base[1] - ex.position[1]
+        norm = math.hypot(dx, dy)
+        if norm < 1e-6:
+            dx, dy, norm = -math.cos(base[2]), -math.sin(base[2]), 1.0
+        step = NUDGE_M * (n + 1)
+        self.poses[key] = (base[0] + step * dx / norm, base[1] + step * dy / norm, base[2])
+        self.nudged[key] = n + 1
+        for k in [k for k in self.dist if key in k]:
+            del self.dist[k]
+
     def _stopped_on_the_way(self) -> None:
         """A drive given up: the robot is somewhere between places. It plans from where it is ("here")."""
         if self.last_pose is None:
@@ -578,6 +600,7 @@ class TaskControl:
         first = self.deferred.get(target, now)
         if defer and target not in self.tour_left and now - first < self.p.defer_s:
             self.deferred[target] = first
+            self._nudge(target)
             self.retry_at[target] = now + self.p.retry_s
             self.queue.mark(target, "pending", now)
             self.reason = f"{target}: {why}; trying again later"

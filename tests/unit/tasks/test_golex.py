@@ -24,6 +24,7 @@ class FakeRobot:
         self.drive_s = drive_s
         self.unreachable = unreachable
         self.invalid = invalid
+        self.invalid_at: dict[str, tuple[float, float]] = {}     # only this pose of the item is refused
         self.t = 0.0
         self.goal = None
         self.goal_t = 0.0
@@ -37,7 +38,8 @@ class FakeRobot:
         if self.goal is not None and self.goal.goals:
             g = self.goal
             key = g.label.split("-", 2)[2]
-            if key in self.invalid:
+            if key in self.invalid and self.invalid_at.get(key, (g.goals[0].x, g.goals[0].y)) == (
+                    g.goals[0].x, g.goals[0].y):
                 state = "invalid_goal"
             elif key in self.unreachable:
                 state = "unreachable"
@@ -321,3 +323,18 @@ def test_an_occupied_goal_is_tried_again_after_the_others_and_skipped_only_after
     ctl.add_request("r2", "bob", ["5"], "web", bot.t)
     bot.run(250)
     assert ctl.queue.get("r2").items == {"5": "skipped"} and "occupied" in ctl.queue.get("r2").reasons["5"]
+
+
+def test_a_goal_too_near_an_obstacle_on_the_map_is_moved_off_it_and_served():
+    ctl = control(unreachable_s=3.0, retry_s=5.0)
+    bot = FakeRobot(ctl, drive_s=5.0, invalid={"9@3"})
+    vp = MUSEUM.exhibit("9").viewpoints[3]
+    bot.invalid_at["9@3"] = (vp[0], vp[1])          # the museum file's pose is in the mapped exhibit's margin
+    ctl.add_request("r1", "ada", ["9@3"], "web", 0.0)
+    bot.run(150)
+    assert ctl.queue.get("r1").items == {"9@3": "explained"}
+    goals = [m.goals[0] for t, m in bot.log if t == "plan.goal" and m.goals and m.label.endswith("9@3")]
+    ex = MUSEUM.exhibit("9").position
+    d0 = math.hypot(goals[0].x - ex[0], goals[0].y - ex[1])
+    d1 = math.hypot(goals[-1].x - ex[0], goals[-1].y - ex[1])
+    assert len(goals) >= 2 and math.isclose(d1 - d0, 0.2, abs_tol=1e-6) and goals[-1].theta == vp[2]
