@@ -325,10 +325,21 @@ class TaskControl:
                 return self._idle_screen() if self.lamps != IDLE_LAMPS else []
             self.program, self.remaining = program, Call(program)
         pending = [k for k in self.queue.pending() if k in self.poses and self.retry_at.get(k, 0.0) <= now]
-        places, query = self._places([self.location, HOME] + pending + list(self.tour_left), now)
+        keys = [self.location, HOME] + pending + list(self.tour_left)
+        here = self._here()
+        if here:
+            keys.append(HERE)
+        places, query = self._places(keys, now)
         if places is None:
             self.text = "planning the tour"
             return [query] if query is not None else []
+        if here:
+            # The drives start where the robot is: the planner's costs from its pose, not from the place's
+            # (which visitors may crowd on the map).
+            i, h = places.index[self.location], places.index[HERE]
+            row = places.matrix[h].copy()
+            row[i] = 0.0
+            places.matrix[i] = row
         self.lib = lib = library(places)
         try:
             sched = plan_schedule(lib, places, self.location, pending, self.p.exact_limit, self.p.k,
@@ -554,6 +565,18 @@ class TaskControl:
             self.wants_more.discard(arg)
         self.current = None
         return []
+
+    def _here(self) -> bool:
+        """Whether to plan from the robot's pose ("here"): known, standing, not already a place called so;
+        the place moves with the robot (beyond 0.3 m: its distances are asked for again)."""
+        if self.last_pose is None or self.location == HERE or self.current is not None:
+            return False
+        old = self.poses.get(HERE)
+        if old is None or math.hypot(old[0] - self.last_pose[0], old[1] - self.last_pose[1]) > 0.3:
+            self.poses[HERE] = self.last_pose
+            for k in [k for k in self.dist if HERE in k]:
+                del self.dist[k]
+        return True
 
     def _nudge(self, key: str) -> None:
         """The item's pose has no path or lies too near an obstacle on the integrated map (which draws

@@ -29,6 +29,7 @@ class FakeRobot:
         self.goal = None
         self.goal_t = 0.0
         self.theta = 0.0
+        self.at = tuple(MUSEUM.home[:2])     # where the robot is: the last goal it reached
         self.entropy = 1.0
         self.log: list[tuple[str, object]] = []
         self.presses: list[str] = []
@@ -45,8 +46,11 @@ class FakeRobot:
                 state = "unreachable"
             else:
                 state = "arrived" if self.t - self.goal_t >= self.drive_s else "ok"
+                if state == "arrived":
+                    self.at = (g.goals[0].x, g.goals[0].y)
             path = PathInfo(state, g.label, max(0.0, 10.0 - (self.t - self.goal_t)), self.t)
-        pose = PoseInfo(0.0, 0.0, self.theta, self.entropy, self.t)
+        x, y = self.at
+        pose = PoseInfo(x, y, self.theta, self.entropy, self.t)
         presses, self.presses = self.presses, []
         return Inputs(path=path, pose=pose, presses=presses)
 
@@ -338,3 +342,22 @@ def test_a_goal_too_near_an_obstacle_on_the_map_is_moved_off_it_and_served():
     d0 = math.hypot(goals[0].x - ex[0], goals[0].y - ex[1])
     d1 = math.hypot(goals[-1].x - ex[0], goals[-1].y - ex[1])
     assert len(goals) >= 2 and math.isclose(d1 - d0, 0.2, abs_tol=1e-6) and goals[-1].theta == vp[2]
+
+
+def test_drives_are_planned_from_where_the_robot_is_when_its_place_is_crowded_on_the_map():
+    ctl = control()
+    bot = FakeRobot(ctl, drive_s=5.0)
+    answer = ctl.on_distances
+
+    def distances(qid, m, now, error=""):
+        keys = ctl.query["keys"] if ctl.query else []
+        m = m.copy()
+        if "home" in keys:
+            m[keys.index("home"), :] = np.inf          # visitors crowd the home pose: no path from it
+            m[keys.index("home"), keys.index("home")] = 0.0
+        return answer(qid, m, now, error)
+
+    ctl.on_distances = distances
+    ctl.add_request("r1", "ada", ["2"], "web", 0.0)
+    bot.run(60)
+    assert ctl.queue.get("r1").items == {"2": "explained"} and not ctl.deferred
