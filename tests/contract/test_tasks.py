@@ -93,7 +93,8 @@ def test_a_request_is_stored_scheduled_and_driven_to_with_stamped_state(service)
     assert goal.label.endswith("-1") and math.isclose(goal.goals[0].x, MUSEUM.exhibit("1").approach[0])
     assert_stamped(goal, "tasks")
     dq = probe.wait_for("plan.distances.request", timeout=5)
-    assert dq.poses.shape == (3, 3)                                   # home (here), 12, 1
+    assert dq.poses.shape == (4, 3)                                   # home, 12, 1 and the robot's pose
+    assert np.allclose(dq.poses[-1], [5.3, 2.6, 0.0])
     st = probe.wait_for("tasks.state", lambda m: m.mode == "driving", timeout=5)
     assert_stamped(st, "tasks")
     assert st.text.startswith("approaching exhibit 1") and [s.exhibit for s in st.schedule] == ["12"]
