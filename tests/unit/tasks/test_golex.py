@@ -18,14 +18,18 @@ class FakeRobot:
     """Answers GOLEX's directives as plan and localize would: a goal is reached `drive_s` later, a turn at
     once; goals in `unreachable` are reported unreachable. Distances: 1.2 x the straight line."""
 
-    def __init__(self, ctl: TaskControl, drive_s: float = 10.0, unreachable: set[str] = frozenset()) -> None:
+    def __init__(self, ctl: TaskControl, drive_s: float = 10.0, unreachable: set[str] = frozenset(),
+                 invalid: set[str] = frozenset()) -> None:
         self.ctl = ctl
         self.drive_s = drive_s
         self.unreachable = unreachable
+        self.invalid = invalid
+        self.invalid_at: dict[str, tuple[float, float]] = {}     # only this pose of the item is refused
         self.t = 0.0
         self.goal = None
         self.goal_t = 0.0
         self.theta = 0.0
+        self.at = tuple(MUSEUM.home[:2])     # where the robot is: the last goal it reached
         self.entropy = 1.0
         self.log: list[tuple[str, object]] = []
         self.presses: list[str] = []
@@ -35,12 +39,18 @@ class FakeRobot:
         if self.goal is not None and self.goal.goals:
             g = self.goal
             key = g.label.split("-", 2)[2]
-            if key in self.unreachable:
+            if key in self.invalid and self.invalid_at.get(key, (g.goals[0].x, g.goals[0].y)) == (
+                    g.goals[0].x, g.goals[0].y):
+                state = "invalid_goal"
+            elif key in self.unreachable:
                 state = "unreachable"
             else:
                 state = "arrived" if self.t - self.goal_t >= self.drive_s else "ok"
+                if state == "arrived":
+                    self.at = (g.goals[0].x, g.goals[0].y)
             path = PathInfo(state, g.label, max(0.0, 10.0 - (self.t - self.goal_t)), self.t)
-        pose = PoseInfo(0.0, 0.0, self.theta, self.entropy, self.t)
+        x, y = self.at
+        pose = PoseInfo(x, y, self.theta, self.entropy, self.t)
         presses, self.presses = self.presses, []
         return Inputs(path=path, pose=pose, presses=presses)
 
@@ -121,7 +131,7 @@ def test_web_items_get_the_camera_stop_and_the_speech_duration():
 
 
 def test_an_unreachable_exhibit_is_skipped_with_its_reason_and_the_tour_goes_on():
-    ctl = control(unreachable_s=5.0)
+    ctl = control(unreachable_s=5.0, defer_s=30.0)
     bot = FakeRobot(ctl, unreachable={"5"})
     ctl.add_request("r1", "ada", ["5", "1"], "web", 0.0)
     bot.run(300)
@@ -302,3 +312,52 @@ def test_an_item_without_a_path_is_asked_for_again_before_it_is_skipped():
     blocked["on"] = False                                                      # the visitors walked away
     bot.run(80)
     assert ctl.queue.get("r2").items == {"5": "explained"}
+
+
+def test_an_occupied_goal_is_tried_again_after_the_others_and_skipped_only_after_defer_s():
+    ctl = control(unreachable_s=5.0, retry_s=10.0, defer_s=120.0)
+    bot = FakeRobot(ctl, drive_s=5.0, invalid={"5"})          # visitors stand on 5's pose
+    ctl.add_request("r1", "ada", ["5", "1"], "web", 0.0)
+    bot.run(70)
+    assert ctl.queue.get("r1").items == {"5": "pending", "1": "explained"}       # 1 first, 5 still wanted
+    bot.invalid = set()                                          # they walked on
+    bot.run(120)
+    assert ctl.queue.get("r1").items == {"5": "explained", "1": "explained"}
+    bot.invalid = {"5"}
+    ctl.add_request("r2", "bob", ["5"], "web", bot.t)
+    bot.run(250)
+    assert ctl.queue.get("r2").items == {"5": "skipped"} and "occupied" in ctl.queue.get("r2").reasons["5"]
+
+
+def test_a_goal_too_near_an_obstacle_on_the_map_is_moved_off_it_and_served():
+    ctl = control(unreachable_s=3.0, retry_s=5.0)
+    bot = FakeRobot(ctl, drive_s=5.0, invalid={"9@3"})
+    vp = MUSEUM.exhibit("9").viewpoints[3]
+    bot.invalid_at["9@3"] = (vp[0], vp[1])          # the museum file's pose is in the mapped exhibit's margin
+    ctl.add_request("r1", "ada", ["9@3"], "web", 0.0)
+    bot.run(150)
+    assert ctl.queue.get("r1").items == {"9@3": "explained"}
+    goals = [m.goals[0] for t, m in bot.log if t == "plan.goal" and m.goals and m.label.endswith("9@3")]
+    ex = MUSEUM.exhibit("9").position
+    d0 = math.hypot(goals[0].x - ex[0], goals[0].y - ex[1])
+    d1 = math.hypot(goals[-1].x - ex[0], goals[-1].y - ex[1])
+    assert len(goals) >= 2 and math.isclose(d1 - d0, 0.2, abs_tol=1e-6) and goals[-1].theta == vp[2]
+
+
+def test_drives_are_planned_from_where_the_robot_is_when_its_place_is_crowded_on_the_map():
+    ctl = control()
+    bot = FakeRobot(ctl, drive_s=5.0)
+    answer = ctl.on_distances
+
+    def distances(qid, m, now, error=""):
+        keys = ctl.query["keys"] if ctl.query else []
+        m = m.copy()
+        if "home" in keys:
+            m[keys.index("home"), :] = np.inf          # visitors crowd the home pose: no path from it
+            m[keys.index("home"), keys.index("home")] = 0.0
+        return answer(qid, m, now, error)
+
+    ctl.on_distances = distances
+    ctl.add_request("r1", "ada", ["2"], "web", 0.0)
+    bot.run(60)
+    assert ctl.queue.get("r1").items == {"2": "explained"} and not ctl.deferred
