@@ -52,6 +52,7 @@ class LocalizerConfig:
     global_beams: int = 60
     stats_states: int = 50_000
     hypotheses: int = 30
+    motion_states: int = 30_000
     nms_radius: float = 0.5
     nms_angle: float = math.radians(30.0)
     relocalize: bool = True
@@ -117,6 +118,27 @@ class BeliefSummary:
     max_probability: float
 
 
+_SCRATCH: dict[int, tuple] = {}
+
+
+def _scratch(n_states: int, deposits: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Zeroed accumulators over every state for the motion update (acc, mom, mark) and a touched list long
+    enough for `deposits`; one set per grid size, shared by the localizers of a process (each update leaves
+    them clean)."""
+    sc = _SCRATCH.get(n_states)
+    if sc is None:
+        if len(_SCRATCH) > 2:
+            _SCRATCH.clear()
+        sc = (np.zeros(n_states), np.zeros((n_states, 3)), np.zeros(n_states, dtype=np.bool_),
+              np.empty(0, dtype=np.int64))
+    acc, mom, mark, touched = sc
+    need = min(n_states, deposits)
+    if len(touched) < need:
+        touched = np.empty(max(need, 2 * len(touched)), dtype=np.int64)
+    _SCRATCH[n_states] = (acc, mom, mark, touched)
+    return acc, mom, mark, touched
+
+
 def validate_scan(ranges: np.ndarray, angles: np.ndarray, range_max: float,
                   expected_beams: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The scan as float64 arrays, or InvalidScan saying what is wrong with it."""
@@ -175,10 +197,8 @@ class MarkovLocalizer:
         self.monitor = ConsistencyMonitor(config.monitor_long_prob, config.monitor_fraction, config.monitor_scans)
         n = grid.n_states
         self.threshold = config.selective_threshold / n
-        self._acc = np.zeros(n)
-        self._mark = np.zeros(n, dtype=np.bool_)
-        self._touched = np.empty(n, dtype=np.int64)
         self._all = np.arange(n, dtype=np.int64)
+        self.off: np.ndarray | None = None     # (listed, 3) centroid offsets from the cell centres; None: all 0
         self._last: tuple | None = None     # (setup, zbins, dir_idx, used beams, weight) of the last scan
         self.updated_states = 0
         self.scans = 0
@@ -190,6 +210,7 @@ class MarkovLocalizer:
         n = self.grid.n_states
         self.states = self._all
         self.p = np.full(n, 1.0 / n)
+        self.off = None
         self.floor = 0.0
         self.uniform = True
         self.monitor.reset()
@@ -199,6 +220,8 @@ class MarkovLocalizer:
         s = self.grid.state_of(x, y, theta)
         self.states = np.array([s], dtype=np.int64)
         self.p = np.ones(1)
+        centre = self.grid.poses(self.states)[0]
+        self.off = np.array([[x - centre[0], y - centre[1], float(normalize_angle(theta - centre[2]))]])
         self.floor = 0.0
         self.uniform = False
         self.monitor.reset()
@@ -208,6 +231,10 @@ class MarkovLocalizer:
         n = self.grid.n_states
         p = np.full(n, (1.0 - mass) * self.floor + mass / n)
         p[self.states] += (1.0 - mass) * (self.p - self.floor)
+        if self.off is not None:
+            off = np.zeros((n, 3))
+            off[self.states] = self.off
+            self.off = off
         self.states = self._all
         self.p = p / p.sum()
         self.floor = 0.0
@@ -221,47 +248,86 @@ class MarkovLocalizer:
     def predict(self, delta: np.ndarray, dt: float = 0.0) -> bool:
         """Convolve the belief with the motion model for a robot-frame motion (dx, dy, dθ) over dt seconds.
 
+        Each state's mass moves from its centroid (the sub-cell remainder of earlier motions) and spreads
+        over the model's quadrature nodes only (kernels.motion_deposit), so n small steps spread the belief
+        as one step of the same total variance would. Only the mass above a level u moves: u is the floor
+        (the uniform part stays uniform) or, when more than `motion_states` states are listed (after a
+        global update or a re-localization), the probability of the motion_states-th most likely one, so
+        that the update stays within the tracking budget; the nearly uniform rest stays where it is.
         Returns False when every state's mass left free space (the belief was re-initialised)."""
         dx, dy, dth = (float(v) for v in delta)
         trans = math.hypot(dx, dy)
         sig_t, sig_l, sig_r = self.motion.widths(trans, dth, dt)
         if self.uniform or (trans < 1e-6 and abs(dth) < 1e-7 and sig_t < 1e-6 and sig_r < 1e-7):
             return True
-        nodes_t, w_t = quadrature(sig_t, self.grid.resolution)
-        nodes_l, w_l = quadrature(sig_l, self.grid.resolution)
-        nodes_r, w_r = quadrature(sig_r, self.grid.dtheta)
-        g = self.grid.grid
+        g = self.grid
+        nodes_t, w_t = quadrature(sig_t, g.resolution)
+        nodes_l, w_l = quadrature(sig_l, g.resolution)
+        nodes_r, w_r = quadrature(sig_r, g.dtheta)
         tx, ty = (dx / trans, dy / trans) if trans > 1e-9 else (1.0, 0.0)
+        off = self._offsets()
         excess = self.p - self.floor
-        n_t, _lost = kernels.motion_scatter(self.states, excess, self.grid.n_theta, self.grid.cell_x,
-                                            self.grid.cell_y, self.grid.index, g.origin_x, g.origin_y,
-                                            g.resolution, THETA0, self.grid.dtheta, tx, ty, trans, dth,
-                                            nodes_t, w_t, nodes_l, w_l, nodes_r, w_r, self._acc, self._mark,
-                                            self._touched)
-        touched = self._touched[:n_t].copy()
-        moved = np.empty(n_t)
-        kernels.gather_clear(touched, self._acc, self._mark, moved)
-        total = float(moved.sum())
-        target = 1.0 - self.floor * self.grid.n_states
-        if not (total > 0 and math.isfinite(total)) or target <= 0:
+        n, budget = len(self.states), self.config.motion_states
+        stay = None
+        if n > budget:
+            part = np.argpartition(excess, n - budget - 1)
+            top = part[n - budget:]
+            level = float(excess[part[n - budget - 1]])
+            move = excess[top] - level
+            stay = excess.copy()
+            stay[top] = level
+            states_m, off_m = self.states[top], off[top]
+        else:
+            move, states_m, off_m = excess, self.states, off
+        acc, mom, mark, touched = _scratch(g.n_states, len(states_m) * len(nodes_t) * len(nodes_l) * len(nodes_r)
+                                           + (n if stay is not None else 0))
+        n_t, lost = kernels.motion_deposit(states_m, move, off_m, g.n_theta, g.cell_x, g.cell_y, g.index,
+                                           g.grid.origin_x, g.grid.origin_y, g.resolution, THETA0, g.dtheta, tx, ty,
+                                           trans, dth, nodes_t, w_t, nodes_l, w_l, nodes_r, w_r, acc, mom, mark,
+                                           touched)
+        sent = float(move.sum())
+        if stay is not None and sent - lost > 0:
+            # the part that stays, scaled as the moved part will be when the loss is renormalised away
+            n_t = kernels.deposit_in_place(self.states, stay * ((sent - lost) / sent), off, acc, mom, mark,
+                                           touched, n_t)
+        out_s = touched[:n_t].copy()
+        out_p = np.empty(n_t)
+        out_off = np.empty((n_t, 3))
+        kernels.gather_moments(out_s, acc, mom, mark, out_p, out_off)
+        total = float(out_p.sum())
+        target = 1.0 - self.floor * g.n_states
+        if not (total > 0 and math.isfinite(total) and sent - lost > 0) or target <= 0:
             self.reset_global()
             return False
-        moved *= target / total
-        self._keep(touched, moved + self.floor)
+        out_p *= target / total
+        self._keep(out_s, out_p + self.floor, out_off)
         return True
 
-    def _keep(self, states: np.ndarray, p: np.ndarray) -> None:
+    def _offsets(self) -> np.ndarray:
+        return np.zeros((len(self.states), 3)) if self.off is None else self.off
+
+    def _keep(self, states: np.ndarray, p: np.ndarray, off: np.ndarray | None) -> None:
         """List the states at or above the threshold; the rest share the floor (§3.1.5)."""
         keep = p >= self.threshold
         if not keep.all():
             states, p = states[keep], p[keep]
+            off = None if off is None else off[keep]
         if len(states) < self.grid.n_states and len(states) < self.config.global_states:
             order = np.argsort(states)
             states, p = states[order], p[order]
-        self.states, self.p = states, p
+            off = None if off is None else off[order]
+        self.states, self.p, self.off = states, p, off
         rest = self.grid.n_states - len(states)
         self.floor = max(0.0, (1.0 - float(p.sum())) / rest) if rest else 0.0
         self.uniform = False
+
+    def poses(self, pick: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """(listed, 3) the centroid of each listed state's mass: its cell centre plus the sub-cell remainder."""
+        ps = self.grid.poses(self.states[pick])
+        if self.off is not None:
+            ps += self.off[pick]
+            ps[:, 2] = normalize_angle(ps[:, 2])
+        return ps
 
     # --- perception (§3.1.2, eq. 4) -------------------------------------------------------------------
     def correct(self, sensor: str, ranges: np.ndarray, angles: np.ndarray, range_max: float,
@@ -322,7 +388,7 @@ class MarkovLocalizer:
             self.reset_global()
             return False
         loglik *= mass / total
-        self._keep(self.states, loglik)
+        self._keep(self.states, loglik, self.off)
         return True
 
     def _beam_stats(self, setup: SensorSetup, zbins: np.ndarray, dir_idx: np.ndarray, candidates: np.ndarray,
@@ -387,7 +453,7 @@ class MarkovLocalizer:
             pick = np.argpartition(w, len(w) - 200_000)[len(w) - 200_000:]
         else:
             pick = slice(None)
-        ps = g.poses(self.states[pick])
+        ps = self.poses(pick)
         ww = w[pick] / w[pick].sum()
         mx, my = float(ww @ ps[:, 0]), float(ww @ ps[:, 1])
         mt = float(math.atan2(ww @ np.sin(ps[:, 2]), ww @ np.cos(ps[:, 2])))

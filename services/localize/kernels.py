@@ -408,22 +408,26 @@ def beam_stats(states, p, n_theta, dist, dir_idx, zbins, stats, n_chunks=16):
 # --------------------------------------------------------------------------------------------------
 
 @numba.njit(**JIT)
-def motion_scatter(states, mass, n_theta, cell_x, cell_y, index, ox, oy, res, theta0, dtheta,
-                   tx, ty, trans, rot, nodes_t, w_t, nodes_l, w_l, nodes_r, w_r, acc, mark, touched):
+def motion_deposit(states, mass, off, n_theta, cell_x, cell_y, index, ox, oy, res, theta0, dtheta,
+                   tx, ty, trans, rot, nodes_t, w_t, nodes_l, w_l, nodes_r, w_r, acc, mom, mark, touched):
     """Move each state's mass by the robot-frame motion and spread it over the motion model's nodes.
 
-    The motion is a translation `trans` in direction (tx, ty) of the robot frame, then a rotation `rot`.
-    Nodes e_t (along the motion), e_l (across it) and e_r (rotation) send mass * w_t * w_l * w_r to
+    A state's mass sits at its centroid, the cell centre plus `off[j]` (dx, dy, dθ); the motion is a
+    translation `trans` in direction (tx, ty) of the robot frame, then a rotation `rot`. Nodes e_t (along
+    the motion), e_l (across it) and e_r (rotation) send mass * w_t * w_l * w_r to
         x' = x + (trans + e_t) cos(h) - e_l sin(h),  h = θ + φ + e_r / 2,  θ' = θ + rot + e_r
-    (a heading error accumulating along the path bends the spread into the banana of Fig. 6), split
-    trilinearly over the 8 grid states around it. Mass reaching a cell that is not free is lost (the
-    robot cannot be there). Returns (number of touched states, mass lost). `acc`, `mark` and `touched`
-    are scratch arrays over all states; the caller gathers and clears them (gather_clear).
+    (a heading error accumulating along the path bends the spread into the banana of Fig. 6). Each node's
+    mass goes whole to the one state containing x', θ', and its first moment about that state's centre goes
+    with it (mom): the centroids keep the sub-cell remainder, so the belief spreads by the nodes' variance
+    (the model's) and no more, however small the step. Mass reaching a cell that is not free is lost.
+    Returns (number of touched states, mass lost). `acc`, `mom`, `mark` and `touched` are scratch arrays
+    over all states; the caller gathers and clears them (gather_moments).
     """
     ny, nx = index.shape
     n_touched = 0
     lost = 0.0
     phi = math.atan2(ty, tx)
+    two_pi = 2.0 * math.pi
     for j in range(states.shape[0]):
         m = mass[j]
         if m <= 0.0:
@@ -431,63 +435,76 @@ def motion_scatter(states, mass, n_theta, cell_x, cell_y, index, ox, oy, res, th
         s = states[j]
         c = s // n_theta
         k = s - c * n_theta
-        th = theta0 + (k + 0.5) * dtheta
-        x0 = cell_x[c]
-        y0 = cell_y[c]
+        th = theta0 + (k + 0.5) * dtheta + off[j, 2]
+        x0 = cell_x[c] + off[j, 0]
+        y0 = cell_y[c] + off[j, 1]
         for b in range(nodes_r.shape[0]):
             er = nodes_r[b]
             head = th + phi + 0.5 * er
             ch = math.cos(head)
             sh = math.sin(head)
             t = th + rot + er
-            ft = (t - theta0) / dtheta - 0.5
-            it = int(math.floor(ft))
-            at = ft - it
+            kt = int(math.floor((t - theta0) / dtheta))
+            dt_off = t - (theta0 + (kt + 0.5) * dtheta)
+            kk = kt % n_theta
             for a in range(nodes_t.shape[0]):
                 dist = trans + nodes_t[a]
+                wa = m * w_t[a] * w_r[b]
                 for e in range(nodes_l.shape[0]):
+                    w = wa * w_l[e]
+                    if w <= 0.0:
+                        continue
                     lat = nodes_l[e]
-                    w = m * w_t[a] * w_r[b] * w_l[e]
                     x = x0 + dist * ch - lat * sh
                     y = y0 + dist * sh + lat * ch
-                    fx = (x - ox) / res - 0.5
-                    fy = (y - oy) / res - 0.5
-                    ix = int(math.floor(fx))
-                    iy = int(math.floor(fy))
-                    ax = fx - ix
-                    ay = fy - iy
-                    for cz in range(2):
-                        wt = at if cz == 1 else 1.0 - at
-                        kk = (it + cz) % n_theta
-                        for cyy in range(2):
-                            wy = ay if cyy == 1 else 1.0 - ay
-                            jy = iy + cyy
-                            for cxx in range(2):
-                                wx = ax if cxx == 1 else 1.0 - ax
-                                jx = ix + cxx
-                                ww = w * wt * wy * wx
-                                if ww <= 0.0:
-                                    continue
-                                if jx < 0 or jy < 0 or jx >= nx or jy >= ny or index[jy, jx] < 0:
-                                    lost += ww
-                                    continue
-                                d = index[jy, jx] * n_theta + kk
-                                if not mark[d]:
-                                    mark[d] = True
-                                    touched[n_touched] = d
-                                    n_touched += 1
-                                acc[d] += ww
+                    jx = int(math.floor((x - ox) / res))
+                    jy = int(math.floor((y - oy) / res))
+                    if jx < 0 or jy < 0 or jx >= nx or jy >= ny or index[jy, jx] < 0:
+                        lost += w
+                        continue
+                    d = index[jy, jx] * n_theta + kk
+                    if not mark[d]:
+                        mark[d] = True
+                        touched[n_touched] = d
+                        n_touched += 1
+                    acc[d] += w
+                    mom[d, 0] += w * (x - (ox + (jx + 0.5) * res))
+                    mom[d, 1] += w * (y - (oy + (jy + 0.5) * res))
+                    mom[d, 2] += w * (dt_off - two_pi * math.floor(dt_off / two_pi + 0.5))
     return n_touched, lost
 
 
 @numba.njit(**JIT)
-def gather_clear(touched, acc, mark, out):
-    """out[j] = acc[touched[j]]; then clear acc and mark at the touched states."""
+def gather_moments(touched, acc, mom, mark, out, out_off):
+    """out[j] = acc[touched[j]], out_off[j] = mom / acc there (the centroid's offset); then clear the scratch."""
     for j in range(touched.shape[0]):
         d = touched[j]
-        out[j] = acc[d]
+        a = acc[d]
+        out[j] = a
+        for q in range(3):
+            out_off[j, q] = mom[d, q] / a if a > 0.0 else 0.0
+            mom[d, q] = 0.0
         acc[d] = 0.0
         mark[d] = False
+
+
+@numba.njit(**JIT)
+def deposit_in_place(states, mass, off, acc, mom, mark, touched, n_touched):
+    """Add each state's mass (and first moment, from its centroid offset) to the scratch arrays where it is,
+    after motion_deposit: the part of the belief that does not move. Returns the new number touched."""
+    for j in range(states.shape[0]):
+        w = mass[j]
+        if w <= 0.0:
+            continue
+        d = states[j]
+        if not mark[d]:
+            mark[d] = True
+            touched[n_touched] = d
+            n_touched += 1
+        acc[d] += w
+        for q in range(3):
+            mom[d, q] += w * off[j, q]
+    return n_touched
 
 
 # --------------------------------------------------------------------------------------------------

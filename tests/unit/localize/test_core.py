@@ -112,7 +112,7 @@ def test_motion_moves_the_mean_and_spreads_like_the_model(room):
     loc.reset_pose(*start)
     d = 3.0                                                  # along open floor: no mass hits a solid
     assert loc.predict(np.array([d, 0.0, 0.0]))
-    ps = loc.grid.poses(loc.states)
+    ps = loc.poses()
     w = loc.p / loc.p.sum()
     mean = w @ ps
     sig_t, sig_r = 0.05 * d, 0.06 * d

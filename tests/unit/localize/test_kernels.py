@@ -208,44 +208,39 @@ def test_beam_stats_matches_numpy(n_states):
         assert np.allclose(acc[i], ref, rtol=1e-5, atol=1e-9)
 
 
-def _scatter_reference(states, mass, n_theta, cell_x, cell_y, index, ox, oy, res, th0, dth, tx, ty, trans, rot,
-                       nt, wt, nl, wl, nr, wr):
+def _deposit_reference(states, mass, off, n_theta, cell_x, cell_y, index, ox, oy, res, th0, dth, tx, ty, trans,
+                       rot, nt, wt, nl, wl, nr, wr):
+    """Each node's mass to the one state containing it, with its first moment about that state's centre."""
     ny, nx = index.shape
-    out = {}
+    out: dict[int, list[float]] = {}
     lost = 0.0
     phi = math.atan2(ty, tx)
-    for s, m in zip(states, mass, strict=True):
+    for s, m, o in zip(states, mass, off, strict=True):
         c, k = divmod(int(s), n_theta)
-        th = th0 + (k + 0.5) * dth
+        th = th0 + (k + 0.5) * dth + o[2]
         for er, w_r in zip(nr, wr, strict=True):
             for et, w_t in zip(nt, wt, strict=True):
                 for el, w_l in zip(nl, wl, strict=True):
+                    w = m * w_r * w_t * w_l
                     h = th + phi + er / 2
-                    x = cell_x[c] + (trans + et) * math.cos(h) - el * math.sin(h)
-                    y = cell_y[c] + (trans + et) * math.sin(h) + el * math.cos(h)
+                    x = cell_x[c] + o[0] + (trans + et) * math.cos(h) - el * math.sin(h)
+                    y = cell_y[c] + o[1] + (trans + et) * math.sin(h) + el * math.cos(h)
                     t = th + rot + er
-                    f = [(x - ox) / res - 0.5, (y - oy) / res - 0.5, (t - th0) / dth - 0.5]
-                    base = [math.floor(v) for v in f]
-                    frac = [v - b for v, b in zip(f, base, strict=True)]
-                    for corner in range(8):
-                        bits = [(corner >> a) & 1 for a in range(3)]
-                        w = m * w_r * w_t * w_l
-                        for a in range(3):
-                            w *= frac[a] if bits[a] else 1 - frac[a]
-                        if w <= 0:
-                            continue
-                        jx, jy, kk = base[0] + bits[0], base[1] + bits[1], (base[2] + bits[2]) % n_theta
-                        if not (0 <= jx < nx and 0 <= jy < ny) or index[jy, jx] < 0:
-                            lost += w
-                            continue
-                        d = int(index[jy, jx]) * n_theta + kk
-                        out[d] = out.get(d, 0.0) + w
+                    jx, jy, kt = math.floor((x - ox) / res), math.floor((y - oy) / res), math.floor((t - th0) / dth)
+                    if not (0 <= jx < nx and 0 <= jy < ny) or index[jy, jx] < 0:
+                        lost += w
+                        continue
+                    d = int(index[jy, jx]) * n_theta + kt % n_theta
+                    dt = (t - (th0 + (kt + 0.5) * dth) + math.pi) % (2 * math.pi) - math.pi
+                    acc = out.setdefault(d, [0.0, 0.0, 0.0, 0.0])
+                    for q, v in enumerate((1.0, x - (ox + (jx + 0.5) * res), y - (oy + (jy + 0.5) * res), dt)):
+                        acc[q] += w * v
     return out, lost
 
 
 @pytest.mark.parametrize("motion", [(0.0, 0.0, 0.0, 1.0, 0.0), (0.07, 0.31, -0.2, 0.6, 0.8),
                                     (0.5, 1.9, 1.1, -1.0, 0.0)])
-def test_motion_scatter_matches_reference(motion):
+def test_motion_deposit_matches_reference(motion):
     trans, rot, sig, tx, ty = motion
     rng = np.random.default_rng(5)
     index = np.full((6, 7), -1, dtype=np.int32)
@@ -258,23 +253,32 @@ def test_motion_scatter_matches_reference(motion):
     n_states = free.sum() * n_theta
     states = rng.choice(n_states, 12, replace=False).astype(np.int64)
     mass = rng.random(12)
+    off = (rng.random((12, 3)) - 0.5) * np.array([res, res, dth])
     nt, wt = np.array([-0.02, 0.0, 0.03]), np.array([0.2, 0.5, 0.3])
     nl, wl = np.array([0.0, abs(sig) * 0.1]), np.array([0.6, 0.4])
     nr, wr = np.array([-0.1, 0.05]), np.array([0.5, 0.5])
     acc = np.zeros(n_states)
+    mom = np.zeros((n_states, 3))
     mark = np.zeros(n_states, dtype=bool)
     touched = np.empty(n_states, dtype=np.int64)
-    n, lost = kernels.motion_scatter(states, mass, n_theta, cx, cy, index, ox, oy, res, -math.pi, dth, tx, ty,
-                                     trans, rot, nt, wt, nl, wl, nr, wr, acc, mark, touched)
-    got = np.empty(n)
-    kernels.gather_clear(touched[:n].copy(), acc, mark, got)
-    ref, ref_lost = _scatter_reference(states, mass, n_theta, cx, cy, index, ox, oy, res, -math.pi, dth, tx, ty,
-                                       trans, rot, nt, wt, nl, wl, nr, wr)
+    n, lost = kernels.motion_deposit(states, mass, off, n_theta, cx, cy, index, ox, oy, res, -math.pi, dth, tx, ty,
+                                     trans, rot, nt, wt, nl, wl, nr, wr, acc, mom, mark, touched)
+    got, got_off = np.empty(n), np.empty((n, 3))
+    kernels.gather_moments(touched[:n].copy(), acc, mom, mark, got, got_off)
+    ref, ref_lost = _deposit_reference(states, mass, off, n_theta, cx, cy, index, ox, oy, res, -math.pi, dth, tx,
+                                       ty, trans, rot, nt, wt, nl, wl, nr, wr)
     assert sorted(touched[:n].tolist()) == sorted(ref)
-    assert np.allclose([ref[d] for d in touched[:n]], got)
+    assert np.allclose([ref[d][0] for d in touched[:n]], got)
+    assert np.allclose([np.array(ref[d][1:]) / ref[d][0] for d in touched[:n]], got_off)
+    assert (np.abs(got_off) <= np.array([res, res, dth]) / 2 + 1e-12).all()   # centroids inside their cells
     assert lost == pytest.approx(ref_lost)
     assert got.sum() + lost == pytest.approx(mass.sum())   # mass is conserved, moved or lost
-    assert not acc.any() and not mark.any()                # scratch arrays are left clean
+    assert not acc.any() and not mom.any() and not mark.any()   # scratch arrays are left clean
+    # the part that does not move goes back where it was, with its centroid
+    n2 = kernels.deposit_in_place(states, mass, off, acc, mom, mark, touched, 0)
+    back, back_off = np.empty(n2), np.empty((n2, 3))
+    kernels.gather_moments(touched[:n2].copy(), acc, mom, mark, back, back_off)
+    assert np.allclose(back, mass) and np.allclose(back_off, off) and touched[:n2].tolist() == states.tolist()
 
 
 def test_suppress_maxima_groups_nearby_states():

@@ -1,0 +1,66 @@
+"""The motion update follows the motion model (§3.1.3): n small steps spread the belief as the model says,
+with no numerical diffusion from the grid (closed-form moments of the model)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from services.localize.core import LocalizerConfig, MarkovLocalizer
+from services.localize.motion import MotionModel
+from services.localize.state_space import state_grid_over
+from shared.geometry import GridSpec
+
+SPEED = 0.6                                  # m/s: the time each step takes (the jitter grows with it)
+
+
+@pytest.fixture(scope="module")
+def open_floor():
+    """A free floor of 24 m x 4 m at 10 cm and 2 degrees: nothing for the mass to hit."""
+    grid = GridSpec.covering(-2.0, -2.0, 22.0, 2.0, 0.10)
+    return state_grid_over(grid, 180, np.ones(grid.shape, dtype=bool))
+
+
+def model_moments(motion: MotionModel, d: float, n: int) -> np.ndarray:
+    """σ along, across and in heading after n straight steps of d (first order in the heading error).
+
+    Step i moves along h_i = θ_{i-1} + e_r,i / 2, so y_n = d Σ_i h_i + Σ_i e_l,i and the rotational error
+    of step j enters with weight n - j + 1/2: Var y = d² σ_r² (n³/3 - n/12) + n σ_l²."""
+    st, sl, sr = motion.widths(d, 0.0, d / SPEED)
+    return np.array([math.sqrt(n) * st, math.sqrt(d * d * sr * sr * (n ** 3 / 3 - n / 12) + n * sl * sl),
+                     math.sqrt(n) * sr])
+
+
+def belief_moments(loc: MarkovLocalizer) -> tuple[np.ndarray, np.ndarray]:
+    ps = loc.poses()
+    w = loc.p / loc.p.sum()
+    mean = w @ ps
+    dev = ps - mean
+    return mean, np.sqrt((w[:, None] * dev * dev).sum(axis=0))
+
+
+@pytest.mark.parametrize("d", [0.02, 0.1, 0.3])
+def test_n_steps_spread_like_the_model(open_floor, d):
+    motion = MotionModel()
+    loc = MarkovLocalizer(open_floor, {}, motion, LocalizerConfig(), np.random.default_rng(0))
+    start = (0.03, 0.04, 0.0)
+    loc.reset_pose(*start)
+    done = 0
+    for n in (1, 16, 64):
+        for _ in range(n - done):
+            assert loc.predict(np.array([d, 0.0, 0.0]), d / SPEED)
+        done = n
+        mean, sig = belief_moments(loc)
+        want = model_moments(motion, d, n)
+        ratio = sig / want
+        # no more spread than the model's (the old trilinear splat gave 20x along the motion) ...
+        assert (ratio <= 1.5).all(), (d, n, sig, want)
+        # ... and not less where the model's spread reaches a sizeable part of a cell
+        big = want >= np.array([0.3 * open_floor.resolution, 0.3 * open_floor.resolution, 0.3 * open_floor.dtheta])
+        assert (ratio[big] >= 1 / 1.5).all(), (d, n, sig, want)
+        # the mean follows the motion exactly: the sub-cell remainders add up
+        assert mean[0] - start[0] == pytest.approx(n * d, abs=0.01 + 0.5 * want[1] ** 2 / max(n * d, 1e-9))
+        assert abs(mean[1] - start[1]) < 0.01 and abs(mean[2]) < 0.005
+        assert loc.p.sum() + loc.floor * loc.n_inactive == pytest.approx(1.0)
