@@ -29,6 +29,7 @@ import argparse
 import gc
 import json
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -52,7 +53,7 @@ from services.map.logmap import LogMapParams, map_from_scans  # noqa: E402
 from shared.logs import ScanRecord, read_records  # noqa: E402
 from shared.relations import read_relations, score_relations  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "real"
+DATA = Path(os.environ.get("RHINO_REAL_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "real"))
 INTEL_OFFSET = 976052857.337284
 MATCH_S = 0.005
 POS_OK, ANG_OK = 0.15, math.radians(5.0)

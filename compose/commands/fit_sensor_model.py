@@ -76,7 +76,7 @@ def localize_log(loc, sensor: str, scans: list, truth: list, confidence: float, 
         if own <= settle or own % every:
             continue
         summary = loc.summary()
-        if summary.hypotheses.shape[0] == 0 or summary.hypotheses[0, 3] < confidence:
+        if summary.peak_mass < confidence:
             continue
         s = int(loc.states[int(np.argmax(loc.p))])
         c, k = divmod(s, loc.grid.n_theta)

@@ -51,12 +51,19 @@ class LocalizerConfig:
     global_states: int = 200_000
     global_beams: int = 60
     stats_states: int = 50_000
-    hypotheses: int = 30
+    hypotheses: int = 500
+    hypothesis_mass: float = 0.99
+    hypothesis_angle: float = math.radians(10.0)
     motion_states: int = 30_000
     nms_radius: float = 0.5
     nms_angle: float = math.radians(30.0)
     relocalize: bool = True
     inject_mass: float = 0.01
+    inject_states: int = 30_000
+    inject_radius: float = 1.0
+    inject_angle: float = 0.3
+    motion_deposits: int = 1_500_000
+    inject_repeat: int = 20
     monitor_long_prob: float = 0.9
     monitor_fraction: float = 0.3
     monitor_scans: int = 6
@@ -116,6 +123,7 @@ class BeliefSummary:
     hypotheses: np.ndarray           # (K, 4) x, y, theta, weight
     residual: float                  # mass not in any hypothesis
     max_probability: float
+    peak_mass: float = 1.0           # mass within nms_radius / nms_angle of the most likely state
 
 
 _SCRATCH: dict[int, tuple] = {}
@@ -214,6 +222,7 @@ class MarkovLocalizer:
         self.floor = 0.0
         self.uniform = True
         self.monitor.reset()
+        self._searching = 0
 
     def reset_pose(self, x: float, y: float, theta: float) -> None:
         """A Dirac at the state containing the pose (eq. 3); OutsideMap if the pose is not in free space."""
@@ -225,20 +234,57 @@ class MarkovLocalizer:
         self.floor = 0.0
         self.uniform = False
         self.monitor.reset()
+        self._searching = 0
 
-    def inject(self, mass: float) -> None:
-        """P <- (1 - mass) P + mass / N: re-open every state for a global update (recovery, §3.1.6)."""
+    def inject(self, mass: float) -> bool:
+        """P <- (1 - mass) P + mass / N: re-open the state space for the scans to search (recovery, §3.1.6).
+
+        On a grid of at most `inject_states` unlisted states every state is listed (the next update is a
+        global one). On a larger one the added mass stays uniform, in the floor, and a fresh random sample
+        of `inject_states` states is listed at the floor's value, so the scans weigh them against the
+        belief: a re-localization costs a tracking update, not a global one, and repeated for
+        `inject_repeat` scans it searches the space as the sensor-resetting of particle filters does.
+        Returns True when it sampled."""
         n = self.grid.n_states
-        p = np.full(n, (1.0 - mass) * self.floor + mass / n)
-        p[self.states] += (1.0 - mass) * (self.p - self.floor)
-        if self.off is not None:
-            off = np.zeros((n, 3))
-            off[self.states] = self.off
-            self.off = off
-        self.states = self._all
-        self.p = p / p.sum()
-        self.floor = 0.0
-        self.monitor.reset()
+        cfg = self.config
+        if n - len(self.states) <= cfg.inject_states:
+            p = np.full(n, (1.0 - mass) * self.floor + mass / n)
+            p[self.states] += (1.0 - mass) * (self.p - self.floor)
+            if self.off is not None:
+                off = np.zeros((n, 3))
+                off[self.states] = self.off
+                self.off = off
+            self.states = self._all
+            self.p = p / p.sum()
+            self.floor = 0.0
+            return False
+        floor = (1.0 - mass) * self.floor + mass / n
+        listed = (1.0 - mass) * self.p + mass / n
+        draw = np.unique(np.concatenate([self._near_states(cfg.inject_states // 2),
+                                         self.rng.integers(0, n, cfg.inject_states - cfg.inject_states // 2)]))
+        draw = draw[~np.isin(draw, self.states, assume_unique=True)]
+        states = np.concatenate([self.states, draw])
+        p = np.concatenate([listed, np.full(len(draw), floor)])
+        off = np.concatenate([self._offsets(), np.zeros((len(draw), 3))])
+        order = np.argsort(states)
+        self.states, self.p, self.off = states[order], p[order], off[order]
+        rest = n - len(self.states)
+        self.floor = max(0.0, (1.0 - float(self.p.sum())) / rest) if rest else 0.0
+        return True
+
+    def _near_states(self, k: int) -> np.ndarray:
+        """k states drawn around the most likely pose (σ inject_radius, inject_angle), those in free space:
+        a belief the scans contradict is most often off by a little (a slip, a bad stretch of odometry)."""
+        g, cfg = self.grid, self.config
+        c = self.poses(slice(int(np.argmax(self.p)), int(np.argmax(self.p)) + 1))[0]
+        x = c[0] + cfg.inject_radius * self.rng.standard_normal(k)
+        y = c[1] + cfg.inject_radius * self.rng.standard_normal(k)
+        th = c[2] + cfg.inject_angle * self.rng.standard_normal(k)
+        ix, iy = g.grid.world_to_cell(x, y)
+        ok = (ix >= 0) & (iy >= 0) & (ix < g.grid.nx) & (iy < g.grid.ny)
+        cell = g.index[iy[ok], ix[ok]]
+        k_th = np.floor((normalize_angle(th[ok]) - THETA0) / g.dtheta).astype(np.int64) % g.n_theta
+        return (cell.astype(np.int64) * g.n_theta + k_th)[cell >= 0]
 
     @property
     def n_inactive(self) -> int:
@@ -267,7 +313,9 @@ class MarkovLocalizer:
         tx, ty = (dx / trans, dy / trans) if trans > 1e-9 else (1.0, 0.0)
         off = self._offsets()
         excess = self.p - self.floor
-        n, budget = len(self.states), self.config.motion_states
+        per_state = len(nodes_t) * len(nodes_l) * len(nodes_r)
+        n = len(self.states)
+        budget = max(1, min(self.config.motion_states, self.config.motion_deposits // per_state))
         stay = None
         if n > budget:
             part = np.argpartition(excess, n - budget - 1)
@@ -279,8 +327,7 @@ class MarkovLocalizer:
             states_m, off_m = self.states[top], off[top]
         else:
             move, states_m, off_m = excess, self.states, off
-        acc, mom, mark, touched = _scratch(g.n_states, len(states_m) * len(nodes_t) * len(nodes_l) * len(nodes_r)
-                                           + (n if stay is not None else 0))
+        acc, mom, mark, touched = _scratch(g.n_states, len(states_m) * per_state + (n if stay is not None else 0))
         n_t, lost = kernels.motion_deposit(states_m, move, off_m, g.n_theta, g.cell_x, g.cell_y, g.index,
                                            g.grid.origin_x, g.grid.origin_y, g.resolution, THETA0, g.dtheta, tx, ty,
                                            trans, dth, nodes_t, w_t, nodes_l, w_l, nodes_r, w_r, acc, mom, mark,
@@ -376,7 +423,12 @@ class MarkovLocalizer:
         if not reinit and ss is not None and cfg.relocalize and not global_mode:
             relocalize = self.monitor.observe(stats, probe)
             if relocalize:
-                self.inject(cfg.inject_mass)
+                self.monitor.reset()
+                self._searching = cfg.inject_repeat
+        if not reinit and cfg.relocalize and self._searching > 0:
+            self._searching -= 1
+            if not self.inject(cfg.inject_mass):
+                self._searching = 0              # every state is listed: one global update searches them all
         return Correction(sensor, labels, used, stats, "global" if global_mode else "tracking", n_updated,
                           len(beams), relocalize, reinit, predictive)
 
@@ -460,18 +512,47 @@ class MarkovLocalizer:
         dev = np.column_stack([ps[:, 0] - mx, ps[:, 1] - my, normalize_angle(ps[:, 2] - mt)])
         cov = (dev * ww[:, None]).T @ dev
         hyp = self._hypotheses()
+        peak = self.peak_mass(cell_pose) if len(self.states) <= 2_000_000 else float(self.p[j])
         return BeliefSummary(pose, cell_pose, np.array([mx, my, mt]), cov, self.entropy(), len(self.states),
-                             self.updated_states, hyp, max(0.0, 1.0 - float(hyp[:, 3].sum())), float(self.p[j]))
+                             self.updated_states, hyp, max(0.0, 1.0 - float(hyp[:, 3].sum())), float(self.p[j]),
+                             peak)
 
     def _hypotheses(self) -> np.ndarray:
-        k = self.config.hypotheses
+        """The belief as a compact sample for the virtual sensors (§4.1.2, eq. 22): its mass gathered per
+        spatial cell of the grid and heading sector of `hypothesis_angle`, at each bin's centroid, the
+        heaviest bins first until they hold `hypothesis_mass` of all the mass (at most `hypotheses` bins).
+        A belief spread over a metre is hundreds of bins, not one cluster: it reads as uncertain."""
+        cfg, g = self.config, self.grid
         n = len(self.states)
-        m = min(n, 20_000)
-        top = np.argpartition(self.p, n - m)[n - m:] if m < n else np.arange(n)
-        order = top[np.argsort(-self.p[top], kind="stable")]
-        return kernels.suppress_maxima(self.states[order], self.p[order], self.grid.n_theta, self.grid.cell_x,
-                                       self.grid.cell_y, THETA0, self.grid.dtheta, self.config.nms_radius,
-                                       self.config.nms_angle, k)
+        m = min(n, 200_000)
+        pick = np.argpartition(self.p, n - m)[n - m:] if m < n else np.arange(n)
+        p = self.p[pick]
+        sectors = max(1, int(round(cfg.hypothesis_angle / g.dtheta)))
+        c, k = np.divmod(self.states[pick], g.n_theta)
+        n_sec = -(-g.n_theta // sectors)
+        key = c * n_sec + k // sectors
+        uniq, inv = np.unique(key, return_inverse=True)
+        w = np.bincount(inv, weights=p)
+        ps = self.poses(pick)
+        # headings: the mean offset from each sector's first heading centre (a sector spans under 180°)
+        ref = g.theta((uniq % n_sec) * sectors)
+        dth = normalize_angle(ps[:, 2] - ref[inv])
+        out = np.empty((len(uniq), 4))
+        out[:, 0] = np.bincount(inv, weights=p * ps[:, 0]) / w
+        out[:, 1] = np.bincount(inv, weights=p * ps[:, 1]) / w
+        out[:, 2] = normalize_angle(ref + np.bincount(inv, weights=p * dth) / w)
+        out[:, 3] = w
+        order = np.argsort(-w, kind="stable")
+        need = cfg.hypothesis_mass * (float(self.p.sum()) + self.floor * self.n_inactive)
+        k_max = int(np.searchsorted(np.cumsum(w[order]), need) + 1)
+        return out[order[:min(k_max, cfg.hypotheses, len(order))]]
+
+    def peak_mass(self, pose: np.ndarray) -> float:
+        """The mass within nms_radius and nms_angle of a pose (how concentrated the belief is around it)."""
+        ps = self.poses()
+        near = ((ps[:, 0] - pose[0]) ** 2 + (ps[:, 1] - pose[1]) ** 2 <= self.config.nms_radius ** 2) & \
+            (np.abs(normalize_angle(ps[:, 2] - pose[2])) <= self.config.nms_angle)
+        return float(self.p[near].sum())
 
     def _refine(self, s_best: int, cell_pose: np.ndarray) -> np.ndarray:
         """Sub-cell estimate: the peak of a quadratic fitted to the last scan's log-likelihood over the

@@ -53,9 +53,15 @@ class LocalizeSettings(Settings):
                                description="exponent on each beam's likelihood (neighbouring beams are correlated)")
     global_beams: int = Field(60, ge=4, le=3600, description="beams a global (every-state) update uses")
     global_states: int = Field(200_000, ge=1000, description="more listed states than this: a global update")
-    hypotheses: int = Field(30, ge=1, le=100, description="K weighted pose hypotheses in localize.belief")
+    hypotheses: int = Field(500, ge=1, le=20_000,
+                            description="at most this many weighted pose hypotheses in localize.belief")
+    hypothesis_mass: float = Field(0.99, gt=0.0, le=1.0,
+                                   description="localize.belief's hypotheses hold this much of the mass (if K allows)")
     relocalize: bool = Field(True, description="re-inject probability when the scans contradict the belief")
     inject_mass: float = Field(0.01, ge=0.001, le=1.0, description="mass spread uniformly when re-localizing")
+    inject_states: int = Field(30_000, ge=100, description="states a re-localization lists per scan (a random sample)")
+    inject_repeat: int = Field(20, ge=1, le=1000, description="scans a re-localization keeps sampling")
+    motion_states: int = Field(30_000, ge=100, description="at most this many states' mass moves per motion update")
     monitor_fraction: float = Field(0.3, gt=0.0, lt=1.0,
                                     description="re-localize when more used readings than this see too far ...")
     # 3 scans (0.4 s) fired on a correct belief while the robot drove through a dense crowd (and the injected
@@ -97,7 +103,10 @@ class LocalizeSettings(Settings):
                                margin_per_m=self.margin_per_m,
                                selective_threshold=self.selective_threshold, global_states=self.global_states,
                                global_beams=self.global_beams, hypotheses=self.hypotheses,
+                               hypothesis_mass=self.hypothesis_mass,
                                relocalize=self.relocalize, inject_mass=self.inject_mass,
+                               inject_states=self.inject_states, inject_repeat=self.inject_repeat,
+                               motion_states=self.motion_states,
                                monitor_fraction=self.monitor_fraction, monitor_scans=self.monitor_scans)
 
     def motion(self) -> MotionModel:

@@ -154,6 +154,7 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
     stamps, poses, ms = [], [], []
     rejected = jumps = reloc = reinit = 0
     prev: ScanRecord | None = None
+    still_since: float | None = None      # stamp since which odometry has not changed (a frozen stretch)
     for k, s in enumerate(scans):
         t0 = time.perf_counter()
         if prev is not None:
@@ -161,11 +162,17 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
             if dt < 0:
                 rejected += 1
                 continue
+            # odometry that froze for a while and then catches up moved over the whole stretch
+            span = s.t - still_since if still_since is not None else dt
             try:
-                delta = odometry_delta(prev.odom, s.odom, dt, v_max, w_max, slack_m, slack_rad)
-                reinit += not loc.predict(delta, dt)
+                delta = odometry_delta(prev.odom, s.odom, max(dt, span), v_max, w_max, slack_m, slack_rad)
+                reinit += not loc.predict(delta, max(dt, span))
             except OdometryJump:
                 jumps += 1
+            if s.odom == prev.odom:
+                still_since = prev.t if still_since is None else still_since
+            else:
+                still_since = None
         prev = s
         try:
             corr = loc.correct("laser", s.ranges, s.angles, s.range_max)

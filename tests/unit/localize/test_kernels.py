@@ -281,23 +281,6 @@ def test_motion_deposit_matches_reference(motion):
     assert np.allclose(back, mass) and np.allclose(back_off, off) and touched[:n2].tolist() == states.tolist()
 
 
-def test_suppress_maxima_groups_nearby_states():
-    n_theta = 4
-    cell_x = np.array([0.0, 0.1, 3.0, 0.0])
-    cell_y = np.array([0.0, 0.0, 0.0, 0.1])
-    dth = 2 * math.pi / n_theta
-    # states sorted by probability: (cell 0, k 1), (cell 1, k 1) near it, (cell 2, k 1) far, (cell 3, k 3) turned
-    states = np.array([0 * 4 + 1, 1 * 4 + 1, 2 * 4 + 1, 3 * 4 + 3], dtype=np.int64)
-    p = np.array([0.4, 0.3, 0.2, 0.1])
-    hyp = kernels.suppress_maxima(states, p, n_theta, cell_x, cell_y, -math.pi, dth, 0.5, math.radians(30), 10)
-    assert hyp.shape == (3, 4)
-    assert hyp[:, 3].tolist() == pytest.approx([0.7, 0.2, 0.1])
-    assert hyp[0, :2].tolist() == [0.0, 0.0] and hyp[1, 0] == 3.0
-    assert hyp[0, 2] == pytest.approx(-math.pi + 1.5 * dth)
-    only_two = kernels.suppress_maxima(states, p, n_theta, cell_x, cell_y, -math.pi, dth, 0.5, 0.5, 2)
-    assert only_two.shape == (2, 4) and only_two[:, 3].sum() == pytest.approx(0.9)
-
-
 def test_normal_cdf():
     x = np.array([-np.inf, -1.0, 0.0, 1.96, np.inf])
     assert np.allclose(kernels.normal_cdf(x), [0.0, 0.15865525, 0.5, 0.9750021, 1.0])

@@ -64,3 +64,28 @@ def test_n_steps_spread_like_the_model(open_floor, d):
         assert mean[0] - start[0] == pytest.approx(n * d, abs=0.01 + 0.5 * want[1] ** 2 / max(n * d, 1e-9))
         assert abs(mean[1] - start[1]) < 0.01 and abs(mean[2]) < 0.005
         assert loc.p.sum() + loc.floor * loc.n_inactive == pytest.approx(1.0)
+
+
+def test_hypotheses_hold_the_mass_of_a_spread_belief(open_floor):
+    """Driven blind for 6 m, the belief spreads over most of a metre; localize.belief's hypotheses hold
+    99 % of it at the grid's resolution, and their spread is the belief's (§4.1.2 needs the uncertainty)."""
+    loc = MarkovLocalizer(open_floor, {}, MotionModel(), LocalizerConfig(), np.random.default_rng(0))
+    loc.reset_pose(0.0, 0.0, 0.0)
+    for _ in range(30):
+        assert loc.predict(np.array([0.2, 0.0, 0.01]), 0.2 / SPEED)
+    s = loc.summary()
+    h = s.hypotheses
+    assert h[:, 3].sum() >= 0.99 and s.residual <= 0.01
+    assert (np.diff(h[:, 3]) <= 0).all()                   # the heaviest first
+    assert len(h) > 30 and len(h) < len(loc.states)         # more than the old 30 clusters, fewer than the states
+    w = h[:, 3] / h[:, 3].sum()
+    mean = w @ h[:, :2]
+    cov = ((h[:, :2] - mean) * w[:, None]).T @ (h[:, :2] - mean)
+    assert np.allclose(mean, s.mean[:2], atol=0.02)
+    assert np.sqrt(np.diag(cov)) == pytest.approx(np.sqrt(np.diag(s.cov)[:2]), rel=0.1)
+    spread = np.ptp(h[:, 1])
+    assert spread > 0.8                                      # reads as a metre of uncertainty across the track
+    # a belief on one state is one hypothesis of weight 1
+    loc.reset_pose(1.0, 0.5, 0.2)
+    h1 = loc.summary().hypotheses
+    assert h1.shape == (1, 4) and h1[0, 3] == 1.0 and np.allclose(h1[0, :3], (1.0, 0.5, 0.2))
