@@ -1,11 +1,12 @@
 """ROS 1 bags as robot logs: sensor_msgs/LaserScan and nav_msgs/Odometry through the pure-Python `rosbags`.
 
-Yields the records of the CARMEN reader (`shared.logs`): `ScanRecord` (ranges, beam angles in the
-laser frame from angle_min + i * angle_increment, range_max, the header stamp, and the odometry pose at
-that stamp, interpolated from the odometry topic) and `OdomRecord` (the pose with the quaternion's yaw,
-tv and rv from the twist). A scan with NaN, infinite or negative readings, or whose geometry does not
-fit its readings, is reported with the bag's name and the message's index and skipped. Records come
-in stamp order. No ROS installation is needed.
+Yields the records of the CARMEN reader (`shared.logs`): `ScanRecord` (ranges, beam angles in the robot frame,
+angle_min + i * angle_increment turned by the laser's mounting, range_max, the header stamp, the odometry pose
+at that stamp, interpolated from the odometry topic, and the mounting itself in `laser`: the scan frame's pose
+in base_link from /tf_static, 0 without one) and `OdomRecord` (the pose with the quaternion's yaw, tv and rv
+from the twist). A scan with NaN, infinite or negative readings, or whose geometry does not fit its readings,
+is reported with the bag's name and the message's index and skipped. Records come in stamp order. No ROS
+installation is needed.
 """
 
 from __future__ import annotations
@@ -46,7 +47,8 @@ class BagReader:
         self.odom_topic = odom_topic
         self.no_return_at = no_return_at     # readings at or above this are "no return" (max range)
         self.problems: list[LogProblem] = []
-        self.laser_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.laser_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)   # the last scan's, from /tf_static
+        self._static: dict[str, tuple[str, float, float, float]] = {}
 
     def _open(self):
         from rosbags.highlevel import AnyReader
@@ -67,6 +69,7 @@ class BagReader:
             for t in (self.scan_topic, self.odom_topic):
                 if t not in topics:
                     raise BagError(f"{self.path.name}: expected a topic {t}, the bag has {sorted(topics)}")
+            self._static = self._static_transforms(reader, topics)
             odom_t: list[float] = []
             odom_p: list[tuple[float, float, float]] = []
             odoms: list[OdomRecord] = []
@@ -101,6 +104,32 @@ class BagReader:
                 yield scans[j]
                 j += 1
 
+    @staticmethod
+    def _static_transforms(reader, topics: dict) -> dict[str, tuple[str, float, float, float]]:
+        """/tf_static as child frame -> (parent, x, y, yaw)."""
+        out: dict[str, tuple[str, float, float, float]] = {}
+        if "/tf_static" not in topics:
+            return out
+        for conn, _, raw in reader.messages(connections=[topics["/tf_static"]]):
+            for tr in reader.deserialize(raw, conn.msgtype).transforms:
+                v = tr.transform.translation
+                out[tr.child_frame_id.lstrip("/")] = (tr.header.frame_id.lstrip("/"), float(v.x), float(v.y),
+                                                      _yaw(tr.transform.rotation))
+        return out
+
+    def _mount(self, frame: str) -> tuple[float, float, float]:
+        """The scan frame's pose on the robot (base_link or base_footprint) from /tf_static; 0 if unknown."""
+        x = y = th = 0.0
+        seen = 0
+        while frame in self._static and frame not in ("base_link", "base_footprint") and seen < 8:
+            parent, dx, dy, dyaw = self._static[frame]
+            c, s = math.cos(dyaw), math.sin(dyaw)
+            x, y, th = dx + c * x - s * y, dy + s * x + c * y, th + dyaw
+            frame, seen = parent, seen + 1
+        if frame not in ("base_link", "base_footprint"):
+            return (0.0, 0.0, 0.0)
+        return (x, y, float(normalize_angle(th)))
+
     def _scan(self, m, index: int, odom_t: list[float], odom_p: list) -> ScanRecord | None:
         r = np.asarray(m.ranges, dtype=np.float32)
         where = f"{self.scan_topic}[{index}]"
@@ -119,11 +148,13 @@ class BagReader:
             log.warning("%s (scan skipped)", problem)
             return None
         t = _stamp(m.header)
-        angles = float(m.angle_min) + float(m.angle_increment) * np.arange(r.size)
+        mount = self._mount(str(m.header.frame_id).lstrip("/"))
+        self.laser_offset = mount
+        angles = float(m.angle_min) + float(m.angle_increment) * np.arange(r.size) + mount[2]
         rmax = float(m.range_max)
         if self.no_return_at is not None:
             r = np.where(r >= self.no_return_at, np.float32(rmax), r)
-        return ScanRecord("laser", t, r, angles, rmax, _interpolate(odom_t, odom_p, t), line=index)
+        return ScanRecord("laser", t, r, angles, rmax, _interpolate(odom_t, odom_p, t), line=index, laser=mount)
 
 
 def _interpolate(ts: list[float], ps: list[tuple[float, float, float]], t: float) -> tuple[float, float, float]:

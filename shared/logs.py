@@ -32,7 +32,10 @@ laser's heading on the robot (laser_theta - robot_theta); the laser's position o
 Beam geometry of FLASER/RLASER, taken from the PARAM lines read before the scan (degrees, metres):
 `laser_front_laser_start_angle` (this project's extension: the first beam's angle; default -fov/2),
 `laser_front_laser_fov` and `laser_front_laser_resolution` (CARMEN's; a fov up to 2π is taken to be in
-radians, as some logs write it), `robot_front_laser_max` (max range; default 81.83 m, a SICK LMS's).
+radians, as some logs write it), `robot_front_laser_max` (max range; default 81.83 m, a SICK LMS's), and the
+laser's mounting, `robot_frontlaser_offset`, `_side_offset` (m) and `_angular_offset` (rad), kept in
+`ScanRecord.laser` (the angular offset also turns the beams). A PARAM whose name is close to one of these
+but not one of them (a misspelling) is reported as a problem and ignored.
 Without them the beams cover 180° from -90° by one of the two conventions found in the literature
 (`beam_angles`): "spread", n beams evenly from -90° to +90° inclusive (step π/(n-1): the RICO bag
 converter's, and the default), or "step", fixed steps from -90° (1° for n = 180/181, 0.5° for 360/361;
@@ -51,6 +54,7 @@ types are counted in `LogReader.unknown` and skipped. `read_records` also reads 
 
 from __future__ import annotations
 
+import difflib
 import gzip
 import io
 import logging
@@ -70,6 +74,12 @@ DEFAULT_FOV_DEG = 180.0
 DEFAULT_MAX_RANGE = 81.83
 HOSTNAME = "rhino"
 BEAM_CONVENTIONS = ("spread", "step")
+# CARMEN parameters about lasers that this reader does not need (seen in real logs): not misspellings
+CARMEN_LASER_PARAMS = frozenset({
+    "laser_front_laser_baud", "laser_front_laser_dev", "laser_front_laser_flipped", "laser_front_laser_type",
+    "laser_front_laser_use_remission", "laser_rear_laser_dev", "laser_rear_laser_baud", "laser_rear_laser_flipped",
+    "laser_rear_laser_type", "laser_rear_laser_use_remission", "robot_use_laser", "robot_rearlaser_offset",
+    "robot_frontlaser_offset"})
 FOV_RADIANS_BELOW = 2.0 * math.pi + 1e-3   # a laser fov PARAM up to this is in radians (no laser sees < 6.3°)
 
 
@@ -179,6 +189,13 @@ class _LaserGeometry:
     fov_deg: float | None = None
     res_deg: float | None = None
     max_range: float = DEFAULT_MAX_RANGE
+    offset: float = 0.0                  # the laser's position on the robot: forward, left (m), and heading
+    side_offset: float = 0.0
+    angular_offset: float = 0.0
+
+    @property
+    def mount(self) -> tuple[float, float, float]:
+        return (self.offset, self.side_offset, self.angular_offset)
 
     def angles(self, n: int, rear: bool, convention: str = "spread") -> np.ndarray:
         if self.res_deg is None and self.fov_deg is None and convention == "step":
@@ -255,7 +272,20 @@ class LogReader:
                     "laser_rear_laser_start_angle": ("rear", "start_deg"),
                     "laser_rear_laser_fov": ("rear", "fov_deg"),
                     "laser_rear_laser_resolution": ("rear", "res_deg"),
-                    "robot_rear_laser_max": ("rear", "max_range")}
+                    "robot_rear_laser_max": ("rear", "max_range"),
+                    "robot_frontlaser_offset": ("front", "offset"),
+                    "robot_frontlaser_side_offset": ("front", "side_offset"),
+                    "robot_frontlaser_angular_offset": ("front", "angular_offset"),
+                    "robot_rearlaser_offset": ("rear", "offset"),
+                    "robot_rearlaser_side_offset": ("rear", "side_offset"),
+                    "robot_rearlaser_angular_offset": ("rear", "angular_offset")}
+        if name not in geometry and name not in CARMEN_LASER_PARAMS:
+            near = difflib.get_close_matches(name, list(geometry), n=1, cutoff=0.85)
+            if near:
+                problem = LogProblem(self.path.name, no, f"PARAM {name}: not a parameter this reader knows; "
+                                     f"did you mean {near[0]}? (ignored)")
+                self.problems.append(problem)
+                log.warning("%s", problem)
         if name in geometry:
             which, attr = geometry[name]
             v = _floats([value], f"PARAM {name}")[0]
@@ -302,8 +332,8 @@ class LogReader:
         _finite(poses, f"{what} poses")
         geo = self._laser["rear" if rear else "front"]
         return ScanRecord("rear_laser" if rear else "laser", self._stamp(tok, what), r.astype(np.float32),
-                          geo.angles(n, rear, self.beam_angles), geo.max_range, tuple(float(v) for v in poses[3:6]),
-                          line=no)
+                          geo.angles(n, rear, self.beam_angles) + geo.angular_offset, geo.max_range,
+                          tuple(float(v) for v in poses[3:6]), line=no, laser=geo.mount)
 
     def _count(self, tok: list[str], at: int, what: str) -> int:
         if len(tok) <= at:

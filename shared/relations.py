@@ -77,9 +77,13 @@ class RelationScore:
     rot_sq: tuple[float, float]        # deg^2
 
     def as_dict(self) -> dict:
+        """JSON-ready: an undefined figure (nothing scored) is None (null), never NaN (not JSON)."""
+        def finite(v: tuple[float, float]) -> list[float | None]:
+            return [x if math.isfinite(x) else None for x in v]
+
         return {"relations": self.n, "skipped": self.skipped,
-                "trans_abs_m": list(self.trans_abs), "trans_sq_m2": list(self.trans_sq),
-                "rot_abs_deg": list(self.rot_abs), "rot_sq_deg2": list(self.rot_sq)}
+                "trans_abs_m": finite(self.trans_abs), "trans_sq_m2": finite(self.trans_sq),
+                "rot_abs_deg": finite(self.rot_abs), "rot_sq_deg2": finite(self.rot_sq)}
 
 
 def _relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -45,12 +45,14 @@ def _run(args: argparse.Namespace) -> int:
     from services.localize.core import LocalizerConfig
     from services.localize.errors import LocalizeError
     from services.localize.realmap import (
+        NOMINAL_DT,
         REAL_BEAM_WEIGHT,
         REAL_GRID,
         REAL_MODEL_PATH,
         REAL_MOTION,
         build_occupancy_localizer,
         replay,
+        stamps_broken,
     )
     from shared.logs import ScanRecord, read_records
     from shared.mapio import MapFileError, read_map
@@ -82,11 +84,20 @@ def _run(args: argparse.Namespace) -> int:
             start_t, start = first_corrected(args.start_from, args.time_offset)
     except (OSError, ValueError) as e:
         return fail(str(e))
-    scans = sorted((r for r in records if isinstance(r, ScanRecord) and r.sensor == "laser"), key=lambda r: r.t)
+    scans = [r for r in records if isinstance(r, ScanRecord) and r.sensor == "laser"]
     if not scans:
         return fail(f"{args.log}: no laser scans")
     if problems:
-        say(f"{args.log}: {len(problems)} malformed records skipped (first: {problems[0]})")
+        say(f"{args.log}: {len(problems)} problems (malformed records skipped; first: {problems[0]})")
+    broken = stamps_broken(np.array([s.t for s in scans]))
+    if broken:
+        # always said, even with --quiet: the track's stamps will be the log's, useless for scoring
+        print(f"rhino localize-log: warning: {args.log}: {broken}; taking the scans in record order, "
+              f"{NOMINAL_DT} s apart, without the odometry speed check", file=sys.stderr)
+        if start_t is not None:
+            return fail("--start-from needs the log's stamps to find the start; use --start x,y,theta")
+    else:
+        scans.sort(key=lambda r: r.t)
     if start_t is not None:
         ts = np.array([s.t for s in scans])
         k = int(np.argmin(np.abs(ts - start_t)))
@@ -114,11 +125,13 @@ def _run(args: argparse.Namespace) -> int:
             say(f"  {k + 1}/{len(scans)} scans")
 
     try:
-        rep = replay(loc, scans, start, progress)
+        rep = replay(loc, scans, start, progress, record_order=bool(broken))
     except LocalizeError as e:
         return fail(str(e))
     header = (f"rhino localize-log {Path(args.log).name} in {Path(args.map).name}; "
               f"{'global' if start is None else 'from ' + ','.join(f'{v:.6f}' for v in start)}")
+    if len(rep.stamps) == 0:
+        return fail(f"{args.log}: no scan could be incorporated ({rep.rejected} rejected)")
     write_track(args.out, rep.stamps, rep.poses, header)
     say(f"wrote {len(rep.stamps)} poses to {args.out}: {np.median(rep.ms):.2f} ms per scan (median), "
         f"{rep.rejected} scans rejected, {rep.odometry_jumps} odometry jumps, {rep.relocalizations} "

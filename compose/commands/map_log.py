@@ -17,7 +17,8 @@ def _run(args: argparse.Namespace) -> int:
         return 2
     t0 = time.monotonic()
     try:
-        records, problems = read_records(args.log)
+        kw = {"beam_angles": args.beam_angles} if not str(args.log).endswith(".bag") else {}
+        records, problems = read_records(args.log, **kw)
     except (OSError, ValueError) as e:
         print(f"rhino map-log: {e}", file=sys.stderr)
         return 2
@@ -43,4 +44,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-beam", type=float, default=30.0, help="use beams up to this length, m")
     p.add_argument("--no-return", type=float, default=80.0, help="readings at or beyond this are no return, m")
     p.add_argument("--out", required=True, help="output map: NAME.yaml (and NAME.pgm beside it)")
+    p.add_argument("--beam-angles", choices=("spread", "step"), default="spread",
+                   help="CARMEN FLASER beam convention without PARAMs (see shared/logs.py)")
     p.set_defaults(func=_run)

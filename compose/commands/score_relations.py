@@ -29,7 +29,7 @@ def _run(args: argparse.Namespace) -> int:
         return 2
     score = score_relations(stamps, poses, relations, args.tolerance)
     if args.json:
-        print(json.dumps(score.as_dict()))
+        print(json.dumps(score.as_dict(), allow_nan=False))
     else:
         print(f"relations scored: {score.n} of {len(relations)} ({score.skipped} without track poses within "
               f"{args.tolerance * 1000:g} ms of both stamps)")

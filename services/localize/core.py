@@ -62,7 +62,8 @@ class LocalizerConfig:
     inject_states: int = 30_000
     inject_radius: float = 1.0
     inject_angle: float = 0.3
-    motion_deposits: int = 1_500_000
+    motion_deposits: int = 1_000_000
+    beam_budget: int = 4_000_000
     inject_repeat: int = 20
     monitor_long_prob: float = 0.9
     monitor_fraction: float = 0.3
@@ -299,7 +300,9 @@ class MarkovLocalizer:
         as one step of the same total variance would. Only the mass above a level u moves: u is the floor
         (the uniform part stays uniform) or, when more than `motion_states` states are listed (after a
         global update or a re-localization), the probability of the motion_states-th most likely one, so
-        that the update stays within the tracking budget; the nearly uniform rest stays where it is.
+        that the update stays within the tracking budget; the nearly uniform rest stays where it is. When
+        the moving states times the nodes exceed `motion_deposits` (a long step's wide kernel), the nodes
+        thin out first, then the moving mass is resampled onto fewer states.
         Returns False when every state's mass left free space (the belief was re-initialised)."""
         dx, dy, dth = (float(v) for v in delta)
         trans = math.hypot(dx, dy)
@@ -307,26 +310,42 @@ class MarkovLocalizer:
         if self.uniform or (trans < 1e-6 and abs(dth) < 1e-7 and sig_t < 1e-6 and sig_r < 1e-7):
             return True
         g = self.grid
-        nodes_t, w_t = quadrature(sig_t, g.resolution)
-        nodes_l, w_l = quadrature(sig_l, g.resolution)
-        nodes_r, w_r = quadrature(sig_r, g.dtheta)
+        # a long step's wide kernel on few nodes (still of the model's variance) when every node would cost
+        # more than the update's budget: the belief becomes a comb of the nodes' spacing, which the next
+        # updates fill in, rather than a slow update
+        for k in (41, 21, 11, 5, 3):
+            nodes_t, w_t = quadrature(sig_t, g.resolution, k)
+            nodes_l, w_l = quadrature(sig_l, g.resolution, k)
+            nodes_r, w_r = quadrature(sig_r, g.dtheta, k)
+            moving = min(len(self.states), self.config.motion_states)
+            if moving * len(nodes_t) * len(nodes_l) * len(nodes_r) <= self.config.motion_deposits:
+                break
         tx, ty = (dx / trans, dy / trans) if trans > 1e-9 else (1.0, 0.0)
         off = self._offsets()
         excess = self.p - self.floor
         per_state = len(nodes_t) * len(nodes_l) * len(nodes_r)
         n = len(self.states)
-        budget = max(1, min(self.config.motion_states, self.config.motion_deposits // per_state))
+        cap = self.config.motion_states
         stay = None
-        if n > budget:
-            part = np.argpartition(excess, n - budget - 1)
-            top = part[n - budget:]
-            level = float(excess[part[n - budget - 1]])
+        if n > cap:
+            part = np.argpartition(excess, n - cap - 1)
+            top = part[n - cap:]
+            level = float(excess[part[n - cap - 1]])
             move = excess[top] - level
             stay = excess.copy()
             stay[top] = level
             states_m, off_m = self.states[top], off[top]
         else:
             move, states_m, off_m = excess, self.states, off
+        budget = max(1, self.config.motion_deposits // per_state)
+        if len(states_m) > budget:
+            # more mass to move than nodes to move it on: a systematic resample of it onto `budget` states
+            # (each state drawn in proportion to its mass, the total unchanged), as a particle filter would
+            cum = np.cumsum(move)
+            pick = np.searchsorted(cum, (self.rng.random() + np.arange(budget)) * (cum[-1] / budget), side="right")
+            pick = np.minimum(pick, len(move) - 1)
+            states_m, off_m = states_m[pick], off_m[pick]
+            move = np.full(budget, cum[-1] / budget)
         acc, mom, mark, touched = _scratch(g.n_states, len(states_m) * per_state + (n if stay is not None else 0))
         n_t, lost = kernels.motion_deposit(states_m, move, off_m, g.n_theta, g.cell_x, g.cell_y, g.index,
                                            g.grid.origin_x, g.grid.origin_y, g.resolution, THETA0, g.dtheta, tx, ty,
@@ -391,7 +410,8 @@ class MarkovLocalizer:
         if global_mode:
             step = max(1, int(math.ceil(nb / max(1, cfg.global_beams))))
         else:
-            step = max(1, int(stride))
+            # at most `beam_budget` likelihood lookups per update (a belief spread by a long step)
+            step = max(1, int(stride), int(math.ceil(len(self.states) * nb / cfg.beam_budget)))
         candidates[(self.scans % step)::step] = True
         self.scans += 1
         stats, ss = self._beam_stats(setup, zbins, dir_idx, candidates, r, range_max, global_mode)

@@ -48,7 +48,8 @@ def quadrature(sigma: float, cell: float, max_nodes: int = 41) -> tuple[np.ndarr
     Up to 0.7 cells: three nodes at -cell, 0, +cell with weights ε, 1 - 2ε, ε, ε = σ² / (2 cell²), whose
     variance is exactly σ² (a random-walk stencil: even a small σ reaches the neighbouring cells).
     Wider: equal spacing h = min(σ, cell) over ±4σ with normalised Gaussian weights (for h <= σ the
-    samples' variance equals σ² to many digits, and no two nodes are more than a cell apart).
+    samples' variance equals σ² to many digits, and no two nodes are more than a cell apart); if that takes
+    more than max_nodes, max_nodes of them over ±4σ or, below 21, the Gauss-Hermite nodes of N(0, σ²).
     """
     if not math.isfinite(sigma) or sigma <= 1e-3 * cell:
         return np.zeros(1), np.ones(1)
@@ -57,6 +58,11 @@ def quadrature(sigma: float, cell: float, max_nodes: int = 41) -> tuple[np.ndarr
         return np.array([-cell, 0.0, cell]), np.array([eps, 1.0 - 2.0 * eps, eps])
     h = min(sigma, cell)
     n = 2 * int(math.ceil(4.0 * sigma / h)) + 1
+    if n > max_nodes and max_nodes < 21:
+        # few nodes for a wide kernel: Gauss-Hermite nodes, exact in the variance (and in every moment up
+        # to 2 max_nodes - 1) however few
+        x, w = np.polynomial.hermite_e.hermegauss(max(1, int(max_nodes)))
+        return sigma * x, w / w.sum()
     if n > max_nodes:
         n = max_nodes
         h = 8.0 * sigma / (n - 1)

@@ -138,19 +138,52 @@ class Replay:
     reinitializations: int
 
 
+def stamps_broken(stamps: np.ndarray) -> str:
+    """Why a log's scan stamps cannot order or time its scans ('' if they can): all equal (often all zero),
+    or going back more often than forward."""
+    t = np.asarray(stamps, dtype=np.float64)
+    if len(t) < 2:
+        return ""
+    if np.ptp(t) == 0:
+        return f"all {len(t)} scan stamps are {t[0]:g}"
+    d = np.diff(t)
+    if int((d <= 0).sum()) > len(d) // 2:
+        return f"{int((d <= 0).sum())} of {len(d)} scan stamps do not advance"
+    return ""
+
+
+NOMINAL_DT = 0.2        # s between scans assumed when a log's stamps are unusable (a SICK's 5 Hz in CARMEN)
+
+
+def _mounted(pose: tuple[float, float, float], mount: tuple[float, float, float], sign: float) -> tuple:
+    """The laser's position (sign +1) or, from it, the robot's (sign -1); the heading stays the robot's."""
+    if not (mount[0] or mount[1]):
+        return tuple(pose)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return (pose[0] + sign * (c * mount[0] - s * mount[1]), pose[1] + sign * (s * mount[0] + c * mount[1]), pose[2])
+
+
 def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float, float, float] | None = None,
            progress: Callable[[int, float], None] | None = None, v_max: float = DEFAULT_ROBOT.v_max,
-           w_max: float = DEFAULT_ROBOT.w_max, slack_m: float = 0.5, slack_rad: float = 0.5) -> Replay:
+           w_max: float = DEFAULT_ROBOT.w_max, slack_m: float = 0.5, slack_rad: float = 0.5,
+           record_order: bool = False) -> Replay:
     """Localize every scan in turn from `start` (a Dirac, eq. 3) or, without it, a uniform belief (§3.1.1).
 
     The odometry pose recorded with each scan gives the action since the previous scan (§3.1.3), as in the
     localize node; an impossible jump re-synchronises odometry without moving the belief. The slack is wider
     than the node's: real logs stamp some scans a millisecond apart although odometry moved between them
-    (messages queued and logged together), so only jumps of decimetres count as impossible."""
+    (messages queued and logged together), so only jumps of decimetres count as impossible.
+
+    The state is the laser's position (with the robot's heading), so a laser mounted off the robot's centre
+    (ScanRecord.laser: ROBOTLASER1's laser pose, a bag's /tf_static) sees the map from where it is; the poses
+    returned are the robot's. `record_order`: the stamps are unusable (stamps_broken), so the scans come in
+    the order recorded, NOMINAL_DT apart, and no odometry step counts as a jump."""
+    scans = list(scans)
+    mount = scans[0].laser if scans else (0.0, 0.0, 0.0)
     if start is None:
         loc.reset_global()
     else:
-        loc.reset_pose(*start)
+        loc.reset_pose(*_mounted(start, mount, 1.0))
     stamps, poses, ms = [], [], []
     rejected = jumps = reloc = reinit = 0
     prev: ScanRecord | None = None
@@ -158,14 +191,18 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
     for k, s in enumerate(scans):
         t0 = time.perf_counter()
         if prev is not None:
-            dt = s.t - prev.t
+            dt = NOMINAL_DT if record_order else s.t - prev.t
             if dt < 0:
                 rejected += 1
                 continue
             # odometry that froze for a while and then catches up moved over the whole stretch
-            span = s.t - still_since if still_since is not None else dt
+            span = s.t - still_since if still_since is not None and not record_order else dt
             try:
-                delta = odometry_delta(prev.odom, s.odom, max(dt, span), v_max, w_max, slack_m, slack_rad)
+                a, b = _mounted(prev.odom, prev.laser, 1.0), _mounted(s.odom, s.laser, 1.0)
+                if record_order:
+                    delta = odometry_delta(a, b, 1.0, math.inf, math.inf)
+                else:
+                    delta = odometry_delta(a, b, max(dt, span), v_max, w_max, slack_m, slack_rad)
                 reinit += not loc.predict(delta, max(dt, span))
             except OdometryJump:
                 jumps += 1
@@ -181,7 +218,7 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
             continue
         reloc += corr.relocalize
         reinit += corr.reinitialized
-        pose = loc.summary().pose
+        pose = _mounted(loc.summary().pose, s.laser, -1.0)
         ms.append((time.perf_counter() - t0) * 1000.0)
         stamps.append(s.t)
         poses.append(pose)

@@ -37,7 +37,9 @@ def belief_moments(loc: MarkovLocalizer) -> tuple[np.ndarray, np.ndarray]:
     ps = loc.poses()
     w = loc.p / loc.p.sum()
     mean = w @ ps
+    mean[2] = math.atan2(w @ np.sin(ps[:, 2]), w @ np.cos(ps[:, 2]))
     dev = ps - mean
+    dev[:, 2] = (dev[:, 2] + math.pi) % (2 * math.pi) - math.pi
     return mean, np.sqrt((w[:, None] * dev * dev).sum(axis=0))
 
 
@@ -89,3 +91,19 @@ def test_hypotheses_hold_the_mass_of_a_spread_belief(open_floor):
     loc.reset_pose(1.0, 0.5, 0.2)
     h1 = loc.summary().hypotheses
     assert h1.shape == (1, 4) and h1[0, 3] == 1.0 and np.allclose(h1[0, :3], (1.0, 0.5, 0.2))
+
+
+@pytest.mark.parametrize("d, turn", [(1.0, 0.0), (1.0, 0.8)])
+def test_a_long_step_spreads_like_the_model_within_the_budget(open_floor, d, turn):
+    """A sparse log's metre between scans: the model's full spread, on at most motion_deposits nodes."""
+    motion = MotionModel(trans_per_m=0.1, rot_per_rad=0.3, rot_per_m=0.05, jitter_xy=0.1, jitter_theta=0.03)
+    cfg = LocalizerConfig(motion_deposits=20_000)
+    loc = MarkovLocalizer(open_floor, {}, motion, cfg, np.random.default_rng(0))
+    loc.reset_pose(2.0, 0.0, 0.0)
+    for _ in range(3):
+        assert loc.predict(np.array([d, 0.0, turn]), 1.0)
+        assert len(loc.states) <= cfg.motion_deposits
+    st, sl, sr = motion.widths(d, turn, 1.0)
+    _, sig = belief_moments(loc)
+    assert sig[2] == pytest.approx(math.sqrt(3) * sr, rel=0.2)          # heading: the model's, step by step
+    assert loc.p.sum() + loc.floor * loc.n_inactive == pytest.approx(1.0)
