@@ -98,7 +98,8 @@ def test_map_log_takes_the_beam_convention_and_a_misspelled_param_warns(intel, t
     spread = [r for r in records if isinstance(r, ScanRecord)][0].angles
     step = [r for r in read_records(log, beam_angles="step")[0] if isinstance(r, ScanRecord)][0].angles
     n = len(spread)
-    assert spread[-1] == pytest.approx(math.pi / 2) and step[1] - step[0] == pytest.approx(math.radians(180 / (n - n % 2)))
+    assert spread[-1] == pytest.approx(math.pi / 2)
+    assert step[1] - step[0] == pytest.approx(math.radians(180 / (n - n % 2)))
     for conv in ("spread", "step"):
         assert main(["map-log", str(log), "--beam-angles", conv, "--out", str(tmp_path / f"{conv}.yaml")]) == 0
 
