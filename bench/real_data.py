@@ -1,18 +1,20 @@
-"""Real robot logs (issue 8): map from the corrected log, localize the raw log in it, score with the SLAM benchmark.
+"""Real robot logs (issues 8, 16): map from the corrected log, localize the raw log in it, score (SLAM benchmark).
 
 For Intel Research Lab (map from intel-corrected.log.gz, localize intel.orig.bag) and MIT CSAIL (map from
-csail-corrected.log.gz, localize mit-csail.clf), all in this one run:
+csail-corrected.log.gz, localize mit-csail.clf), all in this one run, on the 5 cm / 2° grid (REAL_GRID):
 
+- the laser model is fitted by EM at each log's corrected poses in its own map (rhino fit-map-model);
 - tracking: the belief starts at the first corrected pose (at the raw scan with the same stamp) and every
   later raw scan and raw odometry step goes through the localize core (realmap.replay: odometry_delta,
   predict, correct, summary); the track is scored against the Kümmerle relations (absolute translational
-  and rotational error, mean over every relation). Baseline, same relations: raw odometry alone.
-- global localization: a uniform belief at several starts along the log (median over the starts), run for
-  WINDOW scans; converged at the first scan from which the estimate stays within 15 cm and 5° of the
-  reference to the end of the window. The reference is the tracking run's estimate at the same scan
-  (the corrected poses exist only for every ~15th (Intel) or ~5th (CSAIL) raw scan; the tracking track's
-  own distance from them is printed); the count against the corrected poses alone is printed too.
-- milliseconds per scan: median over every scan of both tracking runs (predict + correct + summary).
+  and rotational error, mean over every relation), once with the log's own model and once with the model
+  fitted on the other log (cross-fitted). Baseline, same relations: raw odometry alone (in the JSON);
+- global localization against the ground truth: a uniform belief at --starts random scans of each log,
+  WINDOW scans each; the number of scans until the estimate is within 0.3 m / 10° of the corrected poses
+  and stays there (the median and the 90th percentile over the starts; WINDOW + 1 if never);
+- milliseconds per scan: median over every scan of both own-model tracking runs, and the longest single
+  update of all four tracking runs (a re-localization included); on stderr also a sparse replay (every 5th
+  scan, about a metre apart) and the first, global, update of each global run.
 
 Stamps: Intel's corrected stamps are relative (+ 976052857.337284) and printed with 6 significant digits,
 so each is matched to the nearest raw scan within 5 ms; CSAIL's corrected stamps are cut to 6 digits, so
@@ -40,15 +42,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from services.localize.assets import load_model  # noqa: E402
-from services.localize.core import LocalizerConfig  # noqa: E402
 from services.localize.realmap import (  # noqa: E402
     REAL_BEAM_WEIGHT,
+    REAL_CONFIG,
     REAL_GRID,
     REAL_MODEL_PATH,
     REAL_MOTION,
     build_occupancy_localizer,
+    labelled_pairs,
     replay,
 )
+from services.localize.sensor_model import BeamModel, fit_beam_model, initial_model  # noqa: E402
 from services.map.logmap import LogMapParams, map_from_scans  # noqa: E402
 from shared.logs import ScanRecord, read_records  # noqa: E402
 from shared.relations import read_relations, score_relations  # noqa: E402
@@ -56,9 +60,9 @@ from shared.relations import read_relations, score_relations  # noqa: E402
 DATA = Path(os.environ.get("RHINO_REAL_DATA", Path(__file__).resolve().parents[2] / "shared" / "data" / "real"))
 INTEL_OFFSET = 976052857.337284
 MATCH_S = 0.005
-POS_OK, ANG_OK = 0.15, math.radians(5.0)
+GLOBAL_POS, GLOBAL_ANG = 0.3, math.radians(10.0)
 WINDOW = 150
-STARTS = 3
+CACHE = Path("var") / "cache"
 
 
 def log(msg: str) -> None:
@@ -119,7 +123,68 @@ def scans_to_converge(ok: np.ndarray) -> int | None:
     return 1 if len(bad) == 0 else int(bad[-1]) + 2
 
 
-def run(ds: Dataset, model, quick: bool) -> dict:
+def fit_model(ds: Dataset, occ, base) -> BeamModel:
+    """The laser model fitted by EM at the corrected poses of this log, in its own map (fit-map-model)."""
+    init = initial_model("laser", base.max_range, base.bin_size)
+    asm = build_occupancy_localizer(occ, init, REAL_GRID, REAL_CONFIG, REAL_MOTION, np.random.default_rng(0),
+                                    REAL_BEAM_WEIGHT, CACHE, home=ds.corrected[0].odom[:2])
+    scans = ds.corrected[::2]
+    o, d, spread = labelled_pairs(asm.localizer, scans, [s.odom for s in scans])
+    del asm
+    gc.collect()
+    return fit_beam_model(o, d, init, rng=np.random.default_rng(0), spread=spread)
+
+
+def track(ds: Dataset, occ, model: BeamModel, scans: list[ScanRecord], start, label: str):
+    """Tracking from the first corrected pose: (replay, relation score)."""
+    t1 = time.perf_counter()
+    asm = build_occupancy_localizer(occ, model, REAL_GRID, REAL_CONFIG, REAL_MOTION, np.random.default_rng(0),
+                                    REAL_BEAM_WEIGHT, CACHE, home=start[:2])
+    loc = asm.localizer
+    log(f"{ds.name} ({label}): state grid {loc.grid.grid.nx} x {loc.grid.grid.ny} x {loc.grid.n_theta} = "
+        f"{loc.grid.n_states} states, ready in {time.perf_counter() - t1:.1f} s; tracking {len(scans)} raw scans")
+    every = max(1, len(scans) // 5)
+    t1 = time.perf_counter()
+    rep = replay(loc, scans, start, lambda k, ms: (k + 1) % every == 0 and log(f"  {k + 1}/{len(scans)} scans"))
+    sc = score_relations(rep.stamps, rep.poses, ds.relations)
+    log(f"{ds.name} ({label}): tracking in {time.perf_counter() - t1:.1f} s, {np.median(rep.ms):.2f} ms per scan "
+        f"(median; max {rep.ms.max():.1f}), {rep.relocalizations} re-localizations, {rep.odometry_jumps} odometry "
+        f"jumps; relations {sc.n}/{len(ds.relations)}: {sc.trans_abs[0]:.4f} ± {sc.trans_abs[1]:.4f} m, "
+        f"{sc.rot_abs[0]:.3f} ± {sc.rot_abs[1]:.3f} deg")
+    return rep, sc, asm
+
+
+def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
+                    rng: np.random.Generator) -> tuple[list[int], list[float]]:
+    """From `starts` random scans: a uniform belief, WINDOW scans; the number of scans until the estimate is
+    within GLOBAL_POS / GLOBAL_ANG of the next corrected pose and stays there (WINDOW + 1: never)."""
+    st = np.array([s.t for s in scans])
+    idx, ok = match(st, ds.corrected_t)
+    truth_at = {int(i): ds.corrected[k].odom for k, i in enumerate(idx) if ok[k]}
+    counts, ms = [], []
+    for g0 in sorted(rng.integers(0, max(1, len(scans) - WINDOW), starts).tolist()):
+        window = scans[g0:g0 + WINDOW]
+        rep = replay(loc, window, None)
+        checks = []
+        for m, t in enumerate(rep.stamps):
+            k = int(np.searchsorted(st, t))
+            if k in truth_at:
+                c = truth_at[k]
+                e = rep.poses[m]
+                checks.append((m, math.hypot(e[0] - c[0], e[1] - c[1]) <= GLOBAL_POS
+                               and abs((e[2] - c[2] + math.pi) % (2 * math.pi) - math.pi) <= GLOBAL_ANG))
+        oks = np.array([c[1] for c in checks], dtype=bool)
+        first = scans_to_converge(oks)
+        n = WINDOW + 1 if first is None else checks[first - 1][0] + 1
+        counts.append(n)
+        ms.append(float(rep.ms[0]))
+        log(f"{ds.name}: global from raw scan {g0}: within {GLOBAL_POS} m / {math.degrees(GLOBAL_ANG):.0f} deg of "
+            f"the corrected poses, staying, after {n} scans ({len(checks)} corrected poses in the window); first "
+            f"(global) update {rep.ms[0]:.0f} ms, then {np.median(rep.ms[1:]):.1f} ms per scan")
+    return counts, ms
+
+
+def run(ds: Dataset, models: dict[str, BeamModel], quick: bool, starts: int) -> dict:
     t0 = time.perf_counter()
     occ = map_from_scans(ds.corrected, LogMapParams(resolution=0.05))
     log(f"{ds.name}: map {occ.grid.nx} x {occ.grid.ny} at 5 cm from {len(ds.corrected)} corrected scans "
@@ -132,92 +197,73 @@ def run(ds: Dataset, model, quick: bool) -> dict:
     scans = ds.raw[i0:]
     if quick:
         scans = scans[:1500]
-    t1 = time.perf_counter()
-    asm = build_occupancy_localizer(occ, model, REAL_GRID, LocalizerConfig(), REAL_MOTION, np.random.default_rng(0),
-                                    REAL_BEAM_WEIGHT, Path("var") / "cache", home=start[:2])
-    loc = asm.localizer
-    log(f"{ds.name}: state grid {loc.grid.grid.nx} x {loc.grid.grid.ny} x {loc.grid.n_theta} = {loc.grid.n_states} "
-        f"states, ready in {time.perf_counter() - t1:.1f} s; tracking {len(scans)} raw scans from {start}")
-    every = max(1, len(scans) // 10)
-    t1 = time.perf_counter()
-    rep = replay(loc, scans, start, lambda k, ms: (k + 1) % every == 0 and log(f"  {k + 1}/{len(scans)} scans"))
-    sc = score_relations(rep.stamps, rep.poses, ds.relations)
-    odo = score_relations(np.array([s.t for s in scans]), np.array([s.odom for s in scans]), ds.relations)
-    log(f"{ds.name}: tracking in {time.perf_counter() - t1:.1f} s, {np.median(rep.ms):.2f} ms per scan (median, "
-        f"mean {np.mean(rep.ms):.2f}), {rep.relocalizations} re-localizations, {rep.odometry_jumps} odometry jumps; "
-        f"relations {sc.n}/{len(ds.relations)}: {sc.trans_abs[0]:.4f} ± {sc.trans_abs[1]:.4f} m, "
-        f"{sc.rot_abs[0]:.3f} ± {sc.rot_abs[1]:.3f} deg (raw odometry: {odo.trans_abs[0]:.4f} m, "
-        f"{odo.rot_abs[0]:.3f} deg)")
-    # the tracking estimate against the corrected poses at the matched scans
-    track_at = {round(t, 6): p for t, p in zip(rep.stamps, rep.poses, strict=True)}
-    ref_t = raw_t[idx[ok]]
-    have = np.array([round(t, 6) in track_at for t in ref_t])
-    est = np.array([track_at[round(t, 6)] for t in ref_t[have]])
-    cor = np.array([ds.corrected[k].odom for k in np.flatnonzero(ok)[have]])
-    e_xy, e_th = pose_errors(est, cor)
-    log(f"{ds.name}: tracking vs the {len(cor)} corrected poses: median {np.median(e_xy) * 100:.1f} cm / "
-        f"{math.degrees(np.median(e_th)):.2f} deg, {int((e_xy > POS_OK).sum())} beyond 15 cm")
-    # global localization from several starts along the log
-    ref = {round(t, 6): p for t, p in zip(rep.stamps, rep.poses, strict=True)}
-    counts, counts_corr = [], []
-    n_starts = 1 if quick else STARTS
-    for j in range(n_starts):
-        g0 = int(j * (len(scans) - WINDOW) / max(1, n_starts))
-        window = scans[g0:g0 + WINDOW]
-        t1 = time.perf_counter()
-        grep = replay(loc, window, None)
-        refp = np.array([ref.get(round(t, 6), (np.nan, np.nan, np.nan)) for t in grep.stamps])
-        e_xy, e_th = pose_errors(grep.poses, refp)
-        n = scans_to_converge((e_xy <= POS_OK) & (e_th <= ANG_OK))
-        counts.append(n if n is not None else WINDOW + 1)
-        # the same against the corrected poses only (sparser)
-        cix = {round(raw_t[i], 6): k for k, i in enumerate(idx) if ok[k]}
-        hit = [(m, cix[round(t, 6)]) for m, t in enumerate(grep.stamps) if round(t, 6) in cix]
-        if hit:
-            cp = np.array([ds.corrected[k].odom for _, k in hit])
-            ce_xy, ce_th = pose_errors(grep.poses[[m for m, _ in hit]], cp)
-            okc = (ce_xy <= POS_OK) & (ce_th <= ANG_OK)
-            first = scans_to_converge(okc)
-            counts_corr.append(None if first is None else hit[first - 1][0] + 1)
-        log(f"{ds.name}: global from raw scan {i0 + g0}: converged after {n} scans (corrected poses: "
-            f"{counts_corr[-1] if counts_corr else None}), {np.median(grep.ms):.1f} ms per scan median, "
-            f"{time.perf_counter() - t1:.1f} s")
-    del asm, loc
+    own, other = models[ds.name], models["csail" if ds.name == "intel" else "intel"]
+    rep_x, sc_x, asm = track(ds, occ, other, scans, start, "cross-fitted model")
+    del asm
     gc.collect()
-    return {"trans": sc.trans_abs[0], "rot": sc.rot_abs[0], "ms": rep.ms, "global": float(np.median(counts)),
-            "odo_trans": odo.trans_abs[0], "odo_rot": odo.rot_abs[0], "relations": sc.n}
+    rep, sc, asm = track(ds, occ, own, scans, start, "own model")
+    odo = score_relations(np.array([s.t for s in scans]), np.array([s.odom for s in scans]), ds.relations)
+    log(f"{ds.name}: raw odometry on the same relations: {odo.trans_abs[0]:.4f} m, {odo.rot_abs[0]:.3f} deg")
+    # sparse: every 5th scan (about a metre apart where the robot drives)
+    sparse = scans[:3000:5]
+    moved = np.hypot(*np.diff(np.array([s.odom for s in sparse])[:, :2], axis=0).T)
+    srep = replay(asm.localizer, sparse, start)
+    log(f"{ds.name}: every 5th scan ({len(sparse)}, median {np.median(moved):.2f} m, max {moved.max():.2f} m apart): "
+        f"{np.median(srep.ms):.2f} ms per scan median, max {srep.ms.max():.1f} ms")
+    counts, gms = global_vs_truth(ds, asm.localizer, scans, 2 if quick else starts,
+                                  np.random.default_rng(7))
+    del asm
+    gc.collect()
+    return {"trans": sc.trans_abs[0], "rot": sc.rot_abs[0], "ms": rep.ms, "trans_x": sc_x.trans_abs[0],
+            "rot_x": sc_x.rot_abs[0], "ms_x": rep_x.ms, "global_p90": float(np.percentile(counts, 90)),
+            "global_median": float(np.median(counts)), "global_first_ms": gms, "odo_trans": odo.trans_abs[0],
+            "odo_rot": odo.rot_abs[0], "relations": sc.n}
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="1500 scans per dataset, one global start")
+    ap.add_argument("--quick", action="store_true", help="1500 scans per dataset, two global starts")
+    ap.add_argument("--starts", type=int, default=10, help="random global-localization starts per log")
     args = ap.parse_args()
-    model = load_model(REAL_MODEL_PATH, "laser")
+    base = load_model(REAL_MODEL_PATH, "laser")
     t0 = time.perf_counter()
-    out = {}
-    for name, loader in (("intel", load_intel), ("csail", load_csail)):
-        ds = loader()
+    data = {"intel": load_intel(), "csail": load_csail()}
+    models = {}
+    for name, ds in data.items():
         log(f"{name}: {len(ds.corrected)} corrected scans, {len(ds.raw)} raw scans, {len(ds.relations)} relations")
-        out[name] = run(ds, model, args.quick)
-        del ds
+        occ = map_from_scans(ds.corrected, LogMapParams(resolution=0.05))
+        models[name] = fit_model(ds, occ, base)
+        m = models[name]
+        log(f"{name}: laser model fitted at the corrected poses: z_hit {m.z_hit:.3f} z_short {m.z_short:.3f} "
+            f"z_rand {m.z_rand:.3f} z_max {m.z_max:.3f} sigma {m.sigma0 * 100:.2f} cm + {m.sigma1 * 100:.2f} cm/m")
+    out = {}
+    for name, ds in data.items():
+        out[name] = run(ds, models, args.quick, args.starts)
         gc.collect()
     ms = np.concatenate([out["intel"]["ms"], out["csail"]["ms"]])
-    log(f"baseline (raw odometry on the same relations): intel {out['intel']['odo_trans']:.4f} m / "
-        f"{out['intel']['odo_rot']:.3f} deg, csail {out['csail']['odo_trans']:.4f} m / "
-        f"{out['csail']['odo_rot']:.3f} deg; published (Cartographer / graph mapping): intel 0.0229 / 0.031 m, "
-        "csail 0.0319 / 0.004 m")
+    ms_all = np.concatenate([ms, out["intel"]["ms_x"], out["csail"]["ms_x"]])
+    for k in out:
+        log(f"{k}: own model {out[k]['trans']:.4f} m / {out[k]['rot']:.3f} deg, cross-fitted "
+            f"{out[k]['trans_x']:.4f} m / {out[k]['rot_x']:.3f} deg ({out[k]['trans_x'] / out[k]['trans']:.2f}x); "
+            f"raw odometry {out[k]['odo_trans']:.4f} m / {out[k]['odo_rot']:.3f} deg; global median "
+            f"{out[k]['global_median']:.0f}, p90 {out[k]['global_p90']:.0f} scans, first update "
+            f"{np.median(out[k]['global_first_ms']):.0f} ms")
+    log("published (Cartographer / graph mapping): intel 0.0229 / 0.031 m, csail 0.0319 / 0.004 m")
     log(f"total {time.perf_counter() - t0:.0f} s{' (--quick: a subset, not the benchmark)' if args.quick else ''}")
-    print(json.dumps({"baseline_odometry": {k: {"trans_err_m": round(out[k]["odo_trans"], 4),
-                                                "rot_err_deg": round(out[k]["odo_rot"], 3)} for k in out},
-                      "relations_scored": {k: out[k]["relations"] for k in out}, "subsampled": False,
-                      "quick": args.quick}))
     print(json.dumps({"intel_trans_err_m": round(out["intel"]["trans"], 4),
                       "intel_rot_err_deg": round(out["intel"]["rot"], 3),
                       "csail_trans_err_m": round(out["csail"]["trans"], 4),
                       "csail_rot_err_deg": round(out["csail"]["rot"], 3),
-                      "intel_global_scans_to_converge": out["intel"]["global"],
-                      "csail_global_scans_to_converge": out["csail"]["global"],
-                      "ms_per_scan_p50": round(float(np.median(ms)), 3)}))
+                      "intel_global_scans_to_converge": out["intel"]["global_median"],
+                      "csail_global_scans_to_converge": out["csail"]["global_median"],
+                      "ms_per_scan_p50": round(float(np.median(ms)), 3),
+                      "intel_global_scans_p90_vs_truth": out["intel"]["global_p90"],
+                      "csail_global_scans_p90_vs_truth": out["csail"]["global_p90"],
+                      "intel_trans_err_m_crossfit": round(out["intel"]["trans_x"], 4),
+                      "csail_trans_err_m_crossfit": round(out["csail"]["trans_x"], 4),
+                      "update_ms_max": round(float(ms_all.max()), 1),
+                      "baseline_odometry": {k: {"trans_err_m": round(out[k]["odo_trans"], 4),
+                                                "rot_err_deg": round(out[k]["odo_rot"], 3)} for k in out}}))
     return 0
 
 

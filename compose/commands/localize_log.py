@@ -42,11 +42,11 @@ def first_corrected(path: str, time_offset: float) -> tuple[float, tuple[float, 
 
 def _run(args: argparse.Namespace) -> int:
     from services.localize.assets import load_model
-    from services.localize.core import LocalizerConfig
     from services.localize.errors import LocalizeError
     from services.localize.realmap import (
         NOMINAL_DT,
         REAL_BEAM_WEIGHT,
+        REAL_CONFIG,
         REAL_GRID,
         REAL_MODEL_PATH,
         REAL_MOTION,
@@ -107,7 +107,7 @@ def _run(args: argparse.Namespace) -> int:
         scans = scans[k:]
     scans = scans[:args.max_scans] if args.max_scans else scans
     grid = replace(REAL_GRID, resolution=args.resolution, angular_resolution_deg=args.angular_resolution)
-    config = LocalizerConfig(relocalize=not args.no_relocalize)
+    config = replace(REAL_CONFIG, relocalize=not args.no_relocalize)
     home = start[:2] if start is not None else None
     try:
         asm = build_occupancy_localizer(occ, model, grid, config, REAL_MOTION, np.random.default_rng(args.seed),
@@ -153,7 +153,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--global", dest="global_", action="store_true", help="start from a uniform belief")
     p.add_argument("--model", default=None, help="laser model (default: services/localize/models/real_laser.json, "
                    "a SICK LMS fitted on Intel)")
-    p.add_argument("--resolution", type=float, default=0.10, help="state grid cell, m")
+    p.add_argument("--resolution", type=float, default=0.05, help="state grid cell, m (0.05)")
     p.add_argument("--angular-resolution", type=float, default=2.0, help="heading cell, degrees")
     p.add_argument("--beam-weight", type=float, default=None, help="exponent on each beam's likelihood (0.2)")
     p.add_argument("--no-relocalize", action="store_true", help="never re-inject mass when scans contradict it")

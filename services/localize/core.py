@@ -29,7 +29,7 @@ from services.localize.filters import (
 from services.localize.motion import MotionModel, quadrature
 from services.localize.sensor_model import BeamModel, BeamTables
 from services.localize.state_space import THETA0, StateGrid, direction_index
-from shared.geometry import normalize_angle, relative
+from shared.geometry import compose, normalize_angle, relative
 
 N_CHUNKS = 16                 # parallel partial sums of the per-beam statistics
 REFINE_LIMIT = 0.5            # cells: the refined pose stays inside the most likely state's cell
@@ -63,6 +63,7 @@ class LocalizerConfig:
     inject_radius: float = 1.0
     inject_angle: float = 0.3
     motion_deposits: int = 1_000_000
+    pose_gain: float = 1.0
     beam_budget: int = 4_000_000
     inject_repeat: int = 20
     monitor_long_prob: float = 0.9
@@ -208,6 +209,7 @@ class MarkovLocalizer:
         self.threshold = config.selective_threshold / n
         self._all = np.arange(n, dtype=np.int64)
         self.off: np.ndarray | None = None     # (listed, 3) centroid offsets from the cell centres; None: all 0
+        self._carried: np.ndarray | None = None   # the last pose estimate, carried along by odometry
         self._last: tuple | None = None     # (setup, zbins, dir_idx, used beams, weight) of the last scan
         self.updated_states = 0
         self.scans = 0
@@ -224,6 +226,7 @@ class MarkovLocalizer:
         self.uniform = True
         self.monitor.reset()
         self._searching = 0
+        self._carried = None
 
     def reset_pose(self, x: float, y: float, theta: float) -> None:
         """A Dirac at the state containing the pose (eq. 3); OutsideMap if the pose is not in free space."""
@@ -236,6 +239,7 @@ class MarkovLocalizer:
         self.uniform = False
         self.monitor.reset()
         self._searching = 0
+        self._carried = None
 
     def inject(self, mass: float) -> bool:
         """P <- (1 - mass) P + mass / N: re-open the state space for the scans to search (recovery, §3.1.6).
@@ -305,6 +309,8 @@ class MarkovLocalizer:
         thin out first, then the moving mass is resampled onto fewer states.
         Returns False when every state's mass left free space (the belief was re-initialised)."""
         dx, dy, dth = (float(v) for v in delta)
+        if self._carried is not None:
+            self._carried = np.asarray(compose(tuple(self._carried), (dx, dy, dth)), dtype=np.float64)
         trans = math.hypot(dx, dy)
         sig_t, sig_l, sig_r = self.motion.widths(trans, dth, dt)
         if self.uniform or (trans < 1e-6 and abs(dth) < 1e-7 and sig_t < 1e-6 and sig_r < 1e-7):
@@ -519,7 +525,7 @@ class MarkovLocalizer:
         j = int(np.argmax(self.p))
         s_best = int(self.states[j])
         cell_pose = g.poses(np.array([s_best]))[0]
-        pose = self._refine(s_best, cell_pose)
+        pose = self._smoothed(self._refine(s_best, cell_pose))
         w = self.p / self.p.sum()
         if len(self.states) > 2_000_000:
             pick = np.argpartition(w, len(w) - 200_000)[len(w) - 200_000:]
@@ -573,6 +579,21 @@ class MarkovLocalizer:
         near = ((ps[:, 0] - pose[0]) ** 2 + (ps[:, 1] - pose[1]) ** 2 <= self.config.nms_radius ** 2) & \
             (np.abs(normalize_angle(ps[:, 2] - pose[2])) <= self.config.nms_angle)
         return float(self.p[near].sum())
+
+    def _smoothed(self, refined: np.ndarray) -> np.ndarray:
+        """The refined position blended with the last estimate carried by odometry (gain pose_gain; 1: off):
+        the refinement of one scan is noisy within its cell, odometry over one step is not (its heading is,
+        on real robots: the heading is the refined one). A refined pose more than a cell or a heading cell
+        from the carried one starts afresh."""
+        k = self.config.pose_gain
+        prev = self._carried
+        if k >= 1.0 or prev is None or math.hypot(refined[0] - prev[0], refined[1] - prev[1]) > self.grid.resolution \
+                or abs(float(normalize_angle(refined[2] - prev[2]))) > self.grid.dtheta:
+            out = np.array(refined, dtype=np.float64)
+        else:
+            out = np.array([prev[0] + k * (refined[0] - prev[0]), prev[1] + k * (refined[1] - prev[1]), refined[2]])
+        self._carried = out
+        return out
 
     def _refine(self, s_best: int, cell_pose: np.ndarray) -> np.ndarray:
         """Sub-cell estimate: the peak of a quadratic fitted to the last scan's log-likelihood over the

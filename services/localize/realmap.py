@@ -34,13 +34,15 @@ from shared.museum import CadMap
 from shared.robot import DEFAULT_ROBOT
 
 # Settings for real buildings' logs, measured on Intel and MIT CSAIL (bench/real_data.py). The state grid is
-# 10 cm x 2° (5 cm or 1° would need 4x / 2x the memory for the belief's arrays; the sub-cell refinement of
-# `summary` recovers part of the difference). Real odometry needs a much wider rotational error than the
-# simulator's: scans are stamped when logged, not when taken, so while the robot turns on the spot the
-# odometry interpolated at a scan's stamp is off by up to ~20° (Intel), with the sign alternating.
-REAL_GRID = GridParams(resolution=0.10, angular_resolution_deg=2.0, raytrace_resolution=0.05, min_clearance=0.15)
+# 5 cm x 2°: on Intel's first 1500 scans 0.031 m / 0.32° against 0.034 m / 0.41° at 10 cm, at 4x the time per
+# scan (the sub-cell refinement of `summary` recovers part of the difference; position smoothing with the
+# odometry-carried estimate, pose_gain 0.3, a further 10 %). Real odometry needs a much wider rotational
+# error than the simulator's: scans are stamped when logged, not when taken, so while the robot turns on
+# the spot the odometry interpolated at a scan's stamp is off by up to ~20° (Intel), with the sign alternating.
+REAL_GRID = GridParams(resolution=0.05, angular_resolution_deg=2.0, raytrace_resolution=0.05, min_clearance=0.15)
 REAL_MOTION = MotionModel(trans_per_m=0.03, rot_per_rad=0.4, rot_per_m=0.01, jitter_xy=0.1, jitter_theta=0.03)
 REAL_BEAM_WEIGHT = 0.2
+REAL_CONFIG = LocalizerConfig(pose_gain=0.3)
 REAL_MODEL_PATH = MODELS_DIR / "real_laser.json"    # SICK LMS, fitted on Intel (rhino fit-map-model)
 
 
