@@ -36,11 +36,18 @@ from compose.lockstep import Lockstep  # noqa: E402
 from services.base.node import BaseNode, BaseSettings  # noqa: E402
 from services.laser.node import LaserNode, LaserSettings  # noqa: E402
 from services.localize import kernels  # noqa: E402
+from services.localize.core import LocalizerConfig, MarkovLocalizer, odometry_delta  # noqa: E402
+from services.localize.errors import OdometryJump  # noqa: E402
+from services.localize.motion import MotionModel  # noqa: E402
 from services.localize.node import LocalizeNode, LocalizeSettings  # noqa: E402
+from services.localize.particles import ParticleFilter  # noqa: E402
+from services.localize.state_space import state_grid_over  # noqa: E402
 from shared.bus import InMemoryBus  # noqa: E402
 from shared.clock import SimClock  # noqa: E402
-from shared.messages import Belief, LaserScan  # noqa: E402
+from shared.geometry import GridSpec  # noqa: E402
+from shared.messages import Belief, LaserScan, Pose  # noqa: E402
 from shared.node import Node, on  # noqa: E402
+from shared.robot import DEFAULT_ROBOT  # noqa: E402
 from sim.node import SimNode, SimSettings  # noqa: E402
 
 FILTERS = ("none", "entropy", "distance")
@@ -89,6 +96,70 @@ class Judge(Node):
         kernels.raytrace_table(fine.visible, g.origin_x, g.origin_y, g.resolution, np.array([tr["x"]]),
                                np.array([tr["y"]]), a, float(msg.range_max), 0.0, out)
         self.corrupted.append(float(np.mean(msg.ranges < out[0] / 100.0 - 0.3)))
+
+
+PF = "particles_5000"
+PF_N = 5000
+
+
+class ParticleNode(Node):
+    """The baseline: a plain particle filter of PF_N particles on the grid localizer's own model and tables
+    (services.localize.particles), publishing its weighted mean as localize.belief (source `name`)."""
+
+    def __init__(self, bus, clock, name: str, grid_from: LocalizeNode, pose=None, seed: int = 0) -> None:
+        super().__init__(bus, clock)
+        self.name = name
+        loc = grid_from.loc
+        self.pf = ParticleFilter(loc.grid, loc.sensors["laser"], grid_from.settings.motion(), PF_N,
+                                 np.random.default_rng(seed))
+        if pose is not None:
+            self.pf.reset_pose(*pose)
+        self._odom = None
+        self.update_ms: list[float] = []
+
+    def reset(self, mode: str, pose=None) -> None:
+        self.pf.reset_pose(*pose) if mode == "pose" else self.pf.reset_global()
+
+    @on("laser.scan", latest_only=True)
+    async def on_scan(self, msg: LaserScan) -> None:
+        t0 = time.perf_counter()
+        odom = (msg.odom.x, msg.odom.y, msg.odom.theta)
+        if self._odom is not None:
+            dt = msg.t - self._odom[1]
+            try:
+                self.pf.predict(odometry_delta(self._odom[0], odom, dt, DEFAULT_ROBOT.v_max, DEFAULT_ROBOT.w_max), dt)
+            except OdometryJump:
+                pass
+        self._odom = (odom, msg.t)
+        angles = msg.angle_min + np.arange(len(msg.ranges)) * msg.angle_increment
+        self.pf.correct(msg.ranges, angles, msg.range_max)
+        e = self.pf.estimate()
+        self.update_ms.append((time.perf_counter() - t0) * 1000.0)
+        p = Pose(x=float(e[0]), y=float(e[1]), theta=float(e[2]))
+        await self.publish("localize.belief", Belief(t=msg.t, pose=p, mean=p, cov=np.eye(3), entropy=0.0,
+                                                     updated_cells=PF_N, hypotheses=np.zeros((0, 4)),
+                                                     scan_seq=msg.seq, filter="particles"))
+
+
+def motion_spread_ratio(steps: int = 64, d: float = 0.02, dt: float = 0.125) -> float:
+    """Belief σ over the motion model's σ along the motion after `steps` updates of d (the default model,
+    the sim's 15 cm / 2° grid on an open floor; a ratio above 1 is numerical diffusion)."""
+    grid = GridSpec.covering(-2.0, -2.0, 6.0, 2.0, 0.15)
+    g = state_grid_over(grid, 180, np.ones(grid.shape, dtype=bool))
+    motion = MotionModel()
+    loc = MarkovLocalizer(g, {}, motion, LocalizerConfig(), np.random.default_rng(0))
+    loc.reset_pose(0.0, 0.0, 0.0)
+    for _ in range(steps):
+        loc.predict(np.array([d, 0.0, 0.0]), dt)
+    ps = loc.poses()
+    w = loc.p / loc.p.sum()
+    sig = np.sqrt(w @ (ps - w @ ps) ** 2)
+    st, sl, sr = motion.widths(d, 0.0, dt)
+    lateral = math.sqrt(d * d * sr * sr * (steps ** 3 / 3 - steps / 12) + steps * sl * sl)
+    want = np.array([math.sqrt(steps) * st, lateral, math.sqrt(steps) * sr])
+    log(f"motion spread after {steps} updates of {d} m: belief sigma {np.round(sig, 4)} (x, y, theta), model "
+        f"{np.round(want, 4)}: ratios {np.round(sig / want, 2)}")
+    return float(sig[0] / want[0])
 
 
 def localizer(bus, clock, name: str, **settings) -> LocalizeNode:
@@ -194,25 +265,31 @@ async def bench_global_convergence(runs: int, seconds: float) -> list[int]:
 async def bench_tracking(seconds: float) -> dict:
     clock, bus, sim, nodes = world("bonn", 5, 10)
     loc = localizer(bus, clock, "localize", museum="bonn", initial_pose=list(sim.museum.home))
+    pf = ParticleNode(bus, clock, f"localize-{PF}", loc, pose=sim.museum.home, seed=5)
     judge = Judge(bus, clock, sim)
-    ls = Lockstep(nodes + [Explorer(bus, clock, sim.museum, seed=5), loc, judge], bus, clock)
+    ls = Lockstep(nodes + [Explorer(bus, clock, sim.museum, seed=5), loc, pf, judge], bus, clock)
     await ls.start()
     await ls.run_for(seconds)
+    pms = sorted(pf.update_ms)
+    perr = np.array([e for _, e, _ in judge.errors[pf.name]])
+    log(f"  baseline, {PF_N} particles: median {pms[len(pms) // 2]:.2f} ms per scan, mean error "
+        f"{perr.mean() * 100:.1f} cm")
     ms = sorted(loc.update_ms)
     errs = np.array([e for _, e, _ in judge.errors["localize"]])
     assert loc.stride == 1
     log(f"tracking ({len(ms)} scans, all 360 beams, 10 visitors, distance filter): median {ms[len(ms) // 2]:.2f} ms, "
         f"p90 {ms[int(0.9 * len(ms))]:.2f} ms, max {ms[-1]:.1f} ms per scan; mean error {errs.mean() * 100:.1f} cm")
-    return {"tracking_ms_p50": ms[len(ms) // 2]}
+    return {"tracking_ms_p50": ms[len(ms) // 2], "particles_ms_p50": pms[len(pms) // 2]}
 
 
 async def bench_crowd(seconds: float) -> dict:
     clock, bus, sim, nodes = world("bonn", 1, 40, CROWD_MIX)
     locs = [localizer(bus, clock, f"localize-{f}", museum="bonn", filter=f, initial_pose=list(sim.museum.home))
             for f in FILTERS]
+    pf = ParticleNode(bus, clock, f"localize-{PF}", locs[0], pose=sim.museum.home, seed=1)
     judge = Judge(bus, clock, sim, locs[0].assembly.layers)
     explorer = Explorer(bus, clock, sim.museum, seed=1)
-    ls = Lockstep(nodes + [explorer, *locs, judge], bus, clock)
+    ls = Lockstep(nodes + [explorer, *locs, pf, judge], bus, clock)
     await ls.start()
     t0 = time.perf_counter()
     step = 60.0
@@ -226,11 +303,11 @@ async def bench_crowd(seconds: float) -> dict:
         f"(> 0.3 m shorter than the map at the true pose), > 50 % in "
         f"{np.mean(np.array(judge.corrupted) > 0.5) * 100:.0f} % of the scans")
     mean_cm, max_cm = {}, {}
-    for f, node in zip(FILTERS, locs, strict=True):
+    for f, node in zip((*FILTERS, PF), (*locs, pf), strict=True):
         e = np.array([x[1] for x in judge.errors[node.name]])
         mean_cm[f], max_cm[f] = float(e.mean() * 100), float(e.max() * 100)
-        log(f"  {f:8s} mean {mean_cm[f]:6.1f} cm  max {max_cm[f]:6.1f} cm  p95 {np.percentile(e, 95) * 100:6.1f} cm"
-            f"  re-localizations {node.counts['relocalizations']}")
+        log(f"  {f:14s} mean {mean_cm[f]:6.1f} cm  max {max_cm[f]:6.1f} cm  p95 {np.percentile(e, 95) * 100:6.1f} cm"
+            f"  re-localizations {getattr(node, 'counts', {}).get('relocalizations', 0)}")
     return {"crowd_mean_err_cm": mean_cm, "crowd_max_err_cm": max_cm, "corrupted_fraction": corrupted}
 
 
@@ -242,6 +319,7 @@ async def bench_kidnap(targets: list[tuple[float, float, float]], cap: int) -> d
     clock, bus, sim, nodes = world("bonn", 3, 5)
     locs = {k: localizer(bus, clock, f"localize-{k}", museum="bonn", initial_pose=list(sim.museum.home), **kw)
             for k, kw in KIDNAP_FILTERS.items()}
+    locs[PF] = ParticleNode(bus, clock, f"localize-{PF}", locs["distance"], pose=sim.museum.home, seed=3)
     judge = Judge(bus, clock, sim)
     ls = Lockstep(nodes + [Explorer(bus, clock, sim.museum, seed=3), *locs.values(), judge], bus, clock)
     await ls.start()
@@ -268,6 +346,7 @@ async def bench_kidnap(targets: list[tuple[float, float, float]], cap: int) -> d
 
 async def main(args: argparse.Namespace) -> dict:
     t0 = time.perf_counter()
+    spread = motion_spread_ratio()
     g = await bench_global_update(args.repeats)
     conv = await bench_global_convergence(args.runs, 15.0)
     log(f"global localization: median {statistics.median(conv)} scans to converge over {len(conv)} starts")
@@ -280,7 +359,9 @@ async def main(args: argparse.Namespace) -> dict:
             "tracking_ms_p50": round(tr["tracking_ms_p50"], 3),
             "crowd_mean_err_cm": {k: round(v, 2) for k, v in cr["crowd_mean_err_cm"].items()},
             "crowd_max_err_cm": {k: round(v, 2) for k, v in cr["crowd_max_err_cm"].items()},
-            "kidnap_recover_scans": {k: kid[k] for k in FILTERS}}
+            "kidnap_recover_scans": {k: kid[k] for k in (*FILTERS, PF)},
+            "motion_spread_ratio": round(spread, 3),
+            "particles_ms_p50": round(tr["particles_ms_p50"], 3)}
 
 
 if __name__ == "__main__":

@@ -272,3 +272,19 @@ def test_odometry_delta_and_jumps():
         odometry_delta((0.0, 0.0, 0.0), (0.0, 0.0, 2.0), 0.125, 0.9, math.pi / 2)
     with pytest.raises(OdometryJump, match="finite"):
         odometry_delta((0.0, 0.0, 0.0), (float("nan"), 0.0, 0.0), 0.125, 0.9, math.pi / 2)
+
+
+def test_the_particle_filter_baseline_tracks_and_localizes(room_asm):
+    from services.localize.particles import ParticleFilter
+
+    loc = room_asm.localizer
+    pf = ParticleFilter(loc.grid, loc.sensors["laser"], MotionModel(), 2000, np.random.default_rng(1))
+    pf.reset_pose(*POSE)
+    x, y, th = POSE
+    for _ in range(10):                     # 1 m along the heading, a scan every 10 cm
+        pf.predict(np.array([0.1, 0.0, 0.0]), 0.125)
+        x, y = x + 0.1 * math.cos(th), y + 0.1 * math.sin(th)
+        pf.correct(scan_at(room_asm, x, y, th), ANGLES, 10.0)
+    e = pf.estimate()
+    assert math.hypot(e[0] - x, e[1] - y) < 0.1 and abs(e[2] - th) < 0.05
+    assert pf.weights().sum() == pytest.approx(1.0) and (pf.states() >= 0).all()
