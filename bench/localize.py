@@ -229,7 +229,8 @@ async def bench_global_update(repeats: int) -> dict:
         f"{t_numpy / t_global:.1f}x slower")
     # every beam, every state: what tracking would cost without selective update
     loc.reset_global()
-    loc.config = type(loc.config)(**{**loc.config.__dict__, "global_states": loc.grid.n_states})
+    loc.config = type(loc.config)(**{**loc.config.__dict__, "global_states": loc.grid.n_states,
+                                     "beam_budget": 10 ** 12})
     t1 = time.perf_counter()
     full = loc.correct("laser", scan.ranges, angles, scan.range_max)
     t_full = time.perf_counter() - t1

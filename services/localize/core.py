@@ -66,6 +66,9 @@ class LocalizerConfig:
     pose_gain: float = 1.0
     beam_budget: int = 4_000_000
     inject_repeat: int = 20
+    explore_states: int = 2000
+    explore_scans: int = 200
+    explore_mass: float = 1e-4
     monitor_long_prob: float = 0.9
     monitor_fraction: float = 0.3
     monitor_scans: int = 6
@@ -227,6 +230,7 @@ class MarkovLocalizer:
         self.monitor.reset()
         self._searching = 0
         self._carried = None
+        self._exploring = self.config.explore_scans
 
     def reset_pose(self, x: float, y: float, theta: float) -> None:
         """A Dirac at the state containing the pose (eq. 3); OutsideMap if the pose is not in free space."""
@@ -240,19 +244,22 @@ class MarkovLocalizer:
         self.monitor.reset()
         self._searching = 0
         self._carried = None
+        self._exploring = 0
 
-    def inject(self, mass: float) -> bool:
+    def inject(self, mass: float, k: int | None = None, near: bool = True) -> bool:
         """P <- (1 - mass) P + mass / N: re-open the state space for the scans to search (recovery, §3.1.6).
 
         On a grid of at most `inject_states` unlisted states every state is listed (the next update is a
         global one). On a larger one the added mass stays uniform, in the floor, and a fresh random sample
-        of `inject_states` states is listed at the floor's value, so the scans weigh them against the
+        of `inject_states` states is listed just above the floor's value, so the scans weigh them against the
         belief: a re-localization costs a tracking update, not a global one, and repeated for
         `inject_repeat` scans it searches the space as the sensor-resetting of particle filters does.
-        Returns True when it sampled."""
+        `k` states instead of inject_states; `near`: half of them around the estimate. Returns True when it
+        sampled."""
         n = self.grid.n_states
         cfg = self.config
-        if n - len(self.states) <= cfg.inject_states:
+        k = cfg.inject_states if k is None else k
+        if n - len(self.states) <= k:
             p = np.full(n, (1.0 - mass) * self.floor + mass / n)
             p[self.states] += (1.0 - mass) * (self.p - self.floor)
             if self.off is not None:
@@ -265,16 +272,24 @@ class MarkovLocalizer:
             return False
         floor = (1.0 - mass) * self.floor + mass / n
         listed = (1.0 - mass) * self.p + mass / n
-        draw = np.unique(np.concatenate([self._near_states(cfg.inject_states // 2),
-                                         self.rng.integers(0, n, cfg.inject_states - cfg.inject_states // 2)]))
+        k_near = k // 2 if near else 0
+        draw = np.unique(np.concatenate([self._near_states(k_near), self.rng.integers(0, n, k - k_near)]))
         draw = draw[~np.isin(draw, self.states, assume_unique=True)]
+        # the drawn states are listed at twice the floor's value, at least the threshold (a listed state is
+        # never below it): above the floor, so that the motion update carries them too; the listed ones give
+        # up what that takes
+        v = max(2.0 * floor, self.threshold)
+        rest = n - len(self.states) - len(draw)
+        keep = 1.0 - v * len(draw) - floor * rest
+        if keep <= 0 or float(listed.sum()) <= 0:
+            return True
+        listed *= keep / float(listed.sum())
         states = np.concatenate([self.states, draw])
-        p = np.concatenate([listed, np.full(len(draw), floor)])
+        p = np.concatenate([listed, np.full(len(draw), v)])
         off = np.concatenate([self._offsets(), np.zeros((len(draw), 3))])
         order = np.argsort(states)
         self.states, self.p, self.off = states[order], p[order], off[order]
-        rest = n - len(self.states)
-        self.floor = max(0.0, (1.0 - float(self.p.sum())) / rest) if rest else 0.0
+        self.floor = floor
         return True
 
     def _near_states(self, k: int) -> np.ndarray:
@@ -455,6 +470,16 @@ class MarkovLocalizer:
             self._searching -= 1
             if not self.inject(cfg.inject_mass):
                 self._searching = 0              # every state is listed: one global update searches them all
+        elif not reinit and cfg.relocalize and self._exploring > 0 and not global_mode \
+                and self.n_inactive > cfg.explore_states:
+            # while the robot has not been found for sure (after a global start or a re-localization), a
+            # few random states at a trace of mass every scan: a place the belief lost early (the mirror
+            # image of a corridor, which the grid's discretisation may fit a little better scan after
+            # scan) can win back as soon as the scans tell the two apart
+            self._exploring -= 1
+            self.inject(cfg.explore_mass, cfg.explore_states, near=False)
+        if relocalize:
+            self._exploring = cfg.explore_scans
         return Correction(sensor, labels, used, stats, "global" if global_mode else "tracking", n_updated,
                           len(beams), relocalize, reinit, predictive)
 

@@ -62,6 +62,7 @@ class LocalizeSettings(Settings):
     inject_states: int = Field(30_000, ge=100, description="states a re-localization lists per scan (a random sample)")
     inject_repeat: int = Field(20, ge=1, le=1000, description="scans a re-localization keeps sampling")
     motion_states: int = Field(30_000, ge=100, description="at most this many states' mass moves per motion update")
+    explore_states: int = Field(2000, ge=0, description="random states listed every scan at a trace of mass")
     monitor_fraction: float = Field(0.3, gt=0.0, lt=1.0,
                                     description="re-localize when more used readings than this see too far ...")
     # 3 scans (0.4 s) fired on a correct belief while the robot drove through a dense crowd (and the injected
@@ -106,7 +107,7 @@ class LocalizeSettings(Settings):
                                hypothesis_mass=self.hypothesis_mass,
                                relocalize=self.relocalize, inject_mass=self.inject_mass,
                                inject_states=self.inject_states, inject_repeat=self.inject_repeat,
-                               motion_states=self.motion_states,
+                               motion_states=self.motion_states, explore_states=self.explore_states,
                                monitor_fraction=self.monitor_fraction, monitor_scans=self.monitor_scans)
 
     def motion(self) -> MotionModel:
