@@ -103,7 +103,10 @@ class DistanceFilter:
     the belief to be wrong. Fox et al. used 0.99; with a belief as sharp as the 15 cm / 2° grid makes it,
     a small tail of the belief on a cell where a person stands where a wall would be keeps that reading
     at 0.99, and one such scan drags the belief onto the "wall" the people form (§3.1.6), so the default
-    here is 0.6 (more likely shorter than the map allows than not)."""
+    here is 0.6 (more likely shorter than the map allows than not). 0.4 (kept only if expected under most
+    of the mass) gave a max error of 30 cm against 56 cm among 40 visitors for 10 simulated minutes
+    (bench/localize.py, one seed; mean 4.5 / 4.8 cm) but 36 cm against 25 cm along a featureless corridor
+    (tests/integration/test_localize_corridor.py): a setting, not yet the default."""
 
     threshold: float = 0.6
     name: str = "distance"

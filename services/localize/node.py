@@ -41,7 +41,7 @@ class LocalizeSettings(Settings):
                                            description="readings the entropy filter always incorporates")
     entropy_relative: float = Field(0.01, ge=0.0, le=1.0,
                                     description="entropy filter: keep if ΔH < -this * H (a real decrease)")
-    distance_threshold: float = Field(0.6, ge=0.5, lt=1.0, description="distance filter: drop if P_short > this")
+    distance_threshold: float = Field(0.4, ge=0.05, lt=1.0, description="distance filter: drop if P_short > this")
     short_margin: float = Field(0.15, ge=0.0, le=2.0, description="a reading is short if this much below the map's")
     long_margin: float = Field(0.3, ge=0.0, le=2.0, description="a reading is long if this much beyond the map's")
     margin_per_m: float = Field(0.05, ge=0.0, le=1.0, description="both margins grow by this per metre of range")
