@@ -42,15 +42,17 @@ def first_corrected(path: str, time_offset: float) -> tuple[float, tuple[float, 
 
 def _run(args: argparse.Namespace) -> int:
     from services.localize.assets import load_model
-    from services.localize.core import LocalizerConfig
     from services.localize.errors import LocalizeError
     from services.localize.realmap import (
+        NOMINAL_DT,
         REAL_BEAM_WEIGHT,
+        REAL_CONFIG,
         REAL_GRID,
         REAL_MODEL_PATH,
         REAL_MOTION,
         build_occupancy_localizer,
         replay,
+        stamps_broken,
     )
     from shared.logs import ScanRecord, read_records
     from shared.mapio import MapFileError, read_map
@@ -82,11 +84,20 @@ def _run(args: argparse.Namespace) -> int:
             start_t, start = first_corrected(args.start_from, args.time_offset)
     except (OSError, ValueError) as e:
         return fail(str(e))
-    scans = sorted((r for r in records if isinstance(r, ScanRecord) and r.sensor == "laser"), key=lambda r: r.t)
+    scans = [r for r in records if isinstance(r, ScanRecord) and r.sensor == "laser"]
     if not scans:
         return fail(f"{args.log}: no laser scans")
     if problems:
-        say(f"{args.log}: {len(problems)} malformed records skipped (first: {problems[0]})")
+        say(f"{args.log}: {len(problems)} problems (malformed records skipped; first: {problems[0]})")
+    broken = stamps_broken(np.array([s.t for s in scans]))
+    if broken:
+        # always said, even with --quiet: the track's stamps will be the log's, useless for scoring
+        print(f"rhino localize-log: warning: {args.log}: {broken}; taking the scans in record order, "
+              f"{NOMINAL_DT} s apart, without the odometry speed check", file=sys.stderr)
+        if start_t is not None:
+            return fail("--start-from needs the log's stamps to find the start; use --start x,y,theta")
+    else:
+        scans.sort(key=lambda r: r.t)
     if start_t is not None:
         ts = np.array([s.t for s in scans])
         k = int(np.argmin(np.abs(ts - start_t)))
@@ -96,7 +107,7 @@ def _run(args: argparse.Namespace) -> int:
         scans = scans[k:]
     scans = scans[:args.max_scans] if args.max_scans else scans
     grid = replace(REAL_GRID, resolution=args.resolution, angular_resolution_deg=args.angular_resolution)
-    config = LocalizerConfig(relocalize=not args.no_relocalize)
+    config = replace(REAL_CONFIG, relocalize=not args.no_relocalize)
     home = start[:2] if start is not None else None
     try:
         asm = build_occupancy_localizer(occ, model, grid, config, REAL_MOTION, np.random.default_rng(args.seed),
@@ -114,11 +125,13 @@ def _run(args: argparse.Namespace) -> int:
             say(f"  {k + 1}/{len(scans)} scans")
 
     try:
-        rep = replay(loc, scans, start, progress)
+        rep = replay(loc, scans, start, progress, record_order=bool(broken))
     except LocalizeError as e:
         return fail(str(e))
     header = (f"rhino localize-log {Path(args.log).name} in {Path(args.map).name}; "
               f"{'global' if start is None else 'from ' + ','.join(f'{v:.6f}' for v in start)}")
+    if len(rep.stamps) == 0:
+        return fail(f"{args.log}: no scan could be incorporated ({rep.rejected} rejected)")
     write_track(args.out, rep.stamps, rep.poses, header)
     say(f"wrote {len(rep.stamps)} poses to {args.out}: {np.median(rep.ms):.2f} ms per scan (median), "
         f"{rep.rejected} scans rejected, {rep.odometry_jumps} odometry jumps, {rep.relocalizations} "
@@ -140,7 +153,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--global", dest="global_", action="store_true", help="start from a uniform belief")
     p.add_argument("--model", default=None, help="laser model (default: services/localize/models/real_laser.json, "
                    "a SICK LMS fitted on Intel)")
-    p.add_argument("--resolution", type=float, default=0.10, help="state grid cell, m")
+    p.add_argument("--resolution", type=float, default=0.05, help="state grid cell, m (0.05)")
     p.add_argument("--angular-resolution", type=float, default=2.0, help="heading cell, degrees")
     p.add_argument("--beam-weight", type=float, default=None, help="exponent on each beam's likelihood (0.2)")
     p.add_argument("--no-relocalize", action="store_true", help="never re-inject mass when scans contradict it")

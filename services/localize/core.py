@@ -29,7 +29,7 @@ from services.localize.filters import (
 from services.localize.motion import MotionModel, quadrature
 from services.localize.sensor_model import BeamModel, BeamTables
 from services.localize.state_space import THETA0, StateGrid, direction_index
-from shared.geometry import normalize_angle, relative
+from shared.geometry import compose, normalize_angle, relative
 
 N_CHUNKS = 16                 # parallel partial sums of the per-beam statistics
 REFINE_LIMIT = 0.5            # cells: the refined pose stays inside the most likely state's cell
@@ -51,11 +51,24 @@ class LocalizerConfig:
     global_states: int = 200_000
     global_beams: int = 60
     stats_states: int = 50_000
-    hypotheses: int = 30
+    hypotheses: int = 500
+    hypothesis_mass: float = 0.99
+    hypothesis_angle: float = math.radians(10.0)
+    motion_states: int = 30_000
     nms_radius: float = 0.5
     nms_angle: float = math.radians(30.0)
     relocalize: bool = True
     inject_mass: float = 0.01
+    inject_states: int = 30_000
+    inject_radius: float = 1.0
+    inject_angle: float = 0.3
+    motion_deposits: int = 1_000_000
+    pose_gain: float = 1.0
+    beam_budget: int = 4_000_000
+    inject_repeat: int = 20
+    explore_states: int = 2000
+    explore_scans: int = 200
+    explore_mass: float = 1e-4
     monitor_long_prob: float = 0.9
     monitor_fraction: float = 0.3
     monitor_scans: int = 6
@@ -115,6 +128,28 @@ class BeliefSummary:
     hypotheses: np.ndarray           # (K, 4) x, y, theta, weight
     residual: float                  # mass not in any hypothesis
     max_probability: float
+    peak_mass: float = 1.0           # mass within nms_radius / nms_angle of the most likely state
+
+
+_SCRATCH: dict[int, tuple] = {}
+
+
+def _scratch(n_states: int, deposits: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Zeroed accumulators over every state for the motion update (acc, mom, mark) and a touched list long
+    enough for `deposits`; one set per grid size, shared by the localizers of a process (each update leaves
+    them clean)."""
+    sc = _SCRATCH.get(n_states)
+    if sc is None:
+        if len(_SCRATCH) > 2:
+            _SCRATCH.clear()
+        sc = (np.zeros(n_states), np.zeros((n_states, 3)), np.zeros(n_states, dtype=np.bool_),
+              np.empty(0, dtype=np.int64))
+    acc, mom, mark, touched = sc
+    need = min(n_states, deposits)
+    if len(touched) < need:
+        touched = np.empty(max(need, 2 * len(touched)), dtype=np.int64)
+    _SCRATCH[n_states] = (acc, mom, mark, touched)
+    return acc, mom, mark, touched
 
 
 def validate_scan(ranges: np.ndarray, angles: np.ndarray, range_max: float,
@@ -175,10 +210,9 @@ class MarkovLocalizer:
         self.monitor = ConsistencyMonitor(config.monitor_long_prob, config.monitor_fraction, config.monitor_scans)
         n = grid.n_states
         self.threshold = config.selective_threshold / n
-        self._acc = np.zeros(n)
-        self._mark = np.zeros(n, dtype=np.bool_)
-        self._touched = np.empty(n, dtype=np.int64)
         self._all = np.arange(n, dtype=np.int64)
+        self.off: np.ndarray | None = None     # (listed, 3) centroid offsets from the cell centres; None: all 0
+        self._carried: np.ndarray | None = None   # the last pose estimate, carried along by odometry
         self._last: tuple | None = None     # (setup, zbins, dir_idx, used beams, weight) of the last scan
         self.updated_states = 0
         self.scans = 0
@@ -190,28 +224,87 @@ class MarkovLocalizer:
         n = self.grid.n_states
         self.states = self._all
         self.p = np.full(n, 1.0 / n)
+        self.off = None
         self.floor = 0.0
         self.uniform = True
         self.monitor.reset()
+        self._searching = 0
+        self._carried = None
+        self._exploring = self.config.explore_scans
 
     def reset_pose(self, x: float, y: float, theta: float) -> None:
         """A Dirac at the state containing the pose (eq. 3); OutsideMap if the pose is not in free space."""
         s = self.grid.state_of(x, y, theta)
         self.states = np.array([s], dtype=np.int64)
         self.p = np.ones(1)
+        centre = self.grid.poses(self.states)[0]
+        self.off = np.array([[x - centre[0], y - centre[1], float(normalize_angle(theta - centre[2]))]])
         self.floor = 0.0
         self.uniform = False
         self.monitor.reset()
+        self._searching = 0
+        self._carried = None
+        self._exploring = 0
 
-    def inject(self, mass: float) -> None:
-        """P <- (1 - mass) P + mass / N: re-open every state for a global update (recovery, §3.1.6)."""
+    def inject(self, mass: float, k: int | None = None, near: bool = True) -> bool:
+        """P <- (1 - mass) P + mass / N: re-open the state space for the scans to search (recovery, §3.1.6).
+
+        On a grid of at most `inject_states` unlisted states every state is listed (the next update is a
+        global one). On a larger one the added mass stays uniform, in the floor, and a fresh random sample
+        of `inject_states` states is listed just above the floor's value, so the scans weigh them against the
+        belief: a re-localization costs a tracking update, not a global one, and repeated for
+        `inject_repeat` scans it searches the space as the sensor-resetting of particle filters does.
+        `k` states instead of inject_states; `near`: half of them around the estimate. Returns True when it
+        sampled."""
         n = self.grid.n_states
-        p = np.full(n, (1.0 - mass) * self.floor + mass / n)
-        p[self.states] += (1.0 - mass) * (self.p - self.floor)
-        self.states = self._all
-        self.p = p / p.sum()
-        self.floor = 0.0
-        self.monitor.reset()
+        cfg = self.config
+        k = cfg.inject_states if k is None else k
+        if n - len(self.states) <= k:
+            p = np.full(n, (1.0 - mass) * self.floor + mass / n)
+            p[self.states] += (1.0 - mass) * (self.p - self.floor)
+            if self.off is not None:
+                off = np.zeros((n, 3))
+                off[self.states] = self.off
+                self.off = off
+            self.states = self._all
+            self.p = p / p.sum()
+            self.floor = 0.0
+            return False
+        floor = (1.0 - mass) * self.floor + mass / n
+        listed = (1.0 - mass) * self.p + mass / n
+        k_near = k // 2 if near else 0
+        draw = np.unique(np.concatenate([self._near_states(k_near), self.rng.integers(0, n, k - k_near)]))
+        draw = draw[~np.isin(draw, self.states, assume_unique=True)]
+        # the drawn states are listed at twice the floor's value, at least the threshold (a listed state is
+        # never below it): above the floor, so that the motion update carries them too; the listed ones give
+        # up what that takes
+        v = max(2.0 * floor, self.threshold)
+        rest = n - len(self.states) - len(draw)
+        keep = 1.0 - v * len(draw) - floor * rest
+        if keep <= 0 or float(listed.sum()) <= 0:
+            return True
+        listed *= keep / float(listed.sum())
+        states = np.concatenate([self.states, draw])
+        p = np.concatenate([listed, np.full(len(draw), v)])
+        off = np.concatenate([self._offsets(), np.zeros((len(draw), 3))])
+        order = np.argsort(states)
+        self.states, self.p, self.off = states[order], p[order], off[order]
+        self.floor = floor
+        return True
+
+    def _near_states(self, k: int) -> np.ndarray:
+        """k states drawn around the most likely pose (σ inject_radius, inject_angle), those in free space:
+        a belief the scans contradict is most often off by a little (a slip, a bad stretch of odometry)."""
+        g, cfg = self.grid, self.config
+        c = self.poses(slice(int(np.argmax(self.p)), int(np.argmax(self.p)) + 1))[0]
+        x = c[0] + cfg.inject_radius * self.rng.standard_normal(k)
+        y = c[1] + cfg.inject_radius * self.rng.standard_normal(k)
+        th = c[2] + cfg.inject_angle * self.rng.standard_normal(k)
+        ix, iy = g.grid.world_to_cell(x, y)
+        ok = (ix >= 0) & (iy >= 0) & (ix < g.grid.nx) & (iy < g.grid.ny)
+        cell = g.index[iy[ok], ix[ok]]
+        k_th = np.floor((normalize_angle(th[ok]) - THETA0) / g.dtheta).astype(np.int64) % g.n_theta
+        return (cell.astype(np.int64) * g.n_theta + k_th)[cell >= 0]
 
     @property
     def n_inactive(self) -> int:
@@ -221,47 +314,107 @@ class MarkovLocalizer:
     def predict(self, delta: np.ndarray, dt: float = 0.0) -> bool:
         """Convolve the belief with the motion model for a robot-frame motion (dx, dy, dθ) over dt seconds.
 
+        Each state's mass moves from its centroid (the sub-cell remainder of earlier motions) and spreads
+        over the model's quadrature nodes only (kernels.motion_deposit), so n small steps spread the belief
+        as one step of the same total variance would. Only the mass above a level u moves: u is the floor
+        (the uniform part stays uniform) or, when more than `motion_states` states are listed (after a
+        global update or a re-localization), the probability of the motion_states-th most likely one, so
+        that the update stays within the tracking budget; the nearly uniform rest stays where it is. When
+        the moving states times the nodes exceed `motion_deposits` (a long step's wide kernel), the nodes
+        thin out first, then the moving mass is resampled onto fewer states.
         Returns False when every state's mass left free space (the belief was re-initialised)."""
         dx, dy, dth = (float(v) for v in delta)
+        if self._carried is not None:
+            self._carried = np.asarray(compose(tuple(self._carried), (dx, dy, dth)), dtype=np.float64)
         trans = math.hypot(dx, dy)
         sig_t, sig_l, sig_r = self.motion.widths(trans, dth, dt)
         if self.uniform or (trans < 1e-6 and abs(dth) < 1e-7 and sig_t < 1e-6 and sig_r < 1e-7):
             return True
-        nodes_t, w_t = quadrature(sig_t, self.grid.resolution)
-        nodes_l, w_l = quadrature(sig_l, self.grid.resolution)
-        nodes_r, w_r = quadrature(sig_r, self.grid.dtheta)
-        g = self.grid.grid
+        g = self.grid
+        # a long step's wide kernel on few nodes (still of the model's variance) when every node would cost
+        # more than the update's budget: the belief becomes a comb of the nodes' spacing, which the next
+        # updates fill in, rather than a slow update
+        for k in (41, 21, 11, 5, 3):
+            nodes_t, w_t = quadrature(sig_t, g.resolution, k)
+            nodes_l, w_l = quadrature(sig_l, g.resolution, k)
+            nodes_r, w_r = quadrature(sig_r, g.dtheta, k)
+            moving = min(len(self.states), self.config.motion_states)
+            if moving * len(nodes_t) * len(nodes_l) * len(nodes_r) <= self.config.motion_deposits:
+                break
         tx, ty = (dx / trans, dy / trans) if trans > 1e-9 else (1.0, 0.0)
+        off = self._offsets()
         excess = self.p - self.floor
-        n_t, _lost = kernels.motion_scatter(self.states, excess, self.grid.n_theta, self.grid.cell_x,
-                                            self.grid.cell_y, self.grid.index, g.origin_x, g.origin_y,
-                                            g.resolution, THETA0, self.grid.dtheta, tx, ty, trans, dth,
-                                            nodes_t, w_t, nodes_l, w_l, nodes_r, w_r, self._acc, self._mark,
-                                            self._touched)
-        touched = self._touched[:n_t].copy()
-        moved = np.empty(n_t)
-        kernels.gather_clear(touched, self._acc, self._mark, moved)
-        total = float(moved.sum())
-        target = 1.0 - self.floor * self.grid.n_states
-        if not (total > 0 and math.isfinite(total)) or target <= 0:
+        per_state = len(nodes_t) * len(nodes_l) * len(nodes_r)
+        n = len(self.states)
+        cap = self.config.motion_states
+        stay = None
+        if n > cap:
+            part = np.argpartition(excess, n - cap - 1)
+            top = part[n - cap:]
+            level = float(excess[part[n - cap - 1]])
+            move = excess[top] - level
+            stay = excess.copy()
+            stay[top] = level
+            states_m, off_m = self.states[top], off[top]
+        else:
+            move, states_m, off_m = excess, self.states, off
+        budget = max(1, self.config.motion_deposits // per_state)
+        if len(states_m) > budget:
+            # more mass to move than nodes to move it on: a systematic resample of it onto `budget` states
+            # (each state drawn in proportion to its mass, the total unchanged), as a particle filter would
+            cum = np.cumsum(move)
+            pick = np.searchsorted(cum, (self.rng.random() + np.arange(budget)) * (cum[-1] / budget), side="right")
+            pick = np.minimum(pick, len(move) - 1)
+            states_m, off_m = states_m[pick], off_m[pick]
+            move = np.full(budget, cum[-1] / budget)
+        acc, mom, mark, touched = _scratch(g.n_states, len(states_m) * per_state + (n if stay is not None else 0))
+        n_t, lost = kernels.motion_deposit(states_m, move, off_m, g.n_theta, g.cell_x, g.cell_y, g.index,
+                                           g.grid.origin_x, g.grid.origin_y, g.resolution, THETA0, g.dtheta, tx, ty,
+                                           trans, dth, nodes_t, w_t, nodes_l, w_l, nodes_r, w_r, acc, mom, mark,
+                                           touched)
+        sent = float(move.sum())
+        if stay is not None and sent - lost > 0:
+            # the part that stays, scaled as the moved part will be when the loss is renormalised away
+            n_t = kernels.deposit_in_place(self.states, stay * ((sent - lost) / sent), off, acc, mom, mark,
+                                           touched, n_t)
+        out_s = touched[:n_t].copy()
+        out_p = np.empty(n_t)
+        out_off = np.empty((n_t, 3))
+        kernels.gather_moments(out_s, acc, mom, mark, out_p, out_off)
+        total = float(out_p.sum())
+        target = 1.0 - self.floor * g.n_states
+        if not (total > 0 and math.isfinite(total) and sent - lost > 0) or target <= 0:
             self.reset_global()
             return False
-        moved *= target / total
-        self._keep(touched, moved + self.floor)
+        out_p *= target / total
+        self._keep(out_s, out_p + self.floor, out_off)
         return True
 
-    def _keep(self, states: np.ndarray, p: np.ndarray) -> None:
+    def _offsets(self) -> np.ndarray:
+        return np.zeros((len(self.states), 3)) if self.off is None else self.off
+
+    def _keep(self, states: np.ndarray, p: np.ndarray, off: np.ndarray | None) -> None:
         """List the states at or above the threshold; the rest share the floor (§3.1.5)."""
         keep = p >= self.threshold
         if not keep.all():
             states, p = states[keep], p[keep]
+            off = None if off is None else off[keep]
         if len(states) < self.grid.n_states and len(states) < self.config.global_states:
             order = np.argsort(states)
             states, p = states[order], p[order]
-        self.states, self.p = states, p
+            off = None if off is None else off[order]
+        self.states, self.p, self.off = states, p, off
         rest = self.grid.n_states - len(states)
         self.floor = max(0.0, (1.0 - float(p.sum())) / rest) if rest else 0.0
         self.uniform = False
+
+    def poses(self, pick: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """(listed, 3) the centroid of each listed state's mass: its cell centre plus the sub-cell remainder."""
+        ps = self.grid.poses(self.states[pick])
+        if self.off is not None:
+            ps += self.off[pick]
+            ps[:, 2] = normalize_angle(ps[:, 2])
+        return ps
 
     # --- perception (§3.1.2, eq. 4) -------------------------------------------------------------------
     def correct(self, sensor: str, ranges: np.ndarray, angles: np.ndarray, range_max: float,
@@ -278,7 +431,8 @@ class MarkovLocalizer:
         if global_mode:
             step = max(1, int(math.ceil(nb / max(1, cfg.global_beams))))
         else:
-            step = max(1, int(stride))
+            # at most `beam_budget` likelihood lookups per update (a belief spread by a long step)
+            step = max(1, int(stride), int(math.ceil(len(self.states) * nb / cfg.beam_budget)))
         candidates[(self.scans % step)::step] = True
         self.scans += 1
         stats, ss = self._beam_stats(setup, zbins, dir_idx, candidates, r, range_max, global_mode)
@@ -310,7 +464,22 @@ class MarkovLocalizer:
         if not reinit and ss is not None and cfg.relocalize and not global_mode:
             relocalize = self.monitor.observe(stats, probe)
             if relocalize:
-                self.inject(cfg.inject_mass)
+                self.monitor.reset()
+                self._searching = cfg.inject_repeat
+        if not reinit and cfg.relocalize and self._searching > 0:
+            self._searching -= 1
+            if not self.inject(cfg.inject_mass):
+                self._searching = 0              # every state is listed: one global update searches them all
+        elif not reinit and cfg.relocalize and self._exploring > 0 and not global_mode \
+                and self.n_inactive > cfg.explore_states:
+            # while the robot has not been found for sure (after a global start or a re-localization), a
+            # few random states at a trace of mass every scan: a place the belief lost early (the mirror
+            # image of a corridor, which the grid's discretisation may fit a little better scan after
+            # scan) can win back as soon as the scans tell the two apart
+            self._exploring -= 1
+            self.inject(cfg.explore_mass, cfg.explore_states, near=False)
+        if relocalize:
+            self._exploring = cfg.explore_scans
         return Correction(sensor, labels, used, stats, "global" if global_mode else "tracking", n_updated,
                           len(beams), relocalize, reinit, predictive)
 
@@ -322,7 +491,7 @@ class MarkovLocalizer:
             self.reset_global()
             return False
         loglik *= mass / total
-        self._keep(self.states, loglik)
+        self._keep(self.states, loglik, self.off)
         return True
 
     def _beam_stats(self, setup: SensorSetup, zbins: np.ndarray, dir_idx: np.ndarray, candidates: np.ndarray,
@@ -381,31 +550,75 @@ class MarkovLocalizer:
         j = int(np.argmax(self.p))
         s_best = int(self.states[j])
         cell_pose = g.poses(np.array([s_best]))[0]
-        pose = self._refine(s_best, cell_pose)
+        pose = self._smoothed(self._refine(s_best, cell_pose))
         w = self.p / self.p.sum()
         if len(self.states) > 2_000_000:
             pick = np.argpartition(w, len(w) - 200_000)[len(w) - 200_000:]
         else:
             pick = slice(None)
-        ps = g.poses(self.states[pick])
+        ps = self.poses(pick)
         ww = w[pick] / w[pick].sum()
         mx, my = float(ww @ ps[:, 0]), float(ww @ ps[:, 1])
         mt = float(math.atan2(ww @ np.sin(ps[:, 2]), ww @ np.cos(ps[:, 2])))
         dev = np.column_stack([ps[:, 0] - mx, ps[:, 1] - my, normalize_angle(ps[:, 2] - mt)])
         cov = (dev * ww[:, None]).T @ dev
         hyp = self._hypotheses()
+        peak = self.peak_mass(cell_pose) if len(self.states) <= 2_000_000 else float(self.p[j])
         return BeliefSummary(pose, cell_pose, np.array([mx, my, mt]), cov, self.entropy(), len(self.states),
-                             self.updated_states, hyp, max(0.0, 1.0 - float(hyp[:, 3].sum())), float(self.p[j]))
+                             self.updated_states, hyp, max(0.0, 1.0 - float(hyp[:, 3].sum())), float(self.p[j]),
+                             peak)
 
     def _hypotheses(self) -> np.ndarray:
-        k = self.config.hypotheses
+        """The belief as a compact sample for the virtual sensors (§4.1.2, eq. 22): its mass gathered per
+        spatial cell of the grid and heading sector of `hypothesis_angle`, at each bin's centroid, the
+        heaviest bins first until they hold `hypothesis_mass` of all the mass (at most `hypotheses` bins).
+        A belief spread over a metre is hundreds of bins, not one cluster: it reads as uncertain."""
+        cfg, g = self.config, self.grid
         n = len(self.states)
-        m = min(n, 20_000)
-        top = np.argpartition(self.p, n - m)[n - m:] if m < n else np.arange(n)
-        order = top[np.argsort(-self.p[top], kind="stable")]
-        return kernels.suppress_maxima(self.states[order], self.p[order], self.grid.n_theta, self.grid.cell_x,
-                                       self.grid.cell_y, THETA0, self.grid.dtheta, self.config.nms_radius,
-                                       self.config.nms_angle, k)
+        m = min(n, 200_000)
+        pick = np.argpartition(self.p, n - m)[n - m:] if m < n else np.arange(n)
+        p = self.p[pick]
+        sectors = max(1, int(round(cfg.hypothesis_angle / g.dtheta)))
+        c, k = np.divmod(self.states[pick], g.n_theta)
+        n_sec = -(-g.n_theta // sectors)
+        key = c * n_sec + k // sectors
+        uniq, inv = np.unique(key, return_inverse=True)
+        w = np.bincount(inv, weights=p)
+        ps = self.poses(pick)
+        # headings: the mean offset from each sector's first heading centre (a sector spans under 180°)
+        ref = g.theta((uniq % n_sec) * sectors)
+        dth = normalize_angle(ps[:, 2] - ref[inv])
+        out = np.empty((len(uniq), 4))
+        out[:, 0] = np.bincount(inv, weights=p * ps[:, 0]) / w
+        out[:, 1] = np.bincount(inv, weights=p * ps[:, 1]) / w
+        out[:, 2] = normalize_angle(ref + np.bincount(inv, weights=p * dth) / w)
+        out[:, 3] = w
+        order = np.argsort(-w, kind="stable")
+        need = cfg.hypothesis_mass * (float(self.p.sum()) + self.floor * self.n_inactive)
+        k_max = int(np.searchsorted(np.cumsum(w[order]), need) + 1)
+        return out[order[:min(k_max, cfg.hypotheses, len(order))]]
+
+    def peak_mass(self, pose: np.ndarray) -> float:
+        """The mass within nms_radius and nms_angle of a pose (how concentrated the belief is around it)."""
+        ps = self.poses()
+        near = ((ps[:, 0] - pose[0]) ** 2 + (ps[:, 1] - pose[1]) ** 2 <= self.config.nms_radius ** 2) & \
+            (np.abs(normalize_angle(ps[:, 2] - pose[2])) <= self.config.nms_angle)
+        return float(self.p[near].sum())
+
+    def _smoothed(self, refined: np.ndarray) -> np.ndarray:
+        """The refined position blended with the last estimate carried by odometry (gain pose_gain; 1: off):
+        the refinement of one scan is noisy within its cell, odometry over one step is not (its heading is,
+        on real robots: the heading is the refined one). A refined pose more than a cell or a heading cell
+        from the carried one starts afresh."""
+        k = self.config.pose_gain
+        prev = self._carried
+        if k >= 1.0 or prev is None or math.hypot(refined[0] - prev[0], refined[1] - prev[1]) > self.grid.resolution \
+                or abs(float(normalize_angle(refined[2] - prev[2]))) > self.grid.dtheta:
+            out = np.array(refined, dtype=np.float64)
+        else:
+            out = np.array([prev[0] + k * (refined[0] - prev[0]), prev[1] + k * (refined[1] - prev[1]), refined[2]])
+        self._carried = out
+        return out
 
     def _refine(self, s_best: int, cell_pose: np.ndarray) -> np.ndarray:
         """Sub-cell estimate: the peak of a quadratic fitted to the last scan's log-likelihood over the

@@ -34,13 +34,18 @@ from shared.museum import CadMap
 from shared.robot import DEFAULT_ROBOT
 
 # Settings for real buildings' logs, measured on Intel and MIT CSAIL (bench/real_data.py). The state grid is
-# 10 cm x 2° (5 cm or 1° would need 4x / 2x the memory for the belief's arrays; the sub-cell refinement of
-# `summary` recovers part of the difference). Real odometry needs a much wider rotational error than the
-# simulator's: scans are stamped when logged, not when taken, so while the robot turns on the spot the
-# odometry interpolated at a scan's stamp is off by up to ~20° (Intel), with the sign alternating.
-REAL_GRID = GridParams(resolution=0.10, angular_resolution_deg=2.0, raytrace_resolution=0.05, min_clearance=0.15)
+# 5 cm x 2°: on Intel's first 1500 scans 0.031 m / 0.32° against 0.034 m / 0.41° at 10 cm, at 4x the time per
+# scan (the sub-cell refinement of `summary` recovers part of the difference; position smoothing with the
+# odometry-carried estimate, pose_gain 0.3, a further 10 %). Real odometry needs a much wider rotational
+# error than the simulator's: scans are stamped when logged, not when taken, so while the robot turns on
+# the spot the odometry interpolated at a scan's stamp is off by up to ~20° (Intel), with the sign alternating.
+REAL_GRID = GridParams(resolution=0.05, angular_resolution_deg=2.0, raytrace_resolution=0.05, min_clearance=0.15)
 REAL_MOTION = MotionModel(trans_per_m=0.03, rot_per_rad=0.4, rot_per_m=0.01, jitter_xy=0.1, jitter_theta=0.03)
 REAL_BEAM_WEIGHT = 0.2
+# a sparse log's metre between scans spreads the belief wide: at most 100,000 node deposits per motion update
+# (every 5th Intel scan, ~1 m apart: 21 ms of CPU per scan, 3.8 cm median error against the corrected poses;
+# 20,000: 7 ms, 4.9 cm; the default 1,000,000, which re-localization's samples need in the simulator: ~0.4 s)
+REAL_CONFIG = LocalizerConfig(pose_gain=0.3, motion_deposits=100_000)
 REAL_MODEL_PATH = MODELS_DIR / "real_laser.json"    # SICK LMS, fitted on Intel (rhino fit-map-model)
 
 
@@ -138,34 +143,78 @@ class Replay:
     reinitializations: int
 
 
+def stamps_broken(stamps: np.ndarray) -> str:
+    """Why a log's scan stamps cannot order or time its scans ('' if they can): all equal (often all zero),
+    or going back more often than forward."""
+    t = np.asarray(stamps, dtype=np.float64)
+    if len(t) < 2:
+        return ""
+    if np.ptp(t) == 0:
+        return f"all {len(t)} scan stamps are {t[0]:g}"
+    d = np.diff(t)
+    if int((d <= 0).sum()) > len(d) // 2:
+        return f"{int((d <= 0).sum())} of {len(d)} scan stamps do not advance"
+    return ""
+
+
+NOMINAL_DT = 0.2        # s between scans assumed when a log's stamps are unusable (a SICK's 5 Hz in CARMEN)
+
+
+def _mounted(pose: tuple[float, float, float], mount: tuple[float, float, float], sign: float) -> tuple:
+    """The laser's position (sign +1) or, from it, the robot's (sign -1); the heading stays the robot's."""
+    if not (mount[0] or mount[1]):
+        return tuple(pose)
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    return (pose[0] + sign * (c * mount[0] - s * mount[1]), pose[1] + sign * (s * mount[0] + c * mount[1]), pose[2])
+
+
 def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float, float, float] | None = None,
            progress: Callable[[int, float], None] | None = None, v_max: float = DEFAULT_ROBOT.v_max,
-           w_max: float = DEFAULT_ROBOT.w_max, slack_m: float = 0.5, slack_rad: float = 0.5) -> Replay:
+           w_max: float = DEFAULT_ROBOT.w_max, slack_m: float = 0.5, slack_rad: float = 0.5,
+           record_order: bool = False) -> Replay:
     """Localize every scan in turn from `start` (a Dirac, eq. 3) or, without it, a uniform belief (§3.1.1).
 
     The odometry pose recorded with each scan gives the action since the previous scan (§3.1.3), as in the
     localize node; an impossible jump re-synchronises odometry without moving the belief. The slack is wider
     than the node's: real logs stamp some scans a millisecond apart although odometry moved between them
-    (messages queued and logged together), so only jumps of decimetres count as impossible."""
+    (messages queued and logged together), so only jumps of decimetres count as impossible.
+
+    The state is the laser's position (with the robot's heading), so a laser mounted off the robot's centre
+    (ScanRecord.laser: ROBOTLASER1's laser pose, a bag's /tf_static) sees the map from where it is; the poses
+    returned are the robot's. `record_order`: the stamps are unusable (stamps_broken), so the scans come in
+    the order recorded, NOMINAL_DT apart, and no odometry step counts as a jump."""
+    scans = list(scans)
+    mount = scans[0].laser if scans else (0.0, 0.0, 0.0)
     if start is None:
         loc.reset_global()
     else:
-        loc.reset_pose(*start)
+        loc.reset_pose(*_mounted(start, mount, 1.0))
     stamps, poses, ms = [], [], []
     rejected = jumps = reloc = reinit = 0
     prev: ScanRecord | None = None
+    still_since: float | None = None      # stamp since which odometry has not changed (a frozen stretch)
     for k, s in enumerate(scans):
         t0 = time.perf_counter()
         if prev is not None:
-            dt = s.t - prev.t
+            dt = NOMINAL_DT if record_order else s.t - prev.t
             if dt < 0:
                 rejected += 1
                 continue
+            # odometry that froze for a while and then catches up moved over the whole stretch
+            span = s.t - still_since if still_since is not None and not record_order else dt
             try:
-                delta = odometry_delta(prev.odom, s.odom, dt, v_max, w_max, slack_m, slack_rad)
-                reinit += not loc.predict(delta, dt)
+                a, b = _mounted(prev.odom, prev.laser, 1.0), _mounted(s.odom, s.laser, 1.0)
+                if record_order:
+                    delta = odometry_delta(a, b, 1.0, math.inf, math.inf)
+                else:
+                    delta = odometry_delta(a, b, max(dt, span), v_max, w_max, slack_m, slack_rad)
+                reinit += not loc.predict(delta, max(dt, span))
             except OdometryJump:
                 jumps += 1
+            if s.odom == prev.odom:
+                still_since = prev.t if still_since is None else still_since
+            else:
+                still_since = None
         prev = s
         try:
             corr = loc.correct("laser", s.ranges, s.angles, s.range_max)
@@ -174,7 +223,7 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
             continue
         reloc += corr.relocalize
         reinit += corr.reinitialized
-        pose = loc.summary().pose
+        pose = _mounted(loc.summary().pose, s.laser, -1.0)
         ms.append((time.perf_counter() - t0) * 1000.0)
         stamps.append(s.t)
         poses.append(pose)
