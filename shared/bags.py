@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from shared.geometry import normalize_angle
-from shared.logs import LogProblem, OdomRecord, ScanRecord
+from shared.logs import LogProblem, OdomRecord, ScanRecord, scan_problem
 
 log = logging.getLogger("rhino.logs")
 
@@ -133,15 +133,7 @@ class BagReader:
     def _scan(self, m, index: int, odom_t: list[float], odom_p: list) -> ScanRecord | None:
         r = np.asarray(m.ranges, dtype=np.float32)
         where = f"{self.scan_topic}[{index}]"
-        bad = ""
-        if r.size == 0:
-            bad = "no readings"
-        elif not np.isfinite(r).all():
-            bad = f"{int((~np.isfinite(r)).sum())} readings are NaN or infinite"
-        elif (r < 0).any():
-            bad = f"{int((r < 0).sum())} readings are negative"
-        elif not (math.isfinite(m.angle_min) and math.isfinite(m.angle_increment) and m.range_max > 0):
-            bad = "angle_min, angle_increment and range_max must be finite, range_max > 0"
+        bad = scan_problem(r, float(m.angle_min), float(m.angle_increment), float(m.range_max))
         if bad:
             problem = LogProblem(self.path.name, index, f"{where}: {bad}")
             self.problems.append(problem)

@@ -139,6 +139,19 @@ class LogProblem:
         return f"{self.file}:{self.line}: {self.message}"
 
 
+def scan_problem(ranges: np.ndarray, start: float, step: float, range_max: float) -> str:
+    """What makes a scan unusable ("" if nothing): no readings, NaN/infinite or negative ones, bad geometry."""
+    if ranges.size == 0:
+        return "no readings"
+    if not np.isfinite(ranges).all():
+        return f"{int((~np.isfinite(ranges)).sum())} readings are NaN or infinite"
+    if (ranges < 0).any():
+        return f"{int((ranges < 0).sum())} readings are negative"
+    if not (math.isfinite(start) and math.isfinite(step) and range_max > 0):
+        return "the scan's angles and range_max must be finite, range_max > 0"
+    return ""
+
+
 class LogFormatError(ValueError):
     """A line that is not a well-formed message (the reader reports it and skips the line)."""
 

@@ -10,14 +10,13 @@ the file's name and the message's index and skipped.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
 from shared.bags import BagError, _interpolate, _yaw
 from shared.geometry import normalize_angle
-from shared.logs import LogProblem, OdomRecord, ScanRecord, TruthRecord
+from shared.logs import LogProblem, OdomRecord, ScanRecord, TruthRecord, scan_problem
 
 FOXGLOVE_SCAN, FOXGLOVE_POSE = "foxglove.LaserScan", "foxglove.PoseInFrame"
 ROS_SCAN, ROS_ODOM = "sensor_msgs/msg/LaserScan", "nav_msgs/msg/Odometry"
@@ -132,15 +131,7 @@ class McapLogReader:
         else:
             t = _stamp_ros(m.header)
             start, step, rmax = float(m.angle_min), float(m.angle_increment), float(m.range_max)
-        bad = ""
-        if r.size == 0:
-            bad = "no readings"
-        elif not np.isfinite(r).all():
-            bad = f"{int((~np.isfinite(r)).sum())} readings are NaN or infinite"
-        elif (r < 0).any():
-            bad = f"{int((r < 0).sum())} readings are negative"
-        elif not (math.isfinite(start) and math.isfinite(step) and rmax > 0):
-            bad = "the scan's angles and range_max must be finite, range_max > 0"
+        bad = scan_problem(r, start, step, rmax)
         if bad:
             self._problem(index, f"scan {index}: {bad}")
             return None
