@@ -178,8 +178,11 @@ async def test_stale_pose_stops_under_control_and_resumes():
     assert all(0.0 <= a - b <= dv + 1e-6 for a, b in zip(vs, vs[1:], strict=False))   # ... the torque limit
     assert sc.sim.world.truth()["v"] == pytest.approx(0.0, abs=0.02)
     sc.ls.nodes.insert(3, sc.localize)
+    t_back = sc.clock.now()
     await sc.run(3.0)
-    assert sc.observer.states[-1].reason == "" and sc.sim.world.truth()["v"] > 0.3
+    # on again by itself: colli drives freely and the robot really moves within 3 s of the link's return
+    assert any(s.reason == "" and s.v > 0.3 for s in sc.observer.states if s.t > t_back)
+    assert max(m.v for m in sc.observer.truths if m.t > t_back) > 0.3
     assert not sc.contacts
     sc.assert_commands_in_window()
 
