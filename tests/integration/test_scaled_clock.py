@@ -44,7 +44,7 @@ def test_a_scaled_clock_deployment_agrees_on_time_and_drives_to_a_goal(deploymen
                              "plan,colli"], cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
     try:
         st = wait(lambda: all_healthy(env, NAV), 300, "the navigation services healthy")
-        assert set(st["services"]) == set(NAV)
+        assert set(st["services"]) == set(NAV) | {"router"}     # both sides: the router joins their buses
         urls = {n: s["url"] for n, s in st["services"].items()}
         uptimes = sorted(s["uptime_s"] for s in st["services"].values() if s.get("uptime_s"))
         # each clock's offset from SCALE x wall time: equal for all when they share one epoch
