@@ -21,7 +21,7 @@ import redis
 
 from compose.redis_server import free_port
 from compose.supervisor import PUBLIC_WS_ARGS
-from shared.messages import InteractionState, ScreenRequest, SpeakerState
+from shared.messages import InteractionState, ScreenRequest, SpeakerCommand
 from shared.museum import load_default_museum, museum_to_json
 from tests.contract.probe import Probe
 
@@ -216,8 +216,9 @@ def test_kiosk_buttons_publish_presses(site, page):
     probe.publish("interaction.state", InteractionState(t=now, source="interaction", screen=ScreenRequest(
         t=now, title="Tour 1", text="Follow me to the Zuse Z22.", lit=["blue"])))
     text = MUSEUM.exhibit("1").short_text
-    probe.publish("hw.speaker", SpeakerState(t=now, playing="speech", kind="speech", text=text, started=now,
-                                             until=now + 10, id="s1", source="sim"))
+    # the speech through the simulated speaker itself (its hw.speaker state is what the page plays)
+    probe.publish("hw.speaker.cmd", SpeakerCommand(t=now, action="play", kind="speech", text=text, seconds=10,
+                                                   priority=2, id="s1", source="interaction"))
     page.wait_for_function("() => document.getElementById('caption').textContent.length > 20", timeout=10000)
     assert page.text_content("#caption") == text
     assert page.text_content("#screen-title") == "Tour 1"
