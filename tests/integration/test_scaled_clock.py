@@ -43,18 +43,26 @@ def test_a_scaled_clock_deployment_agrees_on_time_and_drives_to_a_goal(deploymen
     proc = subprocess.Popen([sys.executable, "-m", "compose.cli", "up", "--port-offset", str(offset), "--only",
                              "plan,colli"], cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
     try:
-        st = wait(lambda: all_healthy(env, NAV), 300, "the navigation services healthy")
-        assert set(st["services"]) == set(NAV) | {"router"}     # both sides: the router joins their buses
+        # both sides: the router joins their buses, and its clock must agree too
+        st = wait(lambda: all_healthy(env, NAV + ["router"]), 300, "the navigation services healthy")
+        assert set(st["services"]) == set(NAV) | {"router"}
         urls = {n: s["url"] for n, s in st["services"].items()}
         uptimes = sorted(s["uptime_s"] for s in st["services"].values() if s.get("uptime_s"))
         # each clock's offset from SCALE x wall time: equal for all when they share one epoch
-        offsets = {}
+        # (the best of 3 reads each: a reading is uncertain by SCALE x its round trip, and a busy service
+        # answers late)
+        offsets, rtts = {}, {}
         for n, u in urls.items():
-            w0 = time.time()
-            t = get(f"{u}/health")["t"]
-            offsets[n] = t - SCALE * 0.5 * (w0 + time.time())
+            best = None
+            for _ in range(3):
+                w0 = time.time()
+                t = get(f"{u}/health")["t"]
+                w1 = time.time()
+                if best is None or w1 - w0 < best[1]:
+                    best = (t - SCALE * 0.5 * (w0 + w1), w1 - w0)
+            offsets[n], rtts[n] = best
         spread = max(offsets.values()) - min(offsets.values())
-        assert spread < 0.5, f"clocks disagree by {spread:.2f} s: {offsets}"
+        assert spread < 0.5 + SCALE * max(rtts.values()), f"clocks disagree by {spread:.2f} s: {offsets} {rtts}"
         assert len(uptimes) > 1 and SCALE * (uptimes[-1] - uptimes[0]) > 1.0      # they did start apart
 
         x, y, th = MUSEUM.home
