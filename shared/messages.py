@@ -576,6 +576,84 @@ class PicViewer(Message):
     period: float = Field(ge=0, le=120)
 
 
+# --- the radio link (§2: router) and the operator's commands for it and the obstacle-server -------------
+
+class LinkTopic(BaseModel):
+    """One topic's figures in one direction of the radio link (over the last few seconds)."""
+    model_config = ConfigDict(extra="forbid")
+    direction: Literal["to_offboard", "to_onboard"]
+    topic: str
+    kind: str                       # state, scan, diagnostic, reliable, work (services/router/core.py)
+    priority: int                   # 0 first
+    bytes_per_s: float
+    msgs_per_s: float
+    queue: int                      # messages waiting to cross
+    drops: int                      # superseded + decimated + lost + overflow, since the router started
+    delivered: int
+    age_s: float | None = None      # age of the newest delivered message when it arrived, s
+
+
+class LinkState(Message):
+    """router.link (off board, about once a second): the link's state and its figures per topic and direction."""
+    up: bool
+    down_until: float | None = None            # during an outage: when it ends (None: until stopped)
+    bandwidth_bps: float
+    latency_s: float
+    jitter_s: float
+    loss: float
+    utilisation: float
+    outages: int
+    queue_to_offboard: int
+    queue_to_onboard: int
+    sides: dict[str, bool] = Field(default_factory=dict)   # each bus reachable
+    topics: list[LinkTopic] = Field(default_factory=list)
+    last_command: str = ""          # id of the newest router.cmd obeyed
+    last_error: str = ""            # why the newest router.cmd was refused ("" none)
+
+
+class LinkCommand(Message):
+    """router.cmd (off board, read by the router itself): change the link or start/stop an outage (operator)."""
+    id: str = Field(min_length=1, max_length=40)
+    bandwidth_bps: float | None = Field(None, ge=1e3, le=1e10)
+    latency_s: float | None = Field(None, ge=0, le=60)
+    jitter_s: float | None = Field(None, ge=0, le=60)
+    loss: float | None = Field(None, ge=0, le=0.99)
+    outage: bool | None = None      # True: down now; False: back now
+    outage_s: float | None = Field(None, gt=0, le=86_400)   # with outage=True: how long (else until stopped)
+
+
+class ObstacleCommand(Message):
+    """map.obstacles.cmd: the operator's change to the obstacle-server (§4.1.2); answered on map.obstacles."""
+    id: str = Field(min_length=1, max_length=40)
+    action: Literal["list", "add_obstacle", "remove_obstacle", "set_boundary", "reset_boundary"]
+    polygon: list[tuple[float, float]] = Field(default_factory=list, max_length=500)   # world m
+    label: str = Field("", max_length=200)
+    obstacle_id: str = Field("", max_length=40)
+
+
+class VirtualObstacleInfo(BaseModel):
+    """A virtual obstacle as the obstacle-server holds it."""
+    model_config = ConfigDict(extra="forbid")
+    id: str
+    label: str
+    polygon: list[tuple[float, float]]
+    region: list[int]               # cells [ix0, iy0, ix1, iy1]
+    cells: int
+
+
+class ObstacleState(Message):
+    """map.obstacles: the virtual obstacles and the boundary after command `command_id`, and its outcome."""
+    command_id: str
+    ok: bool
+    error: str = ""                 # invalid_input, not_found, conflict ("" when ok)
+    reason: str = ""                # e.g. self_intersecting, robot_outside
+    detail: str = ""
+    obstacles: list[VirtualObstacleInfo] = Field(default_factory=list)
+    boundary: list[tuple[float, float]] = Field(default_factory=list)
+    museum_default: bool = True
+    added: str = ""                 # id of the obstacle this command added
+
+
 TOPICS: dict[str, type[Message]] = {
     "hw.motor": MotorCommand,
     "hw.encoders": EncoderTicks,
@@ -625,6 +703,10 @@ TOPICS: dict[str, type[Message]] = {
     "pic.pair": PicPair,
     "pic.images": PicImages,
     "pic.viewer": PicViewer,
+    "router.link": LinkState,
+    "router.cmd": LinkCommand,
+    "map.obstacles.cmd": ObstacleCommand,
+    "map.obstacles": ObstacleState,
 }
 
 

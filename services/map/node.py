@@ -50,7 +50,7 @@ from services.map.interpretation import (
     ring_from_angles,
     weights_path,
 )
-from services.map.obstacles import InvalidPolygon, ObstacleServer, VirtualObstacle
+from services.map.obstacles import InvalidPolygon, ObstacleServer, TooManyObstacles, UnknownObstacle, VirtualObstacle
 from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
@@ -61,6 +61,8 @@ from shared.messages import (
     DetectedPeople,
     LaserScan,
     MapUpdate,
+    ObstacleCommand,
+    ObstacleState,
     Odometry,
     RangeScan,
 )
@@ -479,6 +481,32 @@ class MapNode(Node):
         await self.publish("map.boundary", BoundaryUpdate(t=self.clock.now(), polygon=b,
                                                           museum_default=polygon is None))
         return b
+
+    @on("map.obstacles.cmd")
+    async def on_obstacle_command(self, msg: ObstacleCommand) -> None:
+        """The operator's obstacle-server commands over the bus (web_position, §4.1.2); answered on map.obstacles."""
+        out = {"ok": True, "error": "", "reason": "", "detail": "", "added": ""}
+        try:
+            if msg.action == "add_obstacle":
+                out["added"] = self.add_virtual_obstacle(msg.polygon, msg.label).id
+            elif msg.action == "remove_obstacle":
+                self.remove_virtual_obstacle(msg.obstacle_id)
+            elif msg.action == "set_boundary":
+                await self.set_boundary(msg.polygon)
+            elif msg.action == "reset_boundary":
+                await self.set_boundary(None)
+        except InvalidPolygon as e:
+            out.update(ok=False, error="invalid_input", reason=e.reason, detail=str(e))
+        except UnknownObstacle as e:
+            out.update(ok=False, error="not_found", detail=str(e))
+        except TooManyObstacles as e:
+            out.update(ok=False, error="conflict", detail=str(e))
+        b = self.obstacles.boundary
+        await self.publish("map.obstacles", ObstacleState(
+            t=self.clock.now(), command_id=msg.id, **out,
+            obstacles=[ob.as_dict() for ob in self.obstacles.obstacles.values()],
+            boundary=[] if b is None else b.tolist(), museum_default=b is self.obstacles.museum_boundary),
+            maxlen=200)
 
     # --- status --------------------------------------------------------------------------------
     def figures(self) -> dict:

@@ -25,10 +25,12 @@ from shared import codec
 from shared.bus import FIELD, Bus, BusError, parse_id
 from shared.clock import Clock
 from shared.config import Settings
-from shared.messages import schema_for
+from shared.messages import LinkCommand, LinkState, LinkTopic, schema_for
 from shared.node import HandlerStats, Node
 
 GROUP = "router"
+LINK_TOPIC = "router.link"       # the figures, published off board (the operator's side) about once a second
+CMD_TOPIC = "router.cmd"         # the operator's link commands, read off board by the router itself
 VIA = b"via"
 SRC = b"src"
 
@@ -48,6 +50,7 @@ class RouterSettings(Settings):
     tick_s: float = Field(0.01, gt=0, le=1, description="real time: how often the router looks at both buses")
     batch: int = Field(500, ge=1, le=100_000, description="entries read per topic and look")
     deployment: str = Field("", description="deployment file whose [link] table says what crosses")
+    link_period_s: float = Field(1.0, gt=0, le=60, description="router.link every this many clock seconds")
 
     @field_validator("outages")
     @classmethod
@@ -109,6 +112,11 @@ class RouterNode(Node):
         self._task: asyncio.Task | None = None
         self.owned: list[Bus] = []         # buses this node connected itself (closed at teardown)
         self.stats.setdefault("pump", HandlerStats())
+        self.cmd_since: str | None = None   # position on router.cmd (off board); None: not read yet
+        self.last_link_t = -math.inf
+        self.last_command = ""
+        self.last_cmd_error = ""
+        self.commands = {"obeyed": 0, "refused": 0}
 
     # --- sides ---------------------------------------------------------------------------------
     def _sources(self, side: str) -> list[str]:
@@ -284,7 +292,78 @@ class RouterNode(Node):
                     await self._ack(side)
                 except BusError as e:
                     self._side_failed(side, e, now)
+        if self.sides["offboard"].ok:
+            try:
+                n += await self._commands(now)
+                await self._publish_link(self.clock.now())    # after the commands (an outage starts at its own now)
+            except BusError as e:
+                self._side_failed("offboard", e, now)
         return n
+
+    # --- the operator's side: router.cmd in, router.link out (both off board, never across) -------
+    async def _commands(self, now: float) -> int:
+        """Obey the operator's link commands (router.cmd); a malformed or refused one is counted and logged."""
+        bus = self.buses["offboard"]
+        if self.cmd_since is None:
+            self.cmd_since = await bus.last_id(CMD_TOPIC)     # commands from before the router started are old
+        envs = await bus.read({CMD_TOPIC: self.cmd_since}, count=50)
+        for e in envs:
+            self.cmd_since = e.id
+            if not e.ok:
+                self.commands["refused"] += 1
+                continue
+            self._obey(e.msg)
+        return len(envs)
+
+    def _obey(self, cmd: LinkCommand) -> None:
+        self.last_command = cmd.id
+        if cmd.outage_s is not None and cmd.outage is not True:
+            self.last_cmd_error = "outage_s: expected only with outage=true"
+        else:
+            params = {k: getattr(cmd, k) for k in ("bandwidth_bps", "latency_s", "jitter_s", "loss")
+                      if getattr(cmd, k) is not None}
+            try:
+                if params:
+                    self.configure(**params)
+                self.last_cmd_error = ""
+            except LinkError as e:
+                self.last_cmd_error = str(e)[:300]
+            if not self.last_cmd_error and cmd.outage is True:
+                self.start_outage(cmd.outage_s)
+            elif not self.last_cmd_error and cmd.outage is False:
+                self.stop_outage()
+        if self.last_cmd_error:
+            self.commands["refused"] += 1
+            self.log.warning("router: refused command %s: %s", cmd.id, self.last_cmd_error)
+        else:
+            self.commands["obeyed"] += 1
+            self.log.info("router: command %s obeyed (%s)", cmd.id, cmd.model_dump(exclude_none=True,
+                                                                                   exclude={"t", "seq", "source"}))
+        self.last_link_t = -math.inf                          # the next look publishes the result
+
+    def link_state(self, now: float) -> LinkState:
+        """The link's figures as the router.link message."""
+        f = self.link.figures(now)
+        topics = [LinkTopic(direction=d, topic=t, kind=v["class_kind"], priority=v["priority"],
+                            bytes_per_s=v["bytes_per_s"], msgs_per_s=v["msgs_per_s"], queue=v["queue"],
+                            drops=sum(v["drops"].values()), delivered=v["delivered"], age_s=v["age_s"])
+                  for d in DIRECTIONS for t, v in f["topics"][d].items()]
+        down = f["down_until"]
+        return LinkState(t=now, up=f["up"], down_until=down, bandwidth_bps=f["bandwidth_bps"],
+                         latency_s=f["latency_s"], jitter_s=f["jitter_s"], loss=f["loss"],
+                         utilisation=f["utilisation"], outages=f["outages"],
+                         queue_to_offboard=f["queue"]["to_offboard"], queue_to_onboard=f["queue"]["to_onboard"],
+                         sides={k: v.ok and v.ready for k, v in self.sides.items()}, topics=topics,
+                         last_command=self.last_command, last_error=self.last_cmd_error, source=self.name)
+
+    async def _publish_link(self, now: float) -> None:
+        if now - self.last_link_t < self.settings.link_period_s:
+            return
+        self.last_link_t = now
+        msg = self.link_state(now)
+        msg.seq = self._seq[LINK_TOPIC] = self._seq.get(LINK_TOPIC, 0) + 1
+        self.published[LINK_TOPIC] = self.published.get(LINK_TOPIC, 0) + 1
+        await self.buses["offboard"].publish(LINK_TOPIC, msg, maxlen=100)
 
     # --- operator commands -------------------------------------------------------------------------
     def configure(self, **changes: float) -> LinkParams:
@@ -354,7 +433,9 @@ class RouterNode(Node):
         return {"single_bus": self.single, "sides": {k: v.as_dict() for k, v in self.sides.items()},
                 "link": self.link_figures(now), "rejected_messages": dict(self.rejected),
                 "duplicates_skipped": self.duplicates, "skipped_side_away": self.unreachable,
-                "waiting_for_side": {k: len(v) for k, v in self.outbox.items()}}
+                "waiting_for_side": {k: len(v) for k, v in self.outbox.items()},
+                "commands": dict(self.commands), "last_command": self.last_command,
+                "last_command_error": self.last_cmd_error}
 
     def link_figures(self, now: float | None = None) -> dict:
         return self.link.figures(self.clock.now() if now is None else now)

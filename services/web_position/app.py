@@ -40,9 +40,17 @@ from services.web_position.core import (
 from services.web_position.fanout import Client, ClientGone
 from services.web_position.node import SETTINGS, WebPositionNode, WebPositionSettings, make_node
 from shared.errors import Conflict, InvalidInput, NotFound, NotReady
-from shared.messages import BUTTON_COLOURS, ButtonPress, ColliModeRequest, ForumPost, VelocityCommand
+from shared.messages import (
+    BUTTON_COLOURS,
+    ButtonPress,
+    ColliModeRequest,
+    ForumPost,
+    LinkCommand,
+    ObstacleCommand,
+    VelocityCommand,
+)
 from shared.museum import museum_to_json
-from shared.service import Real, create_service, get_node, load_settings_or_exit
+from shared.service import Flag, Real, create_service, get_node, load_settings_or_exit
 
 ROOT = Path(__file__).resolve().parents[2]
 FRONTEND = ROOT / "frontend"
@@ -164,6 +172,18 @@ class DriveIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     v: Real = Field(ge=-DRIVE_V_MAX, le=DRIVE_V_MAX, allow_inf_nan=False)
     w: Real = Field(ge=-DRIVE_W_MAX, le=DRIVE_W_MAX, allow_inf_nan=False)
+
+
+class LinkChangeIn(BaseModel):
+    """What the operator may change on the radio link; fields left out stay as they are (router.cmd)."""
+
+    model_config = ConfigDict(extra="forbid")
+    bandwidth_bps: Real | None = Field(None, ge=1e3, le=1e10, description="bit/s")
+    latency_s: Real | None = Field(None, ge=0, le=60, description="one-way latency, s")
+    jitter_s: Real | None = Field(None, ge=0, le=60, description="extra random latency up to this, s")
+    loss: Real | None = Field(None, ge=0, le=0.99, description="probability a packet is lost")
+    outage: Flag | None = Field(None, description="true: the link goes down now; false: it comes back")
+    outage_s: Real | None = Field(None, gt=0, le=86_400, description="with outage=true: how long, s")
 
 
 class PolygonIn(BaseModel):
@@ -417,17 +437,18 @@ def routes(app: FastAPI) -> None:
         await node.publish("base.cmd", VelocityCommand(t=node.clock.now(), v=body.v, w=body.w))
         return {"v": body.v, "w": body.w}
 
-    async def to_map(method: str, path: str, body: dict | None = None) -> JSONResponse:
-        url = service_url("map", settings.map_url, 8711) + path
-        try:
-            r = await client().request(method, url, json=body)
-        except httpx.HTTPError:
-            raise NotReady("the map service does not answer") from None
-        try:
-            data = r.json()
-        except ValueError:
-            data = {"error": "bad_gateway", "detail": r.text[:200]}
-        return JSONResponse(data, status_code=r.status_code if r.status_code < 500 else 502)
+    async def to_map(action: str, **fields: Any) -> dict:
+        """One obstacle-server command over the bus (map.obstacles.cmd), and the map's answer as the reply."""
+        node: WebPositionNode = app.state.node
+        cmd = ObstacleCommand(t=node.clock.now(), id=uuid.uuid4().hex[:16], action=action, **fields)
+        ans = await node.obstacle_command(cmd)
+        if ans is None:
+            raise NotReady("the map service does not answer (map.obstacles.cmd)")
+        if not ans.ok:
+            err = {"not_found": NotFound, "conflict": Conflict}.get(ans.error, InvalidInput)
+            raise err(ans.detail, **({"reason": ans.reason} if ans.reason else {}))
+        return {"obstacles": [o.model_dump() for o in ans.obstacles], "boundary": [list(p) for p in ans.boundary],
+                "museum_default": ans.museum_default, **({"id": ans.added} if ans.added else {})}
 
     @app.get("/api/operator/boundary", tags=["operator"], dependencies=[OperatorDep])
     async def get_boundary(node: WebDep) -> dict:
@@ -436,29 +457,62 @@ def routes(app: FastAPI) -> None:
                 "museum_default": node.boundary is None or node.boundary.museum_default}
 
     @app.put("/api/operator/boundary", tags=["operator"], dependencies=[OperatorDep])
-    async def put_boundary(body: PolygonIn) -> JSONResponse:
-        """Redraw the operational boundary (§4.1.2), through the map service."""
-        return await to_map("PUT", "/boundary", {"polygon": [list(p) for p in body.polygon]})
+    async def put_boundary(body: PolygonIn) -> dict:
+        """Redraw the operational boundary (§4.1.2): a command to the map's obstacle-server over the bus; 422 with
+        `reason` for a polygon it refuses, 503 when it does not answer."""
+        r = await to_map("set_boundary", polygon=[tuple(p) for p in body.polygon])
+        return {"polygon": r["boundary"], "museum_default": False}
 
     @app.delete("/api/operator/boundary", tags=["operator"], dependencies=[OperatorDep])
-    async def delete_boundary() -> JSONResponse:
-        return await to_map("DELETE", "/boundary")
+    async def delete_boundary() -> dict:
+        """Back to the museum file's operational boundary."""
+        r = await to_map("reset_boundary")
+        return {"polygon": r["boundary"], "museum_default": True}
 
     @app.get("/api/operator/obstacles", tags=["operator"], dependencies=[OperatorDep])
-    async def get_obstacles() -> JSONResponse:
-        return await to_map("GET", "/virtual-obstacles")
+    async def get_obstacles() -> dict:
+        """The virtual obstacles the map's obstacle-server holds (asked over the bus)."""
+        return {"obstacles": (await to_map("list"))["obstacles"]}
 
     @app.post("/api/operator/obstacles", tags=["operator"], dependencies=[OperatorDep])
-    async def post_obstacle(body: PolygonIn) -> JSONResponse:
-        """Add a virtual obstacle (§4.1.2), through the map service."""
-        return await to_map("POST", "/virtual-obstacles", {"polygon": [list(p) for p in body.polygon],
-                                                           "label": body.label})
+    async def post_obstacle(body: PolygonIn) -> dict:
+        """Add a virtual obstacle (§4.1.2) through the map's obstacle-server (over the bus); 422 with `reason` for
+        a polygon it refuses."""
+        r = await to_map("add_obstacle", polygon=[tuple(p) for p in body.polygon], label=body.label)
+        ob = next(o for o in r["obstacles"] if o["id"] == r["id"])
+        return {"id": ob["id"], "label": ob["label"], "cells": ob["cells"], "region": ob["region"]}
 
     @app.delete("/api/operator/obstacles/{obstacle_id}", tags=["operator"], dependencies=[OperatorDep])
-    async def delete_obstacle(obstacle_id: str) -> JSONResponse:
+    async def delete_obstacle(obstacle_id: str) -> dict:
         if not re.match(r"^[A-Za-z0-9_-]{1,40}$", obstacle_id):
             raise NotFound(f"no obstacle {obstacle_id[:40]!r}")
-        return await to_map("DELETE", f"/virtual-obstacles/{obstacle_id}")
+        await to_map("remove_obstacle", obstacle_id=obstacle_id)
+        return {"deleted": obstacle_id}
+
+    # --- the radio link (§2): the router's figures from router.link, commands on router.cmd --------------
+    @app.get("/api/operator/link", tags=["operator"], dependencies=[OperatorDep])
+    async def get_link(node: WebDep) -> dict:
+        """The radio link as the router last published it (router.link, about once a second): up or down,
+        bandwidth, latency, loss, utilisation, and per topic and direction bytes/s, messages/s, queue depth,
+        drops and the age of the newest delivered message."""
+        if node.link is None:
+            raise NotReady("no router.link yet (is the router running on two buses?)")
+        msg = node.link
+        return {**msg.model_dump(mode="json"), "received_age_s": round(max(0.0, node.clock.now() - msg.t), 3)}
+
+    @app.post("/api/operator/link", tags=["operator"], status_code=202, dependencies=[OperatorDep])
+    async def post_link(body: LinkChangeIn, node: WebDep) -> JSONResponse:
+        """Change the link's bandwidth, latency, jitter or loss, or start (`outage`: true, optionally for
+        `outage_s`) or stop (`outage`: false) an outage: a router.cmd the router obeys (202; router.link then
+        names the command in `last_command`)."""
+        if body.outage_s is not None and body.outage is not True:
+            raise InvalidInput("outage_s: expected only with outage=true", field="outage_s")
+        fields = body.model_dump(exclude_none=True)
+        if not fields:
+            raise InvalidInput("expected at least one of bandwidth_bps, latency_s, jitter_s, loss, outage")
+        cmd = LinkCommand(t=node.clock.now(), id=uuid.uuid4().hex[:16], **fields)
+        await node.link_command(cmd)
+        return JSONResponse({"command": cmd.id, **fields}, status_code=202)
 
     # --- the pages ---------------------------------------------------------------------------------------
     @app.get("/", include_in_schema=False)

@@ -3,7 +3,9 @@ every 0.3 s (plus an event at once when the robot reaches or leaves an exhibit);
 requests on tasks.request and the kiosk's button presses on hw.buttons; keeps the forum.
 
 Inputs: localize.belief (never the simulator's truth), plan.path, detection.people, tasks.state,
-interaction.state, hw.speaker, colli.state and map.boundary (the operator page), web.forum.
+interaction.state, hw.speaker, colli.state, map.boundary, map.obstacles and router.link (the operator
+page), web.forum. The operator's obstacle-server and link commands go out on map.obstacles.cmd and
+router.cmd (the bus, never another service's HTTP).
 """
 
 from __future__ import annotations
@@ -41,6 +43,10 @@ from shared.messages import (
     DetectedPeople,
     ForumPost,
     InteractionState,
+    LinkCommand,
+    LinkState,
+    ObstacleCommand,
+    ObstacleState,
     PlanPath,
     SpeakerState,
     TasksState,
@@ -74,7 +80,7 @@ class WebPositionSettings(Settings):
     demo_button_every_s: float = Field(90.0, gt=0, le=3600, description="mean time between demo button presses")
     demo_start_s: float = Field(3.0, ge=0, le=600, description="first demo request after this, s")
     pic_server_url: str = Field("", description="default RHINO_URL_PIC_SERVER or http://127.0.0.1:8717")
-    map_url: str = Field("", description="default RHINO_URL_MAP or http://127.0.0.1:8711")
+    command_timeout_s: float = Field(3.0, gt=0, le=60, description="wait this long for the map's answer, s")
     self_url: str = Field("", description="where the demo's web users reach this service (RHINO_URL_WEB_POSITION)")
     speech: bool = Field(True, description="record the robot's speech with espeak-ng for the kiosk page")
 
@@ -107,6 +113,8 @@ class WebPositionNode(Node):
         self.speaker: SpeakerState | None = None
         self.colli: ColliState | None = None
         self.boundary: BoundaryUpdate | None = None
+        self.link: LinkState | None = None
+        self._answers: dict[str, asyncio.Future] = {}     # map.obstacles.cmd id -> its map.obstacles answer
         self.awaiting = Awaiting()
         self.forum = Forum()
         self.seq = 0
@@ -163,6 +171,33 @@ class WebPositionNode(Node):
     @on("map.boundary", start="latest")
     def on_boundary(self, msg: BoundaryUpdate) -> None:
         self.boundary = msg
+
+    @on("router.link", latest_only=True, start="latest")
+    def on_link(self, msg: LinkState) -> None:
+        self.link = msg
+
+    @on("map.obstacles")
+    def on_obstacles(self, msg: ObstacleState) -> None:
+        fut = self._answers.pop(msg.command_id, None)
+        if fut is not None and not fut.done():
+            fut.set_result(msg)
+
+    async def obstacle_command(self, cmd: ObstacleCommand) -> ObstacleState | None:
+        """Send the operator's command to the obstacle-server (map) over the bus; its answer, or None if none
+        came within `command_timeout_s`."""
+        fut = asyncio.get_running_loop().create_future()
+        self._answers[cmd.id] = fut
+        try:
+            await self.publish("map.obstacles.cmd", cmd, maxlen=200)
+            return await asyncio.wait_for(fut, self.settings.command_timeout_s)
+        except TimeoutError:
+            return None
+        finally:
+            self._answers.pop(cmd.id, None)
+
+    async def link_command(self, cmd: LinkCommand) -> None:
+        """The operator's link command for the router (it reads router.cmd off board; nothing crosses)."""
+        await self.publish("router.cmd", cmd, maxlen=200)
 
     @on("web.forum", start="all")
     def on_forum(self, msg: ForumPost) -> None:

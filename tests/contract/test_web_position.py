@@ -20,11 +20,12 @@ import httpx
 import numpy as np
 import pytest
 import redis
+from fastapi.testclient import TestClient
 from websockets.sync.client import connect
 
 from compose.redis_server import free_port
 from compose.supervisor import PUBLIC_WS_ARGS
-from shared.messages import Belief, Pose, ScheduledItem, SpeakerState, TasksState
+from shared.messages import Belief, Odometry, Pose, ScheduledItem, SpeakerState, TasksState
 from shared.museum import load_default_museum
 from shared.speech import speech_seconds
 from tests.contract.probe import Probe
@@ -46,7 +47,8 @@ def web(redis_server_url, tmp_path_factory):
     var = tmp_path_factory.mktemp("web_var")
     env = dict(os.environ, RHINO_ONBOARD_REDIS=url, RHINO_OFFBOARD_REDIS=url, PYTHONPATH=str(ROOT),
                RHINO_OPERATOR_TOKEN=TOKEN, RHINO_VAR_DIR=str(var), RHINO_WEB_POSITION_REQUEST_BURST="4",
-               RHINO_WEB_POSITION_REQUEST_RATE="0.05", RHINO_WEB_POSITION_PIC_SERVER_URL=f"http://127.0.0.1:{free_port()}")
+               RHINO_WEB_POSITION_REQUEST_RATE="0.05", RHINO_WEB_POSITION_PIC_SERVER_URL=f"http://127.0.0.1:{free_port()}",
+               RHINO_WEB_POSITION_COMMAND_TIMEOUT_S="1")
     env.pop("RHINO_DEMO", None)
     log = open(var / "web.log", "wb")
     proc = subprocess.Popen([sys.executable, "-m", "uvicorn", "services.web_position.app:app", "--host", "127.0.0.1",
@@ -272,6 +274,90 @@ def test_operator_routes_need_the_token(web):
     assert len(b["hypotheses"]) >= 1 and len(b["cov"]) == 3
     h = httpx.get(base + "/api/operator/health", headers=ok).json()["services"]
     assert {"sim", "localize", "plan", "colli"} <= set(h)
+
+
+def test_router_link_figures_and_outage_through_the_bus(web, redis_server_url):
+    """A real router between a fresh on-board bus and web_position's (off-board) one: web_position serves its
+    router.link figures to the operator and turns the operator's outage into a router.cmd it obeys."""
+    from services.router.app import create_app as router_app
+    from services.router.node import RouterSettings
+
+    base, probe = web
+    ok = {"authorization": f"Bearer {TOKEN}"}
+    on_url = f"{redis_server_url}/14"
+    r = redis.Redis.from_url(on_url)
+    r.flushdb()
+    r.close()
+    onboard = Probe(on_url)
+    settings = RouterSettings(onboard_redis=on_url, offboard_redis=f"{redis_server_url}/11", latency_s=0.03)
+    with TestClient(router_app(settings)):
+        t_end = time.monotonic() + 3.0
+        while time.monotonic() < t_end:                                 # the base's odometry at ~20 Hz
+            onboard.publish("odom", Odometry(t=time.time(), x=1.0, y=2.0, theta=0.0, v=0.0, w=0.0, source="base"))
+            time.sleep(0.05)
+        link = httpx.get(base + "/api/operator/link", headers=ok).json()
+        assert link["up"] is True and link["latency_s"] == 0.03 and link["bandwidth_bps"] == 2e6
+        assert link["source"] == "router" and link["received_age_s"] < 2.0
+        odom = next(x for x in link["topics"] if x["topic"] == "odom")
+        assert odom["direction"] == "to_offboard" and odom["delivered"] >= 20 and 6 <= odom["msgs_per_s"] <= 21
+        assert odom["bytes_per_s"] > 50 * odom["msgs_per_s"] and 0.03 <= odom["age_s"] < 0.2
+        assert httpx.get(base + "/api/operator/link").status_code == 401
+        assert httpx.post(base + "/api/operator/link", json={"outage": True}).status_code == 401
+        for body in [{"loss": 1.5}, {"bandwidth_bps": -1}, {"outage_s": 5}, {"outage": "yes"}, {}, {"colour": 1}]:
+            assert httpx.post(base + "/api/operator/link", json=body, headers=ok).status_code == 422, body
+        since = probe.last_id("router.cmd")
+        r = httpx.post(base + "/api/operator/link", json={"outage": True, "outage_s": 30}, headers=ok)
+        assert r.status_code == 202
+        cmd = probe.wait_for("router.cmd", since=since)
+        assert cmd.id == r.json()["command"] and cmd.outage is True and cmd.source == "web_position"
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:
+            link = httpx.get(base + "/api/operator/link", headers=ok).json()
+            if link["last_command"] == cmd.id:
+                break
+            time.sleep(0.1)
+        assert link["last_command"] == cmd.id and link["up"] is False and link["down_until"] > time.time() + 20
+        assert onboard.read("router.cmd") == []                          # nothing crossed to the robot
+    onboard.close()
+
+
+def test_obstacle_server_through_the_bus(web, redis_server_url):
+    """The operator's boundary and virtual obstacles reach the real map service over the bus (map.obstacles.cmd,
+    answered on map.obstacles), never its HTTP; 503 when it does not answer."""
+    from services.map.app import create_app as map_app
+    from services.map.node import MapSettings
+
+    base, _ = web
+    web_bus = f"{redis_server_url}/11"
+    ok = {"authorization": f"Bearer {TOKEN}"}
+    square = [[8.0, 8.0], [9.0, 8.0], [9.0, 9.0], [8.0, 9.0]]
+    with TestClient(map_app(MapSettings(onboard_redis=web_bus, offboard_redis=web_bus))):
+        r = httpx.post(base + "/api/operator/obstacles", json={"polygon": square, "label": "rope"}, headers=ok)
+        assert r.status_code == 200, r.text
+        oid = r.json()["id"]
+        side = 1.0 / MapSettings().resolution                          # a 1 m square: its cells, and those it cuts
+        assert r.json()["label"] == "rope" and side**2 <= r.json()["cells"] <= (side + 2) ** 2
+        assert [o["id"] for o in httpx.get(base + "/api/operator/obstacles", headers=ok).json()["obstacles"]] == [oid]
+        r = httpx.post(base + "/api/operator/obstacles", json={"polygon": [[1, 1], [1e4, 1], [1, 2]]}, headers=ok)
+        assert r.status_code == 422 and r.json()["reason"] == "outside_map"
+        assert httpx.post(base + "/api/operator/obstacles", json={"polygon": [[1, 1]]}, headers=ok).status_code == 422
+        assert httpx.delete(base + "/api/operator/obstacles/vo99", headers=ok).status_code == 404
+        assert httpx.delete(base + f"/api/operator/obstacles/{oid}", headers=ok).json() == {"deleted": oid}
+        hx, hy = MUSEUM.home[:2]
+        box = [[hx - 3, hy - 2], [hx + 3, hy - 2], [hx + 3, hy + 3], [hx - 3, hy + 3]]
+        r = httpx.put(base + "/api/operator/boundary", json={"polygon": box}, headers=ok)
+        assert r.status_code == 200 and r.json() == {"polygon": box, "museum_default": False}
+        deadline = time.monotonic() + 3
+        while time.monotonic() < deadline:                             # map.boundary, read by web_position too
+            if not httpx.get(base + "/api/operator/boundary", headers=ok).json()["museum_default"]:
+                break
+            time.sleep(0.05)
+        assert httpx.get(base + "/api/operator/boundary", headers=ok).json()["polygon"] == box
+        r = httpx.delete(base + "/api/operator/boundary", headers=ok)
+        assert r.status_code == 200 and r.json()["museum_default"] is True
+        assert httpx.put(base + "/api/operator/boundary", json={"polygon": box}).status_code == 401
+    r = httpx.get(base + "/api/operator/obstacles", headers=ok)                # the map is gone: 503, not a hang
+    assert r.status_code == 503 and r.json()["error"] == "not_ready"
 
 
 def test_image_proxy_without_pic_server(web):
