@@ -3,8 +3,9 @@
 For N = 100, 1,000 and 5,000 WebSocket clients on loopback, in separate client processes, against a real
 web_position (uvicorn) on a real Redis: the delay from a bus message to its receipt by every client (the
 tasks.state arrival event, pushed at once: t on the bus -> receipt), p50 and p99, and the share of the feed's
-updates missed (gaps in the frames' sequence numbers). The baseline in the same run is the naive fan-out
-(the state encoded for each client and sent to one after the other). The cameras' frames per second come
+updates missed (gaps in the frames' sequence numbers). The baselines in the same run are the naive fan-out
+(the state encoded for each client and sent to one after the other) and the latest-slot fan-out with every send
+through ASGI (per-client framing: the server path before the pre-built frames). The cameras' frames per second come
 from bench/camera.py's measure_camera_fps() when the camera renderer is there (null otherwise).
 
 Every run is bounded in time and stops by itself. Last line: one JSON object with ws_clients, ws_p50_ms,
@@ -36,6 +37,7 @@ from tests.contract.probe import Probe  # noqa: E402
 
 SIZES = (100, 1000, 5000)
 BASELINE_SIZES = (100, 1000)
+ASGI_SIZES = (1000, 5000)
 MEASURE_S = 10.0          # seconds of feed measured per run
 EVENT_EVERY_S = 0.5       # arrival events published this often during the measurement
 CONNECT_S = 150.0         # at most this long to connect every client
@@ -46,72 +48,125 @@ def log(*a) -> None:
 
 
 # --- a client process: many WebSocket connections in one asyncio loop ------------------------------------
+# Each connection is a bare asyncio Protocol (uvloop when installed): the upgrade handshake, then the server's
+# unmasked frames parsed from the byte stream; a frame's seq is read without decoding the JSON, events are
+# decoded for their bus stamp. No task or library object per connection, so the clients cost little next to
+# the server they measure.
+
+HANDSHAKE = ("GET /ws/live HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+             "Sec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n")
+
+
+class Viewer(asyncio.Protocol):
+    """One live-feed viewer: counts the frames it gets during the measurement and times the events."""
+
+    def __init__(self, host: str, shared: dict) -> None:
+        self.host, self.shared = host, shared
+        self.buf = bytearray()
+        self.open = False
+        self.opened = asyncio.get_running_loop().create_future()
+        self.seqs: list[int] = []
+        self.transport = None
+
+    def connection_made(self, transport) -> None:
+        import base64
+
+        self.transport = transport
+        key = base64.b64encode(os.urandom(16)).decode()
+        transport.write(HANDSHAKE.format(host=self.host, key=key).encode())
+
+    def connection_lost(self, exc) -> None:
+        if not self.opened.done():
+            self.opened.set_exception(ConnectionError(str(exc) if exc else "closed during the handshake"))
+
+    def data_received(self, data: bytes) -> None:
+        now = time.time()
+        buf = self.buf
+        buf += data
+        if not self.open:
+            end = buf.find(b"\r\n\r\n")
+            if end < 0:
+                return
+            if not buf.startswith(b"HTTP/1.1 101"):
+                self.opened.set_exception(ConnectionError(bytes(buf[:40]).decode(errors="replace")))
+                self.transport.abort()
+                return
+            del buf[:end + 4]
+            self.open = True
+            self.opened.set_result(True)
+        go = self.shared["go"].is_set()
+        pos, n = 0, len(buf)
+        while n - pos >= 2:
+            b1 = buf[pos + 1] & 0x7F
+            h = 2
+            if b1 == 126:
+                if n - pos < 4:
+                    break
+                b1, h = int.from_bytes(buf[pos + 2:pos + 4], "big"), 4
+            elif b1 == 127:
+                if n - pos < 10:
+                    break
+                b1, h = int.from_bytes(buf[pos + 2:pos + 10], "big"), 10
+            if n - pos < h + b1:
+                break
+            if go and buf[pos] == 0x81:              # a whole text frame (the server never fragments)
+                a = pos + h
+                i = buf.find(b'"seq":', a, a + 64) + 6
+                seq = int(buf[i:buf.find(b",", i)])
+                if buf.startswith(b'{"type":"event"', a):
+                    ev = json.loads(bytes(buf[a:a + b1]))
+                    self.shared["delays"].append(now - ev["bus_t"])
+                    self.shared["server"].append(ev["t"] - ev["bus_t"])
+                self.seqs.append(seq)
+            pos += h + b1
+        if pos:
+            del buf[:pos]
+
 
 def client_proc(url: str, n: int, ready: mp.Queue, go: mp.Event, done: mp.Event, out: mp.Queue) -> None:
-    asyncio.run(_clients(url, n, ready, go, done, out))
+    try:
+        import uvloop
+    except ImportError:
+        uvloop = None
+    if uvloop is not None:
+        uvloop.run(_clients(url, n, ready, go, done, out))
+    else:
+        asyncio.run(_clients(url, n, ready, go, done, out))
 
 
 async def _clients(url: str, n: int, ready, go, done, out) -> None:
-    from websockets.asyncio.client import connect
+    from urllib.parse import urlparse
 
-    delays: list[float] = []
-    server_part: list[float] = []   # bus -> the server's send (the rest is the network and this client)
-    per_client = []          # (first seq, last seq, frames received) during the measurement
-
-    async def one(k: int) -> None:
-        ws = None
-        for _attempt in range(3):
-            async with handshakes:             # a bounded number of handshakes at once: no SYN flood
-                try:
-                    ws = await connect(url, open_timeout=30, max_size=2**22, ping_interval=None, compression=None,
-                                       close_timeout=1)
-                    break
-                except Exception as e:  # noqa: BLE001 - any failure is a try that did not connect
-                    errors[type(e).__name__] = errors.get(type(e).__name__, 0) + 1
-        if ws is None:
-            return
-        connected.append(1)
-        first = last = None
-        got = 0
-        try:
-            async for raw in ws:
-                if not go.is_set():
-                    continue
-                now = time.time()
-                # the frames start {"type":"state","seq":N or {"type":"event","seq":N: read the seq cheaply
-                i = raw.index('"seq":') + 6
-                seq = int(raw[i:raw.index(",", i)])
-                if raw.startswith('{"type":"event"'):
-                    ev = json.loads(raw)
-                    delays.append(now - ev["bus_t"])
-                    server_part.append(ev["t"] - ev["bus_t"])
-                first = seq if first is None else first
-                last = seq
-                got += 1
-        except asyncio.CancelledError:
-            pass
-        except Exception:  # noqa: BLE001 - the server closed the connection (a dropped client)
-            pass
-        finally:
-            per_client.append((first, last, got))
-            ws.transport.abort()
-
-    connected: list[int] = []
+    u = urlparse(url)
+    loop = asyncio.get_running_loop()
+    shared = {"go": go, "delays": [], "server": []}
+    viewers: list[Viewer] = []
     errors: dict[str, int] = {}
-    handshakes = asyncio.Semaphore(32)
-    tasks = [asyncio.create_task(one(k)) for k in range(n)]
+    handshakes = asyncio.Semaphore(64)        # a bounded number of handshakes at once: no SYN flood
+
+    async def one() -> None:
+        for _attempt in range(3):
+            async with handshakes:
+                try:
+                    _, v = await asyncio.wait_for(loop.create_connection(lambda: Viewer(u.netloc, shared), u.hostname,
+                                                                         u.port), 30)
+                    await asyncio.wait_for(v.opened, 30)
+                    viewers.append(v)
+                    return
+                except (OSError, ConnectionError, TimeoutError) as e:
+                    errors[type(e).__name__] = errors.get(type(e).__name__, 0) + 1
+
     t0 = time.monotonic()
-    while len(connected) < n and time.monotonic() - t0 < CONNECT_S and not all(t.done() for t in tasks):
-        await asyncio.sleep(0.1)
+    await asyncio.wait_for(asyncio.gather(*(one() for _ in range(n))), CONNECT_S)
     if errors:
-        log(f"client process: {len(connected)} of {n} connected; failed tries {errors}")
-    ready.put(len(connected))
+        log(f"client process: {len(viewers)} of {n} connected in {time.monotonic() - t0:.1f} s; failed tries {errors}")
+    ready.put(len(viewers))
     while not done.is_set():
         await asyncio.sleep(0.1)
-    for t in tasks:
-        t.cancel()
-    await asyncio.gather(*tasks, return_exceptions=True)
-    out.put({"delays": delays, "server": server_part, "clients": per_client})
+    for v in viewers:
+        v.transport.abort()
+    out.put({"delays": shared["delays"], "server": shared["server"],
+             "clients": [v.seqs for v in viewers]})
 
 
 # --- one run --------------------------------------------------------------------------------------------
@@ -119,7 +174,9 @@ async def _clients(url: str, n: int, ready, go, done, out) -> None:
 def run(n: int, fanout: str, redis_url: str, procs: int) -> dict:
     port = free_port()
     env = dict(os.environ, RHINO_ONBOARD_REDIS=redis_url, RHINO_OFFBOARD_REDIS=redis_url, PYTHONPATH=str(ROOT),
-               RHINO_WEB_POSITION_FANOUT=fanout, RHINO_WEB_POSITION_MAX_CLIENTS=str(2 * n + 100),
+               RHINO_WEB_POSITION_FANOUT="latest_slot" if fanout == "asgi" else fanout,
+               RHINO_WEB_POSITION_RAW_FRAMES=str(fanout != "asgi").lower(),
+               RHINO_WEB_POSITION_MAX_CLIENTS=str(2 * n + 100),
                RHINO_WEB_POSITION_WS_PER_CLIENT=str(2 * n + 100),
                RHINO_LOG_LEVEL="WARNING", RHINO_WEB_POSITION_SPEECH="false")
     env.pop("RHINO_DEMO", None)
@@ -182,13 +239,18 @@ def run(n: int, fanout: str, redis_url: str, procs: int) -> dict:
             server.kill()
     delays = np.array([d for r in results for d in r["delays"]]) * 1000.0
     server_ms = np.array([d for r in results for d in r["server"]]) * 1000.0
-    expected = received = 0
+    # missed: of the frames sent in the middle of the measurement (a few frames in from where most clients began
+    # and before where most ended, so the start and stop signals reaching processes at different instants do not
+    # count), the share a client did not get
     span = [c for r in results for c in r["clients"]]
-    top = max((c[1] for c in span if c[1] is not None), default=0)
-    low = min((c[0] for c in span if c[0] is not None), default=0)
-    for _first, _last, got in span:
-        expected += top - low + 1            # every frame of the measurement window, for every client
-        received += got
+    firsts = [c[0] for c in span if c]
+    lasts = [c[-1] for c in span if c]
+    lo = int(np.median(firsts)) + 2 if firsts else 0
+    hi = int(np.median(lasts)) - 3 if lasts else -1
+    expected = received = 0
+    for seqs in span:
+        expected += max(0, hi - lo + 1)      # every frame of the window, for every client
+        received += len({q for q in seqs if lo <= q <= hi})
     missed = 1.0 - received / expected if expected else 1.0
     ev_missed = 1.0 - len(delays) / (events * max(1, connected)) if events else 0.0
     return {"n": n, "fanout": fanout, "connected": connected,
@@ -213,17 +275,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default=",".join(map(str, SIZES)))
     ap.add_argument("--baseline-sizes", default=",".join(map(str, BASELINE_SIZES)))
+    ap.add_argument("--asgi-sizes", default=",".join(map(str, ASGI_SIZES)),
+                    help="the latest-slot fan-out with every send through ASGI (the previous server path)")
     ap.add_argument("--repeats", type=int, default=1, help="runs per size (medians)")
     ap.add_argument("--procs", type=int, default=4, help="client processes")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",") if s]
     base_sizes = [int(s) for s in args.baseline_sizes.split(",") if s]
+    asgi_sizes = [int(s) for s in args.asgi_sizes.split(",") if s]
     with tempfile.TemporaryDirectory() as tmp:
         server = start_redis_server(Path(tmp))
         try:
             url = f"{server.url}/5"
-            rows: dict[str, dict[int, list[dict]]] = {"latest_slot": {}, "naive": {}}
-            for fanout, ns in (("latest_slot", sizes), ("naive", base_sizes)):
+            rows: dict[str, dict[int, list[dict]]] = {"latest_slot": {}, "asgi": {}, "naive": {}}
+            for fanout, ns in (("latest_slot", sizes), ("asgi", asgi_sizes), ("naive", base_sizes)):
                 for n in ns:
                     for _ in range(args.repeats):
                         r = run(n, fanout, url, min(args.procs, max(1, n // 50)))
@@ -242,9 +307,12 @@ def main() -> None:
             out[str(n)] = float(np.median(vals)) if vals else None
         return out
 
-    print(json.dumps({"baseline_naive": {"ws_clients": med("naive", "connected"), "ws_p50_ms": med("naive", "p50_ms"),
-                                         "ws_p99_ms": med("naive", "p99_ms"),
-                                         "ws_missed_ratio": med("naive", "missed_ratio")}}))
+    def figures(fanout: str) -> dict:
+        return {"ws_clients": med(fanout, "connected"), "ws_p50_ms": med(fanout, "p50_ms"),
+                "ws_p99_ms": med(fanout, "p99_ms"), "ws_missed_ratio": med(fanout, "missed_ratio")}
+
+    print(json.dumps({"baseline_naive": figures("naive"), "latest_slot_through_asgi": figures("asgi"),
+                      "load_average": [round(x, 1) for x in os.getloadavg()]}))
     result = {"ws_clients": {k: int(v) if v is not None else None for k, v in med("latest_slot", "connected").items()},
               "ws_p50_ms": med("latest_slot", "p50_ms"), "ws_p99_ms": med("latest_slot", "p99_ms"),
               "ws_missed_ratio": med("latest_slot", "missed_ratio"), "camera_fps": camera_fps()}

@@ -2,6 +2,7 @@
 // tele-operation through colli's manual mode, and drawing the operational boundary and virtual obstacles.
 import { api, live, setOperatorToken } from "./client.js";
 import { $, clear, el } from "./dom.js";
+import { startLink } from "./link.js";
 import { MapView } from "./map.js";
 
 const fromHash = new URLSearchParams(location.hash.slice(1)).get("token");
@@ -73,7 +74,7 @@ async function start() {
     ctx.putImageData(img, 0, 0);
     $("vinfo").textContent = `mode ${vs.mode} · v ${vs.v.toFixed(2)} m/s · w ${vs.w.toFixed(2)} rad/s · ${vs.reason}`;
   }
-  health(); beliefPoll(); velocity();
+  health(); beliefPoll(); velocity(); startLink();
   setInterval(health, 3000); setInterval(beliefPoll, 1000); setInterval(velocity, 1000);
 
   // drawing the boundary or a virtual obstacle: click corners on the map, then "done"

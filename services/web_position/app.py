@@ -77,6 +77,8 @@ class SecurityHeaders:
         self.max_body = max_body
 
     async def __call__(self, scope: dict, receive: Any, send: Any) -> None:
+        if scope["type"] == "websocket":          # the server's own send: the live feed finds the socket by it
+            return await self.app({**scope, "rhino.server_send": send}, receive, send)
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         headers = dict(scope.get("headers") or [])
@@ -157,6 +159,19 @@ def operator(request: Request) -> None:
 OperatorDep = Depends(operator)
 
 
+def raw_transport(ws: WebSocket) -> Any:
+    """The asyncio transport under an accepted /ws/live connection, when frames may be written to it as bytes:
+    uvicorn's sans-I/O WebSocket protocol (it writes every frame whole with transport.write) with no extension
+    (no permessage-deflate) negotiated; None otherwise (the frames then go through ASGI)."""
+    proto = getattr(ws.scope.get("rhino.server_send"), "__self__", None)
+    if type(proto).__name__ != "WebSocketsSansIOProtocol":
+        return None
+    conn, transport = getattr(proto, "conn", None), getattr(proto, "transport", None)
+    if conn is None or transport is None or getattr(conn, "extensions", None):
+        return None
+    return transport
+
+
 def service_url(name: str, configured: str, default_port: int) -> str:
     """Where another service answers on loopback: the setting, else what the supervisor says, else its port."""
     return (configured or os.environ.get(f"RHINO_URL_{name.upper()}") or f"http://127.0.0.1:{default_port}").rstrip("/")
@@ -226,7 +241,8 @@ def routes(app: FastAPI) -> None:
             except (WebSocketDisconnect, RuntimeError, OSError) as e:
                 raise ClientGone(str(e)) from e
 
-        c = Client(send, client_key(ws))  # type: ignore[arg-type]
+        transport = raw_transport(ws) if node.fanout.raw and settings.raw_frames else None
+        c = Client(send, client_key(ws), transport)  # type: ignore[arg-type]
         if not node.fanout.add(c):
             await ws.close(code=1013)
             return

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
@@ -346,6 +347,19 @@ class Forum:
 # --------------------------------------------------------------------------------------------------
 
 CLIENT_FRAME_MAX = 1024        # bytes; the page sends only tiny frames (ping)
+
+
+def text_frame(payload: bytes) -> bytes:
+    """One unmasked, uncompressed, final WebSocket text frame (RFC 6455 §5.2) holding `payload` (UTF-8): built
+    once per update and written as is to every viewer (a server's frames are never masked)."""
+    n = len(payload)
+    if n < 126:
+        head = struct.pack("!BB", 0x81, n)
+    elif n < 65536:
+        head = struct.pack("!BBH", 0x81, 126, n)
+    else:
+        head = struct.pack("!BBQ", 0x81, 127, n)
+    return head + payload
 
 
 def parse_client_frame(data: str | bytes | None, max_bytes: int = CLIENT_FRAME_MAX) -> tuple[str, dict | None]:

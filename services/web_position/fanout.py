@@ -1,8 +1,16 @@
 """One live feed for many viewers (§5.2: thousands watched at once): one reader of the bus, one encoded
 message, fanned out to every client through a per-client latest slot.
 
-A broadcast hands the one frame to every client. A client whose connection takes it at once (the usual
-case: the socket's buffer has room) is done within the broadcast, without a task of its own. A client whose
+The fast path: the update is encoded once as JSON and once as a WebSocket frame (core.text_frame), and
+one loop writes those same bytes straight to every viewer's socket (the connection's asyncio transport,
+found under uvicorn's sans-I/O WebSocket protocol with compression off) — no per-client encoding, no
+per-client coroutine or task. A viewer whose socket already holds more than `max_buffer` unsent bytes
+skips that state (counted as missed: the next one it gets is the newest); its events wait (never
+overwritten) until it has room; one that stays full for longer than `drop_after_s` is dropped.
+
+Clients without a reachable transport take the ASGI path: a broadcast hands the one frame to every
+client. A client whose connection takes it at once (the usual case: the socket's buffer has room) is
+done within the broadcast, without a task of its own. A client whose
 send has to wait (a slow link, a full buffer) gets a task that finishes that send; meanwhile its slot keeps
 only the newest state (the ones in between are counted as missed) and its event queue keeps the arrivals
 (never overwritten); the task sends those when the link frees. A client whose send hangs for longer than
@@ -20,6 +28,8 @@ from collections import deque
 from collections.abc import Awaitable, Callable, Coroutine
 from typing import Any
 
+from services.web_position.core import text_frame
+
 Send = Callable[[str], Awaitable[None]]
 
 
@@ -28,10 +38,13 @@ class ClientGone(Exception):
 
 
 class Client:
-    __slots__ = ("send", "slot", "events", "gone", "sending_since", "task", "sent", "missed", "closed", "peer")
+    __slots__ = ("send", "slot", "events", "gone", "sending_since", "task", "sent", "missed", "closed", "peer",
+                 "transport", "full_since")
 
-    def __init__(self, send: Send, peer: str = "") -> None:
+    def __init__(self, send: Send, peer: str = "", transport: Any = None) -> None:
         self.send = send
+        self.transport = transport                   # the socket's asyncio transport: frames written as bytes
+        self.full_since: float | None = None         # fast path: since when its buffer is above max_buffer
         self.slot: str | None = None
         self.events: deque[str] = deque(maxlen=16)
         self.gone = asyncio.Event()
@@ -47,15 +60,18 @@ class Fanout:
     """Latest-slot fan-out of pre-encoded text frames."""
 
     name = "latest_slot"
+    raw = True                                     # may write pre-built frames straight to the transports
 
-    def __init__(self, drop_after_s: float = 10.0, max_clients: int = 20_000, per_peer: int = 100) -> None:
+    def __init__(self, drop_after_s: float = 10.0, max_clients: int = 20_000, per_peer: int = 100,
+                 max_buffer: int = 256 * 1024) -> None:
         self.clients: set[Client] = set()
+        self.max_buffer = max_buffer
         self.drop_after_s = drop_after_s
         self.max_clients = max_clients
         self.per_peer = per_peer
         self.peers: dict[str, int] = {}
         self.counts = {"connected": 0, "dropped_slow": 0, "refused_full": 0, "refused_peer": 0, "missed": 0,
-                       "sent": 0, "sent_waiting": 0, "broadcasts": 0, "events": 0}
+                       "sent": 0, "sent_waiting": 0, "broadcasts": 0, "events": 0, "raw_clients": 0}
 
     def __len__(self) -> int:
         return len(self.clients)
@@ -70,6 +86,8 @@ class Fanout:
         self.clients.add(client)
         self.peers[client.peer] = self.peers.get(client.peer, 0) + 1
         self.counts["connected"] += 1
+        if client.transport is not None:
+            self.counts["raw_clients"] += 1
         return True
 
     def remove(self, client: Client) -> None:
@@ -89,28 +107,68 @@ class Fanout:
         """Hand one encoded frame to every client (a state, or an event that is never overwritten); returns
         the clients dropped because their send has hung for longer than `drop_after_s`."""
         now = time.monotonic() if now is None else now
-        slow = []
-        self.counts["events" if event else "broadcasts"] += 1
+        slow: list[Client] = []
+        gone: list[Client] = []
+        counts = self.counts
+        counts["events" if event else "broadcasts"] += 1
+        raw = None
+        limit, drop_after = self.max_buffer, self.drop_after_s
+        written = missed = 0
         for c in list(self.clients):
-            if c.sending_since is None:
+            t = c.transport
+            if t is not None:                       # the fast path: the same bytes to every socket
+                if raw is None:
+                    raw = text_frame(frame.encode())
+                if t.is_closing():
+                    gone.append(c)
+                elif t.get_write_buffer_size() > limit:
+                    if c.full_since is None:
+                        c.full_since = now
+                    elif now - c.full_since > drop_after:
+                        slow.append(c)
+                        continue
+                    if event:
+                        c.events.append(raw)        # type: ignore[arg-type]
+                    else:
+                        c.missed += 1
+                        missed += 1
+                else:
+                    c.full_since = None
+                    if c.events:
+                        t.writelines(list(c.events))
+                        written += len(c.events)
+                        c.events.clear()
+                    t.write(raw)
+                    written += 1
+            elif c.sending_since is None:
                 self._start(c, frame, now)
-            elif now - c.sending_since > self.drop_after_s:
+            elif now - c.sending_since > drop_after:
                 slow.append(c)
             elif event:
                 c.events.append(frame)
             else:
                 if c.slot is not None:
                     c.missed += 1
-                    self.counts["missed"] += 1
+                    missed += 1
                 c.slot = frame
+        counts["sent"] += written
+        counts["missed"] += missed
+        for c in gone:
+            self.remove(c)
         for c in slow:
-            self.counts["dropped_slow"] += 1
+            counts["dropped_slow"] += 1
+            if c.transport is not None:
+                c.transport.abort()                 # a stuck socket: no closing handshake to wait for
             self.remove(c)
         return slow
 
     def offer(self, c: Client, frame: str) -> None:
         """One frame for one client (the newest state on connecting), by the same rules as a broadcast."""
-        if c.sending_since is None:
+        if c.transport is not None:
+            if not c.transport.is_closing():
+                c.transport.write(text_frame(frame.encode()))
+                self.counts["sent"] += 1
+        elif c.sending_since is None:
             self._start(c, frame, time.monotonic())
         else:
             c.slot = frame
@@ -175,6 +233,7 @@ class NaiveFanout(Fanout):
     """The baseline: encode the state for each client and send to them one after the other."""
 
     name = "naive"
+    raw = False
 
     async def broadcast_state(self, state: dict[str, Any]) -> None:
         for c in list(self.clients):

@@ -64,6 +64,9 @@ class WebPositionSettings(Settings):
     side: Literal["onboard", "offboard"] = "offboard"
     period: float = Field(0.3, gt=0.01, le=10, description="live feed period, wall seconds (§5.2: 0.3 s)")
     fanout: Literal["latest_slot", "naive"] = Field("latest_slot", description="naive: the bench's baseline")
+    raw_frames: bool = Field(True, description="write each update's one pre-built frame straight to the sockets "
+                             "(False: every send through ASGI)")
+    max_buffer_kb: int = Field(256, ge=1, le=65_536, description="a viewer with more unsent KiB skips states")
     drop_after_s: float = Field(10.0, gt=0, le=300, description="a client whose send hangs this long is dropped")
     max_clients: int = Field(20_000, ge=1, le=200_000)
     ws_per_client: int = Field(100, ge=1, le=200_000, description="live connections one address may hold")
@@ -103,7 +106,7 @@ class WebPositionNode(Node):
         self.museum = load_museum(museum_path(s.museum))
         self.exhibits = exhibit_index(self.museum)
         fan = NaiveFanout if s.fanout == "naive" else Fanout
-        self.fanout: Fanout = fan(s.drop_after_s, s.max_clients, s.ws_per_client)
+        self.fanout: Fanout = fan(s.drop_after_s, s.max_clients, s.ws_per_client, s.max_buffer_kb * 1024)
         self.belief: Belief | None = None
         self.path: PlanPath | None = None
         self.path_points: list[list[float]] = []

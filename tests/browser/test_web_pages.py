@@ -255,6 +255,65 @@ def test_operator_page_refuses_without_the_token(site, page):
     shot(page, "operator")
 
 
+def _cell(pg, topic: str, direction: str, col: int) -> str:
+    return pg.text_content(f"#link-topics tr[data-topic='{topic}'][data-direction='{direction}'] td:nth-child({col})")
+
+
+def test_operator_page_shows_the_routers_link_figures_and_commands_an_outage(site, page, redis_server_url, tmp_path):
+    """A real router joins the site's bus (its off-board side, where web_position is) to an on-board bus of its own:
+    the pose, plans and tasks' state the real nodes publish cross to it; the page's table shows the router.link
+    figures, and its outage button stops the link through router.cmd."""
+    base, _ = site
+    on_url = f"{redis_server_url}/13"
+    r = redis.Redis.from_url(on_url)
+    r.flushdb()
+    r.close()
+    port = free_port()
+    env = dict(os.environ, PYTHONPATH=str(ROOT), RHINO_ONBOARD_REDIS=on_url,
+               RHINO_OFFBOARD_REDIS=f"{redis_server_url}/12", RHINO_VAR_DIR=str(tmp_path))
+    log = tmp_path / "router.log"
+    router = subprocess.Popen([sys.executable, "-m", "uvicorn", "services.router.app:app", "--host", "127.0.0.1",
+                               "--port", str(port), "--log-level", "warning"], cwd=ROOT, env=env,
+                              stdout=open(log, "wb"), stderr=subprocess.STDOUT)
+    rurl = f"http://127.0.0.1:{port}"
+    try:
+        _wait_http(rurl + "/health", router, log)
+        up = time.monotonic()
+        page.goto(base + f"/operator.html#token={TOKEN}")
+        page.wait_for_selector("#op:not([hidden])", timeout=10000)
+        row = "#link-topics tr[data-topic='localize.belief'][data-direction='to_onboard']"
+        page.wait_for_function(f"() => {{ const r = document.querySelector(\"{row}\");"
+                               " return r && +r.children[3].textContent > 1; }", timeout=20000)
+        assert page.get_attribute("#link-state", "data-up") == "true"
+        assert page.text_content("#link-state").startswith("up · 2.00 Mbit/s · latency 20 ms")
+        # the figures are the router's own: compare with its HTTP view of the same link, once its 5 s window is full
+        page.wait_for_timeout(max(0.0, 7.0 - (time.monotonic() - up)) * 1000)
+        truth = httpx.get(rurl + "/link").json()["topics"]["to_onboard"]["localize.belief"]
+        assert abs(float(_cell(page, "localize.belief", "to_onboard", 4)) - truth["msgs_per_s"]) <= 2.0
+        assert float(_cell(page, "localize.belief", "to_onboard", 3)) > 0.1          # kB/s
+        # the age: at least the link's latency (the stack's simulated clock may lag the wall clock under load)
+        age_ms = float(_cell(page, "localize.belief", "to_onboard", 7))
+        assert age_ms >= 20 and abs(age_ms - 1000 * truth["age_s"]) <= max(500, 0.5 * age_ms)
+        assert _cell(page, "localize.belief", "to_onboard", 5) == "0"                  # queue
+        assert page.locator("#link-topics tr[data-topic='tasks.state']").count() == 1
+        shot(page, "operator_link")
+        # an outage from the page: the router obeys the router.cmd, its figures say so, and the page shows it
+        page.fill("#outage-s", "30")
+        page.click("#outage-start")
+        page.wait_for_function("() => document.getElementById('link-state').dataset.up === 'false'", timeout=10000)
+        assert page.text_content("#link-state").startswith("down for ")
+        assert httpx.get(rurl + "/link").json()["up"] is False
+        page.click("#outage-stop")
+        page.wait_for_function("() => document.getElementById('link-state').dataset.up === 'true'", timeout=10000)
+        assert httpx.get(rurl + "/link").json()["up"] is True
+    finally:
+        router.terminate()
+        try:
+            router.wait(10)
+        except subprocess.TimeoutExpired:
+            router.kill()
+
+
 def test_both_camera_images_at_the_chosen_rate(site, page):
     base, probe = site
     open_main(page, base)

@@ -114,6 +114,8 @@ def test_live_state_schema_pose_from_the_belief_and_period(web):
     probe.publish("localize.belief", belief(7.25, 4.5))
     with connect(ws_url(base), open_timeout=5) as ws:
         got = frames(ws, 22)
+        # under uvicorn's sans-I/O WebSocket protocol (as `rhino up` runs it) the frames are the pre-built ones
+        assert httpx.get(base + "/status").json()["raw_clients"] >= 1
     states = [m for _, m in got if m["type"] == "state"]
     assert all(set(m) == STATE_KEYS for m in states)
     last = states[-1]
