@@ -41,6 +41,7 @@ ASGI_SIZES = (1000, 5000)
 MEASURE_S = 10.0          # seconds of feed measured per run
 EVENT_EVERY_S = 0.5       # arrival events published this often during the measurement
 CONNECT_S = 150.0         # at most this long to connect every client
+LATE_S = 2.0              # a frame not received this long after the measurement ends counts as missed
 
 
 def log(*a) -> None:
@@ -109,11 +110,11 @@ class Viewer(asyncio.Protocol):
                 b1, h = int.from_bytes(buf[pos + 2:pos + 10], "big"), 10
             if n - pos < h + b1:
                 break
-            if go and buf[pos] == 0x81:              # a whole text frame (the server never fragments)
+            if buf[pos] == 0x81:                     # a whole text frame (the server never fragments)
                 a = pos + h
                 i = buf.find(b'"seq":', a, a + 64) + 6
                 seq = int(buf[i:buf.find(b",", i)])
-                if buf.startswith(b'{"type":"event"', a):
+                if go and buf.startswith(b'{"type":"event"', a):
                     ev = json.loads(bytes(buf[a:a + b1]))
                     self.shared["delays"].append(now - ev["bus_t"])
                     self.shared["server"].append(ev["t"] - ev["bus_t"])
@@ -206,6 +207,7 @@ def run(n: int, fanout: str, redis_url: str, procs: int) -> dict:
             w.start()
         connected = sum(ready.get(timeout=CONNECT_S + 60) for _ in workers)
         time.sleep(1.0)
+        seq0 = httpx.get(f"http://127.0.0.1:{port}/status", timeout=10).json()["seq"]
         go.set()
         t_end = time.monotonic() + MEASURE_S
         events = 0
@@ -223,7 +225,8 @@ def run(n: int, fanout: str, redis_url: str, procs: int) -> dict:
                                                         source="bench"))
                 events += 1
             time.sleep(0.1)
-        time.sleep(1.0)
+        seq1 = httpx.get(f"http://127.0.0.1:{port}/status", timeout=10).json()["seq"]
+        time.sleep(LATE_S)
         done.set()
         results = [out.get(timeout=60) for _ in workers]
         for w in workers:
@@ -239,14 +242,10 @@ def run(n: int, fanout: str, redis_url: str, procs: int) -> dict:
             server.kill()
     delays = np.array([d for r in results for d in r["delays"]]) * 1000.0
     server_ms = np.array([d for r in results for d in r["server"]]) * 1000.0
-    # missed: of the frames sent in the middle of the measurement (a few frames in from where most clients began
-    # and before where most ended, so the start and stop signals reaching processes at different instants do not
-    # count), the share a client did not get
+    # missed: of the frames the server sent during the measurement (its seq from just before the start signal to
+    # the end), the share a client did not get within LATE_S after the end
     span = [c for r in results for c in r["clients"]]
-    firsts = [c[0] for c in span if c]
-    lasts = [c[-1] for c in span if c]
-    lo = int(np.median(firsts)) + 2 if firsts else 0
-    hi = int(np.median(lasts)) - 3 if lasts else -1
+    lo, hi = seq0 + 1, seq1
     expected = received = 0
     for seqs in span:
         expected += max(0, hi - lo + 1)      # every frame of the window, for every client

@@ -1,6 +1,7 @@
 """The real navigation nodes in lockstep on a real Redis, paced to the wall clock, for the web tests:
-sim (the robot's body, cameras included), base, laser, localize (from the home pose), plan, colli (web
-speed, §5.2) and tasks (the web visitors' requests, scheduled and driven to).
+sim (the robot's body, cameras, buttons and speaker included), base, laser, localize (from the home pose),
+plan, colli (web speed, §5.2), interaction (the on-board buttons, screen and speech, §5.1) and tasks (the
+web visitors' requests and the on-board tours, scheduled and driven to).
 
     python -m tests.browser.stack redis://127.0.0.1:port/db [speed]
 
@@ -19,6 +20,7 @@ import time
 from compose.lockstep import Lockstep
 from services.base.node import BaseNode, BaseSettings
 from services.colli.node import ColliNode, ColliSettings
+from services.interaction.node import InteractionNode, InteractionSettings
 from services.laser.node import LaserNode, LaserSettings
 from services.localize.node import LocalizeNode, LocalizeSettings
 from services.plan.node import PlanNode, PlanSettings
@@ -42,6 +44,7 @@ async def main(url: str, speed: float) -> None:
                                                        **common)),
              PlanNode(bus, clock, PlanSettings(**common)),
              ColliNode(bus, clock, ColliSettings(mode="web", **common)),
+             InteractionNode(bus, clock, InteractionSettings(**common)),
              TasksNode(bus, clock, TasksSettings(camera_stop_s=3.0, **common))]
     ls = Lockstep(nodes, bus, clock)
     await ls.start()

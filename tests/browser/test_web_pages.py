@@ -1,10 +1,11 @@
 """The web interface in a real browser (Debian's Chromium) against web_position and the real navigation nodes
-(sim, base, laser, localize, plan, colli in lockstep on a real Redis, paced to the wall clock; §5.2).
+(sim, base, laser, localize, plan, colli, interaction, tasks in lockstep on a real Redis, paced to the wall
+clock; §5.2).
 
-pic_server runs beside them (its own process) and the simulator's cameras answer it.
-Injected: the kiosk's screen and speech (interaction.state, hw.speaker: standing in for interaction, not on
-main yet). Where the robot is, where it goes and what the ticker says come from the real nodes (tasks
-schedules the requests the page makes). Screenshots of every page go to var/artifacts/screenshots/."""
+pic_server runs beside them (its own process) and the simulator's cameras answer it. Nothing is injected:
+where the robot is, where it goes, what the ticker says and what the kiosk shows come from the real nodes
+(tasks schedules the requests the page makes and runs the tour its buttons start; interaction shows it).
+Screenshots of every page go to var/artifacts/screenshots/."""
 
 from __future__ import annotations
 
@@ -21,7 +22,9 @@ import redis
 
 from compose.redis_server import free_port
 from compose.supervisor import PUBLIC_WS_ARGS
-from shared.messages import InteractionState, ScreenRequest, SpeakerCommand
+from shared import codec
+from shared.bus import FIELD
+from shared.messages import schema_for
 from shared.museum import load_default_museum, museum_to_json
 from tests.contract.probe import Probe
 
@@ -30,6 +33,13 @@ SHOTS = ROOT / "var" / "artifacts" / "screenshots"
 MUSEUM = load_default_museum()
 WORLD = museum_to_json(MUSEUM)
 TOKEN = "browser-test-token-91c3"
+
+
+def latest(probe: Probe, topic: str):
+    """The newest message on a topic (one entry read, not the stream)."""
+    rows = probe.r.xrevrange(topic, count=1)
+    assert rows, f"nothing on {topic}"
+    return schema_for(topic).model_validate(codec.decode(rows[0][1][FIELD]))
 
 
 def _wait_http(url: str, proc: subprocess.Popen, log: Path, timeout: float = 90) -> None:
@@ -122,6 +132,49 @@ def open_main(pg, base: str) -> None:
                          timeout=20000)
 
 
+def test_kiosk_buttons_start_a_tour_that_the_real_task_control_runs(site, page):
+    """First, while the robot waits at home: Tour 1 pressed on the kiosk page reaches the real interaction and
+    tasks (hw.buttons -> interaction.buttons), which start the museum file's tour 1; the robot drives toward its
+    first exhibit, the page shows the robot's own screen, lamps and speech; "blue" on the page ends the tour."""
+    base, probe = site
+    page.goto(base + "/kiosk.html")
+    page.wait_for_function("() => document.getElementById('link').textContent === 'live'", timeout=10000)
+    # idle: the tour and help buttons lit, as interaction shows what tasks asks for
+    page.wait_for_function("() => document.getElementById('btn-red').classList.contains('lit')", timeout=30000)
+    shot(page, "kiosk")
+    first = MUSEUM.exhibit(MUSEUM.tours["tour1"][0])
+    start = latest(probe, "localize.belief").pose
+    d0 = math.hypot(start.x - first.approach[0], start.y - first.approach[1])
+    since = {t: probe.last_id(t) for t in ("hw.buttons", "tasks.state")}
+    page.click("#btn-red")
+    press = probe.wait_for("hw.buttons", since=since["hw.buttons"])
+    assert press.colour == "red" and press.source == "kiosk"
+    st = probe.wait_for("tasks.state", lambda m: m.tour == "tour1", since=since["tasks.state"], timeout=30)
+    assert st.mode != "idle" and st.source == "tasks"
+    # the robot (as localized) drives toward the tour's first exhibit
+    deadline = time.monotonic() + 60
+    d = d0
+    while time.monotonic() < deadline and d > d0 - 1.5:
+        p = latest(probe, "localize.belief").pose
+        d = math.hypot(p.x - first.approach[0], p.y - first.approach[1])
+        time.sleep(0.2)
+    assert d <= d0 - 1.5, (d0, d)
+    assert latest(probe, "tasks.state").tour == "tour1"
+    # what the robot shows and says is on the page: its screen title, lamps and (at the exhibit) the speech
+    page.wait_for_function("(t) => document.getElementById('caption').textContent === t", arg=first.short_text,
+                           timeout=60000)
+    page.wait_for_function("(t) => document.getElementById('screen-title').textContent === t", arg=first.name,
+                           timeout=10000)
+    assert page.text_content("#screen-text") == first.short_text
+    assert "lit" in page.get_attribute("#btn-blue", "class")          # "move on", as the robot's lamps say
+    assert latest(probe, "interaction.state").screen.title == first.name
+    shot(page, "kiosk_tour")
+    # "blue" on the page: the visitors end the tour (§5.1), and tasks says so
+    since = probe.last_id("tasks.state")
+    page.click("#btn-blue")
+    assert probe.wait_for("tasks.state", lambda m: m.tour == "", since=since, timeout=30).source == "tasks"
+
+
 def test_click_an_exhibit_queues_it_with_the_name(site, page):
     base, probe = site
     open_main(page, base)
@@ -164,7 +217,7 @@ def test_marker_follows_the_belief_while_driving_and_the_ticker_changes(site, pa
     assert moved > 1.0, samples[-1]                    # the robot (as localized) drove at web speed
     assert off < 0.3                                  # the animated marker stays within 0.3 m of the belief
     # the page's belief is the bus's (never the simulator's truth)
-    last = probe.read("localize.belief")[-1][1].pose
+    last = latest(probe, "localize.belief").pose
     assert math.hypot(samples[-1][2] - last.x, samples[-1][3] - last.y) < 0.5
     # the ticker says what tasks does, and changes on arrival; the exhibit's text is shown (§5.2)
     ex = MUSEUM.exhibit("5")
@@ -198,33 +251,6 @@ def test_viewpoint_picked_around_the_exhibit_reaches_tasks_request(site, page):
     msg = probe.wait_for("tasks.request", since=since)
     assert sorted((i.exhibit, i.viewpoint) for i in msg.items) == [("1", None), ("9", 3)]
     page.wait_for_function("() => document.getElementById('queue').textContent.includes('(view 4)')", timeout=10000)
-
-
-def test_kiosk_buttons_publish_presses(site, page):
-    base, probe = site
-    page.goto(base + "/kiosk.html")
-    page.wait_for_function("() => document.getElementById('link').textContent === 'live'", timeout=10000)
-    since = probe.last_id("hw.buttons")
-    page.click("#btn-red")
-    msg = probe.wait_for("hw.buttons", since=since)
-    assert msg.colour == "red" and msg.source == "kiosk"
-    page.click("#btn-green")
-    assert probe.wait_for("hw.buttons", lambda m: m.colour == "green", since=since).source == "kiosk"
-    # what the robot shows and says (standing in for interaction, not on main yet): the screen, the lit
-    # buttons and the speech as a caption
-    now = time.time()
-    probe.publish("interaction.state", InteractionState(t=now, source="interaction", screen=ScreenRequest(
-        t=now, title="Tour 1", text="Follow me to the Zuse Z22.", lit=["blue"])))
-    text = MUSEUM.exhibit("1").short_text
-    # the speech through the simulated speaker itself (its hw.speaker state is what the page plays)
-    probe.publish("hw.speaker.cmd", SpeakerCommand(t=now, action="play", kind="speech", text=text, seconds=10,
-                                                   priority=2, id="s1", source="interaction"))
-    page.wait_for_function("() => document.getElementById('caption').textContent.length > 20", timeout=10000)
-    assert page.text_content("#caption") == text
-    assert page.text_content("#screen-title") == "Tour 1"
-    assert page.get_attribute("#btn-blue", "class") == "blue lit" and "lit" not in page.get_attribute("#btn-red",
-                                                                                                    "class")
-    shot(page, "kiosk")
 
 
 def test_forum_post_with_script_shows_as_text(site, page):
