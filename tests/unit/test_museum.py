@@ -1,4 +1,4 @@
-"""Museum files, their loader and the CAD map derived from them (shared/museum.py, DESIGN §6)."""
+"""Museum files, their loader and the CAD map derived from them (shared/museum/, DESIGN §6)."""
 
 from __future__ import annotations
 

@@ -1,0 +1,264 @@
+"""Loading a museum file: TOML -> validated dataclasses (DESIGN §6); the format is sim/museums/README.md."""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared.mapio import MapFileError, OccupancyMap, read_map
+from shared.museum.reader import Reader, show
+from shared.museum.schema import (
+    DEFAULT_MUSEUM,
+    MAX_VIEWPOINTS,
+    MUSEUMS_DIR,
+    CameraMount,
+    Exhibit,
+    Museum,
+    MuseumError,
+    Region,
+    Stool,
+)
+from shared.museum.validate import check_on_load, check_unique
+
+
+def museum_path(name_or_path: str | Path) -> Path:
+    """A museum's file: a bare name ("bonn", "carnegie") means sim/museums/<name>.toml, else a path."""
+    p = Path(name_or_path)
+    if p.suffix == "" and len(p.parts) == 1:
+        candidate = MUSEUMS_DIR / f"{p}.toml"
+        if candidate.is_file():
+            return candidate
+        known = ", ".join(sorted(f.stem for f in MUSEUMS_DIR.glob("*.toml")))
+        raise MuseumError(f"{p}: museum: expected one of {known} or a path to a .toml file, got {str(p)!r}")
+    return p
+
+
+def load_default_museum() -> Museum:
+    """The default museum: the Deutsches Museum Bonn hall of the 1997 deployment (§1, Fig. 18)."""
+    return load_museum(museum_path(DEFAULT_MUSEUM))
+
+
+def load_museum(path: str | Path) -> Museum:
+    """Read, validate and convert one museum file; any problem raises MuseumError naming the field."""
+    p = Path(path)
+    r = Reader(p.name)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        raise MuseumError(f"{p.name}: file: expected a readable museum file, got {reason}") from None
+    except UnicodeDecodeError:
+        raise MuseumError(f"{p.name}: file: expected UTF-8 text, got undecodable bytes") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        msg = str(exc)
+        m = re.search(r"\(at line (\d+), column (\d+)\)", msg)
+        where = f"line {m.group(1)}, column {m.group(2)}" if m else "end of file"
+        msg = re.sub(r"\s*\(at [^)]*\)\s*$", "", msg)
+        raise MuseumError(f"{p.name}: {where}: expected valid TOML, got a syntax error: {msg}") from None
+    museum = _parse_museum(r, data, str(p.resolve()))
+    check_on_load(r, museum)
+    return museum
+
+
+_TOP = {
+    "name": (True, "the museum's name (a string)"),
+    "description": (False, "a string"),
+    "wall_thickness": (False, "the walls' thickness in metres (a positive number; required without a floor_plan)"),
+    "home": (True, "[x, y, theta] (3 numbers)"),
+    "boundary": (True, "the operational boundary polygon (a list of [x, y] points)"),
+    "walls": (False, "an array of wall tables [[walls]] (required without a floor_plan)"),
+    "floor_plan": (False, "a map_server YAML file (path relative to the museum file)"),
+    "exhibits": (True, "an array of exhibit tables [[exhibits]]"),
+    "tours": (False, "a table of tours: name = [exhibit ids]"),
+    "glass_cases": (False, "an array of region tables [[glass_cases]]"),
+    "plates": (False, "an array of region tables [[plates]]"),
+    "stools": (False, "an array of stool tables [[stools]]"),
+    "hazards": (False, "an array of region tables [[hazards]]"),
+    "cameras": (False, "an array of camera tables [[cameras]]"),
+}
+_WALL = {"id": (False, "a string"), "points": (True, "a polyline of at least 2 [x, y] points"),
+         "closed": (False, "true or false")}
+_EXHIBIT = {
+    "id": (True, "a string"),
+    "name": (True, "a string"),
+    "position": (False, "[x, y] (2 numbers)"),
+    "footprint": (False, "a polygon"),
+    "approach": (True, "[x, y, theta] (3 numbers)"),
+    "short_text": (True, "a string"),
+    "long_text": (True, "a string"),
+    "links": (False, "an array of strings"),
+    "viewpoints": (False, "an array of [x, y, theta] poses"),
+    "web_only": (False, "true or false"),
+}
+_REGION = {"id": (True, "a string"), "polygon": (True, "a polygon (a list of [x, y] points)")}
+_STOOL = {"id": (True, "a string"), "position": (True, "[x, y] (2 numbers)"),
+          "radius": (False, "a radius in metres")}
+_CAMERA = {"id": (True, "a string"), "pose": (True, "[x, y, theta] (3 numbers)"),
+           "height": (False, "a height in metres"), "fov": (False, "a horizontal field of view in radians"),
+           "tilt": (False, "an angle in radians up from the horizontal")}
+
+
+def _parse_museum(r: Reader, data: dict, path: str) -> Museum:
+    """Convert the parsed TOML into dataclasses, checking every field on its own."""
+    top = r.table(data, "", _TOP)
+    if "wall_thickness" not in top and "floor_plan" not in top:
+        r.fail("wall_thickness", "the walls' thickness in metres (a positive number)", "nothing (the field is missing)")
+    thickness = r.number(top.get("wall_thickness", 0.2), "wall_thickness", "a thickness in metres, 0 < t <= 2",
+                         lambda v: 0 < v <= 2)
+    plan, plan_path = _parse_floor_plan(r, top, path)
+    if "walls" not in top and plan is None:
+        r.fail("walls", "an array of wall tables [[walls]] (or a floor_plan)", "nothing (the field is missing)")
+    walls = tuple(_parse_wall(r, w, f"walls[{k}]")
+                  for k, w in enumerate(r.items(top.get("walls", []), "walls", "walls")))
+    if not walls and plan is None:
+        r.fail("walls", "at least one wall (or a floor_plan)", "an empty array")
+    exhibits = tuple(_parse_exhibit(r, e, f"exhibits[{k}]")
+                     for k, e in enumerate(r.items(top["exhibits"], "exhibits", "exhibits")))
+    regions = {key: tuple(_parse_region(r, g, f"{key}[{k}]")
+                          for k, g in enumerate(r.items(top.get(key, []), key, "regions")))
+               for key in ("glass_cases", "plates", "hazards")}
+    stools = tuple(_parse_stool(r, s, f"stools[{k}]")
+                   for k, s in enumerate(r.items(top.get("stools", []), "stools", "stools")))
+    cameras = tuple(_parse_camera(r, c, f"cameras[{k}]")
+                    for k, c in enumerate(r.items(top.get("cameras", []), "cameras", "cameras")))
+    tours = _parse_tours(r, top.get("tours", {}))
+    boundary = r.polygon(top["boundary"], "boundary")
+    home = r.pose(top["home"], "home")
+    description = r.string(top["description"], "description") if "description" in top else ""
+    museum = Museum(
+        name=r.string(top["name"], "name"), path=path, walls=tuple(w for w, _ in walls),
+        wall_thickness=thickness, exhibits=exhibits, tours=tours, glass_cases=regions["glass_cases"],
+        plates=regions["plates"], stools=stools, boundary=boundary, hazards=regions["hazards"], home=home,
+        cameras=cameras, description=description, floor_plan=plan, floor_plan_path=plan_path,
+    )
+    check_unique(r, "walls", [wid for _, wid in walls])
+    return replace(museum, bounds=museum_bounds(museum))
+
+
+def _parse_floor_plan(r: Reader, top: dict, museum_file: str) -> tuple[OccupancyMap | None, str]:
+    """The floor plan named by `floor_plan`, read (relative paths from the museum file's folder)."""
+    if "floor_plan" not in top:
+        return None, ""
+    name = r.string(top["floor_plan"], "floor_plan")
+    p = Path(name)
+    if not p.is_absolute():
+        p = Path(museum_file).parent / p
+    try:
+        plan = read_map(p)
+    except (MapFileError, OSError) as exc:
+        r.fail("floor_plan", "a readable map_server YAML + PGM pair", str(exc))
+    if not plan.occupied.any():
+        r.fail("floor_plan", "a map with occupied cells (walls)", f"{p.name} with none")
+    return plan, str(p.resolve())
+
+
+def _parse_wall(r: Reader, value: Any, path: str) -> tuple[np.ndarray, str | None]:
+    t = r.table(value, path, _WALL)
+    pts = r.points(t["points"], f"{path}.points", 2, "a polyline")
+    closed = r.boolean(t.get("closed", False), f"{path}.closed")
+    if closed:
+        if len(pts) < 3:
+            r.fail(f"{path}.points", "at least 3 points for a closed wall", f"{len(pts)} points")
+        if np.array_equal(pts[0], pts[-1]):
+            pts = pts[:-1]
+        pts = np.vstack([pts, pts[:1]])
+    wid = r.string(t["id"], f"{path}.id") if "id" in t else None
+    return pts, wid
+
+
+def _parse_exhibit(r: Reader, value: Any, path: str) -> Exhibit:
+    t = r.table(value, path, _EXHIBIT)
+    footprint = r.polygon(t["footprint"], f"{path}.footprint") if "footprint" in t else np.zeros((0, 2))
+    if "position" in t:
+        position = r.point(t["position"], f"{path}.position")
+    elif len(footprint):
+        position = centroid(footprint)
+    else:
+        r.fail(f"{path}.position", "[x, y] (required when the exhibit has no footprint)",
+               "nothing (the field is missing)")
+    links = tuple(r.string(s, f"{path}.links[{i}]")
+                  for i, s in enumerate(r.items(t.get("links", []), f"{path}.links", "strings")))
+    views = r.items(t.get("viewpoints", []), f"{path}.viewpoints", "[x, y, theta] poses")
+    if len(views) > MAX_VIEWPOINTS:
+        r.fail(f"{path}.viewpoints", f"at most {MAX_VIEWPOINTS} viewpoints", f"{len(views)}")
+    return Exhibit(
+        id=r.string(t["id"], f"{path}.id"), name=r.string(t["name"], f"{path}.name"), position=position,
+        footprint=footprint, approach=r.pose(t["approach"], f"{path}.approach"),
+        short_text=r.string(t["short_text"], f"{path}.short_text"),
+        long_text=r.string(t["long_text"], f"{path}.long_text"), links=links,
+        viewpoints=tuple(r.pose(v, f"{path}.viewpoints[{i}]") for i, v in enumerate(views)),
+        web_only=r.boolean(t.get("web_only", False), f"{path}.web_only"),
+    )
+
+
+def _parse_region(r: Reader, value: Any, path: str) -> Region:
+    t = r.table(value, path, _REGION)
+    return Region(id=r.string(t["id"], f"{path}.id"), polygon=r.polygon(t["polygon"], f"{path}.polygon"))
+
+
+def _parse_stool(r: Reader, value: Any, path: str) -> Stool:
+    t = r.table(value, path, _STOOL)
+    radius = r.number(t.get("radius", 0.2), f"{path}.radius", "a radius in metres, 0 < r <= 1",
+                      lambda v: 0 < v <= 1)
+    return Stool(id=r.string(t["id"], f"{path}.id"), position=r.point(t["position"], f"{path}.position"),
+                 radius=radius)
+
+
+def _parse_camera(r: Reader, value: Any, path: str) -> CameraMount:
+    t = r.table(value, path, _CAMERA)
+    return CameraMount(
+        id=r.string(t["id"], f"{path}.id"), pose=r.pose(t["pose"], f"{path}.pose"),
+        height=r.number(t.get("height", 3.0), f"{path}.height", "a height in metres, > 0", lambda v: v > 0),
+        fov=r.number(t.get("fov", 1.2), f"{path}.fov", "a field of view in radians, 0 < fov < pi",
+                     lambda v: 0 < v < math.pi),
+        tilt=r.number(t.get("tilt", -0.35), f"{path}.tilt", "a tilt in radians, -1.2 <= tilt <= 1.2",
+                      lambda v: -1.2 <= v <= 1.2),
+    )
+
+
+def _parse_tours(r: Reader, value: Any) -> dict[str, tuple[str, ...]]:
+    if not isinstance(value, dict):
+        r.fail("tours", "a table of tours: name = [exhibit ids]", show(value))
+    tours = {}
+    for name, ids in value.items():
+        items = r.items(ids, f"tours.{name}", "exhibit ids")
+        if not items:
+            r.fail(f"tours.{name}", "at least one exhibit id", "an empty array")
+        tours[name] = tuple(r.string(x, f"tours.{name}[{i}]") for i, x in enumerate(items))
+    return tours
+
+
+def centroid(polygon: np.ndarray) -> tuple[float, float]:
+    """Area centroid of a polygon."""
+    x, y = polygon[:, 0], polygon[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    a = cross.sum() / 2.0
+    return (float(((x + xn) * cross).sum() / (6 * a)), float(((y + yn) * cross).sum() / (6 * a)))
+
+
+def museum_bounds(m: Museum) -> tuple[float, float, float, float]:
+    """The box around everything in the museum, walls widened by their half thickness."""
+    half = m.wall_thickness / 2.0
+    pts = [m.boundary, np.array([m.home[:2]])]
+    if m.walls:
+        pts += [np.vstack(m.walls) + [[-half, -half]], np.vstack(m.walls) + [[half, half]]]
+    if m.floor_plan is not None:
+        x0, x1, y0, y1 = m.floor_plan.grid.extent
+        pts.append(np.array([[x0, y0], [x1, y1]]))
+    for e in m.exhibits:
+        pts += [e.footprint, np.array([e.position, e.approach[:2]]), np.array([v[:2] for v in e.viewpoints])]
+    pts += [g.polygon for g in (*m.glass_cases, *m.plates, *m.hazards)]
+    pts += [np.array([s.position]) + [[-s.radius, -s.radius], [s.radius, s.radius]] for s in m.stools]
+    pts += [np.array([c.pose[:2]]) for c in m.cameras]
+    allp = np.vstack([p.reshape(-1, 2) for p in pts if np.size(p)])
+    (x0, y0), (x1, y1) = allp.min(axis=0), allp.max(axis=0)
+    return (float(x0), float(y0), float(x1), float(y1))
