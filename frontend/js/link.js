@@ -11,8 +11,9 @@ function render(link) {
   const state = $("link-state");
   state.textContent = `${down} · ${kb(link.bandwidth_bps)} · latency ${(link.latency_s * 1000).toFixed(0)} ms` +
     (link.jitter_s ? ` ± ${(link.jitter_s * 1000).toFixed(0)} ms` : "") + ` · loss ${(link.loss * 100).toFixed(1)} %` +
-    ` · utilisation ${(link.utilisation * 100).toFixed(0)} % · outages ${link.outages}`;
-  state.className = link.up ? "ok" : "bad";
+    ` · utilisation ${(link.utilisation * 100).toFixed(0)} % · outages ${link.outages}` +
+    (link.received_age_s > 3 ? ` · figures ${link.received_age_s.toFixed(0)} s old (is the router running?)` : "");
+  state.className = link.up && link.received_age_s <= 3 ? "ok" : "bad";
   state.dataset.up = String(link.up);
   const tb = clear($("link-topics"));
   const rows = [...link.topics].sort((a, b) => a.direction.localeCompare(b.direction) || a.priority - b.priority ||
