@@ -106,19 +106,34 @@ class Fanout:
     def broadcast(self, frame: str, event: bool = False, now: float | None = None) -> list[Client]:
         """Hand one encoded frame to every client (a state, or an event that is never overwritten); returns
         the clients dropped because their send has hung for longer than `drop_after_s`."""
-        now = time.monotonic() if now is None else now
+        self.counts["events" if event else "broadcasts"] += 1
+        raw = text_frame(frame.encode()) if self.counts["raw_clients"] else b""
+        return self._deliver(list(self.clients), frame, raw, event, time.monotonic() if now is None else now)
+
+    async def broadcast_state(self, frame: str, chunk: int = 500) -> list[Client]:
+        """A state to every client in slices of `chunk`, the loop getting a turn between slices, so an event
+        that arrives meanwhile (read from the bus between two slices) goes out at once instead of waiting
+        for thousands of sockets; returns the clients dropped."""
+        self.counts["broadcasts"] += 1
+        raw = text_frame(frame.encode()) if self.counts["raw_clients"] else b""
+        clients = list(self.clients)
+        dropped: list[Client] = []
+        for i in range(0, len(clients), chunk):
+            if i:
+                await asyncio.sleep(0)
+            part = [c for c in clients[i:i + chunk] if not c.closed]
+            dropped += self._deliver(part, frame, raw, False, time.monotonic())
+        return dropped
+
+    def _deliver(self, clients: list[Client], frame: str, raw: bytes, event: bool, now: float) -> list[Client]:
         slow: list[Client] = []
         gone: list[Client] = []
         counts = self.counts
-        counts["events" if event else "broadcasts"] += 1
-        raw = None
         limit, drop_after = self.max_buffer, self.drop_after_s
         written = missed = 0
-        for c in list(self.clients):
+        for c in clients:
             t = c.transport
             if t is not None:                       # the fast path: the same bytes to every socket
-                if raw is None:
-                    raw = text_frame(frame.encode())
                 if t.is_closing():
                     gone.append(c)
                 elif t.get_write_buffer_size() > limit:
@@ -235,7 +250,7 @@ class NaiveFanout(Fanout):
     name = "naive"
     raw = False
 
-    async def broadcast_state(self, state: dict[str, Any]) -> None:
+    async def broadcast_state(self, state: dict[str, Any], chunk: int = 0) -> None:  # type: ignore[override]
         for c in list(self.clients):
             try:
                 await c.send(json.dumps(state, separators=(",", ":")))

@@ -66,6 +66,8 @@ class WebPositionSettings(Settings):
     fanout: Literal["latest_slot", "naive"] = Field("latest_slot", description="naive: the bench's baseline")
     raw_frames: bool = Field(True, description="write each update's one pre-built frame straight to the sockets "
                              "(False: every send through ASGI)")
+    chunk: int = Field(500, ge=1, le=200_000, description="a state goes out to this many viewers per turn of "
+                       "the loop (an event waits for one slice at most)")
     max_buffer_kb: int = Field(256, ge=1, le=65_536, description="a viewer with more unsent KiB skips states")
     drop_after_s: float = Field(10.0, gt=0, le=300, description="a client whose send hangs this long is dropped")
     max_clients: int = Field(20_000, ge=1, le=200_000)
@@ -247,7 +249,7 @@ class WebPositionNode(Node):
         if isinstance(self.fanout, NaiveFanout):
             await self.fanout.broadcast_state(st)
         else:
-            self.fanout.broadcast(json.dumps(st, separators=(",", ":")))
+            await self.fanout.broadcast_state(json.dumps(st, separators=(",", ":")), self.settings.chunk)
 
     async def _naive_send(self, frame: str) -> None:
         for c in list(self.fanout.clients):

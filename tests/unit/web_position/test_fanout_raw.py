@@ -120,3 +120,19 @@ async def test_a_socket_full_for_too_long_is_dropped_and_a_closed_one_removed():
     assert fan.counts["dropped_slow"] == 1 and stuck_writer.transport.is_closing()
     for s in (stuck_sock, gone_sock):
         s.close()
+
+
+async def test_a_state_goes_out_in_slices_and_an_event_meanwhile_goes_out_at_once():
+    fan = Fanout(drop_after_s=60)
+    pairs = [await _pair() for _ in range(3)]
+    for w, _ in pairs:
+        fan.add(Client(None, "a", w.transport))                        # type: ignore[arg-type]
+    task = asyncio.create_task(fan.broadcast_state(json.dumps({"type": "state", "seq": 1}), chunk=1))
+    await asyncio.sleep(0)                                              # the first slice is out
+    fan.broadcast(json.dumps({"type": "event", "seq": 2}), event=True)  # an arrival, read meanwhile
+    await task
+    got = sorted([[json.loads(f.data)["seq"] for f in parse_frames(await _read_all(s))] for _, s in pairs])
+    assert got == [[1, 2], [2, 1], [2, 1]] and fan.counts["broadcasts"] == 1 and fan.counts["events"] == 1
+    for w, s in pairs:
+        w.close()
+        s.close()
