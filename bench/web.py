@@ -225,7 +225,8 @@ def run(n: int, fanout: str, redis_url: str, procs: int) -> dict:
                                                         source="bench"))
                 events += 1
             time.sleep(0.1)
-        seq1 = httpx.get(f"http://127.0.0.1:{port}/status", timeout=10).json()["seq"]
+        st = httpx.get(f"http://127.0.0.1:{port}/status", timeout=10).json()
+        seq1, cpu_us = st["seq"], st.get("fanout_cpu_us_per_client")
         time.sleep(LATE_S)
         done.set()
         results = [out.get(timeout=60) for _ in workers]
@@ -257,7 +258,7 @@ def run(n: int, fanout: str, redis_url: str, procs: int) -> dict:
             "p99_ms": round(float(np.percentile(delays, 99)), 2) if len(delays) else None,
             "missed_ratio": round(max(0.0, missed), 4), "events_missed_ratio": round(max(0.0, ev_missed), 4),
             "server_p50_ms": round(float(np.percentile(server_ms, 50)), 2) if len(server_ms) else None,
-            "load": round(os.getloadavg()[0], 1)}
+            "load": round(os.getloadavg()[0], 1), "fanout_cpu_us_per_client": cpu_us}
 
 
 def camera_fps() -> float | None:
@@ -294,7 +295,8 @@ def main() -> None:
                         log(f"  {fanout:<11} N={n:<5} connected {r['connected']:<5} p50 {r['p50_ms']} ms "
                             f"p99 {r['p99_ms']} ms missed {r['missed_ratio']:.4f} "
                             f"(events missed {r['events_missed_ratio']:.4f}; bus->server send p50 "
-                            f"{r['server_p50_ms']} ms; load {r['load']})")
+                            f"{r['server_p50_ms']} ms; fan-out CPU {r['fanout_cpu_us_per_client']} us per client; "
+                            f"load {r['load']})")
                         rows[fanout].setdefault(n, []).append(r)
         finally:
             server.stop()

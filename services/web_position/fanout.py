@@ -66,6 +66,8 @@ class Fanout:
                  max_buffer: int = 256 * 1024) -> None:
         self.clients: set[Client] = set()
         self.max_buffer = max_buffer
+        self.cpu_s = 0.0                                 # CPU time spent handing frames to clients
+        self.handled = 0                                 # clients handed a frame (or skipped) so far
         self.drop_after_s = drop_after_s
         self.max_clients = max_clients
         self.per_peer = per_peer
@@ -126,6 +128,7 @@ class Fanout:
         return dropped
 
     def _deliver(self, clients: list[Client], frame: str, raw: bytes, event: bool, now: float) -> list[Client]:
+        cpu0 = time.thread_time()
         slow: list[Client] = []
         gone: list[Client] = []
         counts = self.counts
@@ -168,6 +171,8 @@ class Fanout:
                 c.slot = frame
         counts["sent"] += written
         counts["missed"] += missed
+        self.cpu_s += time.thread_time() - cpu0          # the fan-out's own CPU time (not the waits for a core)
+        self.handled += len(clients)
         for c in gone:
             self.remove(c)
         for c in slow:

@@ -292,7 +292,9 @@ class WebPositionNode(Node):
             self.fanout.remove(c)
 
     def figures(self) -> dict:
-        return {"clients": len(self.fanout), "fanout": self.fanout.name, **self.fanout.counts, **self.counts,
+        f = self.fanout
+        return {"clients": len(f), "fanout": f.name, **f.counts, **self.counts,
+                "fanout_cpu_us_per_client": round(1e6 * f.cpu_s / f.handled, 3) if f.handled else None,
                 "seq": self.seq, "forum": len(self.forum.posts), "awaiting": len(self.awaiting.requests)}
 
 
