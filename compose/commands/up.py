@@ -8,8 +8,21 @@ import sys
 
 
 def _up(args: argparse.Namespace) -> int:
-    from compose.supervisor import main_up
+    import os
 
+    from compose.commands.check_museum import refuse_bad_museum
+    from compose.supervisor import main_up
+    from shared.config import ConfigError, Settings
+
+    if args.museum:
+        os.environ["RHINO_MUSEUM"] = args.museum          # every service reads RHINO_MUSEUM
+    try:
+        museum = Settings.from_env().museum
+    except ConfigError as e:
+        print(f"rhino: not starting: {e}", file=sys.stderr)
+        return 2
+    if refuse_bad_museum(museum):                         # one message, not a service restarted forever
+        return 2
     only = [s for s in args.only.split(",") if s] if args.only else None
     return main_up(port_offset=args.port_offset, only=only, deployment=args.deployment)
 
@@ -36,6 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--port-offset", type=int, default=0, help="add this to every service's port")
     p.add_argument("--only", default="", help="comma-separated services to start (with their dependencies)")
     p.add_argument("--deployment", default=None, help="deployment file (default compose/museum.toml)")
+    p.add_argument("--museum", default=None, help="museum name or file (sets RHINO_MUSEUM; checked before start)")
     p.set_defaults(func=_up)
     p = sub.add_parser("down", help="stop everything `rhino up` started, Redis included")
     p.set_defaults(func=_down)

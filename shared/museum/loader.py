@@ -24,7 +24,8 @@ from shared.museum.schema import (
     Region,
     Stool,
 )
-from shared.museum.validate import check_on_load, check_unique
+from shared.museum.validate import load_problems, unique_problems
+from shared.museum.walls import box_corners, cut_openings, project
 
 
 def museum_path(name_or_path: str | Path) -> Path:
@@ -46,6 +47,16 @@ def load_default_museum() -> Museum:
 
 def load_museum(path: str | Path) -> Museum:
     """Read, validate and convert one museum file; any problem raises MuseumError naming the field."""
+    museum = parse_museum(path)
+    for problem in load_problems(museum):
+        if problem.severity == "error":
+            raise MuseumError(problem.message(Path(path).name))
+    return museum
+
+
+def parse_museum(path: str | Path) -> Museum:
+    """Read and convert one museum file, every field checked on its own (MuseumError on the first bad one),
+    but not the rules across fields (see validate.load_problems and checks.check_museum)."""
     p = Path(path)
     r = Reader(p.name)
     try:
@@ -63,9 +74,7 @@ def load_museum(path: str | Path) -> Museum:
         where = f"line {m.group(1)}, column {m.group(2)}" if m else "end of file"
         msg = re.sub(r"\s*\(at [^)]*\)\s*$", "", msg)
         raise MuseumError(f"{p.name}: {where}: expected valid TOML, got a syntax error: {msg}") from None
-    museum = _parse_museum(r, data, str(p.resolve()))
-    check_on_load(r, museum)
-    return museum
+    return _parse_museum(r, data, str(p.resolve()))
 
 
 _TOP = {
@@ -83,9 +92,16 @@ _TOP = {
     "stools": (False, "an array of stool tables [[stools]]"),
     "hazards": (False, "an array of region tables [[hazards]]"),
     "cameras": (False, "an array of camera tables [[cameras]]"),
+    "boxes": (False, "an array of box tables [[boxes]]"),
 }
-_WALL = {"id": (False, "a string"), "points": (True, "a polyline of at least 2 [x, y] points"),
-         "closed": (False, "true or false")}
+_WALL = {"id": (False, "a string"), "points": (False, "a polyline of at least 2 [x, y] points"),
+         "shape": (False, "a polygon: {center, size[, angle]} or {center, radius[, sides, angle]}"),
+         "closed": (False, "true or false"), "openings": (False, "an array of {at, width} tables")}
+_OPENING = {"at": (True, "the opening's centre: a distance along the wall (m) or a point [x, y] on it"),
+            "width": (True, "the opening's clear width in metres"), "id": (False, "a string")}
+_BOX = {"id": (True, "a string"), "center": (True, "[x, y] (2 numbers)"), "size": (True, "[width, depth] in metres"),
+        "angle": (False, "an angle in radians"), "kind": (False, "plinth, glass_case or plate")}
+BOX_KINDS = ("plinth", "glass_case", "plate")
 _EXHIBIT = {
     "id": (True, "a string"),
     "name": (True, "a string"),
@@ -116,31 +132,46 @@ def _parse_museum(r: Reader, data: dict, path: str) -> Museum:
     plan, plan_path = _parse_floor_plan(r, top, path)
     if "walls" not in top and plan is None:
         r.fail("walls", "an array of wall tables [[walls]] (or a floor_plan)", "nothing (the field is missing)")
-    walls = tuple(_parse_wall(r, w, f"walls[{k}]")
-                  for k, w in enumerate(r.items(top.get("walls", []), "walls", "walls")))
-    if not walls and plan is None:
+    wall_tables = r.items(top.get("walls", []), "walls", "walls")
+    if not wall_tables and plan is None:
         r.fail("walls", "at least one wall (or a floor_plan)", "an empty array")
+    walls: list[tuple[np.ndarray, str]] = []
+    wall_ids: list[str | None] = []
+    for k, w in enumerate(wall_tables):
+        pieces, wid = _parse_wall(r, w, f"walls[{k}]", thickness)
+        walls += pieces
+        wall_ids.append(wid)
+    boxes = [_parse_box(r, b, f"boxes[{k}]", thickness)
+             for k, b in enumerate(r.items(top.get("boxes", []), "boxes", "boxes"))]
     exhibits = tuple(_parse_exhibit(r, e, f"exhibits[{k}]")
                      for k, e in enumerate(r.items(top["exhibits"], "exhibits", "exhibits")))
     regions = {key: tuple(_parse_region(r, g, f"{key}[{k}]")
                           for k, g in enumerate(r.items(top.get(key, []), key, "regions")))
                for key in ("glass_cases", "plates", "hazards")}
+    for kind, ident, poly, label in boxes:
+        if kind == "plinth":
+            walls.append((poly, label))
+        else:
+            key = {"glass_case": "glass_cases", "plate": "plates"}[kind]
+            regions[key] += (Region(id=ident, polygon=poly),)
     stools = tuple(_parse_stool(r, s, f"stools[{k}]")
                    for k, s in enumerate(r.items(top.get("stools", []), "stools", "stools")))
     cameras = tuple(_parse_camera(r, c, f"cameras[{k}]")
                     for k, c in enumerate(r.items(top.get("cameras", []), "cameras", "cameras")))
     tours = _parse_tours(r, top.get("tours", {}))
-    boundary = r.polygon(top["boundary"], "boundary")
+    boundary = r.polygon(top["boundary"], "boundary", repeats="drop")
     home = r.pose(top["home"], "home")
     description = r.string(top["description"], "description") if "description" in top else ""
     museum = Museum(
         name=r.string(top["name"], "name"), path=path, walls=tuple(w for w, _ in walls),
+        wall_labels=tuple(label for _, label in walls),
         wall_thickness=thickness, exhibits=exhibits, tours=tours, glass_cases=regions["glass_cases"],
         plates=regions["plates"], stools=stools, boundary=boundary, hazards=regions["hazards"], home=home,
         cameras=cameras, description=description, floor_plan=plan, floor_plan_path=plan_path,
     )
-    check_unique(r, "walls", [wid for _, wid in walls])
-    return replace(museum, bounds=museum_bounds(museum))
+    for problem in unique_problems("walls", wall_ids) + unique_problems("boxes", [b[1] for b in boxes]):
+        r.fail(problem.item, problem.expected, problem.got)
+    return replace(museum, bounds=museum_bounds(museum), notes=tuple(r.notes))
 
 
 def _parse_floor_plan(r: Reader, top: dict, museum_file: str) -> tuple[OccupancyMap | None, str]:
@@ -160,18 +191,80 @@ def _parse_floor_plan(r: Reader, top: dict, museum_file: str) -> tuple[Occupancy
     return plan, str(p.resolve())
 
 
-def _parse_wall(r: Reader, value: Any, path: str) -> tuple[np.ndarray, str | None]:
+def _parse_wall(r: Reader, value: Any, path: str, thickness: float) -> tuple[list[tuple[np.ndarray, str]], str | None]:
+    """One wall table: its centre line (points, or a closed polygon shape) with its openings cut out, as
+    polylines each labelled with the field path; zero-length segments are dropped and noted."""
     t = r.table(value, path, _WALL)
-    pts = r.points(t["points"], f"{path}.points", 2, "a polyline")
-    closed = r.boolean(t.get("closed", False), f"{path}.closed")
+    wid = r.string(t["id"], f"{path}.id") if "id" in t else None
+    label = f"{path} ({wid!r})" if wid else path
+    if ("points" in t) == ("shape" in t):
+        r.fail(path, "either points (a polyline) or shape (a polygon)",
+               "both" if "points" in t else "neither (the field points is missing)")
+    if "shape" in t:
+        if not isinstance(t["shape"], dict):
+            r.fail(f"{path}.shape", "{center, size[, angle]} or {center, radius[, sides, angle]}", show(t["shape"]))
+        pts = r.polygon(t["shape"], f"{path}.shape")
+        closed = r.boolean(t.get("closed", True), f"{path}.closed")
+        if not closed:
+            r.fail(f"{path}.closed", "true (a shape is a closed wall)", "false")
+    else:
+        pts = r.points(t["points"], f"{path}.points", 2, "a polyline", repeats="drop")
+        closed = r.boolean(t.get("closed", False), f"{path}.closed")
+        if len(pts) < 2:
+            r.note("warning", "zero_length_wall", path, "a wall of non-zero length",
+                   "a wall whose points all coincide; it was left out", (float(pts[0, 0]), float(pts[0, 1])))
+            return [], wid
+        if closed and np.array_equal(pts[0], pts[-1]):
+            pts = pts[:-1]
     if closed:
         if len(pts) < 3:
             r.fail(f"{path}.points", "at least 3 points for a closed wall", f"{len(pts)} points")
-        if np.array_equal(pts[0], pts[-1]):
-            pts = pts[:-1]
         pts = np.vstack([pts, pts[:1]])
-    wid = r.string(t["id"], f"{path}.id") if "id" in t else None
-    return pts, wid
+    gaps = []
+    for i, o in enumerate(r.items(t.get("openings", []), f"{path}.openings", "{at, width} tables")):
+        where = f"{path}.openings[{i}]"
+        o = r.table(o, where, _OPENING)
+        width = r.number(o["width"], f"{where}.width", "a clear width in metres, > 0", lambda v: v > 0)
+        if isinstance(o["at"], list):
+            xy = r.point(o["at"], f"{where}.at")
+            s_at, off = project(pts, xy)
+            if off > thickness / 2.0 + 0.5:
+                r.fail(f"{where}.at", f"a point on the wall (within {thickness / 2.0 + 0.5:g} m of its centre line)",
+                       f"({xy[0]:.2f}, {xy[1]:.2f}), {off:.2f} m from it")
+        else:
+            s_at = r.number(o["at"], f"{where}.at", "a distance along the wall in metres, >= 0", lambda v: v >= 0)
+            total = float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+            if s_at > total:
+                r.fail(f"{where}.at", f"a distance along the wall, at most its length {total:.2f} m", f"{s_at:g}")
+        # The simulator and the CAD map round a wall's ends by half its thickness: cut that much more.
+        half_cut = (width + thickness) / 2.0
+        gaps.append((s_at - half_cut, s_at + half_cut))
+    pieces = cut_openings(pts, closed, gaps)
+    if not pieces:
+        r.fail(f"{path}.openings", "openings that leave some of the wall standing", "openings wider than the wall")
+    return [(p, label) for p in pieces], wid
+
+
+def _parse_box(r: Reader, value: Any, path: str, thickness: float) -> tuple[str, str, np.ndarray, str]:
+    """A box: (kind, id, polygon, label); a plinth's polygon is the closed wall just inside its outline."""
+    t = r.table(value, path, _BOX)
+    ident = r.string(t["id"], f"{path}.id")
+    center = r.point(t["center"], f"{path}.center")
+    w, h = r.numbers(t["size"], f"{path}.size", 2, "[width, depth] in metres")
+    for i, v in enumerate((w, h)):
+        if v <= 0:
+            r.fail(f"{path}.size[{i}]", "a positive length in metres", show(v))
+    angle = r.angle(r.number(t.get("angle", 0.0), f"{path}.angle", "an angle in radians"), f"{path}.angle", center)
+    kind = t.get("kind", "plinth")
+    if kind not in BOX_KINDS:
+        r.fail(f"{path}.kind", f"one of {', '.join(BOX_KINDS)}", show(kind))
+    if kind != "plinth":
+        return kind, ident, box_corners(center, (w, h), angle), f"{path} ({ident!r})"
+    if min(w, h) <= thickness:
+        r.fail(f"{path}.size", f"a plinth wider and deeper than the walls are thick ({thickness:g} m)",
+               f"[{w:g}, {h:g}]")
+    ring = box_corners(center, (w - thickness, h - thickness), angle)
+    return kind, ident, np.vstack([ring, ring[:1]]), f"{path} ({ident!r})"
 
 
 def _parse_exhibit(r: Reader, value: Any, path: str) -> Exhibit:

@@ -32,6 +32,36 @@ class MuseumError(ValueError):
 
 
 @dataclass(frozen=True)
+class Problem:
+    """One thing wrong with a museum: an error (it cannot work) or a warning (it may not work as meant).
+
+    `item` is the field path (`exhibits[11].viewpoints[4]`), `name` the thing in words (`exhibit '12'
+    viewpoint 4`), `where` a point in the world frame to look at (or None); `code` is stable.
+    """
+
+    severity: str                     # "error" | "warning"
+    code: str
+    item: str
+    expected: str
+    got: str
+    where: tuple[float, float] | None = None
+    name: str = ""
+
+    @property
+    def reason(self) -> str:
+        return f"expected {self.expected}, got {self.got}"
+
+    def message(self, file: str) -> str:
+        """The loader's one-line form: `FILE: FIELD: expected WHAT, got WHAT`."""
+        return f"{file}: {self.item}: {self.reason}"
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"severity": self.severity, "code": self.code, "item": self.item, "name": self.name,
+                "reason": self.reason, "expected": self.expected, "got": self.got,
+                "where": None if self.where is None else [round(self.where[0], 3), round(self.where[1], 3)]}
+
+
+@dataclass(frozen=True)
 class Exhibit:
     """An exhibit: a solid, laser-visible object with an approach pose the robot explains it from."""
 
@@ -90,6 +120,10 @@ class Museum:
     description: str = ""
     floor_plan: OccupancyMap | None = field(default=None, repr=False, compare=False)   # a real building's map
     floor_plan_path: str = ""
+    # What the loader tolerated and fixed (zero-length wall segments dropped, angles that look like degrees):
+    # `shared.museum.checks.check_museum` reports them.
+    notes: tuple[Problem, ...] = field(default=(), repr=False, compare=False)
+    wall_labels: tuple[str, ...] = field(default=(), repr=False, compare=False)   # field path of each wall
 
     def exhibit(self, exhibit_id: str) -> Exhibit:
         for e in self.exhibits:
@@ -104,7 +138,6 @@ class Museum:
     def tour(self, name: str) -> tuple[Exhibit, ...]:
         """The exhibits of a tour, in the order they are visited."""
         return tuple(self.exhibit(i) for i in self.tours[name])
-
 
 
 def museum_to_json(museum: Museum) -> dict[str, Any]:

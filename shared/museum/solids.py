@@ -50,7 +50,6 @@ def thicken_polyline(points: np.ndarray, half: float) -> list[np.ndarray]:
     return [np.vstack([left_a, right_a[::-1]])]
 
 
-
 @dataclass(frozen=True)
 class Solid:
     """One static solid: filled rings (even-odd) plus, for a wall, its centre line thickened by `half`."""
@@ -78,7 +77,9 @@ class Solid:
 def museum_solids(museum: Museum) -> list[Solid]:
     """Every static solid of a museum: walls, exhibit footprints, glass cases, plates."""
     half = museum.wall_thickness / 2.0
-    out = [Solid(WALL, f"walls[{k}]", tuple(thicken_polyline(w, half)), polyline_segments(w), half)
+    labels = museum.wall_labels if len(museum.wall_labels) == len(museum.walls) else ()
+    out = [Solid(WALL, labels[k] if labels else f"walls[{k}]", tuple(thicken_polyline(w, half)),
+                 polyline_segments(w), half)
            for k, w in enumerate(museum.walls)]
     out += [Solid(EXHIBIT, f"exhibits[{k}] ({e.id!r})", (e.footprint,))
             for k, e in enumerate(museum.exhibits) if len(e.footprint)]
