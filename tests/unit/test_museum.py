@@ -38,6 +38,7 @@ from shared.museum import (
     solid_clearance,
     static_segments,
 )
+from shared.museum.checks import check_file  # noqa: E402  (after the names this file tests)
 
 README = Path(__file__).resolve().parents[2] / "sim" / "museums" / "README.md"
 
@@ -294,14 +295,20 @@ def test_museum_path_resolves_names():
         museum_path("louvre")
 
 
-def test_the_readme_example_loads(tmp_path):
+def test_the_readme_examples_load_and_pass_the_check(tmp_path):
     text = README.read_text(encoding="utf-8")
-    example = re.search(r"## Example.*?```toml\n(.*?)```", text, re.S).group(1)
-    f = tmp_path / "tiny.toml"
-    f.write_text(example, encoding="utf-8")
-    m = load_museum(f)
-    assert m.exhibit("1").footprint.shape == (4, 2)
-    assert m.tours == {"short": ("1",)}
+    examples = re.findall(r"## Example[^\n]*\n.*?```toml\n(.*?)```", text, re.S)
+    assert len(examples) == 2
+    museums = []
+    for k, example in enumerate(examples):
+        f = tmp_path / f"example{k}.toml"
+        f.write_text(example, encoding="utf-8")
+        museums.append(load_museum(f))
+        assert check_file(f)[1] == [], k
+    octagon, tiny = museums
+    assert tiny.exhibit("1").footprint.shape == (4, 2)
+    assert tiny.tours == {"short": ("1",)}
+    assert octagon.wall_labels[1] == "walls[1] ('gallery')" and octagon.glass_cases[0].id == "case"
 
 
 # --------------------------------------------------------------------------------------------------

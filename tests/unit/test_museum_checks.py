@@ -1,4 +1,4 @@
-"""`rhino check-museum` and shared/museum/checks.py: what cannot work in a museum file is named before start (issue 18)."""
+"""`rhino check-museum` and shared/museum/checks.py: what cannot work in a museum is named before start (issue 18)."""
 
 from __future__ import annotations
 
@@ -135,7 +135,8 @@ def test_problems_say_where_and_name_the_thing(tmp_path):
     assert p.where == pytest.approx((8.8, 4.0)) and p.name == "exhibit '2' approach"
     vp = next(p for p in problems if p.item == "exhibits[1].viewpoints[0]")
     assert vp.code == "unreachable" and vp.name == "exhibit '2' viewpoint 0"
-    assert {p.item for p in problems if p.code == "unreachable"} == {"exhibits[1].approach", "exhibits[1].viewpoints[0]"}
+    unreachable = {p.item for p in problems if p.code == "unreachable"}
+    assert unreachable == {"exhibits[1].approach", "exhibits[1].viewpoints[0]"}
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.name for p in SHIPPED])
