@@ -38,7 +38,7 @@ from shared.museum import (
     solid_clearance,
     static_segments,
 )
-from shared.museum.checks import check_file  # noqa: E402  (after the names this file tests)
+from shared.museum.checks import check_file
 
 README = Path(__file__).resolve().parents[2] / "sim" / "museums" / "README.md"
 
