@@ -12,15 +12,18 @@ walls, approach headings that face away from the exhibit.
 from __future__ import annotations
 
 import math
+import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
 
+from shared.geometry import GridSpec
 from shared.museum.cadmap import CadMap, cad_map
 from shared.museum.loader import parse_museum
 from shared.museum.schema import WALL, Museum, MuseumError, Problem
-from shared.museum.solids import museum_solids
+from shared.museum.solids import Solid, museum_solids
 from shared.museum.validate import load_problems, nearest_solids, overlap_point, pose_items
 from shared.polygons import distance_to_segments, points_in_polygon, polygon_edges
 from shared.robot import DEFAULT_ROBOT
@@ -76,11 +79,21 @@ def cspace_free(cad: CadMap, radius: float) -> np.ndarray:
     return ~ndimage.binary_dilation(occupied, structure=disk_offsets(radius, cad.grid.resolution))
 
 
-def reachable_from(free: np.ndarray, cad: CadMap, xy: tuple[float, float]) -> np.ndarray:
-    """The cells of `free` 8-connected (the planner's moves) to the cell of xy; all False if it is not free."""
-    ix, iy = cad.grid.world_to_cell(xy[0], xy[1])
-    if not cad.grid.contains_cell(ix, iy) or not free[iy, ix]:
+def reachable_from(free: np.ndarray, cad: CadMap, xy: tuple[float, float], reach: float = 0.0) -> np.ndarray:
+    """The cells of `free` 8-connected (the planner's moves) to the cell of xy, or (if that is not free) to
+    the nearest free cell within `reach` of it; all False if there is none."""
+    g = cad.grid
+    ix, iy = g.world_to_cell(xy[0], xy[1])
+    if not g.contains_cell(ix, iy):
         return np.zeros_like(free)
+    if not free[iy, ix]:
+        k = int(math.ceil(reach / g.resolution))
+        y0, x0 = max(iy - k, 0), max(ix - k, 0)
+        yy, xx = np.nonzero(free[y0:iy + k + 1, x0:ix + k + 1])
+        if not len(xx):
+            return np.zeros_like(free)
+        j = int(np.argmin((xx + x0 - ix) ** 2 + (yy + y0 - iy) ** 2))
+        ix, iy = int(xx[j] + x0), int(yy[j] + y0)
     labels, _ = ndimage.label(free, structure=np.ones((3, 3), dtype=bool))
     return labels == labels[iy, ix]
 
@@ -92,7 +105,7 @@ def _cspace_problems(m: Museum, cad: CadMap, radius: float, margin: float) -> li
     free = cspace_free(cad, radius)
     wide = cspace_free(cad, radius + margin)
     home = m.home[:2]
-    reach = reachable_from(wide, cad, home)
+    reach = reachable_from(wide, cad, home, radius + margin)
     poses = pose_items(m)
     solids = museum_solids(m)
     xy = np.array([p[:2] for _, _, p in poses], dtype=np.float64)
@@ -135,7 +148,7 @@ def _cspace_problems(m: Museum, cad: CadMap, radius: float, margin: float) -> li
     return out
 
 
-def _reachable_near(reach: np.ndarray, g, pose, r: float) -> bool:
+def _reachable_near(reach: np.ndarray, g: GridSpec, pose: tuple[float, float, float], r: float) -> bool:
     """Whether a reachable cell lies within r of the pose (the robot gets there and the rest is colli's)."""
     ix, iy = g.world_to_cell(pose[0], pose[1])
     k = int(math.ceil(r / g.resolution))
@@ -143,7 +156,8 @@ def _reachable_near(reach: np.ndarray, g, pose, r: float) -> bool:
     return bool(win.any())
 
 
-def _clearances(solids, xy: np.ndarray) -> np.ndarray:
+def _clearances(solids: list[Solid], xy: np.ndarray) -> np.ndarray:
+    """Signed distance of each point to the nearest solid (inf without solids)."""
     if not solids or not len(xy):
         return np.full(len(xy), np.inf)
     return np.min([s.clearance(xy) for s in solids], axis=0)
@@ -151,7 +165,7 @@ def _clearances(solids, xy: np.ndarray) -> np.ndarray:
 
 # --- solids against each other ---------------------------------------------------------------------------
 
-def _penetration(polygon: np.ndarray, solid, step: float = 0.02) -> tuple[float, tuple[float, float]]:
+def _penetration(polygon: np.ndarray, solid: Solid, step: float = 0.02) -> tuple[float, tuple[float, float]]:
     """How deep (m) a polygon reaches into a solid (0 if not at all, touching included) and where."""
     pts = [polygon]
     for (x0, y0, x1, y1) in polygon_edges(polygon):
@@ -234,6 +248,11 @@ def _placement_problems(m: Museum, cad: CadMap) -> list[Problem]:
                 out.append(Problem("error", "stool_in_hazard", f"stools[{k}].position",
                                    f"a stool out of hazards[{j}] ({h.id!r})",
                                    f"({at[0]:.2f}, {at[1]:.2f}), in it", at, name))
+    for i, (x, y) in enumerate(m.boundary):
+        if outside((x, y)):
+            out.append(Problem("warning", "boundary_beyond_walls", f"boundary[{i}]",
+                               "a boundary vertex inside the building (the robot's centre stays within it)",
+                               f"({x:.2f}, {y:.2f}), beyond the walls", (float(x), float(y)), "boundary"))
     for k, e in enumerate(m.exhibits):
         if outside(e.position):
             at = (float(e.position[0]), float(e.position[1]))
@@ -269,8 +288,6 @@ def _heading_problems(m: Museum) -> list[Problem]:
 
 def _with_name(p: Problem, m: Museum) -> Problem:
     """Give a problem whose item is a field path the thing's name in words (exhibit '12' viewpoint 4)."""
-    import re
-    from dataclasses import replace
     mt = re.match(r"(\w+)\[(\d+)\](?:\.(\w+)(?:\[(\d+)\])?)?", p.item)
     if not mt:
         return p

@@ -287,3 +287,14 @@ def test_the_readme_documents_the_new_fields():
     readme = (MUSEUMS_DIR / "README.md").read_text(encoding="utf-8")
     for word in ("openings", "[[boxes]]", "shape", "rhino check-museum"):
         assert word in readme, word
+
+
+@pytest.mark.parametrize("name", ["bonn", "corridor"])
+def test_the_checker_s_cspace_is_the_planner_s(name):
+    """check-museum's C-space at 0.15 m is cell for cell the one services/plan plans in before map.update."""
+    from services.plan.core import CostMap
+    from shared.museum import museum_path
+    m = load_museum(museum_path(name))
+    cad = cad_map(m, 0.15)
+    planner = CostMap(cad.grid, occupancy_from_cad(cad.solid, cad.outside))
+    assert np.array_equal(cspace_free(cad, 0.26), planner.passable)
