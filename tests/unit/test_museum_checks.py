@@ -298,3 +298,21 @@ def test_the_checker_s_cspace_is_the_planner_s(name):
     cad = cad_map(m, 0.15)
     planner = CostMap(cad.grid, occupancy_from_cad(cad.solid, cad.outside))
     assert np.array_equal(cspace_free(cad, 0.26), planner.passable)
+
+
+def test_the_simulator_drives_through_the_door_and_not_through_the_wall(tmp_path):
+    """sim/world.py reads the derived polylines: the robot passes the door and is stopped by the gallery's wall."""
+    from sim.world import World
+    m = load_museum(_write(tmp_path, OCTAGON, "octagon.toml"))
+    w = World(m)
+    w.kidnap(3.5, 6.0, 0.0)                  # in the hall, facing the door (x = 5.3) and the gallery beyond
+    w.set_motor(0.5, 0.0)
+    for _ in range(int(8.0 / w.dt)):
+        w.step()
+    assert w.truth()["x"] > 6.5 and not w.pop_contacts()
+    w.kidnap(9.0, 11.0, -math.pi / 2)        # in the hall north of the gallery, facing its wall (y = 9.7)
+    w.set_motor(0.5, 0.0)
+    for _ in range(int(6.0 / w.dt)):
+        w.step()
+    assert w.truth()["y"] > 9.7 + 0.1 + 0.2  # the body (radius 0.26) stopped at the wall's outer face
+    assert [c["what"] for c in w.pop_contacts()][:1] == ["wall"]
