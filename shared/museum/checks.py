@@ -165,21 +165,34 @@ def _clearances(solids: list[Solid], xy: np.ndarray) -> np.ndarray:
 
 # --- solids against each other ---------------------------------------------------------------------------
 
-def _penetration(polygon: np.ndarray, solid: Solid, step: float = 0.02) -> tuple[float, tuple[float, float]]:
-    """How deep (m) a polygon reaches into a solid (0 if not at all, touching included) and where."""
+def _penetration(polygon: np.ndarray, wall: Solid, step: float = 0.02) -> tuple[float, tuple[float, float]]:
+    """How deep (m) a polygon reaches into a wall (0 if not at all, touching included) and where: its outline
+    sampled every `step` and the wall's centre-line points inside it, against the centre line thickened by
+    half the thickness (as the CAD map marks a wall)."""
     pts = [polygon]
     for (x0, y0, x1, y1) in polygon_edges(polygon):
         n = max(int(math.hypot(x1 - x0, y1 - y0) / step), 1)
-        t = np.linspace(0.0, 1.0, n + 1)[:, None]
-        pts.append(np.column_stack([x0 + t[:, 0] * (x1 - x0), y0 + t[:, 0] * (y1 - y0)]))
+        t = np.linspace(0.0, 1.0, n + 1)
+        pts.append(np.column_stack([x0 + t * (x1 - x0), y0 + t * (y1 - y0)]))
     probe = np.vstack(pts)
-    if solid.kind == WALL and len(solid.centre):       # a wall's centre line running through the polygon
-        c = solid.centre
-        cen = np.vstack([c[:, :2], c[:, 2:]])
-        probe = np.vstack([probe, cen[points_in_polygon(cen, polygon)]])
-    d = solid.clearance(probe)
-    k = int(np.argmin(d))
-    return max(-float(d[k]), 0.0), (float(probe[k, 0]), float(probe[k, 1]))
+    c = wall.centre
+    (bx0, by0), (bx1, by1) = probe.min(axis=0) - wall.half, probe.max(axis=0) + wall.half
+    near = ((np.maximum(c[:, 0], c[:, 2]) >= bx0) & (np.minimum(c[:, 0], c[:, 2]) <= bx1)
+            & (np.maximum(c[:, 1], c[:, 3]) >= by0) & (np.minimum(c[:, 1], c[:, 3]) <= by1))
+    if not near.any():
+        return 0.0, (float(probe[0, 0]), float(probe[0, 1]))
+    c = c[near]
+    ends = np.vstack([c[:, :2], c[:, 2:]])
+    probe = np.vstack([probe, ends[points_in_polygon(ends, polygon)]])   # a wall running through the polygon
+    depth = wall.half - distance_to_segments(probe, c).min(axis=1)
+    k = int(np.argmax(depth))
+    return max(float(depth[k]), 0.0), (float(probe[k, 0]), float(probe[k, 1]))
+
+
+def _boxes_meet(a: np.ndarray, b: np.ndarray) -> bool:
+    (ax0, ay0), (ax1, ay1) = a.min(axis=0), a.max(axis=0)
+    (bx0, by0), (bx1, by1) = b.min(axis=0), b.max(axis=0)
+    return ax0 <= bx1 and bx0 <= ax1 and ay0 <= by1 and by0 <= ay1
 
 
 def _solid_problems(m: Museum) -> list[Problem]:
@@ -212,7 +225,7 @@ def _solid_problems(m: Museum) -> list[Problem]:
                                    (float(at[0]), float(at[1])), name))
                 break
         for j, g in enumerate(m.glass_cases):
-            if not len(e.footprint):
+            if not len(e.footprint) or not _boxes_meet(e.footprint, g.polygon):
                 continue
             inside = points_in_polygon(e.footprint, g.polygon)
             at = overlap_point(e.footprint, g.polygon)
