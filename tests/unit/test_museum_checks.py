@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 from compose.cli import main as rhino
 from compose.commands.check_museum import refuse_bad_museum
 from services.plan.core import MotionPlanner, occupancy_from_cad
-from shared.museum import MUSEUMS_DIR, cad_map, load_museum, static_segments
+from shared.museum import MUSEUMS_DIR, cad_map, load_museum, points_in_polygon, static_segments
 from shared.museum.checks import check_file, cspace_free, errors, reachable_from
 from shared.museum.validate import pose_items
 
@@ -316,3 +317,18 @@ def test_the_simulator_drives_through_the_door_and_not_through_the_wall(tmp_path
         w.step()
     assert w.truth()["y"] > 9.7 + 0.1 + 0.2  # the body (radius 0.26) stopped at the wall's outer face
     assert [c["what"] for c in w.pop_contacts()][:1] == ["wall"]
+
+
+def test_bonn_exhibit_12_s_viewpoints_lie_beyond_where_visitors_stand_to_look_at_it():
+    """Issue 12: at 0.8-1.25 m from the Wankel engine's plate its viewpoints 4 and 6 had visitors on them on the
+    integrated map for minutes; they now keep the visitors' reach + a person + the robot clear of the plate."""
+    from shared.museum import load_default_museum, solid_clearance
+    from sim.visitors import VisitorParams
+    m = load_default_museum()
+    vp = VisitorParams()
+    plate = next(p for p in m.plates if p.id == "plate-wankel")
+    e = m.exhibit("12")
+    assert points_in_polygon(np.array([e.position]), plate.polygon)[0]
+    only_plate = replace(m, walls=(), wall_labels=(), exhibits=(), glass_cases=(), plates=(plate,))
+    clear = solid_clearance(only_plate, np.array([v[:2] for v in e.viewpoints]))
+    assert (clear >= vp.exhibit_reach + vp.radius[1] + 0.2).all(), clear
