@@ -141,6 +141,8 @@ def _parse_museum(r: Reader, data: dict, path: str) -> Museum:
         pieces, wid = _parse_wall(r, w, f"walls[{k}]", thickness)
         walls += pieces
         wall_ids.append(wid)
+    if wall_tables and not walls and plan is None:
+        r.fail("walls", "at least one wall of non-zero length", "only walls whose points all coincide")
     boxes = [_parse_box(r, b, f"boxes[{k}]", thickness)
              for k, b in enumerate(r.items(top.get("boxes", []), "boxes", "boxes"))]
     exhibits = tuple(_parse_exhibit(r, e, f"exhibits[{k}]")
