@@ -17,7 +17,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 from shared.geometry import GridSpec
 from shared.museum.cadmap import CadMap, cad_map
@@ -73,10 +72,38 @@ def disk_offsets(radius: float, resolution: float) -> np.ndarray:
     return gap < radius
 
 
+def dilate(mask: np.ndarray, structure: np.ndarray) -> np.ndarray:
+    """`mask` grown by a (2m+1) x (2m+1) structuring element: one shifted OR per offset in it."""
+    m = np.asarray(mask, dtype=bool)
+    out = m.copy()
+    ny, nx = m.shape
+    r = structure.shape[0] // 2
+    for dy, dx in np.argwhere(structure) - r:
+        if (dx or dy) and abs(dy) < ny and abs(dx) < nx:
+            src_y, dst_y = (slice(0, ny - dy), slice(dy, ny)) if dy >= 0 else (slice(-dy, ny), slice(0, ny + dy))
+            src_x, dst_x = (slice(0, nx - dx), slice(dx, nx)) if dx >= 0 else (slice(-dx, nx), slice(0, nx + dx))
+            out[dst_y, dst_x] |= m[src_y, src_x]
+    return out
+
+
+EIGHT = np.ones((3, 3), dtype=bool)                              # the planner's moves
+FOUR = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)     # what a supercover wall closes
+
+
+def flood(free: np.ndarray, seeds: np.ndarray, structure: np.ndarray = EIGHT) -> np.ndarray:
+    """The cells of `free` connected to the seed cells (a bool grid) through `structure`'s neighbours."""
+    free = np.asarray(free, dtype=bool)
+    region = seeds & free
+    while True:
+        grown = dilate(region, structure) & free
+        if np.array_equal(grown, region):
+            return region
+        region = grown
+
+
 def cspace_free(cad: CadMap, radius: float) -> np.ndarray:
     """Cells the robot's centre may occupy on the CAD map: not within `radius` of a solid or outside cell."""
-    occupied = cad.solid | cad.outside
-    return ~ndimage.binary_dilation(occupied, structure=disk_offsets(radius, cad.grid.resolution))
+    return ~dilate(cad.solid | cad.outside, disk_offsets(radius, cad.grid.resolution))
 
 
 def reachable_from(free: np.ndarray, cad: CadMap, xy: tuple[float, float], reach: float = 0.0) -> np.ndarray:
@@ -94,8 +121,9 @@ def reachable_from(free: np.ndarray, cad: CadMap, xy: tuple[float, float], reach
             return np.zeros_like(free)
         j = int(np.argmin((xx + x0 - ix) ** 2 + (yy + y0 - iy) ** 2))
         ix, iy = int(xx[j] + x0), int(yy[j] + y0)
-    labels, _ = ndimage.label(free, structure=np.ones((3, 3), dtype=bool))
-    return labels == labels[iy, ix]
+    seed = np.zeros_like(free, dtype=bool)
+    seed[iy, ix] = True
+    return flood(free, seed)
 
 
 def _cspace_problems(m: Museum, cad: CadMap, radius: float, margin: float) -> list[Problem]:
@@ -240,9 +268,9 @@ def _placement_problems(m: Museum, cad: CadMap) -> list[Problem]:
     """Stools and exhibits inside the building (not beyond its walls); stools out of hazards."""
     out: list[Problem] = []
     g = cad.grid
-    labels, _ = ndimage.label(~cad.solid)
-    border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
-    beyond = np.isin(labels, border[border > 0])
+    edge = np.zeros(g.shape, dtype=bool)
+    edge[0], edge[-1], edge[:, 0], edge[:, -1] = True, True, True, True
+    beyond = flood(~cad.solid, edge, FOUR)          # the open floor reached from the map's edge
 
     def outside(xy) -> bool:
         ix, iy = g.world_to_cell(xy[0], xy[1])

@@ -332,3 +332,21 @@ def test_bonn_exhibit_12_s_viewpoints_lie_beyond_where_visitors_stand_to_look_at
     only_plate = replace(m, walls=(), wall_labels=(), exhibits=(), glass_cases=(), plates=(plate,))
     clear = solid_clearance(only_plate, np.array([v[:2] for v in e.viewpoints]))
     assert (clear >= vp.exhibit_reach + vp.radius[1] + 0.2).all(), clear
+
+
+def test_flood_and_dilate_agree_with_scipy():
+    """The checker's numpy flood fill and dilation (no scipy at run time) against scipy.ndimage."""
+    from scipy import ndimage
+
+    from shared.museum.checks import EIGHT, FOUR, dilate, disk_offsets, flood
+    rng = np.random.default_rng(7)
+    for k in range(20):
+        free = rng.random((40, 57)) < 0.62
+        seed = np.zeros_like(free)
+        iy, ix = np.argwhere(free)[k]
+        seed[iy, ix] = True
+        for structure in (EIGHT, FOUR):
+            labels, _ = ndimage.label(free, structure=structure)
+            assert np.array_equal(flood(free, seed, structure), labels == labels[iy, ix])
+        disk = disk_offsets(0.26 + 0.01 * k, 0.15)
+        assert np.array_equal(dilate(~free, disk), ndimage.binary_dilation(~free, structure=disk))
