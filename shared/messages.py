@@ -260,6 +260,20 @@ class BoundaryUpdate(Message):
     museum_default: bool = False   # True: the museum file's boundary (the drawn one was cleared)
 
 
+class VirtualObstacleSpec(BaseModel):
+    """One operator-drawn virtual obstacle, as map.obstacles carries it."""
+    id: str = Field(min_length=1, max_length=64)
+    label: str = Field("", max_length=200)
+    polygon: list[tuple[float, float]]
+
+
+class VirtualObstacles(Message):
+    """map.obstacles: every virtual obstacle the operator drew (§4.1.2), after each change; a restarted map
+    service takes them up from the newest one."""
+    obstacles: list[VirtualObstacleSpec] = []
+    next_id: int = Field(1, ge=1)
+
+
 # --- planning (§4.2) ------------------------------------------------------------------------------
 
 class PlanPath(Message):
@@ -595,6 +609,7 @@ TOPICS: dict[str, type[Message]] = {
     "localize.beams": BeamLabels,
     "map.update": MapUpdate,
     "map.boundary": BoundaryUpdate,
+    "map.obstacles": VirtualObstacles,
     "plan.path": PlanPath,
     "plan.goal": PlanGoal,
     "plan.value": PlanValue,

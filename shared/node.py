@@ -8,7 +8,14 @@ same node runs in two ways without knowing which:
     node handles what is waiting on its topics and the periodic handlers that are due, then returns.
 A handler that raises is logged and counted; the node keeps running. With `latest_only`, a handler
 that falls behind handles only the newest message and counts the rest as skipped (resource
-flexibility, §2): it never falls behind without bound.
+flexibility, §2): it never falls behind without bound. A message that cannot be decoded or breaks its
+topic's schema is logged, counted per topic (`/status` "malformed_topics") and skipped.
+
+Resuming after a kill -9: a node keeps nothing on disk; what it must remember is on the bus. On a state
+topic (STATE_TOPICS: a goal, a mode, a boundary, a summary) the newest message is the truth, so a node
+that starts handles it first; an incremental topic (SNAPSHOT_TOPICS: map.update, a full map now and
+then and changed regions in between) is replayed from its newest full snapshot. Both happen before any
+periodic handler runs, so the first cycle already works on the restored state.
 """
 
 from __future__ import annotations
@@ -37,10 +44,32 @@ def periodic(period: float | str) -> Callable:
     return mark
 
 
-def on(topic: str, latest_only: bool = False, start: str = "new") -> Callable:
-    """Mark a method to handle every message on `topic` (start: "new", "latest" or "all")."""
-    if start not in ("new", "latest", "all"):
-        raise ValueError(f"start must be new, latest or all, got {start!r}")
+# Topics on which the newest message says what holds now; a node that (re)starts handles it first.
+STATE_TOPICS = frozenset({
+    "plan.goal", "plan.path", "map.boundary", "map.obstacles", "colli.mode", "colli.turn", "localize.belief",
+    "base.state", "tasks.state", "interaction.state", "interaction.screen", "interaction.pantilt",
+    "detection.people", "colli.state", "hw.speaker", "hw.pantilt", "hw.lamps", "hw.screen",
+})
+# Incremental topics: which message is a complete snapshot; a (re)starting node replays from the newest one.
+SNAPSHOT_TOPICS: dict[str, Callable[[Any], bool]] = {
+    "map.update": lambda m: bool(getattr(m, "full", False)),
+}
+REPLAY_DEPTH = 256      # entries looked back for a snapshot (map.update: a full map every 10 s at 2 Hz)
+
+
+def resume_mode(topic: str) -> str:
+    """How a node that starts reads `topic`: "replay" (from the newest snapshot), "latest" or "new"."""
+    if topic in SNAPSHOT_TOPICS:
+        return "replay"
+    return "latest" if topic in STATE_TOPICS else "new"
+
+
+def on(topic: str, latest_only: bool = False, start: str | None = None) -> Callable:
+    """Mark a method to handle every message on `topic` (start: "new", "latest", "replay" or "all";
+    default: by the topic's kind, see resume_mode)."""
+    start = start or resume_mode(topic)
+    if start not in ("new", "latest", "replay", "all"):
+        raise ValueError(f"start must be new, latest, replay or all, got {start!r}")
 
     def mark(fn: Callable) -> Callable:
         fn._rhino_on = getattr(fn, "_rhino_on", []) + [(topic, latest_only, start)]
@@ -104,6 +133,10 @@ class Node:
         self.published: dict[str, int] = {}
         self._seq: dict[str, int] = {}
         self._since: dict[str, str] = {}
+        self.malformed_topics: dict[str, int] = {}
+        self.resumed: dict[str, int] = {}      # topic -> messages handled at start (newest state, replay)
+        self._initial: list[Envelope] = []
+        self.resuming = False                  # True while the restored messages are handled (before any cycle)
         self._tasks: list[asyncio.Task] = []
         self._periodics: list[_Periodic] = []
         self._reactives: dict[str, _Reactive] = {}
@@ -132,8 +165,9 @@ class Node:
                 raise ValueError(f"{self.name}.{p.name}: period must be > 0, got {period}")
             p.period = period
 
-    def subscribe(self, topic: str, fn: Callable, latest_only: bool = False, start: str = "new") -> None:
+    def subscribe(self, topic: str, fn: Callable, latest_only: bool = False, start: str | None = None) -> None:
         """Add a reactive handler at run time (before start)."""
+        start = start or resume_mode(topic)
         r = self._reactives.setdefault(topic, _Reactive(topic, latest_only=latest_only, start=start))
         r.fns.append((fn.__name__, fn))
         self.stats.setdefault(fn.__name__, HandlerStats())
@@ -192,7 +226,10 @@ class Node:
         keep: list[Envelope] = []
         for e in envs:
             r = self._reactives.get(e.topic)
-            if r is None or not e.ok:
+            if r is None:
+                continue
+            if not e.ok:       # the bus logged why; counted here per topic, skipped
+                self.malformed_topics[e.topic] = self.malformed_topics.get(e.topic, 0) + 1
                 continue
             if r.latest_only and e is not [x for x in by_topic[e.topic] if x.ok][-1]:
                 for name, _ in r.fns:
@@ -207,7 +244,7 @@ class Node:
         return n
 
     async def _init_since(self) -> None:
-        self._initial: list[Envelope] = []
+        self._initial = []
         for topic, r in self._reactives.items():
             if r.start == "all":
                 self._since[topic] = START
@@ -217,11 +254,38 @@ class Node:
                 env = await self.bus.latest(topic)
                 if env is not None:       # the newest message is handled first
                     self._initial.append(env)
+            elif r.start == "replay":
+                self._initial += await self._since_snapshot(topic, SNAPSHOT_TOPICS.get(topic, lambda m: True))
+
+    async def _since_snapshot(self, topic: str, is_snapshot: Callable[[Any], bool]) -> list[Envelope]:
+        """The newest snapshot on `topic` and every message after it (all that is kept if none is)."""
+        rows = await self.bus.tail_raw(topic, REPLAY_DEPTH)          # newest first
+        out: list[Envelope] = []
+        for rid, fields in rows:
+            env = self.bus._decode(topic, rid, fields)
+            if env is None:
+                continue
+            out.append(env)
+            if is_snapshot(env.msg):
+                break
+        return out[::-1]
 
     async def _take_initial(self) -> int:
         envs, self._initial = self._initial, []
+        if not envs:
+            return 0
         envs.sort(key=lambda e: parse_id(e.id))
-        return await self._dispatch(envs) if envs else 0
+        for e in envs:
+            self.resumed[e.topic] = self.resumed.get(e.topic, 0) + 1
+        # replayed messages are all handled, in order, even by a latest_only handler
+        n = 0
+        self.resuming = True
+        try:
+            for e in envs:
+                n += await self._dispatch([e])
+        finally:
+            self.resuming = False
+        return n
 
     # --- real time -----------------------------------------------------------------------------
     async def start(self) -> None:
@@ -231,6 +295,7 @@ class Node:
         self._resolve_periods()
         await self.setup()
         await self._init_since()
+        await self._take_initial()      # the restored state first: no cycle runs on an empty one
         now = self.clock.now()
         self.started_at = now
         for p in self._periodics:
@@ -271,7 +336,6 @@ class Node:
                 p.due += missed * p.period
 
     async def _reactive_loop(self) -> None:
-        await self._take_initial()
         backoff = 0.1
         while True:
             try:
@@ -332,7 +396,8 @@ class Node:
             handlers[name] = d
         return {"node": self.name, "running": self.running, "t": now, "uptime": up,
                 "handlers": handlers, "published": dict(self.published),
-                "malformed": getattr(self.bus, "malformed", 0), **self.figures()}
+                "malformed": getattr(self.bus, "malformed", 0), "malformed_topics": dict(self.malformed_topics),
+                "resumed": dict(self.resumed), **self.figures()}
 
 
-__all__ = ["Node", "periodic", "on", "NEW", "START"]
+__all__ = ["Node", "periodic", "on", "resume_mode", "STATE_TOPICS", "SNAPSHOT_TOPICS", "NEW", "START"]

@@ -56,9 +56,11 @@ def routes(app: FastAPI) -> None:
     async def set_mode(req: ModeRequest, node: ColliDep) -> dict:
         """Switch between guiding, web control, stop and manual; set the mode's speed limit."""
         try:
-            return node.set_mode(req.mode, req.v_max, req.virtual_sensors)
+            info = node.set_mode(req.mode, req.v_max, req.virtual_sensors)
         except ModeError as e:
             raise InvalidInput(str(e)) from None
+        await node.record_mode()
+        return info
 
 
 def create_app(settings: ColliSettings | None = None, **kw) -> FastAPI:

@@ -207,6 +207,7 @@ class ColliNode(Node):
         self.people = PeopleWatch(core.KnownSolids.from_cad(cad), self.params, unexpected_m=s.unexpected_m,
                                   brace_enabled=s.brace_pushes, predict=s.predict_people)
         self.turn: TurnRequest | None = None       # colli.turn: the heading to face once arrived
+        self._own_modes: set[int] = set()          # seq of colli.mode messages published here, not yet read
 
     # --- modes -----------------------------------------------------------------------------------
     @property
@@ -230,6 +231,12 @@ class ColliNode(Node):
         self.log.info("mode %s (v_max %s, virtual sensors %s)", mode, self.v_max.get(mode),
                       self.virtual_sensors)
         return self.mode_info()
+
+    async def record_mode(self) -> None:
+        """A mode set over HTTP goes on colli.mode too, so a restarted colli (kill -9) takes it up again."""
+        msg = ColliModeRequest(t=self.clock.now(), mode=self.mode, v_max=self.v_max.get(self.mode))
+        await self.publish("colli.mode", msg)
+        self._own_modes.add(msg.seq)
 
     def mode_info(self) -> dict:
         return {"mode": self.mode, "v_max": self.v_max.get(self.mode, 0.0), "limits": dict(self.v_max),
@@ -307,6 +314,9 @@ class ColliNode(Node):
     @on("colli.mode")
     def on_mode(self, msg: ColliModeRequest) -> None:
         """tasks sets the speed mode: guide 0.8 m/s on-board tours, web 0.3-0.5 m/s (§5.2)."""
+        if msg.source == self.name and msg.seq in self._own_modes:
+            self._own_modes.discard(msg.seq)       # set over HTTP, already in force
+            return
         try:
             self.set_mode(msg.mode, msg.v_max)
         except ModeError as e:

@@ -18,7 +18,7 @@ from pydantic import Field, field_validator
 
 from services.localize.assets import GridParams, build_localizer, default_model_path, load_model
 from services.localize.core import BeliefSummary, Correction, LocalizerConfig, odometry_delta, validate_scan
-from services.localize.errors import InvalidScan, OdometryJump
+from services.localize.errors import InvalidScan, LocalizeError, OdometryJump
 from services.localize.motion import MotionModel
 from shared.bus import Bus
 from shared.clock import Clock
@@ -152,11 +152,36 @@ class LocalizeNode(Node):
         self.latest_beams: BeamLabels | None = None
         self.summary: BeliefSummary | None = None
         self.counts = {"scans": 0, "rejected_scans": 0, "odometry_jumps": 0, "relocalizations": 0,
-                       "reinitializations": 0, "global_updates": 0}
+                       "reinitializations": 0, "global_updates": 0, "resumed": 0}
         self.update_ms: deque[float] = deque(maxlen=2000)
         self.last_correction: Correction | None = None
         if s.initial_pose is not None:
             self.loc.reset_pose(*s.initial_pose)
+
+    async def setup(self) -> None:
+        """Resume after a restart (kill -9): from this service's own newest localize.belief, at the odometry
+        of the scan it incorporated, so the next scan's motion update covers what the robot drove meanwhile."""
+        env = await self.bus.latest("localize.belief")
+        if env is None or env.msg.status == "global":
+            return
+        b = env.msg
+        try:
+            self.loc.reset_pose(b.pose.x, b.pose.y, b.pose.theta)
+        except LocalizeError as e:
+            self.log.warning("the newest belief cannot be resumed (%s); starting as configured", e)
+            return
+        self.summary = self.loc.summary()
+        self.latest = b
+        topic = "sonar" if b.sensor == "sonar" else "laser.scan"
+        for rid, fields in await self.bus.tail_raw(topic, 400):
+            scan = self.bus._decode(topic, rid, fields)
+            if scan is not None and scan.msg.seq == b.scan_seq and scan.msg.odom is not None:
+                o = scan.msg.odom
+                self._odom, self._odom_t = (o.x, o.y, o.theta), scan.msg.t
+                break
+        self.counts["resumed"] = 1
+        self.log.info("resumed from the newest belief at (%.2f, %.2f, %.2f), scan %d (%s)", b.pose.x, b.pose.y,
+                      b.pose.theta, b.scan_seq, "with its odometry" if self._odom else "without odometry")
 
     # --- commands (used by the app and by tests) --------------------------------------------------
     def reset(self, mode: Literal["global", "pose"], pose: tuple[float, float, float] | None = None) -> BeliefSummary:

@@ -61,6 +61,7 @@ def routes(app: FastAPI) -> None:
             raise InvalidInput(str(e), reason=e.reason) from None
         except TooManyObstacles as e:
             raise Conflict(str(e)) from None
+        await node.record_obstacles()
         return {"id": ob.id, "label": ob.label, "cells": int(ob.cells.sum()), "region": list(ob.region)}
 
     @app.get("/boundary", tags=["obstacle-server"])
@@ -94,6 +95,7 @@ def routes(app: FastAPI) -> None:
             ob = node.remove_virtual_obstacle(obstacle_id)
         except UnknownObstacle as e:
             raise NotFound(str(e)) from None
+        await node.record_obstacles()
         return {"deleted": ob.id}
 
 

@@ -28,6 +28,7 @@ from services.map.core import (
     InvalidScan,
     LaserMapper,
     LaserRayModel,
+    MapError,
     OccupancyGrid,
     Persistence,
     PoseEstimate,
@@ -63,6 +64,8 @@ from shared.messages import (
     MapUpdate,
     Odometry,
     RangeScan,
+    VirtualObstacles,
+    VirtualObstacleSpec,
 )
 from shared.museum import cad_map, load_museum, museum_path
 from shared.node import Node, on, periodic
@@ -458,6 +461,33 @@ class MapNode(Node):
         ob = self.obstacles.add(polygon, label)
         self.log.info("virtual obstacle %s (%s) added: %d cells", ob.id, ob.label or "no label", int(ob.cells.sum()))
         return ob
+
+    async def record_obstacles(self) -> None:
+        """Every virtual obstacle on map.obstacles after a change: the bus holds them, so a restarted map
+        service (kill -9) takes them up again."""
+        obs = [VirtualObstacleSpec(id=o.id, label=o.label, polygon=[tuple(v) for v in o.polygon.tolist()])
+               for o in self.obstacles.obstacles.values()]
+        await self.publish("map.obstacles", VirtualObstacles(t=self.clock.now(), obstacles=obs,
+                                                             next_id=self.obstacles._next))
+
+    async def setup(self) -> None:
+        """Resume after a restart: the newest drawn boundary (map.boundary) and virtual obstacles (map.obstacles)."""
+        env = await self.bus.latest("map.boundary")
+        if env is not None and not env.msg.museum_default:
+            try:
+                self.obstacles.set_boundary(env.msg.polygon)
+                self.log.info("resumed the drawn operational boundary (%d vertices)", len(env.msg.polygon))
+            except InvalidPolygon as e:
+                self.log.warning("the newest map.boundary cannot be restored: %s", e)
+        env = await self.bus.latest("map.obstacles")
+        if env is not None:
+            for o in env.msg.obstacles:
+                try:
+                    self.obstacles.add(o.polygon, o.label, obstacle_id=o.id)
+                except MapError as e:
+                    self.log.warning("virtual obstacle %s cannot be restored: %s", o.id, e)
+            self.obstacles._next = max(self.obstacles._next, env.msg.next_id)
+            self.log.info("resumed %d virtual obstacles", len(self.obstacles.obstacles))
 
     def remove_virtual_obstacle(self, obstacle_id: str) -> VirtualObstacle:
         ob = self.obstacles.remove(obstacle_id)

@@ -145,13 +145,14 @@ class ObstacleServer:
         self._layer = self._fixed.astype(np.float32)
         self.version = 0
 
-    def add(self, polygon: object, label: str = "") -> VirtualObstacle:
-        """Validate and add a virtual obstacle; raises InvalidPolygon / OutsideMap / TooManyObstacles."""
+    def add(self, polygon: object, label: str = "", obstacle_id: str | None = None) -> VirtualObstacle:
+        """Validate and add a virtual obstacle (under `obstacle_id` when one is restored after a restart);
+        raises InvalidPolygon / OutsideMap / TooManyObstacles."""
         if len(self.obstacles) >= MAX_OBSTACLES:
             raise TooManyObstacles(f"at most {MAX_OBSTACLES} virtual obstacles; delete some first")
         p = validate_polygon(polygon, self.grid)
         region, cells = rasterise_polygon(p, self.grid)
-        ob = VirtualObstacle(f"vo{self._next}", str(label), p, region, cells)
+        ob = VirtualObstacle(obstacle_id or f"vo{self._next}", str(label), p, region, cells)
         self._next += 1
         self.obstacles[ob.id] = ob
         self._rebuild()

@@ -85,6 +85,7 @@ def routes(app: FastAPI) -> None:
             node.set_goals([tuple(p) for p in req.goals], req.tolerance, req.label)
         except PlanError as e:
             raise plan_error(e) from None
+        await node.record_goal()
         msg = await node.replan()
         return {"accepted": True, "goals": [list(p) for p in req.goals], "tolerance": req.tolerance,
                 "label": req.label, "state": msg.state, "cost": msg.cost if np.isfinite(msg.cost) else None}
@@ -98,6 +99,7 @@ def routes(app: FastAPI) -> None:
     async def clear_goal(node: PlanDep) -> dict:
         """Forget the goals: plan.path says no_goal and the robot stands still."""
         node.clear_goals()
+        await node.record_goal()
         msg = await node.replan()
         return {"cleared": True, "state": msg.state}
 

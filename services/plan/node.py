@@ -100,11 +100,12 @@ class PlanNode(Node):
         self._sig: tuple | None = None
         self._pub_pose: Pose | None = None
         self._pub_t = -math.inf
+        self._own_goals: set[int] = set()    # seq of plan.goal messages this node published and not yet read
         self.counts = {"map_updates": 0, "map_rejected": 0, "map_regrids": 0, "goals": 0, "goals_rejected": 0,
                        "cells_changed": 0, "cells_reset": 0}
 
     # --- inputs --------------------------------------------------------------------------------
-    @on("map.update", start="latest")
+    @on("map.update")                  # replayed from the newest full map on start (shared.node)
     async def on_map(self, msg: MapUpdate) -> None:
         try:
             self.apply_map(msg)
@@ -112,7 +113,8 @@ class PlanNode(Node):
             self.counts["map_rejected"] += 1
             self.log.warning("map.update %d rejected (the last valid map stays): %s", msg.seq, e)
             return
-        await self.replan()
+        if not self.resuming:          # restoring after a restart: one plan once all is restored
+            await self.replan()
 
     def apply_map(self, msg: MapUpdate) -> None:
         grid = _grid_of(msg)
@@ -156,11 +158,14 @@ class PlanNode(Node):
             return
         first = self.pose is None
         self.pose, self.pose_t = p, msg.t
-        if first and self.planner.goals:
+        if first and self.planner.goals and not self.resuming:
             await self.replan()        # no_pose -> a path at once; later poses wait for the cycle
 
     @on("plan.goal", start="latest")
     async def on_goal(self, msg: PlanGoal) -> None:
+        if msg.source == self.name and msg.seq in self._own_goals:
+            self._own_goals.discard(msg.seq)      # a goal set over HTTP, already in force
+            return
         if not msg.goals:
             self.clear_goals()
         else:
@@ -171,7 +176,8 @@ class PlanNode(Node):
                 self.planner.clear_goals()
                 self.label = msg.label
                 self.rejected_goal = str(e)
-        await self.replan()
+        if not self.resuming:
+            await self.replan()
 
     @on("plan.distances.request")
     async def on_distances(self, msg: DistanceQuery) -> None:
@@ -203,6 +209,15 @@ class PlanNode(Node):
         self.label = label
         self.rejected_goal = ""
         self.planner.iterate(self.settings.max_sweeps)
+
+    async def record_goal(self) -> None:
+        """A goal set or cleared over HTTP goes on plan.goal too: the bus holds the goal in force, so a
+        restarted planner (kill -9) takes it up again."""
+        pl = self.planner
+        msg = PlanGoal(t=self.clock.now(), goals=[Pose(x=g.x, y=g.y, theta=g.theta) for g in pl.goals],
+                       tolerance=pl.tolerance, label=self.label)
+        await self.publish("plan.goal", msg)
+        self._own_goals.add(msg.seq)
 
     def clear_goals(self) -> None:
         self.planner.clear_goals()

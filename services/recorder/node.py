@@ -266,7 +266,7 @@ class RecorderNode(Node):
             self._log("/tf/odom", lambda: convert.odom_transform(msg), msg.t)
             self._log("/odom", lambda: convert.pose_in_frame(msg.t, msg, convert.ODOM), msg.t)
 
-    @on("localize.belief")
+    @on("localize.belief", start="new")
     def on_belief(self, msg: Belief) -> None:
         if not self.sinks:
             return
@@ -275,7 +275,7 @@ class RecorderNode(Node):
         self._log("/localize/hypotheses", lambda: convert.hypotheses(msg), msg.t)
         self._log("/localize/uncertainty", lambda: convert.uncertainty_ellipse(msg), msg.t)
 
-    @on("map.update")
+    @on("map.update", start="new")
     def on_map(self, msg: MapUpdate) -> None:
         ok = self.mosaic.apply(msg.ix0, msg.iy0, msg.ix1, msg.iy1, np.asarray(msg.cells), msg.resolution,
                                (msg.origin_x, msg.origin_y), (msg.ny, msg.nx), msg.full)
@@ -291,12 +291,12 @@ class RecorderNode(Node):
         self._log("/map/integrated", lambda: convert.occupancy_grid(t, self.mosaic.cells, self.mosaic.origin,
                                                            self.mosaic.resolution), t)
 
-    @on("map.boundary")
+    @on("map.boundary", start="new")
     def on_boundary(self, msg: BoundaryUpdate) -> None:
         if self.sinks:
             self._log("/boundary", lambda: convert.boundary(msg), msg.t)
 
-    @on("plan.path", latest_only=True)
+    @on("plan.path", latest_only=True, start="new")
     def on_path(self, msg: PlanPath) -> None:
         if self.sinks:
             self._log("/plan/path", lambda: convert.path_line(msg), msg.t)
@@ -306,13 +306,13 @@ class RecorderNode(Node):
         if self.sinks:
             self._log("/plan/value", lambda: convert.value_grid(msg), msg.t)
 
-    @on("detection.people", latest_only=True)
+    @on("detection.people", latest_only=True, start="new")
     def on_people(self, msg: DetectedPeople) -> None:
         if self.sinks:
             xy = np.asarray(msg.tracks, dtype=np.float64).reshape(-1, 6)[:, :2]
             self._log("/people", lambda: convert.people(msg.t, xy, msg.ids, "people", (1.0, 0.5, 0.1, 0.8)), msg.t)
 
-    @on("tasks.state")
+    @on("tasks.state", start="new")
     def on_tasks(self, msg: TasksState) -> None:
         if self.sinks and msg.text:
             self._log("/tasks/log", lambda: convert.mode_log(msg.t, msg.text, "tasks"), msg.t)

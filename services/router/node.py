@@ -26,7 +26,7 @@ from shared.bus import FIELD, Bus, BusError, parse_id
 from shared.clock import Clock
 from shared.config import Settings
 from shared.messages import schema_for
-from shared.node import HandlerStats, Node
+from shared.node import STATE_TOPICS, HandlerStats, Node
 
 GROUP = "router"
 VIA = b"via"
@@ -125,7 +125,10 @@ class RouterNode(Node):
         for d in self._sources(side):
             for topic in self.routes.streams(d):
                 if topic not in self.since[d]:
-                    self.since[d][topic] = await bus.last_id(topic)
+                    last = await bus.last_id(topic)
+                    # a state topic's newest message crosses again on start: one published while the router
+                    # was down (kill -9) would otherwise never reach the far side (colli.mode, map.boundary)
+                    self.since[d][topic] = _before(last) if topic in STATE_TOPICS else last
             for topic in self.routes.work(d):
                 await bus.create_group(topic, GROUP)
         for d in self._dests(side):
@@ -365,6 +368,14 @@ class RouterNode(Node):
         r["link"] = {d: {t: {"delivered": v["delivered"], "bytes": v["bytes"], "drops": v["drops"]}
                          for t, v in f["topics"][d].items()} for d in DIRECTIONS}
         return r
+
+
+def _before(entry_id: str) -> str:
+    """The stream id just before `entry_id` (reading after it yields that entry again)."""
+    ms, seq = parse_id(entry_id)
+    if seq > 0:
+        return f"{ms}-{seq - 1}"
+    return f"{ms - 1}-18446744073709551615" if ms > 0 else "0-0"
 
 
 def make_node(bus: Bus, clock: Clock, settings: Any = None, offboard: Bus | None = None) -> RouterNode:
