@@ -64,15 +64,17 @@ def _ping(port: int) -> bool:
 
 
 def start_redis_server(workdir: str | Path, port: int | None = None, timeout: float = 10.0,
-                       preexec_fn=None) -> RedisServer:
-    """Start redis-server on loopback (no persistence) and wait until it answers PING."""
+                       preexec_fn=None, persist: bool = False) -> RedisServer:
+    """Start redis-server on loopback and wait until it answers PING. Without `persist` nothing is kept; with
+    it, an append-only file in `workdir` (fsync every second) brings every stream back when it restarts."""
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     port = port or free_port()
     log = open(workdir / "redis.log", "ab")
+    aof = ["--appendonly", "yes", "--appendfsync", "everysec"] if persist else ["--appendonly", "no"]
     proc = subprocess.Popen(
         [redis_server_binary(), "--port", str(port), "--bind", "127.0.0.1", "--save", "",
-         "--appendonly", "no", "--dir", str(workdir), "--databases", "16", "--protected-mode", "yes"],
+         *aof, "--dir", str(workdir), "--databases", "16", "--protected-mode", "yes"],
         stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=preexec_fn)
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

@@ -134,7 +134,11 @@ class Supervisor:
             self.redis_urls = (on or off, off or on)
             self.say(f"using Redis {self.redis_urls[0]} (on-board) and {self.redis_urls[1]} (off-board)")
             return
-        self.redis = start_redis_server(self.vdir / "redis", preexec_fn=_die_with_parent)
+        # a new run starts from empty buses; within the run the append-only file brings them back after a
+        # restart of Redis (kill -9 or `rhino chaos`): nothing acknowledged is lost with it
+        for old in (self.vdir / "redis").glob("appendonly*"):
+            old.unlink()
+        self.redis = start_redis_server(self.vdir / "redis", preexec_fn=_die_with_parent, persist=True)
         # one embedded server holds both buses as two databases; the router joins them (DESIGN §5)
         self.redis_urls = (f"{self.redis.url}/0", f"{self.redis.url}/1")
         self.say(f"embedded redis-server pid {self.redis.proc.pid} on {self.redis.url} "
@@ -262,7 +266,8 @@ class Supervisor:
                 self.write_state()
         if self.redis is not None and self.redis.proc.poll() is not None and not self._stopping:
             self.say("the embedded redis-server died; restarting it on the same port")
-            self.redis = start_redis_server(self.vdir / "redis", port=self.redis.port, preexec_fn=_die_with_parent)
+            self.redis = start_redis_server(self.vdir / "redis", port=self.redis.port, preexec_fn=_die_with_parent,
+                                            persist=True)
             self.write_state()
 
     def run(self) -> int:

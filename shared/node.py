@@ -293,9 +293,7 @@ class Node:
         if self.running:
             return
         self._resolve_periods()
-        await self.setup()
-        await self._init_since()
-        await self._take_initial()      # the restored state first: no cycle runs on an empty one
+        await self._restore()
         now = self.clock.now()
         self.started_at = now
         for p in self._periodics:
@@ -306,6 +304,23 @@ class Node:
         self.running = True
         self.log.info("%s started: reads %s, %d periodic handlers", self.name, self.topics or "nothing",
                       len(self._periodics))
+
+    async def _restore(self, patience: float = 30.0) -> None:
+        """setup, then the newest state from the bus; retried while Redis restarts (up to `patience` s)."""
+        deadline = time.monotonic() + patience
+        delay = 0.1
+        while True:
+            try:
+                await self.setup()
+                await self._init_since()
+                await self._take_initial()      # the restored state first: no cycle runs on an empty one
+                return
+            except BusError as e:
+                if time.monotonic() + delay > deadline:
+                    raise
+                self.log.warning("%s: the bus is away while starting (%s); again in %.1f s", self.name, e, delay)
+                await asyncio.sleep(delay)
+                delay = min(delay * 2, 2.0)
 
     async def stop(self, timeout: float = 5.0) -> None:
         """Cancel every handler task and wait for them (at most `timeout`), then tear down."""

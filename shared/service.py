@@ -22,7 +22,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Strict
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from shared.bus import Bus, RedisBus
+from shared.bus import Bus, BusError, RedisBus
 from shared.clock import Clock, WallClock
 from shared.config import ConfigError, Settings
 from shared.errors import RhinoError
@@ -142,6 +142,13 @@ def create_service(name: str, settings: Settings, make_node: NodeFactory,
     @app.exception_handler(RhinoError)
     async def _rhino_error(request: Request, exc: RhinoError) -> JSONResponse:
         return JSONResponse(exc.as_dict(), status_code=exc.status)
+
+    @app.exception_handler(BusError)
+    async def _bus_down(request: Request, exc: BusError) -> JSONResponse:
+        # Redis restarting: nothing was taken, the client may try again (never a 500)
+        log.warning("%s %s: the bus is unavailable: %s", request.method, request.url.path, exc)
+        return JSONResponse({"error": "bus_unavailable", "detail": "the message bus is unavailable; try again"},
+                            status_code=503, headers={"retry-after": "1"})
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(request: Request, exc: RequestValidationError) -> JSONResponse:

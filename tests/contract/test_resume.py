@@ -228,3 +228,51 @@ def test_router_restarted_forwards_the_newest_state_published_while_it_was_down(
     assert [m.mode for _, m in on_probe.read("colli.mode")] == ["web", "guide"]
     on_probe.close()
     off_probe.close()
+
+
+async def test_a_starting_node_takes_the_newest_state_and_replays_from_the_newest_snapshot(redis_url):
+    from shared.bus import RedisBus
+    from shared.clock import WallClock
+    from shared.messages import PlanGoal
+    from shared.node import Node, on, periodic
+
+    class Reader(Node):
+        name = "reader"
+
+        def __init__(self, bus, clock):
+            super().__init__(bus, clock)
+            self.maps: list[tuple[bool, int]] = []
+            self.goals: list[str] = []
+            self.cycles_before_state = 0
+
+        @on("map.update")
+        def on_map(self, m):
+            assert self.resuming == (not self.running)
+            self.maps.append((m.full, m.ix1))
+
+        @on("plan.goal")
+        def on_goal(self, m):
+            self.goals.append(m.label)
+
+        @periodic(0.05)
+        def tick(self):
+            if not self.goals:
+                self.cycles_before_state += 1
+
+    bus = RedisBus(redis_url)
+    occ = np.zeros((2, 2), np.float32)
+    for full, ix1 in [(True, 1), (False, 2), (True, 3), (False, 4), (False, 5)]:
+        await bus.publish("map.update", map_update(occ if not full else np.zeros((208, 208), np.float32),
+                                                   (0, 0, 208, 208) if full else (0, 0, 2, 2), full)
+                          .model_copy(update={"ix1": 208 if full else ix1, "version": ix1}))
+    for label in ("a", "b"):
+        await bus.publish("plan.goal", PlanGoal(t=time.time(), label=label))
+    node = Reader(bus, WallClock())
+    await node.start()
+    try:
+        assert node.goals == ["b"]                                        # the newest state only
+        assert node.maps == [(True, 208), (False, 4), (False, 5)]          # from the newest full map, in order
+        assert node.resumed == {"map.update": 3, "plan.goal": 1} and node.cycles_before_state == 0
+    finally:
+        await node.stop()
+        await bus.close()
