@@ -356,6 +356,14 @@ class Chaos:
                 break
             time.sleep(1.0)
         truth = self.status("sim")
+        try:
+            world = httpx.get(f"{self.url('sim')}/truth", timeout=5.0).json()
+        except (httpx.HTTPError, ValueError):
+            world = {}
+        kinds: dict[str, int] = {}
+        for c in world.get("contacts", []):
+            kinds[str(c.get("what", "?"))] = kinds.get(str(c.get("what", "?")), 0) + 1
+        plan, tasks_st = self.status("plan"), self.status("tasks")
         acked = [r for r in self.requests if r.acked_t is not None]
         down_acked = [r for r in acked if r.tasks_down]
         restarts: dict[str, list[float | None]] = {}
@@ -378,6 +386,9 @@ class Chaos:
             "kills": len(self.fig.kills), "restart_s": restarts,
             "redis_restart_s": self.fig.redis_restart_s, "link_cut_s": self.fig.link_cut_s,
             "first_request": self.requests[0].outcome if self.requests else None,
+            "collisions_by_kind": kinds, "distance_m": round(float(world.get("distance", 0.0)), 2),
+            "end": {"plan": plan.get("state"), "tasks": tasks_st.get("text"), "mode": tasks_st.get("mode"),
+                    "current": tasks_st.get("current")},
         }
         out["chaos_requests_lost"] = out["requests_lost"]
         return out

@@ -63,6 +63,22 @@ class BaseNode(Node):
         self.clamped = 0
         self.refused = 0
 
+    async def setup(self) -> None:
+        """Resume after a restart (kill -9): the odometry pose goes on from this service's newest odom, at the
+        encoder counts it came from, so that readers see no jump back to the origin."""
+        env = await self.bus.latest("odom")
+        if env is None:
+            return
+        o = env.msg
+        self.odometer.x, self.odometer.y, self.odometer.theta = o.x, o.y, o.theta
+        for rid, fields in await self.bus.tail_raw("hw.encoders", 400):
+            enc = self.bus._decode("hw.encoders", rid, fields)
+            if enc is not None and enc.msg.t == o.t:
+                self.odometer._last, self.odometer._last_t = (enc.msg.trans_ticks, enc.msg.rot_ticks), enc.msg.t
+                break
+        self.log.info("odometry resumed at (%.3f, %.3f, %.3f)%s", o.x, o.y, o.theta,
+                      "" if self.odometer._last is not None else " without its encoder counts")
+
     # --- commands ------------------------------------------------------------------------------
     @on("base.cmd")
     async def on_cmd(self, msg: VelocityCommand) -> None:

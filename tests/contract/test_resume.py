@@ -276,3 +276,25 @@ async def test_a_starting_node_takes_the_newest_state_and_replays_from_the_newes
     finally:
         await node.stop()
         await bus.close()
+
+
+def test_base_resumes_the_odometry_pose_and_counts_the_motion_while_it_was_down(redis_url):
+    from services.base.app import create_app
+    from services.base.node import BaseSettings
+    from shared.messages import EncoderTicks
+
+    settings = BaseSettings(onboard_redis=redis_url, offboard_redis=redis_url)
+    probe = Probe(redis_url)
+    t0 = time.time()
+    with TestClient(create_app(settings)):
+        since = probe.last_id("odom")
+        for k in range(6):                       # 0.1 m per 0.2 s, straight ahead
+            probe.publish("hw.encoders", EncoderTicks(t=t0 + 0.2 * k, trans_ticks=1000 * k, rot_ticks=0, source="sim"))
+        last = probe.wait_for("odom", lambda m: abs(m.t - (t0 + 1.0)) < 1e-6, since=since)
+        assert last.x == pytest.approx(0.5)
+    with TestClient(create_app(settings)):       # down for 1 s, in which the robot drove 0.3 m more
+        since = probe.last_id("odom")
+        probe.publish("hw.encoders", EncoderTicks(t=t0 + 2.0, trans_ticks=8000, rot_ticks=0, source="sim"))
+        nxt = probe.wait_for("odom", since=since)
+        assert nxt.x == pytest.approx(0.8) and nxt.y == pytest.approx(0.0)
+    probe.close()
