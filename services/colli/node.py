@@ -34,7 +34,8 @@ from services.colli.people import PeopleView, PeopleWatch
 from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
-from shared.geometry import angle_diff, compose, normalize_angle, relative, transform_points
+from shared.geometry import angle_diff, compose, relative, transform_points
+from shared.history import PoseEstimate, PoseHistory
 from shared.messages import (
     BaseState,
     BeamLabels,
@@ -117,41 +118,8 @@ class ModeError(core.ColliError):
     code = "invalid_mode"
 
 
-class OdomHistory:
-    """The last few seconds of odometry: the pose at any recent time, to carry old readings to now."""
-
-    def __init__(self, seconds: float = 5.0) -> None:
-        self.seconds = seconds
-        self.t: deque[float] = deque()
-        self.pose: deque[tuple[float, float, float]] = deque()
-
-    def add(self, t: float, x: float, y: float, theta: float) -> None:
-        if self.t and t < self.t[-1]:
-            return                      # out of order: keep the history monotonic
-        self.t.append(t)
-        self.pose.append((x, y, theta))
-        while self.t and self.t[0] < t - self.seconds:
-            self.t.popleft()
-            self.pose.popleft()
-
-    def latest(self) -> tuple[float, float, float] | None:
-        return self.pose[-1] if self.pose else None
-
-    def at(self, t: float) -> tuple[float, float, float] | None:
-        """The pose at t, interpolated; the oldest / newest one beyond the history."""
-        if not self.t:
-            return None
-        ts = self.t
-        if t <= ts[0]:
-            return self.pose[0]
-        if t >= ts[-1]:
-            return self.pose[-1]
-        i = int(np.searchsorted(np.fromiter(ts, float, len(ts)), t))
-        t0, t1 = ts[i - 1], ts[i]
-        a, b = self.pose[i - 1], self.pose[i]
-        f = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
-        th = a[2] + f * float(angle_diff(b[2], a[2]))
-        return (a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]), float(normalize_angle(th)))
+def _xyt(p: PoseEstimate | None) -> tuple[float, float, float] | None:
+    return None if p is None else (p.x, p.y, p.theta)
 
 
 class ColliNode(Node):
@@ -181,7 +149,7 @@ class ColliNode(Node):
         self.mode: str = s.mode
         self.v_max = {"guide": s.guide_v_max, "web": s.web_v_max}
         self.virtual_sensors = s.virtual_sensors
-        self.odom = OdomHistory()
+        self.odom = PoseHistory(horizon=5.0)      # the last seconds of odometry, to carry readings to now
         self.odom_msg: Odometry | None = None
         self.scan: LaserScan | None = None
         self.sonar: RangeScan | None = None
@@ -241,7 +209,7 @@ class ColliNode(Node):
         if not all(math.isfinite(x) for x in (msg.x, msg.y, msg.theta, msg.v, msg.w)):
             self._reject("odometry with non-finite values")
             return
-        self.odom.add(msg.t, msg.x, msg.y, msg.theta)
+        self.odom.add(PoseEstimate(msg.t, msg.x, msg.y, msg.theta))
         self.odom_msg = msg
 
     @on("laser.scan", latest_only=True)
@@ -325,7 +293,7 @@ class ColliNode(Node):
         t = self.turn
         if t is None or self.plan is None or self.plan.state != "arrived" or self.mode in ("stop", "manual"):
             return None
-        pose, _ = self._pose_now(self.odom.latest())
+        pose, _ = self._pose_now(_xyt(self.odom.latest()))
         if pose is None or now - t.t > 60.0 or (t.id and self.plan.label != t.id):
             self.turn = None
             return None
@@ -409,7 +377,7 @@ class ColliNode(Node):
     def decide(self, now: float) -> tuple[ColliState, tuple[float, float] | None]:
         """The decision for `now` from the latest inputs: the state to publish and the command (None: manual)."""
         p = self.params
-        odom_now = self.odom.latest()
+        odom_now = _xyt(self.odom.latest())
         obstacles = self._real_obstacles(odom_now)
         pose_now, hyps = self._pose_now(odom_now)
         readings = self.sensors.readings(hyps) if hyps is not None else None
@@ -475,7 +443,7 @@ class ColliNode(Node):
         if b is None:
             return None, None
         motion = np.zeros(3)
-        then = self.odom.at(b.t)
+        then = _xyt(self.odom.interpolate(b.t))
         if odom_now is not None and then is not None:
             motion = relative(then, odom_now)     # the robot's motion since the belief, in its frame then
         pose = compose((b.pose.x, b.pose.y, b.pose.theta), motion)
@@ -532,7 +500,7 @@ class ColliNode(Node):
     def _motion(self, odom_now, odom_then: Pose | None, t: float) -> np.ndarray | None:
         if odom_now is None:
             return None
-        then = (odom_then.x, odom_then.y, odom_then.theta) if odom_then is not None else self.odom.at(t)
+        then = (odom_then.x, odom_then.y, odom_then.theta) if odom_then is not None else _xyt(self.odom.interpolate(t))
         return core.motion_between(then, odom_now) if then is not None else None
 
     def _labelled_people(self, odom_now) -> np.ndarray | None:

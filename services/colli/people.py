@@ -24,6 +24,7 @@ import numpy as np
 from services.colli import core
 from services.colli.core import DwaParams, KnownSolids, Obstacles, VirtualReadings
 from shared.geometry import angle_diff, normalize_angle, transform_points
+from shared.people import cluster_endpoints, match_nearest
 
 
 def press_bearing(obstacles: Obstacles, params: DwaParams) -> float | None:
@@ -57,39 +58,6 @@ def brace_heading(push_from: float, readings: VirtualReadings | None, params: Dw
 def boundary_near(readings: VirtualReadings | None, params: DwaParams) -> bool:
     """Whether the operational boundary is within params.brace of the robot."""
     return readings is not None and bool((readings.boundary < min(params.brace, readings.max_range)).any())
-
-
-def group_people(xy: np.ndarray, gap: float) -> np.ndarray:
-    """Labels (N,) that split points given in scan order into people: a new person wherever two consecutive
-    points lie more than `gap` apart (the scan wraps round, so the last and the first may be one person)."""
-    p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    if len(p) == 0:
-        return np.zeros(0, dtype=np.int64)
-    step = np.hypot(*np.diff(p, axis=0).T)
-    labels = np.concatenate([[0], np.cumsum(step > gap)])
-    if len(p) > 2 and labels[-1] > 0 and math.hypot(*(p[-1] - p[0])) <= gap:
-        labels[labels == labels[-1]] = 0
-        labels = np.unique(labels, return_inverse=True)[1]
-    return labels.astype(np.int64)
-
-
-def match_people(current: np.ndarray, previous: np.ndarray, gate: float) -> np.ndarray:
-    """For each current centroid (M, 2) the index of the previous one (P, 2) it continues, -1 for none:
-    one to one, nearest pairs first, no pair farther apart than `gate`."""
-    cur = np.asarray(current, dtype=np.float64).reshape(-1, 2)
-    prev = np.asarray(previous, dtype=np.float64).reshape(-1, 2)
-    out = np.full(len(cur), -1, dtype=np.int64)
-    if not len(cur) or not len(prev):
-        return out
-    d = np.hypot(cur[:, None, 0] - prev[None, :, 0], cur[:, None, 1] - prev[None, :, 1])
-    taken = np.zeros(len(prev), dtype=bool)
-    for flat in np.argsort(d, axis=None, kind="stable"):
-        i, j = divmod(int(flat), len(prev))
-        if d[i, j] > gate:
-            break
-        if out[i] < 0 and not taken[j]:
-            out[i], taken[j] = j, True
-    return out
 
 
 def stop_short_speed(nearest: np.ndarray, velocity: np.ndarray, params: DwaParams) -> float:
@@ -242,7 +210,7 @@ class PeopleWatch:
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """track(), and which person (N,) each point belongs to."""
         xy = np.asarray(laser_xy, dtype=np.float64).reshape(-1, 2)
-        labels = group_people(xy, self.group_gap)
+        labels = cluster_endpoints(xy, self.group_gap)          # shared.people: one grouping of endpoints
         m = int(labels.max()) + 1 if len(labels) else 0
         count = np.bincount(labels, minlength=m)
         centroid = np.column_stack([np.bincount(labels, xy[:, 0], m), np.bincount(labels, xy[:, 1], m)]
@@ -262,7 +230,7 @@ class PeopleWatch:
         prev_t, prev_c, prev_v, prev_moved = self._prev
         dt = now - prev_t
         if 0.0 < dt <= 1.0 and len(prev_c):
-            j = match_people(world, prev_c, self.max_speed * dt)
+            j = match_nearest(prev_c, world, self.max_speed * dt)
             ok = j >= 0
             measured = (world[ok] - prev_c[j[ok]]) / dt
             vel[ok] = self.smoothing * prev_v[j[ok]] + (1.0 - self.smoothing) * measured

@@ -1,13 +1,18 @@
-"""The motion planner of §4.2: value iteration over the integrated occupancy map, any-time, with selective
-reset (step 4) and a bounding box (step 5), steepest descent (step 3) and clearance post-processing
-(Fig. 20), plus the cost between poses for the task planner.
+"""The motion planner of §4.2: the values of value iteration over the integrated occupancy map, with
+selective reset (step 4) and a bounding box (step 5), the path from the robot (step 3) and clearance
+post-processing (Fig. 20), plus the cost between poses for the task planner.
+
+One search gives every value (kernels.search, label-setting from the goals: value iteration's fixed point,
+exactly): for the path, a search that stops when the robot's cell is final; for the whole value function
+(pictures, a robot inside an obstacle or enclosed, the task planner's distances) one over every cell,
+resumed after a selective reset only from the values round what changed.
 
 Cost model: a step into cell n costs its length (resolution, or sqrt(2) * resolution diagonally) times
 (1 + alpha * P(n)), so free paths cost their geometric length and uncertain cells are avoided (§4.2:
 "the cost for traversing a grid cell is proportional to its occupancy value"). Cells whose centre lies
 closer than the robot's radius to an occupied cell (P > threshold, taken as a square) are impassable:
 the configuration space of a circular robot. V(x) is the cost from x to the nearest goal; inf means
-no path (or, before convergence, none found yet).
+no path.
 
 Pure: arrays and dataclasses in, arrays out; no bus, no clock. The hot loops are in kernels.py.
 """
@@ -122,6 +127,7 @@ class PlannerParams:
     escape_radius: float = 0.45        # m; a robot inside the C-space obstacle plans from the nearest free cell
     near_field: float = 1.2            # m; mapped (non-CAD) obstacles this close cannot enclose the robot
     max_reset_fraction: float = 0.1    # a selective reset larger than this part of the grid starts over instead
+    smooth_near: float = 4.0           # m of the path from the robot that the post-processing pushes for clearance
 
     def __post_init__(self) -> None:
         checks = [(self.robot_radius > 0, "robot_radius > 0"), (self.alpha >= 0, "alpha >= 0"),
@@ -129,7 +135,8 @@ class PlannerParams:
                   (self.clearance >= self.robot_radius, "clearance >= robot_radius"),
                   (0 <= self.deadband < 0.5, "0 <= deadband < 0.5"), (self.path_spacing > 0, "path_spacing > 0"),
                   (self.escape_radius >= 0, "escape_radius >= 0"), (self.near_field >= 0, "near_field >= 0"),
-                  (0 < self.max_reset_fraction <= 1, "0 < max_reset_fraction <= 1")]
+                  (0 < self.max_reset_fraction <= 1, "0 < max_reset_fraction <= 1"),
+                  (self.smooth_near > 0, "smooth_near > 0")]
         for ok, what in checks:
             if not (ok and all(math.isfinite(v) for v in (self.robot_radius, self.alpha, self.clearance))):
                 raise ValueError(f"PlannerParams: expected {what}")
@@ -178,7 +185,8 @@ class CostMap:
                 raise InvalidMap(f"step costs of shape {c.shape} for a grid of shape {grid.shape}")
             self.c = c.copy()
             self.cd = SQRT2 * self.c
-        self.version = 0
+        self.version = 0            # every change of a step cost
+        self.cspace_version = 0     # only when a cell became passable or impassable
 
     @property
     def cspace_clearance(self) -> np.ndarray:
@@ -257,6 +265,8 @@ class CostMap:
         before = self.c[ys, xs].copy()
         self._costs(region)
         self.version += 1
+        if not np.array_equal(np.isinf(before), np.isinf(self.c[ys, xs])):
+            self.cspace_version += 1
         return Box.of_mask(before != self.c[ys, xs], region.x0, region.y0)
 
     def replace(self, occupancy: np.ndarray) -> Box:
@@ -292,7 +302,10 @@ class IterationStats:
 
 
 class ValueFunction:
-    """V over a cost map for a set of goal cells (§4.2 steps 1, 2, 4, 5)."""
+    """V over a cost map for a set of goal cells (§4.2 steps 1, 2 and 4): the planner's one search
+    (kernels.search) from the goals over every reachable cell gives value iteration's fixed point;
+    after a selective reset (step 4) the search resumes only from the kept values round the reset and
+    changed cells (the bounding box of step 5), so a change far from every path touches few cells."""
 
     def __init__(self, costmap: CostMap, goal_cells: list[tuple[int, int]]) -> None:
         self.costmap = costmap
@@ -301,10 +314,15 @@ class ValueFunction:
         self.is_goal = np.zeros(g.shape, dtype=np.bool_)
         for ix, iy in self.goal_cells:
             self.is_goal[iy, ix] = True
+        n = g.nx * g.ny
         self.V = np.empty(g.shape, dtype=np.float64)
+        self._nxt = np.empty(n, dtype=np.int64)
+        self._key = np.empty(n, dtype=np.float64)
+        self._heap = np.empty(n, dtype=np.int64)
+        self._pos = np.empty(n, dtype=np.int64)
+        self._stamp = np.ones(n, dtype=np.int32)        # every cell valid (generation 1): V is kept whole
         self.stats = IterationStats()
-        self._box = np.zeros(4, dtype=np.int64)
-        self._dir = np.ones(1, dtype=np.int64)
+        self._seeds: np.ndarray | None = None           # cells the search resumes from (None: up to date)
         self._queued: np.ndarray | None = None
         self._stack: np.ndarray | None = None
         self.restarts = 0
@@ -312,41 +330,44 @@ class ValueFunction:
 
     @property
     def converged(self) -> bool:
-        return bool(self._box[0] > self._box[2] or self._box[1] > self._box[3])
+        return self._seeds is None
 
     @property
     def pending(self) -> Box:
-        """Cells whose value may still change."""
-        return Box(*(int(v) for v in self._box))
+        """Cells the next search starts from (empty when V is up to date)."""
+        if self._seeds is None or not len(self._seeds):
+            return Box()
+        nx = self.costmap.grid.nx
+        ys, xs = self._seeds // nx, self._seeds % nx
+        return Box(int(xs.min()), int(ys.min()), int(xs.max()), int(ys.max()))
 
     def initialize(self) -> None:
-        """Step 1: 0 at the goals, inf everywhere else."""
+        """Step 1: 0 at the goals, inf everywhere else; the search from the goals is due."""
         self.V.fill(np.inf)
-        box = Box()
         g = self.costmap.grid
-        for ix, iy in self.goal_cells:
-            self.V[iy, ix] = 0.0
-            box = box.union(Box(ix, iy, ix, iy))
-        self._set_box(box.grow(1, g.nx, g.ny))
-        self._dir[0] = 1
+        self._seeds = np.array([iy * g.nx + ix for ix, iy in self.goal_cells], dtype=np.int64)
         self.stats = IterationStats()
 
-    def _set_box(self, box: Box) -> None:
-        self._box[:] = box.as_array() if not box.empty else (1, 1, 0, 0)
-
     def iterate(self, max_sweeps: int = 1_000_000) -> bool:
-        """Steps 2 and 5: Gauss-Seidel sweeps over the bounding box until nothing changes (or the budget)."""
-        cm = self.costmap
-        st = np.zeros(3, dtype=np.int64)
-        done = kernels.iterate(self.V, cm.c, cm.cd, self._box, self._dir, int(max_sweeps), st)
-        self.stats.sweeps += int(st[0])
-        self.stats.touched += int(st[1])
-        self.stats.changed += int(st[2])
-        return bool(done)
+        """Steps 2 and 5: the search from the pending cells until every value is final (one call; exact,
+        so there is no any-time budget left to spend: `max_sweeps` is kept for the callers)."""
+        if self._seeds is None:
+            return True
+        seeds = self._seeds
+        vals = np.where(self.is_goal.ravel()[seeds], 0.0, self.V.ravel()[seeds])
+        self._pos.fill(-1)
+        _, settled = kernels.search(self.costmap.c, seeds, vals, -1, self.costmap.grid.resolution, self._stamp, 1,
+                                    self.V.reshape(-1), self._nxt, self._key, self._heap, self._pos)
+        self.stats.sweeps += 1
+        self.stats.touched += int(settled)
+        self.stats.changed += int(settled)
+        self._seeds = None
+        return True
 
     def selective_reset(self, changed: Box, max_fraction: float = 0.1) -> Box:
         """Step 4 after the costs in `changed` moved: reset the values that became too small, keep the
-        rest, and widen the bounding box to where values may change. Returns the box of reset cells.
+        rest, and resume the search from the kept values round the reset and changed cells. Returns the
+        box of reset cells.
 
         When more than `max_fraction` of the grid would be reset, starting over (step 1) is cheaper than
         resetting cell by cell; both give the same values."""
@@ -371,7 +392,15 @@ class ValueFunction:
             return Box(0, 0, g.nx - 1, g.ny - 1)
         reset = Box(*(int(v) for v in out[:4]))
         self.stats.reset += int(out[4])
-        self._set_box(self.pending.union(reset.union(changed).grow(1, g.nx, g.ny)))
+        # Every kept value that could lower a neighbour now: those next to a reset cell or to a cell whose
+        # step cost changed (elsewhere the values already satisfy the update rule).
+        box = reset.union(changed).grow(1, g.nx, g.ny)
+        ys, xs = box.slices()
+        yy, xx = np.nonzero(np.isfinite(self.V[ys, xs]))
+        new = (yy + box.y0) * g.nx + (xx + box.x0)
+        goals = np.array([iy * g.nx + ix for ix, iy in self.goal_cells], dtype=np.int64)
+        self._seeds = np.unique(np.concatenate([new.astype(np.int64), goals] +
+                                               ([] if self._seeds is None else [self._seeds])))
         return reset
 
     def at(self, ix: int, iy: int) -> float:
@@ -418,7 +447,13 @@ class MotionPlanner:
         self.goals: list[Goal] = []
         self.tolerance = 0.3
         self.vf: ValueFunction | None = None
+        self.query = QueryPlanner(self.params)
+        # The cost between poses for the task planner, one value function per target, kept until the
+        # configuration space changes (a cell becomes passable or impassable): a map.update that only moves
+        # probabilities (people walking about, uncertain cells) changes costs by little, and the tasks
+        # rank tours with them; recomputing each per map.update would answer every query from scratch.
         self._distance_cache: OrderedDict[tuple[int, int, int], np.ndarray] = OrderedDict()
+        self.distance_computed = 0
 
     @property
     def grid(self) -> GridSpec:
@@ -467,8 +502,6 @@ class MotionPlanner:
         """A changed region of the integrated map: new costs, then selective reset (step 4) of the goals'
         value function and of nothing else. Returns (cells whose cost changed, cells reset)."""
         changed = self.costmap.update(ix0, iy0, ix1, iy1, cells)
-        if not changed.empty:
-            self._distance_cache.clear()
         reset = (self.vf.selective_reset(changed, self.params.max_reset_fraction) if self.vf is not None
                  else Box())
         return changed, reset
@@ -478,7 +511,9 @@ class MotionPlanner:
 
     @property
     def converged(self) -> bool:
-        return self.vf is None or self.vf.converged
+        """Always: every answer comes from an exact search (the whole value function is brought up to date
+        when it is read)."""
+        return True
 
     # paths ---------------------------------------------------------------------------------------
     def start_cell(self, x: float, y: float) -> tuple[int, int] | None:
@@ -505,35 +540,47 @@ class MotionPlanner:
             return None
         return int(xx[k] + x0), int(yy[k] + y0)
 
+    def values(self) -> ValueFunction | None:
+        """The goals' whole value function, brought up to date (for pictures, and where the robot stands
+        in an obstacle or is enclosed); None without goals."""
+        if self.vf is not None:
+            self.vf.iterate()
+        return self.vf
+
     def plan(self, x: float, y: float) -> PlanResult:
-        """Step 3: the path from the robot's position by steepest descent, post-processed for clearance."""
+        """Step 3: the path from the robot's position, post-processed for clearance. From a passable cell,
+        one search from the goals that stops at the robot (QueryPlanner on this cost map, its clearance
+        tiles kept); otherwise the whole value function decides where to start (escape, near field)."""
         empty = np.zeros((0, 2))
         if self.vf is None or not self.goals:
             return PlanResult("no_goal", empty, converged=True)
-        vf = self.vf
-        converged = vf.converged
         d = [math.hypot(gl.x - x, gl.y - y) for gl in self.goals]
         k_near = int(np.argmin(d))
         if d[k_near] <= self.tolerance:
             return PlanResult("arrived", np.array([[x, y], [self.goals[k_near].x, self.goals[k_near].y]]),
-                              goal=k_near, cost=0.0, converged=converged)
+                              goal=k_near, cost=0.0, converged=True)
+        g, cm = self.grid, self.costmap
+        ix, iy = g.world_to_cell(x, y)
+        if g.contains_cell(ix, iy) and cm.passable[iy, ix]:
+            res = self.query.plan(g, cm.c, cm.occupied, (x, y), [(gl.x, gl.y) for gl in self.goals],
+                                  tiles=(cm._clear, cm._tiles, cm.tile))
+            if res.state == "ok":
+                return res
+        vf = self.values()
         start = self.start_cell(x, y)
         lead: tuple[int, int] | None = None
-        if (start is None or not np.isfinite(vf.V[start[1], start[0]])) and converged:
+        if start is None or not np.isfinite(vf.V[start[1], start[0]]):
             lead = self.near_field_escape(x, y)
             if lead is not None:
                 start = lead
         if start is None or not np.isfinite(vf.V[start[1], start[0]]):
-            if converged:
-                why = ("the robot is outside the map" if not self.grid.contains_cell(*self.grid.world_to_cell(x, y))
-                       else "no path from the robot to any goal: passages blocked or the robot is enclosed")
-                return PlanResult("unreachable", empty, converged=True, reason=why)
-            return PlanResult("planning", empty, converged=False, reason="value iteration has not reached the robot")
+            why = ("the robot is outside the map" if not g.contains_cell(ix, iy) else UNREACHABLE)
+            return PlanResult("unreachable", empty, converged=True, reason=why)
         cells = descend_cells(vf, start)
         if cells is None:
-            return PlanResult("planning", empty, converged=converged, reason="steepest descent did not end")
+            return PlanResult("unreachable", empty, converged=True, reason="steepest descent did not end")
         ix, iy = cells[-1]
-        k_goal = next(k for k, gl in enumerate(self.goals) if gl.cell == (ix, iy))
+        k_goal = next(k for k, gl in enumerate(self.goals) if gl.cell == (int(ix), int(iy)))
         gl = self.goals[k_goal]
         cost = float(vf.V[start[1], start[0]])
         reason = ""
@@ -549,7 +596,7 @@ class MotionPlanner:
             reason = (f"enclosed by mapped obstacles within {self.params.near_field:g} m (people?); planning "
                       f"across them from ({gx:.2f}, {gy:.2f})")
         direction = math.atan2(pts[1, 1] - pts[0, 1], pts[1, 0] - pts[0, 0]) if len(pts) > 1 else None
-        return PlanResult("ok", pts, goal=k_goal, cost=cost, converged=converged,
+        return PlanResult("ok", pts, goal=k_goal, cost=cost, converged=True,
                           direction=direction, cells=cells, reason=reason)
 
     def near_field_escape(self, x: float, y: float) -> tuple[int, int] | None:
@@ -595,7 +642,8 @@ class MotionPlanner:
     # distances -----------------------------------------------------------------------------------
     def distances(self, poses: list[tuple[float, float, float]], max_cache: int = 64) -> np.ndarray:
         """Cost from each pose to every other (matrix[i, j]: from i to j; inf when unreachable), one value
-        function per target, cached for the current map version."""
+        function per target (the planner's search over every cell), kept while the configuration space
+        stays the same (CostMap.cspace_version)."""
         g = self.grid
         cells = []
         for k, p in enumerate(poses):
@@ -608,7 +656,7 @@ class MotionPlanner:
             cells.append((ix, iy))
         n = len(cells)
         out = np.full((n, n), np.inf)
-        version = self.costmap.version
+        version = self.costmap.cspace_version
         for j, (jx, jy) in enumerate(cells):
             if not self.costmap.passable[jy, jx]:
                 continue
@@ -618,6 +666,7 @@ class MotionPlanner:
                 vf = ValueFunction(self.costmap, [(jx, jy)])
                 vf.iterate()
                 V = vf.V
+                self.distance_computed += 1
                 self._distance_cache[key] = V
                 while len(self._distance_cache) > max_cache:
                     self._distance_cache.popitem(last=False)
@@ -661,16 +710,17 @@ def smooth_cells(grid: GridSpec, c: np.ndarray, occupied: np.ndarray, cells: np.
                  start: tuple[float, float], goal: tuple[float, float], params: PlannerParams,
                  clearance: np.ndarray | None = None, done: np.ndarray | None = None,
                  tile: int | None = None) -> np.ndarray:
-    """Fig. 20's post-processing: the descent's cell centres pushed toward `clearance` from obstacles, the
-    string pulled tight where the straight line keeps that clearance and costs no more, then resampled
-    every path_spacing. The robot's own position and the goal's are the ends. Never crosses an impassable
-    cell (c = inf) that the cell path did not cross itself, and never costs more (`path_cost`, the line
-    integral of the step-cost field) than the descent's polyline it replaces: when the pushed points
-    would, the string is pulled over the unpushed ones. On fine grids the string is pulled over every
-    k-th cell (about every SMOOTH_SPACING m), checked for impassable cells, with every cell as the
-    fallback. The clearance field (capped at clearance + resolution) is computed only on the tiles round
-    the cells (`done` marks tiles already computed in `clearance`, which holds 0 elsewhere: nothing is
-    shortcut through where it was not computed)."""
+    """Fig. 20's post-processing: over the first smooth_near metres (what the robot drives before it plans
+    again) the descent's cell centres pushed toward `clearance` from obstacles and the string pulled tight
+    where the straight line keeps that clearance and costs no more; beyond, the string pulled where it
+    costs no more; then resampled every path_spacing. The robot's own position and the goal's are the
+    ends. Never crosses an impassable cell (c = inf) that the cell path did not cross itself, and never
+    costs more (`path_cost`, the line integral of the step-cost field) than the descent's polyline it
+    replaces: when the pushed points would, the string is pulled over the unpushed ones. On fine grids the
+    string is pulled over every k-th cell (about every SMOOTH_SPACING m), checked for impassable cells,
+    with every cell as the fallback. The clearance field (capped at clearance + resolution) is computed
+    only on the tiles round the near cells (`done` marks tiles already computed in `clearance`, which
+    holds 0 elsewhere: nothing is shortcut through where it was not computed)."""
     res = grid.resolution
     cap = params.clearance + res
     reach = int(math.ceil(cap / res + 0.5))
@@ -688,7 +738,7 @@ def smooth_cells(grid: GridSpec, c: np.ndarray, occupied: np.ndarray, cells: np.
         out = np.empty((size, 2))
         n = kernels.smooth_descent(cells, float(start[0]), float(start[1]), float(goal[0]), float(goal[1]), c,
                                    occupied, clearance, done, tile, reach, cap, grid.origin_x, grid.origin_y, res,
-                                   params.clearance, stride, params.path_spacing, out)
+                                   params.clearance, stride, params.path_spacing, params.smooth_near, out)
         if n > 0:
             return out[:n].copy()
         size = -n
@@ -769,8 +819,11 @@ class QueryPlanner:
             self._gen = 1
 
     def plan(self, grid: GridSpec, c: np.ndarray, occupied: np.ndarray, start: tuple[float, float],
-             goals: list[tuple[float, float]]) -> PlanResult:
-        """The path from `start` to the nearest goal on the map (c, occupied) of `configuration_space`."""
+             goals: list[tuple[float, float]], tiles: tuple[np.ndarray, np.ndarray, int] | None = None
+             ) -> PlanResult:
+        """The path from `start` to the nearest goal on the map (c, occupied) of `configuration_space`.
+        `tiles`: a clearance field kept with the map (clearance, tiles done, tile size: a CostMap's), read
+        and filled where the path needs it; without, each query is on a new map."""
         empty = np.zeros((0, 2))
         if c.shape != grid.shape or occupied.shape != grid.shape:
             raise InvalidMap(f"expected grids of shape {grid.shape}, got {c.shape} and {occupied.shape}")
@@ -792,10 +845,15 @@ class QueryPlanner:
         cap = p.clearance + res
         reach = int(math.ceil(cap / res + 0.5))
         tile = tile_cells(reach)
-        if self._done is None or self._tile != tile:
-            self._tile = tile
-            self._clear[:] = 0.0
-            self._done = np.zeros((-(-grid.ny // tile), -(-grid.nx // tile)), dtype=np.bool_)
+        if tiles is not None:
+            clear, done, tile = tiles
+            fresh = False
+        else:
+            if self._done is None or self._tile != tile:
+                self._tile = tile
+                self._clear[:] = 0.0
+                self._done = np.zeros((-(-grid.ny // tile), -(-grid.nx // tile)), dtype=np.bool_)
+            clear, done, fresh = self._clear, self._done, True
         if self._cells is None or len(self._cells) < 1024:
             self._cells = np.empty((4096, 2), dtype=np.int64)
         goal_xy = np.array([(float(gx), float(gy)) for gx, gy in goals])
@@ -803,8 +861,8 @@ class QueryPlanner:
         for _ in range(3):
             cost, n, npts, self.settled = kernels.query(
                 c, occupied, np.array(cells, dtype=np.int64), sx, sy, x, y, goal_xy, res, ox, oy, self._stamp,
-                self._gen, self._V, self._nxt, self._key, self._heap, self._pos, self._clear, self._done, tile, reach,
-                cap, p.clearance, stride, p.path_spacing, self._cells, self._pts)
+                self._gen, self._V, self._nxt, self._key, self._heap, self._pos, clear, done, fresh, tile, reach,
+                cap, p.clearance, stride, p.path_spacing, p.smooth_near, self._cells, self._pts)
             if not math.isfinite(cost):
                 return PlanResult("unreachable", empty, converged=True, reason=UNREACHABLE)
             if n >= len(self._cells):                         # the path did not fit: a longer buffer, again

@@ -1,5 +1,6 @@
-"""numba kernels of the motion planner (§4.2): C-space clearance, value iteration sweeps, selective reset,
-steepest descent and the path's clearance post-processing.
+"""numba kernels of the motion planner (§4.2): C-space clearance, the one search (value iteration's values,
+label-setting from the goals: a whole value function, its repair after a selective reset, or one query
+toward the robot), selective reset, steepest descent and the path's clearance post-processing.
 
 Kernels take only arrays and scalars; `services/plan/core.py` validates and converts. Conventions:
 - grids are [iy, ix]; boxes are inclusive (x0, y0, x1, y1), empty when x0 > x1 or y0 > y1;
@@ -103,149 +104,6 @@ def _clearance_box(occ, x0, y0, x1, y1, m, res, cap, out, g, col, left, right):
                     if v < best:
                         best = v
             out[y, x] = min(math.sqrt(best) * res, cap)
-
-
-# --------------------------------------------------------------------------------------------------
-# Value iteration (§4.2 steps 2 and 5): Gauss-Seidel row sweeps, alternately up and down, each row
-# updated from the rows beside it and then scanned left-to-right and right-to-left. Only cells whose
-# neighbours changed are touched (the bounding box, kept per row), and a sweep that changes nothing
-# means the value function has converged.
-# --------------------------------------------------------------------------------------------------
-
-@njit(cache=True)
-def _sweep(V, c, cd, s, bx0, by0, bx1, by1, out):
-    """One sweep in direction s (+1 up, -1 down) over the cells whose value may change.
-
-    out[0:4] = box of the cells that changed, out[4] += cells touched, out[5] += cells changed."""
-    ny, nx = V.shape
-    cx0, cy0, cx1, cy1 = nx, ny, -1, -1
-    touched = 0
-    changed = 0
-    if s > 0:
-        y, yend = by0, ny
-    else:
-        y, yend = by1, -1
-    plo, phi = 1, 0
-    while y != yend:
-        lo, hi = nx, -1
-        if by0 <= y <= by1:
-            lo, hi = bx0, bx1
-        if plo <= phi:
-            lo = min(lo, plo - 1)
-            hi = max(hi, phi + 1)
-        lo = max(lo, 0)
-        hi = min(hi, nx - 1)
-        if lo > hi:
-            if (s > 0 and y > by1) or (s < 0 and y < by0):
-                break
-            plo, phi = 1, 0
-            y += s
-            continue
-        rlo, rhi = nx, -1
-        # the rows below and above (diagonal and axis steps)
-        for x in range(lo, hi + 1):
-            if c[y, x] == INF:
-                continue
-            v = V[y, x]
-            best = v
-            for yy in (y - 1, y + 1):
-                if yy < 0 or yy >= ny:
-                    continue
-                t = V[yy, x] + c[yy, x]
-                if t < best:
-                    best = t
-                if x > 0:
-                    t = V[yy, x - 1] + cd[yy, x - 1]
-                    if t < best:
-                        best = t
-                if x < nx - 1:
-                    t = V[yy, x + 1] + cd[yy, x + 1]
-                    if t < best:
-                        best = t
-            if best < v:
-                V[y, x] = best
-                rlo = min(rlo, x)
-                rhi = max(rhi, x)
-                changed += 1
-        touched += hi - lo + 1
-        # left to right, then right to left; past the box only while values keep falling (the cell
-        # just beyond is always checked, as its neighbour may have changed in the pass above)
-        prev = False
-        x = max(lo, 1)
-        while x < nx:
-            if x > hi + 1 and not prev:
-                break
-            prev = False
-            if c[y, x] != INF:
-                t = V[y, x - 1] + c[y, x - 1]
-                if t < V[y, x]:
-                    V[y, x] = t
-                    prev = True
-                    rlo = min(rlo, x)
-                    rhi = max(rhi, x)
-                    changed += 1
-            if x > hi:
-                touched += 1
-            x += 1
-        prev = False
-        x = min(max(hi, rhi), nx - 2)
-        while x >= 0:
-            if x < lo - 1 and not prev:
-                break
-            prev = False
-            if c[y, x] != INF:
-                t = V[y, x + 1] + c[y, x + 1]
-                if t < V[y, x]:
-                    V[y, x] = t
-                    prev = True
-                    rlo = min(rlo, x)
-                    rhi = max(rhi, x)
-                    changed += 1
-            if x < lo:
-                touched += 1
-            x -= 1
-        if rlo <= rhi:
-            cx0 = min(cx0, rlo)
-            cx1 = max(cx1, rhi)
-            cy0 = min(cy0, y)
-            cy1 = max(cy1, y)
-        plo, phi = rlo, rhi
-        y += s
-    out[0] = cx0
-    out[1] = cy0
-    out[2] = cx1
-    out[3] = cy1
-    out[4] += touched
-    out[5] += changed
-
-
-@njit(cache=True)
-def iterate(V, c, cd, box, direction, max_sweeps, stats):
-    """Sweep until no value changes or `max_sweeps` sweeps ran; `box` (4,) and `direction` (1,) carry
-    the state between calls (any-time). stats: [sweeps, touched, changed] are added to.
-    Returns True when converged."""
-    ny, nx = V.shape
-    out = np.zeros(6, dtype=np.int64)
-    n = 0
-    while n < max_sweeps:
-        if box[0] > box[2] or box[1] > box[3]:
-            return True
-        out[4] = 0
-        out[5] = 0
-        _sweep(V, c, cd, direction[0], box[0], box[1], box[2], box[3], out)
-        stats[0] += 1
-        stats[1] += out[4]
-        stats[2] += out[5]
-        n += 1
-        if out[0] > out[2]:
-            box[0], box[1], box[2], box[3] = 1, 1, 0, 0
-            return True
-        box[0] = max(out[0] - 1, 0)
-        box[1] = max(out[1] - 1, 0)
-        box[2] = min(out[2] + 1, nx - 1)
-        box[3] = min(out[3] + 1, ny - 1)
-        direction[0] = -direction[0]
-    return box[0] > box[2] or box[1] > box[3]
 
 
 @njit(cache=True)
@@ -679,39 +537,57 @@ TIE = 1e-11
 
 
 @njit(cache=True)
-def astar_values(c2, goals, sx, sy, res, stamp, gen, V, nxt, key, heap, pos):
-    """Values V (cost to the nearest goal, as value iteration defines them) from the goals (K, 2) cells
-    (ix, iy) until the robot's cell (sx, sy) is final; `nxt[k]` is the next cell toward the goal.
+def search(c2, seeds, seed_v, target, res, stamp, gen, V, nxt, key, heap, pos):
+    """The planner's one search (§4.2's values, V(x) = min over the 8 neighbours n of V(n) + step cost into
+    n): label-setting from the seed cells (flat indices, with their values: 0 at the goals, or the kept
+    values round a changed region) outward. With a target cell (flat index) it stops once the target is
+    final, guided by the straight octile distance at cost 1 per metre (never more than a step costs: exact,
+    A* on the reversed graph); with target -1 every reachable cell gets its value (Dijkstra), which is
+    value iteration's fixed point. `nxt[k]` is the next cell toward the goal (-1 at a seed that improved).
 
     c2 is the axis step cost into each cell (inf: impassable), a diagonal step costs SQRT2 * c. Scratch
-    arrays (flat) are valid where stamp == gen (no clearing between queries). Returns V at the start (inf
-    when no goal is reachable) and the number of cells settled."""
+    arrays (flat) are valid where stamp == gen, so a query clears nothing; a kept value function has
+    stamp == gen everywhere and pos == -1 (open) before the call. Returns V at the target (inf when it is
+    not reachable; 0.0 without a target) and the number of cells settled."""
     ny, nx = c2.shape
     c = c2.ravel()
     sq2 = math.sqrt(2.0)
-    hs = res * (1.0 + TIE)
+    if target >= 0:
+        ty = target // nx
+        tx = target - ty * nx
+        hs = res * (1.0 + TIE)
+    else:
+        ty = 0
+        tx = 0
+        hs = 0.0
     hd = (sq2 - 1.0) * hs
     offs = np.array([-nx - 1, -nx, -nx + 1, -1, 1, nx - 1, nx, nx + 1], dtype=np.int64)
     diag = np.array([True, False, True, False, False, True, False, True])
     ddx = np.array([-1, 0, 1, -1, 1, -1, 0, 1], dtype=np.int64)
     ddy = np.array([-1, -1, -1, 0, 0, 1, 1, 1], dtype=np.int64)
     size = 0
-    for k in range(goals.shape[0]):
-        gx, gy = goals[k, 0], goals[k, 1]
-        i = gy * nx + gx
-        if c[i] == INF or stamp[i] == gen:
+    for k in range(seeds.shape[0]):
+        i = seeds[k]
+        v = seed_v[k]
+        if stamp[i] != gen:
+            stamp[i] = gen
+            pos[i] = -1
+            V[i] = v
+            nxt[i] = -1
+        elif v < V[i]:
+            V[i] = v
+            nxt[i] = -1
+        if pos[i] != -1:                             # in the heap already (the same seed twice) or closed
             continue
-        stamp[i] = gen
-        V[i] = 0.0
-        nxt[i] = -1
-        dx, dy = abs(gx - sx), abs(gy - sy)
-        key[i] = hs * max(dx, dy) + hd * min(dx, dy)
+        iy = i // nx
+        ax = abs(i - iy * nx - tx)
+        ay = abs(iy - ty)
+        key[i] = V[i] + (hs * ax + hd * ay if ax >= ay else hs * ay + hd * ax)
         heap[size] = i
         pos[i] = size
         size += 1
         _heap_up(heap, pos, key, size - 1)
     settled = 0
-    target = sy * nx + sx
     while size > 0:
         n = heap[0]
         size -= 1
@@ -748,8 +624,8 @@ def astar_values(c2, goals, sx, sy, res, stamp, gen, V, nxt, key, heap, pos):
             V[j] = t
             nxt[j] = n
             jy = j // nx
-            ax = abs(j - jy * nx - sx)
-            ay = abs(jy - sy)
+            ax = abs(j - jy * nx - tx)
+            ay = abs(jy - ty)
             key[j] = t + (hs * ax + hd * ay if ax >= ay else hs * ay + hd * ax)
             if pos[j] == -1:
                 heap[size] = j
@@ -758,7 +634,7 @@ def astar_values(c2, goals, sx, sy, res, stamp, gen, V, nxt, key, heap, pos):
                 _heap_up(heap, pos, key, size - 1)
             else:                                    # a shorter way: up
                 _heap_up(heap, pos, key, pos[j])
-    return INF, settled
+    return (INF if target >= 0 else 0.0), settled
 
 
 @njit(cache=True)
@@ -818,19 +694,67 @@ HALO = 6     # cells round the path whose clearance the post-processing computes
 
 
 @njit(cache=True)
+def _smooth_part(pts, c, clearance, ox, oy, res, want, stride):
+    """Push (when want > 0) and pull the string over a polyline of descent cell centres, keeping it no
+    dearer than the polyline (core.smooth_cells documents the rule); want < 0: the string is pulled by
+    the cost guard alone (no clearance is read)."""
+    npt = pts.shape[0]
+    if npt <= 2:
+        return pts
+    budget = path_cost(pts, c, ox, oy, res)
+    look_full = int(math.ceil(1.0 / res)) + 2
+    if stride > 1 and npt > 2 * stride:
+        ns = (npt - 2) // stride + 2
+        sub = np.empty((ns, 2))
+        for k in range(ns - 1):
+            sub[k, 0] = pts[k * stride, 0]
+            sub[k, 1] = pts[k * stride, 1]
+        sub[ns - 1, 0] = pts[npt - 1, 0]
+        sub[ns - 1, 1] = pts[npt - 1, 1]
+        look_sub = int(math.ceil(1.0 / (res * stride))) + 2
+        for attempt in range(2 if want > 0.0 else 1):
+            cand = sub.copy()
+            if attempt == 0 and want > 0.0:
+                push_clear(cand, clearance, c, ox, oy, res, want, 8)
+            kept = _shortcut_keep(cand, clearance, c, ox, oy, res, want, look_sub)
+            if segments_passable(kept, c, ox, oy, res) and path_cost(kept, c, ox, oy, res) <= budget * (1.0 + 1e-9):
+                return kept
+    elif want > 0.0:
+        cand = pts.copy()
+        push_clear(cand, clearance, c, ox, oy, res, want, 8)
+        kept = _shortcut_keep(cand, clearance, c, ox, oy, res, want, look_full)
+        if segments_passable(kept, c, ox, oy, res) and path_cost(kept, c, ox, oy, res) <= budget * (1.0 + 1e-9):
+            return kept
+    kept = _shortcut_keep(pts.copy(), clearance, c, ox, oy, res, want, look_full)
+    if not segments_passable(kept, c, ox, oy, res):
+        return pts                                 # the descent itself: cell to neighbouring cell
+    return kept
+
+
+@njit(cache=True)
 def smooth_descent(cells, sx, sy, gx, gy, c, occ, clearance, done, tile, m, cap, ox, oy, res, want, stride,
-                   spacing, out):
-    """Fig. 20's post-processing in one call (core.smooth_cells documents the rule): the clearance tiles
-    round the cells are computed first (those not `done`), then push, string pulling with the cost guard
-    and resampling every `spacing` into out (K, 2). Returns the number of points, or minus the number
-    needed when out is too small."""
+                   spacing, near, out):
+    """Fig. 20's post-processing in one call (core.smooth_cells documents the rule). The first `near`
+    metres of the descent (what the robot drives next; the planner runs again before it is through) are
+    pushed toward `want` clearance and string-pulled keeping it, with the clearance tiles round those cells
+    computed first (those not `done`); the rest is string-pulled by the cost guard alone. Each part costs
+    no more than the descent it replaces. Resampled every `spacing` into out (K, 2). Returns the number of
+    points, or minus the number needed when out is too small."""
     n = cells.shape[0]
     ny, nx = c.shape
     nty, ntx = done.shape
+    # the near part: cells[:kn + 1]
+    kn = n - 1
+    run = 0.0
+    for k in range(1, n):
+        run += res * (sq2_if_diag(cells[k, 0] - cells[k - 1, 0], cells[k, 1] - cells[k - 1, 1]))
+        if run > near:
+            kn = k
+            break
     need = np.zeros((nty, ntx), dtype=np.bool_)
-    # the tiles within HALO cells of a cell of the path: what the push reads (it moves a point at most 4
-    # cells); a chord that leaves them reads 0 there and is not taken
-    for k in range(n):
+    # the tiles within HALO cells of a near cell: what the push reads (it moves a point at most 4 cells);
+    # a chord that leaves them reads 0 there and is not taken
+    for k in range(kn + 1):
         ty0 = max(cells[k, 1] - HALO, 0) // tile
         ty1 = min(cells[k, 1] + HALO, ny - 1) // tile
         tx0 = max(cells[k, 0] - HALO, 0) // tile
@@ -848,38 +772,14 @@ def smooth_descent(cells, sx, sy, gx, gy, c, occ, clearance, done, tile, m, cap,
     pts[0, 1] = sy
     pts[npt - 1, 0] = gx
     pts[npt - 1, 1] = gy
-    kept = pts
-    if npt > 2:
-        budget = path_cost(pts, c, ox, oy, res)
-        look_full = int(math.ceil(1.0 / res)) + 2
-        done_ok = False
-        if stride > 1 and npt > 2 * stride:
-            ns = (npt - 2) // stride + 2
-            sub = np.empty((ns, 2))
-            for k in range(ns - 1):
-                sub[k, 0] = pts[k * stride, 0]
-                sub[k, 1] = pts[k * stride, 1]
-            sub[ns - 1, 0] = pts[npt - 1, 0]
-            sub[ns - 1, 1] = pts[npt - 1, 1]
-            look_sub = int(math.ceil(1.0 / (res * stride))) + 2
-            for attempt in range(2):
-                cand = sub.copy()
-                if attempt == 0:
-                    push_clear(cand, clearance, c, ox, oy, res, want, 8)
-                kept = _shortcut_keep(cand, clearance, c, ox, oy, res, want, look_sub)
-                if segments_passable(kept, c, ox, oy, res) and path_cost(kept, c, ox, oy, res) <= budget * (1.0 + 1e-9):
-                    done_ok = True
-                    break
-        else:
-            cand = pts.copy()
-            push_clear(cand, clearance, c, ox, oy, res, want, 8)
-            kept = _shortcut_keep(cand, clearance, c, ox, oy, res, want, look_full)
-            done_ok = (segments_passable(kept, c, ox, oy, res)
-                       and path_cost(kept, c, ox, oy, res) <= budget * (1.0 + 1e-9))
-        if not done_ok:
-            kept = _shortcut_keep(pts.copy(), clearance, c, ox, oy, res, want, look_full)
-            if not segments_passable(kept, c, ox, oy, res):
-                kept = pts                         # the descent itself: cell to neighbouring cell
+    if kn >= npt - 1:
+        kept = _smooth_part(pts, c, clearance, ox, oy, res, want, stride)
+    else:
+        a = _smooth_part(pts[:kn + 1].copy(), c, clearance, ox, oy, res, want, stride)
+        b = _smooth_part(pts[kn:].copy(), c, clearance, ox, oy, res, -1.0, stride)
+        kept = np.empty((a.shape[0] + b.shape[0] - 1, 2))
+        kept[:a.shape[0]] = a
+        kept[a.shape[0]:] = b[1:]
     # resample: consecutive points at most `spacing` apart
     total = 1
     for k in range(kept.shape[0] - 1):
@@ -902,6 +802,12 @@ def smooth_descent(cells, sx, sy, gx, gy, c, occ, clearance, done, tile, m, cap,
 
 
 @njit(cache=True)
+def sq2_if_diag(dx, dy):
+    """Length in cells of a step between neighbouring cells."""
+    return math.sqrt(2.0) if dx != 0 and dy != 0 else 1.0
+
+
+@njit(cache=True)
 def reset_tiles(clearance, done, tile):
     """Zero the clearance of the tiles marked done and unmark them (a new map: nothing computed)."""
     ny, nx = clearance.shape
@@ -916,12 +822,16 @@ def reset_tiles(clearance, done, tile):
 
 @njit(cache=True)
 def query(c, occ, goals, sx, sy, x, y, goal_xy, res, ox, oy, stamp, gen, V, nxt, key, heap, pos, clearance, done,
-          tile, m, cap, want, stride, spacing, cells_out, pts_out):
-    """One whole query in one call: astar_values, the cells along nxt, a new map's clearance tiles
-    forgotten, smooth_descent. Returns (cost, cells, points, settled); points < 0: pts_out too small
-    (minus the size needed); cost inf: unreachable."""
+          fresh, tile, m, cap, want, stride, spacing, near, cells_out, pts_out):
+    """One whole query in one call: `search` from the goal cells (K, 2) to the robot's cell, the cells along
+    nxt, the clearance tiles forgotten when the map is `fresh`, smooth_descent. Returns (cost, cells,
+    points, settled); points < 0: pts_out too small (minus the size needed); cost inf: unreachable."""
     nx = c.shape[1]
-    cost, settled = astar_values(c, goals, sx, sy, res, stamp, gen, V, nxt, key, heap, pos)
+    ng = goals.shape[0]
+    seeds = np.empty(ng, dtype=np.int64)
+    for k in range(ng):
+        seeds[k] = goals[k, 1] * nx + goals[k, 0]
+    cost, settled = search(c, seeds, np.zeros(ng), sy * nx + sx, res, stamp, gen, V, nxt, key, heap, pos)
     if cost == INF:
         return cost, 0, 0, settled
     n = follow_next(nxt, nx, sy * nx + sx, cells_out)
@@ -931,7 +841,8 @@ def query(c, occ, goals, sx, sy, x, y, goal_xy, res, ox, oy, stamp, gen, V, nxt,
         if goals[k, 0] == last[0] and goals[k, 1] == last[1]:
             gi = k
             break
-    reset_tiles(clearance, done, tile)
+    if fresh:
+        reset_tiles(clearance, done, tile)
     npts = smooth_descent(cells_out[:n], x, y, goal_xy[gi, 0], goal_xy[gi, 1], c, occ, clearance, done, tile, m, cap,
-                          ox, oy, res, want, stride, spacing, pts_out)
+                          ox, oy, res, want, stride, spacing, near, pts_out)
     return cost, n, npts, settled

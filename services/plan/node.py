@@ -2,9 +2,11 @@
 
 Until the first map.update the planner plans on the museum's CAD map (solids and everything beyond the
 operational boundary occupied), so the robot can move from the start. Each map.update is applied as a
-changed region: new costs, selective reset, re-iteration within the bounding box. The planning cycle
-(`period`) runs value iteration any-time (at most `max_sweeps` sweeps), descends from the most likely
-pose and publishes the path when it changed, while the robot moves, and at least every `heartbeat_s`.
+changed region: new costs and C-space there, the goals' value function reset selectively. The planning
+cycle (`period`) searches from the goals to the most likely pose (exact, stopping at the robot; the
+clearance field kept with the map) and publishes the path when it changed, while the robot moves, and at
+least every `heartbeat_s`. The whole value function is brought up to date only where it is read: plan.value
+every `value_period`, a robot inside an obstacle or enclosed, the task planner's distances.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ class PlanSettings(Settings):
     deadband: float = Field(0.02, ge=0, lt=0.5, description="changes of P below this do not re-plan")
     period: float = Field(0.25, gt=0, le=5, description="planning cycle, s")
     heartbeat_s: float = Field(1.0, gt=0, le=30, description="publish plan.path at least this often, s")
-    max_sweeps: int = Field(200, ge=1, le=100_000, description="value iteration sweeps per cycle (any-time)")
+    max_sweeps: int = Field(200, ge=1, le=100_000, description="kept for old deployments: the search is exact")
     stale_map_s: float = Field(30.0, gt=0, description="a map.update older than this makes the plan stale_map")
     tolerance: float = Field(0.3, gt=0, le=10, description="default goal tolerance, m")
     move_eps: float = Field(0.02, gt=0, description="the robot moved when its pose changed by this much, m")
@@ -202,7 +204,6 @@ class PlanNode(Node):
         self.counts["goals"] += 1
         self.label = label
         self.rejected_goal = ""
-        self.planner.iterate(self.settings.max_sweeps)
 
     def clear_goals(self) -> None:
         self.planner.clear_goals()
@@ -212,12 +213,10 @@ class PlanNode(Node):
     # --- the planning cycle --------------------------------------------------------------------
     @periodic("period")
     async def cycle(self) -> None:
-        """Iterate (any-time), descend from the most likely pose, publish (§4.2 step 3: regular intervals,
-        interleaved with the updates of V)."""
+        """The path from the most likely pose, published (§4.2 step 3: at regular intervals)."""
         await self.replan()
 
     async def replan(self) -> PlanPath:
-        self.planner.iterate(self.settings.max_sweeps)
         msg = self.compose()
         now = self.clock.now()
         sig = (msg.state, msg.label, None if msg.goal is None else (msg.goal.x, msg.goal.y),
@@ -236,10 +235,8 @@ class PlanNode(Node):
         pl = self.planner
         now = self.clock.now()
         goals = [Pose(x=g.x, y=g.y, theta=g.theta) for g in pl.goals]
-        vf = pl.vf
         base = dict(t=now, goals=goals, label=self.label, start=self.pose, map_source=self.map_source,
-                    map_t=self.map_t, sweeps=vf.stats.sweeps if vf is not None else 0,
-                    points=np.zeros((0, 2)))
+                    map_t=self.map_t, sweeps=0, points=np.zeros((0, 2)))
         if self.rejected_goal:
             return PlanPath(state="invalid_goal", reason=self.rejected_goal, **base)
         if not pl.goals:
@@ -263,8 +260,9 @@ class PlanNode(Node):
     @periodic("value_period")
     async def publish_value(self) -> None:
         """V as a picture for recordings (Fig. 20), thinned by block minimum to `value_cells` a side."""
-        vf, g = self.planner.vf, self.planner.grid
-        if vf is None or not self.planner.goals:
+        g = self.planner.grid
+        vf = self.planner.values() if self.planner.goals else None
+        if vf is None:
             return
         k = max(1, math.ceil(max(g.nx, g.ny) / self.settings.value_cells))
         v = value_thumbnail(vf.V, k)
@@ -278,8 +276,9 @@ class PlanNode(Node):
         vf = pl.vf
         out = {"state": self.latest.state if self.latest else None, "map_source": self.map_source,
                "map_t": self.map_t, "grid": {"nx": g.nx, "ny": g.ny, "resolution": g.resolution},
-               "map_version": pl.costmap.version, "goals": len(pl.goals), "converged": pl.converged,
-               "pose_t": self.pose_t, **self.counts}
+               "map_version": pl.costmap.version, "cspace_version": pl.costmap.cspace_version,
+               "goals": len(pl.goals), "converged": pl.converged, "pose_t": self.pose_t,
+               "search_settled": pl.query.settled, "distance_functions": pl.distance_computed, **self.counts}
         if vf is not None:
             out["iteration"] = vf.stats.as_dict() | {"restarts": vf.restarts}
         return out

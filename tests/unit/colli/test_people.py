@@ -11,6 +11,7 @@ from services.colli import core, people
 from services.colli.core import DwaParams, Obstacles
 from services.colli.people import PeopleWatch
 from shared.museum import cad_map, load_default_museum
+from shared.people import cluster_endpoints, match_nearest
 
 P = DwaParams()
 
@@ -27,21 +28,22 @@ def test_nearest_person_ahead_and_in_the_way():
     assert people.nearest_person(np.zeros((0, 2)), P) == math.inf
 
 
-def test_group_people_splits_at_gaps_and_wraps():
+def test_people_grouping_splits_at_gaps_and_wraps():
+    """colli groups its unexpected laser points with the shared definition (gap 0.2 m)."""
     xy = np.array([[1.0, 0.0], [1.0, 0.1], [1.0, 0.2], [2.0, 2.0], [2.0, 2.1], [1.0, -0.1]])
-    labels = people.group_people(xy, 0.2)
+    labels = cluster_endpoints(xy, 0.2)
     assert labels.tolist() == [0, 0, 0, 1, 1, 0]          # the last point closes the first person's contour
-    assert people.group_people(np.zeros((0, 2)), 0.2).shape == (0,)
-    assert people.group_people(np.array([[0.0, 0.0], [5.0, 0.0]]), 0.2).tolist() == [0, 1]
+    assert cluster_endpoints(np.zeros((0, 2)), 0.2).shape == (0,)
+    assert cluster_endpoints(np.array([[0.0, 0.0], [5.0, 0.0]]), 0.2).tolist() == [0, 1]
 
 
-def test_match_people_one_to_one_nearest_first():
+def test_people_matching_one_to_one_nearest_first():
     prev = np.array([[0.0, 0.0], [1.0, 0.0]])
     cur = np.array([[0.9, 0.0], [0.1, 0.0], [5.0, 5.0]])
-    assert people.match_people(cur, prev, 0.5).tolist() == [1, 0, -1]
+    assert match_nearest(prev, cur, 0.5).tolist() == [1, 0, -1]
     # two candidates for one previous person: the nearer one continues it
-    assert people.match_people(np.array([[0.3, 0.0], [0.1, 0.0]]), prev[:1], 0.5).tolist() == [-1, 0]
-    assert people.match_people(cur, np.zeros((0, 2)), 0.5).tolist() == [-1, -1, -1]
+    assert match_nearest(prev[:1], np.array([[0.3, 0.0], [0.1, 0.0]]), 0.5).tolist() == [-1, 0]
+    assert match_nearest(np.zeros((0, 2)), cur, 0.5).tolist() == [-1, -1, -1]
 
 
 def test_stop_short_speed_hand_computed():

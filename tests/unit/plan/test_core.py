@@ -137,14 +137,13 @@ def test_goal_validation():
     assert [(g.x, g.y) for g in pl.goals] == [(1.0, 1.0)]     # the old goal stays
 
 
-def test_states_arrived_escape_and_any_time_planning():
+def test_states_arrived_escape_and_unreachable():
     pl = MotionPlanner(GRID, room(), params=SMALL)
     assert pl.plan(1.0, 1.0).state == "no_goal"
     pl.set_goals([(5.0, 1.0, 0.0)], tolerance=0.3)
-    assert not pl.iterate(max_sweeps=1)
-    early = pl.plan(1.0, 1.0)
-    assert early.state == "planning" and not early.converged       # the wave has not reached the robot
-    pl.iterate()
+    first = pl.plan(1.0, 1.0)                  # the search from the goal stops at the robot: exact at once
+    assert first.state == "ok" and first.converged
+    assert pl.vf.V[10, 10] == np.inf           # ... and the whole value function was not needed for it
     assert pl.plan(4.8, 1.1).state == "arrived"
     # pushed against the wall (inside the C-space margin): plan from the nearest free cell
     inside = pl.plan(2.92, 3.0)

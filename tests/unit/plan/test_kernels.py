@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from services.plan import kernels
-from services.plan.core import SQRT2, Box, CostMap, PlannerParams, ValueFunction
+from services.plan.core import SQRT2, CostMap, PlannerParams, ValueFunction
 from shared.geometry import GridSpec
 from tests.unit.plan.reference import clearance_brute, dijkstra_values
 
@@ -18,18 +18,19 @@ def costs(P: np.ndarray, res: float = 1.0, alpha: float = 2.0, blocked: np.ndarr
     return c, SQRT2 * c
 
 
-def solve(c, cd, goals, max_sweeps=10_000):
-    V = np.full(c.shape, np.inf)
-    box = Box()
-    for ix, iy in goals:
-        V[iy, ix] = 0.0
-        box = box.union(Box(ix, iy, ix, iy))
+def solve(c, cd, goals, target=None):
+    """kernels.search from the goals over every cell (target None) or until the target cell (ix, iy) is
+    final: (V with inf where no value was found, whether it ended, [settled, V at the target])."""
     ny, nx = c.shape
-    b = box.grow(1, nx, ny).as_array()
-    d = np.ones(1, dtype=np.int64)
-    st = np.zeros(3, dtype=np.int64)
-    done = kernels.iterate(V, c, cd, b, d, max_sweeps, st)
-    return V, done, st
+    n = nx * ny
+    V, nxt, key, heap, pos = (np.empty(n), np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64),
+                              np.empty(n, np.int64))
+    stamp = np.zeros(n, dtype=np.int32)
+    seeds = np.array([iy * nx + ix for ix, iy in goals], dtype=np.int64)
+    t = -1 if target is None else target[1] * nx + target[0]
+    vt, settled = kernels.search(c, seeds, np.zeros(len(seeds)), t, 1.0, stamp, 1, V, nxt, key, heap, pos)
+    out = np.where(stamp == 1, V, np.inf).reshape(ny, nx)
+    return out, True, [settled, vt]
 
 
 # --- clearance ---------------------------------------------------------------------------------------
@@ -72,7 +73,7 @@ def test_single_obstacle_cspace_by_hand():
     assert cm.clearance[5, 9] == pytest.approx(0.35) and cm.clearance[5, 5] == 0.0
 
 
-# --- value iteration ---------------------------------------------------------------------------------
+# --- the search (value iteration's values) -------------------------------------------------------
 
 def test_values_by_hand_on_a_free_grid():
     c, cd = costs(np.zeros((3, 4)), res=0.5)
@@ -113,9 +114,9 @@ def test_value_iteration_equals_dijkstra_on_random_grids(seed):
     np.testing.assert_allclose(V[fin], ref[fin], rtol=1e-12, atol=0)
 
 
-def test_maze_needs_many_sweeps_and_still_converges():
-    """A serpentine corridor that reverses its y direction many times: row sweeps need a sweep per
-    reversal (a corridor that only reverses in x is done in one)."""
+def test_maze_is_searched_exactly():
+    """A serpentine corridor that reverses its y direction many times (value iteration's row sweeps need a
+    sweep per reversal): the search gets the optimum in one call."""
     ny, nx = 15, 21
     blocked = np.zeros((ny, nx), dtype=bool)
     for k, x in enumerate(range(1, nx - 1, 2)):
@@ -124,23 +125,30 @@ def test_maze_needs_many_sweeps_and_still_converges():
     c, cd = costs(np.zeros((ny, nx)), blocked=blocked)
     V, done, st = solve(c, cd, [(0, 0)])
     ref = dijkstra_values(c, cd, [(0, 0)])
-    assert done and st[0] >= 10
+    assert st[0] == np.isfinite(ref).sum()            # every reachable cell settled once
     np.testing.assert_allclose(V[np.isfinite(ref)], ref[np.isfinite(ref)], rtol=1e-12)
 
 
-def test_any_time_budget_and_resume():
-    c, cd = costs(np.zeros((30, 30)))
-    V = np.full(c.shape, np.inf)
-    V[0, 0] = 0.0
-    b = Box(0, 0, 1, 1).as_array()
-    d = np.ones(1, dtype=np.int64)
-    st = np.zeros(3, dtype=np.int64)
-    assert not kernels.iterate(V, c, cd, b, d, 1, st)     # one sweep is not enough to know
-    assert st[0] == 1
-    while not kernels.iterate(V, c, cd, b, d, 1, st):
-        pass
-    ref = dijkstra_values(c, cd, [(0, 0)])
-    np.testing.assert_allclose(V, ref, rtol=1e-12)
+@pytest.mark.parametrize("seed", range(8))
+def test_search_toward_a_target_stops_early_with_the_optimum(seed):
+    rng = np.random.default_rng(50 + seed)
+    ny, nx = 40, 40
+    blocked = rng.random((ny, nx)) < 0.2
+    c, cd = costs(rng.random((ny, nx)) * (rng.random((ny, nx)) < 0.3), res=1.0, alpha=5.0, blocked=blocked)
+    goal = (int(rng.integers(nx)), int(rng.integers(ny)))
+    c[goal[1], goal[0]], cd[goal[1], goal[0]] = 1.0, SQRT2
+    ref = dijkstra_values(c, cd, [goal])
+    reach = np.argwhere(np.isfinite(ref) & np.isfinite(c))
+    iy, ix = reach[rng.integers(len(reach))]
+    V, _, (settled, vt) = solve(c, cd, [goal], target=(int(ix), int(iy)))
+    assert vt == pytest.approx(ref[iy, ix], rel=1e-9)
+    assert settled <= np.isfinite(ref).sum()
+    fin = np.isfinite(V) & np.isfinite(ref)
+    assert (V[fin] >= ref[fin] - 1e-9).all()           # never below the optimum anywhere it looked
+    cut = np.isfinite(c) & ~np.isfinite(ref)           # cut off from the goal: the search says so
+    if cut.any():
+        cy, cx = np.argwhere(cut)[0]
+        assert solve(c, cd, [goal], target=(int(cx), int(cy)))[2][1] == np.inf
 
 
 def test_impassable_cells_keep_infinite_values_and_block():
@@ -239,7 +247,7 @@ def test_bounding_box_touches_fewer_cells_than_the_grid():
     vf.selective_reset(cm.update(5, 5, 7, 7, stool))     # a stool far from every path's bottleneck
     vf.iterate()
     assert 0 < vf.stats.touched < 0.05 * grid.nx * grid.ny
-    assert scratch > grid.nx * grid.ny * 0.9
+    assert scratch > grid.nx * grid.ny * 0.8
     ref = ValueFunction(CostMap(grid, np.where(np.pad(stool, ((5, 113), (5, 113))) > 0, 1.0, occ)), [(105, 110)])
     ref.iterate()
     np.testing.assert_array_equal(vf.V, ref.V)
@@ -271,32 +279,6 @@ def test_descent_follows_optimal_steps_to_the_goal():
         iy, ix = np.argwhere(~np.isfinite(ref) & ~blocked)[0] if (~np.isfinite(ref) & ~blocked).any() else (0, 0)
         if not np.isfinite(ref[iy, ix]):
             assert kernels.descend(V, c, cd, is_goal, ix, iy, 625, buf) == 0
-
-
-def test_any_time_descent_points_downhill_before_convergence():
-    c, cd = costs(np.zeros((40, 40)), res=0.15)
-    blocked = np.zeros((40, 40), dtype=bool)
-    blocked[10:30, 20] = True
-    c[blocked] = np.inf
-    cd[blocked] = np.inf
-    V = np.full(c.shape, np.inf)
-    V[20, 35] = 0.0
-    b = Box(34, 19, 36, 21).as_array()
-    d = np.ones(1, dtype=np.int64)
-    st = np.zeros(3, dtype=np.int64)
-    kernels.iterate(V, c, cd, b, d, 2, st)
-    ref = dijkstra_values(c, cd, [(35, 20)])
-    early = np.isfinite(V) & (V > ref + 1e-9)
-    assert early.any(), "two sweeps must leave values that are not yet optimal"
-    is_goal = np.zeros(c.shape, dtype=np.bool_)
-    is_goal[20, 35] = True
-    buf = np.empty((1600, 2), dtype=np.int64)
-    for iy, ix in np.argwhere(early)[:30]:
-        n = kernels.descend(V, c, cd, is_goal, ix, iy, 1600, buf)
-        assert n > 1 and tuple(buf[n - 1]) == (35, 20)
-        vals = V[buf[:n, 1], buf[:n, 0]]
-        assert (np.diff(vals) < 0).all()           # every step goes downhill
-        assert not blocked[buf[:n, 1], buf[:n, 0]].any()
 
 
 # --- post-processing ---------------------------------------------------------------------------------
