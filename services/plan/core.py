@@ -128,6 +128,7 @@ class PlannerParams:
     near_field: float = 1.2            # m; mapped (non-CAD) obstacles this close cannot enclose the robot
     max_reset_fraction: float = 0.1    # a selective reset larger than this part of the grid starts over instead
     smooth_near: float = 4.0           # m of the path from the robot that the post-processing pushes for clearance
+    clearance_cost: float = 1.0        # per metre more at the robot's radius from an obstacle, none at `clearance`
 
     def __post_init__(self) -> None:
         checks = [(self.robot_radius > 0, "robot_radius > 0"), (self.alpha >= 0, "alpha >= 0"),
@@ -136,7 +137,7 @@ class PlannerParams:
                   (0 <= self.deadband < 0.5, "0 <= deadband < 0.5"), (self.path_spacing > 0, "path_spacing > 0"),
                   (self.escape_radius >= 0, "escape_radius >= 0"), (self.near_field >= 0, "near_field >= 0"),
                   (0 < self.max_reset_fraction <= 1, "0 < max_reset_fraction <= 1"),
-                  (self.smooth_near > 0, "smooth_near > 0")]
+                  (self.smooth_near > 0, "smooth_near > 0"), (self.clearance_cost >= 0, "clearance_cost >= 0")]
         for ok, what in checks:
             if not (ok and all(math.isfinite(v) for v in (self.robot_radius, self.alpha, self.clearance))):
                 raise ValueError(f"PlannerParams: expected {what}")
@@ -152,12 +153,15 @@ def tile_cells(reach: int) -> int:
 
 
 class CostMap:
-    """The integrated map as step costs: P, the configuration space (cells closer than the robot's radius
-    to an occupied cell are impassable), c (axis step) and cd (diagonal), and the clearance field the
-    path's post-processing reads, computed by tiles only where it reads it.
+    """The integrated map as step costs: P, the clearance field (each cell centre's distance to the nearest
+    occupied cell, capped a cell beyond the clearance the path seeks), the configuration space read from it
+    (cells closer than the robot's radius to an occupied cell are impassable), c (axis step) and cd
+    (diagonal). Within `clearance` of an obstacle a step costs clearance_cost per metre more, rising
+    linearly from nothing at `clearance` to all of it at the robot's radius: paths keep off walls where
+    there is room (Fig. 20), so the post-processing's push toward clearance makes them cheaper, not dearer.
 
     `step_costs`: a precomputed configuration-space grid (the c an earlier CostMap made of the same map),
-    so that nothing is computed twice (the C-space transform runs when an update first needs it)."""
+    so that nothing is computed twice (the clearance field is computed when an update first needs it)."""
 
     def __init__(self, grid: GridSpec, occupancy: np.ndarray, params: PlannerParams | None = None,
                  step_costs: np.ndarray | None = None) -> None:
@@ -165,16 +169,15 @@ class CostMap:
         self.params = params or PlannerParams()
         p = self.params
         res = grid.resolution
-        self.cap = p.clearance + res                       # the smoothing's clearance is only needed up to here
+        self.cap = p.clearance + res                       # the clearance is only needed up to here
         self.reach = int(math.ceil(self.cap / res + 0.5))  # cells within which it can change
-        self.cs_cap = p.robot_radius + res                 # ... the C-space's up to here
-        self.cs_reach = int(math.ceil(self.cs_cap / res + 0.5))
         self.P = _check_cells(occupancy, grid.shape).copy()
         self.occupied = (self.P > p.occupied_threshold).astype(np.uint8)
         self._clear = np.zeros(grid.shape, dtype=np.float64)
         self.tile = tile_cells(self.reach)
+        # the smoothing's tiles (kernels.smooth_descent): all computed once the whole field is
         self._tiles = np.zeros((-(-grid.ny // self.tile), -(-grid.nx // self.tile)), dtype=np.bool_)
-        self._cs_clear: np.ndarray | None = None
+        self._whole = False
         if step_costs is None:
             self.c = np.empty(grid.shape, dtype=np.float64)
             self.cd = np.empty(grid.shape, dtype=np.float64)
@@ -189,33 +192,21 @@ class CostMap:
         self.cspace_version = 0     # only when a cell became passable or impassable
 
     @property
-    def cspace_clearance(self) -> np.ndarray:
-        """Distance of each cell centre to the nearest occupied cell's square, capped at radius + resolution."""
-        if self._cs_clear is None:
-            g = self.grid
-            self._cs_clear = np.empty(g.shape, dtype=np.float64)
-            kernels.clearance_window(self.occupied, 0, 0, g.nx - 1, g.ny - 1, self.cs_reach, g.resolution,
-                                     self.cs_cap, self._cs_clear)
-        return self._cs_clear
-
-    @property
     def clearance(self) -> np.ndarray:
-        """The whole clearance field (every tile computed)."""
-        self._tiles_needed_all()
+        """Distance (m) of each cell centre to the nearest occupied cell's square, capped at clearance +
+        resolution (the whole field, computed when first read)."""
+        if not self._whole:
+            g = self.grid
+            self._tiles[:] = False
+            kernels.clearance_tiles(self.occupied, np.ones(self._tiles.shape, dtype=np.bool_), self._tiles,
+                                    self.tile, self.reach, g.resolution, self.cap, self._clear)
+            self._whole = True
         return self._clear
 
-    def _tiles_needed_all(self) -> None:
-        kernels.clearance_tiles(self.occupied, np.ones(self._tiles.shape, dtype=np.bool_), self._tiles,
-                                self.tile, self.reach, self.grid.resolution, self.cap, self._clear)
-
-    def _forget_tiles(self, box: Box) -> None:
-        """The clearance of the tiles that meet `box` (grown by reach) is recomputed when next read."""
-        g = self.grid
-        b = box.grow(self.reach, g.nx, g.ny)
-        t = self.tile
-        ty0, ty1, tx0, tx1 = b.y0 // t, b.y1 // t, b.x0 // t, b.x1 // t
-        self._tiles[ty0:ty1 + 1, tx0:tx1 + 1] = False
-        self._clear[ty0 * t:(ty1 + 1) * t, tx0 * t:(tx1 + 1) * t] = 0.0
+    @property
+    def cspace_clearance(self) -> np.ndarray:
+        """The clearance field the configuration space is read from (the same field)."""
+        return self.clearance
 
     @property
     def passable(self) -> np.ndarray:
@@ -229,8 +220,11 @@ class CostMap:
         ys, xs = box.slices()
         p = self.params
         per_m = 1.0 + p.alpha * self.P[ys, xs].astype(np.float64)
+        d = self.clearance[ys, xs]
+        if p.clearance_cost > 0 and p.clearance > p.robot_radius:
+            per_m += p.clearance_cost * np.clip((p.clearance - d) / (p.clearance - p.robot_radius), 0.0, 1.0)
         c = self.grid.resolution * per_m
-        c[self.cspace_clearance[ys, xs] < p.robot_radius] = np.inf
+        c[d < p.robot_radius] = np.inf
         self.c[ys, xs] = c
         self.cd[ys, xs] = SQRT2 * c
 
@@ -254,12 +248,11 @@ class CostMap:
         region = changed
         flip_box = Box.of_mask(flips, ix0, iy0)
         if not flip_box.empty:
-            cs = self.cspace_clearance                      # (built from the old occupancy if it was not yet)
+            cs = self.clearance                             # (built from the old occupancy if it was not yet)
             self.occupied[iy0:iy1, ix0:ix1] = occ_new
-            near = flip_box.grow(self.cs_reach, g.nx, g.ny)
-            kernels.clearance_window(self.occupied, near.x0, near.y0, near.x1, near.y1, self.cs_reach,
-                                     g.resolution, self.cs_cap, cs)
-            self._forget_tiles(flip_box)
+            near = flip_box.grow(self.reach, g.nx, g.ny)
+            kernels.clearance_window(self.occupied, near.x0, near.y0, near.x1, near.y1, self.reach,
+                                     g.resolution, self.cap, cs)
             region = region.union(near)
         ys, xs = region.slices()
         before = self.c[ys, xs].copy()
@@ -845,9 +838,12 @@ class QueryPlanner:
         cap = p.clearance + res
         reach = int(math.ceil(cap / res + 0.5))
         tile = tile_cells(reach)
+        near = p.smooth_near
         if tiles is not None:
             clear, done, tile = tiles
             fresh = False
+            if done.all():          # the whole field is there: every part of the path pushed for clearance
+                near = math.inf
         else:
             if self._done is None or self._tile != tile:
                 self._tile = tile
@@ -862,7 +858,7 @@ class QueryPlanner:
             cost, n, npts, self.settled = kernels.query(
                 c, occupied, np.array(cells, dtype=np.int64), sx, sy, x, y, goal_xy, res, ox, oy, self._stamp,
                 self._gen, self._V, self._nxt, self._key, self._heap, self._pos, clear, done, fresh, tile, reach,
-                cap, p.clearance, stride, p.path_spacing, p.smooth_near, self._cells, self._pts)
+                cap, p.clearance, stride, p.path_spacing, near, self._cells, self._pts)
             if not math.isfinite(cost):
                 return PlanResult("unreachable", empty, converged=True, reason=UNREACHABLE)
             if n >= len(self._cells):                         # the path did not fit: a longer buffer, again

@@ -184,7 +184,10 @@ async def test_stale_pose_stops_under_control_and_resumes():
     t_back = sc.clock.now()
     await sc.run(3.0)
     # on again by itself: colli drives freely and the robot really moves within 3 s of the link's return
-    assert any(s.reason == "" and s.v > 0.3 for s in sc.observer.states if s.t > t_back)
+    after = [s for s in sc.observer.states if s.t > t_back]
+    assert any(s.reason == "" and s.v > 0.3 for s in after)
+    # ... and on open floor it does not brake again (the path keeps its clearance, the belief is no obstacle)
+    assert not [s.reason for s in after if s.reason.startswith("no admissible")]
     assert max(m.v for m in sc.observer.truths if m.t > t_back) > 0.3
     assert not sc.contacts
     sc.assert_commands_in_window()

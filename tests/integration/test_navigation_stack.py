@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
 from compose.lockstep import Lockstep
 from services.base.node import BaseNode, BaseSettings
@@ -99,8 +98,6 @@ async def test_guides_from_home_to_exhibit_6_with_every_real_module():
     assert obs.path.label == "6"
 
 
-@pytest.mark.xfail(reason="in the merged stack a path planned while the stool was ahead passed 0.26 m from it "
-                          "(bound: more than the robot's radius): issue 17", strict=False)
 async def test_a_stool_put_on_the_planned_path_is_seen_mapped_and_driven_round():
     """A stool put on the path ahead is seen by the laser, enters the integrated map, and the planner's new
     path keeps clear of it; the robot arrives without touching it or anything else."""

@@ -90,7 +90,9 @@ def test_multi_goal_picks_the_nearest():
 
 
 def test_blocking_the_door_resets_selectively_and_removing_it_shortens_again():
-    pl = MotionPlanner(GRID, room(), params=PlannerParams(robot_radius=0.15, clearance=0.3, max_reset_fraction=1.0))
+    # (no clearance cost: the cells beside the new wall on the goal's side keep their costs)
+    pl = MotionPlanner(GRID, room(), params=PlannerParams(robot_radius=0.15, clearance=0.3, max_reset_fraction=1.0,
+                                                          clearance_cost=0.0))
     pl.set_goals([(5.0, 1.0, 0.0)])
     pl.iterate()
     with_door = pl.plan(1.0, 1.0).cost
@@ -112,7 +114,7 @@ def test_blocking_the_door_resets_selectively_and_removing_it_shortens_again():
     assert shorter.cost < with_door - 1.0
     ref_occ = room()
     ref_occ[5:12, 30] = 0.0
-    ref = MotionPlanner(GRID, ref_occ, params=SMALL)
+    ref = MotionPlanner(GRID, ref_occ, params=pl.params)
     ref.set_goals([(5.0, 1.0, 0.0)])
     ref.iterate()
     np.testing.assert_array_equal(pl.vf.V, ref.vf.V)
