@@ -126,9 +126,6 @@ async def test_glass_case_straight_ahead(virtual):
         assert to_goal > 1.0                                                     # and held up at it
 
 
-@pytest.mark.xfail(reason="since the merge of the colli, map/plan and localize branches the herders push the robot "
-                          "up to 6 cm over the operational boundary (never into the hazard): issue 17",
-                   strict=False)
 async def test_herders_cannot_push_it_out_of_the_boundary():
     """Three visitors press the robot toward the staircase from 1.2 m inside the boundary (§5.3)."""
     sc = await Scenario((5.0, 20.6, 0.0), (13.82, 15.6, 1.94), visitors=3, mix={"herd": 1.0}).run(60.0)
