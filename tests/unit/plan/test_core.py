@@ -328,3 +328,73 @@ def test_one_query_on_a_cspace_grid_gives_value_iterations_cost_and_a_path_of_th
             assert np.allclose(r.points[0], (sx, sy)) and tuple(r.points[-1]) in {(5.2, 1.0), (4.5, 3.2)}
             assert path_cost(pl.costmap, r.points) <= path_cost(pl.costmap, np.column_stack(
                 GRID.cell_to_world(r.cells[:, 0], r.cells[:, 1]))) + 2 * RES * 21    # ends moved by < 1 cell
+
+
+def test_the_clearance_cost_keeps_the_descent_off_an_obstacle_it_rounds():
+    """A pillar across the straight way in an open room: with the clearance cost (a step within `clearance`
+    of an obstacle costs more, the most at the robot's radius) the optimal cells themselves keep the sought
+    clearance and the smoothed path nearly so; without it the descent grazes the C-space rim."""
+    occ = room(door=False)
+    occ[1:-1, 30] = 0.0
+    occ[18:22, 28:32] = 1.0                                   # a 0.4 m pillar at (3.0, 2.0)
+    for cost in (0.0, 1.0):
+        p = PlannerParams(robot_radius=0.15, clearance=0.4, clearance_cost=cost)
+        pl = MotionPlanner(GRID, occ, params=p)
+        pl.set_goals([(5.0, 2.05, 0.0)])
+        r = pl.plan(1.0, 2.05)
+        assert r.state == "ok"
+        cl = pl.costmap.clearance
+        descent_clear = cl[r.cells[:, 1], r.cells[:, 0]].min()
+        fine = resample(r.points, 0.02)
+        ix, iy = GRID.world_to_cell(fine[:, 0], fine[:, 1])
+        xs, ys = GRID.cell_to_world(r.cells[:, 0], r.cells[:, 1])
+        descent = np.column_stack([xs, ys])
+        descent[0], descent[-1] = (1.0, 2.05), (5.0, 2.05)
+        assert path_cost(pl.costmap, r.points) <= path_cost(pl.costmap, descent) * (1 + 1e-9)
+        if cost:
+            assert descent_clear >= p.clearance and cl[iy, ix].min() >= 0.9 * p.clearance
+        else:
+            assert descent_clear <= p.robot_radius + RES
+
+
+def test_a_query_on_a_new_map_computes_clearance_only_near_the_robot():
+    """QueryPlanner on a fresh C-space grid pushes the first smooth_near metres for clearance (their tiles
+    computed) and string-pulls the rest by the cost guard alone: few tiles, and no dearer than the descent."""
+    grid = GridSpec(0.0, 0.0, 0.1, 200, 40)                  # 20 m x 4 m
+    occ = np.zeros(grid.shape, dtype=np.float32)
+    occ[[0, -1], :] = 1.0
+    occ[:, [0, -1]] = 1.0
+    occ[10:30, 50:52] = 1.0                                   # two pillars on the way
+    occ[10:30, 150:152] = 1.0
+    p = PlannerParams(robot_radius=0.15, clearance=0.4, smooth_near=3.0)
+    c, occupied = configuration_space(grid, occ, p)
+    q = QueryPlanner(p)
+    r = q.plan(grid, c, occupied, (1.0, 2.0), [(19.0, 2.0)])
+    assert r.state == "ok" and np.allclose(r.points[-1], (19.0, 2.0))
+    assert 0 < q._done.sum() <= 0.25 * q._done.size           # only the tiles round the first 3 m
+    cm = CostMap(grid, occ, p)
+    xs, ys = grid.cell_to_world(r.cells[:, 0], r.cells[:, 1])
+    descent = np.column_stack([xs, ys])
+    descent[0], descent[-1] = (1.0, 2.0), (19.0, 2.0)
+    assert path_cost(cm, r.points) <= path_cost(cm, descent) * (1 + 1e-9)
+    # a second query on another map of the same shape forgets the tiles: nothing stale is read
+    occ2 = occ.copy()
+    occ2[10:30, 50:52] = occ2[10:30, 150:152] = 0.0
+    c2, occupied2 = configuration_space(grid, occ2, p)
+    r2 = q.plan(grid, c2, occupied2, (1.0, 2.0), [(19.0, 2.0)])
+    assert r2.cost == pytest.approx(18.0) and r.cost > 18.5              # straight along the free hall now
+    assert np.abs(r2.points[:, 1] - 2.0).max() <= 0.05 + 1e-9                # within the cells of the line
+
+
+def test_distances_are_kept_until_the_configuration_space_changes():
+    """The task planner's distances are recomputed when a cell becomes passable or impassable, not when a
+    probability moves (people walking about)."""
+    pl = MotionPlanner(GRID, room(), params=SMALL)
+    poses = [(1.0, 1.0, 0.0), (5.0, 1.0, 0.0)]
+    m = pl.distances(poses)
+    n = pl.distance_computed
+    pl.update_map(10, 10, 14, 14, np.full((4, 4), 0.4, dtype=np.float32))        # uncertain, still passable
+    assert np.array_equal(pl.distances(poses), m) and pl.distance_computed == n
+    pl.update_map(30, 27, 31, 34, np.ones((7, 1), dtype=np.float32))           # the door closes
+    m2 = pl.distances(poses)
+    assert pl.distance_computed > n and np.isinf(m2[0, 1])
