@@ -868,6 +868,16 @@ def speed_limit(mode_limit: float, params: DwaParams, people_v: float = math.inf
     return max(v, 0.0)
 
 
+def people_hold(people_v: float, people_dist: float, v_now: float, params: DwaParams) -> str:
+    """What to say while people ahead hold the robot (§5.3: it slows for them and says so instead of
+    standing mute): '' unless the speed that stops short of them (people.stop_short_speed) is below
+    params.goal_creep and the robot is nearly stopped."""
+    if not (people_v < params.goal_creep and abs(v_now) < params.goal_creep):
+        return ""
+    where = f" {people_dist:.1f} m ahead" if math.isfinite(people_dist) else " ahead"
+    return f"waiting for people{where} to make way"
+
+
 # --------------------------------------------------------------------------------------------------
 # Evaluation and choice
 

@@ -411,6 +411,8 @@ class ColliNode(Node):
         people = view.people_dist
         v_limit = core.speed_limit(self.v_max.get(self.mode, 0.0), p, view.people_v, goal_dist,
                                    target if steer else None)
+        if not reason and steer:
+            reason = core.people_hold(view.people_v, people, v_now, p)
         decision = core.decide(v_now, w_now, obstacles, target if steer else None, v_limit, p)
         if decision.reason.startswith("no admissible") or not reason:
             reason = decision.reason

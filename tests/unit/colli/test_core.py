@@ -393,3 +393,11 @@ def test_laser_points_reach():
     far = np.full(5, 4.0)
     assert len(core.laser_points(far, angles, 10.0, P)) == 0                       # beyond the evaluation's reach
     assert len(core.laser_points(far, angles, 10.0, P, reach=5.0)) >= 2             # watched from further off
+
+
+def test_people_holding_the_robot_are_named_not_silent():
+    p = core.DwaParams()
+    assert core.people_hold(0.0, 0.8, 0.0, p) == "waiting for people 0.8 m ahead to make way"
+    assert core.people_hold(0.0, math.inf, 0.02, p) == "waiting for people ahead to make way"
+    assert core.people_hold(0.5, 0.8, 0.0, p) == ""              # they allow it to drive on
+    assert core.people_hold(0.0, 0.8, 0.4, p) == ""              # still braking: the DWA says why if it must
