@@ -278,6 +278,7 @@ class PlanPath(Message):
     map_source: Literal["cad", "map"] = "cad"   # CAD map until the first map.update, then the integrated map
     map_t: float | None = None     # t of the last map.update applied
     sweeps: int = 0                # value iteration sweeps since the goals were set
+    detour: bool = False           # the last path ahead of the robot now crosses impassable cells: a global detour
 
 
 class PlanGoal(Message):

@@ -615,6 +615,7 @@ class RouteLike(Protocol):
     label: str
     goal: object          # with .x, .y, or None
     goals: list           # of objects with .x, .y
+    # (optional) detour: bool, the route followed so far crosses cells the planner now finds impassable
 
 
 FOLLOW_STATES = ("ok", "stale_map", "planning")   # plan states with a path to follow (any-time, §4.2)
@@ -633,8 +634,9 @@ class RouteCommitment:
     """The route followed (§4.2, §5.3): kept while the planner offers a different, costlier way round for
     less than switch_s seconds (visitors who escort the robot enter and leave the map, and every change
     would otherwise swing it about); the same route (its cost refreshed), a new request, a cheaper route
-    (by more than `tolerance`) or a different one planned that long is taken. When the planner calls the
-    goal unreachable the last route to the same goal stays good to follow for hold_s seconds."""
+    (by more than `tolerance`), a detour round a way now closed (PlanPath.detour) or a different one planned
+    that long is taken. When the planner calls the goal unreachable the last route to the same goal stays
+    good to follow for hold_s seconds."""
 
     switch_s: float = 3.0
     tolerance: float = 1.0         # m: routes this close over `length` are one; cost margin of "cheaper"
@@ -656,8 +658,11 @@ class RouteCommitment:
             route.points, path.points, self.length, self.tolerance)
         # A cheaper way round is taken at once: the expensive detours are the ones people cause for a moment.
         cheaper = route is not None and math.isfinite(path.cost) and path.cost < route.cost - self.tolerance
-        if route is None or same or cheaper or not same_goal(route, path):
-            self.switches += int(cheaper and not same)
+        # So is a detour the planner makes because the way followed is closed for good (its cells impassable:
+        # something stood there for the map's persistence, §3.2): waiting would only lead into it.
+        closed = route is not None and bool(getattr(path, "detour", False))
+        if route is None or same or cheaper or closed or not same_goal(route, path):
+            self.switches += int((cheaper or closed) and not same)
             self.followed, self.candidate = path, None
             return
         if self.candidate is not None and same_route(self.candidate.points, path.points, self.length,

@@ -746,6 +746,17 @@ def path_cost(cm: CostMap, pts: np.ndarray) -> float:
                                    g.origin_y, g.resolution))
 
 
+def crosses_impassable(cm: CostMap, pts: np.ndarray, x: float, y: float, skip: float) -> bool:
+    """Whether a path (world (N, 2), from the robot on) enters an impassable cell beyond its first `skip`
+    metres from (x, y), where the robot stands (it may itself be inside the C-space margin there): the way
+    it followed is closed."""
+    p = np.asarray(pts, dtype=np.float64).reshape(-1, 2)
+    far = np.flatnonzero(np.hypot(p[:, 0] - x, p[:, 1] - y) > skip)
+    if len(far) < 2:
+        return False
+    return not math.isfinite(path_cost(cm, p[far[0]:]))
+
+
 def resample(pts: np.ndarray, spacing: float) -> np.ndarray:
     """The polyline with points added so that consecutive points are at most `spacing` apart."""
     pts = np.asarray(pts, dtype=np.float64)

@@ -23,6 +23,7 @@ from services.plan.core import (
     PlanError,
     PlannerParams,
     PlanResult,
+    crosses_impassable,
     occupancy_from_cad,
 )
 from shared.bus import Bus
@@ -42,6 +43,8 @@ class PlanSettings(Settings):
     alpha: float = Field(20.0, ge=0, le=1000, description="cost per metre = 1 + alpha * P(occupied)")
     occupied_threshold: float = Field(0.6, gt=0, lt=1, description="P above this is an obstacle (C-space)")
     clearance: float = Field(0.6, ge=DEFAULT_ROBOT.radius, le=3, description="side clearance the path seeks, m")
+    margin: float = Field(0.06, ge=0, le=0.3, description="m added to the robot's radius for the configuration "
+                          "space: the margin colli keeps (§4.1), so no path leads through a gap it will not drive")
     deadband: float = Field(0.02, ge=0, lt=0.5, description="changes of P below this do not re-plan")
     period: float = Field(0.25, gt=0, le=5, description="planning cycle, s")
     heartbeat_s: float = Field(1.0, gt=0, le=30, description="publish plan.path at least this often, s")
@@ -84,7 +87,7 @@ class PlanNode(Node):
         self.settings = s = settings or PlanSettings()
         self.period = s.period
         self.value_period = s.value_period
-        self.params = PlannerParams(robot_radius=DEFAULT_ROBOT.radius, alpha=s.alpha,
+        self.params = PlannerParams(robot_radius=DEFAULT_ROBOT.radius + s.margin, alpha=s.alpha,
                                     occupied_threshold=s.occupied_threshold, clearance=s.clearance,
                                     deadband=s.deadband)
         self.museum = load_museum(museum_path(s.museum))
@@ -102,6 +105,7 @@ class PlanNode(Node):
         self._sig: tuple | None = None
         self._pub_pose: Pose | None = None
         self._pub_t = -math.inf
+        self._detour_t = -math.inf
         self.counts = {"map_updates": 0, "map_rejected": 0, "map_regrids": 0, "goals": 0, "goals_rejected": 0,
                        "cells_changed": 0, "cells_reset": 0}
 
@@ -254,8 +258,20 @@ class PlanNode(Node):
             state = "stale_map"
         goal = goals[res.goal] if res.goal is not None else None
         base["points"] = res.points
+        # The path published last (to the same request) now crosses impassable cells ahead: something stood
+        # there for the map's persistence, and this path is a global detour round it (colli takes it at once).
+        last = self.latest
+        detour = bool(state == "ok" and last is not None and last.state == "ok" and last.label == self.label
+                      and crosses_impassable(pl.costmap, last.points, self.pose.x, self.pose.y,
+                                             self.params.robot_radius + pl.grid.resolution)
+                      and not crosses_impassable(pl.costmap, res.points, self.pose.x, self.pose.y,
+                                                 self.params.robot_radius + pl.grid.resolution))
+        if detour:
+            self._detour_t = now
+        detour = state == "ok" and now - self._detour_t <= 1.0      # said for a second: no reader misses it
         return PlanPath(state=state, goal=goal, cost=res.cost, converged=res.converged,
-                        direction=res.direction, reason=reason, **base)
+                        direction=res.direction, reason=reason or ("detour: the way ahead is closed" if detour else ""),
+                        detour=detour, **base)
 
     @periodic("value_period")
     async def publish_value(self) -> None:

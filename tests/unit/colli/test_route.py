@@ -63,6 +63,17 @@ def test_route_commitment_against_a_flapping_planner():
     assert rc.route_for(ok, 11.0)[:2] == (rc.followed, False)
 
 
+def test_a_detour_round_a_closed_way_is_taken_at_once():
+    """The planner marks a path a detour when the way followed now crosses impassable cells (PlanPath.detour):
+    waiting switch_s for it would only lead the robot into the blockage."""
+    rc = RouteCommitment(switch_s=3.0, tolerance=1.0, length=3.0)
+    rc.offer(_path(0.0, EAST, 20.0))
+    detour = _path(0.25, NORTH, 26.0)
+    detour.detour = True
+    rc.offer(detour)
+    assert rc.followed is detour and rc.candidate is None and rc.switches == 1
+
+
 def test_route_target_and_goal_distance():
     """The target lies on the route in the robot's frame, at most lookahead beyond its nearest point."""
     pose = np.array([2.0, 10.0, math.pi / 2])                   # on the route's start, facing north

@@ -108,3 +108,30 @@ async def test_blocked_passage_over_the_bus_and_a_bad_goal():
     await step(clock, node, 0.25)
     assert node.latest.state == "invalid_goal" and "boundary" in node.latest.reason
     assert node.counts["goals_rejected"] == 1 and node.stats["on_goal"].errors == 0
+
+
+async def test_a_way_closed_ahead_makes_the_new_path_a_detour():
+    """The gallery passage closes for good (cells impassable) in front of the robot: the next path goes the
+    other way round and says it is a detour (for a second), then plain paths again."""
+    clock, bus, node = await setup()
+    await bus.publish("localize.belief", belief(0.0, 21.0, 11.0))
+    goal = (26.5, 8.5, 0.0)
+    node.set_goals([goal])
+    await bus.publish("map.update", full_map(clock.now()))
+    await step(clock, node, 0.25)
+    first = node.latest
+    assert first.state == "ok" and not first.detour
+    assert np.hypot(first.points[:, 0] - 23.65, first.points[:, 1] - 11.0).min() < 0.5     # through the passage
+
+    def stool(g, occ):
+        ix0, iy0 = g.world_to_cell(23.45, 10.8)
+        ix1, iy1 = g.world_to_cell(23.85, 11.2)
+        occ[iy0:iy1 + 1, ix0:ix1 + 1] = 0.98
+
+    await bus.publish("map.update", full_map(clock.now(), extra=stool))
+    await step(clock, node, 0.25)
+    d = node.latest
+    assert d.state == "ok" and d.detour and "detour" in d.reason
+    assert np.hypot(d.points[:, 0] - 23.65, d.points[:, 1] - 11.0).min() > 1.0
+    await step(clock, node, 1.25)
+    assert node.latest.state == "ok" and not node.latest.detour
