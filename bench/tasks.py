@@ -265,7 +265,8 @@ def main() -> None:
     args = ap.parse_args()
     places = planner_matrix()
     rng = np.random.default_rng(args.seed)
-    plan_schedule(library(places), places, HOME, places.keys[1:4])      # load the numba kernels
+    plan_schedule(library(places), places, HOME, places.keys[1:4])      # load the numba kernels (exact path)
+    plan_schedule(library(places), places, HOME, places.keys[1:])       # and the bounded one's
     a = bench_schedule_100(places, args.reps, rng)
     b = bench_optimal_12(places, args.seeds)
     c = bench_ortools_49(places, args.seeds)

@@ -16,6 +16,7 @@ from typing import Literal
 
 ItemState = Literal["pending", "scheduled", "visiting", "explained", "skipped", "cancelled"]
 OPEN = ("pending", "scheduled", "visiting")
+_ORDER = {"pending": 0, "scheduled": 1, "visiting": 2}
 
 
 @dataclass
@@ -68,19 +69,19 @@ class Queue:
         first = self.records.get(request_id) or self.records.get(self.by_key.get(idempotency_key, ""))
         if first is not None:
             return Added(first, True, ())
-        pending = set(self.pending())
         rec = Record(request_id, user, origin, t, {k: "pending" for k in dict.fromkeys(keys)},
                      idempotency_key=idempotency_key)
+        states = self._open_states(rec.items)
         # An item being visited right now is credited to the newcomer too.
         for k in rec.items:
-            st = self.state_of(k)
+            st = states.get(k)
             if st in ("scheduled", "visiting"):
                 rec.items[k] = st
         self.records[request_id] = rec
         if idempotency_key:
             self.by_key[idempotency_key] = request_id
         self._trim()
-        return Added(rec, False, tuple(k for k in rec.items if k in pending))
+        return Added(rec, False, tuple(k for k in rec.items if k in states))
 
     def cancel(self, request_id: str, t: float) -> list[str]:
         """Withdraw a request; returns the items nobody else wants any more (they leave the queue)."""
@@ -111,7 +112,20 @@ class Queue:
             ids.append(rec.id)
         return ids
 
+    def _open_states(self, keys) -> dict[str, str]:
+        """The most advanced open state of each of `keys` that some open request has (one pass)."""
+        best: dict[str, str] = {}
+        for r in self.records.values():
+            if r.cancelled:
+                continue
+            for k, st in r.items.items():
+                if st in _ORDER and k in keys and _ORDER[st] > _ORDER.get(best.get(k, ""), -1):
+                    best[k] = st
+        return best
+
     def _trim(self) -> None:
+        if len(self.records) <= self.history:
+            return                      # fewer records than the history kept: nothing to drop
         closed = [rid for rid, r in self.records.items() if not r.open]
         for rid in closed[: max(0, len(closed) - self.history)]:
             rec = self.records.pop(rid)
@@ -123,13 +137,7 @@ class Queue:
 
     def state_of(self, key: str) -> str | None:
         """The most advanced open state of an item over the requests that have it open."""
-        order = {"pending": 0, "scheduled": 1, "visiting": 2}
-        best = None
-        for r in self.records.values():
-            st = r.items.get(key)
-            if not r.cancelled and st in order and (best is None or order[st] > order[best]):
-                best = st
-        return best
+        return self._open_states((key,)).get(key)
 
     def pending(self) -> list[str]:
         """The distinct items still to visit, oldest request first."""

@@ -43,12 +43,17 @@ class Places:
         self.keys = list(keys)
         self.index = {k: i for i, k in enumerate(keys)}
         self.matrix = m
+        self._rows: dict[str, dict[str, float]] | None = None
 
     def cost(self, a: str, b: str) -> float:
         if a == b:
             return 0.0
-        i, j = self.index.get(a), self.index.get(b)
-        return math.inf if i is None or j is None else float(self.matrix[i, j])
+        rows = self._rows
+        if rows is None:         # plain dicts: the interpreter asks for costs thousands of times a plan
+            rows = self._rows = {k: dict(zip(self.keys, r, strict=True)) for k, r in
+                                 zip(self.keys, self.matrix.tolist(), strict=True)}
+        row = rows.get(a)
+        return math.inf if row is None else row.get(b, math.inf)
 
 
 def tour_domain(places: Places) -> Domain:

@@ -245,6 +245,22 @@ class State(Mapping):
     def __len__(self) -> int:
         return len(self._d)
 
+    # The Mapping mixins go through __getitem__ and exceptions; the interpreter asks these on every step.
+    def __contains__(self, k: object) -> bool:
+        return k in self._d
+
+    def get(self, k: str, default: Any = None) -> Any:
+        return self._d.get(k, default)
+
+    def values(self):
+        return self._d.values()
+
+    def items(self):
+        return self._d.items()
+
+    def keys(self):
+        return self._d.keys()
+
     def __hash__(self) -> int:
         if self._h is None:
             self._h = hash(frozenset(self._d.items()))
@@ -492,6 +508,11 @@ def branches(p: Pi, state: State, lib: Library) -> list[tuple[Any, Program]]:
     """What (π x) δ tries: (o, δ[x := o]) for the objects a leading test ?(φ) on x binds — then φ[x := o]
     holds and the test is dropped (generate and test, as Prolog's unification does) — else for every
     object of the active domain. Under `Library.limited`, only the k best-ranked objects."""
+    ranked = lib._ranked
+    if lib.rank is not None:
+        got = ranked.get((p, state))
+        if got is not None:
+            return got
     domain = lib.domain
     body = p.body
     test, rest = (body, NIL) if isinstance(body, Test) else (
@@ -500,29 +521,89 @@ def branches(p: Pi, state: State, lib: Library) -> list[tuple[Any, Program]]:
         key = ("bind", test.cond, p.var, state)
         got = domain.memo.get(key)
         if got is None:
-            got = domain.memo[key] = _bindings(test.cond, p.var, state, domain)
+            got = _bindings(test.cond, p.var, state, domain)
+            # A fixed order (not the sets' hash order): the same choices are tried first in every process.
+            got = domain.memo[key] = got if got is _ALL else sorted(got, key=str)
         objects = got
         if objects is _ALL:              # x not bound by φ (e.g. under a negation): try every object
-            objects, rest = domain.objects(state), body
+            objects, rest = sorted(domain.objects(state), key=str), body
     else:
-        objects, rest = domain.objects(state), body
-    # A fixed order (not the sets' hash order): the same choices are tried first in every process.
-    objects = sorted(objects, key=str)
-    if lib.rank is not None:
-        objects = sorted(objects, key=lambda o: lib.rank(state, o))[:lib.k]
-    return [(o, substitute(rest, p.var, o)) for o in objects]
+        objects, rest = sorted(domain.objects(state), key=str), body
+    if lib.rank is None:
+        return [(o, substitute(rest, p.var, o)) for o in objects]
+    rank = lib.rank
+    best = sorted(objects, key=lambda o: rank(state, o))[:lib.k]
+    out = ranked[(p, state)] = [(o, substitute(rest, p.var, o)) for o in best]
+    return out
 
 
 _ALL = ("<every object>",)
 
 
 def _bindings(f: Formula, x: str, state: State, domain: Domain) -> list | tuple:
-    found: dict = {}
+    # The usual shape, ?(r(x) and φ(x)) with r a relational fluent: its members are the candidates, each
+    # checked by a direct evaluation of φ (the same answers as the generators below, without them).
+    if isinstance(f, And) and isinstance(f.left, Atom) and len(f.left.args) == 1 and isinstance(
+            f.left.args[0], Var) and f.left.args[0].name == x and isinstance(state.get(f.left.name), frozenset) \
+            and _free(f.right) <= {x}:
+        right, found = f.right, {}
+        for o in state[f.left.name]:
+            v = _check(right, state, domain, {x: o})
+            if v is None:
+                break
+            if v:
+                found[o] = None
+        else:
+            return list(found)
+    found = {}
     for env in holds(f, state, domain, {}):
         if x not in env:
             return _ALL
         found.setdefault(env[x], None)
     return list(found)
+
+
+@lru_cache(maxsize=4096)
+def _free(f: Formula) -> frozenset:
+    """The free variables of a formula."""
+    if isinstance(f, Atom):
+        return frozenset(t.name for t in f.args if isinstance(t, Var))
+    if isinstance(f, Eq):
+        return frozenset(t.name for t in (f.left, f.right) if isinstance(t, Var))
+    if isinstance(f, Not):
+        return _free(f.arg)
+    if isinstance(f, (And, Or)):
+        return _free(f.left) | _free(f.right)
+    if isinstance(f, Exists):
+        return _free(f.body) - {f.var}
+    return frozenset()
+
+
+def _check(f: Formula, state: State, domain: Domain, env: dict) -> bool | None:
+    """Whether f holds under env, every free variable bound (None: a shape left to `holds`)."""
+    if isinstance(f, Atom):
+        vals = [value(t, env) for t in f.args]
+        fv = state.get(f.name, UNBOUND)
+        if fv is not UNBOUND:
+            if isinstance(fv, (frozenset, tuple)):
+                return len(vals) == 1 and vals[0] in fv if len(vals) == 1 else None
+            return bool(fv) if not vals else (vals[0] == fv if len(vals) == 1 else None)
+        pred = domain.predicates.get(f.name)
+        return None if pred is None else bool(pred(state, *vals))
+    if isinstance(f, And):
+        a = _check(f.left, state, domain, env)
+        return a if not a else _check(f.right, state, domain, env)
+    if isinstance(f, Or):
+        a = _check(f.left, state, domain, env)
+        return a if a is None or a else _check(f.right, state, domain, env)
+    if isinstance(f, Not):
+        a = _check(f.arg, state, domain, env)
+        return None if a is None else not a
+    if isinstance(f, Eq):
+        return (value(f.left, env) == value(f.right, env)) != f.negated
+    if isinstance(f, Truth):
+        return f.value
+    return None
 
 
 def _mentions(f: Formula, x: str) -> bool:
@@ -548,16 +629,17 @@ class Library:
     _bodies: dict = field(default_factory=dict, repr=False)
     rank: Callable[[State, Any], float] | None = None     # set by a bounded search: see `limited`
     k: int = 0
+    _ranked: dict = field(default_factory=dict, repr=False)  # the limited choices made within `limited`
 
     @contextmanager
     def limited(self, rank: Callable[[State, Any], float], k: int):
         """Within the block, each (π x) of the transition semantics tries only its k best-ranked objects."""
-        old = self.rank, self.k
-        self.rank, self.k = rank, k
+        old = self.rank, self.k, self._ranked
+        self.rank, self.k, self._ranked = rank, k, {}
         try:
             yield self
         finally:
-            self.rank, self.k = old
+            self.rank, self.k, self._ranked = old
 
     def body(self, call: Call) -> Program:
         """The procedure's body with its parameters replaced by the (ground) arguments."""

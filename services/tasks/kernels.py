@@ -1,4 +1,5 @@
-"""numba kernels of the scheduler's bounds (§4.3): Prim's minimum spanning tree on a dense matrix."""
+"""numba kernels of the scheduler (§4.3): Prim's minimum spanning tree on a dense matrix (the bounds) and
+Held-Karp's dynamic programme (the exact search's cost to go)."""
 
 from __future__ import annotations
 
@@ -85,3 +86,114 @@ def path_bound(w: np.ndarray, here: int, home: int, rest: np.ndarray) -> float:
         a = min(a, w[here, rest[i]])
         b = min(b, w[rest[i], home])
     return max(tree, mst_subset(w, rest) + a + b)
+
+
+@njit(cache=True)
+def held_karp_to_go(d: np.ndarray, home: np.ndarray) -> np.ndarray:
+    """Held-Karp's dynamic programme backwards: g[mask, j] = the cheapest path from item j through every
+    item of `mask` (j not in it) to home, for d (n, n) the costs between the items and home (n,) the costs
+    from each item home. O(2^n n²); g[mask, j] = inf where j is in mask."""
+    n = d.shape[0]
+    full = 1 << n
+    g = np.full((full, n), np.inf)
+    for j in range(n):
+        g[0, j] = home[j]
+    for mask in range(1, full):
+        for j in range(n):
+            if mask & (1 << j):
+                continue
+            best = np.inf
+            for k in range(n):
+                if mask & (1 << k):
+                    c = d[j, k] + g[mask ^ (1 << k), k]
+                    if c < best:
+                        best = c
+            g[mask, j] = best
+    return g
+
+
+@njit(cache=True)
+def two_opt(d: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """schedule.two_opt_reference in one kernel: reverse the segment path[i..j] (ends fixed) whose reversal
+    shortens the path most, costed in its new direction, until none does."""
+    path = path.copy()
+    n = path.shape[0]
+    F = np.zeros(n)
+    B = np.zeros(n)
+    while n > 3:
+        for k in range(n - 1):
+            F[k + 1] = F[k] + d[path[k], path[k + 1]]
+            B[k + 1] = B[k] + d[path[k + 1], path[k]]
+        best, bi, bj = -np.inf, -1, -1
+        for i in range(1, n - 1):
+            for j in range(i + 1, n - 1):
+                old = d[path[i - 1], path[i]] + (F[j] - F[i]) + d[path[j], path[j + 1]]
+                new = d[path[i - 1], path[j]] + (B[j] - B[i]) + d[path[i], path[j + 1]]
+                g = old - new
+                if np.isfinite(g) and g > best:
+                    best, bi, bj = g, i, j
+        if bi < 0 or best <= 1e-9:
+            break
+        path[bi:bj + 1] = path[bi:bj + 1][::-1].copy()
+    return path
+
+
+@njit(cache=True)
+def _seg_cost(d: np.ndarray, path: np.ndarray, i: int, L: int, reverse: bool) -> float:
+    c = 0.0
+    for m in range(L - 1):
+        if reverse:
+            c += d[path[i + L - 1 - m], path[i + L - 2 - m]]
+        else:
+            c += d[path[i + m], path[i + m + 1]]
+    return c
+
+
+@njit(cache=True)
+def or_opt(d: np.ndarray, path: np.ndarray, max_len: int) -> tuple[np.ndarray, bool]:
+    """schedule.or_opt_reference in one kernel: move a run of up to max_len visits (either direction) to
+    the best other place in the path (first improving run, best place for it)."""
+    path = path.copy()
+    n = path.shape[0]
+    improved = False
+    rest = np.empty(n, np.int64)
+    seg = np.empty(max_len, np.int64)
+    for L in range(1, max_len + 1):
+        i = 1
+        while i + L <= n - 1:
+            for m in range(L):
+                seg[m] = path[i + m]
+            prev, nxt = path[i - 1], path[i + L]
+            inner = _seg_cost(d, path, i, L, False) if L > 1 else 0.0
+            rinner = _seg_cost(d, path, i, L, True) if L > 1 else 0.0
+            remove = d[prev, seg[0]] + inner + d[seg[L - 1], nxt] - d[prev, nxt]
+            r = 0
+            for m in range(n):
+                if m < i or m >= i + L:
+                    rest[r] = path[m]
+                    r += 1
+            best, bk, bfwd = np.inf, -1, True
+            for k in range(r - 1):
+                if k == i - 1:
+                    continue                    # its own place
+                a, b = rest[k], rest[k + 1]
+                f = d[a, seg[0]] + inner + d[seg[L - 1], b] - d[a, b]
+                rv = d[a, seg[L - 1]] + rinner + d[seg[0], b] - d[a, b]
+                c = f if f <= rv else rv
+                if c < best:
+                    best, bk, bfwd = c, k, f <= rv
+            if bk >= 0 and np.isfinite(best) and best < remove - 1e-9:
+                out = 0
+                for m in range(bk + 1):
+                    path[out] = rest[m]
+                    out += 1
+                for m in range(L):
+                    path[out] = seg[m] if bfwd else seg[L - 1 - m]
+                    out += 1
+                for m in range(bk + 1, r):
+                    path[out] = rest[m]
+                    out += 1
+                improved = True
+            else:
+                i += 1
+    return path, improved

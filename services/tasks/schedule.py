@@ -1,11 +1,13 @@
 """The scheduler (§4.3, §5.2: "the task planner schedules exhibits so as to minimize the travel distance"):
 Table 4's internet_tourguide program, searched for its least-cost execution.
 
-Up to `exact_limit` pending items the search is exact (A* with memoisation on the fluent state, pruned by
-a minimum-spanning-tree bound of the cost to go). Beyond that GOLOG's choice is limited to the k nearest
-continuations, and the order of the visits found is improved by 2-opt and Or-opt moves on the distance
-matrix and replayed through the program (it stays one of its executions); a Lagrangian (Held-Karp)
-spanning-tree bound says how far from the optimum it can at most be.
+Up to `exact_limit` pending items the search is exact (A* with memoisation on the fluent state, guided by
+Held-Karp's exact cost to go over the subsets of the requests: dynamic programming over the situation
+tree); an exact search that would hold the task control longer than its budget gives way to the bounded
+one. Beyond that GOLOG's choice is limited to the k nearest continuations, and the order of the visits
+found is improved by 2-opt and Or-opt moves (numba kernels) on the distance matrix and replayed through
+the program (it stays one of its executions); a Lagrangian (Held-Karp) spanning-tree bound says how far
+from the optimum it can at most be.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import numpy as np
 from services.tasks import kernels
 from services.tasks.domain import HOME, NO_PATH_COST, Places, initial
 from services.tasks.golog import Action, Call, Library, Program, State
-from services.tasks.search import bounded, follow, least_cost
+from services.tasks.search import SearchLimit, bounded, follow, least_cost
 from services.tasks.syntax import program_text
 
 
@@ -114,6 +116,42 @@ def mst_heuristic(places: Places):
     return h
 
 
+def held_karp_heuristic(places: Places, items: list[str]):
+    """h(s): the exact travel left when the program visits every pending request and then drives home —
+    the cheapest path from where the robot is through the reachable requests to home, read off Held-Karp's
+    table of costs to go over the subsets of `items` (computed once, O(2^n n²) in a kernel). As admissible
+    as the spanning-tree bound (the same assumption: every request is visited) and as tight as can be, so
+    A* expands little more than the optimal execution. Requests outside `items`: the spanning-tree bound."""
+    m = np.where(np.isfinite(places.matrix), places.matrix, NO_PATH_COST)
+    np.fill_diagonal(m, 0.0)
+    index = places.index
+    idx = np.array([index[e] for e in items], np.int64)
+    home = index[HOME]
+    g = kernels.held_karp_to_go(np.ascontiguousarray(m[np.ix_(idx, idx)]), np.ascontiguousarray(m[idx, home]))
+    bit = {e: i for i, e in enumerate(items)}
+    rows: dict[str, list[float]] = {}
+    fallback = mst_heuristic(places)
+
+    def h(state: State) -> float:
+        here = state["robotLocation"]
+        row = rows.get(here)
+        if row is None:
+            row = rows[here] = m[index[here], idx].tolist()
+        mask, ks = 0, []
+        for e in state["request"]:
+            i = bit.get(e)
+            if i is None:
+                return fallback(state)
+            if math.isfinite(places.cost(here, e)):
+                mask |= 1 << i
+                ks.append(i)
+        if not mask:
+            return float(m[index[here], home])
+        return min(row[k] + g[mask ^ (1 << k), k] for k in ks)
+
+    return h
+
+
 # --------------------------------------------------------------------------------------------------
 # Improving a visiting order (start and end fixed)
 
@@ -121,9 +159,9 @@ def path_cost(d: np.ndarray, path: np.ndarray) -> float:
     return float(d[path[:-1], path[1:]].sum())
 
 
-def two_opt(d: np.ndarray, path: np.ndarray) -> np.ndarray:
-    """Reverse the segment whose reversal shortens the path most, until none does (ends fixed; costs may be
-    asymmetric: a reversed segment is costed in its new direction)."""
+def two_opt_reference(d: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """(numpy reference of kernels.two_opt) Reverse the segment whose reversal shortens the path most, until
+    none does (ends fixed; costs may be asymmetric: a reversed segment is costed in its new direction)."""
     path = path.copy()
     n = len(path)
     while n > 3:
@@ -147,8 +185,9 @@ def two_opt(d: np.ndarray, path: np.ndarray) -> np.ndarray:
     return path
 
 
-def or_opt(d: np.ndarray, path: np.ndarray, max_len: int = 3) -> tuple[np.ndarray, bool]:
-    """Move a run of up to max_len visits (either direction) to the best other place in the path."""
+def or_opt_reference(d: np.ndarray, path: np.ndarray, max_len: int = 3) -> tuple[np.ndarray, bool]:
+    """(numpy reference of kernels.or_opt) Move a run of up to max_len visits (either direction) to the best
+    other place in the path."""
     path = path.copy()
     n = len(path)
     improved = False
@@ -176,8 +215,21 @@ def or_opt(d: np.ndarray, path: np.ndarray, max_len: int = 3) -> tuple[np.ndarra
     return path, improved
 
 
+def two_opt(d: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """2-opt with the ends fixed (kernels.two_opt)."""
+    return kernels.two_opt(np.ascontiguousarray(d, dtype=np.float64), np.asarray(path, dtype=np.int64))
+
+
+def or_opt(d: np.ndarray, path: np.ndarray, max_len: int = 3) -> tuple[np.ndarray, bool]:
+    """Or-opt with the ends fixed (kernels.or_opt)."""
+    out, better = kernels.or_opt(np.ascontiguousarray(d, dtype=np.float64), np.asarray(path, dtype=np.int64),
+                                 max_len)
+    return out, bool(better)
+
+
 def improve(d: np.ndarray, path: np.ndarray, rounds: int = 20) -> np.ndarray:
     """2-opt and Or-opt, alternately, until neither shortens the path."""
+    d = np.ascontiguousarray(d, dtype=np.float64)
     for _ in range(rounds):
         path = two_opt(d, path)
         path, better = or_opt(d, path)
@@ -213,23 +265,30 @@ def tour_actions(start: str, order: tuple[str, ...]) -> tuple[Action, ...]:
 
 
 def plan_schedule(lib: Library, places: Places, start: str, pending: list[str], exact_limit: int = 12,
-                  k: int = 3, program: str | Program = "internet_tourguide", state: dict | None = None) -> Schedule:
+                  k: int = 3, program: str | Program = "internet_tourguide", state: dict | None = None,
+                  exact_budget_s: float = 0.5) -> Schedule:
     """The least-cost execution of a program (Table 4's by default) for the pending items from `start`, or
-    from the fluents `state` (see the module docstring)."""
+    from the fluents `state` (see the module docstring). An exact search that would hold the task control
+    longer than exact_budget_s of CPU time gives way to the bounded one (method "bounded (exact: ...)")."""
     t0 = time.perf_counter()
     reach = [e for e in dict.fromkeys(pending) if math.isfinite(places.cost(start, e))]
     unreachable = tuple(e for e in dict.fromkeys(pending) if e not in reach)
     s0 = initial(lib, at=start, request=reach) if state is None else lib.domain.initial(
         **{**state, "robotLocation": start, "request": frozenset(reach)})
     prog = Call(program) if isinstance(program, str) else program
-    h = mst_heuristic(places)
+    gave_up = ""
     if len(reach) <= exact_limit:
-        ex = least_cost(prog, s0, lib, heuristic=h)
-        if ex is None:
-            raise NoExecution(f"{program_text(prog)[:80]} has no execution from {start}")
-        order = visits(ex.actions)
-        return Schedule(order, ex.actions, ex.cost, ex.cost, True, legs_of(places, start, order), unreachable,
-                        (time.perf_counter() - t0) * 1000.0, ex.expanded, "exact")
+        try:
+            ex = least_cost(prog, s0, lib, heuristic=held_karp_heuristic(places, list(dict.fromkeys(reach))),
+                            budget_s=exact_budget_s)
+        except SearchLimit as e:
+            gave_up = f" (exact: {e})"
+        else:
+            if ex is None:
+                raise NoExecution(f"{program_text(prog)[:80]} has no execution from {start}")
+            order = visits(ex.actions)
+            return Schedule(order, ex.actions, ex.cost, ex.cost, True, legs_of(places, start, order), unreachable,
+                            (time.perf_counter() - t0) * 1000.0, ex.expanded, "exact")
     def nearest(state: State, o: str) -> float:
         return places.cost(state["robotLocation"], o)
 
@@ -258,7 +317,7 @@ def plan_schedule(lib: Library, places: Places, start: str, pending: list[str], 
     bound = path_bound(dm, 0, len(uniq) - 1, cost) if places.index[start] != places.index[HOME] else \
         _closed_bound(dm, cost)
     return Schedule(order, actions, cost, min(bound, cost), False, legs_of(places, start, order), unreachable,
-                    (time.perf_counter() - t0) * 1000.0, ex.expanded, method)
+                    (time.perf_counter() - t0) * 1000.0, ex.expanded, method + gave_up)
 
 
 def _closed_bound(d: np.ndarray, upper: float) -> float:

@@ -16,6 +16,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -45,9 +46,10 @@ def _zero(state: State) -> float:
 
 
 def least_cost(program: Program, state: State, lib: Library, heuristic: Heuristic | None = None,
-               max_expansions: int = 2_000_000) -> Execution | None:
+               max_expansions: int = 2_000_000, budget_s: float = math.inf) -> Execution | None:
     """The least-cost execution of `program` from `state` (None: no execution); exact when `heuristic`
-    never overestimates the cost to go."""
+    never overestimates the cost to go. SearchLimit beyond max_expansions or budget_s of CPU time."""
+    deadline = time.process_time() + budget_s
     h = heuristic or _zero
     hcache: dict[State, float] = {}
 
@@ -61,11 +63,15 @@ def least_cost(program: Program, state: State, lib: Library, heuristic: Heuristi
     best = {start: 0.0}
     parent: dict[tuple, tuple] = {}
     tie = itertools.count()
-    frontier: list = [(hv(state), 0.0, next(tie), start, False)]
+    # Ties of f (to 1e-9 m, as sums in another order differ) go to the configuration more actions deep, then
+    # to the one generated first: with a tight heuristic the optimal execution is followed down instead of
+    # every equal-f prefix being expanded first, and equal-cost executions keep the program's choice order.
+    depth = {start: 0}
+    frontier: list = [(round(hv(state), 9), 0, next(tie), start, False, 0.0)]
     expanded = 0
     cost = lib.domain.cost
     while frontier:
-        f, g, _, key, done = heapq.heappop(frontier)
+        f, _, _, key, done, g = heapq.heappop(frontier)
         if done:
             return Execution(_path(parent, key), g, key[1], True, expanded)
         if g > best.get(key, math.inf):
@@ -73,9 +79,11 @@ def least_cost(program: Program, state: State, lib: Library, heuristic: Heuristi
         expanded += 1
         if expanded > max_expansions:
             raise SearchLimit(f"more than {max_expansions} configurations expanded")
+        if expanded % 64 == 1 and time.process_time() > deadline:
+            raise SearchLimit(f"{budget_s:g} s spent, {expanded} configurations expanded")
         p, s = key
         if final(p, s, lib):
-            heapq.heappush(frontier, (g, g, next(tie), key, True))
+            heapq.heappush(frontier, (round(g, 9), -depth[key], next(tie), key, True, g))
         for a, p2, s2 in steps(p, s, lib):
             c = cost(a, s)
             if not math.isfinite(c):
@@ -84,7 +92,8 @@ def least_cost(program: Program, state: State, lib: Library, heuristic: Heuristi
             if g2 < best.get(key2, math.inf):
                 best[key2] = g2
                 parent[key2] = (key, a)
-                heapq.heappush(frontier, (g2 + hv(s2), g2, next(tie), key2, False))
+                depth[key2] = depth[key] + 1
+                heapq.heappush(frontier, (round(g2 + hv(s2), 9), -depth[key2], next(tie), key2, False, g2))
     return None
 
 

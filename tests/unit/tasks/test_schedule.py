@@ -12,7 +12,16 @@ from scipy.sparse.csgraph import minimum_spanning_tree
 
 from services.tasks import kernels
 from services.tasks.domain import HOME, Places, library
-from services.tasks.schedule import improve, path_bound, path_cost, plan_schedule
+from services.tasks.schedule import (
+    held_karp_heuristic,
+    improve,
+    mst_heuristic,
+    or_opt_reference,
+    path_bound,
+    path_cost,
+    plan_schedule,
+    two_opt_reference,
+)
 
 
 def reference_mst(d: np.ndarray) -> float:
@@ -34,6 +43,55 @@ def test_mst_kernels_match_the_reference(n):
     idx = np.arange(n)[::2].copy()
     assert math.isclose(kernels.mst_subset(d, idx), reference_mst(d[np.ix_(idx, idx)]) if len(idx) > 1 else 0.0,
                         abs_tol=1e-9)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_improvement_kernels_are_their_numpy_references(seed):
+    rng = np.random.default_rng(50 + seed)
+    n = int(rng.integers(3, 30))
+    xy = rng.uniform(0, 20, (n, 2))
+    d = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1)) * rng.uniform(1, 1.3, (n, n))   # asymmetric
+    if seed == 5:
+        d[1, 2] = d[2, 1] = np.inf             # an edge without a path
+    path = np.array([0, *rng.permutation(np.arange(1, n - 1)), n - 1])
+    assert np.array_equal(kernels.two_opt(d, path), two_opt_reference(d, path))
+    for max_len in (1, 3):
+        got, better = kernels.or_opt(d, path, max_len)
+        ref, ref_better = or_opt_reference(d, path, max_len)
+        assert np.array_equal(got, ref) and bool(better) == ref_better
+
+
+@pytest.mark.parametrize("n", [1, 4, 9])
+def test_held_karp_cost_to_go_is_the_brute_force_optimum_of_every_subset(n):
+    rng = np.random.default_rng(n)
+    d = rng.uniform(1, 10, (n, n))
+    home = rng.uniform(1, 10, n)
+    g = kernels.held_karp_to_go(d, home)
+    for mask in range(1 << n):
+        members = [k for k in range(n) if mask >> k & 1]
+        for j in range(n):
+            if mask >> j & 1:
+                assert g[mask, j] == np.inf
+                continue
+            best = min(sum(d[a, b] for a, b in zip((j, *p)[:-1], p, strict=True)) + home[(j, *p)[-1]]
+                       for p in itertools.permutations(members))
+            assert math.isclose(g[mask, j], best, rel_tol=1e-12)
+
+
+def test_the_held_karp_heuristic_is_exact_and_above_the_spanning_tree_bound():
+    rng = np.random.default_rng(3)
+    keys = [HOME] + [f"e{i}" for i in range(6)]
+    xy = rng.uniform(0, 20, (len(keys), 2))
+    places = Places(keys, np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1)))
+    lib = library(places)
+    items = keys[1:]
+    h, mst = held_karp_heuristic(places, items), mst_heuristic(places)
+    for here in ("e2", HOME):
+        s = lib.domain.initial(robotLocation=here, request=frozenset(items[:4]))
+        rest = [k for k in items[:4] if k != here]
+        idx = [places.index[k] for k in [here, *rest, HOME]]
+        assert math.isclose(h(s), brute_path(places.matrix[np.ix_(idx, idx)], 0, len(idx) - 1), rel_tol=1e-12)
+        assert h(s) >= mst(s) - 1e-9
 
 
 def brute_path(d: np.ndarray, start: int, end: int) -> float:
@@ -77,6 +135,20 @@ def test_exact_up_to_the_limit_then_bounded_with_a_known_gap():
     assert big.bound <= big.cost and big.cost <= 1.15 * big.bound          # the gap is known and small
     assert math.isclose(big.cost, sum(big.legs))
     assert big.actions[-1] == ("drive", HOME)
+
+
+def test_twelve_items_exact_as_held_karp_and_an_exhausted_budget_falls_back_to_the_bounded_search():
+    places = grid_places(12, 7)
+    lib = library(places)
+    items = [str(i) for i in range(1, 13)]
+    s = plan_schedule(lib, places, HOME, items)
+    g = kernels.held_karp_to_go(places.matrix[1:, 1:].copy(), places.matrix[1:, 0].copy())
+    opt = min(places.matrix[0, 1 + k] + g[((1 << 12) - 1) ^ (1 << k), k] for k in range(12))
+    assert s.exact and s.method == "exact" and math.isclose(s.cost, opt, rel_tol=1e-12)
+    assert s.expanded < 200                      # guided by the exact cost to go, not enumerating
+    quick = plan_schedule(lib, places, HOME, items, exact_budget_s=0.0)
+    assert not quick.exact and quick.method.startswith("bounded") and "(exact:" in quick.method
+    assert sorted(quick.order) == sorted(items) and quick.bound <= opt + 1e-9 <= quick.cost + 2e-9
 
 
 def test_unreachable_items_are_reported_not_scheduled():
