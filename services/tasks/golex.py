@@ -8,11 +8,13 @@ directives to publish (topic, message). No I/O and no clock: the node only wires
     horn, music, speed mode, plan.goal to L's pose; when plan.path says "arrived", colli.turn to the
     pose's heading (done within the tolerance or after a timeout). explain(E) = screen and speech for
     shared.speech.speech_seconds(text), then for web users a stop for the camera images (§5.2).
-  * Monitoring: every phase has a timeout; an unreachable goal (plan "unreachable" or "invalid_goal" for
-    unreachable_s, or no progress for stall_s) is skipped with its reason and the tour goes on; an item
-    with no path when the schedule is made (visitors standing at a viewpoint) is asked for again every
-    retry_s and skipped after defer_s; a lost localization (entropy above entropy_max) pauses the tour
-    until it is below entropy_ok.
+  * Monitoring: every phase has a timeout. A goal plan refuses or cannot reach (visitors standing on it,
+    or an exhibit drawn thicker on the map than in the file) first gets the nearest free pose facing the
+    exhibit that plan can reach (a distance query over candidate poses near it); without one, the robot
+    waits unreachable_s for the visitors to walk on, then the item is tried again every retry_s and
+    skipped with its reason after defer_s (a tour's item at once: the visitors on board wait); no
+    progress for stall_s skips it too; an item with no path when the schedule is made gets the same; a
+    lost localization (entropy above entropy_max) pauses the tour until it is below entropy_ok.
   * GOLOG runs online: what is left of the program after each action (its transition) is kept, and
     updateSchedule searches it again from the fluents as they are (new requests, the visitors' choices).
   * Exogenous events: requests arriving while the robot explains make updateSchedule re-plan what is
@@ -48,7 +50,8 @@ from shared.messages import (
     TasksState,
     TurnRequest,
 )
-from shared.museum import Museum
+from shared.museum import Museum, solid_clearance
+from shared.polygons import points_in_polygon
 from shared.requests import split_key
 from shared.speech import speech_seconds
 
@@ -59,7 +62,12 @@ HELP_TEXT = ("Hello, I am RHINO, a tour-guide robot. Press the red button for to
              "to exhibits too. I find my way with my lasers and sonars and I will not bump into you.")
 IDLE_LAMPS = ["red", "yellow", "green"]
 HERE = "here"            # the place where a drive was given up (the robot's pose then)
-NUDGE_M = 0.2            # m an item's pose moves away from its exhibit when the map has no room there
+# Where to look for a free pose facing the exhibit when the map has no room at an item's pose (visitors
+# standing on it, or the integrated map drawing the exhibit thicker than the CAD plan): rings further out
+# from the exhibit than the file's pose, and bearings either side of it.
+ALT_RINGS_M = (0.0, 0.25, 0.5, 0.8)
+ALT_BEARINGS = tuple(math.radians(a) for a in (0.0, 15.0, -15.0, 30.0, -30.0, 50.0, -50.0))
+ALT_MAX = 24             # candidate poses in one distance query (plan answers up to 64)
 
 
 @dataclass(frozen=True)
@@ -82,6 +90,8 @@ class GolexParams:
     defer_s: float = 180.0               # an item without a path this long is skipped
     retry_s: float = 15.0                # distances to such items are asked for again this often
     goal_tolerance: float = 0.3
+    alt_after_s: float = 2.0             # plan refusing a goal this long: look for a free pose near it
+    robot_radius: float = 0.26           # candidates nearer a CAD solid than this + 0.1 m are not asked for
     exact_limit: int = 12
     k: int = 3
 
@@ -156,7 +166,10 @@ class TaskControl:
         self.deferred: dict[str, float] = {}  # items without a path now -> since when
         self.retry_at: dict[str, float] = {}  # items whose goal failed -> when to try again
         self.last_pose: tuple[float, float, float] | None = None
-        self.nudged: dict[str, int] = {}      # items whose pose was moved off an obstacle (see _nudge)
+        self.moved: dict[str, tuple[float, float, float]] = {}   # items given a free pose (see _alternative)
+        self.alt_query: dict | None = None    # the query for free poses near an item: id, key, cands, t
+        self.alt_t: dict[str, float] = {}     # item -> when free poses near it were last looked for
+        self.redrive = ""                     # the drive in progress got a free pose: send its goal again
         self.query: dict | None = None        # the distance query out: id, keys, t
         # Execution state (journalled)
         self.program = ""                     # internet_tourguide | visitor_tour | home | "" (idle)
@@ -214,7 +227,13 @@ class TaskControl:
 
     # --- distances (plan.distances.reply) ---------------------------------------------------------
     def on_distances(self, query_id: str, matrix: np.ndarray, now: float, error: str = "") -> bool:
-        """plan.distances.reply: the planner's costs between the queried places (straight lines if it failed)."""
+        """plan.distances.reply: the planner's costs between the queried places (straight lines if it failed),
+        or from the robot to the candidate poses near an item (see _look_for_alternative)."""
+        aq = self.alt_query
+        if aq is not None and aq["id"] == query_id:
+            self.alt_query = None
+            self._alternative(aq, matrix, error, now)
+            return True
         q = self.query
         if q is None or q["id"] != query_id:
             return False
@@ -353,12 +372,15 @@ class TaskControl:
             self._finish(now)
             self.dirty = False
             return []
+        alt: list[Directive] = []
         for k in sched.unreachable:
-            # Visitors standing at a viewpoint make it unreachable for a while: ask again before giving up.
+            # Visitors standing at a viewpoint make it unreachable for a while: look for a free pose near it
+            # and ask again before giving up.
             first = self.deferred.setdefault(k, now)
-            self._nudge(k)
             if now - first >= self.p.defer_s:
                 self._skip_item(k, now, f"no path to it on the map for {self.p.defer_s:.0f} s")
+            elif not alt:
+                alt = self._look_for_alternative(k, now)
 
         nxt = self._choose_program()
         ends = not sched.actions or (all(a == ("drive", HOME) for a in sched.actions) and nxt not in ("", "home"))
@@ -372,7 +394,7 @@ class TaskControl:
         for k in sched.order:
             if self.queue.state_of(k) == "pending":
                 self.queue.mark(k, "scheduled", now)
-        return self._mode_directives(self.program)
+        return alt + self._mode_directives(self.program)
 
     def _gstate(self) -> dict:
         """The fluents as GOLEX knows them: where the robot is, what is asked for, the tour, the choices."""
@@ -492,6 +514,9 @@ class TaskControl:
             self.todo = [a for a in self.todo if a[1] != target]
             self.reason = f"{target} was cancelled on the way"
             return [("interaction.sound", SoundRequest(t=now, name="stop"))]
+        if self.redrive == target:
+            self.redrive = ""                  # a free pose near it: drive there instead
+            return self._start_drive(cur, now)
         if now - cur.t > self.p.drive_timeout_s:
             return self._drive_failed(cur, now, f"not there after {self.p.drive_timeout_s:.0f} s")
         if path is None or path.label != cur.label:
@@ -509,11 +534,15 @@ class TaskControl:
                                                      tolerance=self.p.turn_tolerance, id=cur.label))]
         if path.state in ("unreachable", "invalid_goal"):
             # invalid_goal: the goal cell is occupied on the map, often by visitors standing there.
+            # First a free pose near it (the nearest facing the exhibit); if there is none, wait for the
+            # visitors to walk on, then try again later or skip it.
             if cur.unreachable_t is None:
                 cur.unreachable_t = now
             elif now - cur.unreachable_t >= self.p.unreachable_s:
                 what = "unreachable" if path.state == "unreachable" else "the goal occupied on the map"
                 return self._drive_failed(cur, now, f"{what} for {self.p.unreachable_s:.0f} s", defer=True)
+            if now - cur.unreachable_t >= self.p.alt_after_s and target != HOME:
+                return self._look_for_alternative(target, now)
             return []
         cur.unreachable_t = None
         if math.isfinite(path.cost) and path.cost < cur.progress_cost - 0.25:
@@ -578,24 +607,76 @@ class TaskControl:
                 del self.dist[k]
         return True
 
-    def _nudge(self, key: str) -> None:
-        """The item's pose has no path or lies too near an obstacle on the integrated map (which draws
-        exhibits and glass thicker than the CAD plan): try it NUDGE_M, then twice that, further from the
-        exhibit, heading kept; its distances are asked for again."""
-        n = self.nudged.get(key, 0)
-        if key == HOME or key == HERE or n >= 2:
+    def _candidates(self, key: str) -> list[tuple[float, float, float]]:
+        """Poses facing the exhibit near the item's pose in the museum file: on rings as far and further out
+        from the exhibit, at bearings either side; inside the operational boundary and clear of the CAD
+        solids; nearest to the file's pose first."""
+        ex, vp = self._exhibit(key)
+        base = ex.approach if vp is None else ex.viewpoints[vp]
+        cx, cy = ex.position
+        r0 = math.hypot(base[0] - cx, base[1] - cy)
+        b0 = math.atan2(base[1] - cy, base[0] - cx) if r0 > 1e-6 else base[2] + math.pi
+        r0 = max(r0, 0.5)
+        cands = []
+        for dr in ALT_RINGS_M:
+            for db in ALT_BEARINGS:
+                if dr == 0.0 and db == 0.0:
+                    continue
+                r, b = r0 + dr, b0 + db
+                x, y = cx + r * math.cos(b), cy + r * math.sin(b)
+                cands.append((x, y, math.atan2(cy - y, cx - x)))
+        xy = np.array([c[:2] for c in cands])
+        ok = points_in_polygon(xy, self.museum.boundary) & (solid_clearance(self.museum, xy) >= self.p.robot_radius
+                                                            + 0.1)
+        cands = [c for c, good in zip(cands, ok, strict=True) if good]
+        cands.sort(key=lambda c: math.hypot(c[0] - base[0], c[1] - base[1]))
+        return cands[:ALT_MAX]
+
+    def _look_for_alternative(self, key: str, now: float) -> list[Directive]:
+        """Ask plan for the costs from the robot to the candidate poses near an item it has no room for
+        (at most once per retry_s per item, one query at a time)."""
+        if key in (HOME, HERE) or key not in self.poses:
+            return []
+        if self.alt_query is not None and now - self.alt_query["t"] < self.p.distance_wait_s:
+            return []
+        if now - self.alt_t.get(key, -math.inf) < self.p.retry_s:
+            return []
+        self.alt_t[key] = now
+        cands = self._candidates(key)
+        if not cands:
+            return []
+        start = self.last_pose or self.poses[self.location]
+        self.seq += 1
+        qid = f"tasks-alt{self.seq}"
+        self.alt_query = {"id": qid, "key": key, "cands": cands, "t": now}
+        poses = np.array([start, *cands], dtype=np.float64)
+        return [("plan.distances.request", DistanceQuery(t=now, query_id=qid, poses=poses))]
+
+    def _alternative(self, aq: dict, matrix: np.ndarray, error: str, now: float) -> None:
+        """The planner's costs to the candidates: the reachable one nearest the file's pose becomes the item's
+        pose (kept, journalled); the drive to it, if in progress, is sent again."""
+        key, cands = aq["key"], aq["cands"]
+        if error or matrix.shape != (len(cands) + 1, len(cands) + 1):
+            self.reason = f"{key}: no free pose near it ({error or 'a matrix of the wrong shape'})"
+            return
+        cost = matrix[0, 1:]
+        ok = [i for i in range(len(cands)) if math.isfinite(cost[i])]
+        if not ok:
+            self.reason = f"{key}: no free pose near it on the map either; waiting"
             return
         ex, vp = self._exhibit(key)
         base = ex.approach if vp is None else ex.viewpoints[vp]
-        dx, dy = base[0] - ex.position[0], base[1] - ex.position[1]
-        norm = math.hypot(dx, dy)
-        if norm < 1e-6:
-            dx, dy, norm = -math.cos(base[2]), -math.sin(base[2]), 1.0
-        step = NUDGE_M * (n + 1)
-        self.poses[key] = (base[0] + step * dx / norm, base[1] + step * dy / norm, base[2])
-        self.nudged[key] = n + 1
+        i = min(ok, key=lambda i: (round(math.hypot(cands[i][0] - base[0], cands[i][1] - base[1]), 3), cost[i]))
+        self.poses[key] = self.moved[key] = tuple(float(v) for v in cands[i])
         for k in [k for k in self.dist if key in k]:
             del self.dist[k]
+        off = math.hypot(cands[i][0] - base[0], cands[i][1] - base[1])
+        self.reason = f"{key}: no room at its pose on the map; a free pose {off:.2f} m from it, facing the exhibit"
+        self.retry_at.pop(key, None)
+        self.dirty = True
+        cur = self.current
+        if cur is not None and cur.phase == "drive" and cur.action[1] == key:
+            self.redrive = key
 
     def _stopped_on_the_way(self) -> None:
         """A drive given up: the robot is somewhere between places. It plans from where it is ("here")."""
@@ -623,7 +704,6 @@ class TaskControl:
         first = self.deferred.get(target, now)
         if defer and target not in self.tour_left and now - first < self.p.defer_s:
             self.deferred[target] = first
-            self._nudge(target)
             self.retry_at[target] = now + self.p.retry_s
             self.queue.mark(target, "pending", now)
             self.reason = f"{target}: {why}; trying again later"
@@ -779,6 +859,7 @@ class TaskControl:
         s = self.schedule
         return {"version": 1, "queue": self.queue.snapshot(), "program": self.program, "location": self.location,
                 "here": list(self.poses[HERE]) if HERE in self.poses else None,
+                "moved": {k: list(v) for k, v in self.moved.items()},
                 "tour": self.tour, "tour_left": list(self.tour_left), "wants_more": sorted(self.wants_more),
                 "todo": [list(a) for a in self.todo],
                 "remaining": program_text(self.remaining) if self.remaining is not None else None,
@@ -795,6 +876,9 @@ class TaskControl:
             self.poses[HERE] = tuple(snap["here"])
         elif self.location == HERE:
             self.location = HOME
+        for k, v in snap.get("moved", {}).items():
+            if k in self.poses:
+                self.poses[k] = self.moved[k] = tuple(v)
         self.tour, self.tour_left = snap.get("tour", ""), list(snap.get("tour_left", []))
         self.wants_more = set(snap.get("wants_more", []))
         self.todo = [tuple(a) for a in snap.get("todo", [])]

@@ -16,7 +16,8 @@ MUSEUM = load_default_museum()
 
 class FakeRobot:
     """Answers GOLEX's directives as plan and localize would: a goal is reached `drive_s` later, a turn at
-    once; goals in `unreachable` are reported unreachable. Distances: 1.2 x the straight line."""
+    once; goals in `unreachable` are reported unreachable. Distances: 1.2 x the straight line. `blocked`
+    discs (x, y, r) are occupied on the map: a goal in one is refused, a pose in one has no path to it."""
 
     def __init__(self, ctl: TaskControl, drive_s: float = 10.0, unreachable: set[str] = frozenset(),
                  invalid: set[str] = frozenset()) -> None:
@@ -25,6 +26,7 @@ class FakeRobot:
         self.unreachable = unreachable
         self.invalid = invalid
         self.invalid_at: dict[str, tuple[float, float]] = {}     # only this pose of the item is refused
+        self.blocked: list[tuple[float, float, float]] = []
         self.t = 0.0
         self.goal = None
         self.goal_t = 0.0
@@ -40,7 +42,7 @@ class FakeRobot:
             g = self.goal
             key = g.label.split("-", 2)[2]
             if key in self.invalid and self.invalid_at.get(key, (g.goals[0].x, g.goals[0].y)) == (
-                    g.goals[0].x, g.goals[0].y):
+                    g.goals[0].x, g.goals[0].y) or self.in_blocked(g.goals[0].x, g.goals[0].y):
                 state = "invalid_goal"
             elif key in self.unreachable:
                 state = "unreachable"
@@ -54,6 +56,9 @@ class FakeRobot:
         presses, self.presses = self.presses, []
         return Inputs(path=path, pose=pose, presses=presses)
 
+    def in_blocked(self, x: float, y: float) -> bool:
+        return any(math.hypot(x - bx, y - by) < r for bx, by, r in self.blocked)
+
     def run(self, seconds: float, dt: float = 0.5) -> None:
         end = self.t + seconds
         while self.t < end:
@@ -66,6 +71,7 @@ class FakeRobot:
                 elif topic == "plan.distances.request":
                     p = msg.poses
                     m = 1.2 * np.hypot(*(p[:, None, :2] - p[None, :, :2]).transpose(2, 0, 1))
+                    m[:, [self.in_blocked(x, y) for x, y in p[:, :2]]] = np.inf
                     self.ctl.on_distances(msg.query_id, m, self.t)
             self.t += dt
 
@@ -316,32 +322,76 @@ def test_an_item_without_a_path_is_asked_for_again_before_it_is_skipped():
 
 def test_an_occupied_goal_is_tried_again_after_the_others_and_skipped_only_after_defer_s():
     ctl = control(unreachable_s=5.0, retry_s=10.0, defer_s=120.0)
-    bot = FakeRobot(ctl, drive_s=5.0, invalid={"5"})          # visitors stand on 5's pose
+    bot = FakeRobot(ctl, drive_s=5.0)
+    ex5 = MUSEUM.exhibit("5")
+    crowd = [(*ex5.approach[:2], 2.5)]                          # a crowd round 5: no free pose near it either
+    bot.blocked = list(crowd)
     ctl.add_request("r1", "ada", ["5", "1"], "web", 0.0)
     bot.run(70)
     assert ctl.queue.get("r1").items == {"5": "pending", "1": "explained"}       # 1 first, 5 still wanted
-    bot.invalid = set()                                          # they walked on
+    bot.blocked = []                                             # they walked on
     bot.run(120)
     assert ctl.queue.get("r1").items == {"5": "explained", "1": "explained"}
-    bot.invalid = {"5"}
+    bot.blocked = list(crowd)
     ctl.add_request("r2", "bob", ["5"], "web", bot.t)
     bot.run(250)
-    assert ctl.queue.get("r2").items == {"5": "skipped"} and "occupied" in ctl.queue.get("r2").reasons["5"]
+    assert ctl.queue.get("r2").items == {"5": "skipped"} and "for 120 s" in ctl.queue.get("r2").reasons["5"]
 
 
-def test_a_goal_too_near_an_obstacle_on_the_map_is_moved_off_it_and_served():
-    ctl = control(unreachable_s=3.0, retry_s=5.0)
-    bot = FakeRobot(ctl, drive_s=5.0, invalid={"9@3"})
+def test_a_goal_too_near_an_obstacle_on_the_map_gets_the_nearest_free_pose_facing_the_exhibit_and_keeps_it():
+    ctl = control(unreachable_s=10.0, retry_s=5.0)
+    bot = FakeRobot(ctl, drive_s=5.0)
     vp = MUSEUM.exhibit("9").viewpoints[3]
-    bot.invalid_at["9@3"] = (vp[0], vp[1])          # the museum file's pose is in the mapped exhibit's margin
     ctl.add_request("r1", "ada", ["9@3"], "web", 0.0)
-    bot.run(150)
+    bot.run(2.0)                                 # on its way to the file's pose
+    bot.blocked = [(vp[0], vp[1], 0.2)]          # which the map now holds (an exhibit drawn thicker, a visitor)
+    bot.run(60)
     assert ctl.queue.get("r1").items == {"9@3": "explained"}
     goals = [m.goals[0] for t, m in bot.log if t == "plan.goal" and m.goals and m.label.endswith("9@3")]
+    assert (goals[0].x, goals[0].y) == vp[:2] and len(goals) == 2            # refused, then the free pose
+    g = goals[-1]
     ex = MUSEUM.exhibit("9").position
-    d0 = math.hypot(goals[0].x - ex[0], goals[0].y - ex[1])
-    d1 = math.hypot(goals[-1].x - ex[0], goals[-1].y - ex[1])
-    assert len(goals) >= 2 and math.isclose(d1 - d0, 0.2, abs_tol=1e-6) and goals[-1].theta == vp[2]
+    off = math.hypot(g.x - vp[0], g.y - vp[1])
+    assert 0.2 <= off < 0.5 and not bot.in_blocked(g.x, g.y)                  # the nearest free candidate
+    assert abs(math.atan2(ex[1] - g.y, ex[0] - g.x) - g.theta) < 1e-9          # facing the exhibit
+    assert bot.theta == g.theta and "free pose" in ctl.reason
+    # asked for again later: the free pose at once; and it survives a restart (the journal)
+    ctl.add_request("r2", "bob", ["9@3"], "web", bot.t)
+    bot.run(60)
+    assert ctl.queue.get("r2").items == {"9@3": "explained"}
+    again = [m.goals[0] for t, m in bot.log if t == "plan.goal" and m.goals and m.label.endswith("9@3")]
+    assert len(again) == 3 and (again[-1].x, again[-1].y) == (g.x, g.y)       # not refused first this time
+    fresh = control()
+    fresh.restore(ctl.snapshot())
+    assert fresh.poses["9@3"] == ctl.poses["9@3"]
+
+
+def test_a_visitor_standing_on_a_tour_exhibits_pose_the_tour_uses_a_free_pose_near_it_and_goes_on():
+    ctl = control(offer_s=1.0)
+    bot = FakeRobot(ctl, drive_s=5.0)
+    first = MUSEUM.tours["tour1"][0]
+    ap = MUSEUM.exhibit(first).approach
+    bot.blocked = [(ap[0], ap[1], 0.4)]          # somebody stands right there
+    assert ctl.start_tour("tour1", 0.0) == ""
+    bot.run(30)
+    assert ctl.tour_left[:1] != [first] and ctl.counts["skipped"] == 0
+    assert bot.actions()[:3] == [f"drive({first})", f"drive({first})", f"explain({first})"]   # refused, then
+    goals = [m.goals[0] for t, m in bot.log if t == "plan.goal" and m.goals and m.label.endswith(f"-{first}")]
+    assert bot.in_blocked(goals[0].x, goals[0].y) and not bot.in_blocked(goals[-1].x, goals[-1].y)
+
+
+def test_with_no_free_pose_near_it_the_item_waits_then_is_skipped_and_the_requester_told_why():
+    ctl = control(unreachable_s=4.0, retry_s=5.0, defer_s=40.0)
+    bot = FakeRobot(ctl, drive_s=5.0)
+    ex = MUSEUM.exhibit("7")
+    bot.blocked = [(*ex.approach[:2], 3.0)]
+    ctl.add_request("r1", "ada", ["7"], "web", 0.0)
+    bot.run(30)
+    assert ctl.queue.get("r1").items == {"7": "pending"} and ctl.alt_t.get("7") is not None
+    bot.run(60)
+    rec = ctl.queue.get("r1")
+    assert rec.items == {"7": "skipped"} and "no path to it on the map for 40 s" in rec.reasons["7"]
+    assert ctl.location == "home" or ctl.current is not None and ctl.current.action == ("drive", "home")
 
 
 def test_drives_are_planned_from_where_the_robot_is_when_its_place_is_crowded_on_the_map():
