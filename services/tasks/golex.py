@@ -459,6 +459,12 @@ class TaskControl:
         if target == HOME:
             self.text = "returning to the entrance"
             out.append(("interaction.pantilt", PanTiltRequest(t=now, mode="hold", pan=0.0)))
+            # The last exhibit's "more / move on" is over: the screen says so (its buttons go dark) and
+            # offers nothing until the robot waits at the entrance again (§5.1 (4)).
+            self.lamps = []
+            out.append(("interaction.screen", ScreenRequest(
+                t=now, title="Thank you", lit=[], text="The tour is over. I am returning to the entrance, "
+                "where I wait for new visitors." if self.tour else "I am returning to the entrance.")))
         else:
             ex, vp = self._exhibit(target)
             self.text = f"approaching exhibit {ex.id}: {ex.name}" + (f" (viewpoint {vp})" if vp is not None else "")

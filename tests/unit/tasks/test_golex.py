@@ -260,8 +260,14 @@ def test_on_board_tour_buttons_more_or_move_on_and_the_5_s_default():
     while ctl.mode() != "driving":
         bot.run(0.5)
     press(bot, "blue")
+    bot.run(0.5)
+    # on the way home the screen no longer offers "more / move on": its buttons are dark
+    screens = [m for t, m in bot.log if t == "interaction.screen"]
+    assert screens[-1].lit == [] and "returning" in screens[-1].text and ctl.mode() == "returning"
     bot.run(100)
     assert ctl.tour == "" and ctl.location == "home" and bot.actions()[-1] == "drive(home)"
+    screens = [m for t, m in bot.log if t == "interaction.screen"]
+    assert screens[-1].lit == ["red", "yellow", "green"]       # waiting at the entrance: the tours offered
 
 
 def test_idle_buttons_help_and_queue_and_a_press_during_a_web_tour_is_answered():
