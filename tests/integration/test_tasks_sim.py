@@ -4,7 +4,7 @@ physically arrives at each approach pose (checked against sim truth) and faces t
 explains. Fig. 21/22: requests {1, 12} planned 1 then 12; 5 asked for while explaining 1 → 5 before 12.
 A passage blocked by stools: the exhibit behind it is skipped with its reason and the tour goes on.
 §5.1: a visitor's presses start tour 1, let the five seconds pass at the first exhibit, and end the tour
-(the robot goes home)."""
+(the robot goes home), while somebody stands on the first exhibit's approach pose (a free pose near it)."""
 
 from __future__ import annotations
 
@@ -25,6 +25,7 @@ from shared.messages import ButtonPress, TasksState, TourRequest, Truth
 from shared.museum import load_default_museum
 from shared.node import Node, on
 from sim.node import SimNode, SimSettings
+from sim.staging import stand_visitor
 
 MUSEUM = load_default_museum()
 SOLIDS = {"wall", "exhibit", "glass", "plate", "stool"}
@@ -43,6 +44,7 @@ class Observer(Node):
         self.states: list[TasksState] = []
         self.arrivals: list[tuple[str, float, float]] = []      # item, distance to its pose, heading error
         self.explained: list[str] = []
+        self.poses: dict = {}        # the poses tasks drives to (the museum file's, or a free one near it)
 
     @on("sim.truth")
     def on_truth(self, msg: Truth) -> None:
@@ -57,24 +59,27 @@ class Observer(Node):
         if msg.mode == "explaining" and (prev is None or prev.mode != "explaining") and msg.current is not None:
             key = msg.current.exhibit + (f"@{msg.current.viewpoint}" if msg.current.viewpoint is not None else "")
             ex = MUSEUM.exhibit(msg.current.exhibit)
-            pose = ex.approach if msg.current.viewpoint is None else ex.viewpoints[msg.current.viewpoint]
+            pose = self.poses.get(key) or (ex.approach if msg.current.viewpoint is None
+                                           else ex.viewpoints[msg.current.viewpoint])
             p = self.truth.pose
             self.arrivals.append((key, math.hypot(p.x - pose[0], p.y - pose[1]),
                                   abs(float(angle_diff(p.theta, pose[2])))))
             self.explained.append(key)
 
 
-def stack(tasks: TasksSettings | None = None, seed: int = 5):
+def stack(tasks: TasksSettings | None = None, seed: int = 5, visitors: int = 0):
     clock = SimClock()
     bus = InMemoryBus(clock=clock)
     start = list(MUSEUM.home)
-    sim = SimNode(bus, clock, SimSettings(museum="bonn", seed=seed, visitors=0, start=start))
+    sim = SimNode(bus, clock, SimSettings(museum="bonn", seed=seed, visitors=visitors, mix={"wander": 1.0},
+                                          start=start))
     obs = Observer(bus, clock)
     ts = tasks or TasksSettings(camera_stop_s=1.0, web_v_max=0.5)
+    tasks_node = TasksNode(bus, clock, ts)
+    obs.poses = tasks_node.control.poses
     nodes = [sim, BaseNode(bus, clock, BaseSettings()), LaserNode(bus, clock, LaserSettings()),
              LocalizeNode(bus, clock, LocalizeSettings(initial_pose=start)), MapNode(bus, clock, MapSettings()),
-             PlanNode(bus, clock, PlanSettings()), ColliNode(bus, clock, ColliSettings()), TasksNode(bus, clock, ts),
-             obs]
+             PlanNode(bus, clock, PlanSettings()), ColliNode(bus, clock, ColliSettings()), tasks_node, obs]
     return Lockstep(nodes, bus, clock), bus, clock, sim, obs
 
 
@@ -137,15 +142,19 @@ async def test_an_exhibit_behind_a_blocked_passage_is_skipped_and_the_tour_goes_
 
 
 async def test_a_visitor_starts_tour_1_lets_five_seconds_pass_and_ends_the_tour():
-    ls, bus, clock, sim, obs = stack(TasksSettings(camera_stop_s=2.0))
+    """...with somebody standing on the first exhibit's approach pose all the while: plan refuses that goal,
+    the robot explains from the nearest free pose facing the exhibit instead, and the tour goes on."""
+    ls, bus, clock, sim, obs = stack(TasksSettings(camera_stop_s=2.0), visitors=1)
     await ls.start()
-    await ls.run_for(1.0)
+    first, second = MUSEUM.tours["tour1"][:2]
+    ap = MUSEUM.exhibit(first).approach
+    stand_visitor(sim.world, 0, ap[0], ap[1])
+    await ls.run_for(5.0)                                 # long enough to be in the map for good
 
     async def press(colour: str) -> None:
         await bus.enqueue("interaction.buttons", ButtonPress(t=clock.now(), colour=colour, source="interaction"))
 
     await press("red")
-    first, second = MUSEUM.tours["tour1"][:2]
     tasks = ls.node("tasks")
     assert await run_until(ls, lambda: obs.state is not None and obs.state.tour == "tour1", 5)
     assert obs.state.speed_mode == "guide"
@@ -155,6 +164,12 @@ async def test_a_visitor_starts_tour_1_lets_five_seconds_pass_and_ends_the_tour(
     assert await run_until(ls, lambda: tasks.control.current is not None
                            and tasks.control.current.action == ("drive", second), 10)
     assert 4.5 <= clock.now() - t_offer <= 6.0           # the fast tour after five seconds without a press
+    used = tasks.control.poses[first]
+    ex = MUSEUM.exhibit(first).position
+    vis = sim.world.truth()["visitors"][0]
+    assert math.hypot(vis[0] - ap[0], vis[1] - ap[1]) < 0.2            # still standing there
+    assert 0.2 < math.hypot(used[0] - ap[0], used[1] - ap[1]) < 1.2     # a free pose near it
+    assert abs(float(angle_diff(math.atan2(ex[1] - used[1], ex[0] - used[0]), used[2]))) < 1e-6   # facing it
     await ls.run_for(2.0)
     await press("blue")                                   # end the tour
     home = MUSEUM.home
