@@ -94,6 +94,11 @@ class MapSettings(Settings):
     persist_gap_s: float = Field(1.0, gt=0, le=60, description="s without a hit that end a cell's persistence")
     track_radius: float = Field(0.45, ge=0, le=2, description="m round a moving tracked person "
                                 "(detection.people) whose cells never become persistent")
+    # Not persist_s: the cells of a person who stopped then needed persist_s of standing to stop being
+    # forgotten and persist_s more to persist — a crowd closing a door for good reached the planner after
+    # 8-12 s, not the few seconds of §5.3 (test_detection_sim's door).
+    mover_still_s: float = Field(0.5, ge=0, le=600, description="s a tracked person must stand still to stop "
+                                 "counting as a mover (from then on their cells may persist like a stool's)")
     explain_margin: float = Field(0.3, ge=0, le=2, description="m round the CAD solids that explains an echo")
     # The max rule (eq. 19) lets the sonar's wide cones close a 1.6 m passage the laser sees through; a sonar
     # echo the laser sees too does not spread occupancy over cells the laser sees free.
@@ -228,14 +233,14 @@ class MapNode(Node):
 
     @on("detection.people", latest_only=True)
     def on_people(self, msg: DetectedPeople) -> None:
-        """Tracked people who moved within persist_s never become obstacles that stay put (§3.2, §5.3)."""
+        """Tracked people who moved within mover_still_s never become obstacles that stay put (§3.2, §5.3)."""
         tr = np.asarray(msg.tracks, dtype=np.float64)
         if tr.size == 0:
             return
         if tr.ndim != 2 or tr.shape[1] != 6:
             self.log.warning("detection.people with tracks of shape %s skipped (expected (N, 6))", tr.shape)
             return
-        moving = tr[np.isfinite(tr[:, :5]).all(axis=1) & (tr[:, 4] < self.settings.persist_s)]
+        moving = tr[np.isfinite(tr[:, :5]).all(axis=1) & (tr[:, 4] < self.settings.mover_still_s)]
         r = self.settings.track_radius
         g = self.grid
         k = int(math.ceil(r / g.resolution))

@@ -165,8 +165,6 @@ def _quiet(caplog):
     caplog.set_level("WARNING")
 
 
-@pytest.mark.xfail(reason="in the merged stack the global detour came after 12 s (target < 10 s; 3.25 s p50 in "
-                          "bench/detection.py on its branch); a known defect of issue 13/17", strict=False)
 async def test_visitors_closing_a_door_for_good_get_the_horn_and_the_robot_takes_the_global_detour():
     """§5.3: colli stops it, the horn blows, the people enter the map and the planner's next path goes the
     second best way (round the east gallery's north end); the robot turns away and drives on."""
