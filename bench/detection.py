@@ -24,8 +24,9 @@ Reference: the simulator's truth, never the system's estimate.
   for good as the robot, guiding to exhibit 8 through it, comes within 3 m: the time from the closing to
   the first plan.path round the gallery's north end (the second best global path), and whether the robot
   then arrives.
-- tour_completed_ratio: tours completed (every exhibit explained, the robot home again) / tours that ended
-  within the run.
+- tour_completed_ratio: tours completed (every exhibit explained, the robot home again) / tours started;
+  after RUN_S nobody presses a button any more and the run goes on until the tour under way has ended (at
+  most END_TOUR_S more), so every tour started is counted.
 Medians over the runs' values (horn latency and detour: the median over every event of every run).
 Last line of stdout: one JSON object.
 """
@@ -76,6 +77,7 @@ MATCH_M = 0.5
 DIFF_M = 0.15
 LEG_TIMEOUT = 90.0
 PAUSE_S = 4.0
+END_TOUR_S = 900.0         # simulated s a run goes on after RUN_S for the tour under way to end
 STAGE_EVERY = 25.0
 STAND_S = 15.0
 PASSAGE_RUNS = 3
@@ -178,7 +180,9 @@ class ButtonVisitor(Node):
         self.tour = ""
         self.explained: list[str] = []
         self.done: list[tuple[str, bool]] = []
+        self.started = 0             # tours started (a press answered by tasks.state's tour)
         self.arrivals = 0
+        self.pressing = True         # False after the run's time: the tour under way is let end, no new one
 
     @on("tasks.state")
     def on_state(self, msg) -> None:
@@ -187,6 +191,8 @@ class ButtonVisitor(Node):
             self.explained.append(msg.current.exhibit)
             self.arrivals += 1
         if msg.tour:
+            if not self.tour:
+                self.started += 1
             self.tour = msg.tour
         elif self.tour and msg.mode == "idle":
             want = list(MUSEUM.tours[self.tour])
@@ -196,7 +202,7 @@ class ButtonVisitor(Node):
     @periodic(0.5)
     async def visit(self) -> None:
         st, now = self.state, self.clock.now()
-        if st is None or st.mode != "idle" or st.tour or now - self.pressed_t < 10.0:
+        if not self.pressing or st is None or st.mode != "idle" or st.tour or now - self.pressed_t < 10.0:
             return
         self.pressed_t = now
         await self.sim.press_button("red" if self.k % 2 == 0 else "yellow")
@@ -204,6 +210,9 @@ class ButtonVisitor(Node):
 
     def driving(self) -> bool:
         return self.state is not None and self.state.mode in ("driving", "returning")
+
+    def touring(self) -> bool:
+        return bool(self.tour)
 
 
 class Referee(Node):
@@ -303,6 +312,15 @@ class Referee(Node):
         """A wanderer steps into the robot's way while it drives, and stands there STAND_S seconds."""
         now = self.clock.now()
         w = self.sim.world
+        if self.standing is not None:
+            # Truth: did the visitor stop the robot (it stood, the visitor within 1.5 m ahead)? Then its
+            # progress failed and the horn is due; otherwise it drove round (§5.3: no horn needed).
+            ev, tr = self.events[-1], w.truth()
+            vx, vy = tr["visitors"][ev["visitor"]]
+            d = math.hypot(vx - tr["x"], vy - tr["y"])
+            ahead = abs(math.remainder(math.atan2(vy - tr["y"], vx - tr["x"]) - tr["theta"], math.tau)) < 1.0
+            if ev["stopped"] is None and tr["v"] < 0.1 and d < 1.5 and ahead:
+                ev["stopped"] = now - ev["t"]
         if self.standing is not None and now >= self.standing[1]:
             release_visitor(w, self.standing[0])
             self.standing = None
@@ -328,7 +346,7 @@ class Referee(Node):
             return
         self.standing = (i, now + STAND_S)
         self.next_stage = now + STAGE_EVERY
-        self.events.append({"t": now, "x": ahead[0], "y": ahead[1], "visitor": i, "detour": None})
+        self.events.append({"t": now, "x": ahead[0], "y": ahead[1], "visitor": i, "detour": None, "stopped": None})
 
 
 async def run(seed: int, run_s: float = RUN_S) -> dict:
@@ -355,14 +373,23 @@ async def run(seed: int, run_s: float = RUN_S) -> dict:
     ls = Lockstep(nodes, bus, clock)
     await ls.start()
     await ls.run_for(run_s)
+    # Every tour started is let end (no new one): tour_completed_ratio is over all tours started.
+    extra_t = 0.0
+    if isinstance(driver, ButtonVisitor):
+        driver.pressing = False
+        while driver.touring() and extra_t < END_TOUR_S:
+            await ls.run_for(5.0)
+            extra_t += 5.0
     lat = []
     for ev in ref.events:
         h = [t - ev["t"] for t in ref.horns if 0.0 <= t - ev["t"] <= 10.0]
         ev["horn"] = min(h) if h else None
         lat.append(ev["horn"])
     c = ref.counts
+    started = getattr(driver, "started", len(driver.done))
     return {"kind": "tour", "seed": seed, "counts": c, "events": ref.events, "horn_latency": lat,
-            "detour": [ev["detour"] for ev in ref.events], "tours": driver.done, "arrivals": driver.arrivals,
+            "detour": [ev["detour"] for ev in ref.events], "tours": driver.done, "started": started,
+            "unfinished": started - len(driver.done), "extra_s": extra_t, "arrivals": driver.arrivals,
             "horns": len(ref.horns), "contacts": len(sim.world.all_contacts), "legs": driver.k,
             "tasks": TasksNode is not None}
 
@@ -473,10 +500,19 @@ def main() -> None:
         log(f"seed {r['seed']}: precision {row['prec']:.3f} recall {row['rec']:.3f} | scan differencing "
             f"precision {row['base_prec']:.3f} recall {row['base_rec']:.3f} | blockers {len(r['events'])}, horn "
             f"latencies {[None if x is None else round(x, 2) for x in r['horn_latency']]}, detours "
-            f"{[None if x is None else round(x, 1) for x in r['detour']]}, horns {r['horns']}, tours {done}, "
+            f"{[None if x is None else round(x, 1) for x in r['detour']]}, horns {r['horns']}, tours {done} "
+            f"(started {r['started']}, {r['extra_s']:.0f} s after the run for the last to end), "
             f"arrivals {r['arrivals']}, legs {r['legs']}, contacts {r['contacts']}")
     lat = [x for r in results for x in r["horn_latency"] if x is not None]
     missed = sum(x is None for r in results for x in r["horn_latency"])
+    evs = [ev for r in results for ev in r["events"]]
+    stopped = [ev for ev in evs if ev["stopped"] is not None]
+    rounded = [ev for ev in evs if ev["stopped"] is None]
+    got = sum(ev["horn"] is not None for ev in stopped)
+    lats = sorted(round(ev["horn"], 2) for ev in stopped if ev["horn"] is not None)
+    log(f"blockers: {len(evs)}; {len(stopped)} stopped the robot (horn due), {got} of them got it, latencies {lats}; "
+        f"{len(rounded)} were driven round without a stop, {sum(ev['horn'] is not None for ev in rounded)} of them "
+        f"got a horn anyway")
     drive_on = [x for r in results for x in r["detour"] if x is not None]
     for r in passages:
         log(f"passage seed {r['seed']}: first path through the door {r['through_gap_first']}, closed at "
@@ -485,17 +521,20 @@ def main() -> None:
     det = [r["detour"] for r in passages if r["detour"] is not None]
     no_det = sum(r["detour"] is None for r in passages)
     tours = [ok for r in results for _, ok in r["tours"]]
+    started = sum(r["started"] for r in results)
+    unfinished = sum(r["unfinished"] for r in results)
     med = {k: statistics.median([row[k] for row in per_run]) for k in per_run[0]}
     log(f"median over runs: ours precision {med['prec']:.3f} recall {med['rec']:.3f}; scan differencing "
         f"precision {med['base_prec']:.3f} recall {med['base_rec']:.3f}")
     log(f"horn: {len(lat)} blockers got it, {missed} did not within 10 s; drive-on p50 "
         f"{statistics.median(drive_on) if drive_on else None} s; global detour in {len(det)} passage trials, "
-        f"none in {no_det}; tours finished {sum(tours)}/{len(tours)}; wall "
+        f"none in {no_det}; tours started {started}, completed {sum(tours)}, ended incomplete "
+        f"{len(tours) - sum(tours)}, still running at the end {unfinished}; wall "
         f"{time.perf_counter() - wall0:.0f} s")
     print(json.dumps({"people_precision": round(med["prec"], 4), "people_recall": round(med["rec"], 4),
                       "horn_latency_s_p50": round(statistics.median(lat), 3) if lat else None,
                       "global_detour_s_p50": round(statistics.median(det), 3) if det else None,
-                      "tour_completed_ratio": round(sum(tours) / len(tours), 4) if tours else None}))
+                      "tour_completed_ratio": round(sum(tours) / started, 4) if started else None}))
 
 
 if __name__ == "__main__":

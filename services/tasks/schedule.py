@@ -4,10 +4,11 @@ Table 4's internet_tourguide program, searched for its least-cost execution.
 Up to `exact_limit` pending items the search is exact (A* with memoisation on the fluent state, guided by
 Held-Karp's exact cost to go over the subsets of the requests: dynamic programming over the situation
 tree); an exact search that would hold the task control longer than its budget gives way to the bounded
-one. Beyond that GOLOG's choice is limited to the k nearest continuations, and the order of the visits
-found is improved by 2-opt and Or-opt moves (numba kernels) on the distance matrix and replayed through
-the program (it stays one of its executions); a Lagrangian (Held-Karp) spanning-tree bound says how far
-from the optimum it can at most be.
+one. Beyond that: the greedy descent (each choice its nearest continuation) taken on the distance matrix,
+improved by 2-opt and Or-opt moves (numba kernels), and replayed through the program, so that the
+schedule stays one of its executions; for a program that does not admit it, GOLOG's own bounded search
+with each choice limited to the k nearest continuations, improved the same way. A Lagrangian (Held-Karp)
+spanning-tree bound says how far from the optimum it can at most be.
 """
 
 from __future__ import annotations
@@ -241,6 +242,18 @@ def improve(d: np.ndarray, path: np.ndarray, rounds: int = 20) -> np.ndarray:
 # --------------------------------------------------------------------------------------------------
 # The scheduler
 
+def nearest_order(d: np.ndarray, start: int, items: list[int]) -> list[int]:
+    """The items in nearest-neighbour order from start (each next the nearest of those left; ties: the first)."""
+    left = np.array(items, dtype=np.int64)
+    out, here = [], start
+    while len(left):
+        k = int(np.argmin(d[here, left]))
+        here = int(left[k])
+        out.append(here)
+        left = np.delete(left, k)
+    return out
+
+
 def visits(actions: tuple[Action, ...]) -> tuple[str, ...]:
     return tuple(a[1] for a in actions if a[0] == "explain")
 
@@ -289,27 +302,41 @@ def plan_schedule(lib: Library, places: Places, start: str, pending: list[str], 
             order = visits(ex.actions)
             return Schedule(order, ex.actions, ex.cost, ex.cost, True, legs_of(places, start, order), unreachable,
                             (time.perf_counter() - t0) * 1000.0, ex.expanded, "exact")
-    def nearest(state: State, o: str) -> float:
-        return places.cost(state["robotLocation"], o)
-
-    with lib.limited(nearest, k):
-        ex = bounded(prog, s0, lib, k=k, max_expansions=2 * len(reach) + 4)
-    if ex is None:
-        raise NoExecution(f"{program_text(prog)[:80]} has no execution from {start}")
-    idx = [places.index[start]] + [places.index[e] for e in visits(ex.actions)] + [places.index[HOME]]
     d = np.where(np.isfinite(places.matrix), places.matrix, NO_PATH_COST)
-    better = improve(d, np.array(idx))
+    home = places.index[HOME]
+    # The greedy descent of the bounded search (each choice its nearest continuation) on the matrix, improved
+    # by 2-opt and Or-opt, then replayed through the program: the schedule is one of its executions.
+    first = nearest_order(d, places.index[start], [places.index[e] for e in reach])
+    better = improve(d, np.array([places.index[start], *first, home]))
     order = tuple(places.keys[i] for i in better[1:-1])
-    actions, cost, method = ex.actions, ex.cost, "bounded"
-    if order != visits(ex.actions):
-        # The improved order must still be an execution of the program.
-        rank = {e: i for i, e in enumerate(order)}
-        with lib.limited(lambda state, o: rank.get(o, len(rank)), 1):
-            rep = follow(prog, s0, lib, tour_actions(start, order))
-        if rep is not None and rep.cost < ex.cost:
-            actions, cost, method = rep.actions, rep.cost, "bounded+2opt+oropt"
-        else:
-            order = visits(ex.actions)
+    rank = {e: i for i, e in enumerate(order)}
+    with lib.limited(lambda state, o: rank.get(o, len(rank)), 1):
+        rep = follow(prog, s0, lib, tour_actions(start, order))
+    if rep is not None:
+        actions, cost, method, expanded = rep.actions, rep.cost, "nearest+2opt+oropt", rep.expanded
+    else:
+        # Not an execution of this program (it does not just visit the requests): GOLOG's own bounded search,
+        # its choices limited to the k nearest, then the same improvement where the program allows it.
+        def nearest(state: State, o: str) -> float:
+            return places.cost(state["robotLocation"], o)
+
+        with lib.limited(nearest, k):
+            ex = bounded(prog, s0, lib, k=k, max_expansions=2 * len(reach) + 4)
+        if ex is None:
+            raise NoExecution(f"{program_text(prog)[:80]} has no execution from {start}")
+        idx = [places.index[start]] + [places.index[e] for e in visits(ex.actions)] + [home]
+        better = improve(d, np.array(idx))
+        order = tuple(places.keys[i] for i in better[1:-1])
+        actions, cost, method, expanded = ex.actions, ex.cost, "bounded", ex.expanded
+        if order != visits(ex.actions):
+            # The improved order must still be an execution of the program.
+            rank = {e: i for i, e in enumerate(order)}
+            with lib.limited(lambda state, o: rank.get(o, len(rank)), 1):
+                rep = follow(prog, s0, lib, tour_actions(start, order))
+            if rep is not None and rep.cost < ex.cost:
+                actions, cost, method = rep.actions, rep.cost, "bounded+2opt+oropt"
+            else:
+                order = visits(ex.actions)
     sub = [places.index[start]] + [places.index[e] for e in reach] + [places.index[HOME]]
     uniq = list(dict.fromkeys(sub))
     dm = d[np.ix_(uniq, uniq)]
@@ -317,7 +344,7 @@ def plan_schedule(lib: Library, places: Places, start: str, pending: list[str], 
     bound = path_bound(dm, 0, len(uniq) - 1, cost) if places.index[start] != places.index[HOME] else \
         _closed_bound(dm, cost)
     return Schedule(order, actions, cost, min(bound, cost), False, legs_of(places, start, order), unreachable,
-                    (time.perf_counter() - t0) * 1000.0, ex.expanded, method + gave_up)
+                    (time.perf_counter() - t0) * 1000.0, expanded, method + gave_up)
 
 
 def _closed_bound(d: np.ndarray, upper: float) -> float:

@@ -147,8 +147,18 @@ def test_twelve_items_exact_as_held_karp_and_an_exhausted_budget_falls_back_to_t
     assert s.exact and s.method == "exact" and math.isclose(s.cost, opt, rel_tol=1e-12)
     assert s.expanded < 200                      # guided by the exact cost to go, not enumerating
     quick = plan_schedule(lib, places, HOME, items, exact_budget_s=0.0)
-    assert not quick.exact and quick.method.startswith("bounded") and "(exact:" in quick.method
+    assert not quick.exact and quick.method.startswith("nearest+2opt+oropt (exact:")
     assert sorted(quick.order) == sorted(items) and quick.bound <= opt + 1e-9 <= quick.cost + 2e-9
+
+
+def test_beyond_the_limit_a_program_that_does_not_just_visit_the_requests_gets_golog_s_bounded_search():
+    places = grid_places(16, 2)
+    lib = library(places)
+    s = plan_schedule(lib, places, HOME, [str(i) for i in range(1, 15)], program="visitor_tour",
+                      state={"tour": ("15", "16")})
+    assert s.method.startswith("bounded") and s.order == ("15", "16")       # the tour's order, not the requests
+    assert s.actions == (("drive", "15"), ("explain", "15"), ("offer_more", "15"), ("drive", "16"),
+                         ("explain", "16"), ("offer_more", "16"), ("drive", HOME))
 
 
 def test_unreachable_items_are_reported_not_scheduled():
