@@ -3,7 +3,10 @@ sim (its buttons, speaker, screen and head) → interaction → tasks → plan/c
 and detection. A visitor presses Tour 1 on the robot; the museum file's whole tour is given (a copy of the
 Bonn file whose tour 1 is its first two exhibits, to keep the test short): at the first exhibit the visitor
 presses "more" and hears the long text, at the second nobody presses and after five seconds the robot moves
-on with the short version only; then it returns home and waits. The simulator's speaker and truth decide."""
+on with the short version only; then, the screen no longer offering "more / move on", it returns home and
+waits. All the while somebody stands on the first exhibit's approach pose: plan refuses that goal and the
+robot explains from the nearest free pose facing the exhibit. The simulator's speaker, screen and truth
+decide. (One lockstep run for all of it; the long text shortened in the copy to keep the test short.)"""
 
 from __future__ import annotations
 
@@ -27,6 +30,7 @@ from shared.messages import SpeakerState, TasksState, Truth
 from shared.museum import load_museum, museum_path
 from shared.node import Node, on
 from sim.node import SimNode, SimSettings
+from sim.staging import stand_visitor
 
 tasks_node = pytest.importorskip("services.tasks.node", reason="task control (services/tasks) not merged yet")
 TasksNode, TasksSettings = tasks_node.TasksNode, tasks_node.TasksSettings
@@ -58,10 +62,16 @@ class Listener(Node):
         self.state = msg
 
 
+LONG_1 = ("Konrad Zuse built the Z22 for universities; about fifty were sold. It kept its programs on a "
+          "magnetic drum.")
+
+
 @pytest.fixture(scope="module")
 def museum_file(tmp_path_factory):
     text = museum_path("bonn").read_text(encoding="utf-8")
     short = re.sub(r"^tour1 = \[.*\]$", "tour1 = [" + ", ".join(f'"{e}"' for e in TOUR) + "]", text, flags=re.M)
+    # exhibit 1's long text, shorter (the first long_text of the file)
+    short = re.sub(r'^long_text = """\\\n(.*?)"""', f'long_text = "{LONG_1}"', short, count=1, flags=re.M | re.S)
     p = tmp_path_factory.mktemp("museum") / "bonn-short-tour.toml"
     p.write_text(short, encoding="utf-8")
     return str(p)
@@ -82,7 +92,7 @@ async def test_tour_1_by_the_buttons_more_at_one_exhibit_the_fast_tour_at_the_ne
     clock = SimClock()
     bus = InMemoryBus(clock=clock)
     m = {"museum": museum_file}
-    sim = SimNode(bus, clock, SimSettings(seed=5, visitors=0, start=home, **m))
+    sim = SimNode(bus, clock, SimSettings(seed=5, visitors=1, mix={"wander": 1.0}, start=home, **m))
     lis = Listener(bus, clock)
     nodes = [sim, BaseNode(bus, clock, BaseSettings(**m)), LaserNode(bus, clock, LaserSettings(**m)),
              LocalizeNode(bus, clock, LocalizeSettings(initial_pose=home, **m)), MapNode(bus, clock, MapSettings(**m)),
@@ -91,10 +101,13 @@ async def test_tour_1_by_the_buttons_more_at_one_exhibit_the_fast_tour_at_the_ne
              TasksNode(bus, clock, TasksSettings(**m)), lis]
     ls = Lockstep(nodes, bus, clock)
     await ls.start()
-    await ls.run_for(1.0)
+    ex1, ex2 = (museum.exhibit(e) for e in TOUR)
+    assert ex1.long_text == LONG_1
+    stand_visitor(sim.world, 0, *ex1.approach[:2])                 # and stays there
+    await ls.run_for(5.0)                                          # long enough to be in the map for good
     assert set(sim.hmi.lit) >= {"red", "yellow", "green"}          # idle: the tour and help buttons lit
     await sim.press_button("red")                                  # Tour 1, on the robot itself
-    ex1, ex2 = (museum.exhibit(e) for e in TOUR)
+    tasks = ls.node("tasks")
 
     def offering() -> bool:          # the short text is over and "more" / "move on" are lit
         sp = sim.hmi.speaker.current()
@@ -104,8 +117,14 @@ async def test_tour_1_by_the_buttons_more_at_one_exhibit_the_fast_tour_at_the_ne
         return any(k == "speech" and t == text for _, k, t in lis.heard)
 
     assert await run_until(ls, lambda: spoken(ex1.short_text) and offering(), 90)
-    p = lis.truth.pose
-    assert math.hypot(p.x - ex1.approach[0], p.y - ex1.approach[1]) < 0.45
+    # explained from a free pose near the occupied one, facing the exhibit
+    p, used, ap = lis.truth.pose, tasks.control.poses["1"], ex1.approach
+    vis = sim.world.truth()["visitors"][0]
+    assert math.hypot(vis[0] - ap[0], vis[1] - ap[1]) < 0.2                      # still standing there
+    assert 0.2 < math.hypot(used[0] - ap[0], used[1] - ap[1]) < 1.2
+    assert math.hypot(p.x - used[0], p.y - used[1]) < 0.45
+    bearing = math.atan2(ex1.position[1] - p.y, ex1.position[0] - p.x)
+    assert abs(math.remainder(p.theta - bearing, math.tau)) < math.radians(15)
     await sim.press_button("green")                                # "more"
     assert await run_until(ls, lambda: spoken(ex1.long_text), 5)
     t_more = next(s for s, k, t in lis.heard if t == ex1.long_text)
@@ -117,6 +136,9 @@ async def test_tour_1_by_the_buttons_more_at_one_exhibit_the_fast_tour_at_the_ne
     # nobody presses: after five seconds it moves on (home: the tour's last exhibit)
     assert await run_until(ls, lambda: lis.state.mode in ("driving", "returning"), 10)
     assert 4.5 <= clock.now() - t_offer <= 6.5
+    await ls.run_for(0.5)
+    # on the way home the screen offers nothing more: its buttons dark, it says so
+    assert lis.state.mode == "returning" and sim.hmi.lit == () and "returning" in sim.hmi.screen.text
     assert await run_until(ls, lambda: lis.state is not None and lis.state.mode == "idle"
                            and lis.state.tour == "", 90)
     p = lis.truth.pose

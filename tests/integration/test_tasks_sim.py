@@ -3,8 +3,7 @@ real one: sim → base/laser → localize → map → plan → colli, and tasks 
 physically arrives at each approach pose (checked against sim truth) and faces the exhibit before it
 explains. Fig. 21/22: requests {1, 12} planned 1 then 12; 5 asked for while explaining 1 → 5 before 12.
 A passage blocked by stools: the exhibit behind it is skipped with its reason and the tour goes on.
-§5.1: a visitor's presses start tour 1, let the five seconds pass at the first exhibit, and end the tour
-(the robot goes home), while somebody stands on the first exhibit's approach pose (a free pose near it)."""
+(The §5.1 button tour, with somebody standing on an approach pose, is test_onboard_tour.py's.)"""
 
 from __future__ import annotations
 
@@ -21,11 +20,10 @@ from services.tasks.node import TasksNode, TasksSettings
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
 from shared.geometry import angle_diff
-from shared.messages import ButtonPress, TasksState, TourRequest, Truth
+from shared.messages import TasksState, TourRequest, Truth
 from shared.museum import load_default_museum
 from shared.node import Node, on
 from sim.node import SimNode, SimSettings
-from sim.staging import stand_visitor
 
 MUSEUM = load_default_museum()
 SOLIDS = {"wall", "exhibit", "glass", "plate", "stool"}
@@ -137,45 +135,5 @@ async def test_an_exhibit_behind_a_blocked_passage_is_skipped_and_the_tour_goes_
     rec = tasks.control.queue.get("r1")
     assert rec.items == {"5": "skipped", "1": "explained"} and rec.reasons["5"]
     assert obs.explained == ["1"]
-    assert_arrived_and_faced(obs)
-    assert obs.contacts == []
-
-
-async def test_a_visitor_starts_tour_1_lets_five_seconds_pass_and_ends_the_tour():
-    """...with somebody standing on the first exhibit's approach pose all the while: plan refuses that goal,
-    the robot explains from the nearest free pose facing the exhibit instead, and the tour goes on."""
-    ls, bus, clock, sim, obs = stack(TasksSettings(camera_stop_s=2.0), visitors=1)
-    await ls.start()
-    first, second = MUSEUM.tours["tour1"][:2]
-    ap = MUSEUM.exhibit(first).approach
-    stand_visitor(sim.world, 0, ap[0], ap[1])
-    await ls.run_for(5.0)                                 # long enough to be in the map for good
-
-    async def press(colour: str) -> None:
-        await bus.enqueue("interaction.buttons", ButtonPress(t=clock.now(), colour=colour, source="interaction"))
-
-    await press("red")
-    tasks = ls.node("tasks")
-    assert await run_until(ls, lambda: obs.state is not None and obs.state.tour == "tour1", 5)
-    assert obs.state.speed_mode == "guide"
-    assert await run_until(ls, lambda: tasks.control.current is not None
-                           and tasks.control.current.action == ("offer_more", first), 60)
-    t_offer = clock.now()
-    assert await run_until(ls, lambda: tasks.control.current is not None
-                           and tasks.control.current.action == ("drive", second), 10)
-    assert 4.5 <= clock.now() - t_offer <= 6.0           # the fast tour after five seconds without a press
-    used = tasks.control.poses[first]
-    ex = MUSEUM.exhibit(first).position
-    vis = sim.world.truth()["visitors"][0]
-    assert math.hypot(vis[0] - ap[0], vis[1] - ap[1]) < 0.2            # still standing there
-    assert 0.2 < math.hypot(used[0] - ap[0], used[1] - ap[1]) < 1.2     # a free pose near it
-    assert abs(float(angle_diff(math.atan2(ex[1] - used[1], ex[0] - used[0]), used[2]))) < 1e-6   # facing it
-    await ls.run_for(2.0)
-    await press("blue")                                   # end the tour
-    home = MUSEUM.home
-    assert await run_until(ls, lambda: obs.state.mode == "idle" and obs.state.tour == "", 60)
-    p = obs.truth.pose
-    assert math.hypot(p.x - home[0], p.y - home[1]) < 0.45
-    assert obs.explained == [first]
     assert_arrived_and_faced(obs)
     assert obs.contacts == []
