@@ -16,8 +16,56 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from shared.geometry import path_ahead
+from shared.museum import solid_clearance
 
 LABEL_UNEXPECTED = 2      # localize.beams: an unexpected obstacle (services/localize/filters.py)
+
+
+class ClearanceLookup:
+    """Whether points stand at least `margin` clear of the museum file's solids — `solid_clearance(museum, p)
+    >= margin` exactly, but fast (every scan asks it for every unexpected endpoint): the clearance is known
+    at the nodes of a `spacing` lattice (computed exactly, one `tile` x `tile` block of nodes on first use),
+    and since a distance to a set is 1-Lipschitz, c(p) lies within |p - q| of c(q) at the nearest node q;
+    only points that bound leaves undecided (near the margin) are computed exactly."""
+
+    def __init__(self, museum, spacing: float = 0.1, tile: int = 16) -> None:
+        self.museum, self.h, self.tile = museum, float(spacing), int(tile)
+        x0, y0, x1, y1 = museum.bounds
+        self.x0, self.y0 = x0, y0
+        self.nx, self.ny = int(math.ceil((x1 - x0) / self.h)) + 1, int(math.ceil((y1 - y0) / self.h)) + 1
+        self.c = np.full((self.ny, self.nx), np.nan)
+        self.done = np.zeros((math.ceil(self.ny / self.tile), math.ceil(self.nx / self.tile)), dtype=bool)
+        self.exact_points = 0          # how many points needed the exact computation (for /status)
+
+    def _fill(self, tiles: np.ndarray) -> None:
+        """The exact clearance at every node of the tiles (one call for all: its cost is mostly per call)."""
+        if not len(tiles):
+            return
+        t, h = self.tile, self.h
+        blocks = [np.mgrid[ty * t:min((ty + 1) * t, self.ny), tx * t:min((tx + 1) * t, self.nx)].reshape(2, -1)
+                  for ty, tx in tiles]
+        iy, ix = np.concatenate(blocks, axis=1)
+        self.c[iy, ix] = solid_clearance(self.museum, np.column_stack([self.x0 + ix * h, self.y0 + iy * h]))
+        self.done[tiles[:, 0], tiles[:, 1]] = True
+
+    def at_least(self, points: np.ndarray, margin: float) -> np.ndarray:
+        """(K,) bool: solid_clearance(points) >= margin."""
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        ix = np.rint((pts[:, 0] - self.x0) / self.h).astype(np.int64)
+        iy = np.rint((pts[:, 1] - self.y0) / self.h).astype(np.int64)
+        inside = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
+        ixc, iyc = np.clip(ix, 0, self.nx - 1), np.clip(iy, 0, self.ny - 1)
+        need = np.unique(np.column_stack([iyc[inside] // self.tile, ixc[inside] // self.tile]), axis=0)
+        if len(need):
+            self._fill(need[~self.done[need[:, 0], need[:, 1]]])
+        r = np.hypot(pts[:, 0] - (self.x0 + ixc * self.h), pts[:, 1] - (self.y0 + iyc * self.h))
+        cq = self.c[iyc, ixc]
+        out = inside & (cq - r >= margin)
+        undecided = ~inside | ((cq - r < margin) & (cq + r >= margin))
+        if undecided.any():
+            self.exact_points += int(undecided.sum())
+            out[undecided] = solid_clearance(self.museum, pts[undecided]) >= margin
+        return out
 
 
 def unexpected_endpoints(ranges: np.ndarray, angles: np.ndarray, labels: np.ndarray, entropy_gain: np.ndarray,

@@ -13,13 +13,13 @@ from typing import ClassVar, Literal
 import numpy as np
 from pydantic import Field
 
-from services.detection.core import HornTrigger, ProgressMonitor, in_the_way, unexpected_endpoints
+from services.detection.core import ClearanceLookup, HornTrigger, ProgressMonitor, in_the_way, unexpected_endpoints
 from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
 from shared.geometry import travel_direction
 from shared.messages import BeamLabels, DetectedPeople, PanTiltRequest, PlanPath, Pose, SoundRequest
-from shared.museum import load_museum, museum_path, solid_clearance
+from shared.museum import load_museum, museum_path
 from shared.node import Node, on
 from shared.people import PeopleParams, PeopleTracker, people_from_endpoints
 from shared.robot import DEFAULT_ROBOT
@@ -54,6 +54,7 @@ class DetectionNode(Node):
         super().__init__(bus, clock)
         self.settings = s = settings or DetectionSettings()
         self.museum = load_museum(museum_path(s.museum))
+        self.clearance = ClearanceLookup(self.museum)
         self.people_params = PeopleParams(keep_s=s.keep_s)
         self.tracker = PeopleTracker(self.people_params)
         self.progress = ProgressMonitor(s.progress_window_s, s.min_progress_m)
@@ -102,7 +103,7 @@ class DetectionNode(Node):
         pts = unexpected_endpoints(msg.ranges, msg.angles, msg.labels, msg.entropy_gain, msg.p_short, pose,
                                    s.gamma, self.max_range, s.p_short_min)
         if len(pts) and s.wall_margin_m > 0:
-            pts = pts[solid_clearance(self.museum, pts) >= s.wall_margin_m]
+            pts = pts[self.clearance.at_least(pts, s.wall_margin_m)]
         found, size = people_from_endpoints(pts, pose[:2], self.people_params, with_size=True)
         self.tracker.update(msg.t, found, size)
         tracks, ids = self.tracker.tracks()
@@ -153,7 +154,8 @@ class DetectionNode(Node):
         return {**self.counts, "detections_per_s": round(self.counts["detections"] / up, 3) if up > 0 else 0.0,
                 "tracks": int(self.tracker.confirmed().sum()), "tracks_created": self.tracker.created,
                 "objects": int(self.tracker.objects().sum()),
-                "horns_suppressed": self.horn.suppressed, "last_horns": list(self.horns)[-5:],
+                "horns_suppressed": self.horn.suppressed,
+                "clearance_exact_points": self.clearance.exact_points, "last_horns": list(self.horns)[-5:],
                 "blocked_since": self.blocked_since}
 
     def report(self) -> dict:

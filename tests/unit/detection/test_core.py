@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from services.detection.core import (
+    ClearanceLookup,
     HornTrigger,
     ProgressMonitor,
     distance_to_polyline,
@@ -61,3 +62,23 @@ def test_one_horn_per_person_per_interval_even_when_found_again_as_a_new_track()
     assert h.decide(10.5, np.array([9]), xy[:1], way[:1], failing=True) == []         # its horn was at 1.0
     assert h.decide(11.5, np.array([9]), xy[:1], way[:1], failing=True) == [9]
     assert h.blown == 2 and h.suppressed == 1
+
+
+def test_the_clearance_lookup_decides_exactly_as_solid_clearance_and_mostly_without_it():
+    from shared.museum import load_default_museum, solid_clearance, static_segments
+
+    museum = load_default_museum()
+    rng = np.random.default_rng(7)
+    x0, y0, x1, y1 = museum.bounds
+    segs, _ = static_segments(museum)
+    # random points, points just off the solids' outlines (the hard cases), and points off the lattice's range
+    free = rng.uniform([x0 - 1, y0 - 1], [x1 + 1, y1 + 1], (3000, 2))
+    k = rng.integers(0, len(segs), 3000)
+    u = rng.uniform(0, 1, (3000, 1))
+    on = segs[k, :2] + u * (segs[k, 2:] - segs[k, :2]) + rng.normal(0, 0.15, (3000, 2))
+    pts = np.vstack([free, on])
+    lookup = ClearanceLookup(museum)
+    for margin in (0.12, 0.5):
+        got = lookup.at_least(pts, margin)
+        assert np.array_equal(got, solid_clearance(museum, pts) >= margin)
+    assert lookup.exact_points < 0.35 * 2 * len(pts)       # the lattice decided most of them
