@@ -197,3 +197,49 @@ def or_opt(d: np.ndarray, path: np.ndarray, max_len: int) -> tuple[np.ndarray, b
             else:
                 i += 1
     return path, improved
+
+
+@njit(cache=True)
+def _path_cost(d: np.ndarray, path: np.ndarray) -> float:
+    c = 0.0
+    for k in range(path.shape[0] - 1):
+        c += d[path[k], path[k + 1]]
+    return c
+
+
+@njit(cache=True)
+def local_opt(d: np.ndarray, path: np.ndarray, rounds: int) -> np.ndarray:
+    """2-opt and Or-opt, alternately, until neither shortens the path (at most `rounds` times)."""
+    for _ in range(rounds):
+        path = two_opt(d, path)
+        path, better = or_opt(d, path, 3)
+        if not better:
+            break
+    return path
+
+
+@njit(cache=True)
+def iterated_local_search(d: np.ndarray, path: np.ndarray, kicks: np.ndarray, rounds: int) -> np.ndarray:
+    """Iterated local search from a local optimum: for each row (a, b, c) of kicks, exchange the segments
+    path[a:b] and path[b:c] (a double bridge; the ends stay), descend to a local optimum again, keep it if
+    it is shorter. Deterministic given the kicks (drawn by the caller from a seeded Generator)."""
+    best = local_opt(d, path, rounds)
+    best_cost = _path_cost(d, best)
+    n = best.shape[0]
+    for r in range(kicks.shape[0]):
+        a, b, c = kicks[r, 0], kicks[r, 1], kicks[r, 2]
+        if not (1 <= a < b < c <= n - 1):
+            continue
+        cand = best.copy()
+        k = a
+        for m in range(b, c):
+            cand[k] = best[m]
+            k += 1
+        for m in range(a, b):
+            cand[k] = best[m]
+            k += 1
+        cand = local_opt(d, cand, rounds)
+        cost = _path_cost(d, cand)
+        if cost < best_cost - 1e-9:
+            best, best_cost = cand, cost
+    return best

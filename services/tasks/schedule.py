@@ -5,9 +5,10 @@ Up to `exact_limit` pending items the search is exact (A* with memoisation on th
 Held-Karp's exact cost to go over the subsets of the requests: dynamic programming over the situation
 tree); an exact search that would hold the task control longer than its budget gives way to the bounded
 one. Beyond that: the greedy descent (each choice its nearest continuation) taken on the distance matrix,
-improved by 2-opt and Or-opt moves (numba kernels), and replayed through the program, so that the
-schedule stays one of its executions; for a program that does not admit it, GOLOG's own bounded search
-with each choice limited to the k nearest continuations, improved the same way. A Lagrangian (Held-Karp)
+improved by 2-opt and Or-opt moves and an iterated local search (double bridges; numba kernels), and
+replayed through the program, so that the schedule stays one of its executions; for a program that does
+not admit it, GOLOG's own bounded search with each choice limited to the k nearest continuations,
+improved the same way. A Lagrangian (Held-Karp)
 spanning-tree bound says how far from the optimum it can at most be.
 """
 
@@ -30,6 +31,9 @@ class NoExecution(ValueError):
     """The program has no execution from this situation."""
 
     code = "no_execution"
+
+
+ILS_KICKS = 40           # iterated local search rounds beyond the exact limit (~3 ms for 49 items)
 
 
 @dataclass(frozen=True)
@@ -228,15 +232,43 @@ def or_opt(d: np.ndarray, path: np.ndarray, max_len: int = 3) -> tuple[np.ndarra
     return out, bool(better)
 
 
-def improve(d: np.ndarray, path: np.ndarray, rounds: int = 20) -> np.ndarray:
-    """2-opt and Or-opt, alternately, until neither shortens the path."""
+def kicks_for(n: int, count: int, seed: int = 0) -> np.ndarray:
+    """(count, 3) sorted cut positions 1 <= a < b < c <= n - 1 for the double bridges of a path of n nodes."""
+    rng = np.random.default_rng(seed)
+    if n < 5:
+        return np.zeros((0, 3), np.int64)
+    return np.sort(np.array([rng.choice(np.arange(1, n), 3, replace=False) for _ in range(count)]), axis=1)
+
+
+def improve(d: np.ndarray, path: np.ndarray, rounds: int = 20, kicks: int = 0, seed: int = 0) -> np.ndarray:
+    """2-opt and Or-opt, alternately, until neither shortens the path; then `kicks` rounds of iterated local
+    search (double bridge, descend again, keep the shorter) — deterministic for a seed."""
     d = np.ascontiguousarray(d, dtype=np.float64)
-    for _ in range(rounds):
-        path = two_opt(d, path)
-        path, better = or_opt(d, path)
-        if not better:
-            break
-    return path
+    path = np.asarray(path, dtype=np.int64)
+    if kicks and len(path) >= 5:
+        return kernels.iterated_local_search(d, path, kicks_for(len(path), kicks, seed), rounds)
+    return kernels.local_opt(d, path, rounds)
+
+
+def improve_reference(d: np.ndarray, path: np.ndarray, rounds: int = 20, kicks: int = 0,
+                      seed: int = 0) -> np.ndarray:
+    """(numpy reference of improve and kernels.iterated_local_search)"""
+    def descend(p):
+        for _ in range(rounds):
+            p = two_opt_reference(d, p)
+            p, better = or_opt_reference(d, p)
+            if not better:
+                break
+        return p
+
+    best = descend(np.asarray(path, dtype=np.int64))
+    if not kicks or len(best) < 5:
+        return best
+    for a, b, c in kicks_for(len(best), kicks, seed):
+        cand = descend(np.concatenate([best[:a], best[b:c], best[a:b], best[c:]]))
+        if path_cost(d, cand) < path_cost(d, best) - 1e-9:
+            best = cand
+    return best
 
 
 # --------------------------------------------------------------------------------------------------
@@ -307,7 +339,7 @@ def plan_schedule(lib: Library, places: Places, start: str, pending: list[str], 
     # The greedy descent of the bounded search (each choice its nearest continuation) on the matrix, improved
     # by 2-opt and Or-opt, then replayed through the program: the schedule is one of its executions.
     first = nearest_order(d, places.index[start], [places.index[e] for e in reach])
-    better = improve(d, np.array([places.index[start], *first, home]))
+    better = improve(d, np.array([places.index[start], *first, home]), kicks=ILS_KICKS)
     order = tuple(places.keys[i] for i in better[1:-1])
     rank = {e: i for i, e in enumerate(order)}
     with lib.limited(lambda state, o: rank.get(o, len(rank)), 1):
@@ -325,7 +357,7 @@ def plan_schedule(lib: Library, places: Places, start: str, pending: list[str], 
         if ex is None:
             raise NoExecution(f"{program_text(prog)[:80]} has no execution from {start}")
         idx = [places.index[start]] + [places.index[e] for e in visits(ex.actions)] + [home]
-        better = improve(d, np.array(idx))
+        better = improve(d, np.array(idx), kicks=ILS_KICKS)
         order = tuple(places.keys[i] for i in better[1:-1])
         actions, cost, method, expanded = ex.actions, ex.cost, "bounded", ex.expanded
         if order != visits(ex.actions):

@@ -15,6 +15,7 @@ from services.tasks.domain import HOME, Places, library
 from services.tasks.schedule import (
     held_karp_heuristic,
     improve,
+    improve_reference,
     mst_heuristic,
     or_opt_reference,
     path_bound,
@@ -59,6 +60,18 @@ def test_the_improvement_kernels_are_their_numpy_references(seed):
         got, better = kernels.or_opt(d, path, max_len)
         ref, ref_better = or_opt_reference(d, path, max_len)
         assert np.array_equal(got, ref) and bool(better) == ref_better
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_iterated_local_search_kernel_is_its_reference_and_never_worse(seed):
+    rng = np.random.default_rng(80 + seed)
+    n = 14
+    xy = rng.uniform(0, 20, (n, 2))
+    d = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1)) * rng.uniform(1, 1.3, (n, n))
+    path = np.array([0, *rng.permutation(np.arange(1, n - 1)), n - 1])
+    got = improve(d, path, kicks=15, seed=seed)
+    assert np.array_equal(got, improve_reference(d, path, kicks=15, seed=seed))
+    assert path_cost(d, got) <= path_cost(d, improve(d, path)) + 1e-9 and sorted(got) == list(range(n))
 
 
 @pytest.mark.parametrize("n", [1, 4, 9])
