@@ -72,6 +72,8 @@ class LocalizerConfig:
     monitor_long_prob: float = 0.9
     monitor_fraction: float = 0.3
     monitor_scans: int = 6
+    people_radius: float = 0.45      # m: a reading ending this close to a tracked person's centre is the person
+    people_max_fraction: float = 0.5  # people may take at most this fraction of a scan's candidate readings
 
 
 @dataclass
@@ -112,6 +114,7 @@ class Correction:
     relocalize: bool = False         # the belief was found inconsistent: mass re-injected
     reinitialized: bool = False      # every state vanished: re-initialised uniformly
     predictive: float = float("nan")  # mean log P(o_i) of the incorporated readings under the prior
+    on_people: int = 0               # readings left out because they end on a tracked person
 
 
 @dataclass(frozen=True)
@@ -418,8 +421,12 @@ class MarkovLocalizer:
 
     # --- perception (§3.1.2, eq. 4) -------------------------------------------------------------------
     def correct(self, sensor: str, ranges: np.ndarray, angles: np.ndarray, range_max: float,
-                stride: int = 1) -> Correction:
-        """Incorporate one scan: filter its readings (§3.1.6), multiply by P(o | ξ), normalise (Table 2)."""
+                stride: int = 1, people: np.ndarray | None = None) -> Correction:
+        """Incorporate one scan: filter its readings (§3.1.6), multiply by P(o | ξ), normalise (Table 2).
+
+        `people` (M, 2): where people tracked over time stand at the scan's time (world frame); a reading
+        that ends on one of them is a person, not the map, however well it fits some place of the belief
+        (a visitor can read like a wall end seen from farther away), and is not incorporated (§3.1.6)."""
         setup = self.sensors[sensor]
         r, a = validate_scan(ranges, angles, range_max)
         nb = len(r)
@@ -440,6 +447,15 @@ class MarkovLocalizer:
             used, probe = self.filter.select(stats, candidates, self.rng)
         else:
             used, probe = candidates.copy(), candidates
+        n_people = 0
+        if people is not None and not global_mode and self.filter.name != "none":
+            on_person = self._on_people(r, a, range_max, people) & candidates
+            n_people = int((on_person & used).sum())
+            if n_people and on_person.sum() <= cfg.people_max_fraction * candidates.sum():
+                used = used & ~on_person
+                probe = probe & ~on_person
+            else:
+                n_people = 0
         labels = beam_labels(candidates, used, stats, cfg.unexpected_gamma)
         beams = np.flatnonzero(used).astype(np.int64)
         n_updated = len(self.states)
@@ -449,7 +465,7 @@ class MarkovLocalizer:
             predictive = float(np.mean(np.log(stats.predictive[used]))) if ss is not None and len(beams) else math.nan
         if len(beams) == 0:
             return Correction(sensor, labels, used, stats, "global" if global_mode else "tracking", 0, 0,
-                              predictive=predictive)
+                              predictive=predictive, on_people=n_people)
         ll = np.empty(len(self.states))
         uniform = kernels.uniform_offsets(dir_idx, setup.n_dirs) if self.states is self._all else None
         if uniform is not None:
@@ -481,7 +497,15 @@ class MarkovLocalizer:
         if relocalize:
             self._exploring = cfg.explore_scans
         return Correction(sensor, labels, used, stats, "global" if global_mode else "tracking", n_updated,
-                          len(beams), relocalize, reinit, predictive)
+                          len(beams), relocalize, reinit, predictive, n_people)
+
+    def _on_people(self, r: np.ndarray, a: np.ndarray, range_max: float, people: np.ndarray) -> np.ndarray:
+        """Which readings end within people_radius of a person (M, 2), seen from the pose the belief had
+        before this scan (the last estimate carried by odometry); none without one."""
+        q = np.asarray(people, dtype=np.float64).reshape(-1, 2)
+        if self._carried is None or not len(q):
+            return np.zeros(len(r), dtype=np.bool_)
+        return kernels.ends_near(r, a, float(range_max), self._carried, q, self.config.people_radius)
 
     def _posterior(self, loglik: np.ndarray, weight: float) -> bool:
         """P <- α P(o | ξ) P over the listed states (the floor is not updated); False if it degenerated."""

@@ -505,3 +505,30 @@ def deposit_in_place(states, mass, off, acc, mom, mark, touched, n_touched):
         for q in range(3):
             mom[d, q] += w * off[j, q]
     return n_touched
+
+
+# --------------------------------------------------------------------------------------------------
+# people: readings that end on a tracked person (§3.1.6)
+# --------------------------------------------------------------------------------------------------
+
+@numba.njit(**JIT)
+def ends_near(ranges, angles, range_max, pose, people, radius):
+    """out[i]: reading i (robot-frame angle, from `pose` x, y, θ) ends within `radius` of a point of
+    `people` (M, 2); max-range readings end nowhere."""
+    n = ranges.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    r2 = radius * radius
+    x0, y0, th = pose[0], pose[1], pose[2]
+    for i in range(n):
+        r = ranges[i]
+        if r >= range_max - 1e-3 or r <= 0.0:
+            continue
+        ex = x0 + r * math.cos(th + angles[i])
+        ey = y0 + r * math.sin(th + angles[i])
+        for j in range(people.shape[0]):
+            dx = ex - people[j, 0]
+            dy = ey - people[j, 1]
+            if dx * dx + dy * dy <= r2:
+                out[i] = True
+                break
+    return out

@@ -20,10 +20,11 @@ from services.localize.assets import GridParams, build_localizer, default_model_
 from services.localize.core import BeliefSummary, Correction, LocalizerConfig, odometry_delta, validate_scan
 from services.localize.errors import InvalidScan, OdometryJump
 from services.localize.motion import MotionModel
+from services.localize.people import PeopleGate, solid_clearance_grid
 from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
-from shared.messages import BeamLabels, Belief, LaserScan, Pose, RangeScan
+from shared.messages import BeamLabels, Belief, DetectedPeople, LaserScan, Pose, RangeScan
 from shared.museum import load_museum, museum_path
 from shared.node import Node, on
 from shared.robot import DEFAULT_ROBOT
@@ -41,7 +42,7 @@ class LocalizeSettings(Settings):
                                            description="readings the entropy filter always incorporates")
     entropy_relative: float = Field(0.01, ge=0.0, le=1.0,
                                     description="entropy filter: keep if ΔH < -this * H (a real decrease)")
-    distance_threshold: float = Field(0.4, ge=0.05, lt=1.0, description="distance filter: drop if P_short > this")
+    distance_threshold: float = Field(0.6, ge=0.05, lt=1.0, description="distance filter: drop if P_short > this")
     short_margin: float = Field(0.15, ge=0.0, le=2.0, description="a reading is short if this much below the map's")
     long_margin: float = Field(0.3, ge=0.0, le=2.0, description="a reading is long if this much beyond the map's")
     margin_per_m: float = Field(0.05, ge=0.0, le=1.0, description="both margins grow by this per metre of range")
@@ -80,6 +81,8 @@ class LocalizeSettings(Settings):
     expected_beams: int = Field(360, ge=1, le=10_000, description="laser readings per scan")
     max_lag_s: float = Field(0.25, gt=0.0, le=10.0, description="behind by more than this: use fewer beams")
     max_stride: int = Field(8, ge=1, le=64)
+    people: bool = Field(True, description="readings ending on a tracked person are not incorporated (§3.1.6)")
+    people_radius: float = Field(0.45, ge=0.1, le=2.0, description="a reading ending this close to a person is one")
 
     @field_validator("angular_resolution_deg")
     @classmethod
@@ -108,7 +111,8 @@ class LocalizeSettings(Settings):
                                relocalize=self.relocalize, inject_mass=self.inject_mass,
                                inject_states=self.inject_states, inject_repeat=self.inject_repeat,
                                motion_states=self.motion_states, explore_states=self.explore_states,
-                               monitor_fraction=self.monitor_fraction, monitor_scans=self.monitor_scans)
+                               monitor_fraction=self.monitor_fraction, monitor_scans=self.monitor_scans,
+                               people_radius=self.people_radius)
 
     def motion(self) -> MotionModel:
         return MotionModel(self.motion_trans_per_m, self.motion_rot_per_rad, self.motion_rot_per_m,
@@ -155,6 +159,9 @@ class LocalizeNode(Node):
                        "reinitializations": 0, "global_updates": 0}
         self.update_ms: deque[float] = deque(maxlen=2000)
         self.last_correction: Correction | None = None
+        fine = self.assembly.layers.fine
+        self.people = PeopleGate(fine.grid, solid_clearance_grid(fine.solid, fine.grid.resolution))
+        self.counts["people_readings"] = 0
         if s.initial_pose is not None:
             self.loc.reset_pose(*s.initial_pose)
 
@@ -185,6 +192,15 @@ class LocalizeNode(Node):
     async def on_scan(self, msg: LaserScan) -> None:
         angles = msg.angle_min + np.arange(len(msg.ranges)) * msg.angle_increment
         await self._process("laser", msg, msg.ranges, angles, msg.range_max, msg.odom, self.settings.expected_beams)
+
+    @on("detection.people", latest_only=True)
+    def on_people(self, msg: DetectedPeople) -> None:
+        """detection's people tracks: their readings are kept out of the next scans' corrections."""
+        try:
+            self.people.external(msg.t, msg.tracks)
+        except ValueError as e:
+            self.counts["rejected_people"] = self.counts.get("rejected_people", 0) + 1
+            self.log.warning("detection.people %d skipped: %s", msg.scan_seq, e)
 
     async def on_sonar(self, msg: RangeScan) -> None:
         if msg.odom is None:
@@ -221,18 +237,22 @@ class LocalizeNode(Node):
             reinit = not self.loc.predict(delta, dt)
         self._odom, self._odom_t = pose, msg.t
         self._adapt_stride(msg.t)
-        corr = self.loc.correct(sensor, ranges, angles, range_max, self.stride)
+        people = self.people.at(msg.t) if self.settings.people and sensor == "laser" else None
+        corr = self.loc.correct(sensor, ranges, angles, range_max, self.stride, people)
         reinit = reinit or corr.reinitialized
         self.last_correction = corr
         self.counts["scans"] += 1
         self.counts["relocalizations"] += corr.relocalize
         self.counts["reinitializations"] += reinit
         self.counts["global_updates"] += corr.mode == "global"
+        self.counts["people_readings"] += corr.on_people
         if reinit:
             self.log.warning("every state vanished: belief re-initialised uniformly (scan %d)", msg.seq)
         if corr.relocalize:
             self.log.warning("scans contradict the belief: re-localizing globally (scan %d)", msg.seq)
         self.summary = self.loc.summary()
+        if self.settings.people and sensor == "laser":
+            self.people.observe(msg.t, self.summary.pose, ranges, angles, corr.stats.p_short, range_max)
         status = "reinitialized" if reinit else ("relocalizing" if corr.relocalize else corr.mode)
         belief = self._belief(self.summary, msg.t, msg.seq, status, reinit, sensor)
         beams = BeamLabels(t=msg.t, scan_seq=msg.seq, pose=belief.pose, ranges=np.asarray(ranges, np.float32),

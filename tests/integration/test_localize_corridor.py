@@ -8,7 +8,6 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from compose.commands.record_log import Explorer
 from compose.lockstep import Lockstep
@@ -37,8 +36,6 @@ async def drive(seconds: float, seed: int, start: list[float], **settings):
     return loc, np.array([r[:3] for r in errors.rows]), np.array(errors.truth)
 
 
-@pytest.mark.xfail(reason="in the merged stack the error in the corridor's middle reached 0.36 m (bound 0.25; held "
-                          "on the localize branch); a known defect of issue 16", strict=False)
 async def test_odometry_carries_the_belief_along_the_corridor():
     loc, err, truth = await drive(50.0, 1, [2.0, 1.5, 0.0], initial_pose=[2.0, 1.5, 0.0])
     assert truth[:, 1].max() > 30.0                       # the robot drove through the corridor's middle
