@@ -638,7 +638,7 @@ class LinkCommand(Message):
 
 
 class ObstacleCommand(Message):
-    """map.obstacles.cmd: the operator's change to the obstacle-server (§4.1.2); answered on map.obstacles."""
+    """map.obstacles.cmd: the operator's change to the obstacle-server (§4.1.2); answered on map.obstacles.reply."""
     id: str = Field(min_length=1, max_length=40)
     action: Literal["list", "add_obstacle", "remove_obstacle", "set_boundary", "reset_boundary"]
     polygon: list[tuple[float, float]] = Field(default_factory=list, max_length=500)   # world m
@@ -657,7 +657,7 @@ class VirtualObstacleInfo(BaseModel):
 
 
 class ObstacleState(Message):
-    """map.obstacles: the virtual obstacles and the boundary after command `command_id`, and its outcome."""
+    """map.obstacles.reply: the virtual obstacles and the boundary after command `command_id`, and its outcome."""
     command_id: str
     ok: bool
     error: str = ""                 # invalid_input, not_found, conflict ("" when ok)
@@ -722,7 +722,7 @@ TOPICS: dict[str, type[Message]] = {
     "router.link": LinkState,
     "router.cmd": LinkCommand,
     "map.obstacles.cmd": ObstacleCommand,
-    "map.obstacles": ObstacleState,
+    "map.obstacles.reply": ObstacleState,
 }
 
 

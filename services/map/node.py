@@ -519,7 +519,7 @@ class MapNode(Node):
 
     @on("map.obstacles.cmd")
     async def on_obstacle_command(self, msg: ObstacleCommand) -> None:
-        """The operator's obstacle-server commands over the bus (web_position, §4.1.2); answered on map.obstacles."""
+        """The operator's obstacle-server commands over the bus (web_position, §4.1.2); answered on map.obstacles.reply."""
         out = {"ok": True, "error": "", "reason": "", "detail": "", "added": ""}
         try:
             if msg.action == "add_obstacle":
@@ -537,7 +537,7 @@ class MapNode(Node):
         except TooManyObstacles as e:
             out.update(ok=False, error="conflict", detail=str(e))
         b = self.obstacles.boundary
-        await self.publish("map.obstacles", ObstacleState(
+        await self.publish("map.obstacles.reply", ObstacleState(
             t=self.clock.now(), command_id=msg.id, **out,
             obstacles=[ob.as_dict() for ob in self.obstacles.obstacles.values()],
             boundary=[] if b is None else b.tolist(), museum_default=b is self.obstacles.museum_boundary),

@@ -3,7 +3,7 @@ every 0.3 s (plus an event at once when the robot reaches or leaves an exhibit);
 requests on tasks.request and the kiosk's button presses on hw.buttons; keeps the forum.
 
 Inputs: localize.belief (never the simulator's truth), plan.path, detection.people, tasks.state,
-interaction.state, hw.speaker, colli.state, map.boundary, map.obstacles and router.link (the operator
+interaction.state, hw.speaker, colli.state, map.boundary, map.obstacles.reply and router.link (the operator
 page), web.forum. The operator's obstacle-server and link commands go out on map.obstacles.cmd and
 router.cmd (the bus, never another service's HTTP).
 """
@@ -117,7 +117,7 @@ class WebPositionNode(Node):
         self.colli: ColliState | None = None
         self.boundary: BoundaryUpdate | None = None
         self.link: LinkState | None = None
-        self._answers: dict[str, asyncio.Future] = {}     # map.obstacles.cmd id -> its map.obstacles answer
+        self._answers: dict[str, asyncio.Future] = {}     # map.obstacles.cmd id -> its map.obstacles.reply answer
         self.awaiting = Awaiting()
         self.forum = Forum()
         self.seq = 0
@@ -179,7 +179,7 @@ class WebPositionNode(Node):
     def on_link(self, msg: LinkState) -> None:
         self.link = msg
 
-    @on("map.obstacles")
+    @on("map.obstacles.reply")
     def on_obstacles(self, msg: ObstacleState) -> None:
         fut = self._answers.pop(msg.command_id, None)
         if fut is not None and not fut.done():

@@ -325,7 +325,7 @@ def test_router_link_figures_and_outage_through_the_bus(web, redis_server_url):
 
 def test_obstacle_server_through_the_bus(web, redis_server_url):
     """The operator's boundary and virtual obstacles reach the real map service over the bus (map.obstacles.cmd,
-    answered on map.obstacles), never its HTTP; 503 when it does not answer."""
+    answered on map.obstacles.reply), never its HTTP; 503 when it does not answer."""
     from services.map.app import create_app as map_app
     from services.map.node import MapSettings
 

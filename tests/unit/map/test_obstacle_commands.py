@@ -1,4 +1,4 @@
-"""The obstacle-server's bus commands (§4.1.2): map.obstacles.cmd in, map.obstacles out with the outcome, so the
+"""The obstacle-server's bus commands (§4.1.2): map.obstacles.cmd in, map.obstacles.reply out with the outcome, so the
 operator's page reaches the map through the bus and not its HTTP; the boundary also on map.boundary."""
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ async def test_obstacle_commands_over_the_bus():
         nonlocal seen
         await bus.publish("map.obstacles.cmd", ObstacleCommand(t=clock.now(), **kw))
         await ls.settle()
-        envs = await bus.read({"map.obstacles": seen})
+        envs = await bus.read({"map.obstacles.reply": seen})
         assert len(envs) == 1
         seen = envs[-1].id
         assert envs[0].msg.command_id == kw["id"]
