@@ -53,6 +53,10 @@ class Lockstep:
         self.max_rounds = max_rounds
         self.unsettled = 0
         self.instants = 0
+        self.steps = 0                # node steps taken (the rest were skipped: nothing to do)
+        self.poll_all = False         # True: step every node every round (the old way, to compare)
+        self._seen: dict[int, tuple[int, ...]] = {}
+        self._node_buses: dict[int, tuple[InMemoryBus, ...]] = {}
 
     @classmethod
     def from_deployment(cls, deployment: Deployment | None = None, overrides: dict[str, Any] | None = None,
@@ -94,13 +98,44 @@ class Lockstep:
             n.running = False
             await n.teardown()
 
+    def _wants(self, node: Node, seen: dict[int, tuple[int, ...]]) -> bool:
+        """Would `node.step()` do anything now? Only those that would are stepped (the same results, less
+        polling): a due handler, or something new on a bus it reads. A bus on which nothing was appended
+        since the node was last found idle needs no look at its topics."""
+        marks = tuple(b.appended for b in self._buses_of(node))
+        if seen.get(id(node)) == marks and node.next_due() > self.clock.now() + 1e-9:
+            return False
+        if type(node).step is Node.step:
+            want = node.wants_step()
+        else:      # a node with its own step (the router, on both buses): whenever any of its buses moved
+            want = node.next_due() <= self.clock.now() + 1e-9 or seen.get(id(node)) != marks
+        seen[id(node)] = marks
+        return want
+
+    def _buses_of(self, node: Node) -> tuple[InMemoryBus, ...]:
+        b = self._node_buses.get(id(node))
+        if b is None:
+            own = getattr(node, "buses", None)
+            b = tuple(own.values()) if isinstance(own, dict) else (node.bus,)
+            b = tuple(x for x in b if hasattr(x, "appended"))
+            self._node_buses[id(node)] = b
+        return b
+
     async def settle(self) -> int:
         """Let every node handle what is waiting at the current instant; returns the handler calls."""
         total = 0
+        seen = self._seen
         for _ in range(self.max_rounds):
             n = 0
             for node in self.nodes:
+                if not self.poll_all and not self._wants(node, seen):
+                    continue
+                self.steps += 1
                 n += await node.step()
+                if type(node).step is Node.step:
+                    seen.pop(id(node), None)    # what it published may be for itself: look again next round
+                else:                           # the router never reads back what it delivered (its `via` mark)
+                    seen[id(node)] = tuple(b.appended for b in self._buses_of(node))
             total += n
             if n == 0:
                 return total

@@ -49,6 +49,19 @@ def parse_id(i: str) -> tuple[int, int]:
     return int(a), int(b or 0)
 
 
+_IDS: dict[str, tuple[int, int]] = {}
+
+
+def id_key(i: str) -> tuple[int, int]:
+    """parse_id through a small cache: the lockstep runner asks for the same few ids again and again."""
+    k = _IDS.get(i)
+    if k is None:
+        if len(_IDS) > 100_000:
+            _IDS.clear()
+        k = _IDS[i] = parse_id(i)
+    return k
+
+
 def _encode(topic: str, msg: Any) -> bytes:
     schema = schema_for(topic)
     if schema is not None and not isinstance(msg, schema):
@@ -147,6 +160,22 @@ class InMemoryBus(_Decoding):
         finally:
             self._waiters -= 1
 
+    @property
+    def appended(self) -> int:
+        """Entries appended so far on any topic (the lockstep runner wakes readers when it moves)."""
+        return self._counter
+
+    def has_new(self, since: Mapping[str, str]) -> bool:
+        """Whether any topic holds an entry after the id given for it (`read` would return something)."""
+        streams = self._streams
+        for t, s in since.items():
+            if s == NEW:
+                continue
+            stream = streams.get(t)
+            if stream and stream[-1][0] > id_key(s):
+                return True
+        return False
+
     async def _append(self, topic: str, fields: Mapping[bytes, bytes], maxlen: int | None) -> str:
         self._counter += 1
         key = (self._counter, 0)
@@ -189,13 +218,16 @@ class InMemoryBus(_Decoding):
 
     async def read(self, streams: Mapping[str, str], count: int | None = None,
                    block: float | None = None) -> list[Envelope]:
-        resolved = {t: parse_id(await self.last_id(t) if s == NEW else s) for t, s in streams.items()}
+        resolved = {t: id_key(await self.last_id(t) if s == NEW else s) for t, s in streams.items()}
 
         def collect() -> list[tuple[tuple[int, int], str, dict]]:
             rows = []
             for t, since in resolved.items():
-                rows += [(k, t, f) for k, f in self._after(t, since, count)]
-            rows.sort(key=lambda r: r[0])
+                stream = self._streams.get(t)
+                if stream and stream[-1][0] > since:     # the common case in lockstep: nothing new
+                    rows += [(k, t, f) for k, f in self._after(t, since, count)]
+            if len(rows) > 1:
+                rows.sort(key=lambda r: r[0])
             return rows
 
         rows = collect()
@@ -279,9 +311,14 @@ class InMemoryBus(_Decoding):
         """Entries after each given id, undecoded: (topic, id, fields), in id order (for the router)."""
         rows = []
         for t, s in streams.items():
-            since = parse_id(await self.last_id(t) if s == NEW else s)
-            rows += [(k, t, f) for k, f in self._after(t, since, count)]
-        rows.sort(key=lambda r: r[0])
+            stream = self._streams.get(t)
+            if not stream:
+                continue
+            since = id_key(await self.last_id(t) if s == NEW else s)
+            if stream[-1][0] > since:
+                rows += [(k, t, f) for k, f in self._after(t, since, count)]
+        if len(rows) > 1:
+            rows.sort(key=lambda r: r[0])
         return [(t, f"{k[0]}-{k[1]}", dict(f)) for k, t, f in rows]
 
     async def consume_raw(self, queue: str, group: str, consumer: str, count: int = 10,

@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from shared.bus import NEW, START, Bus, BusError, Envelope, parse_id
+from shared.bus import NEW, START, Bus, BusError, Envelope, id_key, parse_id
 from shared.clock import Clock
 from shared.messages import Message
 
@@ -187,7 +187,7 @@ class Node:
         by_topic: dict[str, list[Envelope]] = {}
         for e in envs:
             by_topic.setdefault(e.topic, []).append(e)
-            if parse_id(e.id) > parse_id(self._since.get(e.topic, START)):
+            if id_key(e.id) > id_key(self._since.get(e.topic, START)):
                 self._since[e.topic] = e.id
         keep: list[Envelope] = []
         for e in envs:
@@ -298,6 +298,13 @@ class Node:
 
     def next_due(self) -> float:
         return min((p.due for p in self._periodics), default=math.inf)
+
+    def wants_step(self) -> bool:
+        """Whether `step()` would do anything now (a due handler, a message waiting); the runner skips it if not."""
+        if getattr(self, "_initial", None) or self.next_due() <= self.clock.now() + 1e-9:
+            return True
+        has_new = getattr(self.bus, "has_new", None)
+        return bool(self._reactives) and (has_new is None or has_new(self._since))
 
     async def step(self) -> int:
         """Handle waiting messages and due periodic handlers; returns how many handler calls ran."""

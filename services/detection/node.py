@@ -15,11 +15,12 @@ from pydantic import Field
 
 from services.detection.core import HornTrigger, ProgressMonitor, in_the_way, unexpected_endpoints
 from shared.bus import Bus
+from shared.clearance_grid import ClearanceGrid
 from shared.clock import Clock
 from shared.config import Settings
 from shared.geometry import travel_direction
 from shared.messages import BeamLabels, DetectedPeople, PanTiltRequest, PlanPath, Pose, SoundRequest
-from shared.museum import load_museum, museum_path, solid_clearance
+from shared.museum import load_museum, museum_path
 from shared.node import Node, on
 from shared.people import PeopleParams, PeopleTracker, people_from_endpoints
 from shared.robot import DEFAULT_ROBOT
@@ -67,6 +68,7 @@ class DetectionNode(Node):
         self.horns: deque[dict] = deque(maxlen=50)
         self.counts = {"scans": 0, "detections": 0, "horns": 0, "blocked_scans": 0, "rejected_scans": 0}
         self.started_t: float | None = None
+        self.clearance = ClearanceGrid(self.museum)     # solid_clearance's answers, looked up (shared/clearance_grid)
 
     async def setup(self) -> None:
         self.started_t = self.clock.now()
@@ -102,7 +104,7 @@ class DetectionNode(Node):
         pts = unexpected_endpoints(msg.ranges, msg.angles, msg.labels, msg.entropy_gain, msg.p_short, pose,
                                    s.gamma, self.max_range, s.p_short_min)
         if len(pts) and s.wall_margin_m > 0:
-            pts = pts[solid_clearance(self.museum, pts) >= s.wall_margin_m]
+            pts = pts[self.clearance.at_least(pts, s.wall_margin_m)]
         found, size = people_from_endpoints(pts, pose[:2], self.people_params, with_size=True)
         self.tracker.update(msg.t, found, size)
         tracks, ids = self.tracker.tracks()
