@@ -55,6 +55,8 @@ class Lockstep:
         self.instants = 0
         self.steps = 0                # node steps taken (the rest were skipped: nothing to do)
         self.poll_all = False         # True: step every node every round (the old way, to compare)
+        self.timing = False           # True: wall time spent in each node's steps, in time_in (s)
+        self.time_in: dict[str, float] = {}
         self._seen: dict[int, tuple[int, ...]] = {}
         self._node_buses: dict[int, tuple[InMemoryBus, ...]] = {}
 
@@ -131,7 +133,12 @@ class Lockstep:
                 if not self.poll_all and not self._wants(node, seen):
                     continue
                 self.steps += 1
-                n += await node.step()
+                if self.timing:
+                    t0 = time.perf_counter()
+                    n += await node.step()
+                    self.time_in[node.name] = self.time_in.get(node.name, 0.0) + time.perf_counter() - t0
+                else:
+                    n += await node.step()
                 if type(node).step is Node.step:
                     seen.pop(id(node), None)    # what it published may be for itself: look again next round
                 else:                           # the router never reads back what it delivered (its `via` mark)

@@ -1,0 +1,208 @@
+"""The deployment's figures (paper §6, Table 6 and more): pure accumulators fed by the runner.
+
+What happened physically comes from the simulator's truth (distance, speed, collisions, hazard entries,
+the localization error); what became of the requests comes from the task control's journal on the bus
+and from the web side (requests refused during a battery change never reach the queue).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+MOVING = 0.05            # m/s: the robot counts as moving above this (Table 6's "mean speed while moving")
+TOWARD = 0.05            # m/s: a person contact is the robot's doing if it drove toward them faster than this
+SAME_CONTACT_S = 1.0     # contacts with one object closer in time than this are one collision
+LOST_M = 1.0             # localization error above this ...
+LOST_S = 3.0             # ... for this long: lost
+FOUND_M = 0.5            # recovered once the error is below this again
+INVISIBLE = ("glass", "plate")   # §3.2: obstacles the sensors cannot see
+TRUTH_MATCH_S = 0.15
+
+
+def who_moved(c: dict) -> str:
+    """"robot" if it drove into the contact (forward, and toward it faster than the other came), else "other"."""
+    rt, ot, v = c.get("robot_toward", 0.0), c.get("other_toward", 0.0), c.get("robot_v", 0.0)
+    return "robot" if v > TOWARD and rt > TOWARD and rt >= ot else "other"
+
+
+def collisions(contacts: list[dict]) -> list[dict]:
+    """Contacts merged into collisions: one per object and touching episode (SAME_CONTACT_S apart at most)."""
+    last: dict[tuple[str, str], float] = {}
+    out = []
+    for c in sorted(contacts, key=lambda c: c["t"]):
+        key = (c["what"], str(c["id"]))
+        if key in last and c["t"] - last[key] <= SAME_CONTACT_S:
+            last[key] = c["t"]
+            continue
+        last[key] = c["t"]
+        out.append({**c, "by": who_moved(c)})
+    return out
+
+
+def collision_table(cols: list[dict]) -> dict:
+    """Collisions by kind; people only when the robot moved toward them (the paper's count)."""
+    kinds = {"glass": 0, "plate": 0, "person": 0, "wall": 0, "stool": 0, "exhibit": 0}
+    people_by_them = 0
+    for c in cols:
+        if c["what"] == "person" and c["by"] != "robot":
+            people_by_them += 1
+            continue
+        kinds[c["what"]] = kinds.get(c["what"], 0) + 1
+    return {**kinds, "person_walked_into_robot": people_by_them}
+
+
+@dataclass
+class LocTrack:
+    """Localization error against the truth over time: mean, p99, times lost and recovered."""
+
+    errors: list[float] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)
+    lost: int = 0
+    recovered: int = 0
+    _above_since: float | None = None
+    _is_lost: bool = False
+
+    def add(self, t: float, err: float) -> None:
+        self.errors.append(err)
+        self.times.append(t)
+        if err > LOST_M:
+            if self._above_since is None:
+                self._above_since = t
+            if not self._is_lost and t - self._above_since >= LOST_S:
+                self._is_lost = True
+                self.lost += 1
+        else:
+            self._above_since = None
+            if self._is_lost and err < FOUND_M:
+                self._is_lost = False
+                self.recovered += 1
+
+    def summary(self) -> dict:
+        e = np.asarray(self.errors)
+        if not len(e):
+            return {"samples": 0, "mean_cm": None, "p99_cm": None, "max_cm": None, "times_lost": 0, "recovered": 0}
+        return {"samples": int(len(e)), "mean_cm": round(float(e.mean()) * 100, 3),
+                "p99_cm": round(float(np.percentile(e, 99)) * 100, 3), "max_cm": round(float(e.max()) * 100, 3),
+                "times_lost": self.lost, "recovered": self.recovered, "lost_at_end": self._is_lost}
+
+
+@dataclass
+class Motion:
+    """The truth's trajectory: distance, speed while moving; a sample per second kept for the plots."""
+
+    t: list[float] = field(default_factory=list)
+    x: list[float] = field(default_factory=list)
+    y: list[float] = field(default_factory=list)
+    theta: list[float] = field(default_factory=list)
+    v: list[float] = field(default_factory=list)
+    distance: float = 0.0
+    max_speed: float = 0.0
+    moving_s: float = 0.0
+    _last_t: float | None = None
+    _kept_t: float = -math.inf
+
+    def add(self, t: float, x: float, y: float, theta: float, v: float, odometer: float) -> None:
+        if self._last_t is not None and abs(v) > MOVING:
+            self.moving_s += t - self._last_t
+        self._last_t = t
+        self.distance = odometer
+        self.max_speed = max(self.max_speed, abs(v))
+        # the plots' samples (every 1 s) and a short recent history to match beliefs against
+        self.t.append(t)
+        self.x.append(x)
+        self.y.append(y)
+        self.theta.append(theta)
+        self.v.append(v)
+
+    def pose_at(self, t: float) -> tuple[float, float, float] | None:
+        i = bisect.bisect_left(self.t, t)
+        best = None
+        for j in (i - 1, i):
+            if 0 <= j < len(self.t) and (best is None or abs(self.t[j] - t) < abs(self.t[best] - t)):
+                best = j
+        if best is None or abs(self.t[best] - t) > TRUTH_MATCH_S:
+            return None
+        return self.x[best], self.y[best], self.theta[best]
+
+    def summary(self) -> dict:
+        mean = self.distance / self.moving_s if self.moving_s > 0 else None
+        return {"distance_m": round(self.distance, 3), "max_speed_mps": round(self.max_speed, 4),
+                "mean_speed_mps": round(mean, 4) if mean is not None else None,
+                "moving_s": round(self.moving_s, 2)}
+
+
+def request_outcome(rec: dict) -> tuple[str, str]:
+    """What became of one request record of the task control's journal: (served | failed | open, reason)."""
+    items, reasons = rec.get("items", {}), rec.get("reasons", {})
+    states = list(items.values())
+    if rec.get("cancelled") or "cancelled" in states:
+        return "failed", rec.get("_why", "cancelled")
+    if any(s in ("pending", "scheduled", "visiting") for s in states):
+        return "open", ""
+    skipped = [k for k, s in items.items() if s == "skipped"]
+    if skipped:
+        return "failed", reasons.get(skipped[0], "skipped") or "skipped"
+    return "served", ""
+
+
+@dataclass
+class Requests:
+    """Every request of the day by id: where it came from, when, and its latest state in the journal."""
+
+    records: dict[str, dict] = field(default_factory=dict)
+    refused: dict[str, dict] = field(default_factory=dict)      # never queued (battery change)
+    timeline: list[tuple[float, str, str]] = field(default_factory=list)   # (t, id, what) for the plot
+    why: dict[str, str] = field(default_factory=dict)           # request id -> reason it was cancelled
+    _outcome: dict[str, str] = field(default_factory=dict)
+
+    def refuse(self, t: float, rid: str, origin: str, reason: str) -> None:
+        self.refused[rid] = {"t": t, "origin": origin, "reason": reason}
+        self.timeline.append((t, rid, "refused"))
+
+    def journal(self, t: float, snapshot: dict) -> None:
+        for rec in snapshot.get("queue", {}).get("records", []):
+            rid = rec.get("id")
+            if not rid:
+                continue
+            self.records[rid] = rec
+            out, _ = request_outcome({**rec, "_why": self.why.get(rid, "cancelled")})
+            if self._outcome.get(rid) != out:
+                if rid not in self._outcome:
+                    self.timeline.append((float(rec.get("t", t)), rid, "queued"))
+                if out != "open":
+                    self.timeline.append((t, rid, out))
+                self._outcome[rid] = out
+
+    def open_ids(self) -> list[str]:
+        """The requests still open in the newest journal entry, oldest first."""
+        return [rid for rid, out in self._outcome.items() if out == "open"]
+
+    def summary(self) -> dict:
+        by: dict[str, dict] = {}
+        reasons: dict[str, int] = {}
+        explained: set[tuple[str, str]] = set()
+        for rid, rec in self.records.items():
+            origin = rec.get("origin", "?")
+            out, why = request_outcome({**rec, "_why": self.why.get(rid, "cancelled")})
+            d = by.setdefault(origin, {"served": 0, "failed": 0, "open": 0})
+            d[out] += 1
+            if out == "failed":
+                reasons[why] = reasons.get(why, 0) + 1
+            for k, s in rec.get("items", {}).items():
+                if s == "explained":
+                    explained.add((k, str(rec.get("done_t", {}).get(k))))
+        for r in self.refused.values():
+            d = by.setdefault(r["origin"], {"served": 0, "failed": 0, "open": 0})
+            d["failed"] += 1
+            reasons[r["reason"]] = reasons.get(r["reason"], 0) + 1
+        served = sum(d["served"] for d in by.values())
+        failed = sum(d["failed"] for d in by.values())
+        done = served + failed
+        return {"by_origin": dict(sorted(by.items())), "served": served, "failed": failed,
+                "open_at_end": sum(d["open"] for d in by.values()),
+                "served_ratio": round(served / done, 6) if done else None,
+                "failed_reasons": dict(sorted(reasons.items())), "items_explained": len(explained)}

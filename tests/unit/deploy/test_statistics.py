@@ -1,0 +1,64 @@
+"""compose/deploy/statistics: collisions, localization tracks, motion and request outcomes."""
+
+import pytest
+
+from compose.deploy.statistics import LocTrack, Motion, Requests, collision_table, collisions, request_outcome
+
+
+def _c(t, what, ident, rt=0.0, ot=0.0, v=0.0):
+    return {"t": t, "what": what, "id": ident, "robot_toward": rt, "other_toward": ot, "robot_v": v}
+
+
+def test_contacts_merged_and_people_only_when_the_robot_drove_into_them():
+    cs = [_c(1.0, "person", "3", rt=0.3, v=0.3), _c(1.5, "person", "3", rt=0.3, v=0.3),   # one collision
+          _c(4.0, "person", "3", ot=0.8),                                              # they walked in
+          _c(5.0, "glass", "g1", rt=0.2, v=0.2), _c(9.0, "wall", "w", v=0.0)]
+    cols = collisions(cs)
+    assert len(cols) == 4
+    t = collision_table(cols)
+    assert t["person"] == 1 and t["person_walked_into_robot"] == 1
+    assert t["glass"] == 1 and t["wall"] == 1 and t["plate"] == 0
+
+
+def test_lost_and_recovered():
+    loc = LocTrack()
+    for k in range(20):                    # 2 s above 1 m: not lost yet
+        loc.add(k * 0.1, 1.5 if 5 <= k < 25 else 0.1)
+    assert loc.lost == 0
+    for k in range(20, 60):
+        loc.add(k * 0.1, 1.5 if k < 50 else 0.2)
+    s = loc.summary()
+    assert s["times_lost"] == 1 and s["recovered"] == 1 and not s["lost_at_end"]
+    assert s["max_cm"] == pytest.approx(150.0)
+
+
+def test_motion_mean_speed_while_moving():
+    m = Motion()
+    for k in range(11):                    # 1 s still, then 1 s at 0.5 m/s
+        t = k * 0.2
+        v = 0.0 if t < 1.0 else 0.5
+        m.add(t, 0.0, 0.0, 0.0, v, max(0.0, t - 1.0) * 0.5)
+    s = m.summary()
+    assert s["distance_m"] == pytest.approx(0.5)
+    assert s["mean_speed_mps"] == pytest.approx(0.5 / 1.0, rel=0.21)
+    assert m.pose_at(0.41) == (0.0, 0.0, 0.0) and m.pose_at(5.0) is None
+
+
+def test_request_outcomes_from_the_journal():
+    assert request_outcome({"items": {"a": "explained", "b": "explained"}}) == ("served", "")
+    assert request_outcome({"items": {"a": "explained", "b": "visiting"}}) == ("open", "")
+    assert request_outcome({"items": {"a": "skipped"}, "reasons": {"a": "unreachable"}}) == ("failed", "unreachable")
+    assert request_outcome({"items": {"a": "cancelled"}, "cancelled": True, "_why": "battery change"}) == \
+        ("failed", "battery change")
+    r = Requests()
+    snap = {"queue": {"records": [{"id": "r1", "origin": "web", "t": 1.0, "items": {"a": "pending"}}]}}
+    r.journal(2.0, snap)
+    assert r.open_ids() == ["r1"]
+    r.why["r1"] = "battery change"
+    snap["queue"]["records"][0] = {"id": "r1", "origin": "web", "t": 1.0, "items": {"a": "cancelled"},
+                                   "cancelled": True}
+    r.journal(3.0, snap)
+    r.refuse(4.0, "r2", "web", "battery change")
+    s = r.summary()
+    assert s["served"] == 0 and s["failed"] == 2 and s["failed_reasons"] == {"battery change": 2}
+    assert [w for _, _, w in r.timeline] == ["queued", "failed", "refused"]
