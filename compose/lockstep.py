@@ -5,7 +5,9 @@ own InMemoryBus (on-board, off-board, DESIGN §5) and runs the `link` service (t
 them, so simulations see the radio link's delays and outages; a hand-made Lockstep may use one bus. Time jumps to
 the next instant a periodic handler is due; at each instant every node handles what waits on its
 topics, in deployment order, round after round until nothing is left, and only then does time move
-on. Same seed, same messages, same results: faster than real time and reproducible.
+on. Same seed, same messages, same results: faster than real time and reproducible. Only the nodes
+with something to do are stepped (a due handler, or an append on a topic they read, which the bus
+reports to the runner): the same results as stepping every node every round, without the polling.
 """
 
 from __future__ import annotations
@@ -57,8 +59,8 @@ class Lockstep:
         self.poll_all = False         # True: step every node every round (the old way, to compare)
         self.timing = False           # True: wall time spent in each node's steps, in time_in (s)
         self.time_in: dict[str, float] = {}
-        self._seen: dict[int, tuple[int, ...]] = {}
-        self._node_buses: dict[int, tuple[InMemoryBus, ...]] = {}
+        self._wired = -1               # how many nodes the wake-up index covers (rebuilt when nodes are added)
+        self._dirty: set[int] = set()
 
     @classmethod
     def from_deployment(cls, deployment: Deployment | None = None, overrides: dict[str, Any] | None = None,
@@ -100,38 +102,60 @@ class Lockstep:
             n.running = False
             await n.teardown()
 
-    def _wants(self, node: Node, seen: dict[int, tuple[int, ...]]) -> bool:
-        """Would `node.step()` do anything now? Only those that would are stepped (the same results, less
-        polling): a due handler, or something new on a bus it reads. A bus on which nothing was appended
-        since the node was last found idle needs no look at its topics."""
-        marks = tuple(b.appended for b in self._buses_of(node))
-        if seen.get(id(node)) == marks and node.next_due() > self.clock.now() + 1e-9:
-            return False
-        if type(node).step is Node.step:
-            want = node.wants_step()
-        else:      # a node with its own step (the router, on both buses): whenever any of its buses moved
-            want = node.next_due() <= self.clock.now() + 1e-9 or seen.get(id(node)) != marks
-        seen[id(node)] = marks
-        return want
+    def _wire(self) -> None:
+        """Index who reads what: an append to a topic marks its readers (on that bus) as having work; a node
+        with its own step says what it reads (`lockstep_watch`) or is marked by any append on its buses."""
+        self._readers: dict[int, dict[str, list[int]]] = {}
+        self._dirty: set[int] = set(range(len(self.nodes)))     # everyone looks once at the start
+        self._wired = len(self.nodes)
+        for bus in {id(b): b for b in self.buses.values()}.values():
+            if not hasattr(bus, "listeners"):
+                continue
+            readers: dict[str, list[int]] = {}
+            catch_all: list[int] = []
+            for i, node in enumerate(self.nodes):
+                watch = getattr(node, "lockstep_watch", None)
+                if watch is not None:           # the node says what it reads (the router, on both buses)
+                    for b, topic in watch():
+                        if b is bus:
+                            readers.setdefault(topic, []).append(i)
+                elif type(node).step is Node.step:
+                    if node.bus is bus:
+                        for topic in node._reactives:
+                            readers.setdefault(topic, []).append(i)
+                else:                           # its own step and no word on what it reads: any append
+                    own = getattr(node, "buses", None)
+                    if any(b is bus for b in (own.values() if isinstance(own, dict) else (node.bus,))):
+                        catch_all.append(i)
+            self._readers[id(bus)] = readers
+            dirty = self._dirty
 
-    def _buses_of(self, node: Node) -> tuple[InMemoryBus, ...]:
-        b = self._node_buses.get(id(node))
-        if b is None:
-            own = getattr(node, "buses", None)
-            b = tuple(own.values()) if isinstance(own, dict) else (node.bus,)
-            b = tuple(x for x in b if hasattr(x, "appended"))
-            self._node_buses[id(node)] = b
-        return b
+            def mark(topic: str, readers=readers, catch_all=catch_all, dirty=dirty) -> None:
+                r = readers.get(topic)
+                if r:
+                    dirty.update(r)
+                if catch_all:
+                    dirty.update(catch_all)
+
+            bus.listeners[:] = [f for f in bus.listeners if not getattr(f, "_lockstep", False)]
+            mark._lockstep = True
+            bus.listeners.append(mark)
 
     async def settle(self) -> int:
         """Let every node handle what is waiting at the current instant; returns the handler calls."""
         total = 0
-        seen = self._seen
+        if self._wired != len(self.nodes):      # nodes added since: index them
+            self._wire()
+        dirty = self._dirty
+        now = self.clock.now() + 1e-9
         for _ in range(self.max_rounds):
             n = 0
-            for node in self.nodes:
-                if not self.poll_all and not self._wants(node, seen):
+            for i, node in enumerate(self.nodes):
+                # a node is stepped when something was appended to a topic it reads, a handler of it is due,
+                # or it still holds its start-up messages: the results of stepping all, without the polling
+                if not (self.poll_all or i in dirty or node.next_due() <= now or getattr(node, "_initial", None)):
                     continue
+                dirty.discard(i)
                 self.steps += 1
                 if self.timing:
                     t0 = time.perf_counter()
@@ -139,10 +163,6 @@ class Lockstep:
                     self.time_in[node.name] = self.time_in.get(node.name, 0.0) + time.perf_counter() - t0
                 else:
                     n += await node.step()
-                if type(node).step is Node.step:
-                    seen.pop(id(node), None)    # what it published may be for itself: look again next round
-                else:                           # the router never reads back what it delivered (its `via` mark)
-                    seen[id(node)] = tuple(b.appended for b in self._buses_of(node))
             total += n
             if n == 0:
                 return total

@@ -139,6 +139,7 @@ class InMemoryBus(_Decoding):
         self._counter = 0
         self._cond: asyncio.Condition | None = None
         self._waiters = 0
+        self.listeners: list[Any] = []      # called with the topic of every append (the lockstep runner's wake-up)
 
     def _now(self) -> float:
         return self.clock.now() if self.clock is not None else 0.0
@@ -160,22 +161,6 @@ class InMemoryBus(_Decoding):
         finally:
             self._waiters -= 1
 
-    @property
-    def appended(self) -> int:
-        """Entries appended so far on any topic (the lockstep runner wakes readers when it moves)."""
-        return self._counter
-
-    def has_new(self, since: Mapping[str, str]) -> bool:
-        """Whether any topic holds an entry after the id given for it (`read` would return something)."""
-        streams = self._streams
-        for t, s in since.items():
-            if s == NEW:
-                continue
-            stream = streams.get(t)
-            if stream and stream[-1][0] > id_key(s):
-                return True
-        return False
-
     async def _append(self, topic: str, fields: Mapping[bytes, bytes], maxlen: int | None) -> str:
         self._counter += 1
         key = (self._counter, 0)
@@ -183,6 +168,8 @@ class InMemoryBus(_Decoding):
         stream.append((key, dict(fields)))
         if maxlen is not None and len(stream) > maxlen:
             del stream[: len(stream) - maxlen]
+        for f in self.listeners:
+            f(topic)
         if self._waiters:
             cond = self._condition()
             async with cond:

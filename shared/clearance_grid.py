@@ -4,7 +4,8 @@
 for each unexpected laser endpoint of every scan. The distance is 1-Lipschitz, so the value at the
 nearest cell centre is within half a cell diagonal of the true one: a threshold test decided by more
 than that margin is decided by the grid, and only points within the margin are measured exactly.
-Cells are measured when first asked for (no start-up cost; a deployment soon knows the floor it sees).
+Cells are measured when first asked for, a block of BLOCK x BLOCK cells at a time (no start-up cost; a
+deployment soon knows the floor it sees); `clearance_grid` shares one grid per museum file in a process.
 The answers are those of `solid_clearance`, to the last bit of the decision.
 """
 
@@ -17,6 +18,8 @@ import numpy as np
 from shared.museum import Museum, solid_clearance
 
 CHUNK = 4096          # points measured at once (solid_clearance makes a points x edges matrix)
+BLOCK = 8             # cells per side of a block measured together (one solid_clearance call per block)
+_SHARED: dict[tuple, ClearanceGrid] = {}
 
 
 class ClearanceGrid:
@@ -38,12 +41,19 @@ class ClearanceGrid:
         self.cells_measured = 0
 
     def _fill(self, ix: np.ndarray, iy: np.ndarray) -> None:
-        """Measure the cells among (ix, iy) not measured yet, at their centres."""
+        """Measure the blocks of the cells among (ix, iy) not measured yet, at the cells' centres."""
         todo = np.isnan(self.values[ix, iy])
         if not todo.any():
             return
-        flat = np.unique(ix[todo] * self.ny + iy[todo])
-        cx, cy = flat // self.ny, flat % self.ny
+        nby = -(-self.ny // BLOCK)
+        blocks = np.unique((ix[todo] // BLOCK) * nby + iy[todo] // BLOCK)
+        bx, by = blocks // nby, blocks % nby
+        k = np.arange(BLOCK)
+        cx = (bx[:, None, None] * BLOCK + k[None, :, None]) + 0 * k[None, None, :]
+        cy = (by[:, None, None] * BLOCK + k[None, None, :]) + 0 * k[None, :, None]
+        keep = (cx < self.nx) & (cy < self.ny)
+        cx, cy = cx[keep], cy[keep]
+        flat = cx * self.ny + cy
         centres = np.column_stack([self.x0 + (cx + 0.5) * self.resolution, self.y0 + (cy + 0.5) * self.resolution])
         for k in range(0, len(centres), CHUNK):
             self.values[cx[k:k + CHUNK], cy[k:k + CHUNK]] = solid_clearance(self.museum, centres[k:k + CHUNK])
@@ -73,3 +83,12 @@ class ClearanceGrid:
             self.exact_points += int(unsure.sum())
             out[unsure] = solid_clearance(self.museum, pts[unsure]) >= threshold
         return out
+
+
+def clearance_grid(museum: Museum, resolution: float = 0.1) -> ClearanceGrid:
+    """The process's one grid of this museum (file, bounds and resolution), made on the first call."""
+    key = (museum.path, museum.name, tuple(museum.bounds), float(resolution))
+    g = _SHARED.get(key)
+    if g is None:
+        g = _SHARED[key] = ClearanceGrid(museum, resolution)
+    return g

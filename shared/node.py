@@ -299,13 +299,6 @@ class Node:
     def next_due(self) -> float:
         return min((p.due for p in self._periodics), default=math.inf)
 
-    def wants_step(self) -> bool:
-        """Whether `step()` would do anything now (a due handler, a message waiting); the runner skips it if not."""
-        if getattr(self, "_initial", None) or self.next_due() <= self.clock.now() + 1e-9:
-            return True
-        has_new = getattr(self.bus, "has_new", None)
-        return bool(self._reactives) and (has_new is None or has_new(self._since))
-
     async def step(self) -> int:
         """Handle waiting messages and due periodic handlers; returns how many handler calls ran."""
         n = await self._take_initial()

@@ -344,6 +344,11 @@ class RouterNode(Node):
     async def step(self) -> int:
         return await self.pump()
 
+    def lockstep_watch(self) -> list[tuple[Bus, str]]:
+        """(bus, topic) this node reads: the lockstep runner steps it when one of them gets an entry."""
+        return [(self.buses[ENDS[d][0]], t) for d in DIRECTIONS
+                for t in (*self.routes.streams(d), *self.routes.work(d))]
+
     async def teardown(self) -> None:
         for b in self.owned:
             await b.close()

@@ -1,0 +1,104 @@
+"""deployment benchmark (paper §6, Table 6): a seeded day of the whole system in each museum, and its wall time.
+
+`rhino deploy` in-process for the default museum (bonn) and for carnegie: every node, the router, tasks,
+web requests, visitors arriving and leaving, blockers, herders, walls of people, battery changes, kidnappings
+and radio outages (compose/deploy/scenario.py), through `--hours` simulated hours each (default 8, the
+opening hours of a day; the last eighth the Internet night). Figures come from the simulator's truth
+(distance, speed, collisions, hazard entries, localization error) and the task control's journal (requests).
+Baseline in the same run: the first `--baseline-minutes` of the bonn day again with the old lockstep that
+steps every node at every round (`Lockstep.poll_all`), for the speed-up of the scheduling alone (simulated
+s per CPU s; CPU time because the machine is shared); the paper's Table 6 figures on stderr beside ours.
+One day per museum (a day is one long run, not repeated). `chaos_requests_lost` is null: `rhino chaos` is
+not part of this branch. Last line: one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from compose.deploy.runner import Deployment  # noqa: E402
+from compose.deploy.scenario import ScenarioParams  # noqa: E402
+
+PAPER = {"hours": 47, "distance_km": 18.6, "collisions": 6, "served": 0.9975, "mean_speed_mps": 0.366}
+
+
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+async def day(museum: str, hours: float, seed: int, poll_all: bool = False, report: str | None = None) -> dict:
+    dep = Deployment(museum, ScenarioParams(hours=hours), seed)
+    dep.ls.poll_all = poll_all
+    t0 = time.monotonic()
+    result = await dep.run(progress=False)
+    result["timing"]["wall_total_s"] = round(time.monotonic() - t0, 2)
+    if report:
+        from compose.deploy.report import write_report
+
+        write_report(dep, result, Path(report))
+    return result
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hours", type=float, default=8.0, help="simulated hours per museum")
+    ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--museums", default="bonn,carnegie")
+    ap.add_argument("--baseline-minutes", type=float, default=3.0, help="0: no baseline run")
+    ap.add_argument("--json", default=None, help="also write every museum's full result here")
+    ap.add_argument("--report", default=None, help="write each museum's HTML report into DIR/<museum>")
+    a = ap.parse_args()
+    results = {}
+    for m in a.museums.split(","):
+        log(f"== {m}: {a.hours:g} h, seed {a.seed}")
+        r = asyncio.run(day(m, a.hours, a.seed, report=f"{a.report}/{m}" if a.report else None))
+        results[m] = r
+        s, t = r["statistics"], r["timing"]
+        log(f"   {t['wall_total_s'] / 60:.1f} min wall ({t['speed_up']}x real time, {t['speed_up_cpu']}x per CPU s): "
+            f"{s['distance_km']} km, collisions {s['collisions']}, served {s['requests']['served']}"
+            f"/{s['requests']['served'] + s['requests']['failed']} {s['requests']['failed_reasons']}, "
+            f"mean speed {s['mean_speed_mps']} m/s, loc {s['localization']}")
+        log(f"   time per module (s): {t['module_s']}")
+    if a.baseline_minutes > 0:
+        hb = a.baseline_minutes / 60.0
+        new = asyncio.run(day("bonn", hb, a.seed))["timing"]
+        old = asyncio.run(day("bonn", hb, a.seed, poll_all=True))["timing"]
+        log(f"== scheduling, bonn {a.baseline_minutes:g} min: every node every round {old['speed_up_cpu']}x per CPU s "
+            f"({old['node_steps']} steps), only nodes with work {new['speed_up_cpu']}x ({new['node_steps']} steps): "
+            f"{new['speed_up_cpu'] / old['speed_up_cpu']:.2f} times as fast")
+    if a.json:
+        Path(a.json).write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
+    stats = [r["statistics"] for r in results.values()]
+    km = sum(s["distance_km"] for s in stats)
+    moving = sum(r["nodes"]["sim"]["distance_m"] / s["mean_speed_mps"] for r, s in zip(results.values(), stats,
+                                                                                        strict=True)
+                 if s["mean_speed_mps"])
+    cols = sum(s["collisions_total"] for s in stats)
+    served = sum(s["requests"]["served"] for s in stats)
+    done = served + sum(s["requests"]["failed"] for s in stats)
+    errs = [(s["localization"]["mean_cm"], s["localization"]["samples"]) for s in stats if s["localization"]["samples"]]
+    wall = sum(r["timing"]["wall_total_s"] for r in results.values()) / 60.0
+    log(f"== paper (Table 6): {PAPER}")
+    out = {"sim_hours": round(sum(r["simulated_s"] for r in results.values()) / 3600.0, 4),
+           "wall_minutes": round(wall, 2),
+           "distance_km": round(km, 4),
+           "collisions_per_km": round(cols / km, 4) if km > 0 else None,
+           "invisible_collisions": sum(s["invisible_collisions"] for s in stats),
+           "hazard_entries": sum(s["hazard_entries"] for s in stats),
+           "requests_served_ratio": round(served / done, 6) if done else None,
+           "mean_speed_mps": round(km * 1000.0 / moving, 4) if moving > 0 else None,
+           "loc_err_cm_mean": round(sum(m * n for m, n in errs) / sum(n for _, n in errs), 3) if errs else None,
+           "times_lost": sum(s["localization"]["times_lost"] for s in stats),
+           "chaos_requests_lost": None}
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,35 @@
+"""One short simulated deployment (`rhino deploy`), run twice with the same seed as two processes at once,
+shared by tests/integration/test_deploy.py and tests/browser/test_deploy_report.py (session scope)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+HOURS = 0.05          # 3 simulated minutes: a crowd, stools, presses, web requests and the Internet night
+SEED = 11
+
+
+@pytest.fixture(scope="session")
+def deployed_day(tmp_path_factory):
+    """Two `rhino deploy` runs of the same seed; the first also writes the HTML report. (results, report dir)."""
+    out = tmp_path_factory.mktemp("deploy")
+    env = dict(os.environ, PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1")
+    procs = []
+    for k in range(2):
+        cmd = [sys.executable, "-m", "compose.cli", "deploy", "--museum", "bonn", "--hours", str(HOURS),
+               "--seed", str(SEED), "--json", str(out / f"run{k}.json"), "--quiet"]
+        if k == 0:
+            cmd += ["--report", str(out / "report")]
+        procs.append(subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT))
+    for p in procs:
+        text, _ = p.communicate(timeout=900)
+        assert p.returncode == 0, text.decode()[-3000:]
+    runs = [json.loads((out / f"run{k}.json").read_text()) for k in range(2)]
+    return runs, out / "report"

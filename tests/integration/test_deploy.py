@@ -1,0 +1,34 @@
+"""`rhino deploy` (paper §6): the whole system through a few simulated minutes, reproducibly."""
+
+from tests.deploy_day import HOURS, deployed_day  # noqa: F401  (the shared session fixture)
+
+
+def _without_timing(r: dict) -> dict:
+    return {k: v for k, v in r.items() if k not in ("timing", "report")}
+
+
+def test_same_seed_same_json(deployed_day):  # noqa: F811
+    (a, b), _ = deployed_day
+    assert _without_timing(a) == _without_timing(b)
+
+
+def test_the_day_happened(deployed_day):  # noqa: F811
+    (a, _), report = deployed_day
+    s = a["statistics"]
+    assert s["hours"] == HOURS
+    # the scenario's events were carried out: a crowd, presses, web requests, the night
+    ev = s["scenario"]["events"]
+    assert ev.get("web", 0) >= 1 and ev.get("press", 0) >= 1 and ev.get("night") == 1
+    assert s["visitors_peak"] > 0
+    # the robot moved (the truth's odometer) and localize tracked it against the truth
+    assert s["distance_km"] > 0.005
+    assert s["max_speed_mps"] <= 0.8 + 1e-6
+    loc = s["localization"]
+    assert loc["samples"] > 100 and loc["mean_cm"] < 30 and loc["times_lost"] == 0
+    # every web request the scenario sent was queued by tasks (the journal lists it), none refused
+    assert s["requests"]["by_origin"]["web"]["served"] + s["requests"]["by_origin"]["web"]["failed"] + \
+        s["requests"]["by_origin"]["web"]["open"] == s["scenario"]["web_sent"]
+    assert s["hazard_entries"] == 0 and s["invisible_collisions"] == 0
+    # every node ran without a handler error
+    assert all(n["errors"] == 0 for n in a["nodes"].values()), {k: n["errors"] for k, n in a["nodes"].items()}
+    assert a["timing"]["node_steps"] > 0 and report.is_dir()
