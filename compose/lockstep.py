@@ -61,6 +61,7 @@ class Lockstep:
         self.time_in: dict[str, float] = {}
         self._wired = -1               # how many nodes the wake-up index covers (rebuilt when nodes are added)
         self._dirty: set[int] = set()
+        self._always: set[int] = set()
 
     @classmethod
     def from_deployment(cls, deployment: Deployment | None = None, overrides: dict[str, Any] | None = None,
@@ -107,9 +108,18 @@ class Lockstep:
         with its own step says what it reads (`lockstep_watch`) or is marked by any append on its buses."""
         self._readers: dict[int, dict[str, list[int]]] = {}
         self._dirty: set[int] = set(range(len(self.nodes)))     # everyone looks once at the start
+        self._always: set[int] = set()
         self._wired = len(self.nodes)
-        for bus in {id(b): b for b in self.buses.values()}.values():
-            if not hasattr(bus, "listeners"):
+        every = {id(b): b for b in self.buses.values()}
+        for node in self.nodes:                 # a hand-made Lockstep may hold nodes on buses it was not given
+            own = getattr(node, "buses", None)
+            for b in (*(own.values() if isinstance(own, dict) else ()), node.bus):
+                every.setdefault(id(b), b)
+        for bus in every.values():
+            if not hasattr(bus, "listeners"):   # not an in-memory bus: its nodes are stepped every round
+                for i, node in enumerate(self.nodes):
+                    if node.bus is bus:
+                        self._always.add(i)
                 continue
             readers: dict[str, list[int]] = {}
             catch_all: list[int] = []
@@ -153,7 +163,8 @@ class Lockstep:
             for i, node in enumerate(self.nodes):
                 # a node is stepped when something was appended to a topic it reads, a handler of it is due,
                 # or it still holds its start-up messages: the results of stepping all, without the polling
-                if not (self.poll_all or i in dirty or node.next_due() <= now or getattr(node, "_initial", None)):
+                if not (self.poll_all or i in dirty or node.next_due() <= now or getattr(node, "_initial", None)
+                        or i in self._always):
                     continue
                 dirty.discard(i)
                 self.steps += 1
