@@ -62,6 +62,8 @@ class Lockstep:
         self._wired = -1               # how many nodes the wake-up index covers (rebuilt when nodes are added)
         self._dirty: set[int] = set()
         self._always: set[int] = set()
+        self._fresh: set[int] = set()
+        self._due: list[float] = []
 
     @classmethod
     def from_deployment(cls, deployment: Deployment | None = None, overrides: dict[str, Any] | None = None,
@@ -110,6 +112,11 @@ class Lockstep:
         self._dirty: set[int] = set(range(len(self.nodes)))     # everyone looks once at the start
         self._always: set[int] = set()
         self._wired = len(self.nodes)
+        # When each node is due next: a plain Node's periodic handlers move only when it is stepped, so the
+        # value is kept and refreshed after each of its steps; a node with its own next_due (the router,
+        # whose link an operator may cut at any time) is asked every time.
+        self._fresh = {i for i, n in enumerate(self.nodes) if type(n).next_due is not Node.next_due}
+        self._due = [n.next_due() for n in self.nodes]
         every = {id(b): b for b in self.buses.values()}
         for node in self.nodes:                 # a hand-made Lockstep may hold nodes on buses it was not given
             own = getattr(node, "buses", None)
@@ -156,15 +163,15 @@ class Lockstep:
         total = 0
         if self._wired != len(self.nodes):      # nodes added since: index them
             self._wire()
-        dirty = self._dirty
+        dirty, due, fresh, always = self._dirty, self._due, self._fresh, self._always
         now = self.clock.now() + 1e-9
         for _ in range(self.max_rounds):
             n = 0
             for i, node in enumerate(self.nodes):
-                # a node is stepped when something was appended to a topic it reads, a handler of it is due,
-                # or it still holds its start-up messages: the results of stepping all, without the polling
-                if not (self.poll_all or i in dirty or node.next_due() <= now or getattr(node, "_initial", None)
-                        or i in self._always):
+                # a node is stepped when something was appended to a topic it reads or a handler of it is due
+                # (and once at the start): the results of stepping all, without the polling
+                if not (i in dirty or (node.next_due() if i in fresh else due[i]) <= now or i in always
+                        or self.poll_all):
                     continue
                 dirty.discard(i)
                 self.steps += 1
@@ -174,6 +181,8 @@ class Lockstep:
                     self.time_in[node.name] = self.time_in.get(node.name, 0.0) + time.perf_counter() - t0
                 else:
                     n += await node.step()
+                if i not in fresh:
+                    due[i] = node.next_due()
             total += n
             if n == 0:
                 return total
@@ -186,7 +195,10 @@ class Lockstep:
         """Advance simulated time to t_end, instant by instant."""
         next_report = self.clock.now() + progress_every
         while True:
-            t = min((n.next_due() for n in self.nodes), default=math.inf)
+            if self._wired != len(self.nodes):
+                self._wire()
+            t = min(min(self._due, default=math.inf),
+                    min((self.nodes[i].next_due() for i in self._fresh), default=math.inf))
             if t > t_end:
                 if self.clock.now() < t_end:
                     self.clock.advance_to(t_end)
