@@ -29,7 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from shared.bus import NEW, START, Bus, BusError, Envelope, parse_id
+from shared.bus import NEW, START, Bus, BusError, Envelope, id_key, parse_id
 from shared.clock import Clock
 from shared.messages import Message
 
@@ -221,7 +221,7 @@ class Node:
         by_topic: dict[str, list[Envelope]] = {}
         for e in envs:
             by_topic.setdefault(e.topic, []).append(e)
-            if parse_id(e.id) > parse_id(self._since.get(e.topic, START)):
+            if id_key(e.id) > id_key(self._since.get(e.topic, START)):
                 self._since[e.topic] = e.id
         keep: list[Envelope] = []
         for e in envs:
