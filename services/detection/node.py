@@ -15,7 +15,6 @@ from pydantic import Field
 
 from services.detection.core import ClearanceLookup, HornTrigger, ProgressMonitor, in_the_way, unexpected_endpoints
 from shared.bus import Bus
-from shared.clearance_grid import clearance_grid
 from shared.clock import Clock
 from shared.config import Settings
 from shared.geometry import travel_direction
@@ -69,7 +68,6 @@ class DetectionNode(Node):
         self.horns: deque[dict] = deque(maxlen=50)
         self.counts = {"scans": 0, "detections": 0, "horns": 0, "blocked_scans": 0, "rejected_scans": 0}
         self.started_t: float | None = None
-        self.clearance = clearance_grid(self.museum)     # solid_clearance's answers, looked up
 
     async def setup(self) -> None:
         self.started_t = self.clock.now()

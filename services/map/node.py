@@ -519,7 +519,8 @@ class MapNode(Node):
 
     @on("map.obstacles.cmd")
     async def on_obstacle_command(self, msg: ObstacleCommand) -> None:
-        """The operator's obstacle-server commands over the bus (web_position, §4.1.2); answered on map.obstacles.reply."""
+        """The operator's obstacle-server commands over the bus (web_position, §4.1.2); answered on
+        map.obstacles.reply."""
         out = {"ok": True, "error": "", "reason": "", "detail": "", "added": ""}
         try:
             if msg.action == "add_obstacle":
