@@ -260,6 +260,20 @@ class BoundaryUpdate(Message):
     museum_default: bool = False   # True: the museum file's boundary (the drawn one was cleared)
 
 
+class VirtualObstacleSpec(BaseModel):
+    """One operator-drawn virtual obstacle, as map.obstacles carries it."""
+    id: str = Field(min_length=1, max_length=64)
+    label: str = Field("", max_length=200)
+    polygon: list[tuple[float, float]]
+
+
+class VirtualObstacles(Message):
+    """map.obstacles: every virtual obstacle the operator drew (§4.1.2), after each change; a restarted map
+    service takes them up from the newest one."""
+    obstacles: list[VirtualObstacleSpec] = []
+    next_id: int = Field(1, ge=1)
+
+
 # --- planning (§4.2) ------------------------------------------------------------------------------
 
 class PlanPath(Message):
@@ -278,6 +292,7 @@ class PlanPath(Message):
     map_source: Literal["cad", "map"] = "cad"   # CAD map until the first map.update, then the integrated map
     map_t: float | None = None     # t of the last map.update applied
     sweeps: int = 0                # value iteration sweeps since the goals were set
+    detour: bool = False           # the last path ahead of the robot now crosses impassable cells: a global detour
 
 
 class PlanGoal(Message):
@@ -623,7 +638,7 @@ class LinkCommand(Message):
 
 
 class ObstacleCommand(Message):
-    """map.obstacles.cmd: the operator's change to the obstacle-server (§4.1.2); answered on map.obstacles."""
+    """map.obstacles.cmd: the operator's change to the obstacle-server (§4.1.2); answered on map.obstacles.reply."""
     id: str = Field(min_length=1, max_length=40)
     action: Literal["list", "add_obstacle", "remove_obstacle", "set_boundary", "reset_boundary"]
     polygon: list[tuple[float, float]] = Field(default_factory=list, max_length=500)   # world m
@@ -642,7 +657,7 @@ class VirtualObstacleInfo(BaseModel):
 
 
 class ObstacleState(Message):
-    """map.obstacles: the virtual obstacles and the boundary after command `command_id`, and its outcome."""
+    """map.obstacles.reply: the virtual obstacles and the boundary after command `command_id`, and its outcome."""
     command_id: str
     ok: bool
     error: str = ""                 # invalid_input, not_found, conflict ("" when ok)
@@ -673,6 +688,7 @@ TOPICS: dict[str, type[Message]] = {
     "localize.beams": BeamLabels,
     "map.update": MapUpdate,
     "map.boundary": BoundaryUpdate,
+    "map.obstacles": VirtualObstacles,
     "plan.path": PlanPath,
     "plan.goal": PlanGoal,
     "plan.value": PlanValue,
@@ -706,7 +722,7 @@ TOPICS: dict[str, type[Message]] = {
     "router.link": LinkState,
     "router.cmd": LinkCommand,
     "map.obstacles.cmd": ObstacleCommand,
-    "map.obstacles": ObstacleState,
+    "map.obstacles.reply": ObstacleState,
 }
 
 

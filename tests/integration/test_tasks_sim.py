@@ -3,8 +3,7 @@ real one: sim → base/laser → localize → map → plan → colli, and tasks 
 physically arrives at each approach pose (checked against sim truth) and faces the exhibit before it
 explains. Fig. 21/22: requests {1, 12} planned 1 then 12; 5 asked for while explaining 1 → 5 before 12.
 A passage blocked by stools: the exhibit behind it is skipped with its reason and the tour goes on.
-§5.1: a visitor's presses start tour 1, let the five seconds pass at the first exhibit, and end the tour
-(the robot goes home)."""
+(The §5.1 button tour, with somebody standing on an approach pose, is test_onboard_tour.py's.)"""
 
 from __future__ import annotations
 
@@ -21,7 +20,7 @@ from services.tasks.node import TasksNode, TasksSettings
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
 from shared.geometry import angle_diff
-from shared.messages import ButtonPress, TasksState, TourRequest, Truth
+from shared.messages import TasksState, TourRequest, Truth
 from shared.museum import load_default_museum
 from shared.node import Node, on
 from sim.node import SimNode, SimSettings
@@ -43,6 +42,7 @@ class Observer(Node):
         self.states: list[TasksState] = []
         self.arrivals: list[tuple[str, float, float]] = []      # item, distance to its pose, heading error
         self.explained: list[str] = []
+        self.poses: dict = {}        # the poses tasks drives to (the museum file's, or a free one near it)
 
     @on("sim.truth")
     def on_truth(self, msg: Truth) -> None:
@@ -57,24 +57,27 @@ class Observer(Node):
         if msg.mode == "explaining" and (prev is None or prev.mode != "explaining") and msg.current is not None:
             key = msg.current.exhibit + (f"@{msg.current.viewpoint}" if msg.current.viewpoint is not None else "")
             ex = MUSEUM.exhibit(msg.current.exhibit)
-            pose = ex.approach if msg.current.viewpoint is None else ex.viewpoints[msg.current.viewpoint]
+            pose = self.poses.get(key) or (ex.approach if msg.current.viewpoint is None
+                                           else ex.viewpoints[msg.current.viewpoint])
             p = self.truth.pose
             self.arrivals.append((key, math.hypot(p.x - pose[0], p.y - pose[1]),
                                   abs(float(angle_diff(p.theta, pose[2])))))
             self.explained.append(key)
 
 
-def stack(tasks: TasksSettings | None = None, seed: int = 5):
+def stack(tasks: TasksSettings | None = None, seed: int = 5, visitors: int = 0):
     clock = SimClock()
     bus = InMemoryBus(clock=clock)
     start = list(MUSEUM.home)
-    sim = SimNode(bus, clock, SimSettings(museum="bonn", seed=seed, visitors=0, start=start))
+    sim = SimNode(bus, clock, SimSettings(museum="bonn", seed=seed, visitors=visitors, mix={"wander": 1.0},
+                                          start=start))
     obs = Observer(bus, clock)
     ts = tasks or TasksSettings(camera_stop_s=1.0, web_v_max=0.5)
+    tasks_node = TasksNode(bus, clock, ts)
+    obs.poses = tasks_node.control.poses
     nodes = [sim, BaseNode(bus, clock, BaseSettings()), LaserNode(bus, clock, LaserSettings()),
              LocalizeNode(bus, clock, LocalizeSettings(initial_pose=start)), MapNode(bus, clock, MapSettings()),
-             PlanNode(bus, clock, PlanSettings()), ColliNode(bus, clock, ColliSettings()), TasksNode(bus, clock, ts),
-             obs]
+             PlanNode(bus, clock, PlanSettings()), ColliNode(bus, clock, ColliSettings()), tasks_node, obs]
     return Lockstep(nodes, bus, clock), bus, clock, sim, obs
 
 
@@ -132,35 +135,5 @@ async def test_an_exhibit_behind_a_blocked_passage_is_skipped_and_the_tour_goes_
     rec = tasks.control.queue.get("r1")
     assert rec.items == {"5": "skipped", "1": "explained"} and rec.reasons["5"]
     assert obs.explained == ["1"]
-    assert_arrived_and_faced(obs)
-    assert obs.contacts == []
-
-
-async def test_a_visitor_starts_tour_1_lets_five_seconds_pass_and_ends_the_tour():
-    ls, bus, clock, sim, obs = stack(TasksSettings(camera_stop_s=2.0))
-    await ls.start()
-    await ls.run_for(1.0)
-
-    async def press(colour: str) -> None:
-        await bus.enqueue("interaction.buttons", ButtonPress(t=clock.now(), colour=colour, source="interaction"))
-
-    await press("red")
-    first, second = MUSEUM.tours["tour1"][:2]
-    tasks = ls.node("tasks")
-    assert await run_until(ls, lambda: obs.state is not None and obs.state.tour == "tour1", 5)
-    assert obs.state.speed_mode == "guide"
-    assert await run_until(ls, lambda: tasks.control.current is not None
-                           and tasks.control.current.action == ("offer_more", first), 60)
-    t_offer = clock.now()
-    assert await run_until(ls, lambda: tasks.control.current is not None
-                           and tasks.control.current.action == ("drive", second), 10)
-    assert 4.5 <= clock.now() - t_offer <= 6.0           # the fast tour after five seconds without a press
-    await ls.run_for(2.0)
-    await press("blue")                                   # end the tour
-    home = MUSEUM.home
-    assert await run_until(ls, lambda: obs.state.mode == "idle" and obs.state.tour == "", 60)
-    p = obs.truth.pose
-    assert math.hypot(p.x - home[0], p.y - home[1]) < 0.45
-    assert obs.explained == [first]
     assert_arrived_and_faced(obs)
     assert obs.contacts == []
