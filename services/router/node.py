@@ -428,8 +428,9 @@ class RouterNode(Node):
 
     def lockstep_watch(self) -> list[tuple[Bus, str]]:
         """(bus, topic) this node reads: the lockstep runner steps it when one of them gets an entry."""
-        return [(self.buses[ENDS[d][0]], t) for d in DIRECTIONS
-                for t in (*self.routes.streams(d), *self.routes.work(d))]
+        watch = [(self.buses[ENDS[d][0]], t) for d in DIRECTIONS
+                 for t in (*self.routes.streams(d), *self.routes.work(d))]
+        return watch if self.single else watch + [(self.buses["offboard"], CMD_TOPIC)]   # the operator's commands
 
     async def teardown(self) -> None:
         for b in self.owned:
