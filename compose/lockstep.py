@@ -197,8 +197,9 @@ class Lockstep:
         while True:
             if self._wired != len(self.nodes):
                 self._wire()
-            t = min(min(self._due, default=math.inf),
-                    min((self.nodes[i].next_due() for i in self._fresh), default=math.inf))
+            fresh = self._fresh      # a fresh node's kept value is never refreshed: ask it instead
+            t = min(min((d for i, d in enumerate(self._due) if i not in fresh), default=math.inf),
+                    min((self.nodes[i].next_due() for i in fresh), default=math.inf))
             if t > t_end:
                 if self.clock.now() < t_end:
                     self.clock.advance_to(t_end)
