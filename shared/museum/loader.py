@@ -213,6 +213,7 @@ def _parse_wall(r: Reader, value: Any, path: str, thickness: float) -> tuple[lis
         pts = r.points(t["points"], f"{path}.points", 2, "a polyline", repeats="drop")
         closed = r.boolean(t.get("closed", False), f"{path}.closed")
         if len(pts) < 2:
+            r.notes = [n for n in r.notes if not n.item.startswith(f"{path}.points[")]   # one note says it all
             r.note("warning", "zero_length_wall", path, "a wall of non-zero length",
                    "a wall whose points all coincide; it was left out", (float(pts[0, 0]), float(pts[0, 1])))
             return [], wid
