@@ -265,7 +265,7 @@ def _solid_problems(m: Museum) -> list[Problem]:
 
 
 def _placement_problems(m: Museum, cad: CadMap) -> list[Problem]:
-    """Stools and exhibits inside the building (not beyond its walls); stools out of hazards."""
+    """Stools and exhibits inside the building (not beyond its walls); stools out of hazards and off poses."""
     out: list[Problem] = []
     g = cad.grid
     edge = np.zeros(g.shape, dtype=bool)
@@ -289,6 +289,15 @@ def _placement_problems(m: Museum, cad: CadMap) -> list[Problem]:
                 out.append(Problem("error", "stool_in_hazard", f"stools[{k}].position",
                                    f"a stool out of hazards[{j}] ({h.id!r})",
                                    f"({at[0]:.2f}, {at[1]:.2f}), in it", at, name))
+    for path, name, (x, y, _) in pose_items(m):
+        for k, s in enumerate(m.stools):
+            gap = math.hypot(x - s.position[0], y - s.position[1]) - s.radius
+            if gap < DEFAULT_ROBOT.radius + MARGIN:
+                out.append(Problem("warning", "stool_on_pose", path,
+                                   f"a pose clear of the stools' start positions by the robot's radius + margin "
+                                   f"({DEFAULT_ROBOT.radius + MARGIN:g} m)",
+                                   f"({x:.2f}, {y:.2f}), {max(gap, 0.0):.2f} m from stools[{k}] ({s.id!r}): "
+                                   "blocked until a visitor moves it", (float(x), float(y)), name))
     for i, (x, y) in enumerate(m.boundary):
         if outside((x, y)):
             out.append(Problem("warning", "boundary_beyond_walls", f"boundary[{i}]",

@@ -89,6 +89,8 @@ BAD = {
     "glass overlapping a wall": (_edit("polygon = { center = [5.0, 4.0], size = [1.2, 1.0] }",
                                        "polygon = { center = [5.0, 7.8], size = [1.2, 1.0] }"),
                                  "error", "glass_in_wall", "glass_cases[0].polygon", "into walls[0] ('outer')"),
+    "stool on a viewpoint": (_edit("position = [7.0, 6.5]", "position = [10.2, 5.6]"), "warning", "stool_on_pose",
+                             "exhibits[1].viewpoints[0]", "stools[0] ('s1')"),
     "zero-length wall": (BASE + '\n[[walls]]\nid = "stub"\npoints = [[6.0, 6.0], [6.0, 6.0]]\n', "warning",
                          "zero_length_wall", "walls[1]", "left out"),
     "zero-length wall segment": (_edit("points = [[0, 0], [12, 0], [12, 8], [0, 8]]",
