@@ -14,9 +14,11 @@ The package, each file readable on its own:
   schema.py    the dataclasses a museum is made of (and its JSON view for GET /world)
   reader.py    field-by-field reading of TOML values, errors as `file: field: expected X, got Y`
   loader.py    TOML -> Museum: parsing every table, then the load-time checks
+  walls.py     walls as drawn (shapes, openings, boxes) derived to plain polylines
   validate.py  the checks across fields a museum must pass to load at all
   solids.py    the static solids derived from it (walls thickened, footprints, cases, plates)
   cadmap.py    the CAD map: those solids rasterised onto the robot's grid
+  checks.py    everything that cannot work, as a list of Problems (`rhino check-museum`)
 """
 
 from shared.museum.cadmap import (
@@ -26,7 +28,8 @@ from shared.museum.cadmap import (
     cad_map,
     outside_boundary,
 )
-from shared.museum.loader import load_default_museum, load_museum, museum_path
+from shared.museum.checks import check_file, check_museum
+from shared.museum.loader import load_default_museum, load_museum, museum_path, parse_museum
 from shared.museum.schema import (
     DEFAULT_MUSEUM,
     EXHIBIT,
@@ -41,6 +44,7 @@ from shared.museum.schema import (
     Exhibit,
     Museum,
     MuseumError,
+    Problem,
     Region,
     Stool,
     museum_to_json,
@@ -62,9 +66,9 @@ from shared.polygons import (
 
 __all__ = [
     "DEFAULT_MUSEUM", "EXHIBIT", "GLASS", "MAX_VIEWPOINTS", "MUSEUMS_DIR", "PLATE", "POSE_CLEARANCE", "REPO_ROOT",
-    "WALL", "CadMap", "CameraMount", "Exhibit", "Museum", "MuseumError", "Region", "Stool", "_fill_even_odd",
-    "_supercover", "cad_map", "distance_to_segments", "even_odd", "load_default_museum", "load_museum",
-    "museum_path", "museum_to_json", "orient", "outside_boundary", "points_in_polygon", "polygon_edges",
-    "polyline_segments", "segment_distance", "self_intersection", "signed_area", "solid_clearance",
-    "static_segments",
+    "WALL", "CadMap", "CameraMount", "Exhibit", "Museum", "MuseumError", "Problem", "Region", "Stool",
+    "_fill_even_odd", "_supercover", "cad_map", "check_file", "check_museum", "distance_to_segments", "even_odd",
+    "load_default_museum", "load_museum", "museum_path", "museum_to_json", "orient", "parse_museum",
+    "outside_boundary", "points_in_polygon", "polygon_edges", "polyline_segments", "segment_distance",
+    "self_intersection", "signed_area", "solid_clearance", "static_segments",
 ]
