@@ -5,7 +5,9 @@ own InMemoryBus (on-board, off-board, DESIGN §5) and runs the `link` service (t
 them, so simulations see the radio link's delays and outages; a hand-made Lockstep may use one bus. Time jumps to
 the next instant a periodic handler is due; at each instant every node handles what waits on its
 topics, in deployment order, round after round until nothing is left, and only then does time move
-on. Same seed, same messages, same results: faster than real time and reproducible.
+on. Same seed, same messages, same results: faster than real time and reproducible. Only the nodes
+with something to do are stepped (a due handler, or an append on a topic they read, which the bus
+reports to the runner): the same results as stepping every node every round, without the polling.
 """
 
 from __future__ import annotations
@@ -53,6 +55,15 @@ class Lockstep:
         self.max_rounds = max_rounds
         self.unsettled = 0
         self.instants = 0
+        self.steps = 0                # node steps taken (the rest were skipped: nothing to do)
+        self.poll_all = False         # True: step every node every round (the old way, to compare)
+        self.timing = False           # True: wall time spent in each node's steps, in time_in (s)
+        self.time_in: dict[str, float] = {}
+        self._wired = -1               # how many nodes the wake-up index covers (rebuilt when nodes are added)
+        self._dirty: set[int] = set()
+        self._always: set[int] = set()
+        self._fresh: set[int] = set()
+        self._due: list[float] = []
 
     @classmethod
     def from_deployment(cls, deployment: Deployment | None = None, overrides: dict[str, Any] | None = None,
@@ -94,13 +105,84 @@ class Lockstep:
             n.running = False
             await n.teardown()
 
+    def _wire(self) -> None:
+        """Index who reads what: an append to a topic marks its readers (on that bus) as having work; a node
+        with its own step says what it reads (`lockstep_watch`) or is marked by any append on its buses."""
+        self._readers: dict[int, dict[str, list[int]]] = {}
+        self._dirty: set[int] = set(range(len(self.nodes)))     # everyone looks once at the start
+        self._always: set[int] = set()
+        self._wired = len(self.nodes)
+        # When each node is due next: a plain Node's periodic handlers move only when it is stepped, so the
+        # value is kept and refreshed after each of its steps; a node with its own next_due (the router,
+        # whose link an operator may cut at any time) is asked every time.
+        self._fresh = {i for i, n in enumerate(self.nodes) if type(n).next_due is not Node.next_due}
+        self._due = [n.next_due() for n in self.nodes]
+        every = {id(b): b for b in self.buses.values()}
+        for node in self.nodes:                 # a hand-made Lockstep may hold nodes on buses it was not given
+            own = getattr(node, "buses", None)
+            for b in (*(own.values() if isinstance(own, dict) else ()), node.bus):
+                every.setdefault(id(b), b)
+        for bus in every.values():
+            if not hasattr(bus, "listeners"):   # not an in-memory bus: its nodes are stepped every round
+                for i, node in enumerate(self.nodes):
+                    if node.bus is bus:
+                        self._always.add(i)
+                continue
+            readers: dict[str, list[int]] = {}
+            catch_all: list[int] = []
+            for i, node in enumerate(self.nodes):
+                watch = getattr(node, "lockstep_watch", None)
+                if watch is not None:           # the node says what it reads (the router, on both buses)
+                    for b, topic in watch():
+                        if b is bus:
+                            readers.setdefault(topic, []).append(i)
+                elif type(node).step is Node.step:
+                    if node.bus is bus:
+                        for topic in node._reactives:
+                            readers.setdefault(topic, []).append(i)
+                else:                           # its own step and no word on what it reads: any append
+                    own = getattr(node, "buses", None)
+                    if any(b is bus for b in (own.values() if isinstance(own, dict) else (node.bus,))):
+                        catch_all.append(i)
+            self._readers[id(bus)] = readers
+            dirty = self._dirty
+
+            def mark(topic: str, readers=readers, catch_all=catch_all, dirty=dirty) -> None:
+                r = readers.get(topic)
+                if r:
+                    dirty.update(r)
+                if catch_all:
+                    dirty.update(catch_all)
+
+            bus.listeners[:] = [f for f in bus.listeners if not getattr(f, "_lockstep", False)]
+            mark._lockstep = True
+            bus.listeners.append(mark)
+
     async def settle(self) -> int:
         """Let every node handle what is waiting at the current instant; returns the handler calls."""
         total = 0
+        if self._wired != len(self.nodes):      # nodes added since: index them
+            self._wire()
+        dirty, due, fresh, always = self._dirty, self._due, self._fresh, self._always
+        now = self.clock.now() + 1e-9
         for _ in range(self.max_rounds):
             n = 0
-            for node in self.nodes:
-                n += await node.step()
+            for i, node in enumerate(self.nodes):
+                # a node is stepped when something was appended to a topic it reads or a handler of it is due
+                # (and once at the start): the results of stepping all, without the polling
+                if not (i in dirty or (node.next_due() if i in fresh else due[i]) <= now or i in always
+                        or self.poll_all):
+                    continue
+                dirty.discard(i)
+                self.steps += 1
+                if self.timing:
+                    t0 = time.perf_counter()
+                    n += await node.step()
+                    self.time_in[node.name] = self.time_in.get(node.name, 0.0) + time.perf_counter() - t0
+                else:
+                    n += await node.step()
+                if i not in fresh:
+                    due[i] = node.next_due()
             total += n
             if n == 0:
                 return total
@@ -113,7 +195,10 @@ class Lockstep:
         """Advance simulated time to t_end, instant by instant."""
         next_report = self.clock.now() + progress_every
         while True:
-            t = min((n.next_due() for n in self.nodes), default=math.inf)
+            if self._wired != len(self.nodes):
+                self._wire()
+            t = min(min(self._due, default=math.inf),
+                    min((self.nodes[i].next_due() for i in self._fresh), default=math.inf))
             if t > t_end:
                 if self.clock.now() < t_end:
                     self.clock.advance_to(t_end)
