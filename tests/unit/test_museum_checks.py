@@ -179,6 +179,10 @@ def test_rhino_up_with_a_bad_museum_stops_with_that_message(tmp_path, capsys, mo
     err = capsys.readouterr().err
     assert "exhibits[1].approach (exhibit '2' approach): expected a pose the robot can reach from home" in err
     assert "not starting" in err and started == []
+    broken = _write(tmp_path, BASE.replace('name = "Check hall"', 'name = "Check hall'), "broken.toml")
+    assert rhino(["up", "--museum", str(broken)]) == 2
+    err = capsys.readouterr().err
+    assert "ERROR   broken.toml: line 1, column" in err and "expected valid TOML" in err and started == []
 
 
 # --------------------------------------------------------------------------------------------------
