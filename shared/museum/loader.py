@@ -25,7 +25,7 @@ from shared.museum.schema import (
     Stool,
 )
 from shared.museum.validate import load_problems, unique_problems
-from shared.museum.walls import box_corners, cut_openings, project
+from shared.museum.walls import box_corners, cut_openings, project, strands
 
 
 def museum_path(name_or_path: str | Path) -> Path:
@@ -96,7 +96,8 @@ _TOP = {
 }
 _WALL = {"id": (False, "a string"), "points": (False, "a polyline of at least 2 [x, y] points"),
          "shape": (False, "a polygon: {center, size[, angle]} or {center, radius[, sides, angle]}"),
-         "closed": (False, "true or false"), "openings": (False, "an array of {at, width} tables")}
+         "closed": (False, "true or false"), "openings": (False, "an array of {at, width} tables"),
+         "thickness": (False, "the wall's own thickness in metres (>= wall_thickness)")}
 _OPENING = {"at": (True, "the opening's centre: a distance along the wall (m) or a point [x, y] on it"),
             "width": (True, "the opening's clear width in metres"), "id": (False, "a string")}
 _BOX = {"id": (True, "a string"), "center": (True, "[x, y] (2 numbers)"), "size": (True, "[width, depth] in metres"),
@@ -245,6 +246,11 @@ def _parse_wall(r: Reader, value: Any, path: str, thickness: float) -> tuple[lis
     pieces = cut_openings(pts, closed, gaps)
     if not pieces:
         r.fail(f"{path}.openings", "openings that leave some of the wall standing", "openings wider than the wall")
+    if "thickness" in t:
+        own = r.number(t["thickness"], f"{path}.thickness",
+                       f"a thickness in metres, at least wall_thickness ({thickness:g}) and at most 2",
+                       lambda v: thickness <= v <= 2)
+        pieces = [s for p in pieces for s in strands(p, own, thickness)]
     return [(p, label) for p in pieces], wid
 
 

@@ -87,3 +87,38 @@ def cut_openings(points: np.ndarray, closed: bool, gaps: list[tuple[float, float
         joined = np.vstack([_piece(points, cum, b0, total), _piece(points, cum, 0.0, a1)[1:]])
         return [joined] + [_piece(points, cum, u, v) for u, v in keep[1:-1]]
     return [_piece(points, cum, u, v) for u, v in keep]
+
+
+def offset_polyline(points: np.ndarray, d: float, mitre_limit: float = 4.0) -> np.ndarray:
+    """The polyline moved sideways by d (left of its direction of travel when d > 0), corners mitred (a mitre
+    longer than mitre_limit * |d| is cut to that length). A closed polyline (first point == last) stays closed."""
+    p = np.asarray(points, dtype=np.float64)
+    closed = len(p) > 3 and np.allclose(p[0], p[-1])
+    q = p[:-1] if closed else p
+    seg = (np.roll(q, -1, axis=0) - q) if closed else (q[1:] - q[:-1])
+    seg = seg / np.linalg.norm(seg, axis=1, keepdims=True)
+    normals = np.column_stack([-seg[:, 1], seg[:, 0]])
+    out = []
+    for k in range(len(q)):
+        if closed:
+            n_in, n_out = normals[k - 1], normals[k]
+        else:
+            n_in, n_out = normals[max(k - 1, 0)], normals[min(k, len(normals) - 1)]
+        m = n_in + n_out
+        m_len = float(np.linalg.norm(m))
+        cos_half = m_len / 2.0
+        scale = min(1.0 / cos_half, mitre_limit) if cos_half > 1e-9 else mitre_limit
+        direction = m / m_len if m_len > 1e-9 else n_in
+        out.append(q[k] + direction * d * scale)
+    res = np.array(out)
+    return np.vstack([res, res[:1]]) if closed else res
+
+
+def strands(points: np.ndarray, thickness: float, base: float) -> list[np.ndarray]:
+    """A wall `thickness` thick as parallel centre lines of the museum's wall thickness `base` (>= base), no
+    more than `base` apart, so that their union is the thick wall and every consumer still sees plain walls."""
+    extra = thickness - base
+    if extra <= 1e-9:
+        return [points]
+    n = int(np.ceil(extra / base)) + 1
+    return [offset_polyline(points, d) for d in np.linspace(-extra / 2.0, extra / 2.0, n)]

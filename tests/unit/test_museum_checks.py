@@ -356,3 +356,27 @@ def test_flood_and_dilate_agree_with_scipy():
             assert np.array_equal(flood(free, seed, structure), labels == labels[iy, ix])
         disk = disk_offsets(0.26 + 0.01 * k, 0.15)
         assert np.array_equal(dilate(~free, disk), ndimage.binary_dilation(~free, structure=disk))
+
+
+def test_a_wall_of_its_own_thickness_is_parallel_walls_whose_union_is_that_thick(tmp_path):
+    from shared.museum import solid_clearance
+    text = OCTAGON.replace('''id = "hall"
+shape''', '''id = "hall"
+thickness = 0.6
+shape''')
+    m = load_museum(_write(tmp_path, text))
+    hall = [w for w, lab in zip(m.walls, m.wall_labels, strict=True) if lab == "walls[0] ('hall')"]
+    assert len(hall) == 3                               # 0.2 m strands at -0.2, 0 and +0.2 m
+    # the south wall's centre line is y = 0: solid up to 0.3 m on either side, free beyond
+    xs = np.linspace(2.0, 14.0, 25)
+    for y, inside in ((0.0, True), (0.15, True), (0.28, True), (-0.28, True), (0.33, False), (-0.33, False)):
+        c = solid_clearance(m, np.column_stack([xs, np.full_like(xs, y)]))
+        assert ((c < 0) if inside else (c > 0)).all(), y
+    cad = cad_map(m, 0.05)
+    ix, iy = cad.grid.world_to_cell(8.0, 0.25)
+    assert cad.solid[iy, ix] and not cad.solid[cad.grid.world_to_cell(8.0, 0.4)[1], ix]
+    _, problems = check_file(tmp_path / "hall.toml")
+    assert problems == [], [(p.item, p.reason) for p in problems]
+    thin = text.replace("thickness = 0.6", "thickness = 0.1")
+    _, problems = check_file(_write(tmp_path, thin, "thin.toml"))
+    assert problems[0].item == "walls[0].thickness" and "at least wall_thickness (0.2)" in problems[0].reason
