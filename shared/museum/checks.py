@@ -56,6 +56,7 @@ def check_museum(museum: Museum, resolution: float = PLAN_RESOLUTION, radius: fl
 
 
 def errors(problems: list[Problem]) -> list[Problem]:
+    """The problems that make a museum unusable (rhino up refuses to start on any)."""
     return [p for p in problems if p.severity == "error"]
 
 
@@ -127,6 +128,7 @@ def reachable_from(free: np.ndarray, cad: CadMap, xy: tuple[float, float], reach
 
 
 def _cspace_problems(m: Museum, cad: CadMap, radius: float, margin: float) -> list[Problem]:
+    """Poses the planner refuses (§4.2's C-space) or cannot reach from home with colli's margin."""
     out: list[Problem] = []
     g = cad.grid
     res = g.resolution
@@ -218,12 +220,14 @@ def _penetration(polygon: np.ndarray, wall: Solid, step: float = 0.02) -> tuple[
 
 
 def _boxes_meet(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the bounding boxes of two point sets overlap."""
     (ax0, ay0), (ax1, ay1) = a.min(axis=0), a.max(axis=0)
     (bx0, by0), (bx1, by1) = b.min(axis=0), b.max(axis=0)
     return ax0 <= bx1 and bx0 <= ax1 and ay0 <= by1 and by0 <= ay1
 
 
 def _solid_problems(m: Museum) -> list[Problem]:
+    """Cases, plates and exhibits reaching into the building's walls; footprints across a case's outline."""
     out: list[Problem] = []
     # The building's walls; a plinth (a box) may stand in a case and carry an exhibit.
     walls = [s for s in museum_solids(m) if s.kind == WALL and s.label.startswith("walls[")]

@@ -63,6 +63,7 @@ def load_problems(m: Museum) -> list[Problem]:
 
 
 def unique_problems(key: str, ids: list[str | None]) -> list[Problem]:
+    """Ids used twice in one list (None: no id given)."""
     out, seen = [], {}
     for k, i in enumerate(ids):
         if i is None:
@@ -75,6 +76,7 @@ def unique_problems(key: str, ids: list[str | None]) -> list[Problem]:
 
 
 def tour_problems(m: Museum) -> list[Problem]:
+    """Tours (§5.1) naming unknown or web-only exhibits, or one exhibit twice."""
     out = []
     by_id = {e.id: e for e in m.exhibits}
     tour_ids = ", ".join(e.id for e in m.exhibits if not e.web_only)
