@@ -110,7 +110,9 @@ def pose_problems(m: Museum, solids: list[Solid], poses: list[tuple[str, str, tu
         return out
     xy = np.array([p[:2] for _, _, p in poses], dtype=np.float64)
     inside = points_in_polygon(xy, m.boundary)
-    edge = distance_to_segments(xy, polygon_edges(m.boundary)).min(axis=1)
+    to_edges = distance_to_segments(xy, polygon_edges(m.boundary))
+    edge, which = to_edges.min(axis=1), to_edges.argmin(axis=1)
+    n_b = len(m.boundary)
     clearance, nearest = nearest_solids(solids, xy)
     need = POSE_CLEARANCE
     for k, (path, name, _) in enumerate(poses):
@@ -121,7 +123,8 @@ def pose_problems(m: Museum, solids: list[Solid], poses: list[tuple[str, str, tu
                               f"{at}, which lies outside it", pt, name))
         elif edge[k] < need:
             out.append(_error("pose_near_boundary", path, f"a pose at least {need:g} m inside the operational "
-                              "boundary", f"{at}, {edge[k]:.2f} m from its edge", pt, name))
+                              "boundary", f"{at}, {edge[k]:.2f} m from its edge boundary[{which[k]}] -> "
+                              f"boundary[{(which[k] + 1) % n_b}]", pt, name))
         if clearance[k] < 0:
             out.append(_error("pose_in_solid", path, f"a pose at least {need:g} m from every solid",
                               f"{at}, which lies inside {nearest[k]}", pt, name))

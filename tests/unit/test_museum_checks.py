@@ -102,6 +102,8 @@ BAD = {
                                 "unreadable", "boundary", "near (6.74, 4.47)"),
     "hazard reaching into the boundary": (_edit("[[0.5, 5.8], [2.7, 5.8]", "[[0.5, 5.0], [2.7, 5.0]"), "error",
                                           "hazard_in_boundary", "hazards[0].polygon", "reaches into the boundary"),
+    "home near a boundary edge": (_edit("home = [2.0, 2.0, 0.0]", "home = [2.0, 0.5, 0.0]"), "error",
+                                  "pose_near_boundary", "home", "0.10 m from its edge boundary[0] -> boundary[1]"),
     "viewpoint in a wall": (_edit("viewpoints = [[10.0, 5.5, -1.5708]]", "viewpoints = [[10.0, 7.95, -1.5708]]"),
                             "error", "pose_in_solid", "exhibits[1].viewpoints[0]", "inside walls[0] ('outer')"),
     "approach too close to a case for the planner": (
