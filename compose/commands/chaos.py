@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import secrets
 import signal
@@ -26,6 +27,8 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+
+from shared.museum import load_default_museum
 
 # what a web tour needs, and the router that joins the two buses (interaction, detection, pic_server and the
 # recorder are not on that path: tasks' directives to them wait on the bus)
@@ -42,15 +45,15 @@ class Fault:
 
 
 def plan_faults(seed: int, seconds: float, kill_every: float, services: list[str]) -> list[Fault]:
-    """The fault schedule: `plan` killed first (mid-drive), `tasks` second, then random services every
-    `kill_every` s (±30 %), one Redis restart at 45 % of the run and a link cut at 70 %; all over by the last
-    20 s, which are left to settle."""
+    """The fault schedule after the first drive: `tasks` killed first, then random services every `kill_every`
+    s (±30 %), one Redis restart at 45 % of the run and a link cut at 70 %; all over by the last 20 s, which
+    are left to settle."""
     rng = np.random.default_rng(seed)
     victims = [s for s in services if s not in NEVER_KILLED]
     end = seconds - 20.0
     out: list[Fault] = []
     t = min(10.0, 0.1 * seconds)
-    first = [s for s in ("plan", "tasks") if s in victims]
+    first = [s for s in ("tasks",) if s in victims]
     while t < end:
         target = first.pop(0) if first else str(rng.choice(victims))
         out.append(Fault(round(t, 3), "kill", target))
@@ -116,6 +119,8 @@ class Chaos:
         self.stop = threading.Event()
         self.send_now = threading.Event()
         self.t0 = 0.0
+        self.t_faults = 0.0        # when the scheduled faults start (after the first drive)
+        self.first_drive: dict = {}
 
     # --- helpers -------------------------------------------------------------------------------
     def say(self, text: str) -> None:
@@ -153,7 +158,7 @@ class Chaos:
     # --- faults --------------------------------------------------------------------------------
     def _faults(self) -> None:
         for f in self.faults:
-            while not self.stop.is_set() and time.monotonic() - self.t0 < f.t:
+            while not self.stop.is_set() and time.monotonic() - self.t_faults < f.t:
                 time.sleep(0.05)
             if self.stop.is_set():
                 return
@@ -167,12 +172,28 @@ class Chaos:
                 self.fig.link_cut_s += f.duration if r.status_code == 200 else 0.0
                 self.say(f"link cut for {f.duration:.0f} s ({r.status_code})")
 
+    def _first_drive(self, timeout: float) -> None:
+        """kill -9 of plan while the robot drives to the first request's exhibit (the nearest one); the robot
+        must get there all the same (the goal and the map resumed from the bus)."""
+        t = time.monotonic()
+        driving = False
+        while time.monotonic() - t < 60.0 and not self.stop.is_set():
+            driving = self._driving()
+            if driving:
+                break
+            time.sleep(0.2)
+        self.say("the robot drives to the first exhibit" if driving else "the robot does not drive after 60 s")
+        self._kill("plan")
+        reached = None
+        while time.monotonic() - t < timeout and not self.stop.is_set():
+            if self.requests and self.requests[0].acked_t is not None and self._outcome(self.requests[0]) == "served":
+                reached = round(time.monotonic() - t, 1)
+                break
+            time.sleep(1.0)
+        self.first_drive = {"driving_when_killed": driving, "goal_reached_after_s": reached}
+        self.say(f"first exhibit explained after {reached} s" if reached is not None else "first exhibit not reached")
+
     def _kill(self, name: str) -> None:
-        if name == "plan":     # mid-drive: wait (at most 30 s) until the robot follows a path
-            deadline = time.monotonic() + 30.0
-            while time.monotonic() < deadline and not self.stop.is_set() and not self._driving():
-                time.sleep(0.2)
-            self.say("the robot drives" if self._driving() else "the robot does not drive yet")
         proc = next(p for p in self.sup.procs if p.spec.name == name)
         pid = proc.pid
         if pid is None or proc.state != "healthy":
@@ -221,11 +242,13 @@ class Chaos:
         n = 0
         next_t = time.monotonic()
         with httpx.Client(timeout=5.0) as c:
-            while not self.stop.is_set() and time.monotonic() - self.t0 < self.seconds - 20.0:
-                if time.monotonic() >= next_t or self.send_now.is_set():
+            while not self.stop.is_set() and (not self.t_faults or time.monotonic() - self.t_faults
+                                              < self.seconds - 20.0):
+                # during the first drive only its one request (the robot must drive to that exhibit)
+                if (time.monotonic() >= next_t and (n == 0 or self.t_faults)) or self.send_now.is_set():
                     self.send_now.clear()
                     n += 1
-                    ex = str(self.rng.choice(exhibits))
+                    ex = exhibits[0] if n == 1 else str(self.rng.choice(exhibits))
                     self.requests.append(Request(n, f"chaos-{self.seed}-{n}",
                                                  {"user": f"chaos{n}", "items": [{"exhibit": ex}]},
                                                  time.monotonic()))
@@ -300,31 +323,41 @@ class Chaos:
                 time.sleep(0.5)
 
     # --- the run -------------------------------------------------------------------------------
-    def run(self) -> dict:
+    def run(self, first_drive_s: float = 150.0) -> dict:
         t_up = time.monotonic()
         if not self.sup.up():
             self.sup.down()
             raise RuntimeError(f"rhino up failed; see {self.vdir / 'log'}")
         up_s = time.monotonic() - t_up
-        exhibits = [e["id"] for e in httpx.get(f"{self.url('web_position')}/api/exhibits", timeout=5).json()
-                    ["exhibits"]]
+        museum = httpx.get(f"{self.url('web_position')}/api/exhibits", timeout=5).json()["exhibits"]
+        home = load_default_museum().home
+        # first the nearest exhibit at least 4 m from home (the drive on which plan is killed), then any
+        def dist(e: dict) -> float:
+            d = math.hypot(e["approach"][0] - home[0], e["approach"][1] - home[1])
+            return d if d >= 4.0 else 1e3 + d
+        exhibits = [e["id"] for e in sorted(museum, key=dist)]
         self.t0 = time.monotonic()
-        self.say(f"up in {up_s:.0f} s; chaos for {self.seconds:.0f} s, seed {self.seed}: "
-                 + ", ".join(f"{f.kind} {f.target}@{f.t:.0f}s".replace(" @", "@") for f in self.faults))
+        self.say(f"up in {up_s:.0f} s; first drive (plan killed on the way), then {self.seconds:.0f} s of faults, "
+                 f"seed {self.seed}: " + ", ".join(f"{f.kind} {f.target}@{f.t:.0f}s" for f in self.faults))
         threads = [threading.Thread(target=fn, args=args, daemon=True, name=fn.__name__)
-                   for fn, args in ((self._supervise, ()), (self._faults, ()), (self._client, (exhibits,)),
-                                    (self._pose_watch, ()), (self._viewer, ()))]
-        for th in threads:
+                   for fn, args in ((self._supervise, ()), (self._client, (exhibits,)), (self._pose_watch, ()),
+                                    (self._viewer, ()), (self._faults, ()))]
+        for th in threads[:4]:
             th.start()
         try:
-            while time.monotonic() - self.t0 < self.seconds:
+            if "plan" in self.names:
+                self._first_drive(first_drive_s)
+            self.t_faults = time.monotonic()
+            threads[4].start()
+            while time.monotonic() - self.t_faults < self.seconds:
                 time.sleep(0.2)
-            threads[2].join(timeout=60)           # the client's last retries
+            threads[1].join(timeout=60)           # the client's last retries
             return self._account(up_s)
         finally:
             self.stop.set()
             for th in threads:
-                th.join(timeout=5)
+                if th.is_alive():
+                    th.join(timeout=5)
             self.sup.down()
 
     def _outcome(self, r: Request) -> str:
@@ -385,11 +418,13 @@ class Chaos:
             "viewer_reconnects": self.fig.viewer_reconnects,
             "kills": len(self.fig.kills), "restart_s": restarts,
             "redis_restart_s": self.fig.redis_restart_s, "link_cut_s": self.fig.link_cut_s,
-            "first_request": self.requests[0].outcome if self.requests else None,
+            "first_request": self.requests[0].outcome if self.requests else None, "first_drive": self.first_drive,
             "collisions_by_kind": kinds, "distance_m": round(float(world.get("distance", 0.0)), 2),
             "end": {"plan": plan.get("state"), "tasks": tasks_st.get("text"), "mode": tasks_st.get("mode"),
                     "current": tasks_st.get("current")},
         }
+        out["lost"] = [{"n": r.n, "id": r.request_id, "attempts": r.attempts, "tasks_down": r.tasks_down,
+                        "acked_at_s": round(r.acked_t - self.t0, 1)} for r in acked if r.outcome in ("lost", "")]
         out["chaos_requests_lost"] = out["requests_lost"]
         return out
 

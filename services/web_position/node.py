@@ -117,6 +117,7 @@ class WebPositionNode(Node):
         self.counts = {"requests": 0, "requests_duplicate": 0, "presses": 0, "forum_posts": 0, "ws_malformed": 0,
                        "ws_oversized": 0, "events": 0, "clips": 0}
         self._idem: dict[str, str] = {}
+        self._enqueuing: dict[str, asyncio.Event] = {}   # keys whose first request is being put on the bus
 
     # --- inputs --------------------------------------------------------------------------------
     @on("localize.belief", latest_only=True, start="latest")
@@ -218,15 +219,24 @@ class WebPositionNode(Node):
     # --- outputs ---------------------------------------------------------------------------------
     async def submit(self, req: TourRequest) -> tuple[str, bool]:
         """Enqueue a validated request on tasks.request (durable); (request_id, False) for a repeated key."""
-        if req.idempotency_key and req.idempotency_key in self._idem:
+        key = req.idempotency_key
+        while key and key in self._enqueuing:        # a retry while the first try waits for a slow bus
+            await self._enqueuing[key].wait()
+        if key and key in self._idem:
             self.counts["requests_duplicate"] += 1
-            return self._idem[req.idempotency_key], False
-        await self.bus.enqueue("tasks.request", req)
+            return self._idem[key], False
+        if key:
+            self._enqueuing[key] = asyncio.Event()
+        try:
+            await self.bus.enqueue("tasks.request", req)
+            if key:
+                self._idem[key] = req.request_id
+        finally:
+            if key:
+                self._enqueuing.pop(key).set()
         self.counts["requests"] += 1
-        if req.idempotency_key:
-            self._idem[req.idempotency_key] = req.request_id
-            if len(self._idem) > 5000:
-                self._idem.pop(next(iter(self._idem)))
+        if req.idempotency_key and len(self._idem) > 5000:
+            self._idem.pop(next(iter(self._idem)))
         if req.kind == "add":
             self.awaiting.add(Submitted(req.request_id, req.user, list(req.items), req.t))
         return req.request_id, True

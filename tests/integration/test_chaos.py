@@ -1,7 +1,7 @@
-"""`rhino chaos` (issue 18): under the supervisor of `rhino up`, kill -9 of services (plan first, while the
-robot drives; tasks second, with a web request sent while it is down), a Redis restart and a link cut, while
-a web client asks for tours and a viewer watches. Nothing acknowledged is lost, and the robot reaches the
-goal whose planner was killed on the way."""
+"""`rhino chaos` (issue 18), under the supervisor of `rhino up`: kill -9 of plan while the robot drives to
+the first exhibit; then kill -9 of services (tasks first, with a web request sent while it is down), a Redis
+restart and a link cut, while a web client asks for tours and a viewer watches. Nothing acknowledged is
+lost, and the robot reaches the goal whose planner was killed on the way."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ def test_the_fault_schedule_is_seeded_and_complete():
     a = plan_faults(7, 120.0, 15.0, services)
     assert a == plan_faults(7, 120.0, 15.0, services) and a != plan_faults(8, 120.0, 15.0, services)
     kills = [f for f in a if f.kind == "kill"]
-    assert [f.target for f in kills[:2]] == ["plan", "tasks"]
+    assert kills[0].target == "tasks"
     assert all(f.target != "sim" for f in kills) and all(f.t <= 100.0 for f in kills)
     assert [f.kind for f in a].count("redis") == 1 and [f.kind for f in a].count("link") == 1
     assert 5 <= len(kills) <= 9
@@ -38,5 +38,6 @@ def test_a_chaos_run_loses_nothing_acknowledged():
     assert report["kills"] >= 3 and all(t is not None for ts in report["restart_s"].values() for t in ts)
     assert report["restart_s"]["plan"] and report["redis_restart_s"] is not None and report["link_cut_s"] > 0
     # plan was killed while the robot drove to the first request's exhibit: it got there all the same
+    assert report["first_drive"]["driving_when_killed"] and report["first_drive"]["goal_reached_after_s"] is not None
     assert report["first_request"] == "served"
     assert report["viewer_frames"] > 0
