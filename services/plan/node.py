@@ -2,9 +2,11 @@
 
 Until the first map.update the planner plans on the museum's CAD map (solids and everything beyond the
 operational boundary occupied), so the robot can move from the start. Each map.update is applied as a
-changed region: new costs, selective reset, re-iteration within the bounding box. The planning cycle
-(`period`) runs value iteration any-time (at most `max_sweeps` sweeps), descends from the most likely
-pose and publishes the path when it changed, while the robot moves, and at least every `heartbeat_s`.
+changed region: new costs and C-space there, the goals' value function reset selectively. The planning
+cycle (`period`) searches from the goals to the most likely pose (exact, stopping at the robot; the
+clearance field kept with the map) and publishes the path when it changed, while the robot moves, and at
+least every `heartbeat_s`. The whole value function is brought up to date only where it is read: plan.value
+every `value_period`, a robot inside an obstacle or enclosed, the task planner's distances.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from services.plan.core import (
     PlanError,
     PlannerParams,
     PlanResult,
+    crosses_impassable,
     occupancy_from_cad,
 )
 from shared.bus import Bus
@@ -40,10 +43,12 @@ class PlanSettings(Settings):
     alpha: float = Field(20.0, ge=0, le=1000, description="cost per metre = 1 + alpha * P(occupied)")
     occupied_threshold: float = Field(0.6, gt=0, lt=1, description="P above this is an obstacle (C-space)")
     clearance: float = Field(0.6, ge=DEFAULT_ROBOT.radius, le=3, description="side clearance the path seeks, m")
+    margin: float = Field(0.06, ge=0, le=0.3, description="m added to the robot's radius for the configuration "
+                          "space: the margin colli keeps (§4.1), so no path leads through a gap it will not drive")
     deadband: float = Field(0.02, ge=0, lt=0.5, description="changes of P below this do not re-plan")
     period: float = Field(0.25, gt=0, le=5, description="planning cycle, s")
     heartbeat_s: float = Field(1.0, gt=0, le=30, description="publish plan.path at least this often, s")
-    max_sweeps: int = Field(200, ge=1, le=100_000, description="value iteration sweeps per cycle (any-time)")
+    max_sweeps: int = Field(200, ge=1, le=100_000, description="kept for old deployments: the search is exact")
     stale_map_s: float = Field(30.0, gt=0, description="a map.update older than this makes the plan stale_map")
     tolerance: float = Field(0.3, gt=0, le=10, description="default goal tolerance, m")
     move_eps: float = Field(0.02, gt=0, description="the robot moved when its pose changed by this much, m")
@@ -82,7 +87,7 @@ class PlanNode(Node):
         self.settings = s = settings or PlanSettings()
         self.period = s.period
         self.value_period = s.value_period
-        self.params = PlannerParams(robot_radius=DEFAULT_ROBOT.radius, alpha=s.alpha,
+        self.params = PlannerParams(robot_radius=DEFAULT_ROBOT.radius + s.margin, alpha=s.alpha,
                                     occupied_threshold=s.occupied_threshold, clearance=s.clearance,
                                     deadband=s.deadband)
         self.museum = load_museum(museum_path(s.museum))
@@ -101,6 +106,7 @@ class PlanNode(Node):
         self._pub_pose: Pose | None = None
         self._pub_t = -math.inf
         self._own_goals: set[int] = set()    # seq of plan.goal messages this node published and not yet read
+        self._detour_t = -math.inf
         self.counts = {"map_updates": 0, "map_rejected": 0, "map_regrids": 0, "goals": 0, "goals_rejected": 0,
                        "cells_changed": 0, "cells_reset": 0}
 
@@ -208,7 +214,6 @@ class PlanNode(Node):
         self.counts["goals"] += 1
         self.label = label
         self.rejected_goal = ""
-        self.planner.iterate(self.settings.max_sweeps)
 
     async def record_goal(self) -> None:
         """A goal set or cleared over HTTP goes on plan.goal too: the bus holds the goal in force, so a
@@ -227,12 +232,10 @@ class PlanNode(Node):
     # --- the planning cycle --------------------------------------------------------------------
     @periodic("period")
     async def cycle(self) -> None:
-        """Iterate (any-time), descend from the most likely pose, publish (§4.2 step 3: regular intervals,
-        interleaved with the updates of V)."""
+        """The path from the most likely pose, published (§4.2 step 3: at regular intervals)."""
         await self.replan()
 
     async def replan(self) -> PlanPath:
-        self.planner.iterate(self.settings.max_sweeps)
         msg = self.compose()
         now = self.clock.now()
         sig = (msg.state, msg.label, None if msg.goal is None else (msg.goal.x, msg.goal.y),
@@ -251,10 +254,8 @@ class PlanNode(Node):
         pl = self.planner
         now = self.clock.now()
         goals = [Pose(x=g.x, y=g.y, theta=g.theta) for g in pl.goals]
-        vf = pl.vf
         base = dict(t=now, goals=goals, label=self.label, start=self.pose, map_source=self.map_source,
-                    map_t=self.map_t, sweeps=vf.stats.sweeps if vf is not None else 0,
-                    points=np.zeros((0, 2)))
+                    map_t=self.map_t, sweeps=0, points=np.zeros((0, 2)))
         if self.rejected_goal:
             return PlanPath(state="invalid_goal", reason=self.rejected_goal, **base)
         if not pl.goals:
@@ -272,14 +273,27 @@ class PlanNode(Node):
             state = "stale_map"
         goal = goals[res.goal] if res.goal is not None else None
         base["points"] = res.points
+        # The path published last (to the same request) now crosses impassable cells ahead: something stood
+        # there for the map's persistence, and this path is a global detour round it (colli takes it at once).
+        last = self.latest
+        detour = bool(state == "ok" and last is not None and last.state == "ok" and last.label == self.label
+                      and crosses_impassable(pl.costmap, last.points, self.pose.x, self.pose.y,
+                                             self.params.robot_radius + pl.grid.resolution)
+                      and not crosses_impassable(pl.costmap, res.points, self.pose.x, self.pose.y,
+                                                 self.params.robot_radius + pl.grid.resolution))
+        if detour:
+            self._detour_t = now
+        detour = state == "ok" and now - self._detour_t <= 1.0      # said for a second: no reader misses it
         return PlanPath(state=state, goal=goal, cost=res.cost, converged=res.converged,
-                        direction=res.direction, reason=reason, **base)
+                        direction=res.direction, reason=reason or ("detour: the way ahead is closed" if detour else ""),
+                        detour=detour, **base)
 
     @periodic("value_period")
     async def publish_value(self) -> None:
         """V as a picture for recordings (Fig. 20), thinned by block minimum to `value_cells` a side."""
-        vf, g = self.planner.vf, self.planner.grid
-        if vf is None or not self.planner.goals:
+        g = self.planner.grid
+        vf = self.planner.values() if self.planner.goals else None
+        if vf is None:
             return
         k = max(1, math.ceil(max(g.nx, g.ny) / self.settings.value_cells))
         v = value_thumbnail(vf.V, k)
@@ -293,8 +307,9 @@ class PlanNode(Node):
         vf = pl.vf
         out = {"state": self.latest.state if self.latest else None, "map_source": self.map_source,
                "map_t": self.map_t, "grid": {"nx": g.nx, "ny": g.ny, "resolution": g.resolution},
-               "map_version": pl.costmap.version, "goals": len(pl.goals), "converged": pl.converged,
-               "pose_t": self.pose_t, **self.counts}
+               "map_version": pl.costmap.version, "cspace_version": pl.costmap.cspace_version,
+               "goals": len(pl.goals), "converged": pl.converged, "pose_t": self.pose_t,
+               "search_settled": pl.query.settled, "distance_functions": pl.distance_computed, **self.counts}
         if vf is not None:
             out["iteration"] = vf.stats.as_dict() | {"restarts": vf.restarts}
         return out
