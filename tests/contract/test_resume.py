@@ -71,7 +71,7 @@ class Service:
         return httpx.get(f"{self.url}{path}", timeout=5).json()
 
     def post(self, path: str, body: dict) -> httpx.Response:
-        return httpx.post(f"{self.url}{path}", json=body, timeout=10)
+        return httpx.post(f"{self.url}{path}", json=body, timeout=60)   # a first call may compile kernels
 
 
 def belief(x: float, y: float, theta: float = 0.0) -> Belief:
