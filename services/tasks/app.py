@@ -49,6 +49,10 @@ def _position(node: TasksNode, request_id: str) -> int | None:
 def _record(node: TasksNode, request_id: str) -> dict:
     rec = node.control.queue.get(request_id)
     if rec is None:
+        # a request repeated under the same Idempotency-Key (a retry after a lost answer) is the first one
+        first = node.results.get(request_id, {}).get("id")
+        rec = node.control.queue.get(first) if isinstance(first, str) and first != request_id else None
+    if rec is None:
         raise NotFound(f"no request {request_id!r}")
     items = []
     for key, st in rec.items.items():

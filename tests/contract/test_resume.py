@@ -298,3 +298,28 @@ def test_base_resumes_the_odometry_pose_and_counts_the_motion_while_it_was_down(
         nxt = probe.wait_for("odom", since=since)
         assert nxt.x == pytest.approx(0.8) and nxt.y == pytest.approx(0.0)
     probe.close()
+
+
+def test_a_request_retried_after_web_position_restarted_answers_under_both_ids(redis_url):
+    from services.tasks.app import create_app as tasks_app
+    from services.tasks.node import TasksSettings
+    from services.web_position.app import create_app as web_app
+    from services.web_position.node import WebPositionSettings
+
+    web_settings = WebPositionSettings(onboard_redis=redis_url, offboard_redis=redis_url, speech=False)
+    body = {"user": "ada", "items": [{"exhibit": "6"}]}
+    key = {"Idempotency-Key": "visitor-ada-1"}
+    with TestClient(tasks_app(TasksSettings(onboard_redis=redis_url, offboard_redis=redis_url, period=0.1))) as tasks:
+        with TestClient(web_app(web_settings)) as web:
+            a = web.post("/api/requests", json=body, headers=key).json()["request_id"]
+            # a retry while the same web_position runs: the same id
+            assert web.post("/api/requests", json=body, headers=key).json()["request_id"] == a
+        with TestClient(web_app(web_settings)) as web:        # restarted: it does not know the key any more
+            b = web.post("/api/requests", json=body, headers=key).json()["request_id"]
+        assert b != a
+        deadline = time.monotonic() + 10
+        while tasks.get(f"/requests/{b}").status_code != 200 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        ra, rb = tasks.get(f"/requests/{a}").json(), tasks.get(f"/requests/{b}").json()
+        assert ra["id"] == rb["id"] == a and tasks.get("/status").json()["duplicates"] == 1
+        assert len(tasks.get("/queue").json()["pending"]) == 1              # queued once
