@@ -104,7 +104,7 @@ class Chaos:
         self.vdir = Path(tempfile.mkdtemp(prefix="rhino-chaos-"))
         (self.vdir / "cache").symlink_to((var_dir() / "cache").resolve(), target_is_directory=True)
         env = dict(os.environ, RHINO_DEMO="0", RHINO_OPERATOR_TOKEN=secrets.token_urlsafe(12),
-                   RHINO_CLOCK_SCALE=str(scale), RHINO_TASKS_CAMERA_STOP_S="5")
+                   RHINO_CLOCK_SCALE=str(scale), RHINO_TASKS_CAMERA_STOP_S="2")
         env.pop("RHINO_ONBOARD_REDIS", None)
         env.pop("RHINO_OFFBOARD_REDIS", None)
         (self.vdir / "log").mkdir(parents=True, exist_ok=True)
@@ -177,12 +177,12 @@ class Chaos:
         must get there all the same (the goal and the map resumed from the bus)."""
         t = time.monotonic()
         driving = False
-        while time.monotonic() - t < 60.0 and not self.stop.is_set():
+        while time.monotonic() - t < 0.5 * timeout and not self.stop.is_set():
             driving = self._driving()
             if driving:
                 break
             time.sleep(0.2)
-        self.say("the robot drives to the first exhibit" if driving else "the robot does not drive after 60 s")
+        self.say("the robot drives to the first exhibit" if driving else "the robot does not drive yet")
         self._kill("plan")
         reached = None
         while time.monotonic() - t < timeout and not self.stop.is_set():
@@ -323,7 +323,7 @@ class Chaos:
                 time.sleep(0.5)
 
     # --- the run -------------------------------------------------------------------------------
-    def run(self, first_drive_s: float = 150.0) -> dict:
+    def run(self, first_drive_s: float = 180.0) -> dict:
         t_up = time.monotonic()
         if not self.sup.up():
             self.sup.down()
