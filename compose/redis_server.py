@@ -71,7 +71,9 @@ def start_redis_server(workdir: str | Path, port: int | None = None, timeout: fl
     workdir.mkdir(parents=True, exist_ok=True)
     port = port or free_port()
     log = open(workdir / "redis.log", "ab")
-    aof = ["--appendonly", "yes", "--appendfsync", "everysec"] if persist else ["--appendonly", "no"]
+    # rewritten (as a snapshot and what came after) from 16 MB on: a restart loads it in a moment
+    aof = (["--appendonly", "yes", "--appendfsync", "everysec", "--auto-aof-rewrite-min-size", "16mb"] if persist
+           else ["--appendonly", "no"])
     proc = subprocess.Popen(
         [redis_server_binary(), "--port", str(port), "--bind", "127.0.0.1", "--save", "",
          *aof, "--dir", str(workdir), "--databases", "16", "--protected-mode", "yes"],

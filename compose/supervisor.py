@@ -28,6 +28,7 @@ from compose.redis_server import RedisServer, start_redis_server
 
 HEALTH_TIMEOUT = 90.0        # s a service may take to become healthy (the first run compiles numba kernels)
 BACKOFF = (0.5, 1.0, 2.0, 4.0, 8.0, 15.0)
+REDIS_TIMEOUT = 60.0         # s a restarted redis-server may take to load its append-only file
 STABLE_AFTER = 60.0          # s healthy after which the backoff starts over
 # the public web service's WebSockets: the sans-I/O implementation (bench/web.py: 1,000 viewers p50 63 ms
 # against 1.25 s with the legacy one on a loaded machine), no per-client compression of the one frame, and
@@ -266,8 +267,11 @@ class Supervisor:
                 self.write_state()
         if self.redis is not None and self.redis.proc.poll() is not None and not self._stopping:
             self.say("the embedded redis-server died; restarting it on the same port")
-            self.redis = start_redis_server(self.vdir / "redis", port=self.redis.port, preexec_fn=_die_with_parent,
-                                            persist=True)
+            try:     # loading the append-only file of a busy bus may take a while on a loaded machine
+                self.redis = start_redis_server(self.vdir / "redis", port=self.redis.port,
+                                                preexec_fn=_die_with_parent, persist=True, timeout=REDIS_TIMEOUT)
+            except RuntimeError as e:       # tried again at the next look; the services wait for it
+                self.say(f"redis-server did not come back: {e}")
             self.write_state()
 
     def run(self) -> int:

@@ -121,6 +121,7 @@ class Chaos:
         self.t0 = 0.0
         self.t_faults = 0.0        # when the scheduled faults start (after the first drive)
         self.first_drive: dict = {}
+        self.first_goal: list[float] = [0.0, 0.0, 0.0]
 
     # --- helpers -------------------------------------------------------------------------------
     def say(self, text: str) -> None:
@@ -152,7 +153,10 @@ class Chaos:
     # --- the supervisor ------------------------------------------------------------------------
     def _supervise(self) -> None:
         while not self.stop.is_set():
-            self.sup.monitor_once()
+            try:
+                self.sup.monitor_once()
+            except (OSError, RuntimeError) as e:       # the supervision goes on whatever one look met
+                self.say(f"supervisor: {type(e).__name__}: {e}")
             time.sleep(0.1)
 
     # --- faults --------------------------------------------------------------------------------
@@ -172,6 +176,14 @@ class Chaos:
                 self.fig.link_cut_s += f.duration if r.status_code == 200 else 0.0
                 self.say(f"link cut for {f.duration:.0f} s ({r.status_code})")
 
+    def _to_goal(self) -> float | None:
+        """Straight-line distance (simulator truth) from the robot to the first request's exhibit, m."""
+        try:
+            p = httpx.get(f"{self.url('sim')}/truth", timeout=2.0).json()["pose"]
+        except (httpx.HTTPError, ValueError, KeyError):
+            return None
+        return round(math.hypot(p["x"] - self.first_goal[0], p["y"] - self.first_goal[1]), 2)
+
     def _first_drive(self, timeout: float) -> None:
         """kill -9 of plan while the robot drives to the first request's exhibit (the nearest one); the robot
         must get there all the same (the goal and the map resumed from the bus)."""
@@ -183,15 +195,21 @@ class Chaos:
                 break
             time.sleep(0.2)
         self.say("the robot drives to the first exhibit" if driving else "the robot does not drive yet")
+        at_kill = self._to_goal()
         self._kill("plan")
+        while "plan" in self.down and time.monotonic() - t < timeout and not self.stop.is_set():
+            time.sleep(0.2)
+        at_restart = self._to_goal()
         reached = None
         while time.monotonic() - t < timeout and not self.stop.is_set():
             if self.requests and self.requests[0].acked_t is not None and self._outcome(self.requests[0]) == "served":
                 reached = round(time.monotonic() - t, 1)
                 break
             time.sleep(1.0)
-        self.first_drive = {"driving_when_killed": driving, "goal_reached_after_s": reached}
-        self.say(f"first exhibit explained after {reached} s" if reached is not None else "first exhibit not reached")
+        self.first_drive = {"driving_when_killed": driving, "goal_reached_after_s": reached,
+                            "to_goal_m": {"at_kill": at_kill, "plan_back": at_restart, "end": self._to_goal()}}
+        self.say(f"first exhibit explained after {reached} s" if reached is not None else
+                 f"first exhibit not reached: {self.first_drive['to_goal_m']} m to go")
 
     def _kill(self, name: str) -> None:
         proc = next(p for p in self.sup.procs if p.spec.name == name)
@@ -336,6 +354,7 @@ class Chaos:
             d = math.hypot(e["approach"][0] - home[0], e["approach"][1] - home[1])
             return d if d >= 4.0 else 1e3 + d
         exhibits = [e["id"] for e in sorted(museum, key=dist)]
+        self.first_goal = next(e["approach"] for e in museum if e["id"] == exhibits[0])
         self.t0 = time.monotonic()
         self.say(f"up in {up_s:.0f} s; first drive (plan killed on the way), then {self.seconds:.0f} s of faults, "
                  f"seed {self.seed}: " + ", ".join(f"{f.kind} {f.target}@{f.t:.0f}s" for f in self.faults))
