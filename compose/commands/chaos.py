@@ -200,13 +200,16 @@ class Chaos:
         while "plan" in self.down and time.monotonic() - t < timeout and not self.stop.is_set():
             time.sleep(0.2)
         at_restart = self._to_goal()
+        time.sleep(1.0)
+        st = self.status("plan")
+        plan_back = {"state": st.get("state"), "goals": st.get("goals"), "resumed": st.get("resumed", {})}
         reached = None
         while time.monotonic() - t < timeout and not self.stop.is_set():
             if self.requests and self.requests[0].acked_t is not None and self._outcome(self.requests[0]) == "served":
                 reached = round(time.monotonic() - t, 1)
                 break
             time.sleep(1.0)
-        self.first_drive = {"driving_when_killed": driving, "goal_reached_after_s": reached,
+        self.first_drive = {"driving_when_killed": driving, "goal_reached_after_s": reached, "plan_back": plan_back,
                             "to_goal_m": {"at_kill": at_kill, "plan_back": at_restart, "end": self._to_goal()}}
         self.say(f"first exhibit explained after {reached} s" if reached is not None else
                  f"first exhibit not reached: {self.first_drive['to_goal_m']} m to go")
@@ -341,7 +344,7 @@ class Chaos:
                 time.sleep(0.5)
 
     # --- the run -------------------------------------------------------------------------------
-    def run(self, first_drive_s: float = 180.0) -> dict:
+    def run(self, first_drive_s: float = 150.0) -> dict:
         t_up = time.monotonic()
         if not self.sup.up():
             self.sup.down()
