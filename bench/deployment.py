@@ -8,8 +8,9 @@ opening hours of a day; the last eighth the Internet night). Figures come from t
 Baseline in the same run: the first `--baseline-minutes` of the bonn day again with the old lockstep that
 steps every node at every round (`Lockstep.poll_all`), for the speed-up of the scheduling alone (simulated
 s per CPU s; CPU time because the machine is shared); the paper's Table 6 figures on stderr beside ours.
-One day per museum (a day is one long run, not repeated). `chaos_requests_lost` is null: `rhino chaos` is
-not part of this branch. Last line: one JSON object.
+One day per museum (a day is one long run, not repeated). `chaos_requests_lost`: acknowledged requests lost
+in a short `rhino chaos` run (`--chaos-minutes`, services killed with SIGKILL, Redis restarted, the link cut,
+under `rhino up` on offset ports); null when it is skipped (0) or fails. Last line: one JSON object.
 """
 
 from __future__ import annotations
@@ -17,7 +18,10 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -46,12 +50,34 @@ async def day(museum: str, hours: float, seed: int, poll_all: bool = False, repo
     return result
 
 
+def chaos_lost(minutes: float, seed: int) -> int | None:
+    """Requests lost in a `rhino chaos` run of `minutes` (None if it could not run)."""
+    root = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "chaos.json"
+        cmd = [sys.executable, "-m", "compose.cli", "chaos", "--minutes", str(minutes), "--seed", str(seed),
+               "--json", str(out), "--port-offset", "2600"]
+        try:
+            p = subprocess.run(cmd, cwd=root, env=dict(os.environ, PYTHONPATH=str(root)), capture_output=True,
+                               text=True, timeout=1800 + 60 * minutes)
+        except subprocess.TimeoutExpired:
+            log("== chaos: timed out")
+            return None
+        if not out.exists():
+            log(f"== chaos: no report (exit {p.returncode}): {p.stderr[-1500:]}")
+            return None
+        r = json.loads(out.read_text())
+        log(f"== chaos {minutes:g} min: {({k: v for k, v in r.items() if k.startswith('requests')})}")
+        return r.get("chaos_requests_lost", r.get("requests_lost"))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hours", type=float, default=8.0, help="simulated hours per museum")
     ap.add_argument("--seed", type=int, default=2026)
     ap.add_argument("--museums", default="bonn,carnegie")
     ap.add_argument("--baseline-minutes", type=float, default=3.0, help="0: no baseline run")
+    ap.add_argument("--chaos-minutes", type=float, default=2.0, help="length of the rhino chaos run (0: none)")
     ap.add_argument("--json", default=None, help="also write every museum's full result here")
     ap.add_argument("--report", default=None, help="write each museum's HTML report into DIR/<museum>")
     a = ap.parse_args()
@@ -73,6 +99,7 @@ def main() -> None:
         log(f"== scheduling, bonn {a.baseline_minutes:g} min: every node every round {old['speed_up_cpu']}x per CPU s "
             f"({old['node_steps']} steps), only nodes with work {new['speed_up_cpu']}x ({new['node_steps']} steps): "
             f"{new['speed_up_cpu'] / old['speed_up_cpu']:.2f} times as fast")
+    lost = chaos_lost(a.chaos_minutes, a.seed) if a.chaos_minutes > 0 else None
     if a.json:
         Path(a.json).write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
     stats = [r["statistics"] for r in results.values()]
@@ -96,7 +123,7 @@ def main() -> None:
            "mean_speed_mps": round(km * 1000.0 / moving, 4) if moving > 0 else None,
            "loc_err_cm_mean": round(sum(m * n for m, n in errs) / sum(n for _, n in errs), 3) if errs else None,
            "times_lost": sum(s["localization"]["times_lost"] for s in stats),
-           "chaos_requests_lost": None}
+           "chaos_requests_lost": lost}
     print(json.dumps(out))
 
 
