@@ -16,6 +16,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from tests.deploy_day import deployed_day  # noqa: E402, F401  (one `rhino deploy` day shared by two test files)
+
 
 @pytest.fixture(scope="session")
 def redis_server_url(tmp_path_factory):

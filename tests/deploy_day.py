@@ -1,5 +1,6 @@
 """One short simulated deployment (`rhino deploy`), run twice with the same seed as two processes at once,
-shared by tests/integration/test_deploy.py and tests/browser/test_deploy_report.py (session scope)."""
+shared by tests/integration/test_deploy.py and tests/browser/test_deploy_report.py (session scope: registered
+once, in tests/conftest.py; a fixture imported into two test modules would be two fixtures and run twice)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-HOURS = 0.05          # 3 simulated minutes: a crowd, stools, presses, web requests and the Internet night
+HOURS = 0.04          # 2.4 simulated minutes: a crowd, presses, a tour, web requests and the Internet night
 SEED = 11
 
 

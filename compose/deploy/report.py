@@ -98,8 +98,9 @@ def plot_speed_error(dep, out: Path) -> str:
     lt, le = np.asarray(d.loc.times) / 3600, np.asarray(d.loc.errors) * 100
     a2.plot(lt, le, lw=0.4, color="#b8401f")
     a2.set_ylabel("localization error (cm)")
-    if len(le) and le.max() > 0:
-        a2.set_yscale("symlog", linthresh=50)
+    if len(le) and le.max() > 300:          # lost for a while: keep the small errors readable
+        a2.set_yscale("symlog", linthresh=100)
+    a2.set_ylim(bottom=0)
     _shade(a2, dep)
     vt = [p[0] / 3600 for p in d.visitors] + [dep.ls.clock.now() / 3600]
     vn = [p[1] for p in d.visitors] + [d.visitors[-1][1] if d.visitors else 0]

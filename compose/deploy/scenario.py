@@ -139,8 +139,9 @@ def schedule(p: ScenarioParams, seed: int, exhibits: list[tuple[str, int]], stoo
                             seed=int(r_seed.integers(0, 2**31))))
     # web users all the time, more at night; each asks for 1-3 exhibits, sometimes a viewpoint
     k = 0
+    first = [p.start_s + 5.0] if p.start_s + 5.0 < T else []      # the first web user is there at the opening
     for t0, t1, every in ((p.start_s, night, p.web_every_s), (night, T, p.night_web_every_s)):
-        for t in _poisson_times(r_web, 1.0 / every, t0, t1):
+        for t in (first if t0 == p.start_s else []) + _poisson_times(r_web, 1.0 / every, t0, t1):
             n = int(r_web.integers(1, 4))
             picks = r_web.choice(len(exhibits), size=min(n, len(exhibits)), replace=False) if exhibits else []
             items = []

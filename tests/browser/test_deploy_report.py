@@ -2,12 +2,10 @@
 
 import pytest
 
-from tests.deploy_day import deployed_day  # noqa: F401  (the shared session fixture)
-
 pytestmark = pytest.mark.browser
 
 
-def test_report_page_shows_plots_and_table(deployed_day, browser):  # noqa: F811
+def test_report_page_shows_plots_and_table(deployed_day, browser):
     _, report = deployed_day
     page = browser.new_page()
     try:

@@ -1,18 +1,18 @@
 """`rhino deploy` (paper §6): the whole system through a few simulated minutes, reproducibly."""
 
-from tests.deploy_day import HOURS, deployed_day  # noqa: F401  (the shared session fixture)
+from tests.deploy_day import HOURS
 
 
 def _without_timing(r: dict) -> dict:
     return {k: v for k, v in r.items() if k not in ("timing", "report")}
 
 
-def test_same_seed_same_json(deployed_day):  # noqa: F811
+def test_same_seed_same_json(deployed_day):
     (a, b), _ = deployed_day
     assert _without_timing(a) == _without_timing(b)
 
 
-def test_the_day_happened(deployed_day):  # noqa: F811
+def test_the_day_happened(deployed_day):
     (a, _), report = deployed_day
     s = a["statistics"]
     assert s["hours"] == HOURS
