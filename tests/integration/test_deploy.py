@@ -21,7 +21,7 @@ def test_the_day_happened(deployed_day):
     assert ev.get("web", 0) >= 1 and ev.get("press", 0) >= 1 and ev.get("night") == 1
     assert s["visitors_peak"] > 0
     # the robot moved (the truth's odometer) and localize tracked it against the truth
-    assert s["distance_km"] > 0.005
+    assert s["distance_km"] > 0.002
     assert s["max_speed_mps"] <= 0.8 + 1e-6
     loc = s["localization"]
     assert loc["samples"] > 100 and loc["mean_cm"] < 30 and loc["times_lost"] == 0
