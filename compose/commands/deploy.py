@@ -26,12 +26,9 @@ async def deploy(museum: str, hours: float, seed: int, progress: bool = True, mc
 
 
 def _run(args: argparse.Namespace) -> int:
-    from shared.museum import MuseumError, load_museum, museum_path
+    from compose.commands.check_museum import refuse_bad_museum
 
-    try:
-        load_museum(museum_path(args.museum))
-    except MuseumError as e:
-        print(f"rhino deploy: {e}", file=sys.stderr)
+    if refuse_bad_museum(args.museum):       # the checks `rhino check-museum` and `rhino up` make first
         return 2
     if not 0 < args.hours <= 200:
         print(f"rhino deploy: --hours: expected a number in (0, 200], got {args.hours}", file=sys.stderr)
