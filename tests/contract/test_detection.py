@@ -95,6 +95,9 @@ def test_a_person_standing_in_the_way_is_tracked_and_gets_the_horn_once_per_inte
         time.sleep(0.125)
     horns = [m for _, m in probe.read("interaction.sound") if m.name == "horn"]
     assert len(horns) == 2 and 2.9 <= horns[1].t - horns[0].t <= 4.0
+    deadline = time.monotonic() + 5                      # the last scans may still be on their way
+    while client.get("/status").json()["scans"] < 40 and time.monotonic() < deadline:
+        time.sleep(0.05)
     st = client.get("/status").json()
     assert st["horns"] == 2 and st["tracks"] == 1 and st["scans"] == 40
     assert client.get("/horns").json()["horns"][0]["ids"] == [int(p["id"])]

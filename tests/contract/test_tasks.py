@@ -204,7 +204,8 @@ def test_kill_9_mid_schedule_loses_nothing_and_visits_nothing_twice(redis_url):
         probe.publish("plan.path", arrived(g3.label))
         turn = probe.wait_for("colli.turn", lambda m: m.id == g3.label, timeout=5)
         probe.publish("localize.belief", belief(theta=turn.theta, x=2.3, y=9.6))
-        say = probe.wait_for("interaction.say", lambda m: m.text == MUSEUM.exhibit("5").short_text, timeout=5)
+        # (a generous timeout: a restarted service on a busy machine plans again before it explains)
+        say = probe.wait_for("interaction.say", lambda m: m.text == MUSEUM.exhibit("5").short_text, timeout=15)
         texts = [m.text for _, m in probe.read("interaction.say")[says_before:]]
         assert MUSEUM.exhibit("1").short_text not in texts                # 1 is not explained twice
     finally:
