@@ -12,7 +12,7 @@ directives to publish (topic, message). No I/O and no clock: the node only wires
     or an exhibit drawn thicker on the map than in the file) first gets the nearest free pose facing the
     exhibit that plan can reach (a distance query over candidate poses near it); without one, the robot
     waits unreachable_s for the visitors to walk on, then the item is tried again every retry_s and
-    skipped with its reason after defer_s (a tour's item at once: the visitors on board wait); no
+    skipped with its reason after defer_s (a tour's item after tour_wait_s: the visitors on board wait); no
     progress for stall_s skips it too; an item with no path when the schedule is made gets the same; a
     lost localization (entropy above entropy_max) pauses the tour until it is below entropy_ok.
   * GOLOG runs online: what is left of the program after each action (its transition) is kept, and
@@ -79,6 +79,7 @@ class GolexParams:
     turn_tolerance: float = math.radians(10.0)
     turn_timeout_s: float = 20.0
     unreachable_s: float = 15.0
+    tour_wait_s: float = 60.0            # a tour's exhibit crowded round: the visitors on board wait this long
     stall_s: float = 90.0
     drive_timeout_s: float = 900.0
     explain_margin_s: float = 1.0        # beyond the speech's duration
@@ -542,11 +543,13 @@ class TaskControl:
             # invalid_goal: the goal cell is occupied on the map, often by visitors standing there.
             # First a free pose near it (the nearest facing the exhibit); if there is none, wait for the
             # visitors to walk on, then try again later or skip it.
+            # A tour's exhibit is not tried again later (the visitors on board are waiting): it waits longer.
+            limit = self.p.tour_wait_s if target in self.tour_left else self.p.unreachable_s
             if cur.unreachable_t is None:
                 cur.unreachable_t = now
-            elif now - cur.unreachable_t >= self.p.unreachable_s:
+            elif now - cur.unreachable_t >= limit:
                 what = "unreachable" if path.state == "unreachable" else "the goal occupied on the map"
-                return self._drive_failed(cur, now, f"{what} for {self.p.unreachable_s:.0f} s", defer=True)
+                return self._drive_failed(cur, now, f"{what} for {limit:.0f} s", defer=True)
             if now - cur.unreachable_t >= self.p.alt_after_s and target != HOME:
                 return self._look_for_alternative(target, now)
             return []

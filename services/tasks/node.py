@@ -49,6 +49,7 @@ class TasksSettings(Settings):
     offer_s: float = Field(5.0, gt=0, le=60, description="s the visitors have to press 'more' (§5.1)")
     unreachable_s: float = Field(15.0, gt=0, le=600, description="plan unreachable this long: skip the item")
     alt_after_s: float = Field(2.0, gt=0, le=600, description="a goal refused this long: a free pose near it")
+    tour_wait_s: float = Field(60.0, gt=0, le=600, description="a tour's exhibit without room: wait this long")
     stall_s: float = Field(90.0, gt=0, le=3600, description="no progress this long: skip the item")
     drive_timeout_s: float = Field(900.0, gt=0, le=7200)
     turn_timeout_s: float = Field(20.0, gt=0, le=120)
@@ -78,7 +79,8 @@ class TasksNode(Node):
                                   drive_timeout_s=s.drive_timeout_s, turn_timeout_s=s.turn_timeout_s,
                                   entropy_max=s.entropy_max, entropy_ok=s.entropy_ok, exact_limit=s.exact_limit,
                                   k=s.k, distance_wait_s=s.distance_wait_s, defer_s=s.defer_s, retry_s=s.retry_s,
-                                  alt_after_s=s.alt_after_s, robot_radius=DEFAULT_ROBOT.radius)
+                                  alt_after_s=s.alt_after_s, tour_wait_s=s.tour_wait_s,
+                                  robot_radius=DEFAULT_ROBOT.radius)
         library(Places([HOME], np.zeros((1, 1))))      # the GOLOG programs load, or the service does not start
         self.control = TaskControl(self.museum, self.params)
         self.path: PathInfo | None = None

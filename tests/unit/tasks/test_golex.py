@@ -386,6 +386,23 @@ def test_a_visitor_standing_on_a_tour_exhibits_pose_the_tour_uses_a_free_pose_ne
     assert bot.in_blocked(goals[0].x, goals[0].y) and not bot.in_blocked(goals[-1].x, goals[-1].y)
 
 
+def test_a_crowd_round_a_tour_exhibit_is_waited_for_tour_wait_s_then_the_exhibit_is_skipped():
+    ctl = control(offer_s=1.0, tour_wait_s=40.0)
+    bot = FakeRobot(ctl, drive_s=5.0)
+    first, second = MUSEUM.tours["tour1"][:2]
+    for ex in (first, second):
+        ap = MUSEUM.exhibit(ex).approach
+        bot.blocked.append((ap[0], ap[1], 3.0))        # crowds round both, no free pose near either
+    assert ctl.start_tour("tour1", 0.0) == ""
+    bot.run(30)
+    assert ctl.current is not None and ctl.current.action == ("drive", first) and ctl.counts["skipped"] == 0
+    bot.blocked.pop(0)                                 # the first crowd walks on: it is explained after all
+    bot.run(15)
+    assert f"explain({first})" in bot.actions() and ctl.counts["skipped"] == 0
+    bot.run(60)                                        # the second's crowd stays: skipped after 40 s
+    assert ctl.counts["skipped"] == 1 and second not in ctl.tour_left and "40 s" in ctl.reason
+
+
 def test_with_no_free_pose_near_it_the_item_waits_then_is_skipped_and_the_requester_told_why():
     ctl = control(unreachable_s=4.0, retry_s=5.0, defer_s=40.0)
     bot = FakeRobot(ctl, drive_s=5.0)
