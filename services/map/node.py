@@ -28,6 +28,7 @@ from services.map.core import (
     InvalidScan,
     LaserMapper,
     LaserRayModel,
+    MapError,
     OccupancyGrid,
     Persistence,
     PoseEstimate,
@@ -50,7 +51,7 @@ from services.map.interpretation import (
     ring_from_angles,
     weights_path,
 )
-from services.map.obstacles import InvalidPolygon, ObstacleServer, VirtualObstacle
+from services.map.obstacles import InvalidPolygon, ObstacleServer, TooManyObstacles, UnknownObstacle, VirtualObstacle
 from shared.bus import Bus
 from shared.clock import Clock
 from shared.config import Settings
@@ -61,8 +62,12 @@ from shared.messages import (
     DetectedPeople,
     LaserScan,
     MapUpdate,
+    ObstacleCommand,
+    ObstacleState,
     Odometry,
     RangeScan,
+    VirtualObstacles,
+    VirtualObstacleSpec,
 )
 from shared.museum import cad_map, load_museum, museum_path
 from shared.node import Node, on, periodic
@@ -464,6 +469,33 @@ class MapNode(Node):
         self.log.info("virtual obstacle %s (%s) added: %d cells", ob.id, ob.label or "no label", int(ob.cells.sum()))
         return ob
 
+    async def record_obstacles(self) -> None:
+        """Every virtual obstacle on map.obstacles after a change: the bus holds them, so a restarted map
+        service (kill -9) takes them up again."""
+        obs = [VirtualObstacleSpec(id=o.id, label=o.label, polygon=[tuple(v) for v in o.polygon.tolist()])
+               for o in self.obstacles.obstacles.values()]
+        await self.publish("map.obstacles", VirtualObstacles(t=self.clock.now(), obstacles=obs,
+                                                             next_id=self.obstacles._next))
+
+    async def setup(self) -> None:
+        """Resume after a restart: the newest drawn boundary (map.boundary) and virtual obstacles (map.obstacles)."""
+        env = await self.bus.latest("map.boundary")
+        if env is not None and not env.msg.museum_default:
+            try:
+                self.obstacles.set_boundary(env.msg.polygon)
+                self.log.info("resumed the drawn operational boundary (%d vertices)", len(env.msg.polygon))
+            except InvalidPolygon as e:
+                self.log.warning("the newest map.boundary cannot be restored: %s", e)
+        env = await self.bus.latest("map.obstacles")
+        if env is not None:
+            for o in env.msg.obstacles:
+                try:
+                    self.obstacles.add(o.polygon, o.label, obstacle_id=o.id)
+                except MapError as e:
+                    self.log.warning("virtual obstacle %s cannot be restored: %s", o.id, e)
+            self.obstacles._next = max(self.obstacles._next, env.msg.next_id)
+            self.log.info("resumed %d virtual obstacles", len(self.obstacles.obstacles))
+
     def remove_virtual_obstacle(self, obstacle_id: str) -> VirtualObstacle:
         ob = self.obstacles.remove(obstacle_id)
         self.log.info("virtual obstacle %s removed", obstacle_id)
@@ -484,6 +516,33 @@ class MapNode(Node):
         await self.publish("map.boundary", BoundaryUpdate(t=self.clock.now(), polygon=b,
                                                           museum_default=polygon is None))
         return b
+
+    @on("map.obstacles.cmd")
+    async def on_obstacle_command(self, msg: ObstacleCommand) -> None:
+        """The operator's obstacle-server commands over the bus (web_position, §4.1.2); answered on
+        map.obstacles.reply."""
+        out = {"ok": True, "error": "", "reason": "", "detail": "", "added": ""}
+        try:
+            if msg.action == "add_obstacle":
+                out["added"] = self.add_virtual_obstacle(msg.polygon, msg.label).id
+            elif msg.action == "remove_obstacle":
+                self.remove_virtual_obstacle(msg.obstacle_id)
+            elif msg.action == "set_boundary":
+                await self.set_boundary(msg.polygon)
+            elif msg.action == "reset_boundary":
+                await self.set_boundary(None)
+        except InvalidPolygon as e:
+            out.update(ok=False, error="invalid_input", reason=e.reason, detail=str(e))
+        except UnknownObstacle as e:
+            out.update(ok=False, error="not_found", detail=str(e))
+        except TooManyObstacles as e:
+            out.update(ok=False, error="conflict", detail=str(e))
+        b = self.obstacles.boundary
+        await self.publish("map.obstacles.reply", ObstacleState(
+            t=self.clock.now(), command_id=msg.id, **out,
+            obstacles=[ob.as_dict() for ob in self.obstacles.obstacles.values()],
+            boundary=[] if b is None else b.tolist(), museum_default=b is self.obstacles.museum_boundary),
+            maxlen=200)
 
     # --- status --------------------------------------------------------------------------------
     def figures(self) -> dict:
