@@ -183,10 +183,13 @@ class ButtonVisitor(Node):
         self.started = 0             # tours started (a press answered by tasks.state's tour)
         self.arrivals = 0
         self.pressing = True         # False after the run's time: the tour under way is let end, no new one
+        self.skips: list[str] = []   # why tasks skipped an exhibit (tasks.state's reason)
 
     @on("tasks.state")
     def on_state(self, msg) -> None:
         prev, self.state = self.state, msg
+        if msg.event == "skipped" and msg.reason and (not self.skips or self.skips[-1] != msg.reason):
+            self.skips.append(msg.reason)
         if msg.mode == "explaining" and (prev is None or prev.mode != "explaining") and msg.current is not None:
             self.explained.append(msg.current.exhibit)
             self.arrivals += 1
@@ -390,6 +393,7 @@ async def run(seed: int, run_s: float = RUN_S) -> dict:
     return {"kind": "tour", "seed": seed, "counts": c, "events": ref.events, "horn_latency": lat,
             "detour": [ev["detour"] for ev in ref.events], "tours": driver.done, "started": started,
             "unfinished": started - len(driver.done), "extra_s": extra_t, "arrivals": driver.arrivals,
+            "skips": getattr(driver, "skips", []),
             "horns": len(ref.horns), "contacts": len(sim.world.all_contacts), "legs": driver.k,
             "tasks": TasksNode is not None}
 
@@ -501,7 +505,8 @@ def main() -> None:
             f"precision {row['base_prec']:.3f} recall {row['base_rec']:.3f} | blockers {len(r['events'])}, horn "
             f"latencies {[None if x is None else round(x, 2) for x in r['horn_latency']]}, detours "
             f"{[None if x is None else round(x, 1) for x in r['detour']]}, horns {r['horns']}, tours {done} "
-            f"(started {r['started']}, {r['extra_s']:.0f} s after the run for the last to end), "
+            f"(started {r['started']}, {r['extra_s']:.0f} s after the run for the last to end; skipped: "
+            f"{r['skips']}), "
             f"arrivals {r['arrivals']}, legs {r['legs']}, contacts {r['contacts']}")
     lat = [x for r in results for x in r["horn_latency"] if x is not None]
     missed = sum(x is None for r in results for x in r["horn_latency"])
