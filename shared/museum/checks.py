@@ -56,6 +56,7 @@ def check_museum(museum: Museum, resolution: float = PLAN_RESOLUTION, radius: fl
 
 
 def errors(problems: list[Problem]) -> list[Problem]:
+    """The problems that make a museum unusable (rhino up refuses to start on any)."""
     return [p for p in problems if p.severity == "error"]
 
 
@@ -127,6 +128,7 @@ def reachable_from(free: np.ndarray, cad: CadMap, xy: tuple[float, float], reach
 
 
 def _cspace_problems(m: Museum, cad: CadMap, radius: float, margin: float) -> list[Problem]:
+    """Poses the planner refuses (§4.2's C-space) or cannot reach from home with colli's margin."""
     out: list[Problem] = []
     g = cad.grid
     res = g.resolution
@@ -218,12 +220,14 @@ def _penetration(polygon: np.ndarray, wall: Solid, step: float = 0.02) -> tuple[
 
 
 def _boxes_meet(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether the bounding boxes of two point sets overlap."""
     (ax0, ay0), (ax1, ay1) = a.min(axis=0), a.max(axis=0)
     (bx0, by0), (bx1, by1) = b.min(axis=0), b.max(axis=0)
     return ax0 <= bx1 and bx0 <= ax1 and ay0 <= by1 and by0 <= ay1
 
 
 def _solid_problems(m: Museum) -> list[Problem]:
+    """Cases, plates and exhibits reaching into the building's walls; footprints across a case's outline."""
     out: list[Problem] = []
     # The building's walls; a plinth (a box) may stand in a case and carry an exhibit.
     walls = [s for s in museum_solids(m) if s.kind == WALL and s.label.startswith("walls[")]
@@ -265,7 +269,7 @@ def _solid_problems(m: Museum) -> list[Problem]:
 
 
 def _placement_problems(m: Museum, cad: CadMap) -> list[Problem]:
-    """Stools and exhibits inside the building (not beyond its walls); stools out of hazards."""
+    """Stools and exhibits inside the building (not beyond its walls); stools out of hazards and off poses."""
     out: list[Problem] = []
     g = cad.grid
     edge = np.zeros(g.shape, dtype=bool)
@@ -289,6 +293,15 @@ def _placement_problems(m: Museum, cad: CadMap) -> list[Problem]:
                 out.append(Problem("error", "stool_in_hazard", f"stools[{k}].position",
                                    f"a stool out of hazards[{j}] ({h.id!r})",
                                    f"({at[0]:.2f}, {at[1]:.2f}), in it", at, name))
+    for path, name, (x, y, _) in pose_items(m):
+        for k, s in enumerate(m.stools):
+            gap = math.hypot(x - s.position[0], y - s.position[1]) - s.radius
+            if gap < DEFAULT_ROBOT.radius + MARGIN:
+                out.append(Problem("warning", "stool_on_pose", path,
+                                   f"a pose clear of the stools' start positions by the robot's radius + margin "
+                                   f"({DEFAULT_ROBOT.radius + MARGIN:g} m)",
+                                   f"({x:.2f}, {y:.2f}), {max(gap, 0.0):.2f} m from stools[{k}] ({s.id!r}): "
+                                   "blocked until a visitor moves it", (float(x), float(y)), name))
     for i, (x, y) in enumerate(m.boundary):
         if outside((x, y)):
             out.append(Problem("warning", "boundary_beyond_walls", f"boundary[{i}]",

@@ -89,6 +89,8 @@ BAD = {
     "glass overlapping a wall": (_edit("polygon = { center = [5.0, 4.0], size = [1.2, 1.0] }",
                                        "polygon = { center = [5.0, 7.8], size = [1.2, 1.0] }"),
                                  "error", "glass_in_wall", "glass_cases[0].polygon", "into walls[0] ('outer')"),
+    "stool on a viewpoint": (_edit("position = [7.0, 6.5]", "position = [10.2, 5.6]"), "warning", "stool_on_pose",
+                             "exhibits[1].viewpoints[0]", "stools[0] ('s1')"),
     "zero-length wall": (BASE + '\n[[walls]]\nid = "stub"\npoints = [[6.0, 6.0], [6.0, 6.0]]\n', "warning",
                          "zero_length_wall", "walls[1]", "left out"),
     "zero-length wall segment": (_edit("points = [[0, 0], [12, 0], [12, 8], [0, 8]]",
@@ -100,6 +102,8 @@ BAD = {
                                 "unreadable", "boundary", "near (6.74, 4.47)"),
     "hazard reaching into the boundary": (_edit("[[0.5, 5.8], [2.7, 5.8]", "[[0.5, 5.0], [2.7, 5.0]"), "error",
                                           "hazard_in_boundary", "hazards[0].polygon", "reaches into the boundary"),
+    "home near a boundary edge": (_edit("home = [2.0, 2.0, 0.0]", "home = [2.0, 0.5, 0.0]"), "error",
+                                  "pose_near_boundary", "home", "0.10 m from its edge boundary[0] -> boundary[1]"),
     "viewpoint in a wall": (_edit("viewpoints = [[10.0, 5.5, -1.5708]]", "viewpoints = [[10.0, 7.95, -1.5708]]"),
                             "error", "pose_in_solid", "exhibits[1].viewpoints[0]", "inside walls[0] ('outer')"),
     "approach too close to a case for the planner": (
@@ -177,6 +181,10 @@ def test_rhino_up_with_a_bad_museum_stops_with_that_message(tmp_path, capsys, mo
     err = capsys.readouterr().err
     assert "exhibits[1].approach (exhibit '2' approach): expected a pose the robot can reach from home" in err
     assert "not starting" in err and started == []
+    broken = _write(tmp_path, BASE.replace('name = "Check hall"', 'name = "Check hall'), "broken.toml")
+    assert rhino(["up", "--museum", str(broken)]) == 2
+    err = capsys.readouterr().err
+    assert "ERROR   broken.toml: line 1, column" in err and "expected valid TOML" in err and started == []
 
 
 # --------------------------------------------------------------------------------------------------
@@ -350,3 +358,27 @@ def test_flood_and_dilate_agree_with_scipy():
             assert np.array_equal(flood(free, seed, structure), labels == labels[iy, ix])
         disk = disk_offsets(0.26 + 0.01 * k, 0.15)
         assert np.array_equal(dilate(~free, disk), ndimage.binary_dilation(~free, structure=disk))
+
+
+def test_a_wall_of_its_own_thickness_is_parallel_walls_whose_union_is_that_thick(tmp_path):
+    from shared.museum import solid_clearance
+    text = OCTAGON.replace('''id = "hall"
+shape''', '''id = "hall"
+thickness = 0.6
+shape''')
+    m = load_museum(_write(tmp_path, text))
+    hall = [w for w, lab in zip(m.walls, m.wall_labels, strict=True) if lab == "walls[0] ('hall')"]
+    assert len(hall) == 3                               # 0.2 m strands at -0.2, 0 and +0.2 m
+    # the south wall's centre line is y = 0: solid up to 0.3 m on either side, free beyond
+    xs = np.linspace(2.0, 14.0, 25)
+    for y, inside in ((0.0, True), (0.15, True), (0.28, True), (-0.28, True), (0.33, False), (-0.33, False)):
+        c = solid_clearance(m, np.column_stack([xs, np.full_like(xs, y)]))
+        assert ((c < 0) if inside else (c > 0)).all(), y
+    cad = cad_map(m, 0.05)
+    ix, iy = cad.grid.world_to_cell(8.0, 0.25)
+    assert cad.solid[iy, ix] and not cad.solid[cad.grid.world_to_cell(8.0, 0.4)[1], ix]
+    _, problems = check_file(tmp_path / "hall.toml")
+    assert problems == [], [(p.item, p.reason) for p in problems]
+    thin = text.replace("thickness = 0.6", "thickness = 0.1")
+    _, problems = check_file(_write(tmp_path, thin, "thin.toml"))
+    assert problems[0].item == "walls[0].thickness" and "at least wall_thickness (0.2)" in problems[0].reason
