@@ -26,6 +26,7 @@ import numpy as np
 
 from services.colli import kernels
 from shared.geometry import GridSpec, inverse, relative, transform_points
+from shared.gridmaps import clearance_window
 from shared.museum import CadMap
 from shared.robot import DEFAULT_ROBOT
 
@@ -402,12 +403,15 @@ class NoVirtualSensors:
         return None
 
 
-def _layer(occ: np.ndarray, resolution: float) -> tuple[np.ndarray, np.ndarray]:
-    """Occupancy (ny, nx) and each cell's distance (m) to the nearest occupied centre, the grid's rim occupied."""
+def _layer(occ: np.ndarray, resolution: float, cap: float) -> tuple[np.ndarray, np.ndarray]:
+    """Occupancy (ny, nx) and each cell's distance (m) to the nearest occupied centre, the grid's rim occupied,
+    up to `cap` (shared.gridmaps: the one clearance transform)."""
     padded = np.ones((occ.shape[0] + 2, occ.shape[1] + 2), dtype=np.bool_)
     padded[1:-1, 1:-1] = occ
-    clear = np.sqrt(kernels.squared_edt(padded))[1:-1, 1:-1] * resolution
-    return np.ascontiguousarray(occ, dtype=np.bool_), np.ascontiguousarray(clear)
+    clear = np.empty(padded.shape)
+    m = int(math.ceil(cap / resolution + 0.5))
+    clearance_window(padded, 0, 0, padded.shape[1] - 1, padded.shape[0] - 1, m, resolution, cap, clear, False)
+    return np.ascontiguousarray(occ, dtype=np.bool_), np.ascontiguousarray(clear[1:-1, 1:-1])
 
 
 @dataclass
@@ -438,10 +442,13 @@ class CadVirtualSensors:
             raise InvalidParameters(f"max_range: expected a positive number, got {self.max_range!r}")
         if not 0.0 < self.confidence < 1.0:
             raise InvalidParameters(f"confidence: expected a probability in (0, 1), got {self.confidence!r}")
-        self.solid_occ, self._solid_clear = _layer(self.solid_occ, self.grid.resolution)
+        # the clearance is read to jump through free space and to know a pose far from everything: up to
+        # a little beyond the range
+        cap = self.max_range + 2 * self.grid.resolution
+        self.solid_occ, self._solid_clear = _layer(self.solid_occ, self.grid.resolution, cap)
         self._outside_clear = None
         if self.outside_occ is not None:
-            self.outside_occ, self._outside_clear = _layer(self.outside_occ, self.grid.resolution)
+            self.outside_occ, self._outside_clear = _layer(self.outside_occ, self.grid.resolution, cap)
         self.angles = -math.pi + (np.arange(self.beams) + 0.5) * (2 * math.pi / self.beams)
 
     @classmethod
@@ -500,12 +507,13 @@ class KnownSolids:
 
     grid: GridSpec
     occ: np.ndarray = field(repr=False)
+    reach: float = 2.0          # m: clearance known up to here (unexpected() tolerances must stay below)
     _clear: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.occ.shape != self.grid.shape:
             raise InvalidParameters(f"solid layer {self.occ.shape} does not match the grid {self.grid.shape}")
-        self.occ, self._clear = _layer(self.occ, self.grid.resolution)
+        self.occ, self._clear = _layer(self.occ, self.grid.resolution, self.reach)
 
     @classmethod
     def from_cad(cls, cad: CadMap) -> KnownSolids:
@@ -517,6 +525,8 @@ class KnownSolids:
         ix, iy = self.grid.world_to_cell(xy[:, 0], xy[:, 1])
         inside = self.grid.contains_cell(ix, iy)
         out = np.zeros(len(xy), dtype=bool)
+        if tolerance + self.grid.resolution >= self.reach:
+            raise InvalidParameters(f"tolerance {tolerance} m: the known solids' clearance reaches {self.reach} m")
         out[inside] = self._clear[iy[inside], ix[inside]] > tolerance + self.grid.resolution
         return out
 

@@ -12,6 +12,8 @@ import math
 import numpy as np
 from numba import njit
 
+from shared.gridmaps import first_occupied
+
 # JIT flags, in one place: cached; numpy's error model (no per-division zero checks: every division
 # below is guarded or by a validated positive parameter).
 # Helpers called per velocity pair are inlined: a call that passes arrays costs reference counting.
@@ -19,8 +21,6 @@ JIT = {"cache": True, "error_model": "numpy"}
 
 _STRAIGHT_R = 1e5        # m: arcs of larger radius are driven as straight lines
 _SQRT2 = math.sqrt(2.0)
-_FAR = 1e20              # "no obstacle" in the squared distance transform
-_STEP_EPS = 1e-7         # m pushed past a cell border so the next sample lies in the next cell
 
 
 # --------------------------------------------------------------------------------------------------
@@ -243,90 +243,12 @@ def segments_clear(px, py, pr, cx, cy, clear):
 # Virtual sensors (§4.1.2): the ideal distance to the nearest map obstacle, per pose and beam
 
 @njit(**JIT)
-def _edt_1d(f, n, d, v, z):
-    """Felzenszwalb-Huttenlocher: squared distance to the nearest zero of the sampled function f."""
-    k = 0
-    v[0] = 0
-    z[0] = -np.inf
-    z[1] = np.inf
-    for q in range(1, n):
-        s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
-        while s <= z[k]:
-            k -= 1
-            s = ((f[q] + q * q) - (f[v[k]] + v[k] * v[k])) / (2.0 * q - 2.0 * v[k])
-        k += 1
-        v[k] = q
-        z[k] = s
-        z[k + 1] = np.inf
-    k = 0
-    for q in range(n):
-        while z[k + 1] < q:
-            k += 1
-        d[q] = (q - v[k]) * (q - v[k]) + f[v[k]]
-
-
-@njit(**JIT)
-def squared_edt(occ):
-    """Squared Euclidean distance (in cells) from every cell centre to the nearest occupied cell's centre."""
-    ny, nx = occ.shape
-    m = max(nx, ny)
-    out = np.empty((ny, nx))
-    f = np.empty(m)
-    d = np.empty(m)
-    v = np.empty(m, dtype=np.int64)
-    z = np.empty(m + 1)
-    for iy in range(ny):
-        for ix in range(nx):
-            f[ix] = 0.0 if occ[iy, ix] else _FAR
-        _edt_1d(f, nx, d, v, z)
-        for ix in range(nx):
-            out[iy, ix] = d[ix]
-    for ix in range(nx):
-        for iy in range(ny):
-            f[iy] = out[iy, ix]
-        _edt_1d(f, ny, d, v, z)
-        for iy in range(ny):
-            out[iy, ix] = d[iy]
-    return out
-
-
-@njit(**JIT)
 def _cast(occ, clear, x0, y0, res, ox, oy, dx, dy, max_range):
-    """Distance from (ox, oy) along (dx, dy) to the first occupied cell, <= max_range (0 if inside one).
-
-    Sphere tracing: from a cell whose centre lies clear[c] from the nearest occupied centre, no point
-    nearer than clear[c] - sqrt(2) * res can lie in an occupied cell, so the ray jumps that far; close
-    to obstacles it walks cell border to cell border, which makes the hit distance exact.
-    """
-    ny, nx = occ.shape
-    t = 0.0
-    while t < max_range:
-        px = ox + t * dx
-        py = oy + t * dy
-        fx = (px - x0) / res
-        fy = (py - y0) / res
-        if fx < 0.0 or fy < 0.0 or fx >= nx or fy >= ny:
-            return t
-        ix = int(fx)
-        iy = int(fy)
-        if occ[iy, ix]:
-            return t
-        s = clear[iy, ix] - _SQRT2 * res
-        if s > 0.5 * res:
-            t += s
-            continue
-        ex = np.inf
-        ey = np.inf
-        if dx > 1e-12:
-            ex = (x0 + (ix + 1) * res - px) / dx
-        elif dx < -1e-12:
-            ex = (x0 + ix * res - px) / dx
-        if dy > 1e-12:
-            ey = (y0 + (iy + 1) * res - py) / dy
-        elif dy < -1e-12:
-            ey = (y0 + iy * res - py) / dy
-        t += min(ex, ey) + _STEP_EPS
-    return max_range
+    """Distance from (ox, oy) along (dx, dy) to the first occupied cell, <= max_range (0 if inside one or
+    beyond the grid; the grid's rim counts as occupied): shared.gridmaps.first_occupied, jumping through
+    free space by `clear`."""
+    what, t_in, _ = first_occupied(occ, x0, y0, res, ox, oy, dx, dy, max_range, clear)
+    return min(t_in, max_range)
 
 
 @njit(**JIT)

@@ -266,7 +266,7 @@ class PeopleWatch:
         shown = laser if labelled is None else np.vstack([laser, np.asarray(labelled, np.float64).reshape(-1, 2)])
         people = Obstacles(obstacles.xy[mask], obstacles.radius[mask], obstacles.kind[mask])
         brace = self._brace(now, people, odom, v_odom, readings, room)
-        way = None if brace is not None else self._make_way(now, people, v_odom, target)
+        way = None if brace is not None else self._make_way(now, people, v_odom, target, room)
         predicted = swept_people(far, labels, vel, p.stopping_time(v_odom), v_odom, p) if self.predict \
             else Obstacles.empty()
         return PeopleView(mask, nearest_person(shown, p), stop_short_speed(nearest, vel, p), brace, way, predicted,
@@ -302,12 +302,14 @@ class PeopleWatch:
         rel = float(angle_diff(self.brace, odom[2]))
         return 3.0 * np.array([math.cos(rel), math.sin(rel)])
 
-    def _make_way(self, now: float, people: Obstacles, v_odom: float, target: np.ndarray | None
-                  ) -> np.ndarray | None:
+    def _make_way(self, now: float, people: Obstacles, v_odom: float, target: np.ndarray | None,
+                  room: Callable[[float], float] | None = None) -> np.ndarray | None:
         """A target (robot frame) away from people who press on a robot that has stood still for
         params.yield_after seconds: walkers whose way it blocks cannot pass until it moves aside (§5.3's
         local detour when the way stays blocked); held for params.yield_hold seconds. target: where it
-        wants to go (robot frame), or None."""
+        wants to go (robot frame), or None. room: how far the operational boundary lies along a bearing
+        (a hazard beyond it): it never makes way toward a boundary nearer than params.brace_range, which
+        is where visitors who push it toward the staircase would have it go."""
         p = self.params
         if now <= self.yield_until and self.yield_heading is not None:
             return self.yield_heading
@@ -320,7 +322,11 @@ class PeopleWatch:
             return None
         # Away from the press or across it, whichever leads nearer the way it wants to go: a sidestep makes
         # way and progress at once.
-        options = (push_from + math.pi, push_from + math.pi / 2, push_from - math.pi / 2)
+        options = [h for h in (push_from + math.pi, push_from + math.pi / 2, push_from - math.pi / 2)
+                   if room is None or room(h) >= p.brace_range]
+        if not options:
+            self.still_since = now
+            return None
         tb = math.atan2(float(target[1]), float(target[0])) if target is not None else push_from + math.pi
         away = max(options, key=lambda h: math.cos(h - tb))
         self.yield_heading = 3.0 * np.array([math.cos(away), math.sin(away)])

@@ -27,6 +27,7 @@ import numpy as np
 
 from services.plan import kernels
 from shared.geometry import GridSpec
+from shared.gridmaps import clearance_window
 from shared.polygons import points_in_polygon
 from shared.robot import DEFAULT_ROBOT
 
@@ -129,6 +130,7 @@ class PlannerParams:
     max_reset_fraction: float = 0.1    # a selective reset larger than this part of the grid starts over instead
     smooth_near: float = 4.0           # m of the path from the robot that the post-processing pushes for clearance
     clearance_cost: float = 1.0        # per metre more at the robot's radius from an obstacle, none at `clearance`
+    margin: float = 0.0                # m more than the radius kept from mapped (not static) obstacles: colli's margin
 
     def __post_init__(self) -> None:
         checks = [(self.robot_radius > 0, "robot_radius > 0"), (self.alpha >= 0, "alpha >= 0"),
@@ -137,7 +139,8 @@ class PlannerParams:
                   (0 <= self.deadband < 0.5, "0 <= deadband < 0.5"), (self.path_spacing > 0, "path_spacing > 0"),
                   (self.escape_radius >= 0, "escape_radius >= 0"), (self.near_field >= 0, "near_field >= 0"),
                   (0 < self.max_reset_fraction <= 1, "0 < max_reset_fraction <= 1"),
-                  (self.smooth_near > 0, "smooth_near > 0"), (self.clearance_cost >= 0, "clearance_cost >= 0")]
+                  (self.smooth_near > 0, "smooth_near > 0"), (self.clearance_cost >= 0, "clearance_cost >= 0"),
+                  (self.margin >= 0, "margin >= 0")]
         for ok, what in checks:
             if not (ok and all(math.isfinite(v) for v in (self.robot_radius, self.alpha, self.clearance))):
                 raise ValueError(f"PlannerParams: expected {what}")
@@ -164,7 +167,7 @@ class CostMap:
     so that nothing is computed twice (the clearance field is computed when an update first needs it)."""
 
     def __init__(self, grid: GridSpec, occupancy: np.ndarray, params: PlannerParams | None = None,
-                 step_costs: np.ndarray | None = None) -> None:
+                 step_costs: np.ndarray | None = None, static: np.ndarray | None = None) -> None:
         self.grid = grid
         self.params = params or PlannerParams()
         p = self.params
@@ -173,6 +176,14 @@ class CostMap:
         self.reach = int(math.ceil(self.cap / res + 0.5))  # cells within which it can change
         self.P = _check_cells(occupancy, grid.shape).copy()
         self.occupied = (self.P > p.occupied_threshold).astype(np.uint8)
+        # What the sensors mapped (occupied, not static): kept radius + margin from, the margin colli keeps
+        # (a stool seen from one side is mapped thinner than it is; a gap beside it that leaves the robot
+        # less than colli's margin is one it will not drive through).
+        self.static = None if static is None or p.margin <= 0 else \
+            (_check_cells(static, grid.shape) > p.occupied_threshold)
+        self.m_cap = p.robot_radius + p.margin + res
+        self.m_reach = int(math.ceil(self.m_cap / res + 0.5))
+        self._mclear: np.ndarray | None = None
         self._clear = np.zeros(grid.shape, dtype=np.float64)
         self.tile = tile_cells(self.reach)
         # the smoothing's tiles (kernels.smooth_descent): all computed once the whole field is
@@ -204,6 +215,19 @@ class CostMap:
         return self._clear
 
     @property
+    def mapped_clearance(self) -> np.ndarray | None:
+        """Distance to the nearest mapped (occupied, not static) cell's square, capped at radius + margin +
+        resolution; None without a static map or margin."""
+        if self.static is None:
+            return None
+        if self._mclear is None:
+            g = self.grid
+            self._mclear = np.empty(g.shape, dtype=np.float64)
+            clearance_window(self.occupied & ~self.static, 0, 0, g.nx - 1, g.ny - 1, self.m_reach, g.resolution,
+                             self.m_cap, self._mclear)
+        return self._mclear
+
+    @property
     def cspace_clearance(self) -> np.ndarray:
         """The clearance field the configuration space is read from (the same field)."""
         return self.clearance
@@ -225,6 +249,9 @@ class CostMap:
             per_m += p.clearance_cost * np.clip((p.clearance - d) / (p.clearance - p.robot_radius), 0.0, 1.0)
         c = self.grid.resolution * per_m
         c[d < p.robot_radius] = np.inf
+        mc = self.mapped_clearance
+        if mc is not None:
+            c[mc[ys, xs] < p.robot_radius + p.margin] = np.inf
         self.c[ys, xs] = c
         self.cd[ys, xs] = SQRT2 * c
 
@@ -253,6 +280,10 @@ class CostMap:
             near = flip_box.grow(self.reach, g.nx, g.ny)
             kernels.clearance_window(self.occupied, near.x0, near.y0, near.x1, near.y1, self.reach,
                                      g.resolution, self.cap, cs)
+            if self._mclear is not None:
+                mb = flip_box.grow(self.m_reach, g.nx, g.ny)
+                clearance_window(self.occupied & ~self.static, mb.x0, mb.y0, mb.x1, mb.y1, self.m_reach,
+                                 g.resolution, self.m_cap, self._mclear)
             region = region.union(near)
         ys, xs = region.slices()
         before = self.c[ys, xs].copy()
@@ -431,7 +462,7 @@ class MotionPlanner:
                  params: PlannerParams | None = None, static: np.ndarray | None = None,
                  step_costs: np.ndarray | None = None) -> None:
         self.params = params or PlannerParams()
-        self.costmap = CostMap(grid, occupancy, self.params, step_costs)
+        self.costmap = CostMap(grid, occupancy, self.params, step_costs, static)
         # The obstacles that never move (CAD solids, beyond the boundary): where the robot can be at all.
         # Without them given, the first map stands in (a planner built from the CAD map, as the node does).
         self.static_passable = (self.costmap.passable.copy() if static is None

@@ -17,93 +17,13 @@ import math
 import numpy as np
 from numba import njit
 
+from shared.gridmaps import clearance_tiles, clearance_window  # noqa: F401  (re-exported for core and tests)
+
 INF = np.inf
 
 
-# --------------------------------------------------------------------------------------------------
-# C-space: clearance of every cell centre to the nearest occupied cell (as a square), capped
-# --------------------------------------------------------------------------------------------------
-
-@njit(cache=True)
-def _sq_off(k):
-    """Squared distance (in cells) from a cell centre to the near edge of a cell k cells away on one axis."""
-    a = abs(k) - 0.5
-    return a * a if a > 0.0 else 0.0
-
-
-@njit(cache=True)
-def clearance_window(occ, x0, y0, x1, y1, m, res, cap, out):
-    """Clearance (m) of the cells in the box: distance from the centre to the nearest occupied cell's
-    square, min(., cap); cells farther than m cells on both axes do not count (m >= cap / res + 0.5)."""
-    h = y1 - y0 + 1
-    w = x1 - x0 + 1 + 2 * m
-    _clearance_box(occ, x0, y0, x1, y1, m, res, cap, out, np.empty((h, w), dtype=np.int64),
-                   np.empty(h + 2 * m, dtype=np.int64), np.empty(w, dtype=np.int64), np.empty(w, dtype=np.int64))
-
-
-@njit(cache=True)
-def _clearance_box(occ, x0, y0, x1, y1, m, res, cap, out, g, col, left, right):
-    """clearance_window with its scratch arrays given (g at least (rows, cols + 2m), col rows + 2m,
-    left and right cols + 2m)."""
-    ny, nx = occ.shape
-    cx0 = max(x0 - m, 0)
-    cx1 = min(x1 + m, nx - 1)
-    ry0 = max(y0 - m, 0)
-    ry1 = min(y1 + m, ny - 1)
-    nr = ry1 - ry0 + 1
-    big = m + 1
-    for xc in range(cx0, cx1 + 1):
-        last = -big - 1
-        for r in range(nr):                       # distance to the last occupied cell below
-            if occ[ry0 + r, xc]:
-                last = r
-            col[r] = min(r - last, big)
-        last = nr + big + 1
-        for r in range(nr - 1, -1, -1):           # ... and above
-            if occ[ry0 + r, xc]:
-                last = r
-            d = min(last - r, big)
-            if d < col[r]:
-                col[r] = d
-        for y in range(y0, y1 + 1):
-            g[y - y0, xc - cx0] = col[y - ry0]
-    cap_c = cap / res
-    cap2 = cap_c * cap_c
-    w = cx1 - cx0 + 1
-    # left/right: the nearest column at or left (right) of each with an occupied cell within m rows
-    for y in range(y0, y1 + 1):
-        last = -(1 << 40)
-        for k in range(w):
-            if g[y - y0, k] <= m:
-                last = k
-            left[k] = last
-        last = 1 << 40
-        for k in range(w - 1, -1, -1):
-            if g[y - y0, k] <= m:
-                last = k
-            right[k] = last
-        for x in range(x0, x1 + 1):
-            best = cap2
-            k = x - cx0
-            d0 = min(k - left[k], right[k] - k)
-            if d0 > m:                            # nothing occupied within m columns: the cap
-                out[y, x] = cap
-                continue
-            # columns outward from the nearest one that counts; a column d away cannot beat `best`
-            # once _sq_off(d) >= best
-            for d in range(d0, m + 1):
-                if _sq_off(d) >= best:
-                    break
-                for xc in (x - d, x + d):            # (twice the same column at d = 0: harmless)
-                    if xc < cx0 or xc > cx1:
-                        continue
-                    gy = g[y - y0, xc - cx0]
-                    if gy > m:
-                        continue
-                    v = _sq_off(d) + _sq_off(gy)
-                    if v < best:
-                        best = v
-            out[y, x] = min(math.sqrt(best) * res, cap)
+# C-space and clearance: shared.gridmaps.clearance_window / clearance_tiles (distance to the nearest occupied
+# cell's square, capped), the one clearance transform of the project.
 
 
 @njit(cache=True)
@@ -648,28 +568,6 @@ def follow_next(nxt, nx, start, out):
         n += 1
         k = nxt[k]
     return n
-
-
-@njit(cache=True)
-def clearance_tiles(occ, need, done, tile, m, res, cap, out):
-    """Compute the clearance (as clearance_window) of every tile marked in `need` and not yet `done`."""
-    nty, ntx = need.shape
-    ny, nx = occ.shape
-    count = 0
-    g = np.empty((tile, tile + 2 * m), dtype=np.int64)
-    col = np.empty(tile + 2 * m, dtype=np.int64)
-    left = np.empty(tile + 2 * m, dtype=np.int64)
-    right = np.empty(tile + 2 * m, dtype=np.int64)
-    for ty in range(nty):
-        for tx in range(ntx):
-            if need[ty, tx] and not done[ty, tx]:
-                x0 = tx * tile
-                y0 = ty * tile
-                _clearance_box(occ, x0, y0, min(x0 + tile, nx) - 1, min(y0 + tile, ny) - 1, m, res, cap, out,
-                               g, col, left, right)
-                done[ty, tx] = True
-                count += 1
-    return count
 
 
 @njit(cache=True)

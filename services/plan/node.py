@@ -43,8 +43,9 @@ class PlanSettings(Settings):
     alpha: float = Field(20.0, ge=0, le=1000, description="cost per metre = 1 + alpha * P(occupied)")
     occupied_threshold: float = Field(0.6, gt=0, lt=1, description="P above this is an obstacle (C-space)")
     clearance: float = Field(0.6, ge=DEFAULT_ROBOT.radius, le=3, description="side clearance the path seeks, m")
-    margin: float = Field(0.06, ge=0, le=0.3, description="m added to the robot's radius for the configuration "
-                          "space: the margin colli keeps (§4.1), so no path leads through a gap it will not drive")
+    margin: float = Field(0.06, ge=0, le=0.3, description="m more than the robot's radius kept from mapped (not "
+                          "static) obstacles: the margin colli keeps (§4.1), so no path leads through a gap beside "
+                          "a stool it will not drive through")
     deadband: float = Field(0.02, ge=0, lt=0.5, description="changes of P below this do not re-plan")
     period: float = Field(0.25, gt=0, le=5, description="planning cycle, s")
     heartbeat_s: float = Field(1.0, gt=0, le=30, description="publish plan.path at least this often, s")
@@ -87,7 +88,8 @@ class PlanNode(Node):
         self.settings = s = settings or PlanSettings()
         self.period = s.period
         self.value_period = s.value_period
-        self.params = PlannerParams(robot_radius=DEFAULT_ROBOT.radius + s.margin, alpha=s.alpha,
+        radius = DEFAULT_ROBOT.radius
+        self.params = PlannerParams(robot_radius=radius, alpha=s.alpha, margin=s.margin,
                                     occupied_threshold=s.occupied_threshold, clearance=s.clearance,
                                     deadband=s.deadband)
         self.museum = load_museum(museum_path(s.museum))

@@ -100,7 +100,7 @@ class Scenario:
 
 
 # The Ziegler catalysts' glass case: the robot 1.8 m west-north-west of it, facing it, its goal as far beyond.
-# The planner may lead as close past the case as the robot's radius (the tightest path it allows, as in a
+# The planner may lead as close past the case as the robot's radius (no margin: the tightest path, as in a
 # crowded hall); the sensor-only DWA then cuts the corner into the glass, which neither laser nor infrared
 # sees and sonar only head-on (Figs. 14-16), and stays stuck at it.
 _CASE = next(g for g in BONN.glass_cases if g.id == "case-ziegler")
@@ -112,7 +112,7 @@ GLASS_START, GLASS_GOAL = (*(_C - 1.8 * _U), _A), (*(_C + 1.8 * _U), _A)
 @pytest.mark.parametrize("virtual", [True, False], ids=["mudwa", "sensor-only"])
 async def test_glass_case_straight_ahead(virtual):
     sc = await Scenario(GLASS_START, GLASS_GOAL, colli={"virtual_sensors": virtual},
-                        plan={"clearance": DEFAULT_ROBOT.radius}).run(25.0)
+                        plan={"clearance": DEFAULT_ROBOT.radius, "margin": 0.0}).run(25.0)
     glass = [c for c in sc.contacts if c["what"] == "glass"]
     sc.assert_commands_in_window()
     end = sc.xy()[-1]

@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from services.colli import kernels
+from services.colli.core import _layer
+from shared import gridmaps
 
 CAP = 2.5
 
@@ -195,19 +197,18 @@ def test_evaluate_grid_matches_reference():
 
 
 # ------------------------------------------------------------------------------------------------
-# squared_edt and cast_beams
+# the clearance transform (shared.gridmaps, to cell centres) and cast_beams
 
 @pytest.mark.parametrize("shape,density", [((1, 1), 1.0), ((5, 7), 0.0), ((6, 6), 1.0), ((9, 13), 0.1),
                                            ((20, 3), 0.3), ((1, 15), 0.2), ((17, 17), 0.02)])
-def test_squared_edt_matches_brute_force(shape, density):
+def test_clearance_to_cell_centres_matches_brute_force(shape, density):
     rng = np.random.default_rng(5)
     occ = rng.random(shape) < density
-    got = kernels.squared_edt(occ)
-    ref = ref_squared_edt(occ)
-    if not occ.any():
-        assert (got >= 1e19).all()
-    else:
-        assert np.array_equal(got, ref)
+    res, cap = 0.1, 0.75
+    got = np.empty(shape)
+    gridmaps.clearance_window(occ, 0, 0, shape[1] - 1, shape[0] - 1, 8, res, cap, got, False)
+    ref = np.minimum(np.sqrt(ref_squared_edt(occ)) * res, cap)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
 
 
 def _scene():
@@ -219,9 +220,7 @@ def _scene():
 
 
 def _clear(occ, res):
-    padded = np.ones((occ.shape[0] + 2, occ.shape[1] + 2), dtype=bool)
-    padded[1:-1, 1:-1] = occ
-    return np.sqrt(kernels.squared_edt(padded))[1:-1, 1:-1] * res
+    return _layer(occ, res, 5.0)[1]
 
 
 def test_cast_beams_matches_fine_marching():

@@ -398,3 +398,23 @@ def test_distances_are_kept_until_the_configuration_space_changes():
     pl.update_map(30, 27, 31, 34, np.ones((7, 1), dtype=np.float32))           # the door closes
     m2 = pl.distances(poses)
     assert pl.distance_computed > n and np.isinf(m2[0, 1])
+
+
+def test_mapped_obstacles_are_kept_the_margin_static_ones_only_the_radius():
+    """A 0.4 m gap for a 0.3 m robot (radius 0.15) in a wall: open when the wall is static; when its north
+    side is mapped (a stool the sensors saw, not in the static map), the margin (0.12 m) closes it."""
+    occ = np.zeros(GRID.shape, dtype=np.float32)
+    occ[[0, -1], :] = 1.0
+    occ[:, [0, -1]] = 1.0
+    occ[:, 30] = 1.0
+    occ[20:24, 30] = 0.0                                      # the gap: y 2.0 - 2.4
+    p = PlannerParams(robot_radius=0.15, clearance=0.3, margin=0.12)
+    walls = MotionPlanner(GRID, occ, params=p, static=occ)
+    walls.set_goals([(5.0, 2.2, 0.0)])
+    assert walls.plan(1.0, 2.2).state == "ok"
+    static = occ.copy()
+    static[24:, 30] = 0.0                                     # the static map has no north side
+    stool = MotionPlanner(GRID, occ, params=p, static=static)
+    stool.set_goals([(5.0, 2.2, 0.0)])
+    assert stool.plan(1.0, 2.2).state == "unreachable"
+    assert stool.costmap.mapped_clearance[22, 29] < 0.27
