@@ -139,16 +139,33 @@ def clearance_tiles(occ, need, done, tile, m, res, cap, out, to_square=True):
 # cell).
 # --------------------------------------------------------------------------------------------------
 
-NONE, HIT, LEFT_GRID, INSIDE = 0, 1, 2, 3     # what first_occupied found
+NONE, HIT, LEFT_GRID, INSIDE, OUTSIDE = 0, 1, 2, 3, 4     # what first_occupied found
+NO_CLEAR = np.zeros((0, 0))      # first_occupied without a clearance field: cell by cell from the start
+
+
+@njit(cache=True)
+def _edge(x, y, dx, dy, ox, oy, res, nx, ny):
+    """Where the ray from (x, y) (inside the grid) along (dx, dy) leaves the grid."""
+    t = math.inf
+    if dx > 0.0:
+        t = min(t, (ox + nx * res - x) / dx)
+    elif dx < 0.0:
+        t = min(t, (ox - x) / dx)
+    if dy > 0.0:
+        t = min(t, (oy + ny * res - y) / dy)
+    elif dy < 0.0:
+        t = min(t, (oy - y) / dy)
+    return t
 
 
 @njit(cache=True)
 def first_occupied(occ, ox, oy, res, x, y, dx, dy, max_range, clear):
     """The first occupied cell along the ray from (x, y) in the unit direction (dx, dy), up to max_range:
     (what, t_in, t_out) with what NONE (nothing within max_range; t_in = max_range), HIT (the ray enters
-    it at t_in and leaves it at t_out), LEFT_GRID (at t_in, outside the grid from there on) or INSIDE
-    (the ray starts in an occupied cell or outside the grid; t_in = 0). `clear` (same shape as occ, or
-    (0, 0)): a clearance field (m, to the nearest occupied centre) to jump through free space."""
+    it at t_in and leaves it at t_out), LEFT_GRID (at t_in, outside the grid from there on), INSIDE (the
+    ray starts in an occupied cell; t_in = 0) or OUTSIDE (it starts outside the grid; t_in = 0). `clear`
+    (same shape as occ, or NO_CLEAR): a clearance field (m, to the nearest occupied centre) to jump through
+    free space."""
     ny, nx = occ.shape
     sq2 = math.sqrt(2.0)
     skip = clear.shape[0] == ny and clear.shape[1] == nx
@@ -158,8 +175,8 @@ def first_occupied(occ, ox, oy, res, x, y, dx, dy, max_range, clear):
         py = y + t0 * dy
         ix = int(math.floor((px - ox) / res))
         iy = int(math.floor((py - oy) / res))
-        if ix < 0 or iy < 0 or ix >= nx or iy >= ny:
-            return (INSIDE, 0.0, 0.0) if t0 == 0.0 else (LEFT_GRID, t0, t0)
+        if ix < 0 or iy < 0 or ix >= nx or iy >= ny:          # (after a jump: round-off at the edge)
+            return (OUTSIDE, 0.0, 0.0) if t0 == 0.0 else (LEFT_GRID, t0, t0)
         if occ[iy, ix]:
             return (INSIDE, 0.0, 0.0) if t0 == 0.0 else (HIT, t0, t0)
         if not skip:
@@ -168,7 +185,11 @@ def first_occupied(occ, ox, oy, res, x, y, dx, dy, max_range, clear):
         if s <= 0.5 * res:
             break
         t0 += s
-        if t0 >= max_range:
+        # a jump past the grid's edge (nothing occupied on the way): it leaves the grid at the edge
+        t_edge = _edge(x, y, dx, dy, ox, oy, res, nx, ny)
+        if t_edge <= t0 or t0 >= max_range:
+            if t_edge < max_range and t_edge <= t0:
+                return LEFT_GRID, t_edge, t_edge
             return NONE, max_range, max_range
     step_x = 1 if dx > 0 else -1
     step_y = 1 if dy > 0 else -1

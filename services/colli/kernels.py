@@ -248,7 +248,7 @@ def _cast(occ, clear, x0, y0, res, ox, oy, dx, dy, max_range):
     beyond the grid; the grid's rim counts as occupied): shared.gridmaps.first_occupied, jumping through
     free space by `clear`."""
     what, t_in, _ = first_occupied(occ, x0, y0, res, ox, oy, dx, dy, max_range, clear)
-    return min(t_in, max_range)
+    return min(t_in, max_range)       # INSIDE and OUTSIDE: 0
 
 
 @njit(**JIT)

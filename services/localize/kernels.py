@@ -12,6 +12,8 @@ import numba
 import numpy as np
 from numba import prange
 
+from shared.gridmaps import HIT, INSIDE, NO_CLEAR, first_occupied
+
 JIT = {"cache": True, "nogil": True}
 PARALLEL = {"cache": True, "nogil": True, "parallel": True}
 PARALLEL_MIN = 4096          # below this many states a parallel loop costs more than it saves
@@ -36,49 +38,16 @@ def normal_cdf(x: np.ndarray) -> np.ndarray:
 
 @numba.njit(**JIT)
 def _cast(solid, ox, oy, res, x, y, dx, dy, max_range):
-    """Distance along (dx, dy) from (x, y) to the surface in the first solid cell of `solid` (grid
-    traversal), capped at max_range."""
-    ny, nx = solid.shape
-    fx = (x - ox) / res
-    fy = (y - oy) / res
-    ix = int(math.floor(fx))
-    iy = int(math.floor(fy))
-    if ix < 0 or iy < 0 or ix >= nx or iy >= ny:
-        return max_range
-    if solid[iy, ix]:
+    """Distance along (dx, dy) from (x, y) to the surface in the first solid cell of `solid` (the shared grid
+    traversal, shared.gridmaps.first_occupied), capped at max_range; max_range from outside the grid."""
+    what, t_in, t_out = first_occupied(solid, ox, oy, res, x, y, dx, dy, max_range, NO_CLEAR)
+    if what == INSIDE:
         return 0.0
-    step_x = 1 if dx > 0 else -1
-    step_y = 1 if dy > 0 else -1
-    big = 1e30
-    if dx != 0.0:
-        t_max_x = ((ix + (1 if dx > 0 else 0)) * res + ox - x) / dx
-        t_dx = res / abs(dx)
-    else:
-        t_max_x = big
-        t_dx = big
-    if dy != 0.0:
-        t_max_y = ((iy + (1 if dy > 0 else 0)) * res + oy - y) / dy
-        t_dy = res / abs(dy)
-    else:
-        t_max_y = big
-        t_dy = big
-    while True:
-        if t_max_x < t_max_y:
-            t = t_max_x
-            ix += step_x
-            t_max_x += t_dx
-        else:
-            t = t_max_y
-            iy += step_y
-            t_max_y += t_dy
-        if t >= max_range:
-            return max_range
-        if ix < 0 or iy < 0 or ix >= nx or iy >= ny:
-            return max_range
-        if solid[iy, ix]:
-            # the raster marks every cell the outline passes through, so the surface lies somewhere in
-            # this cell: the middle of the ray's way through it is the unbiased guess
-            return min(0.5 * (t + min(t_max_x, t_max_y)), max_range)
+    if what == HIT:
+        # the raster marks every cell the outline passes through, so the surface lies somewhere in
+        # this cell: the middle of the ray's way through it is the unbiased guess
+        return min(0.5 * (t_in + t_out), max_range)
+    return max_range
 
 
 @numba.njit(**PARALLEL)
