@@ -24,6 +24,7 @@ import numpy as np
 from services.map import kernels
 from services.map.interpretation import InverseSensorModel, RingGeometry, encode_cells
 from shared.geometry import GridSpec, compose, relative
+from shared.gridmaps import clearance_window
 from shared.history import PoseEstimate, PoseHistory  # noqa: F401  (re-exported for the map's users)
 
 
@@ -172,18 +173,16 @@ def changed_region(new: np.ndarray, old: np.ndarray, eps: float) -> Region | Non
 
 
 def dilate(mask: np.ndarray, radius_cells: int) -> np.ndarray:
-    """`mask` grown by a disc of `radius_cells` (one shifted OR per offset of the disc)."""
-    m = np.asarray(mask, dtype=bool)
-    out = m.copy()
-    ny, nx = m.shape
+    """`mask` grown by a disc of `radius_cells`: the cells whose centre lies within radius_cells (in cells) of
+    a True cell's centre (shared.gridmaps' clearance transform, to cell centres)."""
+    m = np.ascontiguousarray(mask, dtype=np.bool_)
     r = int(radius_cells)
-    for dy in range(-r, r + 1):
-        for dx in range(-r, r + 1):
-            if (dx or dy) and dx * dx + dy * dy <= r * r:
-                ys, yd = (slice(0, ny - dy), slice(dy, ny)) if dy >= 0 else (slice(-dy, ny), slice(0, ny + dy))
-                xs, xd = (slice(0, nx - dx), slice(dx, nx)) if dx >= 0 else (slice(-dx, nx), slice(0, nx + dx))
-                out[yd, xd] |= m[ys, xs]
-    return out
+    if r <= 0 or not m.any():
+        return m.copy()
+    ny, nx = m.shape
+    clear = np.empty(m.shape)
+    clearance_window(m, 0, 0, nx - 1, ny - 1, r + 2, 1.0, r + 1.0, clear, False)
+    return clear <= r + 1e-9
 
 
 def unexplained_readings(explains: np.ndarray, grid: GridSpec, pose: tuple[float, float, float],

@@ -128,7 +128,7 @@ class PlannerParams:
     escape_radius: float = 0.45        # m; a robot inside the C-space obstacle plans from the nearest free cell
     near_field: float = 1.2            # m; mapped (non-CAD) obstacles this close cannot enclose the robot
     max_reset_fraction: float = 0.1    # a selective reset larger than this part of the grid starts over instead
-    smooth_near: float = 4.0           # m of the path from the robot that the post-processing pushes for clearance
+    smooth_near: float = 2.0           # m of the path from the robot that the post-processing pushes for clearance
     clearance_cost: float = 1.0        # per metre more at the robot's radius from an obstacle, none at `clearance`
     margin: float = 0.0                # m more than the radius kept from mapped (not static) obstacles: colli's margin
 
@@ -831,6 +831,8 @@ class QueryPlanner:
         self.params = params or PlannerParams()
         self._shape: tuple[int, int] | None = None
         self.settled = 0
+        self._goal_key: tuple | None = None
+        self._goal_cells: tuple | None = None
 
     def _scratch(self, shape: tuple[int, int]) -> None:
         if self._shape != shape:
@@ -840,9 +842,9 @@ class QueryPlanner:
             self._gen = 0
             self._V = np.empty(n, dtype=np.float64)
             self._key = np.empty(n, dtype=np.float64)
-            self._nxt = np.empty(n, dtype=np.int64)
-            self._heap = np.empty(n, dtype=np.int64)
-            self._pos = np.empty(n, dtype=np.int64)
+            self._nxt = np.empty(n, dtype=np.int32)
+            self._heap = np.empty(n, dtype=np.int32)
+            self._pos = np.empty(n, dtype=np.int32)
             self._clear = np.zeros(shape, dtype=np.float64)
             self._done: np.ndarray | None = None
             self._tile = 0
@@ -869,12 +871,18 @@ class QueryPlanner:
         sx, sy = math.floor((x - ox) / res), math.floor((y - oy) / res)
         if not (0 <= sx < grid.nx and 0 <= sy < grid.ny):
             raise OutsideMap(f"start ({x:.2f}, {y:.2f}) lies outside the map")
-        cells = []
-        for k, (gx, gy) in enumerate(goals):
-            ix, iy = math.floor((float(gx) - ox) / res), math.floor((float(gy) - oy) / res)
-            if not (0 <= ix < grid.nx and 0 <= iy < grid.ny):
-                raise OutsideMap(f"goal {k} ({gx:.2f}, {gy:.2f}) lies outside the map")
-            cells.append((ix, iy))
+        key = (tuple(goals), ox, oy, res, grid.nx, grid.ny)
+        if key != self._goal_key:                  # the goals' cells, kept while the goals and grid stay
+            cells = []
+            for k, (gx, gy) in enumerate(goals):
+                ix, iy = math.floor((float(gx) - ox) / res), math.floor((float(gy) - oy) / res)
+                if not (0 <= ix < grid.nx and 0 <= iy < grid.ny):
+                    raise OutsideMap(f"goal {k} ({gx:.2f}, {gy:.2f}) lies outside the map")
+                cells.append((ix, iy))
+            self._goal_key = key
+            self._goal_cells = (cells, np.array(cells, dtype=np.int64),
+                                np.array([(float(gx), float(gy)) for gx, gy in goals]))
+        cells, cells_arr, goal_xy = self._goal_cells
         self._scratch(grid.shape)
         p = self.params
         cap = p.clearance + res
@@ -894,11 +902,10 @@ class QueryPlanner:
             clear, done, fresh = self._clear, self._done, True
         if self._cells is None or len(self._cells) < 1024:
             self._cells = np.empty((4096, 2), dtype=np.int64)
-        goal_xy = np.array([(float(gx), float(gy)) for gx, gy in goals])
         stride = max(1, int(round(SMOOTH_SPACING / res)))
         for _ in range(3):
             cost, n, npts, self.settled = kernels.query(
-                c, occupied, np.array(cells, dtype=np.int64), sx, sy, x, y, goal_xy, res, ox, oy, self._stamp,
+                c, occupied, cells_arr, sx, sy, x, y, goal_xy, res, ox, oy, self._stamp,
                 self._gen, self._V, self._nxt, self._key, self._heap, self._pos, clear, done, fresh, tile, reach,
                 cap, p.clearance, stride, p.path_spacing, near, self._cells, self._pts)
             if not math.isfinite(cost):

@@ -414,7 +414,7 @@ def path_cost(pts, cost_per_m, ox, oy, res):
 # clearance field computed by tiles where the smoothing reads it.
 # --------------------------------------------------------------------------------------------------
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _heap_up(heap, pos, key, i):
     n = heap[i]
     k = key[n]
@@ -430,7 +430,7 @@ def _heap_up(heap, pos, key, i):
     pos[n] = i
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _heap_down(heap, pos, key, i, size):
     n = heap[i]
     k = key[n]
@@ -592,6 +592,64 @@ HALO = 6     # cells round the path whose clearance the post-processing computes
 
 
 @njit(cache=True)
+def _chord_ok(pts, cum, i, j, c, ox, oy, res):
+    """The straight chord from point i to point j crosses no impassable cell and costs no more than the
+    polyline between them (cum: its cumulative segment costs)."""
+    m, cost = segment_scan(c, c, ox, oy, res, pts[i, 0], pts[i, 1], pts[j, 0], pts[j, 1], -INF)
+    return m != -1.0 and cost <= (cum[j] - cum[i]) * (1.0 + 1e-12) + 1e-15
+
+
+@njit(cache=True)
+def pull_by_cost(pts, c, ox, oy, res):
+    """The string pulled over a polyline by the cost guard alone: from each kept point the farthest later
+    point (found by doubling, then bisection: about log(k) chords of k cells each) whose chord is passable
+    and no dearer than the points it replaces. Never dearer than the polyline."""
+    n = pts.shape[0]
+    cum = np.zeros(n)
+    for k in range(1, n):
+        cum[k] = cum[k - 1] + segment_cost(c, ox, oy, res, pts[k - 1, 0], pts[k - 1, 1], pts[k, 0], pts[k, 1])
+    keep = np.zeros(n, dtype=np.bool_)
+    keep[0] = True
+    keep[n - 1] = True
+    i = 0
+    while i < n - 1:
+        best = i + 1
+        bad = -1
+        step = 2
+        while best < n - 1:
+            j = min(i + step, n - 1)
+            if _chord_ok(pts, cum, i, j, c, ox, oy, res):
+                best = j
+                step *= 2
+            else:
+                bad = j
+                break
+        if bad > 0:
+            lo, hi = best, bad
+            while hi - lo > 1:
+                mid = (lo + hi) // 2
+                if _chord_ok(pts, cum, i, mid, c, ox, oy, res):
+                    lo = mid
+                else:
+                    hi = mid
+            best = lo
+        keep[best] = True
+        i = best
+    m = 0
+    for k in range(n):
+        if keep[k]:
+            m += 1
+    out = np.empty((m, 2))
+    m = 0
+    for k in range(n):
+        if keep[k]:
+            out[m, 0] = pts[k, 0]
+            out[m, 1] = pts[k, 1]
+            m += 1
+    return out
+
+
+@njit(cache=True)
 def _smooth_part(pts, c, clearance, ox, oy, res, want, stride):
     """Push (when want > 0) and pull the string over a polyline of descent cell centres, keeping it no
     dearer than the polyline (core.smooth_cells documents the rule); want < 0: the string is pulled by
@@ -600,6 +658,11 @@ def _smooth_part(pts, c, clearance, ox, oy, res, want, stride):
     if npt <= 2:
         return pts
     budget = path_cost(pts, c, ox, oy, res)
+    if want < 0.0:
+        kept = pull_by_cost(pts, c, ox, oy, res)
+        if path_cost(kept, c, ox, oy, res) <= budget * (1.0 + 1e-9):
+            return kept
+        return pts
     look_full = int(math.ceil(1.0 / res)) + 2
     if stride > 1 and npt > 2 * stride:
         ns = (npt - 2) // stride + 2

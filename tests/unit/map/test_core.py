@@ -348,3 +348,24 @@ def test_unexplained_readings_are_echoes_no_cad_solid_explains():
     narrow = unexplained_readings(explains, grid, (3.3, 2.5, 0.0), np.array([math.pi / 2]), np.array([0.5]),
                                   range_max=8.0, half_cone=math.radians(7.5), rays=5, rim=0.26)
     assert narrow.tolist() == [True]
+
+
+def test_dilate_is_the_disc_of_cell_centres():
+    """dilate (through the shared clearance transform) equals the union of the mask shifted by every offset
+    of the disc dx^2 + dy^2 <= r^2."""
+    from services.map.core import dilate
+
+    rng = np.random.default_rng(4)
+    for r in (1, 2, 3):
+        mask = rng.random((23, 31)) < 0.03
+        ref = mask.copy()
+        ny, nx = mask.shape
+        for dy in range(-r, r + 1):
+            for dx in range(-r, r + 1):
+                if dx * dx + dy * dy <= r * r:
+                    ys, xs = np.nonzero(mask)
+                    yy, xx = ys + dy, xs + dx
+                    ok = (yy >= 0) & (yy < ny) & (xx >= 0) & (xx < nx)
+                    ref[yy[ok], xx[ok]] = True
+        np.testing.assert_array_equal(dilate(mask, r), ref)
+    assert not dilate(np.zeros((4, 4), dtype=bool), 2).any()
