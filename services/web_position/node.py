@@ -3,7 +3,9 @@ every 0.3 s (plus an event at once when the robot reaches or leaves an exhibit);
 requests on tasks.request and the kiosk's button presses on hw.buttons; keeps the forum.
 
 Inputs: localize.belief (never the simulator's truth), plan.path, detection.people, tasks.state,
-interaction.state, hw.speaker, colli.state and map.boundary (the operator page), web.forum.
+interaction.state, hw.speaker, colli.state, map.boundary, map.obstacles.reply and router.link (the operator
+page), web.forum. The operator's obstacle-server and link commands go out on map.obstacles.cmd and
+router.cmd (the bus, never another service's HTTP).
 """
 
 from __future__ import annotations
@@ -41,6 +43,10 @@ from shared.messages import (
     DetectedPeople,
     ForumPost,
     InteractionState,
+    LinkCommand,
+    LinkState,
+    ObstacleCommand,
+    ObstacleState,
     PlanPath,
     SpeakerState,
     TasksState,
@@ -58,6 +64,11 @@ class WebPositionSettings(Settings):
     side: Literal["onboard", "offboard"] = "offboard"
     period: float = Field(0.3, gt=0.01, le=10, description="live feed period, wall seconds (§5.2: 0.3 s)")
     fanout: Literal["latest_slot", "naive"] = Field("latest_slot", description="naive: the bench's baseline")
+    raw_frames: bool = Field(True, description="write each update's one pre-built frame straight to the sockets "
+                             "(False: every send through ASGI)")
+    chunk: int = Field(500, ge=1, le=200_000, description="a state goes out to this many viewers per turn of "
+                       "the loop (an event waits for one slice at most)")
+    max_buffer_kb: int = Field(256, ge=1, le=65_536, description="a viewer with more unsent KiB skips states")
     drop_after_s: float = Field(10.0, gt=0, le=300, description="a client whose send hangs this long is dropped")
     max_clients: int = Field(20_000, ge=1, le=200_000)
     ws_per_client: int = Field(100, ge=1, le=200_000, description="live connections one address may hold")
@@ -74,7 +85,7 @@ class WebPositionSettings(Settings):
     demo_button_every_s: float = Field(90.0, gt=0, le=3600, description="mean time between demo button presses")
     demo_start_s: float = Field(3.0, ge=0, le=600, description="first demo request after this, s")
     pic_server_url: str = Field("", description="default RHINO_URL_PIC_SERVER or http://127.0.0.1:8717")
-    map_url: str = Field("", description="default RHINO_URL_MAP or http://127.0.0.1:8711")
+    command_timeout_s: float = Field(3.0, gt=0, le=60, description="wait this long for the map's answer, s")
     self_url: str = Field("", description="where the demo's web users reach this service (RHINO_URL_WEB_POSITION)")
     speech: bool = Field(True, description="record the robot's speech with espeak-ng for the kiosk page")
 
@@ -97,7 +108,7 @@ class WebPositionNode(Node):
         self.museum = load_museum(museum_path(s.museum))
         self.exhibits = exhibit_index(self.museum)
         fan = NaiveFanout if s.fanout == "naive" else Fanout
-        self.fanout: Fanout = fan(s.drop_after_s, s.max_clients, s.ws_per_client)
+        self.fanout: Fanout = fan(s.drop_after_s, s.max_clients, s.ws_per_client, s.max_buffer_kb * 1024)
         self.belief: Belief | None = None
         self.path: PlanPath | None = None
         self.path_points: list[list[float]] = []
@@ -107,6 +118,8 @@ class WebPositionNode(Node):
         self.speaker: SpeakerState | None = None
         self.colli: ColliState | None = None
         self.boundary: BoundaryUpdate | None = None
+        self.link: LinkState | None = None
+        self._answers: dict[str, asyncio.Future] = {}     # map.obstacles.cmd id -> its map.obstacles.reply answer
         self.awaiting = Awaiting()
         self.forum = Forum()
         self.seq = 0
@@ -164,6 +177,33 @@ class WebPositionNode(Node):
     def on_boundary(self, msg: BoundaryUpdate) -> None:
         self.boundary = msg
 
+    @on("router.link", latest_only=True, start="latest")
+    def on_link(self, msg: LinkState) -> None:
+        self.link = msg
+
+    @on("map.obstacles.reply")
+    def on_obstacles(self, msg: ObstacleState) -> None:
+        fut = self._answers.pop(msg.command_id, None)
+        if fut is not None and not fut.done():
+            fut.set_result(msg)
+
+    async def obstacle_command(self, cmd: ObstacleCommand) -> ObstacleState | None:
+        """Send the operator's command to the obstacle-server (map) over the bus; its answer, or None if none
+        came within `command_timeout_s`."""
+        fut = asyncio.get_running_loop().create_future()
+        self._answers[cmd.id] = fut
+        try:
+            await self.publish("map.obstacles.cmd", cmd, maxlen=200)
+            return await asyncio.wait_for(fut, self.settings.command_timeout_s)
+        except TimeoutError:
+            return None
+        finally:
+            self._answers.pop(cmd.id, None)
+
+    async def link_command(self, cmd: LinkCommand) -> None:
+        """The operator's link command for the router (it reads router.cmd off board; nothing crosses)."""
+        await self.publish("router.cmd", cmd, maxlen=200)
+
     @on("web.forum", start="all")
     def on_forum(self, msg: ForumPost) -> None:
         self.forum.add({"post_id": msg.post_id, "parent": msg.parent, "author": msg.author, "title": msg.title,
@@ -209,7 +249,7 @@ class WebPositionNode(Node):
         if isinstance(self.fanout, NaiveFanout):
             await self.fanout.broadcast_state(st)
         else:
-            self.fanout.broadcast(json.dumps(st, separators=(",", ":")))
+            await self.fanout.broadcast_state(json.dumps(st, separators=(",", ":")), self.settings.chunk)
 
     async def _naive_send(self, frame: str) -> None:
         for c in list(self.fanout.clients):
@@ -252,7 +292,9 @@ class WebPositionNode(Node):
             self.fanout.remove(c)
 
     def figures(self) -> dict:
-        return {"clients": len(self.fanout), "fanout": self.fanout.name, **self.fanout.counts, **self.counts,
+        f = self.fanout
+        return {"clients": len(f), "fanout": f.name, **f.counts, **self.counts,
+                "fanout_cpu_us_per_client": round(1e6 * f.cpu_s / f.handled, 3) if f.handled else None,
                 "seq": self.seq, "forum": len(self.forum.posts), "awaiting": len(self.awaiting.requests)}
 
 
