@@ -5,27 +5,14 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import Depends, FastAPI
-from pydantic import BaseModel, ConfigDict, Field
 
 from services.router.core import LinkError
 from services.router.node import SETTINGS, RouterNode, RouterSettings, make_node
 from shared.errors import InvalidInput
-from shared.service import Flag, Real, create_service, get_node, load_settings_or_exit
+from shared.link import LinkChange
+from shared.service import create_service, get_node, load_settings_or_exit
 
 RouterDep = Annotated[RouterNode, Depends(get_node)]
-
-
-class LinkChange(BaseModel):
-    """What the operator may change; fields left out stay as they are."""
-
-    model_config = ConfigDict(extra="forbid")
-    bandwidth_bps: Real | None = Field(None, ge=1e3, le=1e10, description="bit/s")
-    latency_s: Real | None = Field(None, ge=0, le=60, description="one-way latency, s")
-    jitter_s: Real | None = Field(None, ge=0, le=60, description="extra random latency up to this, s")
-    loss: Real | None = Field(None, ge=0, le=0.99, description="probability a packet is lost")
-    outage: Flag | None = Field(None, description="true: the link goes down now; false: it comes back")
-    outage_s: Real | None = Field(None, gt=0, le=86_400, description="with outage=true: how long, s (else until "
-                                                                       "outage=false)")
 
 
 def routes(app: FastAPI) -> None:
@@ -40,8 +27,7 @@ def routes(app: FastAPI) -> None:
     async def set_link(change: LinkChange, node: RouterDep) -> dict:
         """Change bandwidth, latency, jitter or loss; start (`outage`: true, optionally for `outage_s`) or
         stop (`outage`: false) an outage. 422 on negative or absurd values."""
-        if change.outage_s is not None and change.outage is not True:
-            raise InvalidInput("outage_s: expected only with outage=true", field="outage_s")
+        change.check()
         params = {k: v for k, v in change.model_dump().items()
                   if k in ("bandwidth_bps", "latency_s", "jitter_s", "loss") and v is not None}
         try:

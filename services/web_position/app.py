@@ -40,6 +40,7 @@ from services.web_position.core import (
 from services.web_position.fanout import Client, ClientGone
 from services.web_position.node import SETTINGS, WebPositionNode, WebPositionSettings, make_node
 from shared.errors import Conflict, InvalidInput, NotFound, NotReady
+from shared.link import LinkChange
 from shared.messages import (
     BUTTON_COLOURS,
     ButtonPress,
@@ -50,7 +51,7 @@ from shared.messages import (
     VelocityCommand,
 )
 from shared.museum import museum_to_json
-from shared.service import Flag, Real, create_service, get_node, load_settings_or_exit
+from shared.service import Real, create_service, get_node, load_settings_or_exit
 
 ROOT = Path(__file__).resolve().parents[2]
 FRONTEND = ROOT / "frontend"
@@ -187,18 +188,6 @@ class DriveIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     v: Real = Field(ge=-DRIVE_V_MAX, le=DRIVE_V_MAX, allow_inf_nan=False)
     w: Real = Field(ge=-DRIVE_W_MAX, le=DRIVE_W_MAX, allow_inf_nan=False)
-
-
-class LinkChangeIn(BaseModel):
-    """What the operator may change on the radio link; fields left out stay as they are (router.cmd)."""
-
-    model_config = ConfigDict(extra="forbid")
-    bandwidth_bps: Real | None = Field(None, ge=1e3, le=1e10, description="bit/s")
-    latency_s: Real | None = Field(None, ge=0, le=60, description="one-way latency, s")
-    jitter_s: Real | None = Field(None, ge=0, le=60, description="extra random latency up to this, s")
-    loss: Real | None = Field(None, ge=0, le=0.99, description="probability a packet is lost")
-    outage: Flag | None = Field(None, description="true: the link goes down now; false: it comes back")
-    outage_s: Real | None = Field(None, gt=0, le=86_400, description="with outage=true: how long, s")
 
 
 class PolygonIn(BaseModel):
@@ -517,12 +506,11 @@ def routes(app: FastAPI) -> None:
         return {**msg.model_dump(mode="json"), "received_age_s": round(max(0.0, node.clock.now() - msg.t), 3)}
 
     @app.post("/api/operator/link", tags=["operator"], status_code=202, dependencies=[OperatorDep])
-    async def post_link(body: LinkChangeIn, node: WebDep) -> JSONResponse:
+    async def post_link(body: LinkChange, node: WebDep) -> JSONResponse:
         """Change the link's bandwidth, latency, jitter or loss, or start (`outage`: true, optionally for
         `outage_s`) or stop (`outage`: false) an outage: a router.cmd the router obeys (202; router.link then
         names the command in `last_command`)."""
-        if body.outage_s is not None and body.outage is not True:
-            raise InvalidInput("outage_s: expected only with outage=true", field="outage_s")
+        body.check()
         fields = body.model_dump(exclude_none=True)
         if not fields:
             raise InvalidInput("expected at least one of bandwidth_bps, latency_s, jitter_s, loss, outage")
