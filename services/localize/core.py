@@ -72,7 +72,9 @@ class LocalizerConfig:
     monitor_long_prob: float = 0.9
     monitor_fraction: float = 0.3
     monitor_scans: int = 6
-    people_radius: float = 0.45      # m: a reading ending this close to a tracked person's centre is the person
+    global_sample: int = 0           # > 0: a global start samples this many states per scan (a bounded update)
+    global_sample_scans: int = 20    # ... for this many scans (the belief is uniform but for what they found)
+    people_radius: float = 0.6       # m: a reading ending this close to a tracked person's centre is the person
     people_max_fraction: float = 0.5  # people may take at most this fraction of a scan's candidate readings
 
 
@@ -223,17 +225,54 @@ class MarkovLocalizer:
 
     # --- initialisation (§3.1.1) --------------------------------------------------------------------
     def reset_global(self) -> None:
-        """Uniform over free space: the robot does not know where it is."""
+        """Uniform over free space: the robot does not know where it is.
+
+        With `global_sample` set (and a grid larger than it), no state is listed: every state holds the
+        floor 1/N, and each of the next `global_sample_scans` scans lists a fresh random sample of that
+        many states (sampled_search), so that each update costs a bounded tracking update, not one over
+        the whole grid (§3.1.5's selective update applied to the start as well)."""
         n = self.grid.n_states
-        self.states = self._all
-        self.p = np.full(n, 1.0 / n)
-        self.off = None
-        self.floor = 0.0
-        self.uniform = True
         self.monitor.reset()
         self._searching = 0
         self._carried = None
         self._exploring = self.config.explore_scans
+        self._fresh = None
+        self.off = None
+        k = self.config.global_sample
+        if 0 < k < n // 4:
+            self.states = np.zeros(0, dtype=np.int64)
+            self.p = np.zeros(0)
+            self.floor = 1.0 / n
+            self.uniform = False
+            self._global_search = self.config.global_sample_scans
+            self._draw_search_sample()
+            self._fresh = None
+            return
+        self._global_search = 0
+        self.states = self._all
+        self.p = np.full(n, 1.0 / n)
+        self.floor = 0.0
+        self.uniform = True
+
+    @property
+    def searching(self) -> int:
+        """Scans left of a sampled global start (0: none under way)."""
+        return self._global_search
+
+    def _draw_search_sample(self) -> None:
+        """List a fresh uniform sample of `global_sample` unlisted states at the floor's value (the belief is
+        unchanged): the scan about to be incorporated weighs them, and their mean likelihood stands for that
+        of every unlisted state (an unbiased estimate), so mass flows from the floor to the states that fit."""
+        n = self.grid.n_states
+        draw = np.unique(self.rng.integers(0, n, self.config.global_sample))
+        if len(self.states):
+            draw = draw[~np.isin(draw, self.states, assume_unique=True)]
+        states = np.concatenate([self.states, draw])
+        p = np.concatenate([self.p, np.full(len(draw), self.floor)])
+        off = np.concatenate([self._offsets(), np.zeros((len(draw), 3))])
+        order = np.argsort(states)
+        self.states, self.p, self.off = states[order], p[order], off[order]
+        self._fresh = np.isin(self.states, draw, assume_unique=True)
 
     def reset_pose(self, x: float, y: float, theta: float) -> None:
         """A Dirac at the state containing the pose (eq. 3); OutsideMap if the pose is not in free space."""
@@ -248,6 +287,8 @@ class MarkovLocalizer:
         self._searching = 0
         self._carried = None
         self._exploring = 0
+        self._global_search = 0
+        self._fresh = None
 
     def inject(self, mass: float, k: int | None = None, near: bool = True) -> bool:
         """P <- (1 - mass) P + mass / N: re-open the state space for the scans to search (recovery, §3.1.6).
@@ -347,6 +388,8 @@ class MarkovLocalizer:
         tx, ty = (dx / trans, dy / trans) if trans > 1e-9 else (1.0, 0.0)
         off = self._offsets()
         excess = self.p - self.floor
+        if not len(excess) or float(excess.max()) <= 0.0:
+            return True                      # nothing above the uniform floor: a uniform belief stays uniform
         per_state = len(nodes_t) * len(nodes_l) * len(nodes_r)
         n = len(self.states)
         cap = self.config.motion_states
@@ -433,7 +476,10 @@ class MarkovLocalizer:
         cfg = self.config
         zbins = setup.tables.measured_bins(r, min(range_max, setup.model.max_range))
         dir_idx = setup.dir_index(self.grid, a)
-        global_mode = len(self.states) > cfg.global_states
+        sampled = self._global_search > 0
+        if sampled:
+            self._draw_search_sample()
+        global_mode = sampled or len(self.states) > cfg.global_states
         candidates = np.zeros(nb, dtype=np.bool_)
         if global_mode:
             step = max(1, int(math.ceil(nb / max(1, cfg.global_beams))))
@@ -476,6 +522,9 @@ class MarkovLocalizer:
                                 ll)
         self._last = (setup, zbins, dir_idx, beams, weight)
         reinit = not self._posterior(ll, weight)
+        if sampled:
+            self._global_search -= 1
+            self._fresh = None
         relocalize = False
         if not reinit and ss is not None and cfg.relocalize and not global_mode:
             relocalize = self.monitor.observe(stats, probe)
@@ -511,7 +560,17 @@ class MarkovLocalizer:
         """P <- α P(o | ξ) P over the listed states (the floor is not updated); False if it degenerated."""
         m, total = kernels.posterior(self.p, loglik, weight, self.uniform)
         mass = 1.0 - self.floor * self.n_inactive
-        if not (math.isfinite(m) and total > 0 and math.isfinite(total)) or mass <= 0:
+        if not (math.isfinite(m) and total > 0 and math.isfinite(total)):
+            self.reset_global()
+            return False
+        if self._fresh is not None and self._fresh.any():
+            # a sampled global start: the unlisted states are weighed by the fresh sample's mean (each held
+            # the floor, as every unlisted state does), so the floor gives up mass to the states that fit
+            rest = loglik[self._fresh].mean() * self.n_inactive
+            loglik *= 1.0 / (total + rest)
+            self._keep(self.states, loglik, self.off)
+            return True
+        if mass <= 0:
             self.reset_global()
             return False
         loglik *= mass / total
@@ -534,6 +593,14 @@ class MarkovLocalizer:
             if float(p[top].sum()) < 0.5:
                 return BeamStats(nan, nan.copy(), nan.copy(), nan.copy(), is_max), None
             states, p = states[top], p[top]
+        if len(states) > 256:
+            # the states holding all but 0.1 % of the mass: the statistics are expectations under P, and the
+            # states at a trace of mass (those exploring, §3.1.6) change them by no more than that
+            order = np.argsort(-p, kind="stable")
+            cum = np.cumsum(p[order])
+            k = min(len(p), int(np.searchsorted(cum, 0.999 * cum[-1])) + 1)
+            if k < len(p):
+                states, p = states[order[:k]], p[order[:k]]
         p = p / p.sum()
         beams = np.flatnonzero(candidates)
         acc = kernels.beam_stats(states, p, self.grid.n_theta, setup.dist, dir_idx[:, beams], zbins[beams],

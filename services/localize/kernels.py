@@ -14,7 +14,8 @@ from numba import prange
 
 JIT = {"cache": True, "nogil": True}
 PARALLEL = {"cache": True, "nogil": True, "parallel": True}
-PARALLEL_MIN = 4096          # below this many states a parallel loop costs more than it saves
+PARALLEL_MIN = 200_000       # below this many states a parallel loop costs more than it saves (its barriers
+#                              take milliseconds once the 2 cores are shared with the rest of the system)
 
 
 # --------------------------------------------------------------------------------------------------

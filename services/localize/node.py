@@ -54,6 +54,9 @@ class LocalizeSettings(Settings):
                                description="exponent on each beam's likelihood (neighbouring beams are correlated)")
     global_beams: int = Field(60, ge=4, le=3600, description="beams a global (every-state) update uses")
     global_states: int = Field(200_000, ge=1000, description="more listed states than this: a global update")
+    global_sample: int = Field(0, ge=0, le=10_000_000,
+                               description="> 0: a global start samples this many states per scan (bounded updates)")
+    global_sample_scans: int = Field(20, ge=1, le=1000, description="... for this many scans")
     hypotheses: int = Field(500, ge=1, le=20_000,
                             description="at most this many weighted pose hypotheses in localize.belief")
     hypothesis_mass: float = Field(0.99, gt=0.0, le=1.0,
@@ -82,7 +85,7 @@ class LocalizeSettings(Settings):
     max_lag_s: float = Field(0.25, gt=0.0, le=10.0, description="behind by more than this: use fewer beams")
     max_stride: int = Field(8, ge=1, le=64)
     people: bool = Field(True, description="readings ending on a tracked person are not incorporated (§3.1.6)")
-    people_radius: float = Field(0.45, ge=0.1, le=2.0, description="a reading ending this close to a person is one")
+    people_radius: float = Field(0.6, ge=0.1, le=2.0, description="a reading ending this close to a person is one")
 
     @field_validator("angular_resolution_deg")
     @classmethod
@@ -112,7 +115,8 @@ class LocalizeSettings(Settings):
                                inject_states=self.inject_states, inject_repeat=self.inject_repeat,
                                motion_states=self.motion_states, explore_states=self.explore_states,
                                monitor_fraction=self.monitor_fraction, monitor_scans=self.monitor_scans,
-                               people_radius=self.people_radius)
+                               people_radius=self.people_radius, global_sample=self.global_sample,
+                               global_sample_scans=self.global_sample_scans)
 
     def motion(self) -> MotionModel:
         return MotionModel(self.motion_trans_per_m, self.motion_rot_per_rad, self.motion_rot_per_m,

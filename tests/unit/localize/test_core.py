@@ -288,3 +288,29 @@ def test_the_particle_filter_baseline_tracks_and_localizes(room_asm):
     e = pf.estimate()
     assert math.hypot(e[0] - x, e[1] - y) < 0.1 and abs(e[2] - th) < 0.05
     assert pf.weights().sum() == pytest.approx(1.0) and (pf.states() >= 0).all()
+
+
+def test_a_sampled_global_start_bounds_every_update_and_finds_the_robot(room):
+    """global_sample: the start lists no state; each scan weighs a fresh random sample against the rest
+    (their mean likelihood standing for the unlisted states'), so no update touches the whole grid."""
+    asm = make_localizer(room, filter="distance", global_sample=2000, global_sample_scans=15)
+    loc = asm.localizer
+    n = loc.grid.n_states
+    assert n > 8 * 2000 and len(loc.states) <= 2000 and loc.floor == pytest.approx(1.0 / n)
+    assert loc.entropy() == pytest.approx(math.log(n), rel=1e-6)         # uniform, as a global start is
+    assert total_mass(loc) == pytest.approx(1.0)
+    scan = scan_at(asm, *POSE)
+    found = None
+    for k in range(15):
+        assert loc.predict(np.zeros(3), 0.125)
+        corr = loc.correct("laser", scan, ANGLES, 10.0)
+        assert corr.mode == "global" and corr.updated_states <= 2 * 2000 + 50
+        assert total_mass(loc) == pytest.approx(1.0)
+        s = loc.summary()
+        if found is None and math.hypot(s.pose[0] - POSE[0], s.pose[1] - POSE[1]) < 0.15 \
+                and abs(s.pose[2] - POSE[2]) < math.radians(6):
+            found = k + 1
+    assert loc.searching == 0
+    assert found is not None and found <= 8
+    s = loc.summary()
+    assert math.hypot(s.pose[0] - POSE[0], s.pose[1] - POSE[1]) < 0.15 and s.peak_mass > 0.9
