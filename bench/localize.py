@@ -1,14 +1,17 @@
 """Localization benchmark (§3.1, DESIGN §8): grid Markov localization on the simulator, every figure in one run.
 
-- global localization: seconds for the first full-grid update at 15 cm / 2° over the default museum (a
-  beam subset, as §3.1.5 allows; the numpy reference of the same update, on a sample of the states and
-  extrapolated, is the baseline), and scans until the estimate is within 15 cm and 5° of the truth (the
-  robot moving among a few visitors, from several starts; median);
+- global localization: seconds for the first update of a global start at 15 cm / 2° over the default
+  museum with the live default (a sampled search: a few thousand random cells at their best heading plus
+  a uniform sample standing for the rest; baselines on stderr: the same first update over every state,
+  and its numpy reference on a sample of the states, extrapolated), and scans until the estimate is within
+  15 cm and 5° of the truth (the robot moving among a few visitors, from several starts; median);
 - tracking: median milliseconds per scan with all 360 laser beams (selective update; baseline: the
   same scan incorporated into every state, as without §3.1.5);
 - accuracy in a crowd: 40 visitors around the robot for 10 simulated minutes, more than half of all
   readings corrupted (measured against the truth and printed), mean and max error for no filter,
-  the entropy gain filter and the distance filter (all three localize the same scans);
+  the entropy gain filter and the distance filter (with the people tracks: readings ending on a tracked
+  person left out, the default) and, as the baseline of that, the distance filter without them (all
+  localize the same scans);
 - kidnapping: scans until the estimate is back within 15 cm and 5°, per filter (median of several
   kidnaps; the plain entropy filter without its random readings is shown on stderr too).
 
@@ -99,6 +102,7 @@ class Judge(Node):
 
 
 PF = "particles_5000"
+NO_PEOPLE = "distance_no_people"
 PF_N = 5000
 
 
@@ -214,8 +218,19 @@ async def bench_global_update(repeats: int) -> dict:
         if r:                             # the first call warms the caches (JIT code is cached on disk)
             times.append(dt)
     t_global = statistics.median(times)
-    log(f"first global update: {loc.grid.n_states} states x {corr.n_used} of 360 beams (a subset, §3.1.5): "
-        f"median {t_global:.3f} s over {repeats} runs, {len(loc.states)} states above threshold after it")
+    log(f"first update of a sampled global start ({loc.config.global_sample} cells searched at every heading, "
+        f"{corr.updated_states} states weighed, {corr.n_used} of 360 beams): median {t_global * 1000:.1f} ms over "
+        f"{repeats} runs, {len(loc.states)} states above threshold after it")
+    sampled_cfg = loc.config
+    loc.config = type(loc.config)(**{**loc.config.__dict__, "global_sample": 0})
+    t1 = time.perf_counter()
+    loc.reset_global()
+    corr = loc.correct("laser", scan.ranges, angles, scan.range_max)
+    loc.summary()
+    t_every = time.perf_counter() - t1
+    log(f"  baseline, the first update over every state: {loc.grid.n_states} states x {corr.n_used} beams: "
+        f"{t_every:.3f} s ({t_every / t_global:.0f}x the sampled one)")
+    loc.config = sampled_cfg
     # baseline: numpy over a sample of the states, extrapolated
     setup = loc.sensors["laser"]
     zb = setup.tables.measured_bins(scan.ranges, scan.range_max)
@@ -287,6 +302,9 @@ async def bench_crowd(seconds: float) -> dict:
     clock, bus, sim, nodes = world("bonn", 1, 40, CROWD_MIX)
     locs = [localizer(bus, clock, f"localize-{f}", museum="bonn", filter=f, initial_pose=list(sim.museum.home))
             for f in FILTERS]
+    # the distance filter without the people tracks (the previous default): what they add
+    locs.append(localizer(bus, clock, f"localize-{NO_PEOPLE}", museum="bonn", filter="distance", people=False,
+                          initial_pose=list(sim.museum.home)))
     pf = ParticleNode(bus, clock, f"localize-{PF}", locs[0], pose=sim.museum.home, seed=1)
     judge = Judge(bus, clock, sim, locs[0].assembly.layers)
     explorer = Explorer(bus, clock, sim.museum, seed=1)
@@ -304,11 +322,12 @@ async def bench_crowd(seconds: float) -> dict:
         f"(> 0.3 m shorter than the map at the true pose), > 50 % in "
         f"{np.mean(np.array(judge.corrupted) > 0.5) * 100:.0f} % of the scans")
     mean_cm, max_cm = {}, {}
-    for f, node in zip((*FILTERS, PF), (*locs, pf), strict=True):
+    for f, node in zip((*FILTERS, NO_PEOPLE, PF), (*locs, pf), strict=True):
         e = np.array([x[1] for x in judge.errors[node.name]])
         mean_cm[f], max_cm[f] = float(e.mean() * 100), float(e.max() * 100)
         log(f"  {f:14s} mean {mean_cm[f]:6.1f} cm  max {max_cm[f]:6.1f} cm  p95 {np.percentile(e, 95) * 100:6.1f} cm"
-            f"  re-localizations {getattr(node, 'counts', {}).get('relocalizations', 0)}")
+            f"  re-localizations {getattr(node, 'counts', {}).get('relocalizations', 0)}  readings on people left out "
+            f"{getattr(node, 'counts', {}).get('people_readings', 0)}")
     return {"crowd_mean_err_cm": mean_cm, "crowd_max_err_cm": max_cm, "corrupted_fraction": corrupted}
 
 

@@ -32,6 +32,8 @@ from services.localize.state_space import THETA0, StateGrid, direction_index
 from shared.geometry import compose, normalize_angle, relative
 
 N_CHUNKS = 16                 # parallel partial sums of the per-beam statistics
+SEARCH_UNIFORM = 2000         # states of a sampled global start's uniform sample per scan
+SEARCH_BEAMS = 12             # beams its coarse heading search per cell uses
 REFINE_LIMIT = 0.5            # cells: the refined pose stays inside the most likely state's cell
 
 
@@ -72,7 +74,7 @@ class LocalizerConfig:
     monitor_long_prob: float = 0.9
     monitor_fraction: float = 0.3
     monitor_scans: int = 6
-    global_sample: int = 0           # > 0: a global start samples this many states per scan (a bounded update)
+    global_sample: int = 0           # > 0: a global start searches this many cells per scan (a bounded update)
     global_sample_scans: int = 20    # ... for this many scans (the belief is uniform but for what they found)
     people_radius: float = 0.6       # m: a reading ending this close to a tracked person's centre is the person
     people_max_fraction: float = 0.5  # people may take at most this fraction of a scan's candidate readings
@@ -259,20 +261,42 @@ class MarkovLocalizer:
         """Scans left of a sampled global start (0: none under way)."""
         return self._global_search
 
-    def _draw_search_sample(self) -> None:
-        """List a fresh uniform sample of `global_sample` unlisted states at the floor's value (the belief is
-        unchanged): the scan about to be incorporated weighs them, and their mean likelihood stands for that
-        of every unlisted state (an unbiased estimate), so mass flows from the floor to the states that fit."""
+    @property
+    def lost(self) -> bool:
+        """A global start or a re-localization is under way: the estimate may be anywhere."""
+        return self._global_search > 0 or self._searching > 0 or self.uniform
+
+    def _draw_search_sample(self, scan: tuple | None = None) -> None:
+        """List fresh states at the floor's value (the belief is unchanged) for the scan about to be
+        incorporated to weigh: a uniform sample of at most SEARCH_UNIFORM states, whose mean likelihood
+        stands for that of every unlisted state (an unbiased estimate), so mass flows from the floor to the
+        states that fit; and, coarse to fine, `global_sample` random cells each at its best heading under a
+        few of the scan's beams (kernels.best_headings: one cached row of dist per cell, every heading), so
+        that a cell near the robot is found with its heading rather than one state in n_theta."""
         n = self.grid.n_states
-        draw = np.unique(self.rng.integers(0, n, self.config.global_sample))
+        k_uniform = min(SEARCH_UNIFORM, self.config.global_sample)
+        parts = [np.unique(self.rng.integers(0, n, k_uniform))]
+        if scan is not None:
+            setup, zbins, dir_idx = scan
+            uni = kernels.uniform_offsets(dir_idx, setup.n_dirs)
+            if uni is not None:
+                cells = self.rng.integers(0, self.grid.n_free, self.config.global_sample)
+                beams = np.linspace(0, len(zbins) - 1, SEARCH_BEAMS).round().astype(np.int64)
+                best = np.empty(len(cells), dtype=np.int64)
+                kernels.best_headings(cells, self.grid.n_theta, setup.dist, uni[0], uni[1], zbins, beams,
+                                      setup.tables.logp, best)
+                parts.append(np.unique(best))
+        uniform = parts[0]
+        draw = np.unique(np.concatenate(parts))
         if len(self.states):
             draw = draw[~np.isin(draw, self.states, assume_unique=True)]
+            uniform = uniform[~np.isin(uniform, self.states, assume_unique=True)]
         states = np.concatenate([self.states, draw])
         p = np.concatenate([self.p, np.full(len(draw), self.floor)])
         off = np.concatenate([self._offsets(), np.zeros((len(draw), 3))])
         order = np.argsort(states)
         self.states, self.p, self.off = states[order], p[order], off[order]
-        self._fresh = np.isin(self.states, draw, assume_unique=True)
+        self._fresh = np.isin(self.states, uniform, assume_unique=True)
 
     def reset_pose(self, x: float, y: float, theta: float) -> None:
         """A Dirac at the state containing the pose (eq. 3); OutsideMap if the pose is not in free space."""
@@ -478,7 +502,7 @@ class MarkovLocalizer:
         dir_idx = setup.dir_index(self.grid, a)
         sampled = self._global_search > 0
         if sampled:
-            self._draw_search_sample()
+            self._draw_search_sample((setup, zbins, dir_idx))
         global_mode = sampled or len(self.states) > cfg.global_states
         candidates = np.zeros(nb, dtype=np.bool_)
         if global_mode:
@@ -494,7 +518,7 @@ class MarkovLocalizer:
         else:
             used, probe = candidates.copy(), candidates
         n_people = 0
-        if people is not None and not global_mode and self.filter.name != "none":
+        if people is not None and not global_mode and not self.lost and self.filter.name != "none":
             on_person = self._on_people(r, a, range_max, people) & candidates
             n_people = int((on_person & used).sum())
             if n_people and on_person.sum() <= cfg.people_max_fraction * candidates.sum():

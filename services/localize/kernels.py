@@ -270,6 +270,36 @@ def scan_loglik_all(n_free, n_theta, dist, offsets, step, zbins, beams, logp, ou
 
 
 @numba.njit(**JIT)
+def best_headings(cells, n_theta, dist, offsets, step, zbins, beams, logp, out):
+    """out[j]: the state of cell cells[j] at its most likely heading under the given beams, when beam i at
+    heading k looks along table direction (offsets[i] + k * step) mod n_dirs (the coarse step of a sampled
+    global search: every heading of one cell reads one row of dist, kept in cache and doubled to avoid the
+    wrap-around, as scan_loglik_all does)."""
+    nd = dist.shape[1]
+    nb = beams.shape[0]
+    row = np.empty(2 * nd, dtype=np.int32)
+    acc = np.empty(n_theta, dtype=np.float32)
+    for j in range(cells.shape[0]):
+        c = cells[j]
+        for d in range(nd):
+            row[d] = dist[c, d]
+            row[d + nd] = dist[c, d]
+        acc[:] = 0.0
+        for b in range(nb):
+            lb = logp[zbins[beams[b]]]
+            o = offsets[beams[b]]
+            for k in range(n_theta):
+                acc[k] += lb[row[o + k * step]]
+        best = -np.inf
+        bk = 0
+        for k in range(n_theta):
+            if acc[k] > best:
+                best = acc[k]
+                bk = k
+        out[j] = c * n_theta + bk
+
+
+@numba.njit(**JIT)
 def _log_posterior_seq(p, ll, weight, same_prior):
     """_log_posterior_par in one chunk, without a parallel region (whose barriers cost milliseconds when
     the cores are busy with other processes, for a belief of a few states)."""

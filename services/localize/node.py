@@ -54,8 +54,9 @@ class LocalizeSettings(Settings):
                                description="exponent on each beam's likelihood (neighbouring beams are correlated)")
     global_beams: int = Field(60, ge=4, le=3600, description="beams a global (every-state) update uses")
     global_states: int = Field(200_000, ge=1000, description="more listed states than this: a global update")
-    global_sample: int = Field(0, ge=0, le=10_000_000,
-                               description="> 0: a global start samples this many states per scan (bounded updates)")
+    global_sample: int = Field(8000, ge=0, le=10_000_000,
+                               description="> 0: a global start searches this many cells per scan (bounded "
+                                           "updates); 0: one update of every state")
     global_sample_scans: int = Field(20, ge=1, le=1000, description="... for this many scans")
     hypotheses: int = Field(500, ge=1, le=20_000,
                             description="at most this many weighted pose hypotheses in localize.belief")
@@ -255,7 +256,10 @@ class LocalizeNode(Node):
         if corr.relocalize:
             self.log.warning("scans contradict the belief: re-localizing globally (scan %d)", msg.seq)
         self.summary = self.loc.summary()
-        if self.settings.people and sensor == "laser":
+        if reinit or corr.relocalize or self.loc.searching:
+            # own tracks seen from a pose now known to be wrong would be walls taken for people
+            self.people.forget_own()
+        elif self.settings.people and sensor == "laser" and not self.loc.lost:
             self.people.observe(msg.t, self.summary.pose, ranges, angles, corr.stats.p_short, range_max)
         status = "reinitialized" if reinit else ("relocalizing" if corr.relocalize else corr.mode)
         belief = self._belief(self.summary, msg.t, msg.seq, status, reinit, sensor)
@@ -289,7 +293,8 @@ class LocalizeNode(Node):
         return {"filter": self.settings.filter, "states": g.n_states, "active_states": len(self.loc.states),
                 "entropy": self.summary.entropy if self.summary else None, "stride": self.stride,
                 "update_ms_p50": ms[len(ms) // 2] if ms else None, "update_ms_max": ms[-1] if ms else None,
-                "last_scan_seq": self.latest.scan_seq if self.latest else None, **self.counts}
+                "last_scan_seq": self.latest.scan_seq if self.latest else None,
+                "global_search_scans": self.loc.searching, "people_tracked": self.people.count, **self.counts}
 
     def report(self) -> dict:
         r = super().report()

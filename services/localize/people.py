@@ -66,6 +66,10 @@ class PeopleGate:
         people = people_from_endpoints(pts, (float(pose[0]), float(pose[1])), self.params)
         self.tracker.update(t, people)
 
+    def forget_own(self) -> None:
+        """Drop the own tracks (they were seen from an estimate that turned out wrong)."""
+        self.tracker = PeopleTracker(self.params)
+
     def external(self, t: float, tracks: np.ndarray) -> None:
         """detection.people's tracks (N, >= 4: x, y, vx, vy, ...) at time t."""
         q = np.asarray(tracks, dtype=np.float64)

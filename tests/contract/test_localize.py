@@ -62,7 +62,8 @@ def test_health_status_and_routes(service):
     assert client.get("/health").json()["status"] == "ok"
     st = client.get("/status").json()
     assert st["service"] == "localize" and st["filter"] == "distance" and "on_scan" in st["handlers"]
-    assert st["states"] > 0 and st["active_states"] == st["states"]          # starts uniform: global localization
+    # starts uniform (global localization), sampled: a search of a few thousand cells per scan
+    assert st["states"] > 0 and 0 < st["active_states"] <= 2000 < st["states"] and st["global_search_scans"] == 20
     r = client.get("/belief")
     assert r.status_code == 404 and r.json()["error"] == "not_found"
     png = client.get("/belief/grid")

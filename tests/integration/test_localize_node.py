@@ -66,7 +66,8 @@ async def test_reset_publishes_a_belief_and_refuses_solid_poses():
     with pytest.raises(OutsideMap):
         node.reset("pose", (7.5, 4.4, 0.0))                  # inside an exhibit
     s = node.reset("global")
-    assert s.active_states == node.loc.grid.n_states
+    assert s.entropy == pytest.approx(math.log(node.loc.grid.n_states), rel=1e-6)   # uniform again
+    assert node.loc.searching == node.settings.global_sample_scans and s.active_states < node.loc.grid.n_states
 
 
 @pytest.mark.parametrize("filter", ["distance", "none"])

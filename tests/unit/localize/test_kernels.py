@@ -284,3 +284,21 @@ def test_motion_deposit_matches_reference(motion):
 def test_normal_cdf():
     x = np.array([-np.inf, -1.0, 0.0, 1.96, np.inf])
     assert np.allclose(kernels.normal_cdf(x), [0.0, 0.15865525, 0.5, 0.9750021, 1.0])
+
+
+def test_best_headings_matches_numpy():
+    rng = np.random.default_rng(11)
+    n_free, n_theta, n_dirs, n_bins = 40, 36, 144, 30
+    dist = rng.integers(0, n_bins, (n_free, n_dirs)).astype(np.uint16)
+    logp = np.log(rng.uniform(0.01, 1.0, (n_bins + 1, n_bins))).astype(np.float32)
+    offsets = rng.integers(0, n_dirs, 50).astype(np.int64)
+    zbins = rng.integers(0, n_bins + 1, 50).astype(np.int64)
+    beams = np.arange(0, 50, 4, dtype=np.int64)
+    cells = rng.integers(0, n_free, 25).astype(np.int64)
+    out = np.empty(len(cells), dtype=np.int64)
+    step = n_dirs // n_theta
+    kernels.best_headings(cells, n_theta, dist, offsets, step, zbins, beams, logp, out)
+    k = np.arange(n_theta)
+    ll = np.array([[sum(float(logp[zbins[i], dist[c, (offsets[i] + kk * step) % n_dirs]]) for i in beams) for kk in k]
+                   for c in cells])
+    assert np.array_equal(out, cells * n_theta + np.argmax(ll, axis=1))
