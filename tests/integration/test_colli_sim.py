@@ -126,9 +126,6 @@ async def test_glass_case_straight_ahead(virtual):
         assert to_goal > 1.0                                                     # and held up at it
 
 
-@pytest.mark.xfail(reason="since the merge of the colli, map/plan and localize branches the herders push the robot "
-                          "up to 6 cm over the operational boundary (never into the hazard): issue 17",
-                   strict=False)
 async def test_herders_cannot_push_it_out_of_the_boundary():
     """Three visitors press the robot toward the staircase from 1.2 m inside the boundary (§5.3)."""
     sc = await Scenario((5.0, 20.6, 0.0), (13.82, 15.6, 1.94), visitors=3, mix={"herd": 1.0}).run(60.0)
@@ -184,7 +181,10 @@ async def test_stale_pose_stops_under_control_and_resumes():
     t_back = sc.clock.now()
     await sc.run(3.0)
     # on again by itself: colli drives freely and the robot really moves within 3 s of the link's return
-    assert any(s.reason == "" and s.v > 0.3 for s in sc.observer.states if s.t > t_back)
+    after = [s for s in sc.observer.states if s.t > t_back]
+    assert any(s.reason == "" and s.v > 0.3 for s in after)
+    # ... and on open floor it does not brake again (the path keeps its clearance, the belief is no obstacle)
+    assert not [s.reason for s in after if s.reason.startswith("no admissible")]
     assert max(m.v for m in sc.observer.truths if m.t > t_back) > 0.3
     assert not sc.contacts
     sc.assert_commands_in_window()
