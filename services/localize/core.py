@@ -53,6 +53,7 @@ class LocalizerConfig:
     global_states: int = 200_000
     global_beams: int = 60
     stats_states: int = 50_000
+    stats_mass: float = 0.999        # per-beam statistics over the states holding this much of the mass
     hypotheses: int = 500
     hypothesis_mass: float = 0.99
     hypothesis_angle: float = math.radians(10.0)
@@ -617,12 +618,12 @@ class MarkovLocalizer:
             if float(p[top].sum()) < 0.5:
                 return BeamStats(nan, nan.copy(), nan.copy(), nan.copy(), is_max), None
             states, p = states[top], p[top]
-        if len(states) > 256:
-            # the states holding all but 0.1 % of the mass: the statistics are expectations under P, and the
-            # states at a trace of mass (those exploring, §3.1.6) change them by no more than that
+        if len(states) > 256 and self.config.stats_mass < 1.0:
+            # the states holding all but 1 - stats_mass of the mass: the statistics are expectations under P,
+            # and the states at a trace of mass (those exploring, §3.1.6) change them by no more than that
             order = np.argsort(-p, kind="stable")
             cum = np.cumsum(p[order])
-            k = min(len(p), int(np.searchsorted(cum, 0.999 * cum[-1])) + 1)
+            k = min(len(p), int(np.searchsorted(cum, self.config.stats_mass * cum[-1])) + 1)
             if k < len(p):
                 states, p = states[order[:k]], p[order[:k]]
         p = p / p.sum()

@@ -45,7 +45,8 @@ REAL_BEAM_WEIGHT = 0.2
 # a sparse log's metre between scans spreads the belief wide: at most 100,000 node deposits per motion update
 # (every 5th Intel scan, ~1 m apart: 21 ms of CPU per scan, 3.8 cm median error against the corrected poses;
 # 20,000: 7 ms, 4.9 cm; the default 1,000,000, which re-localization's samples need in the simulator: ~0.4 s)
-REAL_CONFIG = LocalizerConfig(pose_gain=0.3, motion_deposits=100_000, global_sample=8000)
+# stats_mass 1: the beam statistics over every listed state (0.999 cost Intel 0.0327 -> 0.0372 m on 1,500 scans)
+REAL_CONFIG = LocalizerConfig(pose_gain=0.3, motion_deposits=100_000, global_sample=8000, stats_mass=1.0)
 REAL_MODEL_PATH = MODELS_DIR / "real_laser.json"    # SICK LMS, fitted on Intel (rhino fit-map-model)
 
 
