@@ -280,13 +280,16 @@ class MarkovLocalizer:
         if scan is not None:
             setup, zbins, dir_idx = scan
             uni = kernels.uniform_offsets(dir_idx, setup.n_dirs)
+            cells = self.rng.integers(0, self.grid.n_free, self.config.global_sample)
+            beams = np.linspace(0, len(zbins) - 1, SEARCH_BEAMS).round().astype(np.int64)
+            best = np.empty(len(cells), dtype=np.int64)
             if uni is not None:
-                cells = self.rng.integers(0, self.grid.n_free, self.config.global_sample)
-                beams = np.linspace(0, len(zbins) - 1, SEARCH_BEAMS).round().astype(np.int64)
-                best = np.empty(len(cells), dtype=np.int64)
                 kernels.best_headings(cells, self.grid.n_theta, setup.dist, uni[0], uni[1], zbins, beams,
                                       setup.tables.logp, best)
-                parts.append(np.unique(best))
+            else:                            # beam directions off the table's lattice (a real laser's angles)
+                kernels.best_headings_idx(cells, self.grid.n_theta, setup.dist, dir_idx, zbins, beams,
+                                          setup.tables.logp, best)
+            parts.append(np.unique(best))
         uniform = parts[0]
         draw = np.unique(np.concatenate(parts))
         if len(self.states):

@@ -300,6 +300,25 @@ def best_headings(cells, n_theta, dist, offsets, step, zbins, beams, logp, out):
 
 
 @numba.njit(**JIT)
+def best_headings_idx(cells, n_theta, dist, dir_idx, zbins, beams, logp, out):
+    """best_headings for any beam directions: beam i at heading k looks along table direction dir_idx[k, i]."""
+    nb = beams.shape[0]
+    for j in range(cells.shape[0]):
+        c = cells[j]
+        best = -np.inf
+        bk = 0
+        for k in range(n_theta):
+            acc = 0.0
+            for b in range(nb):
+                i = beams[b]
+                acc += logp[zbins[i], dist[c, dir_idx[k, i]]]
+            if acc > best:
+                best = acc
+                bk = k
+        out[j] = c * n_theta + bk
+
+
+@numba.njit(**JIT)
 def _log_posterior_seq(p, ll, weight, same_prior):
     """_log_posterior_par in one chunk, without a parallel region (whose barriers cost milliseconds when
     the cores are busy with other processes, for a belief of a few states)."""

@@ -304,7 +304,7 @@ def test_a_sampled_global_start_bounds_every_update_and_finds_the_robot(room):
     for k in range(15):
         assert loc.predict(np.zeros(3), 0.125)
         corr = loc.correct("laser", scan, ANGLES, 10.0)
-        assert corr.mode == "global" and corr.updated_states <= 2 * 2000 + 50
+        assert corr.mode == "global" and corr.updated_states <= 3 * 2000     # searched cells + uniform sample + kept
         assert total_mass(loc) == pytest.approx(1.0)
         s = loc.summary()
         if found is None and math.hypot(s.pose[0] - POSE[0], s.pose[1] - POSE[1]) < 0.15 \

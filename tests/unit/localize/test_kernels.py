@@ -302,3 +302,7 @@ def test_best_headings_matches_numpy():
     ll = np.array([[sum(float(logp[zbins[i], dist[c, (offsets[i] + kk * step) % n_dirs]]) for i in beams) for kk in k]
                    for c in cells])
     assert np.array_equal(out, cells * n_theta + np.argmax(ll, axis=1))
+    dir_idx = ((offsets[None, :] + step * k[:, None]) % n_dirs).astype(np.int64)
+    out2 = np.empty(len(cells), dtype=np.int64)
+    kernels.best_headings_idx(cells, n_theta, dist, dir_idx, zbins, beams, logp, out2)
+    assert np.array_equal(out2, out)
