@@ -32,6 +32,8 @@ from services.localize.state_space import THETA0, StateGrid, direction_index
 from shared.geometry import compose, normalize_angle, relative
 
 N_CHUNKS = 16                 # parallel partial sums of the per-beam statistics
+SEARCH_UNIFORM = 2000         # states of a sampled global start's uniform sample per scan
+SEARCH_BEAMS = 12             # beams its coarse heading search per cell uses
 REFINE_LIMIT = 0.5            # cells: the refined pose stays inside the most likely state's cell
 
 
@@ -51,6 +53,7 @@ class LocalizerConfig:
     global_states: int = 200_000
     global_beams: int = 60
     stats_states: int = 50_000
+    stats_mass: float = 0.999        # per-beam statistics over the states holding this much of the mass
     hypotheses: int = 500
     hypothesis_mass: float = 0.99
     hypothesis_angle: float = math.radians(10.0)
@@ -72,7 +75,9 @@ class LocalizerConfig:
     monitor_long_prob: float = 0.9
     monitor_fraction: float = 0.3
     monitor_scans: int = 6
-    people_radius: float = 0.45      # m: a reading ending this close to a tracked person's centre is the person
+    global_sample: int = 0           # > 0: a global start searches this many cells per scan (a bounded update)
+    global_sample_scans: int = 20    # ... for this many scans (the belief is uniform but for what they found)
+    people_radius: float = 0.6       # m: a reading ending this close to a tracked person's centre is the person
     people_max_fraction: float = 0.5  # people may take at most this fraction of a scan's candidate readings
 
 
@@ -223,17 +228,79 @@ class MarkovLocalizer:
 
     # --- initialisation (§3.1.1) --------------------------------------------------------------------
     def reset_global(self) -> None:
-        """Uniform over free space: the robot does not know where it is."""
+        """Uniform over free space: the robot does not know where it is.
+
+        With `global_sample` set (and a grid larger than it), no state is listed: every state holds the
+        floor 1/N, and each of the next `global_sample_scans` scans lists a fresh random sample of that
+        many states (sampled_search), so that each update costs a bounded tracking update, not one over
+        the whole grid (§3.1.5's selective update applied to the start as well)."""
         n = self.grid.n_states
-        self.states = self._all
-        self.p = np.full(n, 1.0 / n)
-        self.off = None
-        self.floor = 0.0
-        self.uniform = True
         self.monitor.reset()
         self._searching = 0
         self._carried = None
         self._exploring = self.config.explore_scans
+        self._fresh = None
+        self.off = None
+        k = self.config.global_sample
+        if 0 < k < n // 4:
+            self.states = np.zeros(0, dtype=np.int64)
+            self.p = np.zeros(0)
+            self.floor = 1.0 / n
+            self.uniform = False
+            self._global_search = self.config.global_sample_scans
+            self._draw_search_sample()
+            self._fresh = None
+            return
+        self._global_search = 0
+        self.states = self._all
+        self.p = np.full(n, 1.0 / n)
+        self.floor = 0.0
+        self.uniform = True
+
+    @property
+    def searching(self) -> int:
+        """Scans left of a sampled global start (0: none under way)."""
+        return self._global_search
+
+    @property
+    def lost(self) -> bool:
+        """A global start or a re-localization is under way: the estimate may be anywhere."""
+        return self._global_search > 0 or self._searching > 0 or self.uniform
+
+    def _draw_search_sample(self, scan: tuple | None = None) -> None:
+        """List fresh states at the floor's value (the belief is unchanged) for the scan about to be
+        incorporated to weigh: a uniform sample of at most SEARCH_UNIFORM states, whose mean likelihood
+        stands for that of every unlisted state (an unbiased estimate), so mass flows from the floor to the
+        states that fit; and, coarse to fine, `global_sample` random cells each at its best heading under a
+        few of the scan's beams (kernels.best_headings: one cached row of dist per cell, every heading), so
+        that a cell near the robot is found with its heading rather than one state in n_theta."""
+        n = self.grid.n_states
+        k_uniform = min(SEARCH_UNIFORM, self.config.global_sample)
+        parts = [np.unique(self.rng.integers(0, n, k_uniform))]
+        if scan is not None:
+            setup, zbins, dir_idx = scan
+            uni = kernels.uniform_offsets(dir_idx, setup.n_dirs)
+            cells = self.rng.integers(0, self.grid.n_free, self.config.global_sample)
+            beams = np.linspace(0, len(zbins) - 1, SEARCH_BEAMS).round().astype(np.int64)
+            best = np.empty(len(cells), dtype=np.int64)
+            if uni is not None:
+                kernels.best_headings(cells, self.grid.n_theta, setup.dist, uni[0], uni[1], zbins, beams,
+                                      setup.tables.logp, best)
+            else:                            # beam directions off the table's lattice (a real laser's angles)
+                kernels.best_headings_idx(cells, self.grid.n_theta, setup.dist, dir_idx, zbins, beams,
+                                          setup.tables.logp, best)
+            parts.append(np.unique(best))
+        uniform = parts[0]
+        draw = np.unique(np.concatenate(parts))
+        if len(self.states):
+            draw = draw[~np.isin(draw, self.states, assume_unique=True)]
+            uniform = uniform[~np.isin(uniform, self.states, assume_unique=True)]
+        states = np.concatenate([self.states, draw])
+        p = np.concatenate([self.p, np.full(len(draw), self.floor)])
+        off = np.concatenate([self._offsets(), np.zeros((len(draw), 3))])
+        order = np.argsort(states)
+        self.states, self.p, self.off = states[order], p[order], off[order]
+        self._fresh = np.isin(self.states, uniform, assume_unique=True)
 
     def reset_pose(self, x: float, y: float, theta: float) -> None:
         """A Dirac at the state containing the pose (eq. 3); OutsideMap if the pose is not in free space."""
@@ -248,6 +315,8 @@ class MarkovLocalizer:
         self._searching = 0
         self._carried = None
         self._exploring = 0
+        self._global_search = 0
+        self._fresh = None
 
     def inject(self, mass: float, k: int | None = None, near: bool = True) -> bool:
         """P <- (1 - mass) P + mass / N: re-open the state space for the scans to search (recovery, §3.1.6).
@@ -347,6 +416,8 @@ class MarkovLocalizer:
         tx, ty = (dx / trans, dy / trans) if trans > 1e-9 else (1.0, 0.0)
         off = self._offsets()
         excess = self.p - self.floor
+        if not len(excess) or float(excess.max()) <= 0.0:
+            return True                      # nothing above the uniform floor: a uniform belief stays uniform
         per_state = len(nodes_t) * len(nodes_l) * len(nodes_r)
         n = len(self.states)
         cap = self.config.motion_states
@@ -433,7 +504,10 @@ class MarkovLocalizer:
         cfg = self.config
         zbins = setup.tables.measured_bins(r, min(range_max, setup.model.max_range))
         dir_idx = setup.dir_index(self.grid, a)
-        global_mode = len(self.states) > cfg.global_states
+        sampled = self._global_search > 0
+        if sampled:
+            self._draw_search_sample((setup, zbins, dir_idx))
+        global_mode = sampled or len(self.states) > cfg.global_states
         candidates = np.zeros(nb, dtype=np.bool_)
         if global_mode:
             step = max(1, int(math.ceil(nb / max(1, cfg.global_beams))))
@@ -448,7 +522,7 @@ class MarkovLocalizer:
         else:
             used, probe = candidates.copy(), candidates
         n_people = 0
-        if people is not None and not global_mode and self.filter.name != "none":
+        if people is not None and not global_mode and not self.lost and self.filter.name != "none":
             on_person = self._on_people(r, a, range_max, people) & candidates
             n_people = int((on_person & used).sum())
             if n_people and on_person.sum() <= cfg.people_max_fraction * candidates.sum():
@@ -476,6 +550,9 @@ class MarkovLocalizer:
                                 ll)
         self._last = (setup, zbins, dir_idx, beams, weight)
         reinit = not self._posterior(ll, weight)
+        if sampled:
+            self._global_search -= 1
+            self._fresh = None
         relocalize = False
         if not reinit and ss is not None and cfg.relocalize and not global_mode:
             relocalize = self.monitor.observe(stats, probe)
@@ -511,7 +588,17 @@ class MarkovLocalizer:
         """P <- α P(o | ξ) P over the listed states (the floor is not updated); False if it degenerated."""
         m, total = kernels.posterior(self.p, loglik, weight, self.uniform)
         mass = 1.0 - self.floor * self.n_inactive
-        if not (math.isfinite(m) and total > 0 and math.isfinite(total)) or mass <= 0:
+        if not (math.isfinite(m) and total > 0 and math.isfinite(total)):
+            self.reset_global()
+            return False
+        if self._fresh is not None and self._fresh.any():
+            # a sampled global start: the unlisted states are weighed by the fresh sample's mean (each held
+            # the floor, as every unlisted state does), so the floor gives up mass to the states that fit
+            rest = loglik[self._fresh].mean() * self.n_inactive
+            loglik *= 1.0 / (total + rest)
+            self._keep(self.states, loglik, self.off)
+            return True
+        if mass <= 0:
             self.reset_global()
             return False
         loglik *= mass / total
@@ -534,6 +621,14 @@ class MarkovLocalizer:
             if float(p[top].sum()) < 0.5:
                 return BeamStats(nan, nan.copy(), nan.copy(), nan.copy(), is_max), None
             states, p = states[top], p[top]
+        if len(states) > 256 and self.config.stats_mass < 1.0:
+            # the states holding all but 1 - stats_mass of the mass: the statistics are expectations under P,
+            # and the states at a trace of mass (those exploring, §3.1.6) change them by no more than that
+            order = np.argsort(-p, kind="stable")
+            cum = np.cumsum(p[order])
+            k = min(len(p), int(np.searchsorted(cum, self.config.stats_mass * cum[-1])) + 1)
+            if k < len(p):
+                states, p = states[order[:k]], p[order[:k]]
         p = p / p.sum()
         beams = np.flatnonzero(candidates)
         acc = kernels.beam_stats(states, p, self.grid.n_theta, setup.dist, dir_idx[:, beams], zbins[beams],

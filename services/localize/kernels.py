@@ -16,7 +16,8 @@ from shared.gridmaps import HIT, INSIDE, NO_CLEAR, first_occupied
 
 JIT = {"cache": True, "nogil": True}
 PARALLEL = {"cache": True, "nogil": True, "parallel": True}
-PARALLEL_MIN = 4096          # below this many states a parallel loop costs more than it saves
+PARALLEL_MIN = 200_000       # below this many states a parallel loop costs more than it saves (its barriers
+#                              take milliseconds once the 2 cores are shared with the rest of the system)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -235,6 +236,55 @@ def scan_loglik_all(n_free, n_theta, dist, offsets, step, zbins, beams, logp, ou
         base = c * n_theta
         for k in range(n_theta):
             out[base + k] = acc[k]
+
+
+@numba.njit(**JIT)
+def best_headings(cells, n_theta, dist, offsets, step, zbins, beams, logp, out):
+    """out[j]: the state of cell cells[j] at its most likely heading under the given beams, when beam i at
+    heading k looks along table direction (offsets[i] + k * step) mod n_dirs (the coarse step of a sampled
+    global search: every heading of one cell reads one row of dist, kept in cache and doubled to avoid the
+    wrap-around, as scan_loglik_all does)."""
+    nd = dist.shape[1]
+    nb = beams.shape[0]
+    row = np.empty(2 * nd, dtype=np.int32)
+    acc = np.empty(n_theta, dtype=np.float32)
+    for j in range(cells.shape[0]):
+        c = cells[j]
+        for d in range(nd):
+            row[d] = dist[c, d]
+            row[d + nd] = dist[c, d]
+        acc[:] = 0.0
+        for b in range(nb):
+            lb = logp[zbins[beams[b]]]
+            o = offsets[beams[b]]
+            for k in range(n_theta):
+                acc[k] += lb[row[o + k * step]]
+        best = -np.inf
+        bk = 0
+        for k in range(n_theta):
+            if acc[k] > best:
+                best = acc[k]
+                bk = k
+        out[j] = c * n_theta + bk
+
+
+@numba.njit(**JIT)
+def best_headings_idx(cells, n_theta, dist, dir_idx, zbins, beams, logp, out):
+    """best_headings for any beam directions: beam i at heading k looks along table direction dir_idx[k, i]."""
+    nb = beams.shape[0]
+    for j in range(cells.shape[0]):
+        c = cells[j]
+        best = -np.inf
+        bk = 0
+        for k in range(n_theta):
+            acc = 0.0
+            for b in range(nb):
+                i = beams[b]
+                acc += logp[zbins[i], dist[c, dir_idx[k, i]]]
+            if acc > best:
+                best = acc
+                bk = k
+        out[j] = c * n_theta + bk
 
 
 @numba.njit(**JIT)
