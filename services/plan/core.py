@@ -501,7 +501,8 @@ class MotionPlanner:
             p = self.params
             what = "inside an obstacle" if cm.occupied[iy, ix] else (
                 f"{cm.cspace_clearance[iy, ix]:.2f} m from an obstacle, closer than the robot's radius "
-                f"{p.robot_radius:g} m" + (f" (plus {p.margin:g} m from what the sensors mapped)" if p.margin > 0 else ""))
+                f"{p.robot_radius:g} m"
+                + (f" (plus {p.margin:g} m from what the sensors mapped)" if p.margin > 0 else ""))
             raise GoalOccupied(f"goal {k} ({x:.2f}, {y:.2f}) lies {what}; choose a pose in free space")
         return Goal(float(x), float(y), float(theta), (ix, iy))
 
