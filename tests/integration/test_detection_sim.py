@@ -122,8 +122,11 @@ async def test_a_visitor_standing_in_the_path_is_found_while_the_robot_approache
     await ls.run_for(9.0)
     assert obs.horns, "no horn"
     assert obs.horns[0][0] - t_block < 2.0
-    gaps = np.diff([t for t, _ in obs.horns])
-    assert np.all(gaps >= 4.0 - 1e-6), obs.horns      # never again faster than the set interval
+    # never again faster than the set interval for the same person (the visitor left standing on the way
+    # earlier may block it too now, and gets a horn of its own: "at most once per interval per person")
+    for who in {k for _, k in obs.horns}:
+        gaps = np.diff([t for t, k in obs.horns if k == who])
+        assert np.all(gaps >= 4.0 - 1e-6), obs.horns
     contacts = [c for c in sim.world.all_contacts if c["what"] != "person"]
     assert contacts == []
 
