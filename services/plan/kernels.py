@@ -239,13 +239,10 @@ def _segment_min_clearance(clearance, c, ox, oy, res, ax, ay, bx, by, step=0.0, 
     return lo
 
 
-@njit(cache=True)
-def segment_scan(clearance, c, ox, oy, res, ax, ay, bx, by, floor):
-    """One walk over the cells a segment crosses (Amanatides-Woo): (the least clearance of their centres,
-    the segment's cost as segment_cost gives it). (-1, inf) when it crosses an impassable cell or a cell
-    whose clearance is below `floor` (early exit). Round-off touches of a corner do not count."""
-    ny, nx = c.shape
-    L = math.hypot(bx - ax, by - ay)
+@njit(cache=True, inline="always")
+def _walk_start(ox, oy, res, ax, ay, bx, by):
+    """Where a cell walk along segment a-b starts (Amanatides-Woo): the first cell, the steps, the segment
+    parameter per cell along each axis and the parameter of the first crossing of each."""
     gx = (ax - ox) / res
     gy = (ay - oy) / res
     dx = (bx - ax) / res
@@ -266,6 +263,17 @@ def segment_scan(clearance, c, ox, oy, res, ax, ay, bx, by, floor):
     else:
         tdy = INF
         tmy = INF
+    return ix, iy, sx, sy, tdx, tdy, tmx, tmy
+
+
+@njit(cache=True)
+def segment_scan(clearance, c, ox, oy, res, ax, ay, bx, by, floor):
+    """One walk over the cells a segment crosses (Amanatides-Woo): (the least clearance of their centres,
+    the segment's cost as segment_cost gives it). (-1, inf) when it crosses an impassable cell or a cell
+    whose clearance is below `floor` (early exit). Round-off touches of a corner do not count."""
+    ny, nx = c.shape
+    L = math.hypot(bx - ax, by - ay)
+    ix, iy, sx, sy, tdx, tdy, tmx, tmy = _walk_start(ox, oy, res, ax, ay, bx, by)
     t = 0.0
     total = 0.0
     lo = INF
@@ -356,26 +364,7 @@ def segment_cost(cost_per_m, ox, oy, res, ax, ay, bx, by):
     L = math.hypot(bx - ax, by - ay)
     if L == 0.0:
         return 0.0
-    gx = (ax - ox) / res
-    gy = (ay - oy) / res
-    dx = (bx - ax) / res
-    dy = (by - ay) / res
-    ix = int(math.floor(gx))
-    iy = int(math.floor(gy))
-    sx = 1 if dx > 0 else -1
-    sy = 1 if dy > 0 else -1
-    if dx != 0.0:
-        tdx = abs(1.0 / dx)
-        tmx = ((ix + 1 - gx) if dx > 0 else (gx - ix)) * tdx
-    else:
-        tdx = INF
-        tmx = INF
-    if dy != 0.0:
-        tdy = abs(1.0 / dy)
-        tmy = ((iy + 1 - gy) if dy > 0 else (gy - iy)) * tdy
-    else:
-        tdy = INF
-        tmy = INF
+    ix, iy, sx, sy, tdx, tdy, tmx, tmy = _walk_start(ox, oy, res, ax, ay, bx, by)
     t = 0.0
     total = 0.0
     while t < 1.0:
