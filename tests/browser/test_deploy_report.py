@@ -1,8 +1,11 @@
 """The deployment report page (`rhino deploy --report`) opens in Chromium with its plots and its table."""
 
+from pathlib import Path
+
 import pytest
 
 pytestmark = pytest.mark.browser
+SHOTS = Path(__file__).resolve().parents[2] / "var" / "artifacts" / "screenshots"
 
 
 def test_report_page_shows_plots_and_table(deployed_day, browser):
@@ -22,5 +25,7 @@ def test_report_page_shows_plots_and_table(deployed_day, browser):
         srcs = page.eval_on_selector_all("[src], link[href]", "es => es.map(e => e.getAttribute('src') || "
                                                              "e.getAttribute('href'))")
         assert srcs and all("://" not in s and not s.startswith("//") for s in srcs)
+        SHOTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(SHOTS / "deploy-report.png"), full_page=True)
     finally:
         page.close()
