@@ -57,7 +57,8 @@ class Lockstep:
         self.instants = 0
         self.steps = 0                # node steps taken (the rest were skipped: nothing to do)
         self.poll_all = False         # True: step every node every round (the old way, to compare)
-        self.timing = False           # True: wall time spent in each node's steps, in time_in (s)
+        self.timing = False           # True: CPU time spent in each node's steps, in time_in (s; this thread's
+        #                               CPU, so other processes' load on the machine does not count)
         self.time_in: dict[str, float] = {}
         self._wired = -1               # how many nodes the wake-up index covers (rebuilt when nodes are added)
         self._dirty: set[int] = set()
@@ -176,9 +177,9 @@ class Lockstep:
                 dirty.discard(i)
                 self.steps += 1
                 if self.timing:
-                    t0 = time.perf_counter()
+                    t0 = time.thread_time()
                     n += await node.step()
-                    self.time_in[node.name] = self.time_in.get(node.name, 0.0) + time.perf_counter() - t0
+                    self.time_in[node.name] = self.time_in.get(node.name, 0.0) + time.thread_time() - t0
                 else:
                     n += await node.step()
                 if i not in fresh:

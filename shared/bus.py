@@ -105,12 +105,16 @@ class _Decoding:
 
     malformed: int = 0
 
+    def parse(self, topic: str, data: bytes) -> Any:
+        """The message in an entry's bytes, validated against the topic's schema (raises CodecError,
+        ValidationError or TypeError when it is not one)."""
+        obj = codec.decode(data)
+        schema = schema_for(topic)
+        return schema.model_validate(obj) if schema is not None else obj
+
     def _decode(self, topic: str, entry_id: str, fields: Mapping[bytes, bytes]) -> Envelope | None:
         try:
-            data = fields[FIELD]
-            obj = codec.decode(data)
-            schema = schema_for(topic)
-            msg = schema.model_validate(obj) if schema is not None else obj
+            msg = self.parse(topic, fields[FIELD])
         except (KeyError, codec.CodecError, ValidationError, TypeError) as e:
             self.malformed += 1
             reason = str(e).splitlines()[0] if str(e) else type(e).__name__
@@ -127,8 +131,30 @@ class _Group:
         self.pending: dict[tuple[int, int], tuple[str, float]] = {}  # id -> (consumer, delivered at)
 
 
+# Messages decoded by in-memory buses, by (topic, bytes): each entry is decoded and validated once, however
+# many nodes read it (and once more on the far side of the router, which forwards the same bytes). Readers
+# share the message: its arrays are read-only (shared.codec). Bounded; oldest first out.
+_PARSED: dict[tuple[str, bytes], Any] = {}
+PARSED_MAX = 4096
+
+
 class InMemoryBus(_Decoding):
     """A deterministic in-process bus with the same semantics as RedisBus."""
+
+    def parse(self, topic: str, data: bytes) -> Any:
+        """As _Decoding.parse, once per distinct entry: every reader gets the same (read-only) message."""
+        key = (topic, data)
+        try:
+            return _PARSED[key]
+        except KeyError:
+            pass
+        except TypeError:       # unhashable bytes (a malformed entry): no caching
+            return super().parse(topic, data)
+        msg = super().parse(topic, data)
+        if len(_PARSED) >= PARSED_MAX:
+            del _PARSED[next(iter(_PARSED))]
+        _PARSED[key] = msg
+        return msg
 
     def __init__(self, maxlen: int = 2000, clock: Any = None) -> None:
         self.maxlen = maxlen

@@ -1,4 +1,7 @@
-"""The bus codec: msgpack with numpy arrays as raw little-endian bytes plus dtype and shape (DESIGN §4)."""
+"""The bus codec: msgpack with numpy arrays as raw little-endian bytes plus dtype and shape (DESIGN §4).
+
+Decoded arrays are read-only: a message read from the bus is shared, not owned (copy an array to change it).
+"""
 
 from __future__ import annotations
 
@@ -55,8 +58,11 @@ def _unpack_array(data: bytes) -> np.ndarray:
         n *= d
     if dtype.kind not in "biufc" or any(d < 0 for d in shape) or len(data) - off != n * dtype.itemsize:
         raise CodecError(f"array payload of {len(data) - off} bytes does not match {dtype} {shape}")
-    # frombuffer is read-only and shares the message's bytes; a copy keeps arrays writable and owned
-    return np.frombuffer(data, dtype=dtype, offset=off, count=n).reshape(shape).copy()
+    # an owned, aligned copy, read-only: one decoded message may be handed to every reader of its entry
+    # (InMemoryBus), so no reader may write into it (copy it to change it)
+    a = np.frombuffer(data, dtype=dtype, offset=off, count=n).reshape(shape).copy()
+    a.flags.writeable = False
+    return a
 
 
 def _ext_hook(code: int, data: bytes) -> Any:

@@ -172,6 +172,9 @@ def changed_region(new: np.ndarray, old: np.ndarray, eps: float) -> Region | Non
 # --------------------------------------------------------------------------------------------------
 
 
+SMALL_DILATION = 4     # cells: up to this radius `dilate` shifts the mask instead of a clearance transform
+
+
 def dilate(mask: np.ndarray, radius_cells: int) -> np.ndarray:
     """`mask` grown by a disc of `radius_cells`: the cells whose centre lies within radius_cells (in cells) of
     a True cell's centre (shared.gridmaps' clearance transform, to cell centres)."""
@@ -180,6 +183,14 @@ def dilate(mask: np.ndarray, radius_cells: int) -> np.ndarray:
     if r <= 0 or not m.any():
         return m.copy()
     ny, nx = m.shape
+    if r <= SMALL_DILATION:        # the disc's few offsets, OR-ed: the same cells, ~100x faster on a museum grid
+        out = m.copy()
+        for dy in range(-r, r + 1):
+            for dx in range(-r, r + 1):
+                if (dx or dy) and dx * dx + dy * dy <= r * r and abs(dy) < ny and abs(dx) < nx:
+                    out[max(dy, 0):ny + min(dy, 0), max(dx, 0):nx + min(dx, 0)] |= \
+                        m[max(-dy, 0):ny + min(-dy, 0), max(-dx, 0):nx + min(-dx, 0)]
+        return out
     clear = np.empty(m.shape)
     clearance_window(m, 0, 0, nx - 1, ny - 1, r + 2, 1.0, r + 1.0, clear, False)
     return clear <= r + 1e-9

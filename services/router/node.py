@@ -25,7 +25,7 @@ from shared import codec
 from shared.bus import FIELD, Bus, BusError, parse_id
 from shared.clock import Clock
 from shared.config import Settings
-from shared.messages import LinkCommand, LinkState, LinkTopic, schema_for
+from shared.messages import LinkCommand, LinkState, LinkTopic
 from shared.node import STATE_TOPICS, HandlerStats, Node
 
 GROUP = "router"
@@ -200,10 +200,8 @@ class RouterNode(Node):
                 self.acks[src].append((topic, rid))
                 return False
         data = fields.get(FIELD)
-        try:
-            obj = codec.decode(data)
-            schema = schema_for(topic)
-            msg = schema.model_validate(obj) if schema is not None else obj
+        try:     # the bus's own parse: an in-memory bus decodes each entry once for all its readers
+            msg = self.buses[src].parse(topic, data)
         except (codec.CodecError, ValidationError, TypeError, ValueError) as e:
             self.rejected[topic] = self.rejected.get(topic, 0) + 1
             reason = str(e).splitlines()[0] if str(e) else type(e).__name__
@@ -213,7 +211,7 @@ class RouterNode(Node):
             return False
         t_msg = getattr(msg, "t", None)
         if not isinstance(t_msg, (int, float)) or not math.isfinite(t_msg):
-            t_msg = obj.get("t", now) if isinstance(obj, dict) else now
+            t_msg = msg.get("t", now) if isinstance(msg, dict) else now
         if work:
             self.inflight.add((d, topic, rid))
         self.link.offer(d, topic, rid, data, float(t_msg), now)

@@ -22,7 +22,10 @@ def test_array_round_trip(dtype, shape):
     assert b.shape == a.shape
     assert b.dtype == a.dtype.newbyteorder("<") or b.dtype == a.dtype
     assert np.array_equal(a, b)
-    assert b.flags.writeable
+    # read-only (a decoded message is shared by its readers), owned and aligned
+    assert not b.flags.writeable and b.flags.owndata and b.flags.aligned
+    with pytest.raises(ValueError):
+        b[...] = 0
 
 
 def test_large_array_is_raw_bytes():

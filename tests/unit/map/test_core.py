@@ -356,7 +356,7 @@ def test_dilate_is_the_disc_of_cell_centres():
     from services.map.core import dilate
 
     rng = np.random.default_rng(4)
-    for r in (1, 2, 3):
+    for r in (1, 2, 3, 4, 5, 6):       # the shifted-mask path (r <= SMALL_DILATION) and the transform
         mask = rng.random((23, 31)) < 0.03
         ref = mask.copy()
         ny, nx = mask.shape
