@@ -49,6 +49,8 @@ from compose.lockstep import Lockstep  # noqa: E402
 from services.base.node import BaseNode, BaseSettings  # noqa: E402
 from services.colli import core, kernels  # noqa: E402
 from services.colli.node import ColliNode, ColliSettings  # noqa: E402
+from services.detection.node import DetectionNode, DetectionSettings  # noqa: E402
+from services.interaction.node import InteractionNode, InteractionSettings  # noqa: E402
 from services.laser.node import LaserNode, LaserSettings  # noqa: E402
 from services.localize.node import LocalizeNode, LocalizeSettings  # noqa: E402
 from services.map.node import MapNode, MapSettings  # noqa: E402
@@ -77,6 +79,7 @@ STOOL_UNTIL = 40.0                       # s the stool stands there in the block
 DETOUR_START, DETOUR_GOAL = (21.0, 11.0, 0.0), (26.5, 8.5, 0.0)   # Bonn: west of the east gallery's passage
 DETOUR_STOOL = ("s3", 23.65, 11.0)       # in that passage
 DETOUR_TIMEOUT = 60.0
+HORN_HEED = 0.8                          # chance a visitor in the way makes room at the horn (sim.visitors)
 MOVED = 0.05                             # m/s: slower than this toward a contact is not moving into it
 BASELINE = {"virtual_sensors": False, "predict_people": False, "people_space": 0.0, "people_space_gain": 0.0,
             "passage_wait": False}
@@ -143,13 +146,14 @@ def build(variant: str, start, goal, seed: int, record: bool = False, museum: st
     bus = InMemoryBus(clock=clock)
     m = {"museum": museum}
     sim = SimNode(bus, clock, SimSettings(seed=seed, visitors=visitors, mix=dict(DEFAULT_MIX), start=list(start),
-                                          **m))
+                                          horn_heed=HORN_HEED, **m))
     cls = RecordingColli if record else ColliNode
     colli = cls(bus, clock, ColliSettings(seed=seed, **m, **({} if variant == "mudwa" else BASELINE)))
     harness = Harness(bus, clock, goal)
     nodes = [sim, BaseNode(bus, clock, BaseSettings(**m)), LaserNode(bus, clock, LaserSettings(**m)),
              LocalizeNode(bus, clock, LocalizeSettings(initial_pose=list(start), seed=seed, **m)),
              MapNode(bus, clock, MapSettings(seed=seed, **m)), PlanNode(bus, clock, PlanSettings(**m)), colli,
+             DetectionNode(bus, clock, DetectionSettings(**m)), InteractionNode(bus, clock, InteractionSettings(**m)),
              harness]
     return Lockstep(nodes, bus, clock), sim, colli, harness
 
@@ -197,7 +201,7 @@ async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool =
            "time": harness.arrived_t if harness.arrived_t is not None else t_end, "museum": museum,
            "distance": float(sim.world.truth()["odometer"] - d0), "moving_s": moving, "hits": hits,
            "touches": touches, "cycle_ms": list(colli.cycle_ms), "braces": colli.people.braces,
-           "reasons": reasons}
+           "reasons": reasons, "horns": getattr(sim, "horns", 0), "heeded": getattr(sim, "horns_heeded", 0)}
     if record:
         out["recorded"] = colli.recorded
         out["node"] = colli
@@ -423,7 +427,8 @@ def main() -> None:
             log(f"  {task[0]:11s} #{r['k']:2d} {r['pair'][0]:>2s} -> {r['pair'][1]:>2s}: "
                 f"{'arrived' if r['arrived'] else 'TIMEOUT'} at {r['time']:6.1f} s, {r['distance']:5.1f} m, "
                 f"hits {r['hits'] or '-'}, moved into by others {r['touches'] or '-'}, "
-                f"braces {r['braces']}  [{time.perf_counter() - wall0:.0f} s]")
+                f"braces {r['braces']}, horns {r['horns']} (heeded {r['heeded']})  "
+                f"[{time.perf_counter() - wall0:.0f} s]")
             if task[0] == "corridor":
                 log(f"      said: {r['reasons']}")
         detour_s = detour.result()

@@ -178,6 +178,15 @@ class HmiHardware:
         now = self.clock.now()
         self.hmi.advance(now)
         self.hmi.speaker.play(now, msg)
+        if msg.action == "play" and msg.kind == "horn":
+            self.horn_heard()
+
+    def horn_heard(self) -> None:
+        """The visitors hear the horn (the sim node's world; none without one)."""
+        self.horns = getattr(self, "horns", 0) + 1
+        world = getattr(self, "world", None)
+        if world is not None:
+            self.horns_heeded = getattr(self, "horns_heeded", 0) + world.hear_horn()
 
     @on("hw.screen")
     def on_screen(self, msg: ScreenRequest) -> None:

@@ -38,7 +38,7 @@ from shared.robot import DEFAULT_ROBOT
 from sim.cameras import Cameras
 from sim.hmi import HmiHardware
 from sim.sensors import Infrared, Laser, Sonar
-from sim.visitors import BEHAVIOURS
+from sim.visitors import BEHAVIOURS, VisitorParams
 from sim.world import World
 
 
@@ -53,6 +53,8 @@ class SimSettings(Settings):
     start: list[float] | None = Field(None, description="robot start pose [x, y, theta]; default: home")
     camera_width: int = Field(320, ge=64, le=1280, description="camera images' width, pixels")
     camera_height: int = Field(240, ge=48, le=960, description="camera images' height, pixels")
+    horn_heed: float = Field(0.0, ge=0, le=1, description="chance a visitor in the robot's way makes room when "
+                             "its horn sounds (§5.3); 0: nobody reacts")
 
     @field_validator("mix")
     @classmethod
@@ -82,7 +84,7 @@ class SimNode(HmiHardware, Node):
         self.robot = DEFAULT_ROBOT
         self.museum = load_museum(museum_path(s.museum))
         self.world = World(self.museum, self.robot, seed=s.seed, visitors=s.visitors, mix=s.mix,
-                           dt=1.0 / s.step_hz)
+                           dt=1.0 / s.step_hz, visitor_params=VisitorParams(horn_heed=s.horn_heed))
         if s.start is not None:
             self.world.kidnap(*s.start)
         self.segs, self.seg_cls = static_segments(self.museum)

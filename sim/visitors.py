@@ -85,6 +85,9 @@ class VisitorParams:
     push_speed: float = 0.8                       # m/s a herder presses toward the staircase
     stool_pick: float = 0.2                       # chance a wanderer leaving an exhibit takes a nearby stool
     stool_reach: float = 1.0                      # m: how near a stool must be to be taken
+    horn_heed: float = 0.0                        # chance a visitor in the robot's way makes room at its horn
+    horn_reach: float = 4.0                       # m ahead of the robot (and 1.5 m to its sides) the horn asks
+    horn_yield_s: float = 8.0                     # s a heeding visitor stands aside before going on
 
 
 def counts_from_mix(count: int, mix: dict[str, float] | None) -> dict[str, int]:
@@ -200,6 +203,11 @@ class Crowd:
         self._robot_field_at: tuple[float, float, float] | None = None   # (x, y, t) it was made for
         self._no_stools = np.zeros((0, 2))
         self._no_carried = np.zeros(0, dtype=np.int64)
+        # §5.3: people make room when the robot blows its horn. Who heeds is drawn from a Generator of its
+        # own (spawned: the crowd's own stream, hence every other seeded behaviour, stays as it was).
+        self._horn_rng = rng.spawn(1)[0]
+        self.yield_until = np.full(n, -np.inf)
+        self.yield_to = np.zeros((n, 2))           # where each heeding visitor steps aside to
 
     # ---------------------------------------------------------------------------------------------
     def _assign_parameters(self, t: float) -> None:
@@ -262,10 +270,46 @@ class Crowd:
                self.fields.dist, self.fields.flow, self._robot_dist, self._robot_flow, rob_ok,
                self.nav.clearance, self.nav.gradient, self._gp, stools, carrier, stool_radius,
                self.params.push_speed, t, self.v_des, self.events)
+        if self.params.horn_heed > 0:
+            self._make_room(t, pos)
         actions: list[Action] = []
         if self.events.any():
             actions = self._handle_events(t, pos, stools, carrier)
         return actions
+
+    def hear_horn(self, t: float, pos: np.ndarray, robot: tuple[float, float, float], robot_radius: float
+                  ) -> int:
+        """The robot blew its horn (§5.3): each visitor ahead of it within horn_reach (and 1.5 m of its line)
+        heeds with chance horn_heed and steps sideways off the robot's line for horn_yield_s; returns how many."""
+        p = self.params
+        if self.n == 0 or p.horn_heed <= 0:
+            return 0
+        rx, ry, th = robot
+        c, s = math.cos(th), math.sin(th)
+        dx, dy = pos[:, 0] - rx, pos[:, 1] - ry
+        ahead, side = c * dx + s * dy, -s * dx + c * dy
+        asked = (ahead > -robot_radius) & (ahead < p.horn_reach) & (np.abs(side) < 1.5)
+        heed = asked & (self._horn_rng.random(self.n) < p.horn_heed) & (self.yield_until < t)
+        # off the line by the robot's radius, one's own and a step more, on the side one stands (a coin if on it)
+        sign = np.where(np.abs(side) > 0.05, np.sign(side), np.where(self._horn_rng.random(self.n) < 0.5, -1, 1))
+        off = sign * (robot_radius + self.radius + 0.45)
+        out = np.maximum(np.abs(off), np.abs(side)) * sign
+        self.yield_to[heed, 0] = (rx + c * ahead - s * out)[heed]
+        self.yield_to[heed, 1] = (ry + s * ahead + c * out)[heed]
+        self.yield_until[heed] = t + p.horn_yield_s
+        return int(heed.sum())
+
+    def _make_room(self, t: float, pos: np.ndarray) -> None:
+        """Heeding visitors walk to their spot beside the robot's line and wait there (their own wish replaced)."""
+        idx = np.flatnonzero(self.yield_until > t)
+        if len(idx) == 0:
+            return
+        d = self.yield_to[idx] - pos[idx]
+        v = K_ARRIVE * d
+        sp = np.hypot(v[:, 0], v[:, 1])
+        cap = np.minimum(self.vmax[idx], 0.8)
+        k = np.where(sp > cap, cap / np.maximum(sp, 1e-9), 1.0)
+        self.v_des[idx] = v * k[:, None]
 
     def _update_wall(self, rx: float, ry: float, rth: float) -> None:
         """A wall forms across the robot's heading and stays put until the robot has moved on (§5.3)."""

@@ -292,6 +292,13 @@ class World:
         self._update_odometry()
         self._update_hazards()
 
+    def hear_horn(self) -> int:
+        """The robot's horn sounds (§5.3): the visitors in its way may make room (sim.visitors); how many do."""
+        if not self.crowd.n:
+            return 0
+        r = self._state[self._i_robot]
+        return self.crowd.hear_horn(self.t, self._state[self._i_vis, 1:3], (r[1], r[2], r[0]), self.profile.radius)
+
     def _carry_stools(self) -> None:
         """Carried stools travel in their carrier's hands (teleport-style; they collide with nothing)."""
         for s in np.flatnonzero(self._carrier >= 0):
