@@ -9,7 +9,9 @@
    the Bonn museum with 30 visitors of the simulator's default mix (wanderers, followers, a crowd and a
    blocker), on the real sim, base, laser, localize, map, plan and colli nodes in lockstep. A trial ends
    when the planner reports arrival (and the robot truly is within 0.5 m of the goal) or at TIMEOUT.
-   The same pairs and seeds for both variants; trials run in 2 processes.
+   The same pairs and seeds for both variants; trials run in --workers processes (interleaved: a run stopped
+   early has its share of each kind), each finished trial appended to --results (a stopped run goes on).
+   Several --seed values: one pool, figures over all of them.
    Every contact is the simulator's (sim.world: the instant of impact, each body's speed toward the other
    along the line from the robot's centre to the contact point). It is the robot's when the robot drove
    forward (> 0.05 m/s) and moved toward the contact faster (> 0.05 m/s) than the other body moved toward
@@ -24,7 +26,8 @@
    side across the corridor until STOOL_UNTIL s and are then taken away: the robot must wait and go on.
 4. A permanent blockage: a stool put into the east gallery's passage of the Bonn museum ahead of the
    robot (start west of it, goal in the gallery); the time from placing it until the path the robot
-   follows keeps 1 m from it (a global detour), None if none within DETOUR_TIMEOUT s.
+   follows keeps 1 m from it (a global detour), None if none within DETOUR_TIMEOUT s; the largest over the seeds.
+Visitors in the robot's way heed its horn (detection decides it, interaction plays it) with chance HORN_HEED.
 Last line of stdout: one JSON object.
 """
 
@@ -377,73 +380,134 @@ def summarise(results: list[dict]) -> dict:
             "time": sum(r["time"] for r in results)}
 
 
-def main() -> None:
-    import argparse
-
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=N_TRIALS, help="trials per variant (>= 30 for the figures)")
-    ap.add_argument("--seed", type=int, default=SEED, help="seed of the exhibit pairs and the trials' seeds")
-    ap.add_argument("--corridor", type=int, default=N_CORRIDOR, help="trials in the corridor museum")
-    ap.add_argument("--workers", type=int, default=2, help="processes the trials run in")
-    ap.add_argument("--repeats", type=int, default=REPEATS, help="replays of the recorded cycles (timing)")
-    args = ap.parse_args()
-    n_trials = args.trials
+def trial_plan(seed: int, n_trials: int, n_corridor: int) -> tuple[list[tuple], list[tuple]]:
+    """The seed's trials: (variant, k, a, b, trial seed[, museum, stools]) for both variants in the Bonn museum
+    and the corridor museum's, interleaved (µDWA k, sensor-only k, corridor k, ...) so that a run stopped early
+    has its share of each; and the Bonn pairs."""
     museum = load_default_museum()
     ids = [e.id for e in museum.exhibits if not e.web_only]
-    rng = np.random.default_rng(args.seed)
+    rng = np.random.default_rng(seed)
     pairs = [tuple(str(x) for x in rng.choice(ids, 2, replace=False)) for _ in range(n_trials)]
     seeds = [int(s) for s in rng.integers(1, 2**31 - 1, n_trials)]
+    corridor = load_museum(museum_path("corridor"))
+    hall = [e.id for e in corridor.exhibits if not e.web_only and e.position[0] < 14.0]
+    room = [e.id for e in corridor.exhibits if not e.web_only and e.position[0] > 20.0]
+    crng = np.random.default_rng(seed + 1)
+    cpairs = []
+    for k in range(n_corridor):
+        a, b = str(crng.choice(hall)), str(crng.choice(room))
+        cpairs.append((a, b) if k % 4 < 2 else (b, a))
+    cseeds = [int(s) for s in crng.integers(1, 2**31 - 1, n_corridor)]
+    tasks = []
+    for k in range(max(n_trials, n_corridor)):
+        if k < n_trials:
+            tasks += [(v, k, pairs[k][0], pairs[k][1], seeds[k]) for v in ("mudwa", "sensor-only")]
+        if k < n_corridor:
+            tasks.append(("corridor", k, *cpairs[k], cseeds[k], "corridor", CORRIDOR_STOOLS if k % 2 else None))
+    return tasks, [(pairs[k], seeds[k]) for k in range(n_trials)]
+
+
+def task_key(task: tuple) -> str:
+    """A trial's identity in the results file: variant, index, pair and trial seed."""
+    return f"{task[0]}/{task[1]}/{task[2]}-{task[3]}/{task[4]}"
+
+
+def load_done(path: Path | None) -> dict[str, dict]:
+    """Trials already run (one JSON object a line, as `run` appends them); a torn last line is ignored."""
+    done: dict[str, dict] = {}
+    if path is None or not path.exists():
+        return done
+    for line in path.read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        done[r["key"]] = r
+    return done
+
+
+def main() -> None:
+    import argparse
+    from concurrent.futures import as_completed
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=N_TRIALS, help="trials per variant and seed (>= 30 for the figures)")
+    ap.add_argument("--seed", type=int, nargs="+", default=[SEED],
+                    help="seeds of the exhibit pairs and the trials' seeds (several: one pool, figures over all)")
+    ap.add_argument("--corridor", type=int, default=N_CORRIDOR, help="trials in the corridor museum per seed")
+    ap.add_argument("--workers", type=int, default=2, help="processes the trials run in")
+    ap.add_argument("--repeats", type=int, default=REPEATS, help="replays of the recorded cycles (timing)")
+    ap.add_argument("--results", type=Path, default=None,
+                    help="JSON lines file: each finished trial is appended; trials found there are not run again "
+                         "(a stopped run goes on where it was)")
+    args = ap.parse_args()
     wall0 = time.perf_counter()
+    tasks, first = [], None
+    for seed in args.seed:
+        t, pairs = trial_plan(seed, args.trials, args.corridor)
+        tasks += t
+        first = first or pairs[0]
 
     log("cycle time: recording one µDWA trial among 30 visitors ...")
-    rec = asyncio.run(_trial("mudwa", -1, *pairs[0], seeds[0], record=True))
+    (a0, b0), s0 = first
+    rec = asyncio.run(_trial("mudwa", -1, a0, b0, s0, record=True))
     log(f"  {len(rec['recorded'])} cycles recorded ({rec['distance']:.1f} m, arrived {rec['arrived']}); live "
         f"cycle p50 {np.percentile(rec['cycle_ms'], 50):.3f} ms, p99 {np.percentile(rec['cycle_ms'], 99):.3f} ms")
     node = rec["node"]
     p50, p99, inputs = replay_cycles(node, rec["recorded"], args.repeats)
     kernel_speedup(inputs, node.params)
+    del rec, node, inputs
 
-    log(f"trials: {n_trials} per variant, Bonn, {VISITORS} visitors {DEFAULT_MIX}, timeout {TIMEOUT:.0f} s; "
-        f"{args.corridor} in the corridor museum ({VISITORS_CORRIDOR} visitors, two stools closing the corridor for "
-        f"{STOOL_UNTIL:.0f} s in every other one); a permanent blockage for the detour")
-    corridor = load_museum(museum_path("corridor"))
-    hall = [e.id for e in corridor.exhibits if not e.web_only and e.position[0] < 14.0]
-    room = [e.id for e in corridor.exhibits if not e.web_only and e.position[0] > 20.0]
-    crng = np.random.default_rng(args.seed + 1)
-    cpairs = []
-    for k in range(args.corridor):
-        a, b = str(crng.choice(hall)), str(crng.choice(room))
-        cpairs.append((a, b) if k % 4 < 2 else (b, a))
-    cseeds = [int(s) for s in crng.integers(1, 2**31 - 1, args.corridor)]
-    tasks = [(v, k, pairs[k][0], pairs[k][1], seeds[k]) for k in range(n_trials) for v in ("mudwa", "sensor-only")]
-    tasks += [("corridor", k, *cpairs[k], cseeds[k], "corridor", CORRIDOR_STOOLS if k % 2 else None)
-              for k in range(args.corridor)]
+    done = load_done(args.results)
+    todo = [t for t in tasks if task_key(t) not in done]
+    log(f"trials: {args.trials} per variant and seed {args.seed}, Bonn, {VISITORS} visitors {DEFAULT_MIX}, timeout "
+        f"{TIMEOUT:.0f} s; {args.corridor} per seed in the corridor museum ({VISITORS_CORRIDOR} visitors, two stools "
+        f"closing the corridor for {STOOL_UNTIL:.0f} s in every other one); a permanent blockage for the detour; "
+        f"visitors heed the horn with chance {HORN_HEED}; {len(tasks) - len(todo)} of {len(tasks)} trials done "
+        f"already ({args.results}), {len(todo)} to run in {args.workers} processes")
     results: dict[str, list[dict]] = {"mudwa": [], "sensor-only": [], "corridor": []}
+    for t in tasks:
+        if task_key(t) in done:
+            results[t[0]].append(done[task_key(t)])
+    out = args.results.open("a") if args.results is not None else None
     # spawn, not fork: the localizer's parallel kernels have started OpenMP threads in this process
     with ProcessPoolExecutor(max_workers=args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        detour = pool.submit(run_detour, args.seed)
-        for task, r in zip(tasks, pool.map(run_trial, tasks), strict=True):
+        detours = [pool.submit(run_detour, seed) for seed in args.seed]
+        futures = {pool.submit(run_trial, t): t for t in todo}
+        for fut in as_completed(futures):
+            task, r = futures[fut], fut.result()
+            r["key"] = task_key(task)
+            r.pop("cycle_ms") if task[0] != "mudwa" else None
             results[task[0]].append(r)
-            log(f"  {task[0]:11s} #{r['k']:2d} {r['pair'][0]:>2s} -> {r['pair'][1]:>2s}: "
+            if out is not None:
+                out.write(json.dumps(r) + "\n")
+                out.flush()
+            log(f"  {task[0]:11s} #{r['k']:2d} {r['pair'][0]:>2s} -> {r['pair'][1]:>2s} (seed {r['seed']}): "
                 f"{'arrived' if r['arrived'] else 'TIMEOUT'} at {r['time']:6.1f} s, {r['distance']:5.1f} m, "
                 f"hits {r['hits'] or '-'}, moved into by others {r['touches'] or '-'}, "
                 f"braces {r['braces']}, horns {r['horns']} (heeded {r['heeded']})  "
                 f"[{time.perf_counter() - wall0:.0f} s]")
-            if task[0] == "corridor":
+            if task[0] == "corridor" or not r["arrived"]:
                 log(f"      said: {r['reasons']}")
-        detour_s = detour.result()
+        detour_s = [d.result() for d in detours]
+    if out is not None:
+        out.close()
     mu, base = summarise(results["mudwa"]), summarise(results["sensor-only"])
     corr = summarise(results["corridor"]) if results["corridor"] else None
-    live = [c for r in results["mudwa"] for c in r["cycle_ms"]]
-    log(f"live cycle times in the trials (2 processes on 2 cores): p50 {np.percentile(live, 50):.3f} ms, "
-        f"p99 {np.percentile(live, 99):.3f} ms")
-    for name, s in (("µDWA", mu), ("sensor-only", base), ("corridor µDWA", corr)):
+    live = [c for r in results["mudwa"] for c in r.get("cycle_ms", [])]
+    if live:
+        log(f"live cycle times in the trials ({args.workers} processes on 2 cores): p50 "
+            f"{np.percentile(live, 50):.3f} ms, p99 {np.percentile(live, 99):.3f} ms")
+    for name, s, rs in (("µDWA", mu, results["mudwa"]), ("sensor-only", base, results["sensor-only"]),
+                        ("corridor µDWA", corr, results["corridor"])):
         if s is None:
             continue
-        log(f"{name}: {s['km']:.2f} km, collisions it drove into {s['hits']} ({s['per_km']} per km), moved into "
-            f"by others {s['touches']} (people {s['people_into_robot_per_km']} per km), goals reached "
-            f"{s['reached']:.3f}, mean speed while moving {s['mean_speed']:.3f} m/s")
-    log(f"permanent blockage to global detour: {detour_s} s")
+        log(f"{name}: {len(rs)} trials, {sum(r['arrived'] for r in rs)} arrived, {s['km']:.2f} km, collisions it "
+            f"drove into {s['hits']} ({s['per_km']} per km), moved into by others {s['touches']} (people "
+            f"{s['people_into_robot_per_km']} per km), goals reached {s['reached']:.3f}, mean speed while moving "
+            f"{s['mean_speed']:.3f} m/s")
+    valid = [d for d in detour_s if d is not None]
+    log(f"permanent blockage to global detour: {detour_s} s (seeds {args.seed})")
     log(f"paper: 6 collisions in 18.6 km (0.32 per km), mean speed 0.366 m/s; wall time "
         f"{time.perf_counter() - wall0:.0f} s")
     print(json.dumps({"colli_cycle_ms_p50": round(p50, 4), "colli_cycle_ms_p99": round(p99, 4),
@@ -453,7 +517,7 @@ def main() -> None:
                       "baseline_robot_into_people_per_km": base["per_km"]["people"],
                       "goals_reached_ratio": round(mu["reached"], 4), "mean_speed_mps": round(mu["mean_speed"], 4),
                       "corridor_goals_reached_ratio": round(corr["reached"], 4) if corr else None,
-                      "blockage_to_detour_s": detour_s}))
+                      "blockage_to_detour_s": max(valid) if len(valid) == len(detour_s) else None}))
 
 
 if __name__ == "__main__":
