@@ -375,7 +375,7 @@ def summarise(results: list[dict]) -> dict:
                                                   for c in ("glass", "plates", "people", "walls")},
             "touches": sum(sum(r["touches"].values()) for r in results),
             "people_into_robot_per_km": round(people_in / km, 3) if km > 0 else 0.0,
-            "reached": sum(r["arrived"] for r in results) / len(results),
+            "reached": sum(r["arrived"] for r in results) / max(len(results), 1),
             "mean_speed": (sum(r["distance"] for r in results) / moving) if moving > 0 else 0.0,
             "time": sum(r["time"] for r in results)}
 
@@ -426,6 +426,13 @@ def load_done(path: Path | None) -> dict[str, dict]:
     return done
 
 
+def save(path: Path | None, record: dict) -> None:
+    """Append one finished piece of the run to the results file (flushed: a killed run keeps it)."""
+    if path is not None:
+        with path.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+
+
 def main() -> None:
     import argparse
     from concurrent.futures import as_completed
@@ -440,6 +447,7 @@ def main() -> None:
     ap.add_argument("--results", type=Path, default=None,
                     help="JSON lines file: each finished trial is appended; trials found there are not run again "
                          "(a stopped run goes on where it was)")
+    ap.add_argument("--summarise", action="store_true", help="run nothing: the figures of the trials in --results")
     args = ap.parse_args()
     wall0 = time.perf_counter()
     tasks, first = [], None
@@ -448,17 +456,24 @@ def main() -> None:
         tasks += t
         first = first or pairs[0]
 
-    log("cycle time: recording one µDWA trial among 30 visitors ...")
-    (a0, b0), s0 = first
-    rec = asyncio.run(_trial("mudwa", -1, a0, b0, s0, record=True))
-    log(f"  {len(rec['recorded'])} cycles recorded ({rec['distance']:.1f} m, arrived {rec['arrived']}); live "
-        f"cycle p50 {np.percentile(rec['cycle_ms'], 50):.3f} ms, p99 {np.percentile(rec['cycle_ms'], 99):.3f} ms")
-    node = rec["node"]
-    p50, p99, inputs = replay_cycles(node, rec["recorded"], args.repeats)
-    kernel_speedup(inputs, node.params)
-    del rec, node, inputs
-
     done = load_done(args.results)
+    if "timing" in done:
+        p50, p99 = done["timing"]["p50"], done["timing"]["p99"]
+        log(f"cycle time from {args.results}: p50 {p50} ms, p99 {p99} ms")
+    elif args.summarise:
+        raise SystemExit(f"--summarise: no timing in {args.results}")
+    else:
+        log("cycle time: recording one µDWA trial among 30 visitors ...")
+        (a0, b0), s0 = first
+        rec = asyncio.run(_trial("mudwa", -1, a0, b0, s0, record=True))
+        log(f"  {len(rec['recorded'])} cycles recorded ({rec['distance']:.1f} m, arrived {rec['arrived']}); live "
+            f"cycle p50 {np.percentile(rec['cycle_ms'], 50):.3f} ms, p99 {np.percentile(rec['cycle_ms'], 99):.3f} ms")
+        node = rec["node"]
+        p50, p99, inputs = replay_cycles(node, rec["recorded"], args.repeats)
+        kernel_speedup(inputs, node.params)
+        del rec, node, inputs
+        save(args.results, {"key": "timing", "p50": p50, "p99": p99})
+
     todo = [t for t in tasks if task_key(t) not in done]
     log(f"trials: {args.trials} per variant and seed {args.seed}, Bonn, {VISITORS} visitors {DEFAULT_MIX}, timeout "
         f"{TIMEOUT:.0f} s; {args.corridor} per seed in the corridor museum ({VISITORS_CORRIDOR} visitors, two stools "
@@ -469,19 +484,23 @@ def main() -> None:
     for t in tasks:
         if task_key(t) in done:
             results[t[0]].append(done[task_key(t)])
-    out = args.results.open("a") if args.results is not None else None
+    detour_s = {seed: done[f"detour/{seed}"]["s"] for seed in args.seed if f"detour/{seed}" in done}
+    if args.summarise:
+        todo = []
     # spawn, not fork: the localizer's parallel kernels have started OpenMP threads in this process
     with ProcessPoolExecutor(max_workers=args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        detours = [pool.submit(run_detour, seed) for seed in args.seed]
+        detours = {pool.submit(run_detour, seed): seed for seed in args.seed if seed not in detour_s and todo}
         futures = {pool.submit(run_trial, t): t for t in todo}
-        for fut in as_completed(futures):
+        for fut in as_completed([*detours, *futures]):
+            if fut in detours:
+                detour_s[detours[fut]] = fut.result()
+                save(args.results, {"key": f"detour/{detours[fut]}", "s": fut.result()})
+                continue
             task, r = futures[fut], fut.result()
             r["key"] = task_key(task)
             r.pop("cycle_ms") if task[0] != "mudwa" else None
             results[task[0]].append(r)
-            if out is not None:
-                out.write(json.dumps(r) + "\n")
-                out.flush()
+            save(args.results, r)
             log(f"  {task[0]:11s} #{r['k']:2d} {r['pair'][0]:>2s} -> {r['pair'][1]:>2s} (seed {r['seed']}): "
                 f"{'arrived' if r['arrived'] else 'TIMEOUT'} at {r['time']:6.1f} s, {r['distance']:5.1f} m, "
                 f"hits {r['hits'] or '-'}, moved into by others {r['touches'] or '-'}, "
@@ -489,9 +508,7 @@ def main() -> None:
                 f"[{time.perf_counter() - wall0:.0f} s]")
             if task[0] == "corridor" or not r["arrived"]:
                 log(f"      said: {r['reasons']}")
-        detour_s = [d.result() for d in detours]
-    if out is not None:
-        out.close()
+    detour_s = [detour_s.get(seed) for seed in args.seed]
     mu, base = summarise(results["mudwa"]), summarise(results["sensor-only"])
     corr = summarise(results["corridor"]) if results["corridor"] else None
     live = [c for r in results["mudwa"] for c in r.get("cycle_ms", [])]
