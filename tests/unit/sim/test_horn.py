@@ -38,6 +38,9 @@ def stood_in_the_way(heed: float) -> World:
 @pytest.mark.parametrize("heed", [1.0, 0.0])
 def test_a_visitor_in_the_way_makes_room_at_the_horn_only_if_heeding(heed):
     w = stood_in_the_way(heed)
+    w.kidnap(OPEN_SPOT[0], OPEN_SPOT[1], math.pi)     # facing away: the visitor stands behind it, is not asked
+    assert w.hear_horn() == 0
+    w.kidnap(OPEN_SPOT[0], OPEN_SPOT[1], 0.0)
     n = w.hear_horn()
     for _ in range(150):                      # 3 s
         w.step()
@@ -51,12 +54,6 @@ def test_a_visitor_in_the_way_makes_room_at_the_horn_only_if_heeding(heed):
     else:
         assert n == 0
         assert abs(left - 0.1) < 0.05 and abs(ahead - 1.2) < 0.05
-
-
-def test_people_behind_the_robot_are_not_asked():
-    w = stood_in_the_way(1.0)
-    w.kidnap(OPEN_SPOT[0], OPEN_SPOT[1], math.pi)     # now the visitor stands behind it
-    assert w.hear_horn() == 0
 
 
 def test_the_sim_node_passes_its_horn_to_the_visitors():
