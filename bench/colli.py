@@ -450,11 +450,10 @@ def main() -> None:
     ap.add_argument("--summarise", action="store_true", help="run nothing: the figures of the trials in --results")
     args = ap.parse_args()
     wall0 = time.perf_counter()
-    tasks, first = [], None
-    for seed in args.seed:
-        t, pairs = trial_plan(seed, args.trials, args.corridor)
-        tasks += t
-        first = first or pairs[0]
+    plans = [trial_plan(seed, args.trials, args.corridor) for seed in args.seed]
+    first = plans[0][1][0]
+    # round robin over the seeds too: a run stopped early has trials of each
+    tasks = [t for k in range(max(len(p[0]) for p in plans)) for p in plans if k < len(p[0]) for t in [p[0][k]]]
 
     done = load_done(args.results)
     if "timing" in done:
