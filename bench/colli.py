@@ -9,7 +9,9 @@
    the Bonn museum with 30 visitors of the simulator's default mix (wanderers, followers, a crowd and a
    blocker), on the real sim, base, laser, localize, map, plan and colli nodes in lockstep. A trial ends
    when the planner reports arrival (and the robot truly is within 0.5 m of the goal) or at TIMEOUT.
-   The same pairs and seeds for both variants; trials run in 2 processes.
+   The same pairs and seeds for both variants; trials run in --workers processes (interleaved: a run stopped
+   early has its share of each kind), each finished trial appended to --results (a stopped run goes on).
+   Several --seed values: one pool, figures over all of them.
    Every contact is the simulator's (sim.world: the instant of impact, each body's speed toward the other
    along the line from the robot's centre to the contact point). It is the robot's when the robot drove
    forward (> 0.05 m/s) and moved toward the contact faster (> 0.05 m/s) than the other body moved toward
@@ -24,7 +26,8 @@
    side across the corridor until STOOL_UNTIL s and are then taken away: the robot must wait and go on.
 4. A permanent blockage: a stool put into the east gallery's passage of the Bonn museum ahead of the
    robot (start west of it, goal in the gallery); the time from placing it until the path the robot
-   follows keeps 1 m from it (a global detour), None if none within DETOUR_TIMEOUT s.
+   follows keeps 1 m from it (a global detour), None if none within DETOUR_TIMEOUT s; the largest over the seeds.
+Visitors in the robot's way heed its horn (detection decides it, interaction plays it) with chance HORN_HEED.
 Last line of stdout: one JSON object.
 """
 
@@ -49,6 +52,8 @@ from compose.lockstep import Lockstep  # noqa: E402
 from services.base.node import BaseNode, BaseSettings  # noqa: E402
 from services.colli import core, kernels  # noqa: E402
 from services.colli.node import ColliNode, ColliSettings  # noqa: E402
+from services.detection.node import DetectionNode, DetectionSettings  # noqa: E402
+from services.interaction.node import InteractionNode, InteractionSettings  # noqa: E402
 from services.laser.node import LaserNode, LaserSettings  # noqa: E402
 from services.localize.node import LocalizeNode, LocalizeSettings  # noqa: E402
 from services.map.node import MapNode, MapSettings  # noqa: E402
@@ -77,6 +82,7 @@ STOOL_UNTIL = 40.0                       # s the stool stands there in the block
 DETOUR_START, DETOUR_GOAL = (21.0, 11.0, 0.0), (26.5, 8.5, 0.0)   # Bonn: west of the east gallery's passage
 DETOUR_STOOL = ("s3", 23.65, 11.0)       # in that passage
 DETOUR_TIMEOUT = 60.0
+HORN_HEED = 0.8                          # chance a visitor in the way makes room at the horn (sim.visitors)
 MOVED = 0.05                             # m/s: slower than this toward a contact is not moving into it
 BASELINE = {"virtual_sensors": False, "predict_people": False, "people_space": 0.0, "people_space_gain": 0.0,
             "passage_wait": False}
@@ -143,13 +149,14 @@ def build(variant: str, start, goal, seed: int, record: bool = False, museum: st
     bus = InMemoryBus(clock=clock)
     m = {"museum": museum}
     sim = SimNode(bus, clock, SimSettings(seed=seed, visitors=visitors, mix=dict(DEFAULT_MIX), start=list(start),
-                                          **m))
+                                          horn_heed=HORN_HEED, **m))
     cls = RecordingColli if record else ColliNode
     colli = cls(bus, clock, ColliSettings(seed=seed, **m, **({} if variant == "mudwa" else BASELINE)))
     harness = Harness(bus, clock, goal)
     nodes = [sim, BaseNode(bus, clock, BaseSettings(**m)), LaserNode(bus, clock, LaserSettings(**m)),
              LocalizeNode(bus, clock, LocalizeSettings(initial_pose=list(start), seed=seed, **m)),
              MapNode(bus, clock, MapSettings(seed=seed, **m)), PlanNode(bus, clock, PlanSettings(**m)), colli,
+             DetectionNode(bus, clock, DetectionSettings(**m)), InteractionNode(bus, clock, InteractionSettings(**m)),
              harness]
     return Lockstep(nodes, bus, clock), sim, colli, harness
 
@@ -197,7 +204,7 @@ async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool =
            "time": harness.arrived_t if harness.arrived_t is not None else t_end, "museum": museum,
            "distance": float(sim.world.truth()["odometer"] - d0), "moving_s": moving, "hits": hits,
            "touches": touches, "cycle_ms": list(colli.cycle_ms), "braces": colli.people.braces,
-           "reasons": reasons}
+           "reasons": reasons, "horns": getattr(sim, "horns", 0), "heeded": getattr(sim, "horns_heeded", 0)}
     if record:
         out["recorded"] = colli.recorded
         out["node"] = colli
@@ -368,77 +375,155 @@ def summarise(results: list[dict]) -> dict:
                                                   for c in ("glass", "plates", "people", "walls")},
             "touches": sum(sum(r["touches"].values()) for r in results),
             "people_into_robot_per_km": round(people_in / km, 3) if km > 0 else 0.0,
-            "reached": sum(r["arrived"] for r in results) / len(results),
+            "reached": sum(r["arrived"] for r in results) / max(len(results), 1),
             "mean_speed": (sum(r["distance"] for r in results) / moving) if moving > 0 else 0.0,
             "time": sum(r["time"] for r in results)}
 
 
-def main() -> None:
-    import argparse
-
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--trials", type=int, default=N_TRIALS, help="trials per variant (>= 30 for the figures)")
-    ap.add_argument("--seed", type=int, default=SEED, help="seed of the exhibit pairs and the trials' seeds")
-    ap.add_argument("--corridor", type=int, default=N_CORRIDOR, help="trials in the corridor museum")
-    ap.add_argument("--workers", type=int, default=2, help="processes the trials run in")
-    ap.add_argument("--repeats", type=int, default=REPEATS, help="replays of the recorded cycles (timing)")
-    args = ap.parse_args()
-    n_trials = args.trials
+def trial_plan(seed: int, n_trials: int, n_corridor: int) -> tuple[list[tuple], list[tuple]]:
+    """The seed's trials: (variant, k, a, b, trial seed[, museum, stools]) for both variants in the Bonn museum
+    and the corridor museum's, interleaved (µDWA k, sensor-only k, corridor k, ...) so that a run stopped early
+    has its share of each; and the Bonn pairs."""
     museum = load_default_museum()
     ids = [e.id for e in museum.exhibits if not e.web_only]
-    rng = np.random.default_rng(args.seed)
+    rng = np.random.default_rng(seed)
     pairs = [tuple(str(x) for x in rng.choice(ids, 2, replace=False)) for _ in range(n_trials)]
     seeds = [int(s) for s in rng.integers(1, 2**31 - 1, n_trials)]
-    wall0 = time.perf_counter()
-
-    log("cycle time: recording one µDWA trial among 30 visitors ...")
-    rec = asyncio.run(_trial("mudwa", -1, *pairs[0], seeds[0], record=True))
-    log(f"  {len(rec['recorded'])} cycles recorded ({rec['distance']:.1f} m, arrived {rec['arrived']}); live "
-        f"cycle p50 {np.percentile(rec['cycle_ms'], 50):.3f} ms, p99 {np.percentile(rec['cycle_ms'], 99):.3f} ms")
-    node = rec["node"]
-    p50, p99, inputs = replay_cycles(node, rec["recorded"], args.repeats)
-    kernel_speedup(inputs, node.params)
-
-    log(f"trials: {n_trials} per variant, Bonn, {VISITORS} visitors {DEFAULT_MIX}, timeout {TIMEOUT:.0f} s; "
-        f"{args.corridor} in the corridor museum ({VISITORS_CORRIDOR} visitors, two stools closing the corridor for "
-        f"{STOOL_UNTIL:.0f} s in every other one); a permanent blockage for the detour")
     corridor = load_museum(museum_path("corridor"))
     hall = [e.id for e in corridor.exhibits if not e.web_only and e.position[0] < 14.0]
     room = [e.id for e in corridor.exhibits if not e.web_only and e.position[0] > 20.0]
-    crng = np.random.default_rng(args.seed + 1)
+    crng = np.random.default_rng(seed + 1)
     cpairs = []
-    for k in range(args.corridor):
+    for k in range(n_corridor):
         a, b = str(crng.choice(hall)), str(crng.choice(room))
         cpairs.append((a, b) if k % 4 < 2 else (b, a))
-    cseeds = [int(s) for s in crng.integers(1, 2**31 - 1, args.corridor)]
-    tasks = [(v, k, pairs[k][0], pairs[k][1], seeds[k]) for k in range(n_trials) for v in ("mudwa", "sensor-only")]
-    tasks += [("corridor", k, *cpairs[k], cseeds[k], "corridor", CORRIDOR_STOOLS if k % 2 else None)
-              for k in range(args.corridor)]
+    cseeds = [int(s) for s in crng.integers(1, 2**31 - 1, n_corridor)]
+    tasks = []
+    for k in range(max(n_trials, n_corridor)):
+        if k < n_trials:
+            tasks += [(v, k, pairs[k][0], pairs[k][1], seeds[k]) for v in ("mudwa", "sensor-only")]
+        if k < n_corridor:
+            tasks.append(("corridor", k, *cpairs[k], cseeds[k], "corridor", CORRIDOR_STOOLS if k % 2 else None))
+    return tasks, [(pairs[k], seeds[k]) for k in range(n_trials)]
+
+
+def task_key(task: tuple) -> str:
+    """A trial's identity in the results file: variant, index, pair and trial seed."""
+    return f"{task[0]}/{task[1]}/{task[2]}-{task[3]}/{task[4]}"
+
+
+def load_done(path: Path | None) -> dict[str, dict]:
+    """Trials already run (one JSON object a line, as `run` appends them); a torn last line is ignored."""
+    done: dict[str, dict] = {}
+    if path is None or not path.exists():
+        return done
+    for line in path.read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        done[r["key"]] = r
+    return done
+
+
+def save(path: Path | None, record: dict) -> None:
+    """Append one finished piece of the run to the results file (flushed: a killed run keeps it)."""
+    if path is not None:
+        with path.open("a") as f:
+            f.write(json.dumps(record) + "\n")
+
+
+def main() -> None:
+    import argparse
+    from concurrent.futures import as_completed
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=N_TRIALS, help="trials per variant and seed (>= 30 for the figures)")
+    ap.add_argument("--seed", type=int, nargs="+", default=[SEED],
+                    help="seeds of the exhibit pairs and the trials' seeds (several: one pool, figures over all)")
+    ap.add_argument("--corridor", type=int, default=N_CORRIDOR, help="trials in the corridor museum per seed")
+    ap.add_argument("--workers", type=int, default=2, help="processes the trials run in")
+    ap.add_argument("--repeats", type=int, default=REPEATS, help="replays of the recorded cycles (timing)")
+    ap.add_argument("--results", type=Path, default=None,
+                    help="JSON lines file: each finished trial is appended; trials found there are not run again "
+                         "(a stopped run goes on where it was)")
+    ap.add_argument("--summarise", action="store_true", help="run nothing: the figures of the trials in --results")
+    args = ap.parse_args()
+    wall0 = time.perf_counter()
+    plans = [trial_plan(seed, args.trials, args.corridor) for seed in args.seed]
+    first = plans[0][1][0]
+    # round robin over the seeds too: a run stopped early has trials of each
+    tasks = [t for k in range(max(len(p[0]) for p in plans)) for p in plans if k < len(p[0]) for t in [p[0][k]]]
+
+    done = load_done(args.results)
+    if "timing" in done:
+        p50, p99 = done["timing"]["p50"], done["timing"]["p99"]
+        log(f"cycle time from {args.results}: p50 {p50} ms, p99 {p99} ms")
+    elif args.summarise:
+        raise SystemExit(f"--summarise: no timing in {args.results}")
+    else:
+        log("cycle time: recording one µDWA trial among 30 visitors ...")
+        (a0, b0), s0 = first
+        rec = asyncio.run(_trial("mudwa", -1, a0, b0, s0, record=True))
+        log(f"  {len(rec['recorded'])} cycles recorded ({rec['distance']:.1f} m, arrived {rec['arrived']}); live "
+            f"cycle p50 {np.percentile(rec['cycle_ms'], 50):.3f} ms, p99 {np.percentile(rec['cycle_ms'], 99):.3f} ms")
+        node = rec["node"]
+        p50, p99, inputs = replay_cycles(node, rec["recorded"], args.repeats)
+        kernel_speedup(inputs, node.params)
+        del rec, node, inputs
+        save(args.results, {"key": "timing", "p50": p50, "p99": p99})
+
+    todo = [t for t in tasks if task_key(t) not in done]
+    log(f"trials: {args.trials} per variant and seed {args.seed}, Bonn, {VISITORS} visitors {DEFAULT_MIX}, timeout "
+        f"{TIMEOUT:.0f} s; {args.corridor} per seed in the corridor museum ({VISITORS_CORRIDOR} visitors, two stools "
+        f"closing the corridor for {STOOL_UNTIL:.0f} s in every other one); a permanent blockage for the detour; "
+        f"visitors heed the horn with chance {HORN_HEED}; {len(tasks) - len(todo)} of {len(tasks)} trials done "
+        f"already ({args.results}), {len(todo)} to run in {args.workers} processes")
     results: dict[str, list[dict]] = {"mudwa": [], "sensor-only": [], "corridor": []}
+    for t in tasks:
+        if task_key(t) in done:
+            results[t[0]].append(done[task_key(t)])
+    detour_s = {seed: done[f"detour/{seed}"]["s"] for seed in args.seed if f"detour/{seed}" in done}
+    if args.summarise:
+        todo = []
     # spawn, not fork: the localizer's parallel kernels have started OpenMP threads in this process
     with ProcessPoolExecutor(max_workers=args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        detour = pool.submit(run_detour, args.seed)
-        for task, r in zip(tasks, pool.map(run_trial, tasks), strict=True):
+        detours = {pool.submit(run_detour, seed): seed for seed in args.seed if seed not in detour_s and todo}
+        futures = {pool.submit(run_trial, t): t for t in todo}
+        for fut in as_completed([*detours, *futures]):
+            if fut in detours:
+                detour_s[detours[fut]] = fut.result()
+                save(args.results, {"key": f"detour/{detours[fut]}", "s": fut.result()})
+                continue
+            task, r = futures[fut], fut.result()
+            r["key"] = task_key(task)
+            r.pop("cycle_ms") if task[0] != "mudwa" else None
             results[task[0]].append(r)
-            log(f"  {task[0]:11s} #{r['k']:2d} {r['pair'][0]:>2s} -> {r['pair'][1]:>2s}: "
+            save(args.results, r)
+            log(f"  {task[0]:11s} #{r['k']:2d} {r['pair'][0]:>2s} -> {r['pair'][1]:>2s} (seed {r['seed']}): "
                 f"{'arrived' if r['arrived'] else 'TIMEOUT'} at {r['time']:6.1f} s, {r['distance']:5.1f} m, "
                 f"hits {r['hits'] or '-'}, moved into by others {r['touches'] or '-'}, "
-                f"braces {r['braces']}  [{time.perf_counter() - wall0:.0f} s]")
-            if task[0] == "corridor":
+                f"braces {r['braces']}, horns {r['horns']} (heeded {r['heeded']})  "
+                f"[{time.perf_counter() - wall0:.0f} s]")
+            if task[0] == "corridor" or not r["arrived"]:
                 log(f"      said: {r['reasons']}")
-        detour_s = detour.result()
+    detour_s = [detour_s.get(seed) for seed in args.seed]
     mu, base = summarise(results["mudwa"]), summarise(results["sensor-only"])
     corr = summarise(results["corridor"]) if results["corridor"] else None
-    live = [c for r in results["mudwa"] for c in r["cycle_ms"]]
-    log(f"live cycle times in the trials (2 processes on 2 cores): p50 {np.percentile(live, 50):.3f} ms, "
-        f"p99 {np.percentile(live, 99):.3f} ms")
-    for name, s in (("µDWA", mu), ("sensor-only", base), ("corridor µDWA", corr)):
+    live = [c for r in results["mudwa"] for c in r.get("cycle_ms", [])]
+    if live:
+        log(f"live cycle times in the trials ({args.workers} processes on 2 cores): p50 "
+            f"{np.percentile(live, 50):.3f} ms, p99 {np.percentile(live, 99):.3f} ms")
+    for name, s, rs in (("µDWA", mu, results["mudwa"]), ("sensor-only", base, results["sensor-only"]),
+                        ("corridor µDWA", corr, results["corridor"])):
         if s is None:
             continue
-        log(f"{name}: {s['km']:.2f} km, collisions it drove into {s['hits']} ({s['per_km']} per km), moved into "
-            f"by others {s['touches']} (people {s['people_into_robot_per_km']} per km), goals reached "
-            f"{s['reached']:.3f}, mean speed while moving {s['mean_speed']:.3f} m/s")
-    log(f"permanent blockage to global detour: {detour_s} s")
+        log(f"{name}: {len(rs)} trials, {sum(r['arrived'] for r in rs)} arrived, {s['km']:.2f} km, collisions it "
+            f"drove into {s['hits']} ({s['per_km']} per km), moved into by others {s['touches']} (people "
+            f"{s['people_into_robot_per_km']} per km), goals reached {s['reached']:.3f}, mean speed while moving "
+            f"{s['mean_speed']:.3f} m/s")
+    valid = [d for d in detour_s if d is not None]
+    log(f"permanent blockage to global detour: {detour_s} s (seeds {args.seed})")
     log(f"paper: 6 collisions in 18.6 km (0.32 per km), mean speed 0.366 m/s; wall time "
         f"{time.perf_counter() - wall0:.0f} s")
     print(json.dumps({"colli_cycle_ms_p50": round(p50, 4), "colli_cycle_ms_p99": round(p99, 4),
@@ -448,7 +533,7 @@ def main() -> None:
                       "baseline_robot_into_people_per_km": base["per_km"]["people"],
                       "goals_reached_ratio": round(mu["reached"], 4), "mean_speed_mps": round(mu["mean_speed"], 4),
                       "corridor_goals_reached_ratio": round(corr["reached"], 4) if corr else None,
-                      "blockage_to_detour_s": detour_s}))
+                      "blockage_to_detour_s": max(valid) if len(valid) == len(detour_s) else None}))
 
 
 if __name__ == "__main__":
