@@ -23,7 +23,11 @@ Reference: the simulator's truth, never the system's estimate.
 - global detour (§5.3 (3)): PASSAGE_RUNS trials in which two visitors close the east gallery's 1.6 m door
   for good as the robot, guiding to exhibit 8 through it, comes within 3 m: the time from the closing to
   the first plan.path round the gallery's north end (the second best global path), and whether the robot
-  then arrives.
+  then arrives. The two hold their ground (put back on their spots every PIN_S): the simulated visitors
+  keep 0.3 m off walls and 0.2 m off each other, which a 1.4 m door does not allow, and step aside for
+  the robot and for passers-by; unpinned, they slid 0.5-0.7 m out of the door within 4-8 s (a passer-by
+  shoved them apart), the door stood open and the planner rightly kept the way through it (the 25-40 s
+  "detours" of the merged stack were that). --passage runs only these trials.
 - tour_completed_ratio: tours completed (every exhibit explained, the robot home again) / tours started;
   after RUN_S nobody presses a button any more and the run goes on until the tour under way has ended (at
   most END_TOUR_S more), so every tour started is counted.
@@ -85,6 +89,7 @@ PASSAGE_S = 60.0
 GAP = (23.65, 11.0)                        # the east gallery's door, between gallery-south and gallery-north
 GAP_CLOSERS = ((23.7, 10.75), (23.7, 11.3))
 PASSAGE_START = (22.2, 10.9, 0.0)         # 1.5 m before the door
+PIN_S = 0.05                               # s between puttings back of the closers (their drift: < 1.5 cm)
 MUSEUM = load_default_museum()
 SEGS, SEG_CLS = static_segments(MUSEUM)
 
@@ -418,7 +423,8 @@ async def run_passage(seed: int, run_s: float = PASSAGE_S) -> dict:
     while clock.now() - t0 < run_s and watch.arrived is None:
         await ls.run_for(0.5)
     return {"kind": "passage", "seed": seed, "closed": watch.closed, "detour": watch.detour,
-            "arrived": watch.arrived, "through_gap_first": watch.through_gap, "horns": watch.horns}
+            "arrived": watch.arrived, "through_gap_first": watch.through_gap, "horns": watch.horns,
+            "pinned": watch.pinned, "max_y": watch.max_y}
 
 
 class PassageWatch(Node):
@@ -435,6 +441,9 @@ class PassageWatch(Node):
         self.through_gap = False
         self.horns = 0
         self.path: PlanPath | None = None
+        self.closers: list[tuple[int, float, float]] = []
+        self.pinned = 0
+        self.max_y = -math.inf           # truth: how far north the robot got after the closing (round the gallery)
 
     @on("interaction.sound")
     def on_sound(self, msg) -> None:
@@ -454,9 +463,12 @@ class PassageWatch(Node):
         elif self.detour is None and msg.points[:, 1].max() > 19.0:
             self.detour = now - self.closed
 
-    @periodic(0.25)
+    @periodic(PIN_S)
     def close(self) -> None:
-        if self.closed is not None or not self.through_gap:
+        if self.closed is not None:
+            self.pin()
+            return
+        if not self.through_gap:
             return
         tr = self.sim.world.truth()
         if math.hypot(tr["x"] - GAP[0], tr["y"] - GAP[1]) > 3.0:
@@ -467,7 +479,16 @@ class PassageWatch(Node):
                  if w.crowd.behaviour[i] == WANDER]
         for i, (x, y) in zip(order, GAP_CLOSERS, strict=False):
             stand_visitor(w, i, x, y)
+            self.closers.append((i, x, y))
         self.closed = self.clock.now()
+
+    def pin(self) -> None:
+        """The closers hold their ground: put back on their spots (what the robot, a passer-by or their own
+        personal space moved them by)."""
+        for i, x, y in self.closers:
+            stand_visitor(self.sim.world, i, x, y)
+            self.pinned += 1
+        self.max_y = max(self.max_y, self.sim.world.truth()["y"])
 
 
 def run_sync(args: tuple) -> dict:
@@ -484,6 +505,8 @@ def main() -> None:
     global RUNS, RUN_S
     if "--quick" in sys.argv:       # a smoke run: one short run
         RUNS, RUN_S = 1, 40.0
+    if "--passage" in sys.argv:     # only the closed-door trials (global detour)
+        RUNS = 0
     wall0 = time.perf_counter()
     seeds = [SEED + k for k in range(RUNS)]
     log(f"{RUNS} runs x {RUN_S:.0f} simulated s, Bonn, {VISITORS} visitors (default mix), blocker every "
@@ -522,13 +545,15 @@ def main() -> None:
     for r in passages:
         log(f"passage seed {r['seed']}: first path through the door {r['through_gap_first']}, closed at "
             f"{r['closed']}, global detour after {r['detour']} s, arrived {r['arrived']} s after the closing, "
-            f"horns {r['horns']}")
+            f"horns {r['horns']}, closers put back {r['pinned']} times, the robot (truth) got to y = {r['max_y']:.1f} "
+            f"(the door at y = {GAP[1]}, round the gallery's north end at y > 19)")
     det = [r["detour"] for r in passages if r["detour"] is not None]
     no_det = sum(r["detour"] is None for r in passages)
     tours = [ok for r in results for _, ok in r["tours"]]
     started = sum(r["started"] for r in results)
     unfinished = sum(r["unfinished"] for r in results)
-    med = {k: statistics.median([row[k] for row in per_run]) for k in per_run[0]}
+    keys = ("prec", "rec", "base_prec", "base_rec")
+    med = {k: statistics.median([row[k] for row in per_run]) if per_run else float("nan") for k in keys}
     log(f"median over runs: ours precision {med['prec']:.3f} recall {med['rec']:.3f}; scan differencing "
         f"precision {med['base_prec']:.3f} recall {med['base_rec']:.3f}")
     log(f"horn: {len(lat)} blockers got it, {missed} did not within 10 s; drive-on p50 "
@@ -536,7 +561,10 @@ def main() -> None:
         f"none in {no_det}; tours started {started}, completed {sum(tours)}, ended incomplete "
         f"{len(tours) - sum(tours)}, still running at the end {unfinished}; wall "
         f"{time.perf_counter() - wall0:.0f} s")
-    print(json.dumps({"people_precision": round(med["prec"], 4), "people_recall": round(med["rec"], 4),
+    def r4(v: float) -> float | None:
+        return None if math.isnan(v) else round(v, 4)
+
+    print(json.dumps({"people_precision": r4(med["prec"]), "people_recall": r4(med["rec"]),
                       "horn_latency_s_p50": round(statistics.median(lat), 3) if lat else None,
                       "global_detour_s_p50": round(statistics.median(det), 3) if det else None,
                       "tour_completed_ratio": round(sum(tours) / started, 4) if started else None}))

@@ -327,13 +327,21 @@ class RingMapper:
     """Integrates a ring of readings through an inverse sensor model evaluated for every cell within
     the model's perceptual range (§3.2.2), in one batch per scan."""
 
-    def __init__(self, grid: OccupancyGrid, model: InverseSensorModel, hidden_margin: float | None = None) -> None:
+    def __init__(self, grid: OccupancyGrid, model: InverseSensorModel, hidden_margin: float | None = None,
+                 echo_depth: float | None = None) -> None:
         self.grid = grid
         self.model = model
         self.ring: RingGeometry = model.ring
         # Cells farther than this behind both closest readings are hidden from the sensor: they are not
         # updated, so that what lies behind a wall is not re-inferred (and accumulated) on every scan.
         self.hidden_margin = hidden_margin
+        # Occupancy only on an echo's arc: a cell gets positive evidence only within echo_depth (m) of the
+        # echo of one of its two closest readings. The learned sonar model (trained on CAD maps, whose solids
+        # are thick) puts P 0.8-0.98 up to 1.7 m behind a visitor's echo 0.5 m off the rim, and beside it
+        # where both closest readings had no echo at all: a visitor at the robot's side burned a 1.5 m wide
+        # patch of free floor into the sonar map that no sonar reading could clear (bench/tasks.py: exhibit
+        # 12's viewpoint 6 without a path for 180 s, issue 12). None: the model's output as it is.
+        self.echo_depth = echo_depth
         g = grid.grid
         reach = int(math.ceil(self.ring.perceptual_range / g.resolution)) + 1
         # Offsets of a square window of cells around the robot's cell; masked by distance per scan.
@@ -352,6 +360,17 @@ class RingMapper:
         dy = g.origin_y + (iy + 0.5) * g.resolution - y
         near = dx * dx + dy * dy <= self.ring.perceptual_range ** 2
         return iy[near], ix[near], dx[near], dy[near]
+
+    def on_an_arc(self, feats: np.ndarray) -> np.ndarray:
+        """Per encoded cell: whether it lies within echo_depth of the echo of one of its two closest readings
+        (ranges count from the rim; a reading at range_max has no echo)."""
+        ring = self.ring
+        rho = feats[:, 0] * ring.perceptual_range
+        out = np.zeros(feats.shape[0], dtype=bool)
+        for col in (3, 4):
+            z = feats[:, col].astype(np.float64) * ring.range_max
+            out |= (z < ring.range_max - 1e-6) & (np.abs(rho - (z + ring.rim_radius)) <= self.echo_depth)
+        return out
 
     def integrate(self, pose: tuple[float, float, float], ranges: np.ndarray,
                   people: np.ndarray | None = None, explained: np.ndarray | None = None,
@@ -382,6 +401,8 @@ class RingMapper:
             seen = rho <= reach
             iy, ix, feats, k0 = iy[seen], ix[seen], feats[seen], k0[seen]
         p = self.model.predict(feats)
+        if self.echo_depth is not None:
+            p = np.where(self.on_an_arc(feats), p, np.minimum(p, np.float32(0.5)))
         if explained is not None and seen_free is not None:
             ex = np.asarray(explained, dtype=bool)
             if ex.shape != r.shape:

@@ -116,6 +116,9 @@ class MapSettings(Settings):
     laser_range: float = Field(10.0, gt=0, le=50, description="m; laser beams are mapped this far")
     hidden_margin: float = Field(0.5, ge=0, le=100, description="m; ring models do not update cells this far "
                                  "behind both closest readings (hidden behind the echo)")
+    # The learned sonar model puts occupancy far behind a visitor's echo and beside it (core.RingMapper).
+    sonar_echo_depth: float = Field(0.3, ge=0, le=5, description="m; sonar evidence of occupancy only this close "
+                                    "to an echo of a cell's two closest readings (0: the model's output as is)")
     laser_model: Literal["handmade", "network"] = "handmade"
     sonar_model: Literal["network", "handmade"] = "network"
     use_laser: bool = True
@@ -163,7 +166,8 @@ class MapNode(Node):
         self.persistence = Persistence(self.grid.shape, s.persist_s, s.persist_gap_s)
         self.sonar_grid = OccupancyGrid(self.grid, params, prior)
         self.laser_mapper = self._laser_mapper()
-        self.sonar_mapper = RingMapper(self.sonar_grid, self._model("sonar", s.sonar_model), s.hidden_margin)
+        self.sonar_mapper = RingMapper(self.sonar_grid, self._model("sonar", s.sonar_model), s.hidden_margin,
+                                       s.sonar_echo_depth if s.sonar_echo_depth > 0 else None)
         self.obstacles = ObstacleServer(self.cad, self.museum.boundary)
         self.cad_layer = self.cad.occupancy()
         self.explains = dilate(self.cad.solid, int(math.ceil(s.explain_margin / self.grid.resolution)))

@@ -369,3 +369,27 @@ def test_dilate_is_the_disc_of_cell_centres():
                     ref[yy[ok], xx[ok]] = True
         np.testing.assert_array_equal(dilate(mask, r), ref)
     assert not dilate(np.zeros((4, 4), dtype=bool), 2).any()
+
+
+def test_ring_mapper_with_an_echo_depth_puts_occupancy_only_on_the_echoes_arcs():
+    """A visitor's echo 0.5 m off the rim beside readings with no echo: the model's occupancy behind that echo
+    and where both closest readings had none is not taken (issue 12: the learned sonar model burned free floor
+    round the robot); on the arc and in front of it the model's output stands."""
+    ring = RingGeometry("sonar", 24, 0.0, 2 * math.pi / 24, 6.5, 4.0, 0.0, 0.25)
+    z = np.full(24, 6.5)
+    z[6] = 0.5                                    # north: an echo 0.75 m from the centre
+    g = small_grid(nx=40, ny=40, res=0.1)
+    m = RingMapper(g, ConstantModel(ring, 0.9), echo_depth=0.3)
+    m.integrate((2.0, 2.0, 0.0), z)
+    p = g.probability()
+    gx, gy = g.grid.cell_centers()
+    d = np.hypot(gx - 2.0, gy - 2.0)
+    bearing = np.degrees(np.arctan2(gy - 2.0, gx - 2.0))
+    north = np.abs(bearing - 90.0) < 5.0
+    assert np.allclose(p[north & (np.abs(d - 0.75) <= 0.29)], 0.9, atol=1e-6)    # on the arc: the model's P
+    assert np.allclose(p[north & (d > 1.06) & (d < 3.5)], 0.5, atol=1e-6)       # behind it: nothing
+    east = np.abs(bearing) < 5.0
+    assert np.allclose(p[east & (d > 0.3) & (d < 3.5)], 0.5, atol=1e-6)         # no echo either side: nothing
+    free = small_grid(nx=40, ny=40, res=0.1)
+    RingMapper(free, ConstantModel(ring, 0.2), echo_depth=0.3).integrate((2.0, 2.0, 0.0), z)
+    assert np.allclose(free.probability()[east & (d > 0.3) & (d < 3.5)], 0.2, atol=1e-6)   # free evidence stays
