@@ -336,11 +336,14 @@ class RingMapper:
         # updated, so that what lies behind a wall is not re-inferred (and accumulated) on every scan.
         self.hidden_margin = hidden_margin
         # Occupancy only on an echo's arc: a cell gets positive evidence only within echo_depth (m) of the
-        # echo of one of its two closest readings. The learned sonar model (trained on CAD maps, whose solids
-        # are thick) puts P 0.8-0.98 up to 1.7 m behind a visitor's echo 0.5 m off the rim, and beside it
-        # where both closest readings had no echo at all: a visitor at the robot's side burned a 1.5 m wide
-        # patch of free floor into the sonar map that no sonar reading could clear (bench/tasks.py: exhibit
-        # 12's viewpoint 6 without a path for 180 s, issue 12). None: the model's output as it is.
+        # echo of one of its two closest readings. The learned sonar model puts P 0.8-0.98 up to 1.7 m behind
+        # a visitor's echo 0.5 m off the rim, and beside it where both closest readings had no echo at all:
+        # trained among crowds round the robot, it learnt that more people stand behind a near one — a prior,
+        # which the log-odds sum over scans (each taken as independent evidence) turned into certainty. A
+        # visitor at the robot's side burned a 1.5 m patch of floor the laser saw free into the sonar map at
+        # P 0.98 (bench/tasks.py: exhibit 12's viewpoint 6 without a path for 180 s, issue 12). Cells on an
+        # arc keep the model's output, so what only the sonar sees (glass) is still mapped. None: the model's
+        # output everywhere.
         self.echo_depth = echo_depth
         g = grid.grid
         reach = int(math.ceil(self.ring.perceptual_range / g.resolution)) + 1
