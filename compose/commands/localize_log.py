@@ -153,7 +153,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--global", dest="global_", action="store_true", help="start from a uniform belief")
     p.add_argument("--model", default=None, help="laser model (default: services/localize/models/real_laser.json, "
                    "a SICK LMS fitted on Intel)")
-    p.add_argument("--resolution", type=float, default=0.05, help="state grid cell, m (0.05)")
+    p.add_argument("--resolution", type=float, default=0.1, help="state grid cell, m (0.1, as realmap.REAL_GRID)")
     p.add_argument("--angular-resolution", type=float, default=2.0, help="heading cell, degrees")
     p.add_argument("--beam-weight", type=float, default=None, help="exponent on each beam's likelihood (0.2)")
     p.add_argument("--no-relocalize", action="store_true", help="never re-inject mass when scans contradict it")

@@ -21,6 +21,7 @@ import numpy as np
 from services.localize.core import LocalizerConfig, MarkovLocalizer, SensorSetup
 from services.localize.errors import ModelError
 from services.localize.motion import MotionModel
+from services.localize.people import solid_clearance_grid
 from services.localize.sensor_model import BeamModel, beam_tables, model_from_dict, spread_level
 from services.localize.state_space import (
     MapLayers,
@@ -39,6 +40,7 @@ log = logging.getLogger("rhino.localize")
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 TABLE_VERSION = 2
 N_DIRS = 360
+FIELD_CAP = 0.5          # m: the laser's distance field is exact up to here (scan_match_cutoff is below)
 
 
 def default_model_path(sensor: str) -> Path:
@@ -128,8 +130,9 @@ def cached_distance_table(cache_dir: Path | None, states: StateGrid, layers: Map
 
 def sensor_setup(name: str, model: BeamModel, beam_weight: float, states: StateGrid, layers: MapLayers,
                  cache_dir: Path | None, short_margin: float = 0.15, long_margin: float = 0.3,
-                 margin_per_m: float = 0.05) -> SensorSetup:
-    """The tables for one sensor: lasers see walls and exhibits only; sonars also glass (§3.1.2)."""
+                 margin_per_m: float = 0.05, distance_field: bool = False) -> SensorSetup:
+    """The tables for one sensor: lasers see walls and exhibits only; sonars also glass (§3.1.2).
+    `distance_field`: also the distance to those solids (a laser's, for the scan-matched sub-cell pose)."""
     if name == "laser":
         solid, offset, cone = layers.fine.visible, 0.0, 0.0
     elif name == "sonar":
@@ -141,7 +144,12 @@ def sensor_setup(name: str, model: BeamModel, beam_weight: float, states: StateG
     tables = beam_tables(model, beam_weight, short_margin, long_margin, margin_per_m)
     spread = spread_table(states, cm)
     codes = tables.code(table_bins(cm, model.bin_size, model.max_range), spread_level(spread))
-    return SensorSetup(name, model, tables, codes, N_DIRS, cm, spread)
+    # the distance to the solids the sensor sees, for the sub-cell estimate (a laser's endpoints; a sonar's
+    # wide cone does not end on a point)
+    fld = solid_clearance_grid(solid, layers.fine.grid.resolution, FIELD_CAP) \
+        if distance_field and name == "laser" else None
+    return SensorSetup(name, model, tables, codes, N_DIRS, cm, spread, distance=fld,
+                       distance_grid=layers.fine.grid if fld is not None else None)
 
 
 @dataclass
@@ -162,5 +170,6 @@ def build_localizer(museum: Museum, models: dict[str, BeamModel], params: GridPa
     layers = map_layers(museum, params.resolution, params.raytrace_resolution)
     states = build_state_grid(layers, params.n_theta, params.min_clearance, museum.home[:2])
     sensors = {name: sensor_setup(name, m, beam_weight, states, layers, cache_dir, config.short_margin,
-                                  config.long_margin, config.margin_per_m) for name, m in models.items()}
+                                  config.long_margin, config.margin_per_m, config.scan_match_iters > 0)
+               for name, m in models.items()}
     return Assembly(MarkovLocalizer(states, sensors, motion, config, rng), layers, params)

@@ -29,7 +29,7 @@ from services.localize.filters import (
 from services.localize.motion import MotionModel, quadrature
 from services.localize.sensor_model import BeamModel, BeamTables
 from services.localize.state_space import THETA0, StateGrid, direction_index
-from shared.geometry import compose, normalize_angle, relative
+from shared.geometry import GridSpec, compose, normalize_angle, relative
 
 N_CHUNKS = 16                 # parallel partial sums of the per-beam statistics
 SEARCH_UNIFORM = 2000         # states of a sampled global start's uniform sample per scan
@@ -79,6 +79,11 @@ class LocalizerConfig:
     global_sample_scans: int = 20    # ... for this many scans (the belief is uniform but for what they found)
     people_radius: float = 0.6       # m: a reading ending this close to a tracked person's centre is the person
     people_max_fraction: float = 0.5  # people may take at most this fraction of a scan's candidate readings
+    scan_match_iters: int = 0        # > 0: the estimate inside the mode's cell is the scan matched to the map
+    scan_match_huber: float = 0.05   # m: Huber width of the match's distances
+    scan_match_cutoff: float = 0.3   # m: endpoints farther than this from any solid are left out of the match
+    scan_match_radius: float = 2.0   # cells (and heading cells): a matched pose farther from the mode is refused
+    scan_match_all: bool = True      # match every reading of something (False: only those incorporated)
 
 
 @dataclass
@@ -92,6 +97,8 @@ class SensorSetup:
     n_dirs: int
     dist_cm: np.ndarray | None = field(default=None, repr=False)   # dist in cm (fits, diagnostics)
     spread: np.ndarray | None = field(default=None, repr=False)    # its spread inside each cell, m
+    distance: np.ndarray | None = field(default=None, repr=False)  # (ny, nx) distance to its solids, m
+    distance_grid: GridSpec | None = None                          # ... on this grid
     _dirs: dict = field(default_factory=dict, repr=False)
 
     def dir_index(self, grid: StateGrid, angles: np.ndarray) -> np.ndarray:
@@ -548,7 +555,7 @@ class MarkovLocalizer:
         else:
             kernels.scan_loglik(self.states, self.grid.n_theta, setup.dist, dir_idx, zbins, beams, setup.tables.logp,
                                 ll)
-        self._last = (setup, zbins, dir_idx, beams, weight)
+        self._last = (setup, zbins, dir_idx, beams, weight, r, a)
         reinit = not self._posterior(ll, weight)
         if sampled:
             self._global_search -= 1
@@ -669,7 +676,7 @@ class MarkovLocalizer:
         j = int(np.argmax(self.p))
         s_best = int(self.states[j])
         cell_pose = g.poses(np.array([s_best]))[0]
-        pose = self._smoothed(self._refine(s_best, cell_pose))
+        pose = self._smoothed(self._matched(self._refine(s_best, cell_pose), cell_pose))
         w = self.p / self.p.sum()
         if len(self.states) > 2_000_000:
             pick = np.argpartition(w, len(w) - 200_000)[len(w) - 200_000:]
@@ -739,12 +746,47 @@ class MarkovLocalizer:
         self._carried = out
         return out
 
+    def _matched(self, refined: np.ndarray, cell_pose: np.ndarray) -> np.ndarray:
+        """The pose inside the belief's mode where the last scan's readings lie closest to the map's solids
+        (kernels.scan_match on the sensor's distance field), started from the last estimate carried by
+        odometry (or, without one near the mode, the refined pose): the grid's cell is the belief's answer,
+        the scan says where inside it. Refused (the refined pose kept) beyond scan_match_radius cells or
+        heading cells from the mode's centre, or with fewer than half the readings near a solid."""
+        cfg = self.config
+        if cfg.scan_match_iters <= 0 or self._last is None:
+            return refined
+        setup, zbins, _, beams, _, r, a = self._last
+        if setup.distance is None or setup.distance_grid is None:
+            return refined
+        g = self.grid
+        lim, lim_t = cfg.scan_match_radius * g.resolution, cfg.scan_match_radius * g.dtheta
+
+        def near(p: np.ndarray) -> bool:
+            return bool(np.all(np.isfinite(p[:3])) and abs(p[0] - cell_pose[0]) <= lim
+                        and abs(p[1] - cell_pose[1]) <= lim
+                        and abs(float(normalize_angle(p[2] - cell_pose[2]))) <= lim_t)
+
+        use = np.flatnonzero(zbins < setup.tables.n_bins) if cfg.scan_match_all else \
+            beams[zbins[beams] < setup.tables.n_bins]     # readings of something, not max range
+        if len(use) < 3:
+            return refined
+        start = self._carried if self._carried is not None and near(self._carried) else refined
+        fg = setup.distance_grid
+        lx, ly = r[use] * np.cos(a[use]), r[use] * np.sin(a[use])
+        out = np.empty(5)
+        kernels.scan_match(setup.distance, fg.origin_x, fg.origin_y, fg.resolution, lx, ly, float(start[0]),
+                           float(start[1]), float(start[2]), cfg.scan_match_huber, cfg.scan_match_cutoff,
+                           cfg.scan_match_iters, out)
+        if not (near(out) and out[4] >= 0.5 * len(use)):
+            return refined
+        return np.array([out[0], out[1], float(normalize_angle(out[2]))])
+
     def _refine(self, s_best: int, cell_pose: np.ndarray) -> np.ndarray:
         """Sub-cell estimate: the peak of a quadratic fitted to the last scan's log-likelihood over the
         3 x 3 x 3 states around the most likely one (clipped to that state's cell)."""
         if self._last is None:
             return cell_pose
-        setup, zbins, dir_idx, beams, weight = self._last
+        setup, zbins, dir_idx, beams, weight = self._last[:5]
         g = self.grid
         ix, iy, k = (int(v[0]) for v in g.cells(np.array([s_best])))
         offs, sts = [], []

@@ -551,3 +551,91 @@ def ends_near(ranges, angles, range_max, pose, people, radius):
                 out[i] = True
                 break
     return out
+
+
+# --------------------------------------------------------------------------------------------------
+# sub-cell pose: the scan matched to the map's distance field (the estimate inside the mode's cell)
+# --------------------------------------------------------------------------------------------------
+
+@numba.njit(**JIT)
+def field_at(field, ox, oy, res, x, y):
+    """Bilinear value of a field sampled at cell centres, and its gradient (per m); (NaN, 0, 0) where the
+    point is not between four cell centres of the grid."""
+    ny, nx = field.shape
+    u = (x - ox) / res - 0.5
+    v = (y - oy) / res - 0.5
+    i = int(math.floor(u))
+    j = int(math.floor(v))
+    if i < 0 or j < 0 or i >= nx - 1 or j >= ny - 1:
+        return math.nan, 0.0, 0.0
+    fu = u - i
+    fv = v - j
+    f00 = field[j, i]
+    f10 = field[j, i + 1]
+    f01 = field[j + 1, i]
+    f11 = field[j + 1, i + 1]
+    val = (1.0 - fu) * (1.0 - fv) * f00 + fu * (1.0 - fv) * f10 + (1.0 - fu) * fv * f01 + fu * fv * f11
+    gu = (1.0 - fv) * (f10 - f00) + fv * (f11 - f01)
+    gv = (1.0 - fu) * (f01 - f00) + fu * (f11 - f10)
+    return val, gu / res, gv / res
+
+
+@numba.njit(**JIT)
+def scan_match(field, ox, oy, res, lx, ly, x0, y0, t0, huber, cutoff, iters, out):
+    """The pose (x, y, θ) near (x0, y0, t0) whose scan endpoints (lx, ly in the sensor's frame) lie closest
+    to the map's solids: Gauss-Newton on Σ ρ(D(endpoint)) with D the distance field, ρ Huber's loss (width
+    `huber`), endpoints farther than `cutoff` from any solid left out (people, unmapped things), re-weighted
+    every iteration. out[:] = x, y, θ, mean D of the inliers at the result, number of inliers."""
+    x, y, t = x0, y0, t0
+    n = lx.shape[0]
+    inl = 0
+    cost = math.nan
+    converged = False
+    for it in range(iters + 1):
+        c, s = math.cos(t), math.sin(t)
+        h00 = h01 = h02 = h11 = h12 = h22 = 0.0
+        g0 = g1 = g2 = 0.0
+        inl = 0
+        tot = 0.0
+        for i in range(n):
+            ex = x + c * lx[i] - s * ly[i]
+            ey = y + s * lx[i] + c * ly[i]
+            d, dx, dy = field_at(field, ox, oy, res, ex, ey)
+            if not (d <= cutoff):
+                continue
+            inl += 1
+            tot += d
+            w = 1.0 if d <= huber else huber / d
+            dt = dx * (-s * lx[i] - c * ly[i]) + dy * (c * lx[i] - s * ly[i])
+            h00 += w * dx * dx
+            h01 += w * dx * dy
+            h02 += w * dx * dt
+            h11 += w * dy * dy
+            h12 += w * dy * dt
+            h22 += w * dt * dt
+            g0 += w * dx * d
+            g1 += w * dy * d
+            g2 += w * dt * d
+        cost = tot / inl if inl else math.nan
+        if it == iters or inl < 3 or converged:
+            break
+        # Levenberg damping: a flat direction (a corridor's axis) does not move
+        lam = 1e-3 * (h00 + h11 + h22) / 3.0 + 1e-12
+        a00, a11, a22 = h00 + lam, h11 + lam, h22 + lam
+        det = (a00 * (a11 * a22 - h12 * h12) - h01 * (h01 * a22 - h12 * h02) + h02 * (h01 * h12 - a11 * h02))
+        if not (abs(det) > 1e-300):
+            break
+        # Cramer's rule for the 3 x 3 system A step = -g
+        b0, b1, b2 = -g0, -g1, -g2
+        sx = (b0 * (a11 * a22 - h12 * h12) - h01 * (b1 * a22 - h12 * b2) + h02 * (b1 * h12 - a11 * b2)) / det
+        sy = (a00 * (b1 * a22 - h12 * b2) - b0 * (h01 * a22 - h12 * h02) + h02 * (h01 * b2 - b1 * h02)) / det
+        st = (a00 * (a11 * b2 - b1 * h12) - h01 * (h01 * b2 - b1 * h02) + b0 * (h01 * h12 - a11 * h02)) / det
+        x += sx
+        y += sy
+        t += st
+        converged = abs(sx) + abs(sy) < 1e-5 and abs(st) < 1e-5   # one more pass: the cost at the result
+    out[0] = x
+    out[1] = y
+    out[2] = t
+    out[3] = cost
+    out[4] = inl

@@ -8,18 +8,25 @@ carried to the scan's time by its velocity. Pure: arrays and times in, arrays ou
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import distance_transform_edt
 
 from shared.geometry import GridSpec
+from shared.gridmaps import clearance_window
 from shared.people import PeopleParams, PeopleTracker, people_from_endpoints
 
 
-def solid_clearance_grid(solid: np.ndarray, resolution: float) -> np.ndarray:
-    """Distance (m, float32) from each cell centre to the nearest solid cell's centre; 0 on solids."""
-    return (distance_transform_edt(~np.asarray(solid, dtype=bool)) * resolution).astype(np.float32)
+def solid_clearance_grid(solid: np.ndarray, resolution: float, cap: float = 1.0) -> np.ndarray:
+    """Distance (m, float32, at most `cap`) from each cell centre to the nearest solid cell's centre, 0 on
+    solids: shared.gridmaps' clearance transform (to centres), the one the planner and colli use."""
+    occ = np.ascontiguousarray(solid, dtype=np.bool_)
+    out = np.empty(occ.shape, dtype=np.float32)
+    ny, nx = occ.shape
+    clearance_window(occ, 0, 0, nx - 1, ny - 1, int(math.ceil(cap / resolution + 0.5)), float(resolution),
+                     float(cap), out, False)
+    return out
 
 
 @dataclass

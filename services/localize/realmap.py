@@ -34,19 +34,25 @@ from shared.museum import CadMap
 from shared.robot import DEFAULT_ROBOT
 
 # Settings for real buildings' logs, measured on Intel and MIT CSAIL (bench/real_data.py). The state grid is
-# 5 cm x 2°: on Intel's first 1500 scans 0.031 m / 0.32° against 0.034 m / 0.41° at 10 cm, at 4x the time per
-# scan (the sub-cell refinement of `summary` recovers part of the difference; position smoothing with the
-# odometry-carried estimate, pose_gain 0.3, a further 10 %). Real odometry needs a much wider rotational
-# error than the simulator's: scans are stamped when logged, not when taken, so while the robot turns on
-# the spot the odometry interpolated at a scan's stamp is off by up to ~20° (Intel), with the sign alternating.
-REAL_GRID = GridParams(resolution=0.05, angular_resolution_deg=2.0, raytrace_resolution=0.05, min_clearance=0.15)
+# 10 cm x 2°, and the estimate inside the belief's mode is the scan matched to the map's distance field
+# (scan_match_*: up to 3 cells and 3 heading cells from the mode, from the last estimate carried by
+# odometry). On the first 1500 scans: Intel 0.0183 m / 0.20° (5 cm grid with the match: 0.0180 m at 3x the
+# time; 5 cm without it, the quadratic refinement and pose_gain 0.3: 0.0333 m / 0.31°), CSAIL 0.0289 m /
+# 0.39° (before: 0.0388 m / 0.56°). The grid's own sub-cell estimate moves with the mode (a cell or two
+# scan to scan along a corridor): matched within one cell only, Intel was 0.0260 m, within 2.5 cells 0.0233.
+# Real odometry needs a much wider rotational error than the simulator's: scans are stamped when logged,
+# not when taken, so while the robot turns on the spot the odometry interpolated at a scan's stamp is off by
+# up to ~20° (Intel), with the sign alternating.
+REAL_GRID = GridParams(resolution=0.1, angular_resolution_deg=2.0, raytrace_resolution=0.05, min_clearance=0.15)
 REAL_MOTION = MotionModel(trans_per_m=0.03, rot_per_rad=0.4, rot_per_m=0.01, jitter_xy=0.1, jitter_theta=0.03)
 REAL_BEAM_WEIGHT = 0.2
 # a sparse log's metre between scans spreads the belief wide: at most 100,000 node deposits per motion update
 # (every 5th Intel scan, ~1 m apart: 21 ms of CPU per scan, 3.8 cm median error against the corrected poses;
 # 20,000: 7 ms, 4.9 cm; the default 1,000,000, which re-localization's samples need in the simulator: ~0.4 s)
 # stats_mass 1: the beam statistics over every listed state (0.999 cost Intel 0.0327 -> 0.0372 m on 1,500 scans)
-REAL_CONFIG = LocalizerConfig(pose_gain=0.3, motion_deposits=100_000, global_sample=8000, stats_mass=1.0)
+REAL_CONFIG = LocalizerConfig(pose_gain=1.0, motion_deposits=100_000, global_sample=8000, stats_mass=1.0,
+                              scan_match_iters=20, scan_match_huber=0.02, scan_match_cutoff=0.2,
+                              scan_match_radius=3.0)
 REAL_MODEL_PATH = MODELS_DIR / "real_laser.json"    # SICK LMS, fitted on Intel (rhino fit-map-model)
 
 
@@ -123,7 +129,7 @@ def build_occupancy_localizer(occ: OccupancyMap, model: BeamModel, params: GridP
     layers = occupancy_layers(occ, params.resolution)
     states = occupancy_state_grid(occ, layers, params.n_theta, params.min_clearance, home)
     setup = sensor_setup("laser", model, beam_weight, states, layers, cache_dir, config.short_margin,
-                         config.long_margin, config.margin_per_m)
+                         config.long_margin, config.margin_per_m, config.scan_match_iters > 0)
     return Assembly(MarkovLocalizer(states, {"laser": setup}, motion, config, rng), layers, params)
 
 

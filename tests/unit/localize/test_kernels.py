@@ -306,3 +306,101 @@ def test_best_headings_matches_numpy():
     out2 = np.empty(len(cells), dtype=np.int64)
     kernels.best_headings_idx(cells, n_theta, dist, dir_idx, zbins, beams, logp, out2)
     assert np.array_equal(out2, out)
+
+
+def _field_ref(field, ox, oy, res, x, y):
+    """Bilinear interpolation between the four surrounding cell centres, and its finite-difference gradient."""
+    def val(px, py):
+        u, v = (px - ox) / res - 0.5, (py - oy) / res - 0.5
+        i, j = math.floor(u), math.floor(v)
+        if not (0 <= i < field.shape[1] - 1 and 0 <= j < field.shape[0] - 1):
+            return math.nan
+        fu, fv = u - i, v - j
+        return float(field[j, i] * (1 - fu) * (1 - fv) + field[j, i + 1] * fu * (1 - fv)
+                     + field[j + 1, i] * (1 - fu) * fv + field[j + 1, i + 1] * fu * fv)
+    h = 1e-7
+    return val(x, y), (val(x + h, y) - val(x - h, y)) / (2 * h), (val(x, y + h) - val(x, y - h)) / (2 * h)
+
+
+def _scan_match_ref(field, ox, oy, res, lx, ly, pose, huber, cutoff, iters):
+    """Plain numpy Gauss-Newton (IRLS, Huber weights, Levenberg damping) of the endpoints onto the field."""
+    p = np.array(pose, dtype=np.float64)
+    inl, cost = 0, math.nan
+    for it in range(iters + 1):
+        c, s = math.cos(p[2]), math.sin(p[2])
+        jac, res_, wts = [], [], []
+        for a, b in zip(lx, ly, strict=True):
+            d, gx, gy = _field_ref(field, ox, oy, res, p[0] + c * a - s * b, p[1] + s * a + c * b)
+            if not d <= cutoff:
+                continue
+            jac.append([gx, gy, gx * (-s * a - c * b) + gy * (c * a - s * b)])
+            res_.append(d)
+            wts.append(1.0 if d <= huber else huber / d)
+        inl = len(res_)
+        cost = float(np.mean(res_)) if inl else math.nan
+        if it == iters or inl < 3:
+            break
+        jm, w, r = np.array(jac), np.array(wts), np.array(res_)
+        hm = (jm * w[:, None]).T @ jm
+        hm += (1e-3 * np.trace(hm) / 3 + 1e-12) * np.eye(3)
+        step = np.linalg.solve(hm, -(jm * w[:, None]).T @ r)
+        p += step
+        if abs(step[0]) + abs(step[1]) < 1e-5 and abs(step[2]) < 1e-5:
+            c, s = math.cos(p[2]), math.sin(p[2])
+            ds = [_field_ref(field, ox, oy, res, p[0] + c * a - s * b, p[1] + s * a + c * b)[0]
+                  for a, b in zip(lx, ly, strict=True)]
+            ds = [d for d in ds if d <= cutoff]
+            inl, cost = len(ds), float(np.mean(ds)) if ds else math.nan
+            break
+    return p, cost, inl
+
+
+def _room_field():
+    """A 5 cm room with an inner wall and a post: its solids and the distance to them (a scan-match field)."""
+    from services.localize.people import solid_clearance_grid
+    solid = np.zeros((80, 100), dtype=bool)
+    solid[2, 2:98] = solid[77, 2:98] = True
+    solid[2:78, 2] = solid[2:78, 97] = True
+    solid[30:60, 60] = True
+    solid[20:23, 25:28] = True
+    return solid, solid_clearance_grid(solid, 0.05, 0.5)
+
+
+def test_field_at_matches_bilinear_reference():
+    _, fld = _room_field()
+    rng = np.random.default_rng(3)
+    for x, y in rng.uniform(-0.1, 5.1, (200, 2)):
+        got = kernels.field_at(fld, 0.0, 0.0, 0.05, x, y)
+        want = _field_ref(fld, 0.0, 0.0, 0.05, x, y)
+        if math.isnan(want[0]):
+            assert math.isnan(got[0])
+            continue
+        assert got[0] == pytest.approx(want[0], abs=1e-6)
+        # away from the kinks between cells the analytic gradient is the finite difference's
+        assert got[1] == pytest.approx(want[1], abs=1e-3) or abs(((x / 0.05) - 0.5) % 1) < 1e-3
+        assert got[2] == pytest.approx(want[2], abs=1e-3) or abs(((y / 0.05) - 0.5) % 1) < 1e-3
+
+
+def test_scan_match_matches_numpy_and_finds_the_pose():
+    """Endpoints at solid cell centres seen from a known pose: from 3-4 cm and 1.5 deg off, the match returns
+    to that pose (the field is 0 exactly there), as the numpy reference does, step for step."""
+    solid, fld = _room_field()
+    iy, ix = np.nonzero(solid)
+    wx, wy = (ix + 0.5) * 0.05, (iy + 0.5) * 0.05
+    truth = np.array([2.013, 1.987, 0.3])
+    rng = np.random.default_rng(5)
+    pick = rng.choice(len(wx), 150, replace=False)
+    c, s = math.cos(truth[2]), math.sin(truth[2])
+    dx, dy = wx[pick] - truth[0], wy[pick] - truth[1]
+    lx, ly = c * dx + s * dy, -s * dx + c * dy
+    # a few endpoints on nothing the map holds (a person): left out by the cutoff
+    lx = np.concatenate([lx, [0.45, 0.5, 0.55]])
+    ly = np.concatenate([ly, [0.1, 0.0, -0.1]])
+    for start in ([2.05, 1.96, 0.3 + math.radians(1.5)], [1.98, 2.01, 0.3 - math.radians(1.0)]):
+        out = np.empty(5)
+        kernels.scan_match(fld, 0.0, 0.0, 0.05, lx, ly, *start, 0.05, 0.3, 30, out)
+        ref, cost, inl = _scan_match_ref(fld, 0.0, 0.0, 0.05, lx, ly, start, 0.05, 0.3, 30)
+        np.testing.assert_allclose(out[:3], ref, atol=1e-7)
+        assert out[3] == pytest.approx(cost, abs=1e-7) and out[4] == inl
+        np.testing.assert_allclose(out[:3], truth, atol=2e-3)
+        assert inl == 150 and out[3] < 2e-3
