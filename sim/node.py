@@ -62,6 +62,7 @@ class SimSettings(Settings):
 
 SETTINGS = SimSettings
 CAMERA_STREAM_LEN = 40          # frames kept on the bus (each some 10 kB)
+MOTOR_TIMEOUT_S = 1.0           # the firmware stops the motors without a set-point for this long (base: 0.5 s)
 
 
 def validate_mix(mix: dict[str, float]) -> dict[str, float]:
@@ -101,6 +102,7 @@ class SimNode(HmiHardware, Node):
         self._hazards: list[dict] = []
         self._bumpers = np.zeros(self.robot.bumpers.count, dtype=bool)
         self.last_truth: Truth | None = None
+        self._motor_t: float | None = None      # when the last hw.motor set-point came (the firmware's watchdog)
         self.steps = 0
         self.hmi_init()        # buttons, lamps, screen, speaker, pan-tilt head (sim.hmi)
         self._cameras: Cameras | None = None      # built at the first request (numba, plaque textures)
@@ -112,6 +114,14 @@ class SimNode(HmiHardware, Node):
     @on("hw.motor")
     def on_motor(self, msg: MotorCommand) -> None:
         self.world.set_motor(msg.v, msg.w)
+        self._motor_t = self.clock.now()
+
+    def _motor_watchdog(self, now: float) -> None:
+        """The base firmware's own watchdog: set-points expire when the driver stops sending them (a killed
+        base process must not leave the robot driving on, §2)."""
+        if self._motor_t is not None and now - self._motor_t > MOTOR_TIMEOUT_S:
+            self._motor_t = None
+            self.world.set_motor(0.0, 0.0)
 
     @property
     def cameras(self) -> Cameras:
@@ -145,6 +155,7 @@ class SimNode(HmiHardware, Node):
         self._contacts += self.world.pop_contacts()
         self._hazards += self.world.pop_hazards()
         now = self.clock.now()
+        self._motor_watchdog(now)
         due = [k for k, t in self._next.items() if now >= t - 1e-9]
         for k in due:
             self._next[k] = max(self._next[k] + self._periods[k], now)

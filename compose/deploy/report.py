@@ -172,7 +172,8 @@ def table_rows(result: dict) -> list[tuple[str, str, str]]:
         ("localization error mean / p99 (cm)", f"{f(loc['mean_cm'], 1)} / {f(loc['p99_cm'], 1)}", ""),
         ("times lost / recovered", f"{loc['times_lost']} / {loc['recovered']}", ""),
         ("horns", str(s["horns"]), ""),
-        ("global detours (colli route switches) / passage waits", f"{s['global_detours']} / {s['passage_waits']}", ""),
+        ("local detours / global detours (planner)", f"{s['local_detours']} / {s['global_detours']}", ""),
+        ("colli route switches / passage waits", f"{s['route_switches']} / {s['passage_waits']}", ""),
     ]
 
 

@@ -20,8 +20,17 @@ from typing import Any
 import numpy as np
 
 from compose.deploy.scenario import BATTERY, NORMAL_MIX, Event, ScenarioParams, choose_press, schedule
-from compose.deploy.statistics import INVISIBLE, LocTrack, Motion, Requests, collision_table, collisions
-from shared.messages import Belief, SoundRequest, TasksState, TourRequest, Truth
+from compose.deploy.statistics import (
+    INVISIBLE,
+    Detours,
+    LocTrack,
+    Motion,
+    Requests,
+    collision_table,
+    collisions,
+    way_blocked,
+)
+from shared.messages import Belief, ColliState, PlanPath, SoundRequest, TasksState, TourRequest, Truth
 from shared.museum import load_museum, museum_path
 from shared.node import Node
 
@@ -33,6 +42,7 @@ class Day:
     motion: Motion = field(default_factory=Motion)
     loc: LocTrack = field(default_factory=LocTrack)
     requests: Requests = field(default_factory=Requests)
+    detours: Detours = field(default_factory=Detours)
     horns: int = 0
     tours: int = 0
     presses: int = 0
@@ -60,7 +70,9 @@ class Watch(Node):
         if side == "onboard":
             self.subscribe("sim.truth", self.on_truth, start="all")
             self.subscribe("tasks.state", self.on_tasks)
+            self.subscribe("colli.state", self.on_colli)
         else:
+            self.subscribe("plan.path", self.on_path)
             self.subscribe("localize.belief", self.on_belief, start="all")
             self.subscribe("tasks.journal", self.on_journal, start="all")
             self.subscribe("interaction.sound", self.on_sound)
@@ -72,6 +84,13 @@ class Watch(Node):
         if msg.tour and not self.day.tour:
             self.day.tours += 1
         self.day.mode, self.day.tour = msg.mode, msg.tour
+
+    def on_colli(self, msg: ColliState) -> None:
+        target = (msg.target.x, msg.target.y) if msg.target is not None else None
+        self.day.detours.colli(msg.t, msg.v, way_blocked(target, msg.obstacles, msg.obstacle_kind))
+
+    def on_path(self, msg: PlanPath) -> None:
+        self.day.detours.plan(msg.detour)
 
     def on_belief(self, msg: Belief) -> None:
         truth = self.day.motion.pose_at(msg.t)
@@ -270,7 +289,9 @@ class Deployment:
             "requests": req,
             "localization": loc,
             "horns": d.horns,
-            "global_detours": int(colli.route.switches),
+            "local_detours": d.detours.local,
+            "global_detours": d.detours.global_,
+            "route_switches": int(colli.route.switches),      # colli's own: every change of the route followed
             "passage_waits": int(colli.passage.waits),
             "stops": dict(sorted(colli.stops.items())),
             "scenario": {"events": dict(sorted(self.counts.items())), "episodes": dict(sorted(d.episodes.items())),

@@ -21,6 +21,13 @@ LOST_S = 3.0             # ... for this long: lost
 FOUND_M = 0.5            # recovered once the error is below this again
 INVISIBLE = ("glass", "plate")   # §3.2: obstacles the sensors cannot see
 TRUTH_MATCH_S = 0.15
+# local detours (§5.3 (2)): colli drives on although the straight way to its target is blocked by what the
+# sensors see (laser, sonar, infrared, tactile, predicted people; not the map's solids the path goes round)
+SENSED_KINDS = (0, 1, 2, 3, 6)   # colli.core's LASER, SONAR, INFRARED, TACTILE, PREDICTED
+LOCAL_REACH = 2.0        # m of the way to the target looked at
+LOCAL_CLEARANCE = 0.31   # m from the way's line: the robot's radius (0.26 m) and a margin
+LOCAL_MIN_S = 0.5        # s of driving round it before it counts ...
+LOCAL_GAP_S = 1.0        # ... and s of a clear way that end the detour
 
 
 def who_moved(c: dict) -> str:
@@ -53,6 +60,54 @@ def collision_table(cols: list[dict]) -> dict:
             continue
         kinds[c["what"]] = kinds.get(c["what"], 0) + 1
     return {**kinds, "person_walked_into_robot": people_by_them}
+
+
+def way_blocked(target: tuple[float, float] | None, obstacles: np.ndarray, kinds: np.ndarray,
+                clearance: float = LOCAL_CLEARANCE, reach: float = LOCAL_REACH) -> bool:
+    """Whether the straight way from the robot to its target (robot frame, m) passes within `clearance` of a
+    sensed obstacle point (within `reach` ahead)."""
+    if target is None or len(obstacles) == 0:
+        return False
+    d = math.hypot(target[0], target[1])
+    if d < 1e-6:
+        return False
+    ux, uy = target[0] / d, target[1] / d
+    pts = np.asarray(obstacles, dtype=np.float64)[np.isin(np.asarray(kinds), SENSED_KINDS)]
+    if not len(pts):
+        return False
+    along = pts[:, 0] * ux + pts[:, 1] * uy
+    across = np.abs(pts[:, 1] * ux - pts[:, 0] * uy)
+    ahead = (along > 0.0) & (along < min(d, reach))
+    return bool(np.any(ahead & (across < clearance)))
+
+
+@dataclass
+class Detours:
+    """Local detours (colli drives round what blocks its way, §5.3 (2)) and global ones (the planner's path
+    round a way now closed, plan.path.detour, §5.3 (3)), counted apart."""
+
+    local: int = 0
+    global_: int = 0
+    _since: float | None = None      # the local detour under way: since when the way is blocked
+    _last: float = -math.inf         # when it was last seen blocked
+    _counted: bool = False
+    _plan_detour: bool = False
+
+    def colli(self, t: float, v: float, blocked: bool) -> None:
+        """One colli.state: the chosen speed and whether the straight way to the target is blocked."""
+        if not (blocked and v > MOVING):
+            return
+        if self._since is None or t - self._last > LOCAL_GAP_S:
+            self._since, self._counted = t, False
+        self._last = t
+        if not self._counted and t - self._since >= LOCAL_MIN_S:
+            self.local += 1
+            self._counted = True
+
+    def plan(self, detour: bool) -> None:
+        """One plan.path: a new global detour where its flag rises."""
+        self.global_ += detour and not self._plan_detour
+        self._plan_detour = detour
 
 
 @dataclass

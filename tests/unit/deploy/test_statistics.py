@@ -1,8 +1,18 @@
 """compose/deploy/statistics: collisions, localization tracks, motion and request outcomes."""
 
+import numpy as np
 import pytest
 
-from compose.deploy.statistics import LocTrack, Motion, Requests, collision_table, collisions, request_outcome
+from compose.deploy.statistics import (
+    Detours,
+    LocTrack,
+    Motion,
+    Requests,
+    collision_table,
+    collisions,
+    request_outcome,
+    way_blocked,
+)
 
 
 def _c(t, what, ident, rt=0.0, ot=0.0, v=0.0):
@@ -62,3 +72,34 @@ def test_request_outcomes_from_the_journal():
     s = r.summary()
     assert s["served"] == 0 and s["failed"] == 2 and s["failed_reasons"] == {"battery change": 2}
     assert [w for _, _, w in r.timeline] == ["queued", "failed", "refused"]
+
+
+def test_way_blocked_only_by_what_the_sensors_see_on_the_straight_way():
+    target = (2.0, 0.0)
+    person_ahead = np.array([[1.0, 0.2]])
+    assert way_blocked(target, person_ahead, np.array([6], np.uint8))          # a predicted person, 0.2 m off
+    assert not way_blocked(target, person_ahead, np.array([4], np.uint8))      # a map solid (virtual): not
+    assert not way_blocked(target, np.array([[1.0, 0.5]]), np.array([0], np.uint8))   # 0.5 m beside the way
+    assert not way_blocked(target, np.array([[-0.5, 0.0]]), np.array([0], np.uint8))  # behind the robot
+    assert not way_blocked(target, np.array([[2.5, 0.0]]), np.array([0], np.uint8))   # beyond the target
+    assert not way_blocked(None, person_ahead, np.array([0], np.uint8))
+
+
+def test_local_detours_are_episodes_of_driving_round_and_global_ones_the_planners_flag():
+    d = Detours()
+    for k in range(8):                       # 2 s driving with the way blocked: one local detour
+        d.colli(10.0 + 0.25 * k, 0.3, True)
+    d.colli(12.0, 0.3, False)
+    for k in range(8):                       # blocked again 0.5 s later: the same detour
+        d.colli(12.25 + 0.25 * k, 0.3, True)
+    for k in range(8):                       # standing still while blocked: waiting, not a detour
+        d.colli(20.0 + 0.25 * k, 0.0, True)
+    d.colli(30.0, 0.3, True)                 # a glimpse (shorter than LOCAL_MIN_S): none
+    d.colli(30.25, 0.3, True)
+    assert d.local == 1
+    d.colli(40.0, 0.3, True)
+    d.colli(40.5, 0.3, True)
+    assert d.local == 2
+    for flag in (False, True, True, False, True, False):
+        d.plan(flag)
+    assert d.global_ == 2
