@@ -37,11 +37,12 @@ def log(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-async def day(museum: str, hours: float, seed: int, poll_all: bool = False, report: str | None = None) -> dict:
+async def day(museum: str, hours: float, seed: int, poll_all: bool = False, report: str | None = None,
+              progress: bool = False) -> dict:
     dep = Deployment(museum, ScenarioParams(hours=hours), seed)
     dep.ls.poll_all = poll_all
     t0 = time.monotonic()
-    result = await dep.run(progress=False)
+    result = await dep.run(progress=progress)
     result["timing"]["wall_total_s"] = round(time.monotonic() - t0, 2)
     if report:
         from compose.deploy.report import write_report
@@ -84,13 +85,15 @@ def main() -> None:
     results = {}
     for m in a.museums.split(","):
         log(f"== {m}: {a.hours:g} h, seed {a.seed}")
-        r = asyncio.run(day(m, a.hours, a.seed, report=f"{a.report}/{m}" if a.report else None))
+        # progress on stderr: a line every 5 % of the day (simulated hours, speed-up, counts, peak memory)
+        r = asyncio.run(day(m, a.hours, a.seed, report=f"{a.report}/{m}" if a.report else None, progress=True))
         results[m] = r
         s, t = r["statistics"], r["timing"]
         log(f"   {t['wall_total_s'] / 60:.1f} min wall ({t['speed_up']}x real time, {t['speed_up_cpu']}x per CPU s): "
             f"{s['distance_km']} km, collisions {s['collisions']}, served {s['requests']['served']}"
             f"/{s['requests']['served'] + s['requests']['failed']} {s['requests']['failed_reasons']}, "
-            f"mean speed {s['mean_speed_mps']} m/s, loc {s['localization']}")
+            f"mean speed {s['mean_speed_mps']} m/s, loc {s['localization']}, local/global detours "
+            f"{s['local_detours']}/{s['global_detours']}, tours on board {s['tours_onboard']}")
         log(f"   time per module (s): {t['module_s']}")
     if a.baseline_minutes > 0:
         hb = a.baseline_minutes / 60.0

@@ -3,7 +3,7 @@
 It keeps a process table (desired state, pid, health, restarts), starts the embedded Redis (the
 on-board bus in database 0, the off-board bus in database 1) unless RHINO_ONBOARD_REDIS /
 RHINO_OFFBOARD_REDIS name servers, starts the services of compose/museum.toml in
-dependency order waiting for each `/health`, restarts a crashed service with backoff, and on Ctrl-C,
+dependency order (each once its dependencies' `/health` is ok), restarts a crashed service with backoff, and on Ctrl-C,
 SIGTERM or `rhino down` stops everything in reverse order, Redis last. Children die with it even if
 it is killed (PR_SET_PDEATHSIG). State for `rhino status` and `rhino down` is in var/run/.
 """
@@ -30,6 +30,7 @@ HEALTH_TIMEOUT = 90.0        # s a service may take to become healthy (the first
 BACKOFF = (0.5, 1.0, 2.0, 4.0, 8.0, 15.0)
 REDIS_TIMEOUT = 60.0         # s a restarted redis-server may take to load its append-only file
 STABLE_AFTER = 60.0          # s healthy after which the backoff starts over
+START_HEALTH_TIMEOUT = 2.0   # s a starting service's /health may take (a busy machine answers late)
 # the public web service's WebSockets: the sans-I/O implementation (bench/web.py: 1,000 viewers p50 63 ms
 # against 1.25 s with the legacy one on a loaded machine), no per-client compression of the one frame, and
 # frames from the public above 64 KiB close the connection (smaller malformed ones are ignored and counted)
@@ -186,19 +187,6 @@ class Supervisor:
         except (httpx.HTTPError, ValueError):
             return False
 
-    def wait_healthy(self, p: Proc, timeout: float = HEALTH_TIMEOUT) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and not self._stopping:
-            if p.popen is not None and p.popen.poll() is not None:
-                return False
-            if self.check_health(p):
-                p.state = "healthy"
-                p.healthy_since = time.monotonic()
-                self.write_state()
-                return True
-            time.sleep(0.1)
-        return False
-
     def tail_log(self, p: Proc, n: int = 8) -> str:
         try:
             lines = (self.logdir / f"{p.spec.name}.log").read_text(errors="replace").splitlines()
@@ -208,28 +196,53 @@ class Supervisor:
 
     # --- lifecycle -----------------------------------------------------------------------------
     def up(self) -> bool:
-        """Start Redis and every service in dependency order; True if all became healthy."""
+        """Start Redis and every service, each as soon as its dependencies are healthy (so services on separate
+        branches of the dependency graph start side by side); True if all became healthy."""
         self.vdir.mkdir(parents=True, exist_ok=True)
         self.logdir.mkdir(parents=True, exist_ok=True)
         self._log = open(self.logdir / "supervisor.log", "a")
         t0 = time.monotonic()
         self.start_redis()
         self.write_state()
-        ok = True
-        for p in self.procs:
-            if self._stopping:
-                return False
-            self.spawn(p)
-            if self.wait_healthy(p):
-                self.say(f"  {p.spec.name:<12} healthy  pid {p.pid:<7} {p.url}")
-            else:
-                ok = False
-                p.state = "crashed"
-                self.say(f"  {p.spec.name:<12} FAILED to become healthy; last lines of "
-                         f"{self.logdir / (p.spec.name + '.log')}:\n{self.tail_log(p)}")
-                p.next_start = time.monotonic() + BACKOFF[0]
+        ours = {p.spec.name for p in self.procs}
+        settled: dict[str, bool] = {}          # name -> became healthy (False: failed to)
+        waiting = list(self.procs)             # in dependency order
+        starting: dict[str, float] = {}        # name -> deadline for its /health
+        while (waiting or starting) and not self._stopping:
+            for p in [p for p in waiting if all(d in settled for d in p.spec.depends if d in ours)]:
+                waiting.remove(p)
+                self.spawn(p)
+                starting[p.spec.name] = time.monotonic() + HEALTH_TIMEOUT
+            for p in [p for p in self.procs if p.spec.name in starting]:
+                exited = p.popen is not None and p.popen.poll() is not None
+                if not exited and self.check_health(p, timeout=START_HEALTH_TIMEOUT):
+                    p.state, p.healthy_since = "healthy", time.monotonic()
+                    self.write_state()
+                    settled[p.spec.name] = True
+                    del starting[p.spec.name]
+                    self.say(f"  {p.spec.name:<12} healthy  pid {p.pid:<7} {p.url}")
+                elif exited or time.monotonic() > starting[p.spec.name]:
+                    self._failed_start(p)
+                    settled[p.spec.name] = False
+                    del starting[p.spec.name]
+            time.sleep(0.1)
+        if self._stopping:
+            return False
         self.print_table(time.monotonic() - t0)
-        return ok
+        return all(settled.values())
+
+    def _failed_start(self, p: Proc) -> None:
+        """A service that did not become healthy in time: stopped (a second one would find its port taken) and
+        left to the monitor's restart with backoff."""
+        if p.popen is not None and p.popen.poll() is None:
+            p.popen.kill()
+            p.popen.wait()
+        p.state = "crashed"
+        p.failures += 1
+        p.next_start = time.monotonic() + BACKOFF[0]
+        self.say(f"  {p.spec.name:<12} FAILED to become healthy; last lines of "
+                 f"{self.logdir / (p.spec.name + '.log')}:\n{self.tail_log(p)}")
+        self.write_state()
 
     def print_table(self, took: float) -> None:
         self.say("")
@@ -260,7 +273,7 @@ class Supervisor:
                 p.restarts += 1
                 self.say(f"{time.strftime('%H:%M:%S')} restarting {p.spec.name} (restart {p.restarts})")
                 self.spawn(p)
-            elif p.state == "starting" and self.check_health(p, timeout=0.3):
+            elif p.state == "starting" and self.check_health(p, timeout=1.0):
                 p.state = "healthy"
                 p.healthy_since = now
                 self.say(f"{time.strftime('%H:%M:%S')} {p.spec.name} healthy again (pid {p.pid})")

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-HOURS = 0.04          # 2.4 simulated minutes: a crowd, presses, a tour, web requests and the Internet night
+HOURS = 10 / 60       # 10 simulated minutes (issue 18): visitors, presses, web tours served, the Internet night
 SEED = 11
 
 
@@ -30,7 +30,7 @@ def deployed_day(tmp_path_factory):
             cmd += ["--report", str(out / "report")]
         procs.append(subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT))
     for p in procs:
-        text, _ = p.communicate(timeout=900)
+        text, _ = p.communicate(timeout=1800)
         assert p.returncode == 0, text.decode()[-3000:]
     runs = [json.loads((out / f"run{k}.json").read_text()) for k in range(2)]
     return runs, out / "report"

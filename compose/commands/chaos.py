@@ -28,6 +28,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from compose.deploy.statistics import collision_table, collisions
 from shared.museum import load_default_museum
 
 # what a web tour needs, and the router that joins the two buses (interaction, detection, pic_server and the
@@ -111,6 +112,7 @@ class Chaos:
         self.sup = Supervisor(load_deployment(), vdir=self.vdir, port_offset=port_offset, env=env,
                               out=open(self.vdir / "log" / "chaos-supervisor.out", "w"), only=list(only))
         self.names = [p.spec.name for p in self.sup.procs]
+        self.kill_every = kill_every
         self.faults = plan_faults(seed, self.seconds, kill_every, self.names)
         self.requests: list[Request] = []
         self.fig = Figures()
@@ -122,6 +124,9 @@ class Chaos:
         self.t_faults = 0.0        # when the scheduled faults start (after the first drive)
         self.first_drive: dict = {}
         self.first_goal: list[float] = [0.0, 0.0, 0.0]
+        self.first_reached_s: float | None = None
+        self.rest_started = False  # the faults after the first drive (and the client's further requests) began
+        self.sim_t0 = 0.0          # the simulator's clock at self.t0 (contacts are stamped with it)
 
     # --- helpers -------------------------------------------------------------------------------
     def say(self, text: str) -> None:
@@ -185,34 +190,53 @@ class Chaos:
         return round(math.hypot(p["x"] - self.first_goal[0], p["y"] - self.first_goal[1]), 2)
 
     def _first_drive(self, timeout: float) -> None:
-        """kill -9 of plan while the robot drives to the first request's exhibit (the nearest one); the robot
-        must get there all the same (the goal and the map resumed from the bus)."""
+        """kill -9 of plan while the robot drives to the first request's exhibit (the nearest one): the faults'
+        window starts then; the other faults follow once plan is back with the goal it had (resumed from
+        plan.goal), and the robot must get there all the same (watched by `_first_watch`)."""
         t = time.monotonic()
         driving = False
-        while time.monotonic() - t < 0.5 * timeout and not self.stop.is_set():
+        while time.monotonic() - t < timeout and not self.stop.is_set():
             driving = self._driving()
             if driving:
                 break
             time.sleep(0.2)
         self.say("the robot drives to the first exhibit" if driving else "the robot does not drive yet")
         at_kill = self._to_goal()
+        self.t_faults = time.monotonic()
         self._kill("plan")
-        while "plan" in self.down and time.monotonic() - t < timeout and not self.stop.is_set():
+        while "plan" in self.down and time.monotonic() - t < 2 * timeout and not self.stop.is_set():
             time.sleep(0.2)
         at_restart = self._to_goal()
-        time.sleep(1.0)
+        time.sleep(0.5)
         st = self.status("plan")
-        plan_back = {"state": st.get("state"), "goals": st.get("goals"), "resumed": st.get("resumed", {})}
-        reached = None
-        while time.monotonic() - t < timeout and not self.stop.is_set():
-            if self.requests and self.requests[0].acked_t is not None and self._outcome(self.requests[0]) == "served":
-                reached = round(time.monotonic() - t, 1)
-                break
+        self.first_drive = {"driving_when_killed": driving, "goal_reached_after_s": None,
+                            "plan_back": {"state": st.get("state"), "goals": st.get("goals"),
+                                          "resumed": st.get("resumed", {})},
+                            "to_goal_m": {"at_kill": at_kill, "plan_back": at_restart, "end": None}}
+
+    def _rest_after_first_drive(self, timeout: float) -> None:
+        """The other faults come once the first exhibit is explained (or `timeout` after plan's kill), in what is
+        left of the faults' window (a minute at least), so that they test the restarts, not that drive."""
+        while self.first_reached_s is None and time.monotonic() - self.t_faults < timeout and not self.stop.is_set():
+            time.sleep(0.2)
+        done = time.monotonic() - self.t_faults
+        rest = max(60.0, self.seconds - done)
+        self.faults = [Fault(round(f.t + done, 3), f.kind, f.target, f.duration)
+                       for f in plan_faults(self.seed, rest, self.kill_every, self.names)]
+        self.seconds = done + rest
+        self.rest_started = True
+        self.say(f"{rest:.0f} s of faults from now: " + ", ".join(f"{f.kind} {f.target}@{f.t:.0f}s"
+                                                                  for f in self.faults))
+
+    def _first_watch(self) -> None:
+        """When the first request (the drive on which plan was killed) is explained, s after plan's kill."""
+        while not self.stop.is_set():
+            r = self.requests[0] if self.requests else None
+            if self.t_faults and r is not None and r.acked_t is not None and self._outcome(r) == "served":
+                self.first_reached_s = round(time.monotonic() - self.t_faults, 1)
+                self.say(f"first exhibit explained {self.first_reached_s} s after plan's kill")
+                return
             time.sleep(1.0)
-        self.first_drive = {"driving_when_killed": driving, "goal_reached_after_s": reached, "plan_back": plan_back,
-                            "to_goal_m": {"at_kill": at_kill, "plan_back": at_restart, "end": self._to_goal()}}
-        self.say(f"first exhibit explained after {reached} s" if reached is not None else
-                 f"first exhibit not reached: {self.first_drive['to_goal_m']} m to go")
 
     def _kill(self, name: str) -> None:
         proc = next(p for p in self.sup.procs if p.spec.name == name)
@@ -263,10 +287,10 @@ class Chaos:
         n = 0
         next_t = time.monotonic()
         with httpx.Client(timeout=5.0) as c:
-            while not self.stop.is_set() and (not self.t_faults or time.monotonic() - self.t_faults
+            while not self.stop.is_set() and (not self.rest_started or time.monotonic() - self.t_faults
                                               < self.seconds - 20.0):
                 # during the first drive only its one request (the robot must drive to that exhibit)
-                if (time.monotonic() >= next_t and (n == 0 or self.t_faults)) or self.send_now.is_set():
+                if (time.monotonic() >= next_t and (n == 0 or self.rest_started)) or self.send_now.is_set():
                     self.send_now.clear()
                     n += 1
                     ex = exhibits[0] if n == 1 else str(self.rng.choice(exhibits))
@@ -359,18 +383,24 @@ class Chaos:
         exhibits = [e["id"] for e in sorted(museum, key=dist)]
         self.first_goal = next(e["approach"] for e in museum if e["id"] == exhibits[0])
         self.t0 = time.monotonic()
-        self.say(f"up in {up_s:.0f} s; first drive (plan killed on the way), then {self.seconds:.0f} s of faults, "
-                 f"seed {self.seed}: " + ", ".join(f"{f.kind} {f.target}@{f.t:.0f}s" for f in self.faults))
+        try:
+            self.sim_t0 = float(httpx.get(f"{self.url('sim')}/health", timeout=5).json()["t"])
+        except (httpx.HTTPError, ValueError, KeyError):
+            self.sim_t0 = time.time()
+        self.say(f"up in {up_s:.0f} s; {self.seconds:.0f} s of faults from plan's kill on the first drive on, "
+                 f"seed {self.seed}")
         threads = [threading.Thread(target=fn, args=args, daemon=True, name=fn.__name__)
                    for fn, args in ((self._supervise, ()), (self._client, (exhibits,)), (self._pose_watch, ()),
-                                    (self._viewer, ()), (self._faults, ()))]
-        for th in threads[:4]:
+                                    (self._viewer, ()), (self._first_watch, ()), (self._faults, ()))]
+        for th in threads[:5]:
             th.start()
         try:
             if "plan" in self.names:
                 self._first_drive(first_drive_s)
-            self.t_faults = time.monotonic()
-            threads[4].start()
+                self._rest_after_first_drive(first_drive_s)
+            else:
+                self.t_faults, self.rest_started = time.monotonic(), True
+            threads[5].start()
             while time.monotonic() - self.t_faults < self.seconds:
                 time.sleep(0.2)
             threads[1].join(timeout=60)           # the client's last retries
@@ -397,6 +427,14 @@ class Chaos:
             return "served"
         return "failed" if all(s in ("explained", "skipped", "cancelled") for s in states) else "open"
 
+    def _collision_row(self, c: dict) -> dict:
+        """One collision: when (s from the start of the run), what, whose doing, and which services were down."""
+        t = round(float(c["t"]) - self.sim_t0, 2)
+        down = sorted({k["service"] for k in self.fig.kills
+                       if k["t"] <= t <= k["t"] + (k["restart_s"] if k["restart_s"] is not None else 1e9)})
+        return {"t": t, "what": c["what"], "id": str(c["id"]), "by": c["by"],
+                "robot_v": round(float(c.get("robot_v", 0.0)), 3), "down": down}
+
     def _account(self, up_s: float) -> dict:
         # tasks (restarted, maybe) takes what waits on the stream; the first request's drive (plan killed on
         # the way) may still be going on: up to settle_s for both
@@ -406,7 +444,7 @@ class Chaos:
                 if r.acked_t is not None and r.outcome not in ("served", "failed"):
                     r.outcome = self._outcome(r)
             unsure = [r for r in self.requests if r.acked_t is not None and r.outcome in ("lost", "")]
-            first = self.requests[0].outcome if self.requests else "served"
+            first = "served" if self.first_reached_s is not None or not self.requests else self.requests[0].outcome
             if (not unsure and first in ("served", "failed")) or time.monotonic() > deadline:
                 break
             time.sleep(1.0)
@@ -415,9 +453,13 @@ class Chaos:
             world = httpx.get(f"{self.url('sim')}/truth", timeout=5.0).json()
         except (httpx.HTTPError, ValueError):
             world = {}
-        kinds: dict[str, int] = {}
-        for c in world.get("contacts", []):
-            kinds[str(c.get("what", "?"))] = kinds.get(str(c.get("what", "?")), 0) + 1
+        # contacts merged into collisions and judged (who moved toward whom) as `rhino deploy` does
+        cols = collisions(world.get("contacts", []))
+        table = collision_table(cols)
+        kinds = {k: v for k, v in table.items() if v}
+        if self.first_drive:
+            self.first_drive["goal_reached_after_s"] = self.first_reached_s
+            self.first_drive["to_goal_m"]["end"] = self._to_goal()
         plan, tasks_st = self.status("plan"), self.status("tasks")
         acked = [r for r in self.requests if r.acked_t is not None]
         down_acked = [r for r in acked if r.tasks_down]
@@ -434,7 +476,8 @@ class Chaos:
             "requests_unacknowledged": len(self.requests) - len(acked),
             "acknowledged_while_tasks_down": len(down_acked),
             "taken_after_tasks_back": sum(r.outcome in ("served", "failed", "open") for r in down_acked),
-            "collisions": truth.get("contacts"), "hazard_entries": truth.get("hazard_entries"),
+            "collisions": sum(v for k, v in table.items() if k != "person_walked_into_robot"),
+            "contacts": truth.get("contacts"), "hazard_entries": truth.get("hazard_entries"),
             "longest_without_pose_onboard_s": round(self.fig.pose_gap_s, 2),
             "viewer_frames": self.fig.viewer_frames, "viewer_longest_gap_s": round(self.fig.viewer_gap_s, 2),
             "viewer_reconnects": self.fig.viewer_reconnects,
@@ -442,6 +485,7 @@ class Chaos:
             "redis_restart_s": self.fig.redis_restart_s, "link_cut_s": self.fig.link_cut_s,
             "first_request": self.requests[0].outcome if self.requests else None, "first_drive": self.first_drive,
             "collisions_by_kind": kinds, "distance_m": round(float(world.get("distance", 0.0)), 2),
+            "collision_list": [self._collision_row(c) for c in cols],
             "end": {"plan": plan.get("state"), "tasks": tasks_st.get("text"), "mode": tasks_st.get("mode"),
                     "current": tasks_st.get("current")},
         }

@@ -12,10 +12,10 @@ outage). Two observer nodes, one per bus, watch the truth, the beliefs, the jour
 from __future__ import annotations
 
 import math
+import resource
 import sys
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -32,7 +32,9 @@ from compose.deploy.statistics import (
 )
 from shared.messages import Belief, ColliState, PlanPath, SoundRequest, TasksState, TourRequest, Truth
 from shared.museum import load_museum, museum_path
-from shared.node import Node
+from shared.node import Node, periodic
+
+JOURNAL_EVERY_S = 1.0    # s between two reads of the task control's journal
 
 
 @dataclass
@@ -67,6 +69,8 @@ class Watch(Node):
         self.name = f"deploy.watch.{side}"
         super().__init__(bus, clock)
         self.day = day
+        self.side = side
+        self._journal_id: str | None = None
         if side == "onboard":
             self.subscribe("sim.truth", self.on_truth, start="all")
             self.subscribe("tasks.state", self.on_tasks)
@@ -74,7 +78,6 @@ class Watch(Node):
         else:
             self.subscribe("plan.path", self.on_path)
             self.subscribe("localize.belief", self.on_belief, start="all")
-            self.subscribe("tasks.journal", self.on_journal, start="all")
             self.subscribe("interaction.sound", self.on_sound)
 
     def on_truth(self, msg: Truth) -> None:
@@ -97,10 +100,19 @@ class Watch(Node):
         if truth is not None:
             self.day.loc.add(msg.t, math.hypot(msg.pose.x - truth[0], msg.pose.y - truth[1]))
 
-    def on_journal(self, msg: Any) -> None:
-        if isinstance(msg, dict):
-            self.day.requests.journal(float(msg.get("t", self.clock.now())), msg)
-            self.day.journal_counts = dict(msg.get("counts", {}))
+    @periodic(JOURNAL_EVERY_S)
+    async def read_journal(self) -> None:
+        """The task control's newest journal entry, once a simulated second: it lists every request and its
+        state (the closed ones too), so reading each of its thousands of writes a day would only repeat it."""
+        if self.side != "offboard":
+            return
+        env = await self.bus.latest("tasks.journal")
+        if env is None or env.id == self._journal_id or not isinstance(env.msg, dict):
+            return
+        self._journal_id = env.id
+        msg = env.msg
+        self.day.requests.journal(float(msg.get("t", self.clock.now())), msg)
+        self.day.journal_counts = dict(msg.get("counts", {}))
 
     def on_sound(self, msg: SoundRequest) -> None:
         self.day.horns += msg.name == "horn"
@@ -212,6 +224,7 @@ class Deployment:
 
     async def _battery_change(self, now: float) -> None:
         """The robot goes out of service: every open request is cancelled through tasks.request."""
+        await self.watches[1].read_journal()           # the newest journal entry lists what is open
         for rid in self.day.requests.open_ids():       # as the newest journal entry lists them
             self.day.requests.why[rid] = BATTERY
             await self.web.bus.enqueue("tasks.request", TourRequest(t=now, kind="cancel", request_id=rid,
@@ -249,6 +262,7 @@ class Deployment:
             await self.apply(ev)
             await ls.settle()
         await ls.run_until(total, progress=bar, progress_every=10.0)
+        await self.watches[1].read_journal()           # what became of the requests by the end
         run_s, run_cpu_s = time.monotonic() - t_run, time.process_time() - cpu_run
         await ls.stop()
         return self.result(setup_s, run_s, time.process_time() - cpu0, run_cpu_s)
@@ -311,7 +325,7 @@ class Deployment:
                "simulated_s": round(self.ls.clock.now(), 6), "statistics": statistics, "nodes": nodes,
                "timing": timing}
         if self.recorder is not None and self.recorder.recordings:
-            out["recording"] = self.recorder.recordings[-1]
+            out["recording"] = {k: v for k, v in self.recorder.recordings[-1].items() if k != "recording"}
         return out
 
 
@@ -333,6 +347,8 @@ class DeployProgress:
         text = (f"{t / 3600:5.2f}/{self.total / 3600:.2f} h {t / wall if wall > 0 else 0:5.1f}x  "
                 f"{d.motion.distance:7.1f} m  served {served} failed {failed}  horns {d.horns}  "
                 f"visitors {d.visitors[-1][1] if d.visitors else 0}")
+        if not self.tty:        # a log of a long run: the memory it took too (peak resident set)
+            text += f"  rss {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB"
         if self.tty:
             n = int(frac * self.width)
             self.stream.write(f"\r[{'#' * n}{'.' * (self.width - n)}] {text}  ")

@@ -3,8 +3,8 @@
 A day of `hours` opening hours, the last part of it an "Internet night" (§6: the museum empty, the robot
 driving at the web speed for web users only). During the day visitors arrive and leave (the crowd is
 drawn again every `crowd_every_s` at the size the day's curve gives: a morning and an afternoon peak of
-100+), stools are moved, now and then a group blocks the robot, herds it toward the staircase or lines
-up like a wall, visitors start tours with the robot's buttons, web users queue exhibits all the time
+100+), stools are moved, now and then a group blocks the robot, herds it toward the staircase, lines
+up like a wall or stands round it, visitors start tours with the robot's buttons, web users queue exhibits all the time
 (more of them at night), the batteries are changed at set times (the robot is out of service: requests
 fail with that reason, as the paper's did), the robot is kidnapped now and then and the radio link
 drops out. `schedule` lists every timed event; `choose_press` decides a visitor's button at the robot.
@@ -17,8 +17,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-NORMAL_MIX = {"wander": 0.8, "follow": 0.08, "crowd": 0.12}      # crowd: those who surround the robot
-EPISODES = ("block", "herd", "wall")                              # §5.3: the visitors who challenge the robot
+# The visitors of an ordinary hour walk among the exhibits or follow the robot. Those who stand round it
+# ("crowd": sim/visitors keeps a ring of them round the robot wherever it goes) come as an episode, like
+# the blockers, herders and walls of §5.3: a ring that stayed for the whole 15 minutes of a crowd draw
+# held the robot fast on the map, and no request was served while it lasted.
+NORMAL_MIX = {"wander": 0.9, "follow": 0.1}
+EPISODES = ("block", "herd", "wall", "crowd")                     # §5.3: the visitors who challenge the robot
 BATTERY = "battery change"                                        # the reason requests fail then
 
 

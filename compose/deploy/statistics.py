@@ -7,8 +7,8 @@ and from the web side (requests refused during a battery change never reach the 
 
 from __future__ import annotations
 
-import bisect
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +21,8 @@ LOST_S = 3.0             # ... for this long: lost
 FOUND_M = 0.5            # recovered once the error is below this again
 INVISIBLE = ("glass", "plate")   # §3.2: obstacles the sensors cannot see
 TRUTH_MATCH_S = 0.15
+PLOT_EVERY_S = 1.0       # s between the trajectory samples kept for the report's plots
+RECENT_SAMPLES = 200     # truth samples kept to match beliefs against (20 s at 10 Hz)
 # local detours (§5.3 (2)): colli drives on although the straight way to its target is blocked by what the
 # sensors see (laser, sonar, infrared, tactile, predicted people; not the map's solids the path goes round)
 SENSED_KINDS = (0, 1, 2, 3, 6)   # colli.core's LASER, SONAR, INFRARED, TACTILE, PREDICTED
@@ -147,7 +149,8 @@ class LocTrack:
 
 @dataclass
 class Motion:
-    """The truth's trajectory: distance, speed while moving; a sample per second kept for the plots."""
+    """The truth's trajectory: distance, speed while moving; a sample per second kept for the plots (an 8-hour
+    day: 28,800) and the last RECENT_S of samples to match beliefs against."""
 
     t: list[float] = field(default_factory=list)
     x: list[float] = field(default_factory=list)
@@ -157,6 +160,7 @@ class Motion:
     distance: float = 0.0
     max_speed: float = 0.0
     moving_s: float = 0.0
+    recent: deque = field(default_factory=lambda: deque(maxlen=RECENT_SAMPLES))   # (t, x, y, theta)
     _last_t: float | None = None
     _kept_t: float = -math.inf
 
@@ -166,22 +170,26 @@ class Motion:
         self._last_t = t
         self.distance = odometer
         self.max_speed = max(self.max_speed, abs(v))
-        # the plots' samples (every 1 s) and a short recent history to match beliefs against
-        self.t.append(t)
-        self.x.append(x)
-        self.y.append(y)
-        self.theta.append(theta)
-        self.v.append(v)
+        self.recent.append((t, x, y, theta))
+        if t - self._kept_t >= PLOT_EVERY_S - 1e-9:
+            self._kept_t = t
+            self.t.append(t)
+            self.x.append(x)
+            self.y.append(y)
+            self.theta.append(theta)
+            self.v.append(v)
 
     def pose_at(self, t: float) -> tuple[float, float, float] | None:
-        i = bisect.bisect_left(self.t, t)
+        """The truth's pose nearest to t among the recent samples (None if none within TRUTH_MATCH_S)."""
         best = None
-        for j in (i - 1, i):
-            if 0 <= j < len(self.t) and (best is None or abs(self.t[j] - t) < abs(self.t[best] - t)):
-                best = j
-        if best is None or abs(self.t[best] - t) > TRUTH_MATCH_S:
+        for s in reversed(self.recent):
+            if best is None or abs(s[0] - t) < abs(best[0] - t):
+                best = s
+            if s[0] < t - TRUTH_MATCH_S:
+                break
+        if best is None or abs(best[0] - t) > TRUTH_MATCH_S:
             return None
-        return self.x[best], self.y[best], self.theta[best]
+        return best[1], best[2], best[3]
 
     def summary(self) -> dict:
         mean = self.distance / self.moving_s if self.moving_s > 0 else None

@@ -47,6 +47,7 @@ class PicServerSettings(Settings):
 
 
 SETTINGS = PicServerSettings
+VIEWER_RESUME_DEPTH = 1000   # pic.viewer entries looked back at a restart (each viewer sends one a period)
 
 
 class PicServerNode(Node):
@@ -62,8 +63,28 @@ class PicServerNode(Node):
         self.last_request: float | None = None
         self.pending: tuple[str, float] | None = None      # (request id, asked at)
         self._n = 0
+        self.resumed_viewers = 0
         self.counts = {"requests": 0, "frames": 0, "pairs": 0, "camera_errors": 0, "skipped_frames": 0,
                        "viewer_messages": 0, "bad_viewer_messages": 0, "timeouts": 0}
+
+    async def setup(self) -> None:
+        """Resume after a restart (kill -9): the viewers of the recent pic.viewer messages, each as last seen,
+        watch on at once instead of from their next message (up to 2 periods and the grace later)."""
+        for rid, fields in reversed(await self.bus.tail_raw("pic.viewer", VIEWER_RESUME_DEPTH)):   # oldest first
+            env = self.bus._decode("pic.viewer", rid, fields)
+            if env is None or not env.ok:
+                continue
+            m = env.msg
+            try:
+                if m.period == 0:
+                    self.viewers.leave(m.viewer)
+                else:
+                    self.viewers.touch(m.viewer, m.period, m.t)
+            except PicError:
+                continue
+        self.resumed_viewers = len(self.viewers.active(self.clock.now()))
+        if self.resumed_viewers:
+            self.log.info("resumed %d viewers", self.resumed_viewers)
 
     # --- viewers -------------------------------------------------------------------------------
     def watch(self, viewer: str, period: float | None) -> float:
@@ -153,7 +174,8 @@ class PicServerNode(Node):
         now = self.clock.now()
         active = self.viewers.active(now)
         latest = self.store.latest()
-        return {"viewers": len(active), "period": min(active.values()) if active else None,
+        return {"viewers": len(active), "resumed_viewers": self.resumed_viewers,
+                "period": min(active.values()) if active else None,
                 "default_period": DEFAULT_PERIOD, "period_bounds": [MIN_PERIOD, MAX_PERIOD],
                 "pairs_kept": len(self.store), "latest": latest.id if latest else None,
                 "latest_t": latest.t if latest else None, "waiting_frames": self.pairing.waiting,

@@ -1,7 +1,8 @@
-"""`rhino chaos` (issue 18), under the supervisor of `rhino up`: kill -9 of plan while the robot drives to
-the first exhibit; then kill -9 of services (tasks first, with a web request sent while it is down), a Redis
-restart and a link cut, while a web client asks for tours and a viewer watches. Nothing acknowledged is
-lost, and the robot reaches the goal whose planner was killed on the way."""
+"""`rhino chaos` (issue 18), under the supervisor of `rhino up`: 2 minutes of faults from a kill -9 of plan while
+the robot drives to the first exhibit on: kill -9 of services (tasks first, with a web request sent while it is
+down), a Redis restart and a link cut, while a web client asks for tours and a viewer watches. Nothing
+acknowledged is lost, the robot reaches the goal whose planner was killed on the way, and it drives into
+nothing while services are down (the base watchdog, colli's staleness checks, the firmware's watchdog)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import json
 
 from compose.commands.chaos import Chaos, plan_faults, print_report
 
-MINUTES = 1.0          # the faults' part; start-up of the 10 services (~40 s) and the settling come on top
+MINUTES = 2.0          # the faults' part; start-up of the 10 services and the settling come on top
 
 
 def test_the_fault_schedule_is_seeded_and_complete():
@@ -25,7 +26,7 @@ def test_the_fault_schedule_is_seeded_and_complete():
 
 
 def test_a_chaos_run_loses_nothing_acknowledged():
-    report = Chaos(MINUTES, seed=3, kill_every=10.0, request_every=5.0, port_offset=2300, settle_s=90.0).run()
+    report = Chaos(MINUTES, seed=3, kill_every=12.0, request_every=5.0, port_offset=2300, settle_s=60.0).run()
     out = io.StringIO()
     print_report(report, out)
     print(out.getvalue(), json.dumps(report))
@@ -38,10 +39,14 @@ def test_a_chaos_run_loses_nothing_acknowledged():
     assert report["kills"] >= 3 and all(t is not None for ts in report["restart_s"].values() for t in ts)
     assert report["restart_s"]["plan"] and report["redis_restart_s"] is not None and report["link_cut_s"] > 0
     # plan was killed while the robot drove to the first request's exhibit: restarted, it had the goal in force
-    # (from plan.goal, nobody asked again) and planned on; whether the robot got there in the time given is
-    # reported (goal_reached_after_s, to_goal_m): on a machine loaded with other work the stack runs slower
+    # (from plan.goal, nobody asked again) and planned on, and the robot got there (the exhibit explained)
     first = report["first_drive"]
     assert first["driving_when_killed"]
     back = first["plan_back"]
     assert back["goals"] == 1 and back["resumed"].get("plan.goal") == 1 and back["state"] not in ("no_goal", None)
+    assert first["goal_reached_after_s"] is not None, first
     assert report["viewer_frames"] > 0
+    # the robot drove into no wall, case or exhibit while services were down (contacts from the truth)
+    kinds = report["collisions_by_kind"]
+    assert not any(kinds.get(k) for k in ("wall", "glass", "plate", "exhibit")), report["collision_list"]
+    assert report["hazard_entries"] == 0

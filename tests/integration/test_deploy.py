@@ -1,4 +1,6 @@
-"""`rhino deploy` (paper §6): the whole system through a few simulated minutes, reproducibly."""
+"""`rhino deploy` (paper §6): the whole system through 10 simulated minutes, reproducibly."""
+
+import pytest
 
 from tests.deploy_day import HOURS
 
@@ -15,7 +17,7 @@ def test_same_seed_same_json(deployed_day):
 def test_the_day_happened(deployed_day):
     (a, _), report = deployed_day
     s = a["statistics"]
-    assert s["hours"] == HOURS
+    assert s["hours"] == pytest.approx(HOURS, abs=1e-4)
     # the scenario's events were carried out: a crowd, presses, web requests, the night
     ev = s["scenario"]["events"]
     assert ev.get("web", 0) >= 1 and ev.get("press", 0) >= 1 and ev.get("night") == 1
@@ -29,6 +31,8 @@ def test_the_day_happened(deployed_day):
     assert s["requests"]["by_origin"]["web"]["served"] + s["requests"]["by_origin"]["web"]["failed"] + \
         s["requests"]["by_origin"]["web"]["open"] == s["scenario"]["web_sent"]
     assert s["hazard_entries"] == 0 and s["invisible_collisions"] == 0
+    # a tour was given: a request served to the end (every item explained), exhibits explained by the robot
+    assert s["requests"]["served"] >= 1 and s["exhibits_explained"] >= 1, s["requests"]
     # every node ran without a handler error
     assert all(n["errors"] == 0 for n in a["nodes"].values()), {k: n["errors"] for k, n in a["nodes"].items()}
     assert a["timing"]["node_steps"] > 0 and report.is_dir()

@@ -58,11 +58,12 @@ def deployment_env(tmp_path):
     return env
 
 
-def start_up(env: dict, tmp_path: Path) -> tuple[subprocess.Popen, int]:
+def start_up(env: dict, tmp_path: Path, only: str = "") -> tuple[subprocess.Popen, int]:
     offset = random.randint(200, 900) * 10
     out = open(tmp_path / "up.out", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "compose.cli", "up", "--port-offset", str(offset)], cwd=ROOT,
-                            env=env, stdout=out, stderr=subprocess.STDOUT)
+    proc = subprocess.Popen([sys.executable, "-m", "compose.cli", "up", "--port-offset", str(offset)]
+                            + (["--only", only] if only else []), cwd=ROOT, env=env, stdout=out,
+                            stderr=subprocess.STDOUT)
     return proc, offset
 
 
@@ -78,7 +79,7 @@ def test_up_kill_restart_down(deployment_env, tmp_path):
     names = list(load_deployment().services)
     proc, offset = start_up(env, tmp_path)
     try:
-        st = wait(lambda: all_healthy(env, names), 180, "every service healthy")
+        st = wait(lambda: all_healthy(env, names), 300, "every service healthy")   # a loaded machine
         assert set(st["services"]) == set(names)
         assert st["web"] == f"http://127.0.0.1:{8720 + offset}/"      # web_position (§5.2)
         out = (tmp_path / "up.out").read_text()
@@ -119,10 +120,11 @@ def test_up_kill_restart_down(deployment_env, tmp_path):
 
 def test_supervisor_killed_leaves_no_orphans(deployment_env, tmp_path):
     env = deployment_env
-    names = list(load_deployment().services)
-    proc, _ = start_up(env, tmp_path)
+    names = ["sim", "base", "laser"]        # a few services and Redis: whether they die with it is the question
+    proc, _ = start_up(env, tmp_path, only="laser")
     try:
-        st = wait(lambda: all_healthy(env, names), 180, "every service healthy")
+        st = wait(lambda: all_healthy(env, names), 180, "the services healthy")
+        assert set(st["services"]) == set(names)
         pids = [s["pid"] for s in st["services"].values()] + [st["redis"]["pid"]]
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)

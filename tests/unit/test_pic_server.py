@@ -25,7 +25,7 @@ from services.pic_server.core import (
 from services.pic_server.node import PicServerNode, PicServerSettings
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
-from shared.messages import PanTiltCommand
+from shared.messages import PanTiltCommand, PicViewer
 from sim.node import SimNode, SimSettings
 
 
@@ -140,3 +140,16 @@ def test_pairs_in_lockstep_follow_the_robot():
         await ls.stop()
 
     asyncio.run(run())
+
+
+async def test_a_restarted_pic_server_knows_the_viewers_still_watching():
+    """kill -9 and restart (a new node on the same bus): the viewers of the recent pic.viewer messages watch on."""
+    clock = SimClock(start=100.0)
+    bus = InMemoryBus(clock=clock)
+    for t, viewer, period in ((60.0, "old", 5.0), (95.0, "left", 2.0), (96.0, "left", 0.0), (98.0, "web-1", 3.0)):
+        await bus.publish("pic.viewer", PicViewer(t=t, viewer=viewer, period=period))
+    node = PicServerNode(bus, clock, PicServerSettings(viewer_grace=5.0))
+    await node.setup()
+    # "old" was last seen 40 s ago (beyond 2 x 5 s + 5 s), "left" said it left; "web-1" watches every 3 s
+    assert node.viewers.active(clock.now()) == {"web-1": 3.0}
+    assert node.figures()["resumed_viewers"] == 1 and node.period() == 3.0
