@@ -388,6 +388,43 @@ class ValueFunction:
         self._seeds = None
         return True
 
+    def values_at(self, cells: list[tuple[int, int]]) -> np.ndarray:
+        """V from a fresh start (step 1) with the search stopped once every cell of `cells` (ix, iy) is final:
+        V as `iterate` leaves it where final, NaN where not yet known (inf: unreachable). The same values
+        as the whole search: the label-setting search run as a target search without its heuristic
+        (resolution 0) settles cells in the same order, and is resumed from its open cells for the next
+        cell still open; a final value does not depend on the order ties are settled in (costs > 0)."""
+        g = self.costmap.grid
+        nx = g.nx
+        flat_v, pos = self.V.reshape(-1), self._pos
+        seeds = self._seeds if self._seeds is not None else np.zeros(0, dtype=np.int64)
+        vals = np.where(self.is_goal.ravel()[seeds], 0.0, flat_v[seeds])
+        pos.fill(-1)
+        complete = False
+        c = self.costmap.c
+        resume = None
+        for ix, iy in cells:
+            t = iy * nx + ix
+            if pos[t] == -2 or not math.isfinite(c[iy, ix]):    # settled on the way; never entered (V inf)
+                continue
+            if resume is not None:           # open again, the next call takes them up as its seeds
+                seeds = resume
+                pos[seeds] = -1
+                vals = flat_v[seeds]
+            cost, settled = kernels.search(c, seeds, vals, t, 0.0, self._stamp, 1, flat_v, self._nxt, self._key,
+                                           self._heap, pos)
+            self.stats.touched += int(settled)
+            if not math.isfinite(cost):      # the search ran dry: every reachable cell is final
+                complete = True
+                break
+            # the open cells, and the target (the search stopped before it relaxed its neighbours)
+            resume = np.append(_heap_cells(self._heap, pos), t)
+        self._seeds = None
+        if complete:
+            return self.V.copy()
+        known = (pos == -2).reshape(g.shape) | ~np.isfinite(c)          # settled, or never entered (inf)
+        return np.where(known, self.V, np.nan)
+
     def selective_reset(self, changed: Box, max_fraction: float = 0.1) -> Box:
         """Step 4 after the costs in `changed` moved: reset the values that became too small, keep the
         rest, and resume the search from the kept values round the reset and changed cells. Returns the
@@ -668,8 +705,8 @@ class MotionPlanner:
     # distances -----------------------------------------------------------------------------------
     def distances(self, poses: list[tuple[float, float, float]], max_cache: int = 64) -> np.ndarray:
         """Cost from each pose to every other (matrix[i, j]: from i to j; inf when unreachable), one value
-        function per target (the planner's search over every cell), kept while the configuration space
-        stays the same (CostMap.cspace_version)."""
+        function per target (the planner's search, as far as the poses need), kept while the configuration
+        space stays the same (CostMap.cspace_version)."""
         g = self.grid
         cells = []
         for k, p in enumerate(poses):
@@ -688,10 +725,9 @@ class MotionPlanner:
                 continue
             key = (version, jx, jy)
             V = self._distance_cache.get(key)
-            if V is None:
-                vf = ValueFunction(self.costmap, [(jx, jy)])
-                vf.iterate()
-                V = vf.V
+            if V is None or any(math.isnan(V[iy, ix]) for ix, iy in cells):
+                # searched only as far as these poses need (NaN beyond): the same values as the whole search
+                V = ValueFunction(self.costmap, [(jx, jy)]).values_at(cells)
                 self.distance_computed += 1
                 self._distance_cache[key] = V
                 while len(self._distance_cache) > max_cache:
@@ -699,6 +735,22 @@ class MotionPlanner:
             for i, (ix, iy) in enumerate(cells):
                 out[i, j] = V[iy, ix]
         return out
+
+
+def _heap_cells(heap: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """The cells still in a search's heap when it returned: the prefix of `heap` whose positions agree
+    (a slot past the heap's end holds a cell since settled (pos -2), one moved to a slot before the end,
+    or, never used, anything)."""
+    n, chunk, size = 0, 1024, len(pos)
+    while n < len(heap):
+        part = heap[n:n + chunk]
+        valid = (part >= 0) & (part < size)
+        bad = np.flatnonzero(~valid | (pos[np.where(valid, part, 0)] != np.arange(n, n + len(part))))
+        if len(bad):
+            return heap[:n + int(bad[0])].copy()
+        n += len(part)
+        chunk *= 4
+    return heap.copy()
 
 
 def descend_cells(vf: ValueFunction, start: tuple[int, int]) -> np.ndarray | None:
