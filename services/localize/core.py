@@ -676,7 +676,12 @@ class MarkovLocalizer:
         j = int(np.argmax(self.p))
         s_best = int(self.states[j])
         cell_pose = g.poses(np.array([s_best]))[0]
-        pose = self._smoothed(self._matched(self._refine(s_best, cell_pose), cell_pose))
+        pose = self._matched(None, cell_pose)          # from the carried estimate, if near the mode
+        if pose is None:
+            refined = self._refine(s_best, cell_pose)
+            pose = self._matched(refined, cell_pose)
+            pose = refined if pose is None else pose
+        pose = self._smoothed(pose)
         w = self.p / self.p.sum()
         if len(self.states) > 2_000_000:
             pick = np.argpartition(w, len(w) - 200_000)[len(w) - 200_000:]
@@ -746,31 +751,33 @@ class MarkovLocalizer:
         self._carried = out
         return out
 
-    def _matched(self, refined: np.ndarray, cell_pose: np.ndarray) -> np.ndarray:
-        """The pose inside the belief's mode where the last scan's readings lie closest to the map's solids
-        (kernels.scan_match on the sensor's distance field), started from the last estimate carried by
-        odometry (or, without one near the mode, the refined pose): the grid's cell is the belief's answer,
-        the scan says where inside it. Refused (the refined pose kept) beyond scan_match_radius cells or
-        heading cells from the mode's centre, or with fewer than half the readings near a solid."""
+    def _matched(self, start: np.ndarray | None, cell_pose: np.ndarray) -> np.ndarray | None:
+        """The pose near the belief's mode where the last scan's readings lie closest to the map's solids
+        (kernels.scan_match on the sensor's distance field), from `start` or (None) from the last estimate
+        carried by odometry: the grid's cell is the belief's answer, the scan says where inside it. None
+        (no match) when off, without a start near the mode, beyond scan_match_radius cells or heading
+        cells from the mode's centre, or with fewer than half the readings near a solid."""
         cfg = self.config
         if cfg.scan_match_iters <= 0 or self._last is None:
-            return refined
+            return None
         setup, zbins, _, beams, _, r, a = self._last
         if setup.distance is None or setup.distance_grid is None:
-            return refined
+            return None
         g = self.grid
         lim, lim_t = cfg.scan_match_radius * g.resolution, cfg.scan_match_radius * g.dtheta
 
-        def near(p: np.ndarray) -> bool:
-            return bool(np.all(np.isfinite(p[:3])) and abs(p[0] - cell_pose[0]) <= lim
-                        and abs(p[1] - cell_pose[1]) <= lim
-                        and abs(float(normalize_angle(p[2] - cell_pose[2]))) <= lim_t)
+        def near(p: np.ndarray | None) -> bool:
+            return p is not None and bool(np.all(np.isfinite(p[:3])) and abs(p[0] - cell_pose[0]) <= lim
+                                          and abs(p[1] - cell_pose[1]) <= lim
+                                          and abs(float(normalize_angle(p[2] - cell_pose[2]))) <= lim_t)
 
+        start = self._carried if start is None else start
+        if not near(start):
+            return None
         use = np.flatnonzero(zbins < setup.tables.n_bins) if cfg.scan_match_all else \
             beams[zbins[beams] < setup.tables.n_bins]     # readings of something, not max range
         if len(use) < 3:
-            return refined
-        start = self._carried if self._carried is not None and near(self._carried) else refined
+            return None
         fg = setup.distance_grid
         lx, ly = r[use] * np.cos(a[use]), r[use] * np.sin(a[use])
         out = np.empty(5)
@@ -778,7 +785,7 @@ class MarkovLocalizer:
                            float(start[1]), float(start[2]), cfg.scan_match_huber, cfg.scan_match_cutoff,
                            cfg.scan_match_iters, out)
         if not (near(out) and out[4] >= 0.5 * len(use)):
-            return refined
+            return None
         return np.array([out[0], out[1], float(normalize_angle(out[2]))])
 
     def _refine(self, s_best: int, cell_pose: np.ndarray) -> np.ndarray:

@@ -13,6 +13,7 @@ from services.localize.core import odometry_delta, validate_scan
 from services.localize.errors import InvalidScan, OdometryJump, OutsideMap
 from services.localize.filters import LABEL_FILTERED, LABEL_SKIPPED, LABEL_UNEXPECTED
 from services.localize.motion import MotionModel, quadrature
+from shared.geometry import compose, normalize_angle
 from shared.robot import DEFAULT_ROBOT
 from tests.unit.localize.conftest import make_localizer
 
@@ -314,3 +315,29 @@ def test_a_sampled_global_start_bounds_every_update_and_finds_the_robot(room):
     assert found is not None and found <= 8
     s = loc.summary()
     assert math.hypot(s.pose[0] - POSE[0], s.pose[1] - POSE[1]) < 0.15 and s.peak_mass > 0.9
+
+
+def test_the_estimate_inside_the_mode_is_the_scan_matched_pose(room):
+    """On a 20 cm grid the most likely cell's centre is up to 10 cm off; the scan matched to the map's
+    distance field puts the estimate within 2 cm of the truth, scan after scan as the robot moves; a start
+    far from the mode is refused."""
+    asm = make_localizer(room, scan_match_iters=20, scan_match_huber=0.02, scan_match_cutoff=0.2,
+                         scan_match_radius=3.0)
+    loc = asm.localizer
+    truth = np.array([1.53, 1.07, 0.31])
+    loc.reset_pose(1.5, 1.1, 0.3)           # where the robot is thought to start: 3 cm and 0.6 deg off
+    cells = []
+    for step in range(6):
+        if step:
+            move = (0.12, 0.0, 0.05)
+            loc.predict(np.array(move), 0.5)
+            truth = np.array(compose(tuple(truth), move))
+        loc.correct("laser", scan_at(asm, *truth), ANGLES, 10.0)
+        est = loc.summary()
+        cells.append(math.hypot(*(est.cell_pose[:2] - truth[:2])))
+        assert math.hypot(*(est.pose[:2] - truth[:2])) < 0.02
+        assert abs(normalize_angle(est.pose[2] - truth[2])) < math.radians(0.5)
+    assert max(cells) > 0.04                 # the grid alone would be that far off
+    # a start more than scan_match_radius cells from the mode is refused (the grid's own estimate then)
+    assert loc._matched(truth + np.array([0.7, 0.0, 0.0]), est.cell_pose) is None
+    assert loc._matched(truth, est.cell_pose) is not None
