@@ -221,10 +221,16 @@ class Supervisor:
                     settled[p.spec.name] = True
                     del starting[p.spec.name]
                     self.say(f"  {p.spec.name:<12} healthy  pid {p.pid:<7} {p.url}")
-                elif exited or time.monotonic() > starting[p.spec.name]:
+                elif exited:
                     self._failed_start(p)
                     settled[p.spec.name] = False
                     del starting[p.spec.name]
+                elif time.monotonic() > starting[p.spec.name]:
+                    # slow (a loaded machine, a first numba compile), not dead: its dependents start anyway and
+                    # the monitor marks it healthy when it answers; killing it would only start it over
+                    settled[p.spec.name] = False
+                    del starting[p.spec.name]
+                    self.say(f"  {p.spec.name:<12} not healthy after {HEALTH_TIMEOUT:.0f} s; still starting")
             time.sleep(0.1)
         if self._stopping:
             return False
@@ -232,11 +238,7 @@ class Supervisor:
         return all(settled.values())
 
     def _failed_start(self, p: Proc) -> None:
-        """A service that did not become healthy in time: stopped (a second one would find its port taken) and
-        left to the monitor's restart with backoff."""
-        if p.popen is not None and p.popen.poll() is None:
-            p.popen.kill()
-            p.popen.wait()
+        """A service that exited before it became healthy: left to the monitor's restart with backoff."""
         p.state = "crashed"
         p.failures += 1
         p.next_start = time.monotonic() + BACKOFF[0]

@@ -370,7 +370,13 @@ class Chaos:
     # --- the run -------------------------------------------------------------------------------
     def run(self, first_drive_s: float = 150.0) -> dict:
         t_up = time.monotonic()
-        if not self.sup.up():
+        ok = self.sup.up()
+        deadline = time.monotonic() + 180.0        # a slow start (a loaded machine) is waited for, as `rhino up` does
+        while not ok and time.monotonic() < deadline:
+            self.sup.monitor_once()
+            ok = all(p.state == "healthy" for p in self.sup.procs)
+            time.sleep(0.2)
+        if not ok:
             self.sup.down()
             raise RuntimeError(f"rhino up failed; see {self.vdir / 'log'}")
         up_s = time.monotonic() - t_up
