@@ -51,8 +51,14 @@ async def day(museum: str, hours: float, seed: int, poll_all: bool = False, repo
     return result
 
 
+def run_day(museum: str, hours: float, seed: int, report: str | None) -> dict:
+    """One museum's day in this process (the unit of --parallel)."""
+    return asyncio.run(day(museum, hours, seed, report=report, progress=True))
+
+
 def chaos_lost(minutes: float, seed: int) -> int | None:
-    """Requests lost in a `rhino chaos` run of `minutes` (None if it could not run)."""
+    """Requests lost in a `rhino chaos` run of `minutes` (None if it could not run); its collisions on stderr, each
+    with the services that were down then (the robot must stop safely without colli, base or localize)."""
     root = Path(__file__).resolve().parents[1]
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "chaos.json"
@@ -69,6 +75,10 @@ def chaos_lost(minutes: float, seed: int) -> int | None:
             return None
         r = json.loads(out.read_text())
         log(f"== chaos {minutes:g} min: {({k: v for k, v in r.items() if k.startswith('requests')})}")
+        log(f"   collisions {r.get('collisions')} {r.get('collisions_by_kind')}, hazard entries "
+            f"{r.get('hazard_entries')}, kills {r.get('restart_s')}, first drive {r.get('first_drive')}")
+        for c in r.get("collision_list", []):
+            log(f"   collision {c}")
         return r.get("chaos_requests_lost", r.get("requests_lost"))
 
 
@@ -81,18 +91,31 @@ def main() -> None:
     ap.add_argument("--chaos-minutes", type=float, default=2.0, help="length of the rhino chaos run (0: none)")
     ap.add_argument("--json", default=None, help="also write every museum's full result here")
     ap.add_argument("--report", default=None, help="write each museum's HTML report into DIR/<museum>")
+    ap.add_argument("--parallel", action="store_true",
+                    help="each museum's day in its own process at once (wall_minutes stays the sum of the days)")
     a = ap.parse_args()
     results = {}
-    for m in a.museums.split(","):
-        log(f"== {m}: {a.hours:g} h, seed {a.seed}")
-        # progress on stderr: a line every 5 % of the day (simulated hours, speed-up, counts, peak memory)
-        r = asyncio.run(day(m, a.hours, a.seed, report=f"{a.report}/{m}" if a.report else None, progress=True))
+    museums = a.museums.split(",")
+    reports = {m: f"{a.report}/{m}" if a.report else None for m in museums}
+    log(f"== {', '.join(museums)}: {a.hours:g} h each, seed {a.seed}{' (in parallel)' if a.parallel else ''}")
+    # progress on stderr: a line every 5 % of the day (simulated hours, speed-up, counts, peak memory)
+    if a.parallel:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=len(museums)) as pool:
+            futures = {m: pool.submit(run_day, m, a.hours, a.seed, reports[m]) for m in museums}
+            days = {m: f.result() for m, f in futures.items()}
+    else:
+        days = {m: run_day(m, a.hours, a.seed, reports[m]) for m in museums}
+    for m, r in days.items():
+        log(f"== {m}:")
         results[m] = r
         s, t = r["statistics"], r["timing"]
         log(f"   {t['wall_total_s'] / 60:.1f} min wall ({t['speed_up']}x real time, {t['speed_up_cpu']}x per CPU s): "
             f"{s['distance_km']} km, collisions {s['collisions']}, served {s['requests']['served']}"
             f"/{s['requests']['served'] + s['requests']['failed']} {s['requests']['failed_reasons']}, "
-            f"mean speed {s['mean_speed_mps']} m/s, loc {s['localization']}, local/global detours "
+            f"mean speed {s['mean_speed_mps']} m/s (by colli's mode {s['speed_by_mode']}), "
+            f"loc {s['localization']}, local/global detours "
             f"{s['local_detours']}/{s['global_detours']}, tours on board {s['tours_onboard']}")
         log(f"   time per module (s): {t['module_s']}")
     if a.baseline_minutes > 0:

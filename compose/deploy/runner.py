@@ -49,6 +49,7 @@ class Day:
     tours: int = 0
     presses: int = 0
     mode: str = "idle"
+    colli_mode: str = ""                 # the speed mode colli drives in (colli.state)
     tour: str = ""
     visitors: list[tuple[float, int]] = field(default_factory=list)   # (t, crowd size) at each draw
     battery: list[tuple[float, float]] = field(default_factory=list)
@@ -81,7 +82,7 @@ class Watch(Node):
             self.subscribe("interaction.sound", self.on_sound)
 
     def on_truth(self, msg: Truth) -> None:
-        self.day.motion.add(msg.t, msg.pose.x, msg.pose.y, msg.pose.theta, msg.v, msg.distance)
+        self.day.motion.add(msg.t, msg.pose.x, msg.pose.y, msg.pose.theta, msg.v, msg.distance, self.day.colli_mode)
 
     def on_tasks(self, msg: TasksState) -> None:
         if msg.tour and not self.day.tour:
@@ -89,6 +90,7 @@ class Watch(Node):
         self.day.mode, self.day.tour = msg.mode, msg.tour
 
     def on_colli(self, msg: ColliState) -> None:
+        self.day.colli_mode = msg.mode
         target = (msg.target.x, msg.target.y) if msg.target is not None else None
         self.day.detours.colli(msg.t, msg.v, way_blocked(target, msg.obstacles, msg.obstacle_kind))
 
@@ -294,6 +296,7 @@ class Deployment:
             "web_requests": web["served"] + web["failed"] + web["open"], "web_users": len(users),
             "distance_km": round(km, 4),
             "max_speed_mps": motion["max_speed_mps"], "mean_speed_mps": motion["mean_speed_mps"],
+            "speed_by_mode": motion["by_mode"],          # guide (on-board tours, 0.8 m/s) and web (0.3-0.5 m/s)
             "collisions": table, "collisions_total": n_cols,
             "collisions_people_per_km": round(robot_people / km, 4) if km > 0 else None,
             "collisions_per_km": round(n_cols / km, 4) if km > 0 else None,

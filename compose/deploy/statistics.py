@@ -161,12 +161,17 @@ class Motion:
     max_speed: float = 0.0
     moving_s: float = 0.0
     recent: deque = field(default_factory=lambda: deque(maxlen=RECENT_SAMPLES))   # (t, x, y, theta)
+    by_mode: dict = field(default_factory=dict)    # colli's speed mode -> [s moving, m driven while moving]
     _last_t: float | None = None
     _kept_t: float = -math.inf
 
-    def add(self, t: float, x: float, y: float, theta: float, v: float, odometer: float) -> None:
+    def add(self, t: float, x: float, y: float, theta: float, v: float, odometer: float, mode: str = "") -> None:
+        """One truth sample; `mode` the speed mode colli drives in (guide, web, ...), for the speed by mode."""
         if self._last_t is not None and abs(v) > MOVING:
             self.moving_s += t - self._last_t
+            m = self.by_mode.setdefault(mode or "?", [0.0, 0.0])
+            m[0] += t - self._last_t
+            m[1] += odometer - self.distance
         self._last_t = t
         self.distance = odometer
         self.max_speed = max(self.max_speed, abs(v))
@@ -193,9 +198,12 @@ class Motion:
 
     def summary(self) -> dict:
         mean = self.distance / self.moving_s if self.moving_s > 0 else None
+        by_mode = {k: {"moving_s": round(s, 2), "distance_m": round(d, 3),
+                       "mean_speed_mps": round(d / s, 4) if s > 0 else None}
+                   for k, (s, d) in sorted(self.by_mode.items())}
         return {"distance_m": round(self.distance, 3), "max_speed_mps": round(self.max_speed, 4),
                 "mean_speed_mps": round(mean, 4) if mean is not None else None,
-                "moving_s": round(self.moving_s, 2)}
+                "moving_s": round(self.moving_s, 2), "by_mode": by_mode}
 
 
 def request_outcome(rec: dict) -> tuple[str, str]:

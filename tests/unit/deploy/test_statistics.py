@@ -54,6 +54,20 @@ def test_motion_mean_speed_while_moving():
     assert m.pose_at(0.41) == (0.0, 0.0, 0.0) and m.pose_at(5.0) is None
 
 
+def test_motion_speed_by_mode():
+    m = Motion()
+    odo = 0.0
+    for k in range(21):                    # 1 s at 0.4 m/s in web mode, then 1 s at 0.8 m/s guiding
+        t = k * 0.1
+        mode, v = ("web", 0.4) if t <= 1.0 else ("guide", 0.8)
+        odo += v * 0.1 if k else 0.0
+        m.add(t, 0.0, 0.0, 0.0, v, odo, mode)
+    s = m.summary()
+    assert s["by_mode"]["web"] == {"moving_s": 1.0, "distance_m": 0.4, "mean_speed_mps": 0.4}
+    assert s["by_mode"]["guide"] == {"moving_s": 1.0, "distance_m": 0.8, "mean_speed_mps": 0.8}
+    assert s["mean_speed_mps"] == pytest.approx(0.6)
+
+
 def test_request_outcomes_from_the_journal():
     assert request_outcome({"items": {"a": "explained", "b": "explained"}}) == ("served", "")
     assert request_outcome({"items": {"a": "explained", "b": "visiting"}}) == ("open", "")
