@@ -58,7 +58,8 @@ class Lockstep:
         self.steps = 0                # node steps taken (the rest were skipped: nothing to do)
         self.poll_all = False         # True: step every node every round (the old way, to compare)
         self.timing = False           # True: CPU time spent in each node's steps, in time_in (s; this thread's
-        #                               CPU, so other processes' load on the machine does not count)
+        #                               CPU, so other processes' load on the machine does not count; a step's
+        #                               share includes the runner's look at the nodes it skipped before it)
         self.time_in: dict[str, float] = {}
         self._wired = -1               # how many nodes the wake-up index covers (rebuilt when nodes are added)
         self._dirty: set[int] = set()
@@ -166,6 +167,9 @@ class Lockstep:
             self._wire()
         dirty, due, fresh, always = self._dirty, self._due, self._fresh, self._always
         now = self.clock.now() + 1e-9
+        timing = self.timing
+        if timing:        # one clock read per step (each is a system call): a step's time runs from the last one
+            t_last = time.thread_time()
         for _ in range(self.max_rounds):
             n = 0
             for i, node in enumerate(self.nodes):
@@ -176,10 +180,11 @@ class Lockstep:
                     continue
                 dirty.discard(i)
                 self.steps += 1
-                if self.timing:
-                    t0 = time.thread_time()
+                if timing:
                     n += await node.step()
-                    self.time_in[node.name] = self.time_in.get(node.name, 0.0) + time.thread_time() - t0
+                    t = time.thread_time()
+                    self.time_in[node.name] = self.time_in.get(node.name, 0.0) + t - t_last
+                    t_last = t
                 else:
                     n += await node.step()
                 if i not in fresh:

@@ -161,6 +161,7 @@ class InMemoryBus(_Decoding):
         self.clock = clock
         self.malformed = 0
         self._streams: dict[str, list[tuple[tuple[int, int], dict[bytes, bytes]]]] = {}
+        self._last: dict[str, str] = {}     # the id of each topic's newest append: a reader there has nothing new
         self._groups: dict[tuple[str, str], _Group] = {}
         self._counter = 0
         self._cond: asyncio.Condition | None = None
@@ -192,6 +193,7 @@ class InMemoryBus(_Decoding):
         key = (self._counter, 0)
         stream = self._streams.setdefault(topic, [])
         stream.append((key, dict(fields)))
+        sid = self._last[topic] = f"{key[0]}-{key[1]}"
         if maxlen is not None and len(stream) > maxlen:
             del stream[: len(stream) - maxlen]
         for f in self.listeners:
@@ -200,7 +202,7 @@ class InMemoryBus(_Decoding):
             cond = self._condition()
             async with cond:
                 cond.notify_all()
-        return f"{key[0]}-{key[1]}"
+        return sid
 
     async def publish(self, topic: str, msg: Any, maxlen: int | None = None) -> str:
         return await self._append(topic, {FIELD: _encode(topic, msg)}, maxlen or self.maxlen)
@@ -231,7 +233,9 @@ class InMemoryBus(_Decoding):
 
     async def read(self, streams: Mapping[str, str], count: int | None = None,
                    block: float | None = None) -> list[Envelope]:
-        resolved = {t: id_key(await self.last_id(t) if s == NEW else s) for t, s in streams.items()}
+        last = {} if block else self._last      # a blocking read waits on every topic
+        resolved = {t: id_key(await self.last_id(t) if s == NEW else s) for t, s in streams.items()
+                    if last.get(t) != s}      # the common case in lockstep: nothing after the newest append
 
         def collect() -> list[tuple[tuple[int, int], str, dict]]:
             rows = []
@@ -323,7 +327,10 @@ class InMemoryBus(_Decoding):
     async def read_raw(self, streams: Mapping[str, str], count: int | None = None) -> list[tuple[str, str, dict]]:
         """Entries after each given id, undecoded: (topic, id, fields), in id order (for the router)."""
         rows = []
+        last = self._last
         for t, s in streams.items():
+            if last.get(t) == s:        # nothing after the newest append
+                continue
             stream = self._streams.get(t)
             if not stream:
                 continue
@@ -367,6 +374,7 @@ class InMemoryBus(_Decoding):
     async def delete(self, *topics: str) -> None:
         for t in topics:
             self._streams.pop(t, None)
+            self._last.pop(t, None)
             for key in [k for k in self._groups if k[0] == t]:
                 del self._groups[key]
 

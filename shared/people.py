@@ -56,8 +56,16 @@ def fit_radius(pts: np.ndarray) -> float:
     x, y = pts[:, 0], pts[:, 1]
     mx, my = x.mean(), y.mean()
     u, v = x - mx, y - my
-    a = np.column_stack([u, v, np.ones(len(u))])
-    sol = np.linalg.lstsq(a, u * u + v * v, rcond=None)[0]
+    z = u * u + v * v
+    # The normal equations of [u v 1] s = z: u and v sum to zero, so they split into a 2 x 2 system for the
+    # centre and s2 = mean(z) (a tenth of lstsq's time: this runs for every group of every scan).
+    suu, suv, svv = float(u @ u), float(u @ v), float(v @ v)
+    det = suu * svv - suv * suv
+    if det > 1e-9 * suu * svv and det > 0.0:
+        suz, svz = float(u @ z), float(v @ z)
+        sol = ((suz * svv - svz * suv) / det, (svz * suu - suz * suv) / det, float(z.mean()))
+    else:       # (nearly) collinear points: the least-norm solution
+        sol = np.linalg.lstsq(np.column_stack([u, v, np.ones(len(u))]), z, rcond=None)[0]
     cx, cy = sol[0] / 2.0, sol[1] / 2.0
     return float(math.sqrt(max(sol[2] + cx * cx + cy * cy, 0.0)))
 

@@ -115,6 +115,13 @@ class Speaker:
         if c is not None and math.isnan(c.started):
             c.started = now
 
+    def key(self, now: float) -> tuple[str, str, str, float]:
+        """(playing, kind, id, started) of state(now), without building the message (asked every step)."""
+        c = self.current()
+        if c is None:
+            return ("", "", "", 0.0)
+        return (c.name, c.kind, c.id, c.started if not math.isnan(c.started) else now)
+
     def state(self, now: float) -> SpeakerState:
         c = self.current()
         if c is None:
@@ -210,12 +217,11 @@ class HmiHardware:
         if now >= nxt["pantilt"] - 1e-9:
             nxt["pantilt"] = max(nxt["pantilt"] + self.hmi_pantilt_period, now)
             await self.publish("hw.pantilt", self.hmi.head_state(now))
-        sp = self.hmi.speaker.state(now)
-        key = (sp.playing, sp.kind, sp.id, sp.started)
+        key = self.hmi.speaker.key(now)
         if key != self._hmi_last_speaker or now >= nxt["speaker"] - 1e-9:
             self._hmi_last_speaker = key
             nxt["speaker"] = now + 1.0
-            await self.publish("hw.speaker", sp)
+            await self.publish("hw.speaker", self.hmi.speaker.state(now))
 
     def hmi_truth(self) -> dict:
         """The interface as it is (for GET /truth and tests): head angles, what plays, lamps, screen."""

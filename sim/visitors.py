@@ -196,7 +196,8 @@ class Crowd:
         self._assign_parameters(t)
         self._wall_anchor = np.zeros(3)         # x, y, theta of the line the "wall" forms across
         self._wall_ref: np.ndarray | None = None   # robot pose the wall was formed for
-        self._hazards = [np.asarray(h.polygon, dtype=np.float64).mean(axis=0) for h in museum.hazards]
+        self._hazards = [tuple(float(v) for v in np.asarray(h.polygon, dtype=np.float64).mean(axis=0))
+                         for h in museum.hazards]     # plain floats: the nearest is looked up every step
         # Robot-seekers far away walk the robot's own flow field, recomputed when it has moved.
         self._robot_dist = np.full(nav.grid.shape, np.inf, dtype=np.float32)
         self._robot_flow = np.zeros((*nav.grid.shape, 2), dtype=np.float32)
@@ -327,9 +328,8 @@ class Crowd:
     def _hazard_near(self, rx: float, ry: float) -> tuple[float, float, bool]:
         if not self._hazards:
             return 0.0, 0.0, False
-        d = [math.hypot(c[0] - rx, c[1] - ry) for c in self._hazards]
-        c = self._hazards[int(np.argmin(d))]
-        return float(c[0]), float(c[1]), True
+        c = min(self._hazards, key=lambda c: math.hypot(c[0] - rx, c[1] - ry))     # the first nearest
+        return c[0], c[1], True
 
     def _update_robot_field(self, t: float, rx: float, ry: float, force: bool = False) -> bool:
         """Refresh the flow field toward the robot once it moved > 0.75 m (or 2 s passed); False if unused."""

@@ -247,11 +247,22 @@ class Persistence:
         self.gap_s = float(gap_s)
         self.since = np.full(shape, np.nan)        # start of the current run of hits (nan: none)
         self.last = np.full(shape, -np.inf)        # time of the last hit
+        self._hits = np.zeros((shape[0] + 2, shape[1] + 2), dtype=np.int64)   # scratch: echoes of scan _hit_id
+        self._seen = np.zeros(shape, dtype=np.int64)
+        self._hit_id = 0
 
     def observe(self, t: float, iy: np.ndarray, ix: np.ndarray, hit: np.ndarray) -> np.ndarray:
         """One scan at time t: cells (iy, ix) it saw, `hit` where a beam ended there. Returns, per cell,
         whether it is persistent after this scan."""
-        iy, ix, hit = np.asarray(iy), np.asarray(ix), np.asarray(hit, dtype=bool)
+        iy, ix = np.ascontiguousarray(iy, dtype=np.int64), np.ascontiguousarray(ix, dtype=np.int64)
+        hit = np.ascontiguousarray(hit, dtype=np.bool_)
+        self._hit_id += 1
+        out, ok = kernels.persistence_observe(float(t), iy, ix, hit, self.since, self.last, self.gap_s,
+                                              self.persist_s, self._hits, self._seen, self._hit_id)
+        return out if ok else self._observe_numpy(t, iy, ix, hit)   # the kernel works cell by cell
+
+    def _observe_numpy(self, t: float, iy: np.ndarray, ix: np.ndarray, hit: np.ndarray) -> np.ndarray:
+        """observe for a list that names a cell twice (every cell reads the values from before the scan)."""
         ny, nx = self.since.shape
         hits = np.zeros((ny + 2, nx + 2), dtype=bool)       # this scan's echoes, padded by one cell
         hits[iy[hit] + 1, ix[hit] + 1] = True

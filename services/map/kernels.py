@@ -152,3 +152,35 @@ def kinds_to_evidence(kinds, l_free, l_people, l_occ, people_cap, dl, cap):
         else:
             dl[k] = l_free
             cap[k] = np.inf
+
+
+@njit(cache=True)
+def persistence_observe(t, iy, ix, hit, since, last, gap_s, persist_s, hits, seen, hit_id):
+    """core.Persistence.observe for one scan's (unique) cells, in place: a cell's run goes on while an echo
+    of this scan lies in its 3x3 neighbourhood and no more than gap_s passed since its last hit, starts at
+    a hit, ends otherwise; returns, per cell, whether its run is at least persist_s long. `hits` is a
+    scratch grid padded by one cell (this scan's echoes are where it equals hit_id), `seen` one of since's
+    shape; (per-cell result, True), or (anything, False) with nothing changed when a cell is listed twice."""
+    n = iy.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    for k in range(n):
+        if seen[iy[k], ix[k]] == hit_id:
+            return out, False
+        seen[iy[k], ix[k]] = hit_id
+        if hit[k]:
+            hits[iy[k] + 1, ix[k] + 1] = hit_id
+    for k in range(n):
+        y, x = iy[k], ix[k]
+        near = False
+        for dy in range(3):
+            for dx in range(3):
+                if hits[y + dy, x + dx] == hit_id:
+                    near = True
+        s = since[y, x]
+        if not (near and not math.isnan(s) and t - last[y, x] <= gap_s):
+            s = t if hit[k] else math.nan
+        since[y, x] = s
+        if near:
+            last[y, x] = t
+        out[k] = hit[k] and t - s >= persist_s - 1e-9
+    return out, True

@@ -24,11 +24,16 @@ class Routes:
     topics: dict[str, tuple[str, ...]]
     policies: dict[str, TopicPolicy]
 
+    def __post_init__(self) -> None:      # the router asks for these on every pass: split once
+        split = {d: (tuple(t for t in ts if self.policies[t].kind == "work"),
+                     tuple(t for t in ts if self.policies[t].kind != "work")) for d, ts in self.topics.items()}
+        object.__setattr__(self, "_split", split)
+
     def work(self, direction: str) -> tuple[str, ...]:
-        return tuple(t for t in self.topics[direction] if self.policies[t].kind == "work")
+        return self._split[direction][0]
 
     def streams(self, direction: str) -> tuple[str, ...]:
-        return tuple(t for t in self.topics[direction] if self.policies[t].kind != "work")
+        return self._split[direction][1]
 
 
 def parse_routes(table: dict, where: str = "[link]") -> Routes:

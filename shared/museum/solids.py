@@ -3,9 +3,11 @@ the checks, the CAD map and the simulator's rays (§4.1.2)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from shared.museum.schema import EXHIBIT, GLASS, PLATE, WALL, Museum
 from shared.polygons import distance_to_segments, even_odd, polygon_edges, polyline_segments
@@ -89,13 +91,82 @@ def museum_solids(museum: Museum) -> list[Solid]:
     return out
 
 
-def solid_clearance(museum: Museum, points: np.ndarray) -> np.ndarray:
-    """Distance (K,) from each point to the nearest static solid, negative inside one."""
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+@njit(cache=True)
+def _clearance(pts, edges, edge_solid, centre, centre_solid, half, n_solids):
+    """Per point: the minimum over solids of Solid.clearance (the same arithmetic, so the same bits): the
+    distance to the solid's outline, negative inside by the even-odd rule, or to its centre line less half."""
+    out = np.empty(pts.shape[0])
+    d = np.empty(n_solids)
+    cross = np.empty(n_solids, dtype=np.int64)
+    dc = np.empty(n_solids)
+    for k in range(pts.shape[0]):
+        px, py = pts[k, 0], pts[k, 1]
+        d[:] = np.inf
+        dc[:] = np.inf
+        cross[:] = 0
+        for e in range(edges.shape[0]):
+            s = edge_solid[e]
+            x0, y0, x1, y1 = edges[e, 0], edges[e, 1], edges[e, 2], edges[e, 3]
+            dist = _seg_dist(px, py, x0, y0, x1, y1)
+            if dist < d[s]:
+                d[s] = dist
+            if (y0 > py) != (y1 > py) and px < x0 + (py - y0) * (x1 - x0) / (y1 - y0):
+                cross[s] += 1
+        for e in range(centre.shape[0]):
+            s = centre_solid[e]
+            dist = _seg_dist(px, py, centre[e, 0], centre[e, 1], centre[e, 2], centre[e, 3])
+            if dist < dc[s]:
+                dc[s] = dist
+        best = np.inf
+        for s in range(n_solids):
+            v = -d[s] if cross[s] % 2 == 1 else d[s]
+            if dc[s] < np.inf:
+                v = min(v, dc[s] - half[s])
+            if v < best:
+                best = v
+        out[k] = best
+    return out
+
+
+@njit(cache=True, inline="always")
+def _seg_dist(px, py, x0, y0, x1, y1):
+    dx, dy = x1 - x0, y1 - y0
+    len2 = dx * dx + dy * dy
+    u = ((px - x0) * dx + (py - y0) * dy) / len2 if len2 > 0.0 else 0.0
+    u = min(max(u, 0.0), 1.0)
+    return math.hypot(px - (x0 + u * dx), py - (y0 + u * dy))
+
+
+_PACKED: dict[int, tuple] = {}
+
+
+def _packed(museum: Museum) -> tuple:
+    """Every solid's outline and centre-line segments in flat arrays, built once per museum (they are frozen)."""
+    hit = _PACKED.get(id(museum))
+    if hit is not None and hit[0] is museum:
+        return hit[1]
     solids = museum_solids(museum)
-    if not solids:
+    edges = [s.edges for s in solids]
+    packed = (np.ascontiguousarray(np.vstack(edges) if edges else np.zeros((0, 4))),
+              np.concatenate([np.full(len(e), k, np.int64) for k, e in enumerate(edges)] or [np.zeros(0, np.int64)]),
+              np.ascontiguousarray(np.vstack([s.centre for s in solids if len(s.centre)] or [np.zeros((0, 4))])),
+              np.concatenate([np.full(len(s.centre), k, np.int64) for k, s in enumerate(solids)]
+                             or [np.zeros(0, np.int64)]),
+              np.array([s.half for s in solids], dtype=np.float64), len(solids))
+    if len(_PACKED) > 16:
+        _PACKED.clear()
+    _PACKED[id(museum)] = (museum, packed)
+    return packed
+
+
+def solid_clearance(museum: Museum, points: np.ndarray) -> np.ndarray:
+    """Distance (K,) from each point to the nearest static solid, negative inside one (Solid.clearance's
+    minimum, in one numba pass over every solid's segments)."""
+    pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+    edges, edge_solid, centre, centre_solid, half, n = _packed(museum)
+    if not n:
         return np.full(len(pts), np.inf)
-    return np.min([s.clearance(pts) for s in solids], axis=0)
+    return _clearance(pts, edges, edge_solid, centre, centre_solid, half, n)
 
 
 def static_segments(museum: Museum) -> tuple[np.ndarray, np.ndarray]:
