@@ -228,7 +228,12 @@ class InMemoryBus(_Decoding):
         stream = self._streams.get(topic)
         if not stream or stream[-1][0] <= since:
             return []
-        i = bisect.bisect_right(stream, since, key=lambda e: e[0])
+        i = len(stream) - 1
+        lo = max(i - 8, 0)
+        while i > lo and stream[i - 1][0] > since:     # readers are mostly a few entries behind
+            i -= 1
+        if i == lo and i > 0 and stream[i - 1][0] > since:
+            i = bisect.bisect_right(stream, since, hi=lo, key=lambda e: e[0])
         return stream[i:] if count is None else stream[i:i + count]
 
     async def read(self, streams: Mapping[str, str], count: int | None = None,

@@ -19,15 +19,30 @@ class CodecError(ValueError):
     """Bytes that are not a message this codec wrote, or a value it cannot carry."""
 
 
+# Array headers by (dtype, shape) and back by header bytes: messages repeat a few of each (bounded caches).
+_HEADS: dict[tuple, tuple[bytes, np.dtype]] = {}
+_SHAPES: dict[bytes, tuple[np.dtype, tuple[int, ...], int]] = {}
+_CACHE_MAX = 1024
+
+
 def _pack_array(a: np.ndarray) -> bytes:
-    if a.dtype.kind not in "biufc":
-        raise CodecError(f"cannot encode arrays of dtype {a.dtype} (only bool and numeric dtypes)")
-    le = a.dtype.newbyteorder("<") if a.dtype.byteorder not in ("|", "<", "=") else a.dtype
-    if le.byteorder == "=" and not np.little_endian:  # pragma: no cover - big-endian hosts
-        le = a.dtype.newbyteorder("<")
-    # payload: dtype string length, dtype string, ndim, shape as int64s, then the raw bytes
-    ds = le.str.encode()
-    head = struct.pack(f"<B{len(ds)}sB{a.ndim}q", len(ds), ds, a.ndim, *a.shape)
+    key = (a.dtype, a.shape)
+    hit = _HEADS.get(key)
+    if hit is None:
+        if a.dtype.kind not in "biufc":
+            raise CodecError(f"cannot encode arrays of dtype {a.dtype} (only bool and numeric dtypes)")
+        le = a.dtype.newbyteorder("<") if a.dtype.byteorder not in ("|", "<", "=") else a.dtype
+        if le.byteorder == "=" and not np.little_endian:  # pragma: no cover - big-endian hosts
+            le = a.dtype.newbyteorder("<")
+        # payload: dtype string length, dtype string, ndim, shape as int64s, then the raw bytes
+        ds = le.str.encode()
+        hit = (struct.pack(f"<B{len(ds)}sB{a.ndim}q", len(ds), ds, a.ndim, *a.shape), le)
+        if len(_HEADS) >= _CACHE_MAX:
+            _HEADS.clear()
+        _HEADS[key] = hit
+    head, le = hit
+    if le is a.dtype and a.flags.c_contiguous:
+        return head + a.tobytes()
     return head + np.ascontiguousarray(a, dtype=le).tobytes()
 
 
@@ -46,17 +61,29 @@ def _default(obj: Any) -> Any:
 def _unpack_array(data: bytes) -> np.ndarray:
     try:
         n_ds = data[0]
-        dtype = np.dtype(data[1:1 + n_ds].decode())
-        ndim = data[1 + n_ds]
-        off = 2 + n_ds
-        shape = struct.unpack_from(f"<{ndim}q", data, off)
-    except (IndexError, struct.error, TypeError, UnicodeDecodeError) as e:
+        off = 2 + n_ds + 8 * data[1 + n_ds]
+    except (IndexError, TypeError) as e:
         raise CodecError(f"bad array header: {e}") from e
-    off += 8 * ndim
-    n = 1
-    for d in shape:
-        n *= d
-    if dtype.kind not in "biufc" or any(d < 0 for d in shape) or len(data) - off != n * dtype.itemsize:
+    head = data[:off]
+    hit = _SHAPES.get(head)
+    if hit is None:
+        try:
+            dtype = np.dtype(data[1:1 + n_ds].decode())
+            ndim = data[1 + n_ds]
+            shape = struct.unpack_from(f"<{ndim}q", data, 2 + n_ds)
+        except (IndexError, struct.error, TypeError, UnicodeDecodeError) as e:
+            raise CodecError(f"bad array header: {e}") from e
+        n = 1
+        for d in shape:
+            n *= d
+        if dtype.kind not in "biufc" or any(d < 0 for d in shape):
+            raise CodecError(f"array payload of {len(data) - off} bytes does not match {dtype} {shape}")
+        hit = (dtype, shape, n)
+        if len(_SHAPES) >= _CACHE_MAX:
+            _SHAPES.clear()
+        _SHAPES[head] = hit
+    dtype, shape, n = hit
+    if len(data) - off != n * dtype.itemsize:
         raise CodecError(f"array payload of {len(data) - off} bytes does not match {dtype} {shape}")
     # an owned, aligned copy, read-only: one decoded message may be handed to every reader of its entry
     # (InMemoryBus), so no reader may write into it (copy it to change it)

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+_ADD = np.add.reduce
 
 @dataclass(frozen=True)
 class PeopleParams:
@@ -54,7 +55,8 @@ def cluster_endpoints(xy: np.ndarray, gap: float) -> np.ndarray:
 def fit_radius(pts: np.ndarray) -> float:
     """The radius of the circle that fits points on an arc best (algebraic least squares, Kasa)."""
     x, y = pts[:, 0], pts[:, 1]
-    mx, my = x.mean(), y.mean()
+    n = len(x)
+    mx, my = _ADD(x) / n, _ADD(y) / n             # x.mean(), y.mean() bit for bit, without their overhead
     u, v = x - mx, y - my
     z = u * u + v * v
     # The normal equations of [u v 1] s = z: u and v sum to zero, so they split into a 2 x 2 system for the
@@ -63,7 +65,7 @@ def fit_radius(pts: np.ndarray) -> float:
     det = suu * svv - suv * suv
     if det > 1e-9 * suu * svv and det > 0.0:
         suz, svz = float(u @ z), float(v @ z)
-        sol = ((suz * svv - svz * suv) / det, (svz * suu - suz * suv) / det, float(z.mean()))
+        sol = ((suz * svv - svz * suv) / det, (svz * suu - suz * suv) / det, float(_ADD(z) / n))
     else:       # (nearly) collinear points: the least-norm solution
         sol = np.linalg.lstsq(np.column_stack([u, v, np.ones(len(u))]), z, rcond=None)[0]
     cx, cy = sol[0] / 2.0, sol[1] / 2.0
@@ -79,26 +81,32 @@ def people_from_endpoints(xy: np.ndarray, sensor: tuple[float, float], params: P
     labels = cluster_endpoints(p, params.gap)
     if not len(labels):
         return (np.zeros((0, 2)), np.zeros(0)) if with_size else np.zeros((0, 2))
-    m = int(labels.max()) + 1
+    order = np.argsort(labels, kind="stable")       # each group's points in scan order: p[labels == k]
+    ends = np.flatnonzero(np.diff(labels[order])) + 1
+    sx, sy = (float(v) for v in sensor)
     out, size = [], []
-    for k in range(m):
-        pts = p[labels == k]
-        if len(pts) < params.min_points or _width(pts) > params.max_width:
+    for idx in np.split(order, ends):
+        if len(idx) < params.min_points:
+            continue
+        pts = p[idx]
+        if _width(pts) > params.max_width:
             continue
         for part in split_people(pts, params.person_width):
             if len(part) < params.min_points:
                 continue
-            c = part.mean(axis=0)
-            d = c - np.asarray(sensor, dtype=np.float64)
-            n = math.hypot(*d)
-            out.append(c + (d / n) * params.body_radius if n > 1e-9 else c)
+            c = _ADD(part, axis=0) / len(part)        # part.mean(axis=0), bit for bit
+            cx, cy = float(c[0]), float(c[1])
+            dx, dy = cx - sx, cy - sy
+            n = math.hypot(dx, dy)
+            out.append((cx + (dx / n) * params.body_radius, cy + (dy / n) * params.body_radius) if n > 1e-9
+                       else (cx, cy))
             size.append(fit_radius(part) if len(part) >= params.size_points else math.nan)
     people = np.asarray(out, dtype=np.float64).reshape(-1, 2)
     return (people, np.asarray(size, dtype=np.float64)) if with_size else people
 
 
 def _width(pts: np.ndarray) -> float:
-    return math.hypot(*(pts[-1] - pts[0])) if len(pts) > 1 else 0.0
+    return math.hypot(float(pts[-1, 0] - pts[0, 0]), float(pts[-1, 1] - pts[0, 1])) if len(pts) > 1 else 0.0
 
 
 def split_people(pts: np.ndarray, width: float) -> list[np.ndarray]:
@@ -123,12 +131,17 @@ def match_nearest(pred: np.ndarray, det: np.ndarray, gate: np.ndarray | float) -
     g = np.broadcast_to(np.asarray(gate, dtype=np.float64), (len(a),))
     d = np.hypot(b[:, None, 0] - a[None, :, 0], b[:, None, 1] - a[None, :, 1])
     taken = np.zeros(len(a), dtype=bool)
-    for flat in np.argsort(d, axis=None, kind="stable"):
-        i, j = divmod(int(flat), len(a))
-        if d[i, j] > g[j]:
+    left = min(len(a), len(b))            # pairs that can still be made: none left, nothing changes
+    ok = ~(d > g[None, :])               # a NaN distance is not out of the gate
+    for flat in np.argsort(d, axis=None, kind="stable").tolist():
+        i, j = divmod(flat, len(a))
+        if not ok[i, j]:
             continue
         if out[i] < 0 and not taken[j]:
             out[i], taken[j] = j, True
+            left -= 1
+            if not left:
+                break
     return out
 
 
@@ -164,18 +177,21 @@ class PeopleTracker:
         seen = np.zeros(len(s), dtype=bool)
         new_state = s.copy()
         new_state[:, :2] = pred
-        for i in np.flatnonzero(j >= 0):
-            k = int(j[i])
-            seen[k] = True
-            if math.isfinite(sz[i]):
-                self.size_sum[k] += sz[i]
-                self.size_n[k] += 1
-            gap_t = max(t - self.last_seen[k], 1e-3)
-            r = det[i] - pred[k]
-            new_state[k, :2] = pred[k] + p.alpha * r
-            v = s[k, 2:] + p.beta * r / gap_t
-            sp = math.hypot(*v)
-            new_state[k, 2:] = v * (p.max_speed / sp) if sp > p.max_speed else v
+        ii = np.flatnonzero(j >= 0)
+        if len(ii):               # one to one: every matched track at once
+            kk = j[ii]
+            seen[kk] = True
+            fin = np.isfinite(sz[ii])
+            self.size_sum[kk[fin]] += sz[ii][fin]
+            self.size_n[kk[fin]] += 1
+            gap_t = np.maximum(t - self.last_seen[kk], 1e-3)
+            r = det[ii] - pred[kk]
+            new_state[kk, :2] = pred[kk] + p.alpha * r
+            v = s[kk, 2:] + p.beta * r / gap_t[:, None]
+            sp = np.hypot(v[:, 0], v[:, 1])
+            fast = sp > p.max_speed
+            v[fast] = v[fast] * (p.max_speed / sp[fast])[:, None]
+            new_state[kk, 2:] = v
         # coasting tracks slow down: an unseen person more likely stopped than walked on
         new_state[~seen, 2:] *= 0.5 ** dt if dt > 0 else 1.0
         self.state = new_state

@@ -205,10 +205,13 @@ def unexplained_readings(explains: np.ndarray, grid: GridSpec, pose: tuple[float
     make a way dearer but never close it. Max-range readings (no echo) are never unexplained. Ranges count
     from `rim` m off the centre (sonars sit on the rim)."""
     x, y, theta = (float(v) for v in pose)
-    a = np.asarray(angles, dtype=np.float64).reshape(-1)
-    r = np.asarray(ranges, dtype=np.float64).reshape(-1)
-    echo = np.isfinite(r) & (r < range_max - 1e-6)
+    a = np.ascontiguousarray(angles, dtype=np.float64).reshape(-1)
+    r = np.ascontiguousarray(ranges, dtype=np.float64).reshape(-1)
     offs = np.linspace(-half_cone, half_cone, rays) if rays > 1 else np.zeros(1)
+    if explains.dtype == np.bool_ and explains.ndim == 2 and a.shape == r.shape:     # one numba pass
+        return kernels.unexplained(explains, grid.origin_x, grid.origin_y, grid.resolution, x, y, theta, a, r,
+                                   float(range_max), offs, float(rim))
+    echo = np.isfinite(r) & (r < range_max - 1e-6)
     phi = theta + a[:, None] + offs[None, :]
     rr = np.where(echo, r + rim, 0.0)[:, None]
     ix, iy = grid.world_to_cell(x + rr * np.cos(phi), y + rr * np.sin(phi))

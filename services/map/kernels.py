@@ -184,3 +184,32 @@ def persistence_observe(t, iy, ix, hit, since, last, gap_s, persist_s, hits, see
             last[y, x] = t
         out[k] = hit[k] and t - s >= persist_s - 1e-9
     return out, True
+
+
+@njit(cache=True)
+def unexplained(explains, gx0, gy0, res, x, y, theta, angles, ranges, range_max, offs, rim):
+    """core.unexplained_readings per reading: an echo none of whose arc points (angles + offs, at range +
+    rim) falls on an `explains` cell; points beyond the grid count as explained."""
+    ny, nx = explains.shape
+    n = ranges.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        r = ranges[i]
+        if not (math.isfinite(r) and r < range_max - 1e-6):
+            continue
+        rr = r + rim
+        odd = True
+        for j in range(offs.shape[0]):
+            phi = theta + angles[i] + offs[j]
+            px = (x + rr * math.cos(phi) - gx0) / res
+            py = (y + rr * math.sin(phi) - gy0) / res
+            if not (math.isfinite(px) and math.isfinite(py)):
+                odd = False
+                break
+            ix = int(math.floor(px))
+            iy = int(math.floor(py))
+            if ix < 0 or iy < 0 or ix >= nx or iy >= ny or explains[iy, ix]:
+                odd = False
+                break
+        out[i] = odd
+    return out
