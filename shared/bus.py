@@ -238,9 +238,23 @@ class InMemoryBus(_Decoding):
 
     async def read(self, streams: Mapping[str, str], count: int | None = None,
                    block: float | None = None) -> list[Envelope]:
-        last = {} if block else self._last      # a blocking read waits on every topic
-        resolved = {t: id_key(await self.last_id(t) if s == NEW else s) for t, s in streams.items()
-                    if last.get(t) != s}      # the common case in lockstep: nothing after the newest append
+        if not block:           # the lockstep's read: topics with something after the reader's place only
+            last, got = self._last, self._streams
+            rows = []
+            for t, s in streams.items():
+                if last.get(t) == s:        # nothing after the newest append (the common case)
+                    continue
+                stream = got.get(t)
+                if not stream:
+                    continue
+                since = id_key(await self.last_id(t) if s == NEW else s)
+                if stream[-1][0] > since:
+                    rows += [(k, t, f) for k, f in self._after(t, since, count)]
+            if len(rows) > 1:
+                rows.sort(key=lambda r: r[0])
+            return [self._decode(t, f"{k[0]}-{k[1]}", f) or Envelope(t, f"{k[0]}-{k[1]}", None, False)
+                    for k, t, f in rows]
+        resolved = {t: id_key(await self.last_id(t) if s == NEW else s) for t, s in streams.items()}
 
         def collect() -> list[tuple[tuple[int, int], str, dict]]:
             rows = []

@@ -205,7 +205,7 @@ class Node:
         t0 = time.perf_counter()
         try:
             res = fn(*args)
-            if inspect.isawaitable(res):
+            if res is not None and inspect.isawaitable(res):     # most handlers are plain functions
                 await res
         except asyncio.CancelledError:
             raise
@@ -218,27 +218,35 @@ class Node:
         return True
 
     async def _dispatch(self, envs: list[Envelope]) -> int:
-        by_topic: dict[str, list[Envelope]] = {}
-        for e in envs:
-            by_topic.setdefault(e.topic, []).append(e)
-            if id_key(e.id) > id_key(self._since.get(e.topic, START)):
-                self._since[e.topic] = e.id
+        since = self._since
+        newest: dict[str, Envelope] = {}
+        for e in envs:            # a bus returns each topic's entries in id order: its last is its newest
+            newest[e.topic] = e
+        for topic, e in newest.items():
+            cur = since.get(topic, START)
+            if cur != e.id and id_key(e.id) > id_key(cur):
+                since[topic] = e.id
+        reactives = self._reactives
+        newest_ok: dict[str, Envelope] | None = None
         keep: list[Envelope] = []
         for e in envs:
-            r = self._reactives.get(e.topic)
+            r = reactives.get(e.topic)
             if r is None:
                 continue
             if not e.ok:       # the bus logged why; counted here per topic, skipped
                 self.malformed_topics[e.topic] = self.malformed_topics.get(e.topic, 0) + 1
                 continue
-            if r.latest_only and e is not [x for x in by_topic[e.topic] if x.ok][-1]:
-                for name, _ in r.fns:
-                    self.stats[name].skipped += 1
-                continue
+            if r.latest_only:
+                if newest_ok is None:
+                    newest_ok = {x.topic: x for x in envs if x.ok}
+                if e is not newest_ok[e.topic]:
+                    for name, _ in r.fns:
+                        self.stats[name].skipped += 1
+                    continue
             keep.append(e)
         n = 0
         for e in keep:
-            for name, fn in self._reactives[e.topic].fns:
+            for name, fn in reactives[e.topic].fns:
                 await self._call(name, fn, e.msg)
                 n += 1
         return n
@@ -380,9 +388,9 @@ class Node:
 
     async def step(self) -> int:
         """Handle waiting messages and due periodic handlers; returns how many handler calls ran."""
-        n = await self._take_initial()
+        n = await self._take_initial() if self._initial else 0
         if self._reactives:
-            envs = await self.bus.read(dict(self._since))
+            envs = await self.bus.read(self._since)      # read before _dispatch moves the positions on
             if envs:
                 n += await self._dispatch(envs)
         now = self.clock.now()

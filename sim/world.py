@@ -208,6 +208,7 @@ class World:
         self._stool_shapes: list[pymunk.Circle] = []
         self.stool_ids = tuple(s.id for s in self.museum.stools)
         self._stool_radius = np.array([s.radius for s in self.museum.stools], dtype=np.float64)
+        self._stool_rmax = float(self._stool_radius.max()) if len(self._stool_radius) else 0.2
         for s in self.museum.stools:
             body = pymunk.Body(STOOL_MASS, math.inf)
             body.position = s.position
@@ -272,7 +273,7 @@ class World:
             stools = st[self._i_stools, 1:3] if len(self._i_stools) else None
             actions = crowd.steer(self.t, st[self._i_vis, 1:3], (r[1], r[2], r[0], r[3], r[4]),
                                   self.profile.radius, stools, self._carrier,
-                                  float(self._stool_radius.max()) if len(self._stool_radius) else 0.2)
+                                  self._stool_rmax)
             if actions or self._pending_drops:
                 self._apply_actions(actions)
         p, vp = self.profile, self.visitor_params
@@ -412,7 +413,8 @@ class World:
         count = self.profile.bumpers.count
         out = np.zeros(count, dtype=bool)
         body = self._robot
-        x, y, th = body.position.x, body.position.y, body.angle
+        r = self._state[self._i_robot]          # the body's position and angle as the last step left them
+        x, y, th = float(r[1]), float(r[2]), float(r[0])
         width = 2.0 * math.pi / count
 
         def visit(arbiter: pymunk.Arbiter) -> None:
