@@ -12,6 +12,7 @@ reports to the runner): the same results as stepping every node every round, wit
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import logging
 import math
@@ -57,10 +58,11 @@ class Lockstep:
         self.instants = 0
         self.steps = 0                # node steps taken (the rest were skipped: nothing to do)
         self.poll_all = False         # True: step every node every round (the old way, to compare)
-        self.timing = False           # True: CPU time spent in each node's steps, in time_in (s; this thread's
-        #                               CPU, so other processes' load on the machine does not count; a step's
-        #                               share includes the runner's look at the nodes it skipped before it)
-        self.time_in: dict[str, float] = {}
+        self.timing = False           # True: CPU time spent in each node's steps, in time_in (s; see time_in)
+        self.wall_in: dict[str, float] = {}   # wall time of each node's steps (a step's share includes the
+        #                                       runner's look at the nodes it skipped before it)
+        self._cpu_wall = [0.0, 0.0]   # this thread's CPU and the wall time over the timed settles
+        self._timed = False
         self._wired = -1               # how many nodes the wake-up index covers (rebuilt when nodes are added)
         self._dirty: set[int] = set()
         self._always: set[int] = set()
@@ -162,14 +164,41 @@ class Lockstep:
 
     async def settle(self) -> int:
         """Let every node handle what is waiting at the current instant; returns the handler calls."""
-        total = 0
         if self._wired != len(self.nodes):      # nodes added since: index them
             self._wire()
-        dirty, due, fresh, always = self._dirty, self._due, self._fresh, self._always
         now = self.clock.now() + 1e-9
-        timing = self.timing
-        if timing:        # one clock read per step (each is a system call): a step's time runs from the last one
-            t_last = time.thread_time()
+        if not self.timing:
+            return await self._settle(now, False, 0.0)
+        # one wall-clock read per step (no system call): a step's time runs from the last one
+        if self._timed:            # within run_until, which keeps the CPU and wall clocks
+            return await self._settle(now, True, time.perf_counter())
+        with self._clocks():
+            return await self._settle(now, True, time.perf_counter())
+
+    @contextlib.contextmanager
+    def _clocks(self):
+        """This thread's CPU time and the wall time of what runs inside, added to _cpu_wall."""
+        cpu0, wall0 = time.thread_time(), time.perf_counter()
+        self._timed = True
+        try:
+            yield
+        finally:
+            self._timed = False
+            self._cpu_wall[0] += time.thread_time() - cpu0
+            self._cpu_wall[1] += time.perf_counter() - wall0
+
+    @property
+    def time_in(self) -> dict[str, float]:
+        """CPU seconds of each node's steps: its wall time, scaled by this thread's CPU time over the wall
+        time of the runs and settles (per step, a CPU clock is a system call, which cost 4-6 % of a deployment's
+        time; preemption by other processes lands on the steps in proportion to their CPU time)."""
+        cpu, wall = self._cpu_wall
+        k = cpu / wall if wall > 0 else 1.0
+        return {name: w * k for name, w in self.wall_in.items()}
+
+    async def _settle(self, now: float, timing: bool, t_last: float) -> int:
+        total = 0
+        dirty, due, fresh, always = self._dirty, self._due, self._fresh, self._always
         for _ in range(self.max_rounds):
             n = 0
             for i, node in enumerate(self.nodes):
@@ -182,8 +211,8 @@ class Lockstep:
                 self.steps += 1
                 if timing:
                     n += await node.step()
-                    t = time.thread_time()
-                    self.time_in[node.name] = self.time_in.get(node.name, 0.0) + t - t_last
+                    t = time.perf_counter()
+                    self.wall_in[node.name] = self.wall_in.get(node.name, 0.0) + t - t_last
                     t_last = t
                 else:
                     n += await node.step()
@@ -199,6 +228,14 @@ class Lockstep:
     async def run_until(self, t_end: float, progress: Callable[[float], None] | None = None,
                         progress_every: float = 1.0) -> None:
         """Advance simulated time to t_end, instant by instant."""
+        if self.timing and not self._timed:
+            with self._clocks():
+                await self._run_until(t_end, progress, progress_every)
+        else:
+            await self._run_until(t_end, progress, progress_every)
+
+    async def _run_until(self, t_end: float, progress: Callable[[float], None] | None,
+                         progress_every: float) -> None:
         next_report = self.clock.now() + progress_every
         while True:
             if self._wired != len(self.nodes):
