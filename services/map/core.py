@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from services.map import kernels
-from services.map.interpretation import InverseSensorModel, RingGeometry, encode_cells
+from services.map.interpretation import InverseSensorModel, RingGeometry
 from shared.geometry import GridSpec, compose, relative
 from shared.gridmaps import clearance_window
 from shared.history import PoseEstimate, PoseHistory  # noqa: F401  (re-exported for the map's users)
@@ -419,15 +419,14 @@ class RingMapper:
             raise InvalidScan(f"the {self.ring.sensor} model reads {self.ring.count} readings, got {r.shape[0]}")
         if not np.isfinite(r).all() or (r < 0).any():
             raise InvalidScan("readings must be finite and non-negative")
-        iy, ix, dx, dy = self.cells_in_range(x, y)
+        g, ring = self.grid.grid, self.ring
+        # cells_in_range, encode_cells and the hidden cells' filter in one numba pass (the same arithmetic)
+        iy, ix, feats, k0 = kernels.ring_cells(
+            x, y, theta, np.ascontiguousarray(r), g.origin_x, g.origin_y, g.resolution, g.nx, g.ny, self._ox,
+            self._oy, ring.perceptual_range, ring.angle0, ring.spacing, ring.range_max,
+            0.0 if self.hidden_margin is None else float(self.hidden_margin), self.hidden_margin is not None)
         if iy.shape[0] == 0:
             return None
-        feats, k0 = encode_cells(dx, dy, theta, r, self.ring)
-        if self.hidden_margin is not None:
-            rho = feats[:, 0] * self.ring.perceptual_range
-            reach = np.maximum(feats[:, 3], feats[:, 4]) * self.ring.range_max + self.hidden_margin
-            seen = rho <= reach
-            iy, ix, feats, k0 = iy[seen], ix[seen], feats[seen], k0[seen]
         p = self.model.predict(feats)
         if self.echo_depth is not None:
             p = np.where(self.on_an_arc(feats), p, np.minimum(p, np.float32(0.5)))

@@ -213,3 +213,58 @@ def unexplained(explains, gx0, gy0, res, x, y, theta, angles, ranges, range_max,
                 break
         out[i] = odd
     return out
+
+
+@njit(cache=True)
+def ring_cells(x, y, theta, ranges, gx0, gy0, res, nx, ny, ox, oy, pr, angle0, spacing, range_max,
+               hidden_margin, use_hidden):
+    """The cells a ring scan updates, with their features (core.RingMapper.integrate's first part in one
+    pass, the same arithmetic: cells_in_range, interpretation.encode_cells, the hidden-cell filter): iy, ix,
+    features (N, 6) float32 and k0 (the reading just before each cell)."""
+    count = ranges.shape[0]
+    z = np.empty(count)
+    for k in range(count):
+        z[k] = min(ranges[k], range_max) / range_max
+    cx = int(math.floor((x - gx0) / res))
+    cy = int(math.floor((y - gy0) / res))
+    m = ox.shape[0]
+    out_iy = np.empty(m, np.int64)
+    out_ix = np.empty(m, np.int64)
+    feats = np.empty((m, 6), np.float32)
+    out_k0 = np.empty(m, np.int64)
+    pr2 = pr ** 2
+    pr32 = np.float32(pr)
+    rmax32 = np.float32(range_max)
+    hm32 = np.float32(hidden_margin)
+    two_pi = 2.0 * math.pi
+    n = 0
+    for j in range(m):
+        ix = cx + ox[j]
+        iy = cy + oy[j]
+        if ix < 0 or ix >= nx or iy < 0 or iy >= ny:
+            continue
+        dx = gx0 + (ix + 0.5) * res - x
+        dy = gy0 + (iy + 0.5) * res - y
+        if not (dx * dx + dy * dy <= pr2):
+            continue
+        rho = math.hypot(dx, dy)
+        phi = ((math.atan2(dy, dx) - theta - angle0) % two_pi) / spacing
+        k0 = int(math.floor(phi))
+        frac = phi - k0
+        k0 = k0 % count
+        f0 = np.float32(rho / pr)
+        za, zb, zc, zd = (np.float32(z[(k0 - 1) % count]), np.float32(z[k0]), np.float32(z[(k0 + 1) % count]),
+                          np.float32(z[(k0 + 2) % count]))
+        if use_hidden and not (f0 * pr32 <= max(zb, zc) * rmax32 + hm32):   # features 3 and 4
+            continue
+        out_iy[n] = iy
+        out_ix[n] = ix
+        feats[n, 0] = f0
+        feats[n, 1] = np.float32(frac)
+        feats[n, 2] = za
+        feats[n, 3] = zb
+        feats[n, 4] = zc
+        feats[n, 5] = zd
+        out_k0[n] = k0
+        n += 1
+    return out_iy[:n], out_ix[:n], feats[:n], out_k0[:n]
