@@ -165,11 +165,11 @@ class SimNode(HmiHardware, Node):
             trans, rot = self.world.encoder_ticks()
             await self.publish("hw.encoders", EncoderTicks(t=now, trans_ticks=int(trans), rot_ticks=int(rot)))
         pressed = np.asarray(self.world.bumpers(), dtype=bool)
-        if "bumpers" in due or not np.array_equal(pressed, self._bumpers):
+        if "bumpers" in due or (pressed != self._bumpers).any():
             self._bumpers = pressed.copy()
             await self.publish("hw.bumpers", RawBumpers(t=now, pressed=pressed))
         if {"laser", "sonar", "ir"} & set(due):
-            pose = self.world.truth()["pose"]
+            pose = self.world.pose()
             circles, circ_cls = self.world.geometry()[:2]
             if "laser" in due:
                 front, rear = self.laser.scan(pose, self.segs, self.seg_cls, circles, circ_cls, self.rng_laser)

@@ -432,12 +432,16 @@ class World:
     # ---------------------------------------------------------------------------------------------
     # Truth and sensor geometry
     # ---------------------------------------------------------------------------------------------
+    def pose(self) -> tuple[float, float, float]:
+        """truth()["pose"] alone (the sensors' pose each scan, without the rest of the truth)."""
+        r = self._state[self._i_robot]
+        return float(r[1]), float(r[2]), float((r[0] + math.pi) % (2 * math.pi) - math.pi)
+
     def truth(self) -> dict[str, Any]:
         """Ground truth for tests and statistics only: pose, actual v and w, people, stools, odometer, t."""
         r = self._state[self._i_robot]
-        th = float((r[0] + math.pi) % (2 * math.pi) - math.pi)
+        x, y, th = self.pose()
         c, s = math.cos(r[0]), math.sin(r[0])
-        x, y = float(r[1]), float(r[2])
         return {
             "t": self.t,
             "pose": (x, y, th), "x": x, "y": y, "theta": th,
