@@ -99,11 +99,15 @@ class MapSettings(Settings):
     persist_gap_s: float = Field(1.0, gt=0, le=60, description="s without a hit that end a cell's persistence")
     track_radius: float = Field(0.45, ge=0, le=2, description="m round a moving tracked person "
                                 "(detection.people) whose cells never become persistent")
-    # Not persist_s: the cells of a person who stopped then needed persist_s of standing to stop being
-    # forgotten and persist_s more to persist — a crowd closing a door for good reached the planner after
-    # 8-12 s, not the few seconds of §5.3 (test_detection_sim's door).
-    mover_still_s: float = Field(0.5, ge=0, le=600, description="s a tracked person must stand still to stop "
-                                 "counting as a mover (from then on their cells may persist like a stool's)")
+    # A mover is a track that got somewhere, not one whose filtered speed (detection's still_s) jumped: two
+    # visitors closing a door side by side are seen as one cluster, then two, then one again as the robot's
+    # view changes; every jump of a track's centre made still_s 0, their cells were forgotten again and again
+    # and the door never closed in the map (bench/detection's door trial seed 2101: no detour in 60 s).
+    mover_window_s: float = Field(1.0, gt=0, le=60, description="s over which a tracked person's displacement "
+                                  "is measured")
+    mover_dist_m: float = Field(0.4, ge=0, le=10, description="m a tracked person must have moved within "
+                                "mover_window_s to count as a mover (a walk; a standing one's cells may persist "
+                                "like a stool's)")
     explain_margin: float = Field(0.3, ge=0, le=2, description="m round the CAD solids that explains an echo")
     # The max rule (eq. 19) lets the sonar's wide cones close a 1.6 m passage the laser sees through; a sonar
     # echo the laser sees too does not spread occupancy over cells the laser sees free.
@@ -185,6 +189,7 @@ class MapNode(Node):
         self.skipped = {"uncertain": 0, "no_pose": 0, "invalid": 0, "dropped": 0}
         self.people_beams = 0
         self.tracked_people = 0
+        self._track_hist: dict[int, deque[tuple[float, float, float]]] = {}   # id -> (t, x, y), see _movers
         self.laser_vetoed = 0
         self.label_mismatch = 0
         self.beams_seen = 0
@@ -242,14 +247,15 @@ class MapNode(Node):
 
     @on("detection.people", latest_only=True)
     def on_people(self, msg: DetectedPeople) -> None:
-        """Tracked people who moved within mover_still_s never become obstacles that stay put (§3.2, §5.3)."""
+        """Tracked people who moved mover_dist_m within mover_window_s never become obstacles that stay put
+        (§3.2, §5.3)."""
         tr = np.asarray(msg.tracks, dtype=np.float64)
-        if tr.size == 0:
+        ids = np.asarray(msg.ids).reshape(-1)
+        if tr.size and (tr.ndim != 2 or tr.shape[1] != 6 or len(ids) != len(tr)):
+            self.log.warning("detection.people with tracks of shape %s and %d ids skipped (expected (N, 6), N ids)",
+                             tr.shape, len(ids))
             return
-        if tr.ndim != 2 or tr.shape[1] != 6:
-            self.log.warning("detection.people with tracks of shape %s skipped (expected (N, 6))", tr.shape)
-            return
-        moving = tr[np.isfinite(tr[:, :5]).all(axis=1) & (tr[:, 4] < self.settings.mover_still_s)]
+        moving = self._movers(msg.t, tr.reshape(-1, 6), ids)
         r = self.settings.track_radius
         g = self.grid
         k = int(math.ceil(r / g.resolution))
@@ -263,6 +269,24 @@ class MapNode(Node):
             yy, xx = np.nonzero(near)
             self.persistence.forget(yy + y0, xx + x0)
         self.tracked_people = len(moving)
+
+    def _movers(self, t: float, tracks: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """The tracks (K, 6) that moved farther than mover_dist_m from where they were within the last
+        mover_window_s (their own positions since, per id); a track first seen counts from then on."""
+        s = self.settings
+        hist: dict[int, deque[tuple[float, float, float]]] = {}
+        moving = np.zeros(len(tracks), dtype=bool)
+        for k, (i, (x, y)) in enumerate(zip(ids.tolist(), tracks[:, :2].tolist(), strict=True)):
+            if not (math.isfinite(x) and math.isfinite(y)):
+                continue
+            h = self._track_hist.get(int(i)) or deque()
+            h.append((t, x, y))
+            while len(h) > 1 and h[1][0] <= t - s.mover_window_s:     # one sample at the window's start stays
+                h.popleft()
+            hist[int(i)] = h
+            moving[k] = max(math.hypot(x - hx, y - hy) for _, hx, hy in h) > s.mover_dist_m
+        self._track_hist = hist                     # tracks no longer reported are gone
+        return tracks[moving]
 
     @on("laser.scan")
     def on_laser(self, msg: LaserScan) -> None:

@@ -13,7 +13,7 @@ from services.map.node import MapNode, MapSettings
 from services.plan.node import PlanSettings
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
-from shared.messages import BeamLabels, Belief, LaserScan, MapUpdate, Odometry, Pose
+from shared.messages import BeamLabels, Belief, DetectedPeople, LaserScan, MapUpdate, Odometry, Pose
 from shared.node import Node, on, periodic
 from shared.robot import DEFAULT_ROBOT
 
@@ -176,6 +176,37 @@ async def test_an_obstacle_no_longer_observed_decays_back_to_free():
     for u in script.updates:
         view[u.iy0:u.iy1, u.ix0:u.ix1] = u.cells
     assert view[iy, ix] < 0.5                                      # and the subscribers were told
+
+
+def people(t, x, y, track_id) -> DetectedPeople:
+    """detection.people with one track standing (still_s 0: as the tracker says after a jump of its centre)."""
+    return DetectedPeople(t=t, tracks=np.array([[x, y, 0.0, 0.0, 0.0, 0.9]]), ids=np.array([track_id]))
+
+
+@pytest.mark.parametrize("track", ["jittering", "walking"])
+async def test_a_standing_persons_cells_persist_though_their_track_jitters_a_walkers_do_not(track):
+    """§3.2, §5.3: an echo that stays put for persist_s reaches full confidence even if detection's track of it
+    jumps (two visitors closing a door are seen as one cluster, then two: a new id and centre, still_s 0 every
+    time); a track that walks through it (0.6 m/s, to and fro) makes its cells be forgotten: capped."""
+    echo = ahead_of(POSE, 3.0)
+    entries = []
+    for k in range(56):                                    # 7 s of scans at 8 Hz
+        t = 1.0 + 0.125 * k
+        entries.append((t, "localize.belief", lambda s, t=t: belief(t)))
+        entries.append((t, "laser.scan", lambda s, t=t: scan(t, ahead=3.0)))
+        if track == "jittering":                           # +-0.15 m every 0.5 s, a new id every second
+            dx, tid = 0.15 if int(t / 0.5) % 2 else -0.15, int(t)
+        else:                                              # a triangle wave of 0.6 m amplitude at 0.6 m/s
+            ph = ((t - 1.0) * 0.6) % 2.4
+            dx, tid = (ph - 0.6 if ph < 1.2 else 1.8 - ph), 7
+        entries.append((t + 0.05, "detection.people",
+                        lambda s, t=t, dx=dx, tid=tid: people(t + 0.05, echo[0] + dx, echo[1] + 0.2, tid)))
+    node, _ = await run(entries, 8.2, decay_tau_s=3600.0)
+    p = node.laser_grid.probability()[cell(node, *echo)]
+    if track == "jittering":
+        assert p > 0.9 and node.tracked_people == 0        # persistent: at full confidence, a way closed
+    else:
+        assert p == pytest.approx(MapSettings().people_cap, abs=1e-3) and node.tracked_people == 1
 
 
 def test_settings_are_validated():
