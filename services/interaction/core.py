@@ -16,6 +16,8 @@ import numpy as np
 
 from shared.errors import InvalidInput
 from shared.geometry import angle_diff, compose, relative
+from shared.history import PoseEstimate as TimedPose
+from shared.history import PoseHistory
 from shared.hmi import HEAD_LIMITS, SOUNDS, STOP, HeadLimits, sound_names
 from shared.messages import BUTTON_COLOURS, PanTiltRequest, SayRequest, SoundRequest, SpeakerCommand
 from shared.speech import speech_seconds
@@ -127,21 +129,37 @@ class HeadDirector:
 
 class PoseEstimate:
     """The robot's map pose now: the last localize.belief pose moved on by the odometry since (smooth
-    between the belief's updates, like the paper's position tracking between scans)."""
+    between the belief's updates, like the paper's position tracking between scans). The odometry it is
+    moved on from is the odometry at the belief's own instant (interpolated), not at its arrival: a belief
+    comes a scan's processing and the bus's transit late, and paired with the odometry at its arrival it
+    puts the robot where it was then (turning at 1 rad/s, 0.3 s late: the head 17° off what it tracks)."""
 
-    def __init__(self) -> None:
+    def __init__(self, horizon_s: float = 5.0) -> None:
         self.belief: np.ndarray | None = None
+        self.belief_t: float | None = None
         self.odom_at_belief: np.ndarray | None = None
         self.odom: np.ndarray | None = None
+        self.history = PoseHistory(horizon=horizon_s)
 
-    def on_belief(self, pose: tuple[float, float, float]) -> None:
+    def _odom_at(self, t: float | None) -> np.ndarray | None:
+        if self.odom is None:
+            return None
+        h = self.history.interpolate(t) if t is not None else None
+        return self.odom.copy() if h is None else np.array([h.x, h.y, h.theta])
+
+    def on_belief(self, pose: tuple[float, float, float], t: float | None = None) -> None:
+        """A belief of time t (None: of now)."""
         self.belief = np.asarray(pose, dtype=np.float64)
-        self.odom_at_belief = None if self.odom is None else self.odom.copy()
+        self.belief_t = t
+        self.odom_at_belief = self._odom_at(t)
 
-    def on_odom(self, pose: tuple[float, float, float]) -> None:
+    def on_odom(self, pose: tuple[float, float, float], t: float | None = None) -> None:
+        """Odometry of time t (None: kept as the latest only, not for looking up a belief's instant)."""
         self.odom = np.asarray(pose, dtype=np.float64)
+        if t is not None:
+            self.history.add(TimedPose(t, *self.odom.tolist()))
         if self.belief is not None and self.odom_at_belief is None:
-            self.odom_at_belief = self.odom.copy()
+            self.odom_at_belief = self._odom_at(self.belief_t)
 
     def now(self) -> tuple[float, float, float] | None:
         if self.belief is None:

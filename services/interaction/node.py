@@ -195,11 +195,11 @@ class InteractionNode(Node):
     @on("localize.belief", latest_only=True)
     def on_belief(self, msg: Belief) -> None:
         p = msg.pose
-        self.pose.on_belief((p.x, p.y, p.theta))
+        self.pose.on_belief((p.x, p.y, p.theta), msg.t)
 
     @on("odom", latest_only=True)
     def on_odom(self, msg: Odometry) -> None:
-        self.pose.on_odom((msg.x, msg.y, msg.theta))
+        self.pose.on_odom((msg.x, msg.y, msg.theta), msg.t)
 
     @on("plan.path", latest_only=True)
     def on_path(self, msg: PlanPath) -> None:

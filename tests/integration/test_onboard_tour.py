@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import re
 
+import numpy as np
 import pytest
 
 from compose.lockstep import Lockstep
@@ -26,7 +27,8 @@ from services.map.node import MapNode, MapSettings
 from services.plan.node import PlanNode, PlanSettings
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
-from shared.messages import SpeakerState, TasksState, Truth
+from shared.hmi import HEAD_LIMITS, SOUNDS
+from shared.messages import PanTiltRequest, SpeakerState, TasksState, Truth
 from shared.museum import load_museum, museum_path
 from shared.node import Node, on
 from sim.node import SimNode, SimSettings
@@ -42,11 +44,15 @@ class Listener(Node):
 
     name = "listener"
 
-    def __init__(self, bus, clock) -> None:
+    def __init__(self, bus, clock, sim: SimNode | None = None) -> None:
         super().__init__(bus, clock)
+        self.sim = sim
         self.heard: list[tuple[float, str, str]] = []      # started, kind, text
         self.truth: Truth | None = None
         self.state: TasksState | None = None
+        # while driving to an exhibit: (exhibit, t, x, y, theta, v, head pan, screen title, what plays)
+        self.drive: list[tuple[str, float, float, float, float, float, float, str, str]] = []
+        self.passing: list[tuple[float, float]] = []      # passing head directives (§5.3's look along the way)
 
     @on("hw.speaker")
     def on_speaker(self, msg: SpeakerState) -> None:
@@ -56,6 +62,17 @@ class Listener(Node):
     @on("sim.truth")
     def on_truth(self, msg: Truth) -> None:
         self.truth = msg
+        st, hmi = self.state, self.sim.hmi if self.sim is not None else None
+        if hmi is not None and st is not None and st.mode == "driving" and st.current is not None:
+            sp = hmi.speaker.current()
+            self.drive.append((st.current.exhibit, msg.t, msg.pose.x, msg.pose.y, msg.pose.theta, msg.v,
+                               hmi.head.pan, hmi.screen.title if hmi.screen is not None else "",
+                               sp.kind if sp is not None else ""))
+
+    @on("interaction.pantilt")
+    def on_pantilt(self, msg: PanTiltRequest) -> None:
+        if msg.for_s:
+            self.passing.append((self.clock.now(), self.clock.now() + msg.for_s))
 
     @on("tasks.state")
     def on_state(self, msg: TasksState) -> None:
@@ -93,7 +110,7 @@ async def test_tour_1_by_the_buttons_more_at_one_exhibit_the_fast_tour_at_the_ne
     bus = InMemoryBus(clock=clock)
     m = {"museum": museum_file}
     sim = SimNode(bus, clock, SimSettings(seed=5, visitors=1, mix={"wander": 1.0}, start=home, **m))
-    lis = Listener(bus, clock)
+    lis = Listener(bus, clock, sim)
     nodes = [sim, BaseNode(bus, clock, BaseSettings(**m)), LaserNode(bus, clock, LaserSettings(**m)),
              LocalizeNode(bus, clock, LocalizeSettings(initial_pose=home, **m)), MapNode(bus, clock, MapSettings(**m)),
              PlanNode(bus, clock, PlanSettings(**m)), ColliNode(bus, clock, ColliSettings(**m)),
@@ -129,6 +146,25 @@ async def test_tour_1_by_the_buttons_more_at_one_exhibit_the_fast_tour_at_the_ne
     assert await run_until(ls, lambda: spoken(ex1.long_text), 5)
     t_more = next(s for s, k, t in lis.heard if t == ex1.long_text)
     assert await run_until(ls, lambda: spoken(ex2.short_text) and offering(), 120)
+    # §5.1 while it drove to the next exhibit: the screen named it, music played, the camera head pointed at
+    # it (within 10° once it had turned there), at guide speed (web visitors' tours go at 0.4 m/s)
+    d = [r for r in lis.drive if r[0] == ex2.id]
+    assert len(d) >= 50
+    assert np.mean([r[7] == f"Next: {ex2.name}" for r in d]) > 0.95
+    # after the horn that starts every drive, until the arrival (where the music stops, and the turn to the
+    # exhibit is still part of the drive)
+    middle = [r[8] for r in d if d[0][1] + SOUNDS["horn"].seconds + 0.5 < r[1] < d[-1][1] - 1.5]
+    assert len(middle) >= 50 and set(middle) == {"music"}, [r[8] for r in d]
+    h = np.array([r[1:7] for r in d])                   # t, x, y, theta, v, pan
+    rel = np.angle(np.exp(1j * (np.arctan2(ex2.position[1] - h[:, 2], ex2.position[0] - h[:, 1]) - h[:, 3])))
+    err = np.degrees(np.abs(np.angle(np.exp(1j * (h[:, 5] - rel)))))
+    # where it lies within the head's range (+-160°: behind the robot, as it turns from the first exhibit, it
+    # does not) and no passing directive holds the head (detection's look along the way at a blocker, the
+    # visitor left on the first exhibit's pose), after the time to slew across the range (3 s)
+    busy = [*h[np.abs(rel) > HEAD_LIMITS.pan_max, 0], *(b for a, b in lis.passing if a < h[-1, 0])]
+    settled = h[:, 0] > max(h[0, 0], *busy) + 3.0
+    assert np.percentile(err[settled], 95) < 10.0, str(np.round(err, 1).tolist())
+    assert h[:, 4].max() > 0.5
     # the long text was heard out before the robot left for the next exhibit
     left = next(s for s, k, t in lis.heard if t == ex2.short_text)
     assert left - t_more > 0.9 * len(ex1.long_text.split()) / 2.5

@@ -84,3 +84,16 @@ def test_pose_estimate_moves_the_belief_on_by_odometry():
     p.on_odom((5.0, 6.0, math.pi / 2))                          # 1 m forward in odometry
     x, y, th = p.now()
     assert (x, y, th) == pytest.approx((2.0, 2.0, 0.0))
+
+
+def test_pose_estimate_moves_a_late_belief_on_from_the_odometry_of_its_own_instant():
+    """The robot turns at 1 rad/s; the belief of t = 1.0 arrives at 1.3: the pose now is 0.3 rad on from it."""
+    p = PoseEstimate()
+    for k in range(14):
+        t = 0.1 * k
+        p.on_odom((0.0, 0.0, max(0.0, t - 0.5)), t)            # turning since t = 0.5
+        if k == 13:
+            p.on_belief((1.0, 2.0, 0.5), 1.0)                   # the map pose of t = 1.0 (odometry 0.5 then)
+    assert p.now() == pytest.approx((1.0, 2.0, 0.5 + 0.3))        # (paired with the odometry at its arrival: 0.5)
+    p.on_odom((0.0, 0.0, 0.9), 1.4)
+    assert p.now() == pytest.approx((1.0, 2.0, 0.5 + 0.4))
