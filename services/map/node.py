@@ -108,6 +108,10 @@ class MapSettings(Settings):
     mover_dist_m: float = Field(0.4, ge=0, le=10, description="m a tracked person must have moved within "
                                 "mover_window_s to count as a mover (a walk; a standing one's cells may persist "
                                 "like a stool's)")
+    # Only what was seen moves: a track coasting unseen on the velocity of a jump of its centre slid from
+    # one of the door's closers through the other (0.5 m in a second) and made both be forgotten.
+    mover_confidence: float = Field(0.9, ge=0, le=1, description="a track's position counts toward its "
+                                    "displacement only at this confidence (seen in this scan, a few times before)")
     explain_margin: float = Field(0.3, ge=0, le=2, description="m round the CAD solids that explains an echo")
     # The max rule (eq. 19) lets the sonar's wide cones close a 1.6 m passage the laser sees through; a sonar
     # echo the laser sees too does not spread occupancy over cells the laser sees free.
@@ -272,18 +276,20 @@ class MapNode(Node):
 
     def _movers(self, t: float, tracks: np.ndarray, ids: np.ndarray) -> np.ndarray:
         """The tracks (K, 6) that moved farther than mover_dist_m from where they were within the last
-        mover_window_s (their own positions since, per id); a track first seen counts from then on."""
+        mover_window_s (their own positions since, per id, where seen: at mover_confidence); a track first
+        seen counts from then on."""
         s = self.settings
         hist: dict[int, deque[tuple[float, float, float]]] = {}
         moving = np.zeros(len(tracks), dtype=bool)
-        for k, (i, (x, y)) in enumerate(zip(ids.tolist(), tracks[:, :2].tolist(), strict=True)):
-            if not (math.isfinite(x) and math.isfinite(y)):
-                continue
+        for k, (i, (x, y), conf) in enumerate(zip(ids.tolist(), tracks[:, :2].tolist(), tracks[:, 5].tolist(),
+                                                  strict=True)):
             h = self._track_hist.get(int(i)) or deque()
+            hist[int(i)] = h
+            if not (math.isfinite(x) and math.isfinite(y) and conf >= s.mover_confidence):
+                continue                                               # coasting or unknown: not seen to move
             h.append((t, x, y))
             while len(h) > 1 and h[1][0] <= t - s.mover_window_s:     # one sample at the window's start stays
                 h.popleft()
-            hist[int(i)] = h
             moving[k] = max(math.hypot(x - hx, y - hy) for _, hx, hy in h) > s.mover_dist_m
         self._track_hist = hist                     # tracks no longer reported are gone
         return tracks[moving]

@@ -178,16 +178,17 @@ async def test_an_obstacle_no_longer_observed_decays_back_to_free():
     assert view[iy, ix] < 0.5                                      # and the subscribers were told
 
 
-def people(t, x, y, track_id) -> DetectedPeople:
+def people(t, x, y, track_id, conf=0.95) -> DetectedPeople:
     """detection.people with one track standing (still_s 0: as the tracker says after a jump of its centre)."""
-    return DetectedPeople(t=t, tracks=np.array([[x, y, 0.0, 0.0, 0.0, 0.9]]), ids=np.array([track_id]))
+    return DetectedPeople(t=t, tracks=np.array([[x, y, 0.0, 0.0, 0.0, conf]]), ids=np.array([track_id]))
 
 
-@pytest.mark.parametrize("track", ["jittering", "walking"])
+@pytest.mark.parametrize("track", ["jittering", "walking", "coasting"])
 async def test_a_standing_persons_cells_persist_though_their_track_jitters_a_walkers_do_not(track):
     """§3.2, §5.3: an echo that stays put for persist_s reaches full confidence even if detection's track of it
     jumps (two visitors closing a door are seen as one cluster, then two: a new id and centre, still_s 0 every
-    time); a track that walks through it (0.6 m/s, to and fro) makes its cells be forgotten: capped."""
+    time) or a track coasts unseen through it (confidence 0.85); a track seen walking through it (0.6 m/s, to
+    and fro) makes its cells be forgotten: capped."""
     echo = ahead_of(POSE, 3.0)
     entries = []
     for k in range(56):                                    # 7 s of scans at 8 Hz
@@ -199,14 +200,15 @@ async def test_a_standing_persons_cells_persist_though_their_track_jitters_a_wal
         else:                                              # a triangle wave of 0.6 m amplitude at 0.6 m/s
             ph = ((t - 1.0) * 0.6) % 2.4
             dx, tid = (ph - 0.6 if ph < 1.2 else 1.8 - ph), 7
+        conf = 0.85 if track == "coasting" else 0.95
         entries.append((t + 0.05, "detection.people",
-                        lambda s, t=t, dx=dx, tid=tid: people(t + 0.05, echo[0] + dx, echo[1] + 0.2, tid)))
+                        lambda s, t=t, dx=dx, tid=tid, c=conf: people(t + 0.05, echo[0] + dx, echo[1] + 0.2, tid, c)))
     node, _ = await run(entries, 8.2, decay_tau_s=3600.0)
     p = node.laser_grid.probability()[cell(node, *echo)]
-    if track == "jittering":
-        assert p > 0.9 and node.tracked_people == 0        # persistent: at full confidence, a way closed
-    else:
+    if track == "walking":
         assert p == pytest.approx(MapSettings().people_cap, abs=1e-3) and node.tracked_people == 1
+    else:
+        assert p > 0.9 and node.tracked_people == 0        # persistent: at full confidence, a way closed
 
 
 def test_settings_are_validated():
