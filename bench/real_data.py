@@ -13,8 +13,10 @@ csail-corrected.log.gz, localize mit-csail.clf), all in this one run, on the 5 c
   WINDOW scans each; the number of scans until the estimate is within 0.3 m / 10° of the corrected poses
   and stays there (the median and the 90th percentile over the starts; WINDOW + 1 if never);
 - milliseconds per scan: median over every scan of both own-model tracking runs, and the longest single
-  update of all four tracking runs (a re-localization included); on stderr also a sparse replay (every 5th
-  scan, about a metre apart) and the first, global, update of each global run.
+  update of all four tracking runs and of every global run (a re-localization and each global start's first
+  update included); on stderr also a sparse replay (every 5th scan, about a metre apart). The JSON's figures
+  are CPU time (time.process_time, every thread of the process): the work of an update. Wall time, on
+  stderr beside them, is what the machine's load leaves of it (2 cores shared at a load of 15: ~10x).
 
 Stamps: Intel's corrected stamps are relative (+ 976052857.337284) and printed with 6 significant digits,
 so each is matched to the nearest raw scan within 5 ms; CSAIL's corrected stamps are cut to 6 digits, so
@@ -147,8 +149,9 @@ def track(ds: Dataset, occ, model: BeamModel, scans: list[ScanRecord], start, la
     t1 = time.perf_counter()
     rep = replay(loc, scans, start, lambda k, ms: (k + 1) % every == 0 and log(f"  {k + 1}/{len(scans)} scans"))
     sc = score_relations(rep.stamps, rep.poses, ds.relations)
-    log(f"{ds.name} ({label}): tracking in {time.perf_counter() - t1:.1f} s, {np.median(rep.ms):.2f} ms per scan "
-        f"(median; max {rep.ms.max():.1f}), {rep.relocalizations} re-localizations, {rep.odometry_jumps} odometry "
+    log(f"{ds.name} ({label}): tracking in {time.perf_counter() - t1:.1f} s, {np.median(rep.cpu_ms):.2f} ms CPU per "
+        f"scan (median; max {rep.cpu_ms.max():.1f}; wall {np.median(rep.ms):.2f}, max {rep.ms.max():.1f}), "
+        f"{rep.relocalizations} re-localizations, {rep.odometry_jumps} odometry "
         f"jumps; relations {sc.n}/{len(ds.relations)}: {sc.trans_abs[0]:.4f} ± {sc.trans_abs[1]:.4f} m, "
         f"{sc.rot_abs[0]:.3f} ± {sc.rot_abs[1]:.3f} deg")
     return rep, sc, asm
@@ -177,10 +180,11 @@ def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
         first = scans_to_converge(oks)
         n = WINDOW + 1 if first is None else checks[first - 1][0] + 1
         counts.append(n)
-        ms.append(float(rep.ms[0]))
+        ms.append(float(rep.cpu_ms.max()))
         log(f"{ds.name}: global from raw scan {g0}: within {GLOBAL_POS} m / {math.degrees(GLOBAL_ANG):.0f} deg of "
-            f"the corrected poses, staying, after {n} scans ({len(checks)} corrected poses in the window); first "
-            f"(global) update {rep.ms[0]:.0f} ms, then {np.median(rep.ms[1:]):.1f} ms per scan")
+            f"the corrected poses, staying, after {n} scans ({len(checks)} corrected poses in the window); CPU: "
+            f"first (global) update {rep.cpu_ms[0]:.0f} ms, longest {rep.cpu_ms.max():.0f} ms, median "
+            f"{np.median(rep.cpu_ms[1:]):.1f} ms (wall: first {rep.ms[0]:.0f}, longest {rep.ms.max():.0f})")
     return counts, ms
 
 
@@ -209,13 +213,15 @@ def run(ds: Dataset, models: dict[str, BeamModel], quick: bool, starts: int) -> 
     moved = np.hypot(*np.diff(np.array([s.odom for s in sparse])[:, :2], axis=0).T)
     srep = replay(asm.localizer, sparse, start)
     log(f"{ds.name}: every 5th scan ({len(sparse)}, median {np.median(moved):.2f} m, max {moved.max():.2f} m apart): "
-        f"{np.median(srep.ms):.2f} ms per scan median, max {srep.ms.max():.1f} ms")
+        f"{np.median(srep.cpu_ms):.2f} ms CPU per scan median, max {srep.cpu_ms.max():.1f} ms (wall "
+        f"{np.median(srep.ms):.2f}, max {srep.ms.max():.1f})")
     counts, gms = global_vs_truth(ds, asm.localizer, scans, 2 if quick else starts,
                                   np.random.default_rng(7))
     del asm
     gc.collect()
-    return {"trans": sc.trans_abs[0], "rot": sc.rot_abs[0], "ms": rep.ms, "trans_x": sc_x.trans_abs[0],
-            "rot_x": sc_x.rot_abs[0], "ms_x": rep_x.ms, "global_p90": float(np.percentile(counts, 90)),
+    return {"trans": sc.trans_abs[0], "rot": sc.rot_abs[0], "ms": rep.cpu_ms, "trans_x": sc_x.trans_abs[0],
+            "rot_x": sc_x.rot_abs[0], "ms_x": rep_x.cpu_ms, "wall": np.concatenate([rep.ms, rep_x.ms]),
+            "global_p90": float(np.percentile(counts, 90)),
             "global_median": float(np.median(counts)), "global_first_ms": gms, "odo_trans": odo.trans_abs[0],
             "odo_rot": odo.rot_abs[0], "relations": sc.n}
 
@@ -241,13 +247,17 @@ def main() -> int:
         out[name] = run(ds, models, args.quick, args.starts)
         gc.collect()
     ms = np.concatenate([out["intel"]["ms"], out["csail"]["ms"]])
-    ms_all = np.concatenate([ms, out["intel"]["ms_x"], out["csail"]["ms_x"]])
+    ms_all = np.concatenate([ms, out["intel"]["ms_x"], out["csail"]["ms_x"], out["intel"]["global_first_ms"],
+                             out["csail"]["global_first_ms"]])
+    wall = np.concatenate([out["intel"]["wall"], out["csail"]["wall"]])
+    log(f"CPU per scan: median {np.median(ms):.2f} ms, longest update {ms_all.max():.1f} ms; wall: tracking median "
+        f"{np.median(wall):.2f} ms, longest {wall.max():.1f} ms (load {os.getloadavg()[0]:.1f})")
     for k in out:
         log(f"{k}: own model {out[k]['trans']:.4f} m / {out[k]['rot']:.3f} deg, cross-fitted "
             f"{out[k]['trans_x']:.4f} m / {out[k]['rot_x']:.3f} deg ({out[k]['trans_x'] / out[k]['trans']:.2f}x); "
             f"raw odometry {out[k]['odo_trans']:.4f} m / {out[k]['odo_rot']:.3f} deg; global median "
-            f"{out[k]['global_median']:.0f}, p90 {out[k]['global_p90']:.0f} scans, first update "
-            f"{np.median(out[k]['global_first_ms']):.0f} ms")
+            f"{out[k]['global_median']:.0f}, p90 {out[k]['global_p90']:.0f} scans, longest update of a global run "
+            f"(median) {np.median(out[k]['global_first_ms']):.0f} ms CPU")
     log("published (Cartographer / graph mapping): intel 0.0229 / 0.031 m, csail 0.0319 / 0.004 m")
     log(f"total {time.perf_counter() - t0:.0f} s{' (--quick: a subset, not the benchmark)' if args.quick else ''}")
     print(json.dumps({"intel_trans_err_m": round(out["intel"]["trans"], 4),

@@ -72,6 +72,8 @@ class LocalizerConfig:
     explore_states: int = 2000
     explore_scans: int = 200
     explore_mass: float = 1e-4
+    explore_sure_mass: float = 0.95  # exploring stops once this much mass is near the most likely state ...
+    explore_sure_scans: int = 30     # ... for this many scans in a row (0: explore for explore_scans)
     monitor_long_prob: float = 0.9
     monitor_fraction: float = 0.3
     monitor_scans: int = 6
@@ -246,6 +248,7 @@ class MarkovLocalizer:
         self._searching = 0
         self._carried = None
         self._exploring = self.config.explore_scans
+        self._sure = 0
         self._fresh = None
         self.off = None
         k = self.config.global_sample
@@ -322,6 +325,7 @@ class MarkovLocalizer:
         self._searching = 0
         self._carried = None
         self._exploring = 0
+        self._sure = 0
         self._global_search = 0
         self._fresh = None
 
@@ -577,11 +581,29 @@ class MarkovLocalizer:
             # image of a corridor, which the grid's discretisation may fit a little better scan after
             # scan) can win back as soon as the scans tell the two apart
             self._exploring -= 1
-            self.inject(cfg.explore_mass, cfg.explore_states, near=False)
+            if self._found():
+                self._exploring = 0
+            else:
+                self.inject(cfg.explore_mass, cfg.explore_states, near=False)
         if relocalize:
             self._exploring = cfg.explore_scans
+            self._sure = 0
         return Correction(sensor, labels, used, stats, "global" if global_mode else "tracking", n_updated,
                           len(beams), relocalize, reinit, predictive, n_people)
+
+    def _found(self) -> bool:
+        """The robot is found for sure: explore_sure_mass of the mass near the most likely state, scan after
+        scan for explore_sure_scans. Then exploring stops: its random states at a trace of mass are there to
+        win back a place the belief lost early, but once the belief has held one place for that long, a
+        stretch the scans fit badly (odometry frozen while the robot moves, as real logs have) would
+        otherwise hand the belief to whichever random state fits that stretch best."""
+        cfg = self.config
+        if cfg.explore_sure_scans <= 0:
+            return False
+        j = int(np.argmax(self.p))
+        near = self.peak_mass(self.poses(slice(j, j + 1))[0]) / max(float(self.p.sum()), 1e-300)
+        self._sure = self._sure + 1 if near >= cfg.explore_sure_mass else 0
+        return self._sure >= cfg.explore_sure_scans
 
     def _on_people(self, r: np.ndarray, a: np.ndarray, range_max: float, people: np.ndarray) -> np.ndarray:
         """Which readings end within people_radius of a person (M, 2), seen from the pose the belief had

@@ -49,8 +49,9 @@ REAL_BEAM_WEIGHT = 0.2
 # a sparse log's metre between scans spreads the belief wide: at most 100,000 node deposits per motion update
 # (every 5th Intel scan, ~1 m apart: 21 ms of CPU per scan, 3.8 cm median error against the corrected poses;
 # 20,000: 7 ms, 4.9 cm; the default 1,000,000, which re-localization's samples need in the simulator: ~0.4 s)
-# stats_mass 1: the beam statistics over every listed state (0.999 cost Intel 0.0327 -> 0.0372 m on 1,500 scans)
-REAL_CONFIG = LocalizerConfig(pose_gain=1.0, motion_deposits=100_000, global_sample=8000, stats_mass=1.0,
+# stats_mass 0.999: the beam statistics leave out the states at a trace of mass (exploration's 2,000 random
+# states after a global start: CSAIL 60 -> 2 ms CPU per scan; a tracked belief of a few states is untouched)
+REAL_CONFIG = LocalizerConfig(pose_gain=1.0, motion_deposits=100_000, global_sample=8000, stats_mass=0.999,
                               scan_match_iters=20, scan_match_huber=0.02, scan_match_cutoff=0.2,
                               scan_match_radius=3.0)
 REAL_MODEL_PATH = MODELS_DIR / "real_laser.json"    # SICK LMS, fitted on Intel (rhino fit-map-model)
@@ -144,6 +145,8 @@ class Replay:
     stamps: np.ndarray           # (N,) scan stamps, s
     poses: np.ndarray            # (N, 3) most likely pose (refined inside its cell) after each scan
     ms: np.ndarray               # (N,) wall time of predict + correct + summary per scan, ms
+    cpu_ms: np.ndarray           # (N,) the same updates' CPU time (every thread of the process), ms: the work
+    #                              itself, which a loaded machine's wall time hides (2 cores at load 15: ~10x)
     rejected: int                # scans not incorporated (invalid readings, stamps going back)
     odometry_jumps: int          # odometry re-synchronised after an impossible jump
     relocalizations: int
@@ -196,12 +199,13 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
         loc.reset_global()
     else:
         loc.reset_pose(*_mounted(start, mount, 1.0))
-    stamps, poses, ms = [], [], []
+    stamps, poses, ms, cpu = [], [], [], []
     rejected = jumps = reloc = reinit = 0
     prev: ScanRecord | None = None
     still_since: float | None = None      # stamp since which odometry has not changed (a frozen stretch)
     for k, s in enumerate(scans):
         t0 = time.perf_counter()
+        c0 = time.process_time()
         if prev is not None:
             dt = NOMINAL_DT if record_order else s.t - prev.t
             if dt < 0:
@@ -232,12 +236,13 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
         reinit += corr.reinitialized
         pose = _mounted(loc.summary().pose, s.laser, -1.0)
         ms.append((time.perf_counter() - t0) * 1000.0)
+        cpu.append((time.process_time() - c0) * 1000.0)
         stamps.append(s.t)
         poses.append(pose)
         if progress is not None:
             progress(k, ms[-1])
     return Replay(np.asarray(stamps, dtype=np.float64), np.asarray(poses, dtype=np.float64).reshape(-1, 3),
-                  np.asarray(ms), rejected, jumps, reloc, reinit)
+                  np.asarray(ms), np.asarray(cpu), rejected, jumps, reloc, reinit)
 
 
 def labelled_pairs(loc: MarkovLocalizer, scans: Iterable[ScanRecord],
