@@ -160,9 +160,19 @@ def direction_angles(n_dirs: int) -> np.ndarray:
 
 
 def direction_index(states: StateGrid, n_dirs: int, beam_angles: np.ndarray) -> np.ndarray:
-    """(n_theta, n_beams) int32: the table direction nearest to heading k plus beam angle i."""
-    a = states.theta(np.arange(states.n_theta))[:, None] + np.asarray(beam_angles, dtype=np.float64)[None, :]
-    f = (a - THETA0) / (2.0 * math.pi / n_dirs) - 0.5
+    """(n_theta, n_beams) int32: the table direction nearest to heading k plus beam angle i.
+
+    When the table's directions divide the headings evenly (n_dirs = step * n_theta), heading k's row is
+    heading 0's shifted by k * step, exactly: rounding each row on its own breaks the ties of beams half-way
+    between two directions (a laser's 0.5° beams on a 1° table) differently from heading to heading, which
+    would cost the kernels' strided walk through a cell's row (kernels.uniform_offsets)."""
+    a = np.asarray(beam_angles, dtype=np.float64)[None, :]
+    k = np.arange(states.n_theta)
+    if n_dirs % states.n_theta == 0:
+        f0 = (states.theta(0) + a[0] - THETA0) / (2.0 * math.pi / n_dirs) - 0.5
+        d = np.rint(f0).astype(np.int64)[None, :] + (n_dirs // states.n_theta) * k[:, None]
+        return (d % n_dirs).astype(np.int32)
+    f = (states.theta(k)[:, None] + a - THETA0) / (2.0 * math.pi / n_dirs) - 0.5
     return (np.rint(f).astype(np.int64) % n_dirs).astype(np.int32)
 
 

@@ -404,3 +404,19 @@ def test_scan_match_matches_numpy_and_finds_the_pose():
         assert out[3] == pytest.approx(cost, abs=1e-7) and out[4] == inl
         np.testing.assert_allclose(out[:3], truth, atol=2e-3)
         assert inl == 150 and out[3] < 2e-3
+
+
+def test_direction_index_rows_shift_exactly_for_beams_on_ties():
+    """A laser's 0.5° beams fall half-way between a 1° table's directions: every heading's row is still
+    heading 0's shifted by its cells, so the kernels' strided walk (uniform_offsets) applies, and each entry
+    is one of the two directions nearest to heading plus beam."""
+    from services.localize.state_space import THETA0, direction_index, state_grid_over
+    from shared.geometry import GridSpec
+    grid = GridSpec.covering(0.0, 0.0, 1.0, 1.0, 0.5)
+    sg = state_grid_over(grid, 180, np.ones(grid.shape, dtype=bool))
+    angles = -math.pi / 2 + np.arange(361) * (math.pi / 360)        # a SICK's 361 beams over 180°
+    d = direction_index(sg, 360, angles)
+    uni = kernels.uniform_offsets(d, 360)
+    assert uni is not None and uni[1] == 2
+    exact = (sg.theta(np.arange(180))[:, None] + angles[None, :] - THETA0) / (2 * math.pi / 360) - 0.5
+    assert np.all(np.abs(((d - exact + 180) % 360) - 180) <= 0.5 + 1e-9)
