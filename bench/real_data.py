@@ -20,8 +20,9 @@ csail-corrected.log.gz, localize mit-csail.clf), all in this one run, on the 5 c
 
 Stamps: Intel's corrected stamps are relative (+ 976052857.337284) and printed with 6 significant digits,
 so each is matched to the nearest raw scan within 5 ms; CSAIL's corrected stamps are cut to 6 digits, so
-the k-th corrected scan takes the stamp of the k-th LASER_READING of csail.corrected.gfs. No scans are
-subsampled.
+the k-th corrected scan takes the stamp of the k-th LASER_READING of csail.corrected.gfs. Each match is then
+moved to the neighbouring raw scan (within 3) whose ranges equal the corrected scan's (by_ranges: Intel's
+raw scans come in bursts stamped milliseconds apart). No scans are subsampled.
 
 Run from the project root: .venv/bin/python bench/real_data.py [--quick]. Progress on stderr; the last line
 of stdout is one JSON object.
@@ -112,6 +113,26 @@ def match(raw_t: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return i, np.abs(raw_t[i] - t) <= MATCH_S
 
 
+def by_ranges(raw: list[ScanRecord], corrected: list[ScanRecord], idx: np.ndarray, ok: np.ndarray,
+              reach: int = 3) -> np.ndarray:
+    """The stamp matches refined by the readings: each corrected scan's raw scan is the one within `reach`
+    of its stamp match whose ranges are closest to its own (identical in these logs). Intel's raw scans
+    come in bursts stamped within milliseconds of each other, so the nearest stamp is the wrong scan for
+    174 of its 910 corrected ones (up to 3 scans off, ranges 0.75 m apart at the median)."""
+    out = idx.copy()
+    for k in np.flatnonzero(ok):
+        cr = np.asarray(corrected[k].ranges)
+        best, pick = math.inf, int(idx[k])
+        for i in range(max(0, int(idx[k]) - reach), min(len(raw), int(idx[k]) + reach + 1)):
+            r = np.asarray(raw[i].ranges)
+            if r.shape == cr.shape:
+                e = float(np.median(np.abs(r - cr))) + 1e-6 * abs(i - int(idx[k]))
+                if e < best:
+                    best, pick = e, i
+        out[k] = pick
+    return out
+
+
 def pose_errors(est: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (np.hypot(est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1]),
             np.abs((est[:, 2] - ref[:, 2] + math.pi) % (2 * math.pi) - math.pi))
@@ -163,14 +184,15 @@ def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
     within GLOBAL_POS / GLOBAL_ANG of the next corrected pose and stays there (WINDOW + 1: never)."""
     st = np.array([s.t for s in scans])
     idx, ok = match(st, ds.corrected_t)
+    idx = by_ranges(scans, ds.corrected, idx, ok)
     truth_at = {int(i): ds.corrected[k].odom for k, i in enumerate(idx) if ok[k]}
     counts, ms = [], []
     for g0 in sorted(rng.integers(0, max(1, len(scans) - WINDOW), starts).tolist()):
         window = scans[g0:g0 + WINDOW]
         rep = replay(loc, window, None)
         checks = []
-        for m, t in enumerate(rep.stamps):
-            k = int(np.searchsorted(st, t))
+        at = np.searchsorted(st[g0:g0 + WINDOW], rep.stamps) + g0   # each pose's raw scan (stamps are sorted)
+        for m, k in enumerate(at.tolist()):
             if k in truth_at:
                 c = truth_at[k]
                 e = rep.poses[m]
@@ -195,7 +217,10 @@ def run(ds: Dataset, models: dict[str, BeamModel], quick: bool, starts: int) -> 
         f"in {time.perf_counter() - t0:.1f} s")
     raw_t = np.array([s.t for s in ds.raw])
     idx, ok = match(raw_t, ds.corrected_t)
-    log(f"{ds.name}: {int(ok.sum())}/{len(ok)} corrected scans matched to raw scans within {MATCH_S * 1000:g} ms")
+    stamp_idx = idx
+    idx = by_ranges(ds.raw, ds.corrected, idx, ok)
+    log(f"{ds.name}: {int(ok.sum())}/{len(ok)} corrected scans matched to raw scans within {MATCH_S * 1000:g} ms, "
+        f"{int((idx != stamp_idx)[ok].sum())} of them moved to a neighbour with their ranges")
     i0 = int(idx[np.argmax(ok)])
     start = ds.corrected[int(np.argmax(ok))].odom
     scans = ds.raw[i0:]

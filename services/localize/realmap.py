@@ -27,7 +27,7 @@ from services.localize.errors import InvalidScan, OdometryJump, OutsideMap
 from services.localize.motion import MotionModel
 from services.localize.sensor_model import BeamModel
 from services.localize.state_space import MapLayers, StateGrid, connected_free, state_grid_over
-from shared.geometry import GridSpec
+from shared.geometry import GridSpec, relative
 from shared.logs import ScanRecord
 from shared.mapio import OccupancyMap
 from shared.museum import CadMap
@@ -168,6 +168,7 @@ def stamps_broken(stamps: np.ndarray) -> str:
 
 
 NOMINAL_DT = 0.2        # s between scans assumed when a log's stamps are unusable (a SICK's 5 Hz in CARMEN)
+FOLLOW_M, FOLLOW_RAD = 1.5, math.pi / 2   # an odometry jump within this much is followed, not ignored
 
 
 def _mounted(pose: tuple[float, float, float], mount: tuple[float, float, float], sign: float) -> tuple:
@@ -185,7 +186,9 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
     """Localize every scan in turn from `start` (a Dirac, eq. 3) or, without it, a uniform belief (§3.1.1).
 
     The odometry pose recorded with each scan gives the action since the previous scan (§3.1.3), as in the
-    localize node; an impossible jump re-synchronises odometry without moving the belief. The slack is wider
+    localize node; an impossible jump re-synchronises odometry, moving the belief by it (with the spread of
+    the time the motion needs) when it is within a stride (FOLLOW_M, FOLLOW_RAD), not at all beyond. The
+    slack is wider
     than the node's: real logs stamp some scans a millisecond apart although odometry moved between them
     (messages queued and logged together), so only jumps of decimetres count as impossible.
 
@@ -213,8 +216,8 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
                 continue
             # odometry that froze for a while and then catches up moved over the whole stretch
             span = s.t - still_since if still_since is not None and not record_order else dt
+            a, b = _mounted(prev.odom, prev.laser, 1.0), _mounted(s.odom, s.laser, 1.0)
             try:
-                a, b = _mounted(prev.odom, prev.laser, 1.0), _mounted(s.odom, s.laser, 1.0)
                 if record_order:
                     delta = odometry_delta(a, b, 1.0, math.inf, math.inf)
                 else:
@@ -222,6 +225,16 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
                 reinit += not loc.predict(delta, max(dt, span))
             except OdometryJump:
                 jumps += 1
+                d = relative(a, b)
+                trans = math.hypot(d[0], d[1])
+                if trans <= FOLLOW_M and abs(d[2]) <= FOLLOW_RAD:
+                    # too fast for its stamps, but within a stride: real logs queue messages and stamp a
+                    # burst of them when logged (Intel: scans ~3 s late, the next one on time, 0.86 m
+                    # back), or odometry catches up after a stretch it barely moved (CSAIL: 0.83 m in one
+                    # scan); the odometry still belongs to its scan, so the belief follows it, spread as
+                    # over the time the robot needs for that motion at its limits
+                    need = max(dt, span, trans / v_max, abs(d[2]) / w_max)
+                    reinit += not loc.predict(np.asarray(d, dtype=np.float64), need)
             if s.odom == prev.odom:
                 still_since = prev.t if still_since is None else still_since
             else:
