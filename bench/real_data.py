@@ -44,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from services.localize import kernels  # noqa: E402
 from services.localize.assets import load_model  # noqa: E402
 from services.localize.realmap import (  # noqa: E402
     REAL_BEAM_WEIGHT,
@@ -65,6 +66,7 @@ INTEL_OFFSET = 976052857.337284
 MATCH_S = 0.005
 GLOBAL_POS, GLOBAL_ANG = 0.3, math.radians(10.0)
 WINDOW = 150
+TRUTH_NEAR, TRUTH_BETTER, TRUTH_TURN = 0.1, 0.15, 20   # m, fraction of endpoints, degrees (truth_outlier)
 CACHE = Path("var") / "cache"
 
 
@@ -178,6 +180,47 @@ def track(ds: Dataset, occ, model: BeamModel, scans: list[ScanRecord], start, la
     return rep, sc, asm
 
 
+def _fit(setup, lx, ly, x, y, th) -> float:
+    """The fraction of endpoints (sensor frame lx, ly) from laser pose (x, y, th) within TRUTH_NEAR of a solid."""
+    fg = setup.distance_grid
+    ex, ey = x + math.cos(th) * lx - math.sin(th) * ly, y + math.sin(th) * lx + math.cos(th) * ly
+    ix, iy = fg.world_to_cell(ex, ey)
+    inside = fg.contains_cell(ix, iy)
+    d = np.full(len(ex), np.inf)
+    d[inside] = setup.distance[iy[inside], ix[inside]]
+    return float(np.mean(d <= TRUTH_NEAR))
+
+
+def truth_outlier(setup, scan: ScanRecord) -> bool:
+    """A corrected pose is no reference where its own scan fits the map built from the corrected scans
+    clearly better (TRUTH_BETTER more of its endpoints within TRUTH_NEAR of a solid) at a pose beyond the
+    convergence tolerance: scan_match as the localizer runs it, from the corrected pose turned by up to
+    ±TRUTH_TURN. In CSAIL's fast turns some corrected headings are 11-20° off (raw 1672: half its endpoints
+    within 10 cm at the corrected pose, 92 % 20° from it; at the other corrected poses 97-100 %)."""
+    r, a = np.asarray(scan.ranges, dtype=np.float64), np.asarray(scan.angles, dtype=np.float64)
+    u = (r > 0) & (r < scan.range_max - 0.01)
+    if int(u.sum()) < 10 or setup.distance is None:
+        return False
+    x, y, th = scan.odom
+    mx, my = scan.laser[0], scan.laser[1]
+    px, py = x + math.cos(th) * mx - math.sin(th) * my, y + math.sin(th) * mx + math.cos(th) * my
+    lx, ly = r[u] * np.cos(a[u]), r[u] * np.sin(a[u])
+    here = _fit(setup, lx, ly, px, py, th)
+    fg = setup.distance_grid
+    out = np.empty(5)
+    for turn in np.radians(np.arange(-TRUTH_TURN, TRUTH_TURN + 1, 5)):
+        kernels.scan_match(setup.distance, fg.origin_x, fg.origin_y, fg.resolution, lx, ly, px, py, th + turn,
+                           REAL_CONFIG.scan_match_huber, REAL_CONFIG.scan_match_cutoff, REAL_CONFIG.scan_match_iters,
+                           out)
+        if not np.all(np.isfinite(out[:3])):
+            continue
+        far = math.hypot(out[0] - px, out[1] - py) > GLOBAL_POS or \
+            abs((out[2] - th + math.pi) % (2 * math.pi) - math.pi) > GLOBAL_ANG
+        if far and _fit(setup, lx, ly, out[0], out[1], out[2]) >= here + TRUTH_BETTER:
+            return True
+    return False
+
+
 def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
                     rng: np.random.Generator) -> tuple[list[int], list[float]]:
     """From `starts` random scans: a uniform belief, WINDOW scans; the number of scans until the estimate is
@@ -185,7 +228,12 @@ def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
     st = np.array([s.t for s in scans])
     idx, ok = match(st, ds.corrected_t)
     idx = by_ranges(scans, ds.corrected, idx, ok)
-    truth_at = {int(i): ds.corrected[k].odom for k, i in enumerate(idx) if ok[k]}
+    setup = loc.sensors["laser"]
+    good = ok & ~np.array([truth_outlier(setup, c) for c in ds.corrected])
+    left = sorted(idx[ok & ~good].tolist())
+    log(f"{ds.name}: {len(left)} of {int(ok.sum())} corrected poses left out of the global checks: their own scan "
+        f"fits the map built from them {TRUTH_BETTER:.0%} better beyond the tolerance (raw scans {left})")
+    truth_at = {int(i): ds.corrected[k].odom for k, i in enumerate(idx) if good[k]}
     counts, ms = [], []
     for g0 in sorted(rng.integers(0, max(1, len(scans) - WINDOW), starts).tolist()):
         window = scans[g0:g0 + WINDOW]
