@@ -416,8 +416,10 @@ class MarkovLocalizer:
         g = self.grid
         # a long step's wide kernel on few nodes (still of the model's variance) when every node would cost
         # more than the update's budget: the belief becomes a comb of the nodes' spacing, which the next
-        # updates fill in, rather than a slow update
-        for k in (41, 21, 11, 5, 3):
+        # updates fill in, rather than a slow update. Up to 161 nodes a side while the budget allows: a
+        # belief of a few states turning fast (odometry catching up 85°, σ 34° over 2° heading cells) keeps
+        # a node per heading cell or two instead of a comb 7° apart the scan falls between
+        for k in (161, 81, 41, 21, 11, 5, 3):
             nodes_t, w_t = quadrature(sig_t, g.resolution, k)
             nodes_l, w_l = quadrature(sig_l, g.resolution, k)
             nodes_r, w_r = quadrature(sig_r, g.dtheta, k)
