@@ -235,6 +235,9 @@ def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
         f"fits the map built from them {TRUTH_BETTER:.0%} better beyond the tolerance (raw scans {left})")
     truth_at = {int(i): ds.corrected[k].odom for k, i in enumerate(idx) if good[k]}
     counts, ms = [], []
+    # not measured: the global search's numba kernels load from their on-disk cache on first use (a process
+    # start's cost: 120-380 ms CPU in the first window otherwise), as the tracking runs' kernels did before
+    replay(loc, scans[:3], None)
     for g0 in sorted(rng.integers(0, max(1, len(scans) - WINDOW), starts).tolist()):
         window = scans[g0:g0 + WINDOW]
         rep = replay(loc, window, None)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +27,7 @@ from services.localize.errors import InvalidScan, OdometryJump, OutsideMap
 from services.localize.motion import MotionModel
 from services.localize.sensor_model import BeamModel
 from services.localize.state_space import MapLayers, StateGrid, connected_free, state_grid_over
-from shared.geometry import GridSpec, relative
+from shared.geometry import GridSpec, compose, relative
 from shared.logs import ScanRecord
 from shared.mapio import OccupancyMap
 from shared.museum import CadMap
@@ -179,6 +179,49 @@ def _mounted(pose: tuple[float, float, float], mount: tuple[float, float, float]
     return (pose[0] + sign * (c * mount[0] - s * mount[1]), pose[1] + sign * (s * mount[0] + c * mount[1]), pose[2])
 
 
+THAW_SCANS = 6          # a stretch of at most this many scans with frozen odometry is thawed (thaw_frozen)
+THAW_MOVING = 0.02      # ... after a step of at least this much (m, or rad turned): the robot was moving
+THAW_STILL = 1e-6       # frozen: within this much (m, rad) of the pose before (1e-3 took in slow turns
+#                         too: Intel 0.0239 -> 0.0248 m)
+
+
+def thaw_frozen(scans: list[ScanRecord]) -> tuple[list[ScanRecord], int]:
+    """The scans with each short stretch of frozen odometry (the same pose within THAW_STILL, right after a
+    step of at least THAW_MOVING, for at most THAW_SCANS scans, then a jump) given the odometry interpolated
+    by time between the poses before and after it: real odometry stalls and then catches up (CSAIL, raw
+    1519-1523: 0.14 m per scan, four scans of nothing, then 0.47 m and 85° at once) while the scans keep
+    showing the robot move. Without it those scans pull the belief along as far as the motion model lets
+    it, and the catch-up then carries it past the robot. Returns (scans, number of scans thawed)."""
+    out = list(scans)
+    n = 0
+    j = 2
+
+    def still(a: ScanRecord, b: ScanRecord) -> bool:
+        d = relative(a.odom, b.odom)
+        return math.hypot(d[0], d[1]) < THAW_STILL and abs(d[2]) < THAW_STILL
+
+    while j < len(out):
+        if not still(scans[j - 1], scans[j]):
+            j += 1
+            continue
+        d0 = relative(scans[j - 2].odom, scans[j - 1].odom)
+        k = j
+        while k < len(out) and still(scans[j - 1], scans[k]):
+            k += 1
+        moving = math.hypot(d0[0], d0[1]) >= THAW_MOVING or abs(d0[2]) >= THAW_MOVING
+        if moving and k < len(out) and k - j <= THAW_SCANS:
+            a, b = out[j - 1], out[k]
+            d = relative(a.odom, b.odom)
+            span = b.t - a.t
+            for i in range(j, k):
+                f = (out[i].t - a.t) / span if span > 0 else (i - j + 1) / (k - j + 1)
+                f = min(1.0, max(0.0, f))
+                out[i] = replace(out[i], odom=tuple(compose(a.odom, (f * d[0], f * d[1], f * d[2]))))
+                n += 1
+        j = k + 1
+    return out, n
+
+
 def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float, float, float] | None = None,
            progress: Callable[[int, float], None] | None = None, v_max: float = DEFAULT_ROBOT.v_max,
            w_max: float = DEFAULT_ROBOT.w_max, slack_m: float = 0.5, slack_rad: float = 0.5,
@@ -194,9 +237,12 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
 
     The state is the laser's position (with the robot's heading), so a laser mounted off the robot's centre
     (ScanRecord.laser: ROBOTLASER1's laser pose, a bag's /tf_static) sees the map from where it is; the poses
-    returned are the robot's. `record_order`: the stamps are unusable (stamps_broken), so the scans come in
-    the order recorded, NOMINAL_DT apart, and no odometry step counts as a jump."""
+    returned are the robot's. Short stretches of frozen odometry are thawed first (thaw_frozen).
+    `record_order`: the stamps are unusable (stamps_broken), so the scans come in the order recorded,
+    NOMINAL_DT apart, and no odometry step counts as a jump."""
     scans = list(scans)
+    if not record_order:
+        scans, _ = thaw_frozen(scans)
     mount = scans[0].laser if scans else (0.0, 0.0, 0.0)
     if start is None:
         loc.reset_global()
