@@ -140,6 +140,16 @@ class DwaParams:
         for, never touched): people_space at a standstill, growing with the speed."""
         return self.people_space + self.people_space_gain * max(float(v), 0.0)
 
+    def personal_space_at(self, xy: np.ndarray, v: float) -> np.ndarray:
+        """The personal space (m, beyond the margin) kept round each person point (N, 2, robot frame) when
+        driving at v: it grows with the speed the robot approaches the point at, v cos(bearing), so a person
+        ahead gets personal_space(v) and one beside or behind, whom driving on does not approach, only the
+        standstill room (an escort walking beside a fast robot does not make it brake)."""
+        q = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        rho = np.hypot(q[:, 0], q[:, 1])
+        toward = np.clip(q[:, 0] / np.maximum(rho, 1e-9), 0.0, 1.0)
+        return self.people_space + self.people_space_gain * max(float(v), 0.0) * toward
+
     def stopping_time(self, v: float) -> float:
         """s until the robot, driving at v now, could stand still: the reaction plus braking as planned."""
         return self.reaction + max(float(v), 0.0) / (self.brake_factor * self.acc_trans)
@@ -249,15 +259,17 @@ def merge(parts: list[Obstacles], reach: float) -> Obstacles:
     return Obstacles(np.ascontiguousarray(xy[keep]), radius[keep], kind[keep])
 
 
-def with_people(obstacles: Obstacles, is_person: np.ndarray, predicted: Obstacles, space: float
+def with_people(obstacles: Obstacles, is_person: np.ndarray, predicted: Obstacles, space: float | np.ndarray
                 ) -> tuple[Obstacles, np.ndarray]:
     """The obstacle points the safety check uses near people (§5.3): every point of a person keeps `space`
-    more room (the personal space), and the predicted positions of walking people are obstacles too.
-    Returns the points and which of them are people (predicted ones included)."""
+    more room (the personal space: one for all, or one per point, DwaParams.personal_space_at), and the
+    predicted positions of walking people are obstacles too. Returns the points and which of them are people
+    (predicted ones included)."""
     mask = np.asarray(is_person, dtype=bool).ravel()
     if mask.shape[0] != len(obstacles):
         raise InvalidReading(f"is_person: {mask.shape[0]} flags for {len(obstacles)} points")
-    radius = np.where(mask, obstacles.radius + max(float(space), 0.0), obstacles.radius)
+    room = np.maximum(np.broadcast_to(np.asarray(space, dtype=np.float64), (len(obstacles),)), 0.0)
+    radius = np.where(mask, obstacles.radius + room, obstacles.radius)
     if not len(predicted):
         return Obstacles(obstacles.xy, radius, obstacles.kind), mask
     return (Obstacles(np.ascontiguousarray(np.vstack([obstacles.xy, predicted.xy])),

@@ -407,8 +407,10 @@ class ColliNode(Node):
         # Last cycle's path target says where making way should rather lead (this cycle's needs the people).
         view = self.people.update(now, obstacles, pose_now, odom_now, v_now, readings,
                                   self._labelled_people(odom_now), room, self.laser_far, self.path_target)
-        # People keep a personal space that grows with the speed, and walkers are where they are heading.
-        obstacles, is_person = core.with_people(obstacles, view.is_person, view.predicted, p.personal_space(v_now))
+        # People keep a personal space that grows with the speed toward them, and walkers are where they are
+        # heading.
+        obstacles, is_person = core.with_people(obstacles, view.is_person, view.predicted,
+                                                p.personal_space_at(obstacles.xy, v_now))
         if not reason:
             # People move: what hides the path is the map's solids, not a visitor in front (§5.3, 4.2).
             static = Obstacles(obstacles.xy[~is_person], obstacles.radius[~is_person], obstacles.kind[~is_person])

@@ -65,10 +65,16 @@ def stop_short_speed(nearest: np.ndarray, velocity: np.ndarray, params: DwaParam
     walking toward it (speed and separation monitoring; §5.3 behaviour 1: slow down to avoid a collision).
 
     nearest (M, 2): each person's point nearest the robot; velocity (M, 2): their velocities; robot frame.
-    For a person at bearing b and rim distance g, closing on the robot's centre at c (>= 0), the gap the
-    robot's reaction and braking at the torque limit eat, plus what the person walks meanwhile, must stay
-    below g - people_margin: cos(b) (v T + v^2 / 2a) + c (T + v / a) <= g - margin. Only people within
-    people_cone of straight ahead and people_slow of the rim count: the robot does not drive into the others.
+    Driving at v, the robot covers d(v) = v T + v^2 / 2a straight ahead before it stands (reaction T, braking
+    at brake_factor of the torque limit) while a person closing on its centre at c (>= 0) walks c (T + v / a).
+    The robot's own travel brings a person at (x, y) no nearer than |y| (the point beside its line it passes):
+    the distance left, min over s in [0, d(v)] of |(x - s, y)|, less what the person walks, must keep
+    people_margin beyond the rim. So a person beside the robot's way limits it only by walking toward it, and
+    one straight ahead as before: (v T + v^2 / 2a) + c (T + v / a) <= g - margin. A person already within the
+    margin stops the robot, unless its line passes them no more than touch_tolerance nearer than now (as
+    effective_radius lets the safety check): driving on past someone standing close beside stays possible.
+    Only people within people_cone of straight ahead and people_slow of the rim count: the robot does not
+    drive into the others.
     """
     p = np.asarray(nearest, dtype=np.float64).reshape(-1, 2)
     u = np.asarray(velocity, dtype=np.float64).reshape(-1, 2)
@@ -80,16 +86,29 @@ def stop_short_speed(nearest: np.ndarray, velocity: np.ndarray, params: DwaParam
     ahead = (cos_b >= math.cos(params.people_cone)) & (gap < params.people_slow)
     if not ahead.any():
         return math.inf
-    cos_b, gap, rho = cos_b[ahead], gap[ahead], rho[ahead]
+    x, y, rho, gap = p[ahead, 0], np.abs(p[ahead, 1]), rho[ahead], gap[ahead]
     closing = np.maximum(0.0, -(u[ahead, 0] * p[ahead, 0] + u[ahead, 1] * p[ahead, 1]) / rho)
     a, t = params.brake_factor * params.acc_trans, params.reaction
-    qa = cos_b / (2.0 * a)
-    qb = cos_b * t + closing / a
-    qc = closing * t - (gap - params.people_margin)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # Stable for qa -> 0 (a person straight beside): the root 2c / (-b - sqrt(b^2 - 4ac)).
-        v = 2.0 * -qc / (qb + np.sqrt(np.maximum(qb * qb - 4.0 * qa * qc, 0.0)))
-    v = np.where(qc >= 0.0, 0.0, np.where(np.isfinite(v), v, math.inf))
+    # the nearest the centre may come: the margin beyond the rim; for a person already within it, a little
+    # nearer than now if the robot's line passes them (never nearer than that), else nowhere nearer
+    inside = gap < params.people_margin
+    passing = y >= rho - params.touch_tolerance
+    keep = np.where(inside, rho - params.touch_tolerance, params.radius + params.people_margin)
+
+    def left(v: np.ndarray) -> np.ndarray:
+        d = v * t + v * v / (2.0 * a)
+        return np.where(d >= x, y, np.hypot(x - d, y)) - closing * (t + v / a) - keep
+
+    # left() falls with v: bisection per person between 0 and a speed beyond any the robot drives
+    hi = np.full(len(x), 4.0 * params.v_max)
+    free = left(hi) >= 0.0
+    lo = np.zeros(len(x))
+    stuck = left(lo) < 0.0
+    for _ in range(48):
+        mid = 0.5 * (lo + hi)
+        ok = left(mid) >= 0.0
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    v = np.where(free, math.inf, np.where(stuck | (inside & ~passing), 0.0, lo))
     return float(max(v.min(), 0.0))
 
 
@@ -108,8 +127,8 @@ def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horiz
     """Where walking people will be over the next `horizon` seconds (§5.3: predict, do not only react):
     each person's points (xy (N, 2) robot frame, labels (N,) into velocity (M, 2) robot frame) moved along
     their velocity every params.predict_step up to the horizon (the robot's stopping time), as obstacle
-    points of kind PREDICTED with the personal space kept at v_robot. People slower than
-    params.predict_noise stand (their points are there already), motion in the robot's direction of
+    points of kind PREDICTED with the personal space kept at v_robot (DwaParams.personal_space_at). People
+    slower than params.predict_noise stand (their points are there already), motion in the robot's direction of
     travel is left out (escorts walk along with it) and speeds are capped at params.predict_speed.
     Positions within half the robot's radius of its centre are left out: they would rule out every
     motion, escape included."""
@@ -140,8 +159,8 @@ def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horiz
     base, vel = xy[walking], u[lab[walking]]
     pts = (base[None, :, :] + taus[:, None, None] * vel[None, :, :]).reshape(-1, 2)
     pts = pts[np.hypot(pts[:, 0], pts[:, 1]) > 0.5 * params.radius]
-    r = params.obstacle_radius + params.personal_space(v_robot)
-    return Obstacles(np.ascontiguousarray(pts), np.full(len(pts), r), np.full(len(pts), core.PREDICTED, np.uint8))
+    r = params.obstacle_radius + params.personal_space_at(pts, v_robot)
+    return Obstacles(np.ascontiguousarray(pts), r, np.full(len(pts), core.PREDICTED, np.uint8))
 
 
 @dataclass

@@ -61,6 +61,21 @@ def test_stop_short_speed_hand_computed():
     # already within the margin, or so fast they arrive within the reaction time: stand
     assert people.stop_short_speed(np.array([[P.radius + 0.02, 0.0]]), np.zeros((1, 2)), P) == 0.0
     assert people.stop_short_speed(np.array([[P.radius + 0.3, 0.0]]), np.array([[-2.0, 0.0]]), P) == 0.0
+    # ahead but off the line: the robot's own travel brings the point no nearer than its offset |y|
+    x, y = 0.8, 0.2
+    d = x - math.sqrt((P.radius + P.people_margin) ** 2 - y * y)      # travel that leaves the margin
+    v_off = (-t + math.sqrt(t * t + 2 * d / a)) * a
+    assert people.stop_short_speed(np.array([[x, -y]]), np.zeros((1, 2)), P) == pytest.approx(v_off, rel=1e-9)
+    rho = math.hypot(x, y)                  # the bearing's share of the travel would have allowed less
+    assert v_off > (-t + math.sqrt(t * t + 2 * (rho - P.radius - P.people_margin) * rho / x / a)) * a
+    # standing beside the way, the line passing it by more than the margin: no limit; walking toward it: a limit
+    side = np.array([[0.6, P.radius + P.people_margin + 0.02]])
+    assert people.stop_short_speed(side, np.zeros((1, 2)), P) == math.inf
+    assert people.stop_short_speed(side, np.array([[0.0, -1.0]]), P) < 0.5
+    # within the margin close beside (the line passes it): driving on is no nearer than a touch; ahead: stand
+    close = np.array([[0.05, P.radius + 0.03]])
+    assert people.stop_short_speed(close, np.zeros((1, 2)), P) == math.inf
+    assert people.stop_short_speed(np.array([[0.2, P.radius - 0.05]]), np.zeros((1, 2)), P) == 0.0
     # beside, behind or far: no limit
     beside = np.array([[0.0, 0.5], [-1.0, 0.0], [P.radius + P.people_slow + 0.1, 0.0]])
     assert people.stop_short_speed(beside, np.array([[0.0, -2.0], [2.0, 0.0], [-2.0, 0.0]]), P) == math.inf

@@ -151,6 +151,13 @@ def test_personal_space_grows_with_speed_and_people_points_keep_it():
     assert mask.tolist() == [True, False, True] and out.kind[-1] == core.PREDICTED
     with pytest.raises(core.InvalidReading):
         core.with_people(obs, np.array([True]), pred, 0.2)
+    # the room grows with the speed toward each point: full ahead, none beside or behind (standstill room)
+    at = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 0.7], [-1.0, 0.3]])
+    assert P.personal_space_at(at, 0.8) == pytest.approx(
+        P.people_space + 0.8 * P.people_space_gain * np.array([1.0, math.sqrt(0.5), 0.0, 0.0]))
+    assert P.personal_space_at(at, -0.2) == pytest.approx(np.full(4, P.people_space))
+    per, _ = core.with_people(obs, np.array([True, True]), pred, np.array([0.1, 0.3]))
+    assert per.radius.tolist() == pytest.approx([P.obstacle_radius + 0.1, P.obstacle_radius + 0.3, 0.5])
 
 
 def test_swept_people_over_the_stopping_time():
@@ -163,7 +170,7 @@ def test_swept_people_over_the_stopping_time():
     steps = int(round(1.0 / P.predict_step))
     assert len(out) == 2 * steps and (out.kind == core.PREDICTED).all()
     assert out.xy[:, 1].min() == pytest.approx(0.0) and np.allclose(out.xy[:, 0], 2.0)
-    assert out.radius[0] == pytest.approx(P.obstacle_radius + P.personal_space(0.5))
+    assert out.radius[0] == pytest.approx(P.obstacle_radius + P.personal_space_at(out.xy[:1], 0.5)[0])
     fast = people.swept_people(xy[:1], labels[:1], np.array([[0.0, -5.0]]), 1.0, 0.0, P)
     assert fast.xy[:, 1].min() == pytest.approx(1.0 - P.predict_speed)
     assert len(people.swept_people(xy, labels, np.zeros((2, 2)), 1.0, 0.5, P)) == 0
