@@ -196,7 +196,7 @@ class PeopleWatch:
     brace_until: float = -math.inf
     braces: int = 0
     still_since: float = 0.0            # since when the robot has stood still with people pressing on it
-    yield_heading: np.ndarray | None = None
+    yield_heading: float | None = None  # the odometry-frame heading it makes way along
     yield_until: float = -math.inf
     yields: int = 0
     moved_speed: float = 0.4            # m/s: a track once this fast is a person, never an obstacle that stays put
@@ -285,7 +285,7 @@ class PeopleWatch:
         shown = laser if labelled is None else np.vstack([laser, np.asarray(labelled, np.float64).reshape(-1, 2)])
         people = Obstacles(obstacles.xy[mask], obstacles.radius[mask], obstacles.kind[mask])
         brace = self._brace(now, people, odom, v_odom, readings, room)
-        way = None if brace is not None else self._make_way(now, people, v_odom, target, room)
+        way = None if brace is not None else self._make_way(now, people, v_odom, target, room, odom)
         predicted = swept_people(far, labels, vel, p.stopping_time(v_odom), v_odom, p) if self.predict \
             else Obstacles.empty()
         return PeopleView(mask, nearest_person(shown, p), stop_short_speed(nearest, vel, p), brace, way, predicted,
@@ -322,16 +322,21 @@ class PeopleWatch:
         return 3.0 * np.array([math.cos(rel), math.sin(rel)])
 
     def _make_way(self, now: float, people: Obstacles, v_odom: float, target: np.ndarray | None,
-                  room: Callable[[float], float] | None = None) -> np.ndarray | None:
+                  room: Callable[[float], float] | None = None, odom: tuple | None = None) -> np.ndarray | None:
         """A target (robot frame) away from people who press on a robot that has stood still for
         params.yield_after seconds: walkers whose way it blocks cannot pass until it moves aside (§5.3's
         local detour when the way stays blocked); held for params.yield_hold seconds. target: where it
         wants to go (robot frame), or None. room: how far the operational boundary lies along a bearing
         (a hazard beyond it): it never makes way toward a boundary nearer than params.brace_range, which
-        is where visitors who push it toward the staircase would have it go."""
+        is where visitors who push it toward the staircase would have it go. odom: the odometry pose now; the
+        way away is held in its frame (a target fixed to the turning robot would lead it round in circles)."""
         p = self.params
+        if odom is None:
+            self.yield_heading = None
+            return None
         if now <= self.yield_until and self.yield_heading is not None:
-            return self.yield_heading
+            rel = float(angle_diff(self.yield_heading, odom[2]))
+            return 3.0 * np.array([math.cos(rel), math.sin(rel)])
         self.yield_heading = None
         push_from = press_bearing(people, p)
         if abs(v_odom) > p.pushed_speed or push_from is None:
@@ -348,8 +353,8 @@ class PeopleWatch:
             return None
         tb = math.atan2(float(target[1]), float(target[0])) if target is not None else push_from + math.pi
         away = max(options, key=lambda h: math.cos(h - tb))
-        self.yield_heading = 3.0 * np.array([math.cos(away), math.sin(away)])
+        self.yield_heading = float(normalize_angle(odom[2] + away))
         self.yield_until = now + p.yield_hold
         self.still_since = now + p.yield_hold
         self.yields += 1
-        return self.yield_heading
+        return 3.0 * np.array([math.cos(away), math.sin(away)])

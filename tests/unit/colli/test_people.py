@@ -168,6 +168,9 @@ def test_watch_makes_way_for_people_pressing_on_a_robot_that_stands(known):
     assert watch.yields == 1
     later = watch.update(P.yield_after + P.yield_hold - 0.25, Obstacles.empty(), pose, (0, 0, 0), 0.3, None)
     assert later.make_way is not None                           # held while it drives away
+    # held in the odometry frame: turned 90 degrees left since, the way away (west) lies to its left now
+    turned = watch.update(P.yield_after + 1.0, Obstacles.empty(), pose, (0, 0, math.pi / 2), 0.3, None)
+    assert turned.make_way == pytest.approx([0.0, 3.0], abs=0.01)
     assert watch.update(P.yield_after + P.yield_hold + 0.25, Obstacles.empty(), pose, (0, 0, 0), 0.3,
                         None).make_way is None
     # moving, or nobody pressing: it never makes way
