@@ -15,8 +15,9 @@
    Every contact is the simulator's (sim.world: the instant of impact, each body's speed toward the other
    along the line from the robot's centre to the contact point). It is the robot's when the robot drove
    forward (> 0.05 m/s) and moved toward the contact faster (> 0.05 m/s) than the other body moved toward
-   it: a collision the robot drove into; otherwise the other moved into the robot (a visitor walking into
-   it, pushing it into something). Contacts with the same object less than SAME_CONTACT_S apart are one.
+   it, no faster than colli had commanded within the last PUSH_WINDOW s: a collision the robot drove into;
+   otherwise the other moved into the robot (a visitor walking into it, visitors pushing it into something
+   faster than its own drive could have taken it). Contacts with the same object less than SAME_CONTACT_S apart are one.
    Classes: glass, plates, people, walls (walls, exhibits and stools: the obstacles the lasers see).
    The baseline is the purely sensor-based DWA as it was before people were predicted: no virtual
    sensors, only people's current points, no personal space (speed and separation kept), no waiting at
@@ -40,6 +41,7 @@ import math
 import multiprocessing
 import statistics
 import sys
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -60,7 +62,7 @@ from services.map.node import MapNode, MapSettings  # noqa: E402
 from services.plan.node import PlanNode, PlanSettings  # noqa: E402
 from shared.bus import InMemoryBus  # noqa: E402
 from shared.clock import SimClock  # noqa: E402
-from shared.messages import PlanGoal, PlanPath, Pose, Truth  # noqa: E402
+from shared.messages import PlanGoal, PlanPath, Pose, Truth, VelocityCommand  # noqa: E402
 from shared.museum import load_default_museum, load_museum, museum_path  # noqa: E402
 from shared.node import Node, on, periodic  # noqa: E402
 from sim.node import SimNode, SimSettings  # noqa: E402
@@ -84,6 +86,8 @@ DETOUR_STOOL = ("s3", 23.65, 11.0)       # in that passage
 DETOUR_TIMEOUT = 60.0
 HORN_HEED = 0.8                          # chance a visitor in the way makes room at the horn (sim.visitors)
 MOVED = 0.05                             # m/s: slower than this toward a contact is not moving into it
+PUSH_WINDOW = 1.5                        # s: the drive brakes from v_max within this; faster than every command
+                                         # in it (by MOVED) the robot was pushed
 BASELINE = {"virtual_sensors": False, "predict_people": False, "people_space": 0.0, "people_space_gain": 0.0,
             "passage_wait": False}
 
@@ -103,6 +107,7 @@ class Harness(Node):
         self.sent = False
         self.truths: list[Truth] = []
         self.arrived_t: float | None = None
+        self.cmds: list[tuple[float, float]] = []      # (t, v) of every base.cmd colli sent
 
     @periodic(0.5)
     async def request(self) -> None:
@@ -114,6 +119,15 @@ class Harness(Node):
     @on("sim.truth")
     def on_truth(self, msg: Truth) -> None:
         self.truths.append(msg)
+
+    @on("base.cmd")
+    def on_cmd(self, msg: VelocityCommand) -> None:
+        self.cmds.append((msg.t, msg.v))
+
+    def commanded_before(self, t: float) -> float:
+        """The fastest forward speed colli commanded within PUSH_WINDOW s before t (0 without a command)."""
+        vs = [v for tc, v in self.cmds if t - PUSH_WINDOW <= tc <= t]
+        return max(vs, default=0.0)
 
     @on("plan.path")
     def on_plan(self, msg: PlanPath) -> None:
@@ -161,11 +175,13 @@ def build(variant: str, start, goal, seed: int, record: bool = False, museum: st
     return Lockstep(nodes, bus, clock), sim, colli, harness
 
 
-def who_moved(c: dict) -> str:
+def who_moved(c: dict, commanded: float = math.inf) -> str:
     """"robot" if the robot drove into the contact (forward, and toward it faster than the other body came
-    toward it), else "other" (the simulator's speeds at the impact)."""
+    toward it, the simulator's speeds at the impact), its drive accounting for its speed (commanded: the
+    fastest forward command within PUSH_WINDOW s before it), else "other"."""
     rt, ot, v = c.get("robot_toward", 0.0), c.get("other_toward", 0.0), c.get("robot_v", 0.0)
-    return "robot" if v > MOVED and rt > MOVED and rt >= ot else "other"
+    pushed = v > commanded + MOVED
+    return "robot" if v > MOVED and rt > MOVED and rt >= ot and not pushed else "other"
 
 
 async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool = False, museum: str = "bonn",
@@ -196,14 +212,20 @@ async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool =
     moving = sum(0.1 for q in truths if abs(q.v) > 0.05)       # sim.truth comes at 10 Hz
     hits: dict[str, int] = {}
     touches: dict[str, int] = {}
+    seen = []
     for c in collisions(sim.world.all_contacts):
-        bucket = hits if who_moved(c) == "robot" else touches
+        cmd = harness.commanded_before(c["t"])
+        who = who_moved(c, cmd)
+        bucket = hits if who == "robot" else touches
         cls = CLASSES.get(c["what"], "walls")
         bucket[cls] = bucket.get(cls, 0) + 1
+        seen.append({"t": round(c["t"], 2), "what": c["what"], "id": c["id"], "who": who, "x": round(c["x"], 2),
+                     "y": round(c["y"], 2), "robot_v": round(c["robot_v"], 3), "commanded": round(cmd, 3),
+                     "robot_toward": round(c["robot_toward"], 3), "other_toward": round(c["other_toward"], 3)})
     out = {"variant": variant, "k": k, "pair": [a, b], "seed": seed, "arrived": harness.arrived_t is not None,
            "time": harness.arrived_t if harness.arrived_t is not None else t_end, "museum": museum,
            "distance": float(sim.world.truth()["odometer"] - d0), "moving_s": moving, "hits": hits,
-           "touches": touches, "cycle_ms": list(colli.cycle_ms), "braces": colli.people.braces,
+           "touches": touches, "contacts": seen, "cycle_ms": list(colli.cycle_ms), "braces": colli.people.braces,
            "reasons": reasons, "horns": getattr(sim, "horns", 0), "heeded": getattr(sim, "horns_heeded", 0)}
     if record:
         out["recorded"] = colli.recorded
@@ -456,12 +478,15 @@ def main() -> None:
     tasks = [t for k in range(max(len(p[0]) for p in plans)) for p in plans if k < len(p[0]) for t in [p[0][k]]]
 
     done = load_done(args.results)
+    timing: dict[str, float] = {}
     if "timing" in done:
-        p50, p99 = done["timing"]["p50"], done["timing"]["p99"]
-        log(f"cycle time from {args.results}: p50 {p50} ms, p99 {p99} ms")
+        timing = {"p50": done["timing"]["p50"], "p99": done["timing"]["p99"]}
+        log(f"cycle time from {args.results}: p50 {timing['p50']} ms, p99 {timing['p99']} ms")
     elif args.summarise:
         raise SystemExit(f"--summarise: no timing in {args.results}")
-    else:
+
+    def measure_timing() -> None:
+        """The cycle time (section 1), in this process while the pool runs the trials."""
         log("cycle time: recording one µDWA trial among 30 visitors ...")
         (a0, b0), s0 = first
         rec = asyncio.run(_trial("mudwa", -1, a0, b0, s0, record=True))
@@ -470,7 +495,7 @@ def main() -> None:
         node = rec["node"]
         p50, p99, inputs = replay_cycles(node, rec["recorded"], args.repeats)
         kernel_speedup(inputs, node.params)
-        del rec, node, inputs
+        timing.update(p50=p50, p99=p99)
         save(args.results, {"key": "timing", "p50": p50, "p99": p99})
 
     todo = [t for t in tasks if task_key(t) not in done]
@@ -490,6 +515,9 @@ def main() -> None:
     with ProcessPoolExecutor(max_workers=args.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         detours = {pool.submit(run_detour, seed): seed for seed in args.seed if seed not in detour_s and todo}
         futures = {pool.submit(run_trial, t): t for t in todo}
+        timer = threading.Thread(target=measure_timing) if not timing else None
+        if timer is not None:
+            timer.start()
         for fut in as_completed([*detours, *futures]):
             if fut in detours:
                 detour_s[detours[fut]] = fut.result()
@@ -507,6 +535,9 @@ def main() -> None:
                 f"[{time.perf_counter() - wall0:.0f} s]")
             if task[0] == "corridor" or not r["arrived"]:
                 log(f"      said: {r['reasons']}")
+        if timer is not None:
+            timer.join()
+    p50, p99 = timing["p50"], timing["p99"]
     detour_s = [detour_s.get(seed) for seed in args.seed]
     mu, base = summarise(results["mudwa"]), summarise(results["sensor-only"])
     corr = summarise(results["corridor"]) if results["corridor"] else None
