@@ -15,9 +15,10 @@
    Every contact is the simulator's (sim.world: the instant of impact, each body's speed toward the other
    along the line from the robot's centre to the contact point). It is the robot's when the robot drove
    forward (> 0.05 m/s) and moved toward the contact faster (> 0.05 m/s) than the other body moved toward
-   it, no faster than colli had commanded within the last PUSH_WINDOW s: a collision the robot drove into;
-   otherwise the other moved into the robot (a visitor walking into it, visitors pushing it into something
-   faster than its own drive could have taken it). Contacts with the same object less than SAME_CONTACT_S apart are one.
+   it, no faster (by 0.05 m/s) than its drive could go following colli's commands (ramping toward each at the
+   torque limit, allowing a cycle's lag): a collision the robot drove into; otherwise the other moved into the
+   robot (a visitor walking into it, visitors pushing it into something faster than its own drive took it).
+   Contacts with the same object less than SAME_CONTACT_S apart are one.
    Classes: glass, plates, people, walls (walls, exhibits and stools: the obstacles the lasers see).
    The baseline is the purely sensor-based DWA as it was before people were predicted: no virtual
    sensors, only people's current points, no personal space (speed and separation kept), no waiting at
@@ -65,6 +66,7 @@ from shared.clock import SimClock  # noqa: E402
 from shared.messages import PlanGoal, PlanPath, Pose, Truth, VelocityCommand  # noqa: E402
 from shared.museum import load_default_museum, load_museum, museum_path  # noqa: E402
 from shared.node import Node, on, periodic  # noqa: E402
+from shared.robot import DEFAULT_ROBOT  # noqa: E402
 from sim.node import SimNode, SimSettings  # noqa: E402
 from sim.visitors import DEFAULT_MIX  # noqa: E402
 
@@ -86,8 +88,7 @@ DETOUR_STOOL = ("s3", 23.65, 11.0)       # in that passage
 DETOUR_TIMEOUT = 60.0
 HORN_HEED = 0.8                          # chance a visitor in the way makes room at the horn (sim.visitors)
 MOVED = 0.05                             # m/s: slower than this toward a contact is not moving into it
-PUSH_WINDOW = 1.5                        # s: the drive brakes from v_max within this; faster than every command
-                                         # in it (by MOVED) the robot was pushed
+DRIVE_LAG = 0.25                         # s a command may take to reach the wheels (one colli cycle)
 BASELINE = {"virtual_sensors": False, "predict_people": False, "people_space": 0.0, "people_space_gain": 0.0,
             "passage_wait": False}
 
@@ -124,10 +125,10 @@ class Harness(Node):
     def on_cmd(self, msg: VelocityCommand) -> None:
         self.cmds.append((msg.t, msg.v))
 
-    def commanded_before(self, t: float) -> float:
-        """The fastest forward speed colli commanded within PUSH_WINDOW s before t (0 without a command)."""
-        vs = [v for tc, v in self.cmds if t - PUSH_WINDOW <= tc <= t]
-        return max(vs, default=0.0)
+    def drive_speed(self, t: float) -> float:
+        """The fastest forward speed the robot's own drive can have at t: drive_speed of colli's commands, at t
+        or DRIVE_LAG before (a command reaches the wheels a little late)."""
+        return max(drive_speed(self.cmds, t), drive_speed(self.cmds, t - DRIVE_LAG))
 
     @on("plan.path")
     def on_plan(self, msg: PlanPath) -> None:
@@ -175,12 +176,29 @@ def build(variant: str, start, goal, seed: int, record: bool = False, museum: st
     return Lockstep(nodes, bus, clock), sim, colli, harness
 
 
-def who_moved(c: dict, commanded: float = math.inf) -> str:
+def drive_speed(cmds: list[tuple[float, float]], t: float, acc: float = DEFAULT_ROBOT.acc_trans) -> float:
+    """The forward speed of a drive that starts standing and ramps toward each command (t_i, v_i) sent up to t
+    by at most acc m/s^2 (the torque limit): what the robot's own motors can make of colli's commands."""
+    v, tp, target = 0.0, None, 0.0
+    for tc, vc in cmds:
+        if tc > t:
+            break
+        if tp is not None:
+            dv = acc * (tc - tp)
+            v = min(max(target, v - dv), v + dv)
+        tp, target = tc, vc
+    if tp is not None:
+        dv = acc * (t - tp)
+        v = min(max(target, v - dv), v + dv)
+    return v
+
+
+def who_moved(c: dict, drive: float = math.inf) -> str:
     """"robot" if the robot drove into the contact (forward, and toward it faster than the other body came
-    toward it, the simulator's speeds at the impact), its drive accounting for its speed (commanded: the
-    fastest forward command within PUSH_WINDOW s before it), else "other"."""
+    toward it, the simulator's speeds at the impact), its own drive accounting for its speed (drive: what
+    Harness.drive_speed allows then), else "other"."""
     rt, ot, v = c.get("robot_toward", 0.0), c.get("other_toward", 0.0), c.get("robot_v", 0.0)
-    pushed = v > commanded + MOVED
+    pushed = v > drive + MOVED
     return "robot" if v > MOVED and rt > MOVED and rt >= ot and not pushed else "other"
 
 
@@ -214,13 +232,13 @@ async def _trial(variant: str, k: int, a: str, b: str, seed: int, record: bool =
     touches: dict[str, int] = {}
     seen = []
     for c in collisions(sim.world.all_contacts):
-        cmd = harness.commanded_before(c["t"])
-        who = who_moved(c, cmd)
+        drive = harness.drive_speed(c["t"])
+        who = who_moved(c, drive)
         bucket = hits if who == "robot" else touches
         cls = CLASSES.get(c["what"], "walls")
         bucket[cls] = bucket.get(cls, 0) + 1
         seen.append({"t": round(c["t"], 2), "what": c["what"], "id": c["id"], "who": who, "x": round(c["x"], 2),
-                     "y": round(c["y"], 2), "robot_v": round(c["robot_v"], 3), "commanded": round(cmd, 3),
+                     "y": round(c["y"], 2), "robot_v": round(c["robot_v"], 3), "drive_v": round(drive, 3),
                      "robot_toward": round(c["robot_toward"], 3), "other_toward": round(c["other_toward"], 3)})
     out = {"variant": variant, "k": k, "pair": [a, b], "seed": seed, "arrived": harness.arrived_t is not None,
            "time": harness.arrived_t if harness.arrived_t is not None else t_end, "museum": museum,
