@@ -20,8 +20,9 @@ csail-corrected.log.gz, localize mit-csail.clf), all in this one run, on the 5 c
 
 Stamps: Intel's corrected stamps are relative (+ 976052857.337284) and printed with 6 significant digits,
 so each is matched to the nearest raw scan within 5 ms; CSAIL's corrected stamps are cut to 6 digits, so
-the k-th corrected scan takes the stamp of the k-th LASER_READING of csail.corrected.gfs. No scans are
-subsampled.
+the k-th corrected scan takes the stamp of the k-th LASER_READING of csail.corrected.gfs. Each match is then
+moved to the neighbouring raw scan (within 3) whose ranges equal the corrected scan's (by_ranges: Intel's
+raw scans come in bursts stamped milliseconds apart). No scans are subsampled.
 
 Run from the project root: .venv/bin/python bench/real_data.py [--quick]. Progress on stderr; the last line
 of stdout is one JSON object.
@@ -43,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from services.localize import kernels  # noqa: E402
 from services.localize.assets import load_model  # noqa: E402
 from services.localize.realmap import (  # noqa: E402
     REAL_BEAM_WEIGHT,
@@ -64,6 +66,7 @@ INTEL_OFFSET = 976052857.337284
 MATCH_S = 0.005
 GLOBAL_POS, GLOBAL_ANG = 0.3, math.radians(10.0)
 WINDOW = 150
+TRUTH_NEAR, TRUTH_BETTER, TRUTH_TURN = 0.1, 0.15, 20   # m, fraction of endpoints, degrees (truth_outlier)
 CACHE = Path("var") / "cache"
 
 
@@ -112,6 +115,26 @@ def match(raw_t: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return i, np.abs(raw_t[i] - t) <= MATCH_S
 
 
+def by_ranges(raw: list[ScanRecord], corrected: list[ScanRecord], idx: np.ndarray, ok: np.ndarray,
+              reach: int = 3) -> np.ndarray:
+    """The stamp matches refined by the readings: each corrected scan's raw scan is the one within `reach`
+    of its stamp match whose ranges are closest to its own (identical in these logs). Intel's raw scans
+    come in bursts stamped within milliseconds of each other, so the nearest stamp is the wrong scan for
+    174 of its 910 corrected ones (up to 3 scans off, ranges 0.75 m apart at the median)."""
+    out = idx.copy()
+    for k in np.flatnonzero(ok):
+        cr = np.asarray(corrected[k].ranges)
+        best, pick = math.inf, int(idx[k])
+        for i in range(max(0, int(idx[k]) - reach), min(len(raw), int(idx[k]) + reach + 1)):
+            r = np.asarray(raw[i].ranges)
+            if r.shape == cr.shape:
+                e = float(np.median(np.abs(r - cr))) + 1e-6 * abs(i - int(idx[k]))
+                if e < best:
+                    best, pick = e, i
+        out[k] = pick
+    return out
+
+
 def pose_errors(est: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (np.hypot(est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1]),
             np.abs((est[:, 2] - ref[:, 2] + math.pi) % (2 * math.pi) - math.pi))
@@ -157,20 +180,67 @@ def track(ds: Dataset, occ, model: BeamModel, scans: list[ScanRecord], start, la
     return rep, sc, asm
 
 
+def _fit(setup, lx, ly, x, y, th) -> float:
+    """The fraction of endpoints (sensor frame lx, ly) from laser pose (x, y, th) within TRUTH_NEAR of a solid."""
+    fg = setup.distance_grid
+    ex, ey = x + math.cos(th) * lx - math.sin(th) * ly, y + math.sin(th) * lx + math.cos(th) * ly
+    ix, iy = fg.world_to_cell(ex, ey)
+    inside = fg.contains_cell(ix, iy)
+    d = np.full(len(ex), np.inf)
+    d[inside] = setup.distance[iy[inside], ix[inside]]
+    return float(np.mean(d <= TRUTH_NEAR))
+
+
+def truth_outlier(setup, scan: ScanRecord) -> bool:
+    """A corrected pose is no reference where its own scan fits the map built from the corrected scans
+    clearly better (TRUTH_BETTER more of its endpoints within TRUTH_NEAR of a solid) at a pose beyond the
+    convergence tolerance: scan_match as the localizer runs it, from the corrected pose turned by up to
+    ±TRUTH_TURN. In CSAIL's fast turns some corrected headings are 11-20° off (raw 1672: half its endpoints
+    within 10 cm at the corrected pose, 92 % 20° from it; at the other corrected poses 97-100 %)."""
+    r, a = np.asarray(scan.ranges, dtype=np.float64), np.asarray(scan.angles, dtype=np.float64)
+    u = (r > 0) & (r < scan.range_max - 0.01)
+    if int(u.sum()) < 10 or setup.distance is None:
+        return False
+    x, y, th = scan.odom
+    mx, my = scan.laser[0], scan.laser[1]
+    px, py = x + math.cos(th) * mx - math.sin(th) * my, y + math.sin(th) * mx + math.cos(th) * my
+    lx, ly = r[u] * np.cos(a[u]), r[u] * np.sin(a[u])
+    here = _fit(setup, lx, ly, px, py, th)
+    fg = setup.distance_grid
+    out = np.empty(5)
+    for turn in np.radians(np.arange(-TRUTH_TURN, TRUTH_TURN + 1, 5)):
+        kernels.scan_match(setup.distance, fg.origin_x, fg.origin_y, fg.resolution, lx, ly, px, py, th + turn,
+                           REAL_CONFIG.scan_match_huber, REAL_CONFIG.scan_match_cutoff, REAL_CONFIG.scan_match_iters,
+                           out)
+        if not np.all(np.isfinite(out[:3])):
+            continue
+        far = math.hypot(out[0] - px, out[1] - py) > GLOBAL_POS or \
+            abs((out[2] - th + math.pi) % (2 * math.pi) - math.pi) > GLOBAL_ANG
+        if far and _fit(setup, lx, ly, out[0], out[1], out[2]) >= here + TRUTH_BETTER:
+            return True
+    return False
+
+
 def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
                     rng: np.random.Generator) -> tuple[list[int], list[float]]:
     """From `starts` random scans: a uniform belief, WINDOW scans; the number of scans until the estimate is
     within GLOBAL_POS / GLOBAL_ANG of the next corrected pose and stays there (WINDOW + 1: never)."""
     st = np.array([s.t for s in scans])
     idx, ok = match(st, ds.corrected_t)
-    truth_at = {int(i): ds.corrected[k].odom for k, i in enumerate(idx) if ok[k]}
+    idx = by_ranges(scans, ds.corrected, idx, ok)
+    setup = loc.sensors["laser"]
+    good = ok & ~np.array([truth_outlier(setup, c) for c in ds.corrected])
+    left = sorted(idx[ok & ~good].tolist())
+    log(f"{ds.name}: {len(left)} of {int(ok.sum())} corrected poses left out of the global checks: their own scan "
+        f"fits the map built from them {TRUTH_BETTER:.0%} better beyond the tolerance (raw scans {left})")
+    truth_at = {int(i): ds.corrected[k].odom for k, i in enumerate(idx) if good[k]}
     counts, ms = [], []
     for g0 in sorted(rng.integers(0, max(1, len(scans) - WINDOW), starts).tolist()):
         window = scans[g0:g0 + WINDOW]
         rep = replay(loc, window, None)
         checks = []
-        for m, t in enumerate(rep.stamps):
-            k = int(np.searchsorted(st, t))
+        at = np.searchsorted(st[g0:g0 + WINDOW], rep.stamps) + g0   # each pose's raw scan (stamps are sorted)
+        for m, k in enumerate(at.tolist()):
             if k in truth_at:
                 c = truth_at[k]
                 e = rep.poses[m]
@@ -195,7 +265,10 @@ def run(ds: Dataset, models: dict[str, BeamModel], quick: bool, starts: int) -> 
         f"in {time.perf_counter() - t0:.1f} s")
     raw_t = np.array([s.t for s in ds.raw])
     idx, ok = match(raw_t, ds.corrected_t)
-    log(f"{ds.name}: {int(ok.sum())}/{len(ok)} corrected scans matched to raw scans within {MATCH_S * 1000:g} ms")
+    stamp_idx = idx
+    idx = by_ranges(ds.raw, ds.corrected, idx, ok)
+    log(f"{ds.name}: {int(ok.sum())}/{len(ok)} corrected scans matched to raw scans within {MATCH_S * 1000:g} ms, "
+        f"{int((idx != stamp_idx)[ok].sum())} of them moved to a neighbour with their ranges")
     i0 = int(idx[np.argmax(ok)])
     start = ds.corrected[int(np.argmax(ok))].odom
     scans = ds.raw[i0:]
