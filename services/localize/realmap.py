@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +27,7 @@ from services.localize.errors import InvalidScan, OdometryJump, OutsideMap
 from services.localize.motion import MotionModel
 from services.localize.sensor_model import BeamModel
 from services.localize.state_space import MapLayers, StateGrid, connected_free, state_grid_over
-from shared.geometry import GridSpec
+from shared.geometry import GridSpec, compose, relative
 from shared.logs import ScanRecord
 from shared.mapio import OccupancyMap
 from shared.museum import CadMap
@@ -49,8 +49,9 @@ REAL_BEAM_WEIGHT = 0.2
 # a sparse log's metre between scans spreads the belief wide: at most 100,000 node deposits per motion update
 # (every 5th Intel scan, ~1 m apart: 21 ms of CPU per scan, 3.8 cm median error against the corrected poses;
 # 20,000: 7 ms, 4.9 cm; the default 1,000,000, which re-localization's samples need in the simulator: ~0.4 s)
-# stats_mass 1: the beam statistics over every listed state (0.999 cost Intel 0.0327 -> 0.0372 m on 1,500 scans)
-REAL_CONFIG = LocalizerConfig(pose_gain=1.0, motion_deposits=100_000, global_sample=8000, stats_mass=1.0,
+# stats_mass 0.999: the beam statistics leave out the states at a trace of mass (exploration's 2,000 random
+# states after a global start: CSAIL 60 -> 2 ms CPU per scan; a tracked belief of a few states is untouched)
+REAL_CONFIG = LocalizerConfig(pose_gain=1.0, motion_deposits=100_000, global_sample=8000, stats_mass=0.999,
                               scan_match_iters=20, scan_match_huber=0.02, scan_match_cutoff=0.2,
                               scan_match_radius=3.0)
 REAL_MODEL_PATH = MODELS_DIR / "real_laser.json"    # SICK LMS, fitted on Intel (rhino fit-map-model)
@@ -144,6 +145,8 @@ class Replay:
     stamps: np.ndarray           # (N,) scan stamps, s
     poses: np.ndarray            # (N, 3) most likely pose (refined inside its cell) after each scan
     ms: np.ndarray               # (N,) wall time of predict + correct + summary per scan, ms
+    cpu_ms: np.ndarray           # (N,) the same updates' CPU time (every thread of the process), ms: the work
+    #                              itself, which a loaded machine's wall time hides (2 cores at load 15: ~10x)
     rejected: int                # scans not incorporated (invalid readings, stamps going back)
     odometry_jumps: int          # odometry re-synchronised after an impossible jump
     relocalizations: int
@@ -165,6 +168,7 @@ def stamps_broken(stamps: np.ndarray) -> str:
 
 
 NOMINAL_DT = 0.2        # s between scans assumed when a log's stamps are unusable (a SICK's 5 Hz in CARMEN)
+FOLLOW_M, FOLLOW_RAD = 1.5, math.pi / 2   # an odometry jump within this much is followed, not ignored
 
 
 def _mounted(pose: tuple[float, float, float], mount: tuple[float, float, float], sign: float) -> tuple:
@@ -175,6 +179,49 @@ def _mounted(pose: tuple[float, float, float], mount: tuple[float, float, float]
     return (pose[0] + sign * (c * mount[0] - s * mount[1]), pose[1] + sign * (s * mount[0] + c * mount[1]), pose[2])
 
 
+THAW_SCANS = 6          # a stretch of at most this many scans with frozen odometry is thawed (thaw_frozen)
+THAW_MOVING = 0.02      # ... after a step of at least this much (m, or rad turned): the robot was moving
+THAW_STILL = 1e-6       # frozen: within this much (m, rad) of the pose before (1e-3 took in slow turns
+#                         too: Intel 0.0239 -> 0.0248 m)
+
+
+def thaw_frozen(scans: list[ScanRecord]) -> tuple[list[ScanRecord], int]:
+    """The scans with each short stretch of frozen odometry (the same pose within THAW_STILL, right after a
+    step of at least THAW_MOVING, for at most THAW_SCANS scans, then a jump) given the odometry interpolated
+    by time between the poses before and after it: real odometry stalls and then catches up (CSAIL, raw
+    1519-1523: 0.14 m per scan, four scans of nothing, then 0.47 m and 85° at once) while the scans keep
+    showing the robot move. Without it those scans pull the belief along as far as the motion model lets
+    it, and the catch-up then carries it past the robot. Returns (scans, number of scans thawed)."""
+    out = list(scans)
+    n = 0
+    j = 2
+
+    def still(a: ScanRecord, b: ScanRecord) -> bool:
+        d = relative(a.odom, b.odom)
+        return math.hypot(d[0], d[1]) < THAW_STILL and abs(d[2]) < THAW_STILL
+
+    while j < len(out):
+        if not still(scans[j - 1], scans[j]):
+            j += 1
+            continue
+        d0 = relative(scans[j - 2].odom, scans[j - 1].odom)
+        k = j
+        while k < len(out) and still(scans[j - 1], scans[k]):
+            k += 1
+        moving = math.hypot(d0[0], d0[1]) >= THAW_MOVING or abs(d0[2]) >= THAW_MOVING
+        if moving and k < len(out) and k - j <= THAW_SCANS:
+            a, b = out[j - 1], out[k]
+            d = relative(a.odom, b.odom)
+            span = b.t - a.t
+            for i in range(j, k):
+                f = (out[i].t - a.t) / span if span > 0 else (i - j + 1) / (k - j + 1)
+                f = min(1.0, max(0.0, f))
+                out[i] = replace(out[i], odom=tuple(compose(a.odom, (f * d[0], f * d[1], f * d[2]))))
+                n += 1
+        j = k + 1
+    return out, n
+
+
 def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float, float, float] | None = None,
            progress: Callable[[int, float], None] | None = None, v_max: float = DEFAULT_ROBOT.v_max,
            w_max: float = DEFAULT_ROBOT.w_max, slack_m: float = 0.5, slack_rad: float = 0.5,
@@ -182,26 +229,32 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
     """Localize every scan in turn from `start` (a Dirac, eq. 3) or, without it, a uniform belief (§3.1.1).
 
     The odometry pose recorded with each scan gives the action since the previous scan (§3.1.3), as in the
-    localize node; an impossible jump re-synchronises odometry without moving the belief. The slack is wider
+    localize node; an impossible jump re-synchronises odometry, moving the belief by it (with the spread of
+    the time the motion needs) when it is within a stride (FOLLOW_M, FOLLOW_RAD), not at all beyond. The
+    slack is wider
     than the node's: real logs stamp some scans a millisecond apart although odometry moved between them
     (messages queued and logged together), so only jumps of decimetres count as impossible.
 
     The state is the laser's position (with the robot's heading), so a laser mounted off the robot's centre
     (ScanRecord.laser: ROBOTLASER1's laser pose, a bag's /tf_static) sees the map from where it is; the poses
-    returned are the robot's. `record_order`: the stamps are unusable (stamps_broken), so the scans come in
-    the order recorded, NOMINAL_DT apart, and no odometry step counts as a jump."""
+    returned are the robot's. Short stretches of frozen odometry are thawed first (thaw_frozen).
+    `record_order`: the stamps are unusable (stamps_broken), so the scans come in the order recorded,
+    NOMINAL_DT apart, and no odometry step counts as a jump."""
     scans = list(scans)
+    if not record_order:
+        scans, _ = thaw_frozen(scans)
     mount = scans[0].laser if scans else (0.0, 0.0, 0.0)
     if start is None:
         loc.reset_global()
     else:
         loc.reset_pose(*_mounted(start, mount, 1.0))
-    stamps, poses, ms = [], [], []
+    stamps, poses, ms, cpu = [], [], [], []
     rejected = jumps = reloc = reinit = 0
     prev: ScanRecord | None = None
     still_since: float | None = None      # stamp since which odometry has not changed (a frozen stretch)
     for k, s in enumerate(scans):
         t0 = time.perf_counter()
+        c0 = time.process_time()
         if prev is not None:
             dt = NOMINAL_DT if record_order else s.t - prev.t
             if dt < 0:
@@ -209,8 +262,8 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
                 continue
             # odometry that froze for a while and then catches up moved over the whole stretch
             span = s.t - still_since if still_since is not None and not record_order else dt
+            a, b = _mounted(prev.odom, prev.laser, 1.0), _mounted(s.odom, s.laser, 1.0)
             try:
-                a, b = _mounted(prev.odom, prev.laser, 1.0), _mounted(s.odom, s.laser, 1.0)
                 if record_order:
                     delta = odometry_delta(a, b, 1.0, math.inf, math.inf)
                 else:
@@ -218,6 +271,16 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
                 reinit += not loc.predict(delta, max(dt, span))
             except OdometryJump:
                 jumps += 1
+                d = relative(a, b)
+                trans = math.hypot(d[0], d[1])
+                if trans <= FOLLOW_M and abs(d[2]) <= FOLLOW_RAD:
+                    # too fast for its stamps, but within a stride: real logs queue messages and stamp a
+                    # burst of them when logged (Intel: scans ~3 s late, the next one on time, 0.86 m
+                    # back), or odometry catches up after a stretch it barely moved (CSAIL: 0.83 m in one
+                    # scan); the odometry still belongs to its scan, so the belief follows it, spread as
+                    # over the time the robot needs for that motion at its limits
+                    need = max(dt, span, trans / v_max, abs(d[2]) / w_max)
+                    reinit += not loc.predict(np.asarray(d, dtype=np.float64), need)
             if s.odom == prev.odom:
                 still_since = prev.t if still_since is None else still_since
             else:
@@ -232,12 +295,13 @@ def replay(loc: MarkovLocalizer, scans: Iterable[ScanRecord], start: tuple[float
         reinit += corr.reinitialized
         pose = _mounted(loc.summary().pose, s.laser, -1.0)
         ms.append((time.perf_counter() - t0) * 1000.0)
+        cpu.append((time.process_time() - c0) * 1000.0)
         stamps.append(s.t)
         poses.append(pose)
         if progress is not None:
             progress(k, ms[-1])
     return Replay(np.asarray(stamps, dtype=np.float64), np.asarray(poses, dtype=np.float64).reshape(-1, 3),
-                  np.asarray(ms), rejected, jumps, reloc, reinit)
+                  np.asarray(ms), np.asarray(cpu), rejected, jumps, reloc, reinit)
 
 
 def labelled_pairs(loc: MarkovLocalizer, scans: Iterable[ScanRecord],
