@@ -13,13 +13,16 @@ csail-corrected.log.gz, localize mit-csail.clf), all in this one run, on the 5 c
   WINDOW scans each; the number of scans until the estimate is within 0.3 m / 10° of the corrected poses
   and stays there (the median and the 90th percentile over the starts; WINDOW + 1 if never);
 - milliseconds per scan: median over every scan of both own-model tracking runs, and the longest single
-  update of all four tracking runs (a re-localization included); on stderr also a sparse replay (every 5th
-  scan, about a metre apart) and the first, global, update of each global run.
+  update of all four tracking runs and of every global run (a re-localization and each global start's first
+  update included); on stderr also a sparse replay (every 5th scan, about a metre apart). The JSON's figures
+  are CPU time (time.process_time, every thread of the process): the work of an update. Wall time, on
+  stderr beside them, is what the machine's load leaves of it (2 cores shared at a load of 15: ~10x).
 
 Stamps: Intel's corrected stamps are relative (+ 976052857.337284) and printed with 6 significant digits,
 so each is matched to the nearest raw scan within 5 ms; CSAIL's corrected stamps are cut to 6 digits, so
-the k-th corrected scan takes the stamp of the k-th LASER_READING of csail.corrected.gfs. No scans are
-subsampled.
+the k-th corrected scan takes the stamp of the k-th LASER_READING of csail.corrected.gfs. Each match is then
+moved to the neighbouring raw scan (within 3) whose ranges equal the corrected scan's (by_ranges: Intel's
+raw scans come in bursts stamped milliseconds apart). No scans are subsampled.
 
 Run from the project root: .venv/bin/python bench/real_data.py [--quick]. Progress on stderr; the last line
 of stdout is one JSON object.
@@ -41,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from services.localize import kernels  # noqa: E402
 from services.localize.assets import load_model  # noqa: E402
 from services.localize.realmap import (  # noqa: E402
     REAL_BEAM_WEIGHT,
@@ -62,6 +66,7 @@ INTEL_OFFSET = 976052857.337284
 MATCH_S = 0.005
 GLOBAL_POS, GLOBAL_ANG = 0.3, math.radians(10.0)
 WINDOW = 150
+TRUTH_NEAR, TRUTH_BETTER, TRUTH_TURN = 0.1, 0.15, 20   # m, fraction of endpoints, degrees (truth_outlier)
 CACHE = Path("var") / "cache"
 
 
@@ -110,6 +115,26 @@ def match(raw_t: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return i, np.abs(raw_t[i] - t) <= MATCH_S
 
 
+def by_ranges(raw: list[ScanRecord], corrected: list[ScanRecord], idx: np.ndarray, ok: np.ndarray,
+              reach: int = 3) -> np.ndarray:
+    """The stamp matches refined by the readings: each corrected scan's raw scan is the one within `reach`
+    of its stamp match whose ranges are closest to its own (identical in these logs). Intel's raw scans
+    come in bursts stamped within milliseconds of each other, so the nearest stamp is the wrong scan for
+    174 of its 910 corrected ones (up to 3 scans off, ranges 0.75 m apart at the median)."""
+    out = idx.copy()
+    for k in np.flatnonzero(ok):
+        cr = np.asarray(corrected[k].ranges)
+        best, pick = math.inf, int(idx[k])
+        for i in range(max(0, int(idx[k]) - reach), min(len(raw), int(idx[k]) + reach + 1)):
+            r = np.asarray(raw[i].ranges)
+            if r.shape == cr.shape:
+                e = float(np.median(np.abs(r - cr))) + 1e-6 * abs(i - int(idx[k]))
+                if e < best:
+                    best, pick = e, i
+        out[k] = pick
+    return out
+
+
 def pose_errors(est: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (np.hypot(est[:, 0] - ref[:, 0], est[:, 1] - ref[:, 1]),
             np.abs((est[:, 2] - ref[:, 2] + math.pi) % (2 * math.pi) - math.pi))
@@ -147,11 +172,53 @@ def track(ds: Dataset, occ, model: BeamModel, scans: list[ScanRecord], start, la
     t1 = time.perf_counter()
     rep = replay(loc, scans, start, lambda k, ms: (k + 1) % every == 0 and log(f"  {k + 1}/{len(scans)} scans"))
     sc = score_relations(rep.stamps, rep.poses, ds.relations)
-    log(f"{ds.name} ({label}): tracking in {time.perf_counter() - t1:.1f} s, {np.median(rep.ms):.2f} ms per scan "
-        f"(median; max {rep.ms.max():.1f}), {rep.relocalizations} re-localizations, {rep.odometry_jumps} odometry "
+    log(f"{ds.name} ({label}): tracking in {time.perf_counter() - t1:.1f} s, {np.median(rep.cpu_ms):.2f} ms CPU per "
+        f"scan (median; max {rep.cpu_ms.max():.1f}; wall {np.median(rep.ms):.2f}, max {rep.ms.max():.1f}), "
+        f"{rep.relocalizations} re-localizations, {rep.odometry_jumps} odometry "
         f"jumps; relations {sc.n}/{len(ds.relations)}: {sc.trans_abs[0]:.4f} ± {sc.trans_abs[1]:.4f} m, "
         f"{sc.rot_abs[0]:.3f} ± {sc.rot_abs[1]:.3f} deg")
     return rep, sc, asm
+
+
+def _fit(setup, lx, ly, x, y, th) -> float:
+    """The fraction of endpoints (sensor frame lx, ly) from laser pose (x, y, th) within TRUTH_NEAR of a solid."""
+    fg = setup.distance_grid
+    ex, ey = x + math.cos(th) * lx - math.sin(th) * ly, y + math.sin(th) * lx + math.cos(th) * ly
+    ix, iy = fg.world_to_cell(ex, ey)
+    inside = fg.contains_cell(ix, iy)
+    d = np.full(len(ex), np.inf)
+    d[inside] = setup.distance[iy[inside], ix[inside]]
+    return float(np.mean(d <= TRUTH_NEAR))
+
+
+def truth_outlier(setup, scan: ScanRecord) -> bool:
+    """A corrected pose is no reference where its own scan fits the map built from the corrected scans
+    clearly better (TRUTH_BETTER more of its endpoints within TRUTH_NEAR of a solid) at a pose beyond the
+    convergence tolerance: scan_match as the localizer runs it, from the corrected pose turned by up to
+    ±TRUTH_TURN. In CSAIL's fast turns some corrected headings are 11-20° off (raw 1672: half its endpoints
+    within 10 cm at the corrected pose, 92 % 20° from it; at the other corrected poses 97-100 %)."""
+    r, a = np.asarray(scan.ranges, dtype=np.float64), np.asarray(scan.angles, dtype=np.float64)
+    u = (r > 0) & (r < scan.range_max - 0.01)
+    if int(u.sum()) < 10 or setup.distance is None:
+        return False
+    x, y, th = scan.odom
+    mx, my = scan.laser[0], scan.laser[1]
+    px, py = x + math.cos(th) * mx - math.sin(th) * my, y + math.sin(th) * mx + math.cos(th) * my
+    lx, ly = r[u] * np.cos(a[u]), r[u] * np.sin(a[u])
+    here = _fit(setup, lx, ly, px, py, th)
+    fg = setup.distance_grid
+    out = np.empty(5)
+    for turn in np.radians(np.arange(-TRUTH_TURN, TRUTH_TURN + 1, 5)):
+        kernels.scan_match(setup.distance, fg.origin_x, fg.origin_y, fg.resolution, lx, ly, px, py, th + turn,
+                           REAL_CONFIG.scan_match_huber, REAL_CONFIG.scan_match_cutoff, REAL_CONFIG.scan_match_iters,
+                           out)
+        if not np.all(np.isfinite(out[:3])):
+            continue
+        far = math.hypot(out[0] - px, out[1] - py) > GLOBAL_POS or \
+            abs((out[2] - th + math.pi) % (2 * math.pi) - math.pi) > GLOBAL_ANG
+        if far and _fit(setup, lx, ly, out[0], out[1], out[2]) >= here + TRUTH_BETTER:
+            return True
+    return False
 
 
 def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
@@ -160,14 +227,23 @@ def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
     within GLOBAL_POS / GLOBAL_ANG of the next corrected pose and stays there (WINDOW + 1: never)."""
     st = np.array([s.t for s in scans])
     idx, ok = match(st, ds.corrected_t)
-    truth_at = {int(i): ds.corrected[k].odom for k, i in enumerate(idx) if ok[k]}
+    idx = by_ranges(scans, ds.corrected, idx, ok)
+    setup = loc.sensors["laser"]
+    good = ok & ~np.array([truth_outlier(setup, c) for c in ds.corrected])
+    left = sorted(idx[ok & ~good].tolist())
+    log(f"{ds.name}: {len(left)} of {int(ok.sum())} corrected poses left out of the global checks: their own scan "
+        f"fits the map built from them {TRUTH_BETTER:.0%} better beyond the tolerance (raw scans {left})")
+    truth_at = {int(i): ds.corrected[k].odom for k, i in enumerate(idx) if good[k]}
     counts, ms = [], []
+    # not measured: the global search's numba kernels load from their on-disk cache on first use (a process
+    # start's cost: 120-380 ms CPU in the first window otherwise), as the tracking runs' kernels did before
+    replay(loc, scans[:3], None)
     for g0 in sorted(rng.integers(0, max(1, len(scans) - WINDOW), starts).tolist()):
         window = scans[g0:g0 + WINDOW]
         rep = replay(loc, window, None)
         checks = []
-        for m, t in enumerate(rep.stamps):
-            k = int(np.searchsorted(st, t))
+        at = np.searchsorted(st[g0:g0 + WINDOW], rep.stamps) + g0   # each pose's raw scan (stamps are sorted)
+        for m, k in enumerate(at.tolist()):
             if k in truth_at:
                 c = truth_at[k]
                 e = rep.poses[m]
@@ -177,10 +253,11 @@ def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
         first = scans_to_converge(oks)
         n = WINDOW + 1 if first is None else checks[first - 1][0] + 1
         counts.append(n)
-        ms.append(float(rep.ms[0]))
+        ms.append(float(rep.cpu_ms.max()))
         log(f"{ds.name}: global from raw scan {g0}: within {GLOBAL_POS} m / {math.degrees(GLOBAL_ANG):.0f} deg of "
-            f"the corrected poses, staying, after {n} scans ({len(checks)} corrected poses in the window); first "
-            f"(global) update {rep.ms[0]:.0f} ms, then {np.median(rep.ms[1:]):.1f} ms per scan")
+            f"the corrected poses, staying, after {n} scans ({len(checks)} corrected poses in the window); CPU: "
+            f"first (global) update {rep.cpu_ms[0]:.0f} ms, longest {rep.cpu_ms.max():.0f} ms, median "
+            f"{np.median(rep.cpu_ms[1:]):.1f} ms (wall: first {rep.ms[0]:.0f}, longest {rep.ms.max():.0f})")
     return counts, ms
 
 
@@ -191,7 +268,10 @@ def run(ds: Dataset, models: dict[str, BeamModel], quick: bool, starts: int) -> 
         f"in {time.perf_counter() - t0:.1f} s")
     raw_t = np.array([s.t for s in ds.raw])
     idx, ok = match(raw_t, ds.corrected_t)
-    log(f"{ds.name}: {int(ok.sum())}/{len(ok)} corrected scans matched to raw scans within {MATCH_S * 1000:g} ms")
+    stamp_idx = idx
+    idx = by_ranges(ds.raw, ds.corrected, idx, ok)
+    log(f"{ds.name}: {int(ok.sum())}/{len(ok)} corrected scans matched to raw scans within {MATCH_S * 1000:g} ms, "
+        f"{int((idx != stamp_idx)[ok].sum())} of them moved to a neighbour with their ranges")
     i0 = int(idx[np.argmax(ok)])
     start = ds.corrected[int(np.argmax(ok))].odom
     scans = ds.raw[i0:]
@@ -209,13 +289,15 @@ def run(ds: Dataset, models: dict[str, BeamModel], quick: bool, starts: int) -> 
     moved = np.hypot(*np.diff(np.array([s.odom for s in sparse])[:, :2], axis=0).T)
     srep = replay(asm.localizer, sparse, start)
     log(f"{ds.name}: every 5th scan ({len(sparse)}, median {np.median(moved):.2f} m, max {moved.max():.2f} m apart): "
-        f"{np.median(srep.ms):.2f} ms per scan median, max {srep.ms.max():.1f} ms")
+        f"{np.median(srep.cpu_ms):.2f} ms CPU per scan median, max {srep.cpu_ms.max():.1f} ms (wall "
+        f"{np.median(srep.ms):.2f}, max {srep.ms.max():.1f})")
     counts, gms = global_vs_truth(ds, asm.localizer, scans, 2 if quick else starts,
                                   np.random.default_rng(7))
     del asm
     gc.collect()
-    return {"trans": sc.trans_abs[0], "rot": sc.rot_abs[0], "ms": rep.ms, "trans_x": sc_x.trans_abs[0],
-            "rot_x": sc_x.rot_abs[0], "ms_x": rep_x.ms, "global_p90": float(np.percentile(counts, 90)),
+    return {"trans": sc.trans_abs[0], "rot": sc.rot_abs[0], "ms": rep.cpu_ms, "trans_x": sc_x.trans_abs[0],
+            "rot_x": sc_x.rot_abs[0], "ms_x": rep_x.cpu_ms, "wall": np.concatenate([rep.ms, rep_x.ms]),
+            "global_p90": float(np.percentile(counts, 90)),
             "global_median": float(np.median(counts)), "global_first_ms": gms, "odo_trans": odo.trans_abs[0],
             "odo_rot": odo.rot_abs[0], "relations": sc.n}
 
@@ -241,13 +323,17 @@ def main() -> int:
         out[name] = run(ds, models, args.quick, args.starts)
         gc.collect()
     ms = np.concatenate([out["intel"]["ms"], out["csail"]["ms"]])
-    ms_all = np.concatenate([ms, out["intel"]["ms_x"], out["csail"]["ms_x"]])
+    ms_all = np.concatenate([ms, out["intel"]["ms_x"], out["csail"]["ms_x"], out["intel"]["global_first_ms"],
+                             out["csail"]["global_first_ms"]])
+    wall = np.concatenate([out["intel"]["wall"], out["csail"]["wall"]])
+    log(f"CPU per scan: median {np.median(ms):.2f} ms, longest update {ms_all.max():.1f} ms; wall: tracking median "
+        f"{np.median(wall):.2f} ms, longest {wall.max():.1f} ms (load {os.getloadavg()[0]:.1f})")
     for k in out:
         log(f"{k}: own model {out[k]['trans']:.4f} m / {out[k]['rot']:.3f} deg, cross-fitted "
             f"{out[k]['trans_x']:.4f} m / {out[k]['rot_x']:.3f} deg ({out[k]['trans_x'] / out[k]['trans']:.2f}x); "
             f"raw odometry {out[k]['odo_trans']:.4f} m / {out[k]['odo_rot']:.3f} deg; global median "
-            f"{out[k]['global_median']:.0f}, p90 {out[k]['global_p90']:.0f} scans, first update "
-            f"{np.median(out[k]['global_first_ms']):.0f} ms")
+            f"{out[k]['global_median']:.0f}, p90 {out[k]['global_p90']:.0f} scans, longest update of a global run "
+            f"(median) {np.median(out[k]['global_first_ms']):.0f} ms CPU")
     log("published (Cartographer / graph mapping): intel 0.0229 / 0.031 m, csail 0.0319 / 0.004 m")
     log(f"total {time.perf_counter() - t0:.0f} s{' (--quick: a subset, not the benchmark)' if args.quick else ''}")
     print(json.dumps({"intel_trans_err_m": round(out["intel"]["trans"], 4),

@@ -161,6 +161,7 @@ class InMemoryBus(_Decoding):
         self.clock = clock
         self.malformed = 0
         self._streams: dict[str, list[tuple[tuple[int, int], dict[bytes, bytes]]]] = {}
+        self._last: dict[str, str] = {}     # the id of each topic's newest append: a reader there has nothing new
         self._groups: dict[tuple[str, str], _Group] = {}
         self._counter = 0
         self._cond: asyncio.Condition | None = None
@@ -192,6 +193,7 @@ class InMemoryBus(_Decoding):
         key = (self._counter, 0)
         stream = self._streams.setdefault(topic, [])
         stream.append((key, dict(fields)))
+        sid = self._last[topic] = f"{key[0]}-{key[1]}"
         if maxlen is not None and len(stream) > maxlen:
             del stream[: len(stream) - maxlen]
         for f in self.listeners:
@@ -200,7 +202,7 @@ class InMemoryBus(_Decoding):
             cond = self._condition()
             async with cond:
                 cond.notify_all()
-        return f"{key[0]}-{key[1]}"
+        return sid
 
     async def publish(self, topic: str, msg: Any, maxlen: int | None = None) -> str:
         return await self._append(topic, {FIELD: _encode(topic, msg)}, maxlen or self.maxlen)
@@ -226,11 +228,32 @@ class InMemoryBus(_Decoding):
         stream = self._streams.get(topic)
         if not stream or stream[-1][0] <= since:
             return []
-        i = bisect.bisect_right(stream, since, key=lambda e: e[0])
+        i = len(stream) - 1
+        lo = max(i - 8, 0)
+        while i > lo and stream[i - 1][0] > since:     # readers are mostly a few entries behind
+            i -= 1
+        if i == lo and i > 0 and stream[i - 1][0] > since:
+            i = bisect.bisect_right(stream, since, hi=lo, key=lambda e: e[0])
         return stream[i:] if count is None else stream[i:i + count]
 
     async def read(self, streams: Mapping[str, str], count: int | None = None,
                    block: float | None = None) -> list[Envelope]:
+        if not block:           # the lockstep's read: topics with something after the reader's place only
+            last, got = self._last, self._streams
+            rows = []
+            for t, s in streams.items():
+                if last.get(t) == s:        # nothing after the newest append (the common case)
+                    continue
+                stream = got.get(t)
+                if not stream:
+                    continue
+                since = id_key(await self.last_id(t) if s == NEW else s)
+                if stream[-1][0] > since:
+                    rows += [(k, t, f) for k, f in self._after(t, since, count)]
+            if len(rows) > 1:
+                rows.sort(key=lambda r: r[0])
+            return [self._decode(t, f"{k[0]}-{k[1]}", f) or Envelope(t, f"{k[0]}-{k[1]}", None, False)
+                    for k, t, f in rows]
         resolved = {t: id_key(await self.last_id(t) if s == NEW else s) for t, s in streams.items()}
 
         def collect() -> list[tuple[tuple[int, int], str, dict]]:
@@ -323,7 +346,10 @@ class InMemoryBus(_Decoding):
     async def read_raw(self, streams: Mapping[str, str], count: int | None = None) -> list[tuple[str, str, dict]]:
         """Entries after each given id, undecoded: (topic, id, fields), in id order (for the router)."""
         rows = []
+        last = self._last
         for t, s in streams.items():
+            if last.get(t) == s:        # nothing after the newest append
+                continue
             stream = self._streams.get(t)
             if not stream:
                 continue
@@ -367,6 +393,7 @@ class InMemoryBus(_Decoding):
     async def delete(self, *topics: str) -> None:
         for t in topics:
             self._streams.pop(t, None)
+            self._last.pop(t, None)
             for key in [k for k in self._groups if k[0] == t]:
                 del self._groups[key]
 

@@ -152,3 +152,119 @@ def kinds_to_evidence(kinds, l_free, l_people, l_occ, people_cap, dl, cap):
         else:
             dl[k] = l_free
             cap[k] = np.inf
+
+
+@njit(cache=True)
+def persistence_observe(t, iy, ix, hit, since, last, gap_s, persist_s, hits, seen, hit_id):
+    """core.Persistence.observe for one scan's (unique) cells, in place: a cell's run goes on while an echo
+    of this scan lies in its 3x3 neighbourhood and no more than gap_s passed since its last hit, starts at
+    a hit, ends otherwise; returns, per cell, whether its run is at least persist_s long. `hits` is a
+    scratch grid padded by one cell (this scan's echoes are where it equals hit_id), `seen` one of since's
+    shape; (per-cell result, True), or (anything, False) with nothing changed when a cell is listed twice."""
+    n = iy.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    for k in range(n):
+        if seen[iy[k], ix[k]] == hit_id:
+            return out, False
+        seen[iy[k], ix[k]] = hit_id
+        if hit[k]:
+            hits[iy[k] + 1, ix[k] + 1] = hit_id
+    for k in range(n):
+        y, x = iy[k], ix[k]
+        near = False
+        for dy in range(3):
+            for dx in range(3):
+                if hits[y + dy, x + dx] == hit_id:
+                    near = True
+        s = since[y, x]
+        if not (near and not math.isnan(s) and t - last[y, x] <= gap_s):
+            s = t if hit[k] else math.nan
+        since[y, x] = s
+        if near:
+            last[y, x] = t
+        out[k] = hit[k] and t - s >= persist_s - 1e-9
+    return out, True
+
+
+@njit(cache=True)
+def unexplained(explains, gx0, gy0, res, x, y, theta, angles, ranges, range_max, offs, rim):
+    """core.unexplained_readings per reading: an echo none of whose arc points (angles + offs, at range +
+    rim) falls on an `explains` cell; points beyond the grid count as explained."""
+    ny, nx = explains.shape
+    n = ranges.shape[0]
+    out = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        r = ranges[i]
+        if not (math.isfinite(r) and r < range_max - 1e-6):
+            continue
+        rr = r + rim
+        odd = True
+        for j in range(offs.shape[0]):
+            phi = theta + angles[i] + offs[j]
+            px = (x + rr * math.cos(phi) - gx0) / res
+            py = (y + rr * math.sin(phi) - gy0) / res
+            if not (math.isfinite(px) and math.isfinite(py)):
+                odd = False
+                break
+            ix = int(math.floor(px))
+            iy = int(math.floor(py))
+            if ix < 0 or iy < 0 or ix >= nx or iy >= ny or explains[iy, ix]:
+                odd = False
+                break
+        out[i] = odd
+    return out
+
+
+@njit(cache=True)
+def ring_cells(x, y, theta, ranges, gx0, gy0, res, nx, ny, ox, oy, pr, angle0, spacing, range_max,
+               hidden_margin, use_hidden):
+    """The cells a ring scan updates, with their features (core.RingMapper.integrate's first part in one
+    pass, the same arithmetic: cells_in_range, interpretation.encode_cells, the hidden-cell filter): iy, ix,
+    features (N, 6) float32 and k0 (the reading just before each cell)."""
+    count = ranges.shape[0]
+    z = np.empty(count)
+    for k in range(count):
+        z[k] = min(ranges[k], range_max) / range_max
+    cx = int(math.floor((x - gx0) / res))
+    cy = int(math.floor((y - gy0) / res))
+    m = ox.shape[0]
+    out_iy = np.empty(m, np.int64)
+    out_ix = np.empty(m, np.int64)
+    feats = np.empty((m, 6), np.float32)
+    out_k0 = np.empty(m, np.int64)
+    pr2 = pr ** 2
+    pr32 = np.float32(pr)
+    rmax32 = np.float32(range_max)
+    hm32 = np.float32(hidden_margin)
+    two_pi = 2.0 * math.pi
+    n = 0
+    for j in range(m):
+        ix = cx + ox[j]
+        iy = cy + oy[j]
+        if ix < 0 or ix >= nx or iy < 0 or iy >= ny:
+            continue
+        dx = gx0 + (ix + 0.5) * res - x
+        dy = gy0 + (iy + 0.5) * res - y
+        if not (dx * dx + dy * dy <= pr2):
+            continue
+        rho = math.hypot(dx, dy)
+        phi = ((math.atan2(dy, dx) - theta - angle0) % two_pi) / spacing
+        k0 = int(math.floor(phi))
+        frac = phi - k0
+        k0 = k0 % count
+        f0 = np.float32(rho / pr)
+        za, zb, zc, zd = (np.float32(z[(k0 - 1) % count]), np.float32(z[k0]), np.float32(z[(k0 + 1) % count]),
+                          np.float32(z[(k0 + 2) % count]))
+        if use_hidden and not (f0 * pr32 <= max(zb, zc) * rmax32 + hm32):   # features 3 and 4
+            continue
+        out_iy[n] = iy
+        out_ix[n] = ix
+        feats[n, 0] = f0
+        feats[n, 1] = np.float32(frac)
+        feats[n, 2] = za
+        feats[n, 3] = zb
+        feats[n, 4] = zc
+        feats[n, 5] = zd
+        out_k0[n] = k0
+        n += 1
+    return out_iy[:n], out_ix[:n], feats[:n], out_k0[:n]
