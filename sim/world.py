@@ -162,15 +162,27 @@ class World:
         self._labels[shape] = (kind, ident)
 
     def _build_static(self) -> None:
-        """Walls as segments of radius thickness/2; footprints, glass cases and plates as convex polygons."""
+        """Walls as their segments thickened by thickness/2 with flat ends (boxes) and discs at the joints, the
+        shape the sensors and the CAD map have (shared.museum.solids: a rounded segment would reach half the
+        thickness beyond every free wall end, where nothing sees it); footprints, glass cases and plates as
+        convex polygons."""
         m, sb = self.museum, self._space.static_body
         shapes = []
         half = m.wall_thickness / 2.0
         for k, wall in enumerate(m.walls):
-            for a, b in zip(wall[:-1], wall[1:], strict=True):
-                s = pymunk.Segment(sb, tuple(a), tuple(b), half)
+            pts = np.asarray(wall, dtype=np.float64)
+            closed = len(pts) > 3 and np.allclose(pts[0], pts[-1])
+            for a, b in zip(pts[:-1], pts[1:], strict=True):
+                d = b - a
+                n = np.array([-d[1], d[0]]) * (half / max(float(np.hypot(*d)), 1e-12))
+                s = pymunk.Poly(sb, [tuple(a + n), tuple(b + n), tuple(b - n), tuple(a - n)])
                 self._add_shape(s, WALL, str(k))
                 shapes.append(s)
+            for j in range(len(pts) - 1 if closed else len(pts)):
+                if closed or 0 < j < len(pts) - 1:             # a joint: the disc fills the corner's wedge
+                    s = pymunk.Circle(sb, half, tuple(pts[j]))
+                    self._add_shape(s, WALL, str(k))
+                    shapes.append(s)
         regions = [(EXHIBIT, e.id, e.footprint) for e in m.exhibits if len(e.footprint)]
         regions += [(GLASS, g.id, g.polygon) for g in m.glass_cases]
         regions += [(PLATE, p.id, p.polygon) for p in m.plates]

@@ -104,7 +104,8 @@ class DwaParams:
     push_speed: float = 0.15              # m/s backwards (odometry) at which it is being pushed
     brace_hold: float = 2.0               # s a brace lasts after the last press
     yield_after: float = 3.0              # s standing still with people pressing before it makes way
-    yield_hold: float = 4.0               # s it drives away from them
+    yield_hold: float = 4.0               # s it drives away from them ...
+    yield_speed: float = 0.3              # ... at most this fast (m/s): people stand all round it
 
     def __post_init__(self) -> None:
         positive = ("radius", "v_max", "w_max", "acc_trans", "acc_rot", "dt", "clearance_cap", "people_slow",
@@ -114,7 +115,8 @@ class DwaParams:
             if not (math.isfinite(v) and v > 0):
                 raise InvalidParameters(f"{name}: expected a positive number, got {v!r}")
         for name in ("margin", "boundary_clearance", "pose_slack", "reaction", "spacing", "brace", "brace_range",
-                     "press", "pushed_speed", "push_speed", "brace_hold", "yield_after", "yield_hold", "heading_weight",
+                     "press", "pushed_speed", "push_speed", "brace_hold", "yield_after", "yield_hold", "yield_speed",
+                     "heading_weight",
                      "clearance_weight", "velocity_weight", "people_margin", "people_corridor",
                      "goal_creep", "touch_tolerance", "people_space", "people_space_gain", "predict_noise",
                      "predict_speed"):
@@ -881,12 +883,15 @@ class PassageWait:
 
 
 def speed_limit(mode_limit: float, params: DwaParams, people_v: float = math.inf,
-                goal_dist: float = math.inf, target: np.ndarray | None = None) -> float:
+                goal_dist: float = math.inf, target: np.ndarray | None = None, making_way: bool = False) -> float:
     """The mode's limit, lowered for people (§5.3: slow down rather than collide; people_v from
     people.stop_short_speed), near the goal, and for a target off to the side: a synchro drive turns on
     the spot, so beyond 45 degrees off straight ahead the farther the target the slower it drives
-    (nothing beyond 90 degrees), instead of circling round it at speed."""
+    (nothing beyond 90 degrees), instead of circling round it at speed. Making way for people who press on
+    it (PeopleWatch.make_way), it edges away at params.yield_speed at most: they stand all round it."""
     v = min(mode_limit, params.v_max, max(people_v, 0.0))
+    if making_way:
+        v = min(v, params.yield_speed)
     if math.isfinite(goal_dist):
         # Braking at half the torque limit ends at the goal.
         v = min(v, max(params.goal_creep, math.sqrt(params.acc_trans * max(goal_dist, 0.0))))

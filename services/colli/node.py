@@ -422,7 +422,7 @@ class ColliNode(Node):
                 target, goal_dist, steer, reason = view.make_way, math.inf, True, "making way for people"
         people = view.people_dist
         v_limit = core.speed_limit(self.v_max.get(self.mode, 0.0), p, view.people_v, goal_dist,
-                                   target if steer else None)
+                                   target if steer else None, making_way=reason == "making way for people")
         if not reason and steer:
             reason = core.people_hold(view.people_v, people, v_now, p)
         decision = core.decide(v_now, w_now, obstacles, target if steer else None, v_limit, p)

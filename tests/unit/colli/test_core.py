@@ -341,6 +341,8 @@ def test_speed_limit_by_people_goal_and_heading():
     assert core.speed_limit(0.8, P, goal_dist=0.25) == pytest.approx(math.sqrt(P.acc_trans * 0.25))
     assert core.speed_limit(0.8, P, goal_dist=0.0) == pytest.approx(P.goal_creep)
     assert core.speed_limit(0.1, P, people_v=0.3) == 0.1             # already slower than people demand
+    assert core.speed_limit(0.8, P, making_way=True) == pytest.approx(P.yield_speed)   # edging away from a press
+    assert core.speed_limit(0.8, P, people_v=0.1, making_way=True) == pytest.approx(0.1)
     # a target off to the side: beyond 45 degrees slower the farther from straight ahead, none beyond 90
     # degrees (it turns on the spot)
     assert core.speed_limit(0.8, P, target=np.array([2.0, 0.0])) == pytest.approx(0.8)

@@ -185,6 +185,16 @@ def test_thin_partition_is_not_tunnelled(hall):
     assert [c["what"] for c in w.all_contacts] == ["wall"]
 
 
+def test_a_free_wall_end_is_flat_where_the_sensors_see_it(hall):
+    """The partition (x = 6, y in [0, 3]) ends flat at y = 3, as its outline for the sensors and the CAD map
+    does: a robot whose rim is 2 cm beyond the end stands free; 2 cm inside it, it overlaps the wall."""
+    w = World(hall)
+    w.kidnap(6.0, 3.0 + P.radius + 0.02, 0.0)
+    assert w._static_overlap(6.0, 3.0 + P.radius - 0.02, P.radius) is not None
+    assert w._static_overlap(6.0 + 0.05 + P.radius + 0.02, 2.0, P.radius) is None      # beside its face
+    assert w._static_overlap(6.0 + 0.05 + P.radius - 0.02, 2.0, P.radius) is not None
+
+
 def test_bumpers_name_the_touching_segment(hall):
     count = P.bumpers.count
     cases = [(math.pi, 0), (3 * math.pi / 4, 1), (-3 * math.pi / 4, count - 1), (0.0, count // 2)]
