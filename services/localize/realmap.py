@@ -51,9 +51,12 @@ REAL_BEAM_WEIGHT = 0.2
 # 20,000: 7 ms, 4.9 cm; the default 1,000,000, which re-localization's samples need in the simulator: ~0.4 s)
 # stats_mass 0.999: the beam statistics leave out the states at a trace of mass (exploration's 2,000 random
 # states after a global start: CSAIL 60 -> 2 ms CPU per scan; a tracked belief of a few states is untouched)
+# explore_sure_scans 10: exploring stops after 10 sure scans (30 in the simulator): on Intel a random state
+# won the belief 45 scans into a global start from raw 739 (people took most readings away), sure for 26;
+# global p90 against the truth over 10 starts: Intel 61 -> 33, CSAIL 69 -> 4 scans
 REAL_CONFIG = LocalizerConfig(pose_gain=1.0, motion_deposits=100_000, global_sample=8000, stats_mass=0.999,
                               scan_match_iters=20, scan_match_huber=0.02, scan_match_cutoff=0.2,
-                              scan_match_radius=3.0)
+                              scan_match_radius=3.0, explore_sure_scans=10)
 REAL_MODEL_PATH = MODELS_DIR / "real_laser.json"    # SICK LMS, fitted on Intel (rhino fit-map-model)
 
 
