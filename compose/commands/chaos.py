@@ -421,7 +421,7 @@ class Chaos:
     def _outcome(self, r: Request) -> str:
         """What tasks knows of an acknowledged request: served, failed (skipped), open, lost (404) or "" (no answer)."""
         try:
-            resp = httpx.get(f"{self.url('tasks')}/requests/{r.request_id}", timeout=2.0)
+            resp = httpx.get(f"{self.url('tasks')}/requests/{r.request_id}", timeout=5.0)
         except httpx.HTTPError:
             return ""
         if resp.status_code == 404:
@@ -448,7 +448,7 @@ class Chaos:
         while True:
             for r in self.requests:
                 if r.acked_t is not None and r.outcome not in ("served", "failed"):
-                    r.outcome = self._outcome(r)
+                    r.outcome = merge_outcome(r.outcome, self._outcome(r))
             unsure = [r for r in self.requests if r.acked_t is not None and r.outcome in ("lost", "")]
             first = "served" if self.first_reached_s is not None or not self.requests else self.requests[0].outcome
             if (not unsure and first in ("served", "failed")) or time.monotonic() > deadline:
@@ -496,9 +496,17 @@ class Chaos:
                     "current": tasks_st.get("current")},
         }
         out["lost"] = [{"n": r.n, "id": r.request_id, "attempts": r.attempts, "tasks_down": r.tasks_down,
-                        "acked_at_s": round(r.acked_t - self.t0, 1)} for r in acked if r.outcome in ("lost", "")]
+                        "acked_at_s": round(r.acked_t - self.t0, 1), "answer": "404" if r.outcome else "none"}
+                       for r in acked if r.outcome in ("lost", "")]
         out["chaos_requests_lost"] = out["requests_lost"]
         return out
+
+
+def merge_outcome(prev: str, new: str) -> str:
+    """A request's outcome after one more look: no answer ("", tasks busy or restarting: a GET timed out) keeps
+    what tasks last said; any answer (a 404 too) replaces it. Issue 18: a 5 s stall of tasks' event loop in the
+    last look of the accounting had turned two requests that tasks held ("open") into "lost"."""
+    return new if new else prev
 
 
 def print_report(r: dict, out=sys.stdout) -> None:

@@ -47,11 +47,9 @@ def _position(node: TasksNode, request_id: str) -> int | None:
 
 
 def _record(node: TasksNode, request_id: str) -> dict:
-    rec = node.control.queue.get(request_id)
-    if rec is None:
-        # a request repeated under the same Idempotency-Key (a retry after a lost answer) is the first one
-        first = node.results.get(request_id, {}).get("id")
-        rec = node.control.queue.get(first) if isinstance(first, str) and first != request_id else None
+    # a request repeated under the same Idempotency-Key (a retry after a lost answer) is the first one: the
+    # queue keeps that alias in the journal (node.results is gone after a restart)
+    rec = node.control.queue.resolve(request_id)
     if rec is None:
         raise NotFound(f"no request {request_id!r}")
     items = []
@@ -99,11 +97,11 @@ def routes(app: FastAPI) -> None:
     @app.delete("/requests/{request_id}", tags=["tasks"])
     async def delete_request(request_id: str, node: TasksDep) -> dict:
         """Withdraw a request: its items leave the queue unless someone else asked for them too."""
-        _record(node, request_id)
-        await node.bus.enqueue(REQUESTS, TourRequest(t=node.clock.now(), kind="cancel", request_id=request_id,
+        rid = _record(node, request_id)["id"]            # an alias cancels the request it stands for
+        await node.bus.enqueue(REQUESTS, TourRequest(t=node.clock.now(), kind="cancel", request_id=rid,
                                                      source="tasks-http"))
-        res = await _wait_for(node, f"cancel:{request_id}")
-        return {"cancelled": True, "id": request_id, "dropped": res.get("dropped", [])}
+        res = await _wait_for(node, f"cancel:{rid}")
+        return {"cancelled": True, "id": rid, "dropped": res.get("dropped", [])}
 
     @app.get("/queue", tags=["tasks"])
     async def get_queue(node: TasksDep) -> dict:

@@ -5,7 +5,10 @@ visited only once. Thus, the length of the queue is limited by the number of dif
 Each request keeps the state of each of its items: pending, scheduled, visiting, explained, or skipped
 with a reason. One visit of an item is credited to every request that asked for it; cancelling a request
 drops its items unless someone else also asked for them. A request id or idempotency key seen before
-is not queued twice. The whole queue round-trips through `snapshot`/`restore` (the journal).
+is not queued twice; a new request id repeated under a known idempotency key (a retry whose first answer
+was lost, e.g. web_position restarted in between) becomes an alias of the first request, so that the id the
+client holds finds that request. The whole queue, aliases included, round-trips through
+`snapshot`/`restore` (the journal).
 """
 
 from __future__ import annotations
@@ -61,13 +64,16 @@ class Queue:
     def __init__(self, history: int = 500) -> None:
         self.records: OrderedDict[str, Record] = OrderedDict()
         self.by_key: dict[str, str] = {}          # idempotency key -> request id
+        self.aliases: OrderedDict[str, str] = OrderedDict()   # deduplicated request id -> the first one's id
         self.history = history
 
     # --- changes ---------------------------------------------------------------------------------
     def add(self, request_id: str, user: str, keys: list[str], origin: str, t: float,
             idempotency_key: str = "") -> Added:
-        first = self.records.get(request_id) or self.records.get(self.by_key.get(idempotency_key, ""))
+        first = self.resolve(request_id) or self.records.get(self.by_key.get(idempotency_key, ""))
         if first is not None:
+            if first.id != request_id and request_id not in self.aliases:
+                self.aliases[request_id] = first.id       # journalled: the client may hold this id only
             return Added(first, True, ())
         rec = Record(request_id, user, origin, t, {k: "pending" for k in dict.fromkeys(keys)},
                      idempotency_key=idempotency_key)
@@ -130,6 +136,9 @@ class Queue:
         for rid in closed[: max(0, len(closed) - self.history)]:
             rec = self.records.pop(rid)
             self.by_key.pop(rec.idempotency_key, None)
+        if len(self.aliases) > self.history:
+            for a in [a for a, rid in self.aliases.items() if rid not in self.records]:
+                del self.aliases[a]
 
     # --- views -----------------------------------------------------------------------------------
     def wanted(self, key: str) -> bool:
@@ -169,9 +178,13 @@ class Queue:
     def get(self, request_id: str) -> Record | None:
         return self.records.get(request_id)
 
+    def resolve(self, request_id: str) -> Record | None:
+        """The request with this id, or the first one it was deduplicated onto (an alias)."""
+        return self.records.get(request_id) or self.records.get(self.aliases.get(request_id, ""))
+
     # --- the journal -----------------------------------------------------------------------------
     def snapshot(self) -> dict:
-        return {"records": [r.as_dict() for r in self.records.values()]}
+        return {"records": [r.as_dict() for r in self.records.values()], "aliases": dict(self.aliases)}
 
     @classmethod
     def restore(cls, snap: dict, history: int = 500) -> Queue:
@@ -181,4 +194,5 @@ class Queue:
             q.records[rec.id] = rec
             if rec.idempotency_key:
                 q.by_key[rec.idempotency_key] = rec.id
+        q.aliases.update({str(a): str(rid) for a, rid in snap.get("aliases", {}).items() if rid in q.records})
         return q

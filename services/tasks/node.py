@@ -25,7 +25,7 @@ from shared.bus import Bus, BusError
 from shared.clock import Clock
 from shared.config import Settings
 from shared.messages import Belief, DistanceReply, PlanPath, TourRequest
-from shared.museum import load_museum, museum_path
+from shared.museum import load_museum, museum_path, solid_clearance
 from shared.node import Node, on, periodic
 from shared.requests import InvalidRequest, keys_of, validate_items, validate_tour, validate_user
 from shared.robot import DEFAULT_ROBOT
@@ -83,6 +83,10 @@ class TasksNode(Node):
                                   robot_radius=DEFAULT_ROBOT.radius)
         library(Places([HOME], np.zeros((1, 1))))      # the GOLOG programs load, or the service does not start
         self.control = TaskControl(self.museum, self.params)
+        # GOLEX's search for a free pose near an item (golex._candidates) calls a numba kernel: its first call
+        # loads the compiled cache (0.4-1.3 s CPU). Loaded here at start, not in a cycle: in the chaos run of
+        # issue 18 it blocked a restarted tasks' event loop 5.4 s under load, and GET /requests timed out.
+        solid_clearance(self.museum, np.zeros((1, 2)))
         self.path: PathInfo | None = None
         self.pose: PoseInfo | None = None
         self.results: dict[str, dict] = {}       # request id -> what became of it (for the HTTP adapter)

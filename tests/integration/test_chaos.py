@@ -9,7 +9,7 @@ from __future__ import annotations
 import io
 import json
 
-from compose.commands.chaos import Chaos, plan_faults, print_report
+from compose.commands.chaos import Chaos, merge_outcome, plan_faults, print_report
 
 MINUTES = 2.0          # the faults' part; start-up of the 10 services and the settling come on top
 
@@ -23,6 +23,14 @@ def test_the_fault_schedule_is_seeded_and_complete():
     assert all(f.target != "sim" for f in kills) and all(f.t <= 100.0 for f in kills)
     assert [f.kind for f in a].count("redis") == 1 and [f.kind for f in a].count("link") == 1
     assert 5 <= len(kills) <= 9
+
+
+def test_a_look_without_an_answer_keeps_what_tasks_last_said():
+    # issue 18: tasks' event loop stalled 5 s in the accounting's last look; two GETs timed out and two requests
+    # tasks held ("open", in its journal) were counted lost
+    assert merge_outcome("open", "") == "open" and merge_outcome("lost", "") == "lost"
+    assert merge_outcome("", "") == ""                       # never answered: still counted lost
+    assert merge_outcome("open", "lost") == "lost" and merge_outcome("", "served") == "served"
 
 
 def test_a_chaos_run_loses_nothing_acknowledged():

@@ -4,6 +4,7 @@ a new node (a restart), malformed monitoring input skipped, tasks.state on chang
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from services.tasks.node import BUTTONS, GROUP, JOURNAL, REQUESTS, TasksNode, TasksSettings
 from shared.bus import InMemoryBus
@@ -61,3 +62,32 @@ async def test_malformed_beliefs_are_skipped_and_state_is_published_every_second
     states = await bus.read({"tasks.state": "0-0"})
     assert 3 <= len(states) <= 5 and all(e.msg.mode == "idle" for e in states)
     assert await bus.pending(BUTTONS, GROUP) == 0
+
+
+async def test_a_retry_under_a_known_idempotency_key_is_found_by_its_id_after_a_restart():
+    """Issue 18: web_position restarted between enqueueing a request and answering it, so the client's retry
+    under the same Idempotency-Key got a new request id; tasks deduplicated it onto the first request. That id
+    is the one the client holds: it must still find the request after tasks restarts (kill -9)."""
+    from services.tasks.app import _record
+    from shared.errors import NotFound
+
+    clock = SimClock()
+    bus = InMemoryBus(clock=clock)
+    node = make(bus, clock)
+    await node.start_lockstep()
+    await bus.enqueue(REQUESTS, TourRequest(t=0.0, request_id="first", user="ada", items=[{"exhibit": "5"}],
+                                            idempotency_key="k-1", source="web_position"))
+    await step_for(node, clock, 0.25)
+    await bus.enqueue(REQUESTS, TourRequest(t=0.5, request_id="retry", user="ada", items=[{"exhibit": "5"}],
+                                            idempotency_key="k-1", source="web_position"))
+    await step_for(node, clock, 0.25)
+    assert await bus.pending(REQUESTS, GROUP) == 0                          # acknowledged: journalled first
+    assert node.results["retry"]["duplicate"] and _record(node, "retry")["id"] == "first"
+    again = make(bus, clock)                                                # the restarted tasks
+    await again.start_lockstep()
+    assert again.results == {} and again.counts["restored"] == 1
+    rec = _record(again, "retry")
+    assert rec["id"] == "first" and [i["exhibit"] for i in rec["items"]] == ["5"]
+    assert [r.id for r in again.control.queue.records.values()] == ["first"]   # queued once
+    with pytest.raises(NotFound):
+        _record(again, "never-sent")                                        # an unknown id stays a 404
