@@ -239,21 +239,8 @@ class InMemoryBus(_Decoding):
     async def read(self, streams: Mapping[str, str], count: int | None = None,
                    block: float | None = None) -> list[Envelope]:
         if not block:           # the lockstep's read: topics with something after the reader's place only
-            last, got = self._last, self._streams
-            rows = []
-            for t, s in streams.items():
-                if last.get(t) == s:        # nothing after the newest append (the common case)
-                    continue
-                stream = got.get(t)
-                if not stream:
-                    continue
-                since = id_key(await self.last_id(t) if s == NEW else s)
-                if stream[-1][0] > since:
-                    rows += [(k, t, f) for k, f in self._after(t, since, count)]
-            if len(rows) > 1:
-                rows.sort(key=lambda r: r[0])
             return [self._decode(t, f"{k[0]}-{k[1]}", f) or Envelope(t, f"{k[0]}-{k[1]}", None, False)
-                    for k, t, f in rows]
+                    for k, t, f in await self._rows_after(streams, count)]
         resolved = {t: id_key(await self.last_id(t) if s == NEW else s) for t, s in streams.items()}
 
         def collect() -> list[tuple[tuple[int, int], str, dict]]:
@@ -345,12 +332,17 @@ class InMemoryBus(_Decoding):
 
     async def read_raw(self, streams: Mapping[str, str], count: int | None = None) -> list[tuple[str, str, dict]]:
         """Entries after each given id, undecoded: (topic, id, fields), in id order (for the router)."""
+        return [(t, f"{k[0]}-{k[1]}", dict(f)) for k, t, f in await self._rows_after(streams, count)]
+
+    async def _rows_after(self, streams: Mapping[str, str], count: int | None) -> list[tuple]:
+        """(key, topic, fields) of the entries after each reader's place, in id order; a topic whose place is its
+        newest append is skipped without a look (the common case)."""
+        last, got = self._last, self._streams
         rows = []
-        last = self._last
         for t, s in streams.items():
-            if last.get(t) == s:        # nothing after the newest append
+            if last.get(t) == s:
                 continue
-            stream = self._streams.get(t)
+            stream = got.get(t)
             if not stream:
                 continue
             since = id_key(await self.last_id(t) if s == NEW else s)
@@ -358,7 +350,7 @@ class InMemoryBus(_Decoding):
                 rows += [(k, t, f) for k, f in self._after(t, since, count)]
         if len(rows) > 1:
             rows.sort(key=lambda r: r[0])
-        return [(t, f"{k[0]}-{k[1]}", dict(f)) for k, t, f in rows]
+        return rows
 
     async def consume_raw(self, queue: str, group: str, consumer: str, count: int = 10,
                           pending: bool = False) -> list[tuple[str, dict]]:
