@@ -17,6 +17,7 @@ Everything here is pure: arrays and dataclasses in, arrays out; the node owns th
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -288,6 +289,34 @@ class Persistence:
         """Cells whose run is at least persist_s long and still going at time t."""
         with np.errstate(invalid="ignore"):
             return (t - self.since >= self.persist_s - 1e-9) & (t - self.last <= self.gap_s)
+
+
+class Movers:
+    """Tracked people who got somewhere (§3.2, §5.3): farther than `dist_m` from where they were seen within the
+    last `window_s`, per track id, counting only positions seen at `confidence` (a track coasting unseen on the
+    velocity of a jump of its centre is not seen to move). A mover is a track that got somewhere, not one whose
+    filtered speed jumped: two visitors side by side seen as one cluster, then two, would reset it at every jump."""
+
+    def __init__(self, window_s: float, dist_m: float, confidence: float) -> None:
+        self.window_s, self.dist_m, self.confidence = window_s, dist_m, confidence
+        self._hist: dict[int, deque[tuple[float, float, float]]] = {}     # id -> (t, x, y) seen
+
+    def update(self, t: float, xy: np.ndarray, conf: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """Which of the tracks (positions (K, 2), confidences (K,), ids (K,)) at time t are movers (bool (K,));
+        a track first seen counts from then on, tracks no longer reported are forgotten."""
+        hist: dict[int, deque[tuple[float, float, float]]] = {}
+        moving = np.zeros(len(xy), dtype=bool)
+        for k, (i, (x, y), c) in enumerate(zip(ids.tolist(), xy.tolist(), conf.tolist(), strict=True)):
+            h = self._hist.get(int(i)) or deque()
+            hist[int(i)] = h
+            if not (math.isfinite(x) and math.isfinite(y) and c >= self.confidence):
+                continue
+            h.append((t, x, y))
+            while len(h) > 1 and h[1][0] <= t - self.window_s:     # one sample at the window's start stays
+                h.popleft()
+            moving[k] = max(math.hypot(x - hx, y - hy) for _, hx, hy in h) > self.dist_m
+        self._hist = hist
+        return moving
 
 
 class LaserMapper:

@@ -29,6 +29,7 @@ from services.map.core import (
     LaserMapper,
     LaserRayModel,
     MapError,
+    Movers,
     OccupancyGrid,
     Persistence,
     PoseEstimate,
@@ -193,7 +194,7 @@ class MapNode(Node):
         self.skipped = {"uncertain": 0, "no_pose": 0, "invalid": 0, "dropped": 0}
         self.people_beams = 0
         self.tracked_people = 0
-        self._track_hist: dict[int, deque[tuple[float, float, float]]] = {}   # id -> (t, x, y), see _movers
+        self.movers = Movers(s.mover_window_s, s.mover_dist_m, s.mover_confidence)
         self.laser_vetoed = 0
         self.label_mismatch = 0
         self.beams_seen = 0
@@ -259,7 +260,8 @@ class MapNode(Node):
             self.log.warning("detection.people with tracks of shape %s and %d ids skipped (expected (N, 6), N ids)",
                              tr.shape, len(ids))
             return
-        moving = self._movers(msg.t, tr.reshape(-1, 6), ids)
+        tr = tr.reshape(-1, 6)
+        moving = tr[self.movers.update(msg.t, tr[:, :2], tr[:, 5], ids)]
         r = self.settings.track_radius
         g = self.grid
         k = int(math.ceil(r / g.resolution))
@@ -273,26 +275,6 @@ class MapNode(Node):
             yy, xx = np.nonzero(near)
             self.persistence.forget(yy + y0, xx + x0)
         self.tracked_people = len(moving)
-
-    def _movers(self, t: float, tracks: np.ndarray, ids: np.ndarray) -> np.ndarray:
-        """The tracks (K, 6) that moved farther than mover_dist_m from where they were within the last
-        mover_window_s (their own positions since, per id, where seen: at mover_confidence); a track first
-        seen counts from then on."""
-        s = self.settings
-        hist: dict[int, deque[tuple[float, float, float]]] = {}
-        moving = np.zeros(len(tracks), dtype=bool)
-        for k, (i, (x, y), conf) in enumerate(zip(ids.tolist(), tracks[:, :2].tolist(), tracks[:, 5].tolist(),
-                                                  strict=True)):
-            h = self._track_hist.get(int(i)) or deque()
-            hist[int(i)] = h
-            if not (math.isfinite(x) and math.isfinite(y) and conf >= s.mover_confidence):
-                continue                                               # coasting or unknown: not seen to move
-            h.append((t, x, y))
-            while len(h) > 1 and h[1][0] <= t - s.mover_window_s:     # one sample at the window's start stays
-                h.popleft()
-            moving[k] = max(math.hypot(x - hx, y - hy) for _, hx, hy in h) > s.mover_dist_m
-        self._track_hist = hist                     # tracks no longer reported are gone
-        return tracks[moving]
 
     @on("laser.scan")
     def on_laser(self, msg: LaserScan) -> None:

@@ -14,6 +14,7 @@ from services.map.core import (
     LaserMapper,
     LaserRayModel,
     MapError,
+    Movers,
     OccupancyGrid,
     Persistence,
     PoseEstimate,
@@ -393,3 +394,25 @@ def test_ring_mapper_with_an_echo_depth_puts_occupancy_only_on_the_echoes_arcs()
     free = small_grid(nx=40, ny=40, res=0.1)
     RingMapper(free, ConstantModel(ring, 0.2), echo_depth=0.3).integrate((2.0, 2.0, 0.0), z)
     assert np.allclose(free.probability()[east & (d > 0.3) & (d < 3.5)], 0.2, atol=1e-6)   # free evidence stays
+
+
+def test_movers_are_tracks_that_got_somewhere_not_ones_that_jittered():
+    """§5.3: a standing visitor whose track's centre jumps back and forth by 0.3 m (one cluster, then two) is
+    no mover; a visitor walking 0.5 m/s is one after a second; a track coasting unseen (confidence below 0.9)
+    is not seen to move however far its estimate slides; a track no longer reported is forgotten."""
+    m = Movers(window_s=1.0, dist_m=0.4, confidence=0.9)
+    ids = np.array([1, 2, 3])
+    flags = []
+    for k in range(20):
+        t = 0.1 * k
+        xy = np.array([[2.0 + (0.3 if k % 2 else 0.0), 1.0],       # jitter
+                       [5.0 + 0.5 * t, 1.0],                        # walker
+                       [8.0 + 2.0 * t, 1.0]])                       # coasting on a spurious velocity
+        conf = np.array([1.0, 1.0, 1.0 if k == 0 else 0.5])
+        flags.append(m.update(t, xy, conf, ids))
+    flags = np.array(flags)
+    assert not flags[:, 0].any()
+    assert not flags[:8, 1].any() and flags[9:, 1].all()           # 0.45 m after 0.9 s, then for good
+    assert not flags[:, 2].any()
+    assert m.update(2.0, np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=int)).shape == (0,)
+    assert not m.update(2.1, np.array([[6.0, 1.0]]), np.array([1.0]), np.array([2]))[0]   # forgotten: anew
