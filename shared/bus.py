@@ -44,6 +44,13 @@ class BusError(RuntimeError):
     """The transport failed (connection lost, server gone)."""
 
 
+def cancelling() -> bool:
+    """Whether the running task has been asked to stop (Task.cancel), even if a library swallowed the
+    CancelledError on the way: redis-py turns a cancel that lands mid-command into a lost connection."""
+    task = asyncio.current_task()
+    return task is not None and task.cancelling() > 0
+
+
 def parse_id(i: str) -> tuple[int, int]:
     a, _, b = i.partition("-")
     return int(a), int(b or 0)
@@ -416,6 +423,10 @@ class RedisBus(_Decoding):
         try:
             return await coro
         except self._errors as e:
+            if cancelling():
+                # the "Connection closed by server" of a cancelled command: the caller is being stopped, and
+                # a BusError would be retried or logged by it forever (Node.stop waited its 5 s for nothing)
+                raise asyncio.CancelledError from e
             raise BusError(f"redis at {self.url}: {e}") from e
 
     @staticmethod

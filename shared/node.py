@@ -29,7 +29,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from shared.bus import NEW, START, Bus, BusError, Envelope, id_key, parse_id
+from shared.bus import NEW, START, Bus, BusError, Envelope, cancelling, id_key, parse_id
 from shared.clock import Clock
 from shared.messages import Message
 
@@ -54,6 +54,7 @@ STATE_TOPICS = frozenset({
 SNAPSHOT_TOPICS: dict[str, Callable[[Any], bool]] = {
     "map.update": lambda m: bool(getattr(m, "full", False)),
 }
+STOP_RECANCEL_S = 0.5   # Node.stop cancels a task that is still running again this often
 REPLAY_DEPTH = 256      # entries looked back for a snapshot (map.update: a full map every 10 s at 2 Hz)
 
 
@@ -210,6 +211,8 @@ class Node:
         except asyncio.CancelledError:
             raise
         except Exception as e:  # a handler's failure must not stop the node
+            if cancelling():        # ... but a stop must: the error is how a library reported the cancel
+                raise asyncio.CancelledError from e
             st.errors += 1
             st.last_error = f"{type(e).__name__}: {e}"[:300]
             self.log.exception("%s.%s failed", self.name, name)
@@ -331,13 +334,20 @@ class Node:
                 delay = min(delay * 2, 2.0)
 
     async def stop(self, timeout: float = 5.0) -> None:
-        """Cancel every handler task and wait for them (at most `timeout`), then tear down."""
-        for t in self._tasks:
-            t.cancel()
-        if self._tasks:
-            done, pending = await asyncio.wait(self._tasks, timeout=timeout)
+        """Cancel every handler task and wait for them (at most `timeout`), then tear down. A task still
+        running is cancelled again every STOP_RECANCEL_S (code that swallowed the first cancel)."""
+        pending = set(self._tasks)
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout
+        while pending:
             for t in pending:
-                self.log.error("%s: task %s did not stop within %.1f s", self.name, t.get_name(), timeout)
+                t.cancel()
+            left = deadline - loop.time()
+            if left <= 0:
+                break
+            _, pending = await asyncio.wait(pending, timeout=min(STOP_RECANCEL_S, left))
+        for t in pending:
+            self.log.error("%s: task %s did not stop within %.1f s", self.name, t.get_name(), timeout)
         self._tasks.clear()
         if self.running:
             self.running = False
@@ -351,6 +361,8 @@ class Node:
         while True:
             await self.clock.sleep_until(p.due)
             await self._call(p.name, p.fn)
+            if cancelling():          # a cancel redis-py took in and retried the command after: stop now
+                raise asyncio.CancelledError
             p.due += p.period
             now = self.clock.now()
             if p.due < now:           # fell behind: skip the missed ticks rather than bursting
@@ -371,6 +383,8 @@ class Node:
                 continue
             if envs:
                 await self._dispatch(envs)
+            if cancelling():
+                raise asyncio.CancelledError
 
     # --- lockstep ------------------------------------------------------------------------------
     async def start_lockstep(self) -> None:
@@ -386,10 +400,12 @@ class Node:
     def next_due(self) -> float:
         return min((p.due for p in self._periodics), default=math.inf)
 
-    async def step(self) -> int:
-        """Handle waiting messages and due periodic handlers; returns how many handler calls ran."""
+    async def step(self, read: bool = True) -> int:
+        """Handle waiting messages and due periodic handlers; returns how many handler calls ran. `read` False:
+        the caller knows nothing was appended to a topic this node reads since its last step (the lockstep
+        runner's wake-up index), so the bus is not asked."""
         n = await self._take_initial() if self._initial else 0
-        if self._reactives:
+        if read and self._reactives:
             envs = await self.bus.read(self._since)      # read before _dispatch moves the positions on
             if envs:
                 n += await self._dispatch(envs)

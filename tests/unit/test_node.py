@@ -161,3 +161,72 @@ async def test_real_time_start_stop(transport, request):
     assert node.seen == [11] and len(node.ticks) >= 3
     assert not node.running and not node.healthy
     await bus.close()
+
+
+class _CancelAsLostConnection:
+    """A Redis client that does what redis-py does with a cancel landing mid-command: `raise_error` turns it
+    into a ConnectionError ("Connection closed by server"); otherwise it retries the command, which succeeds
+    (the cancel is gone, the task's cancelling() stays set)."""
+
+    def __init__(self, raise_error: bool) -> None:
+        self.raise_error = raise_error
+        self.calls = 0
+
+    async def xadd(self, *a, **kw):
+        import redis.asyncio as aioredis
+
+        self.calls += 1
+        try:
+            await asyncio.sleep(0.01)
+        except asyncio.CancelledError:
+            if self.raise_error:
+                raise aioredis.ConnectionError("Connection closed by server.") from None
+        return b"1-0"
+
+    async def aclose(self) -> None:
+        return None
+
+
+class Ticker(Node):
+    name = "ticker"
+
+    @periodic(0.001)
+    async def tick(self):
+        await self.publish("base.cmd", VelocityCommand(t=self.clock.now(), v=0.1, w=0.0))
+
+
+@pytest.mark.parametrize("raise_error", [True, False], ids=["as-connection-error", "retried"])
+async def test_stop_is_prompt_when_the_client_swallows_the_cancel(raise_error):
+    # issue 18: four contract teardowns took exactly stop's 5 s timeout, and one hung 11 min with a task still
+    # publishing after stop; each round of this failed at 5 s on the old code
+    client = _CancelAsLostConnection(raise_error)
+    node = Ticker(RedisBus("redis://stub", client=client), WallClock())
+    await node.start()
+    while client.calls < 3:
+        await asyncio.sleep(0.005)
+    tasks = list(node._tasks)
+    loop = asyncio.get_running_loop()
+    t0 = loop.time()
+    await node.stop()
+    assert loop.time() - t0 < 0.4
+    assert all(t.done() for t in tasks)
+    calls = client.calls
+    await asyncio.sleep(0.05)
+    assert client.calls == calls                    # nothing goes on publishing after stop
+    assert node.stats["tick"].errors == 0           # the cancel is not a handler failure
+
+
+async def test_stop_on_real_redis_is_prompt(redis_url):
+    # the same on a real Redis (redis-py's own behaviour): a node publishing at 500 Hz stopped at odd moments
+    loop = asyncio.get_running_loop()
+    for i in range(8):
+        bus = RedisBus(redis_url)
+        node = Echo(bus, WallClock())
+        node.tick_period = 0.002
+        node.read_block = 0.05
+        await node.start()
+        await asyncio.sleep(0.03 + 0.011 * i)
+        t0 = loop.time()
+        await node.stop()
+        assert loop.time() - t0 < 1.0, f"round {i}"
+        await bus.close()
