@@ -68,6 +68,7 @@ class Lockstep:
         self._always: set[int] = set()
         self._fresh: set[int] = set()
         self._due: list[float] = []
+        self._plain: list[bool] = []
 
     @classmethod
     def from_deployment(cls, deployment: Deployment | None = None, overrides: dict[str, Any] | None = None,
@@ -120,6 +121,8 @@ class Lockstep:
         # value is kept and refreshed after each of its steps; a node with its own next_due (the router,
         # whose link an operator may cut at any time) is asked every time.
         self._fresh = {i for i, n in enumerate(self.nodes) if type(n).next_due is not Node.next_due}
+        # plain nodes read only their own reactive topics on their own bus: the index knows when they have news
+        self._plain = [type(n).step is Node.step and getattr(n, "lockstep_watch", None) is None for n in self.nodes]
         self._due = [n.next_due() for n in self.nodes]
         every = {id(b): b for b in self.buses.values()}
         for node in self.nodes:                 # a hand-made Lockstep may hold nodes on buses it was not given
@@ -199,23 +202,26 @@ class Lockstep:
     async def _settle(self, now: float, timing: bool, t_last: float) -> int:
         total = 0
         dirty, due, fresh, always = self._dirty, self._due, self._fresh, self._always
+        nodes, plain, poll_all = self.nodes, self._plain, self.poll_all
+        wall_in = self.wall_in
         for _ in range(self.max_rounds):
             n = 0
-            for i, node in enumerate(self.nodes):
+            for i, node in enumerate(nodes):
                 # a node is stepped when something was appended to a topic it reads or a handler of it is due
                 # (and once at the start): the results of stepping all, without the polling
-                if not (i in dirty or (node.next_due() if i in fresh else due[i]) <= now or i in always
-                        or self.poll_all):
+                woken = i in dirty
+                if not (woken or (node.next_due() if i in fresh else due[i]) <= now or i in always or poll_all):
                     continue
-                dirty.discard(i)
+                if woken:
+                    dirty.discard(i)
                 self.steps += 1
+                # a plain node woken only by its clock has nothing to read: the bus is not asked
+                k = await (node.step(woken or poll_all or i in always) if plain[i] else node.step())
+                n += k
                 if timing:
-                    n += await node.step()
                     t = time.perf_counter()
-                    self.wall_in[node.name] = self.wall_in.get(node.name, 0.0) + t - t_last
+                    wall_in[node.name] = wall_in.get(node.name, 0.0) + t - t_last
                     t_last = t
-                else:
-                    n += await node.step()
                 if i not in fresh:
                     due[i] = node.next_due()
             total += n

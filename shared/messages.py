@@ -43,8 +43,9 @@ class _NDArray:
     def __get_pydantic_core_schema__(self, source: Any, handler: GetCoreSchemaHandler):
         return core_schema.no_info_plain_validator_function(
             self._validate,
-            serialization=core_schema.plain_serializer_function_ser_schema(
-                lambda a, info: a.tolist() if info.mode == "json" else a, info_arg=True),
+            # JSON only: in python mode (the bus codec's model_dump) the array passes through untouched,
+            # without a Python call per array field
+            serialization=core_schema.plain_serializer_function_ser_schema(lambda a: a.tolist(), when_used="json"),
         )
 
     def __get_pydantic_json_schema__(self, schema: Any, handler: GetJsonSchemaHandler) -> dict:
@@ -293,6 +294,7 @@ class PlanPath(Message):
     map_t: float | None = None     # t of the last map.update applied
     sweeps: int = 0                # value iteration sweeps since the goals were set
     detour: bool = False           # the last path ahead of the robot now crosses impassable cells: a global detour
+    goal_blocked: bool = False     # the goal's cell is occupied on the map (people?): the path ends beside it
 
 
 class PlanGoal(Message):
@@ -363,17 +365,20 @@ class RequestItem(BaseModel):
 
 
 class TourRequest(Message):
-    """tasks.request (work topic, consumer group): add a visitor's request, cancel one, or start a tour.
+    """tasks.request (work topic, consumer group): add a visitor's request, cancel one, start a tour, or the
+    operator's pause and resume.
 
     `kind` "add": `items` are queued for `user`; "cancel": the request `request_id` is withdrawn;
-    "tour": the museum-file tour `tour` is started for visitors on board (§5.1)."""
-    kind: Literal["add", "cancel", "tour"] = "add"
+    "tour": the museum-file tour `tour` is started for visitors on board (§5.1); "pause": the queue is kept
+    and new requests are refused with `reason` (a battery change, §6); "resume": the kept queue is served."""
+    kind: Literal["add", "cancel", "tour", "pause", "resume"] = "add"
     request_id: str = Field(min_length=1, max_length=64)
     user: str = Field("", max_length=40)
     items: list[RequestItem] = Field(default_factory=list, max_length=49)
     tour: str = Field("", max_length=40)
     origin: Literal["web", "onboard", "operator", "demo"] = "web"
     idempotency_key: str = Field("", max_length=128)
+    reason: str = Field("", max_length=80)          # "pause": why (shown to the visitors refused)
 
 
 class ScheduledItem(BaseModel):
@@ -401,6 +406,7 @@ class TasksState(Message):
     speed_mode: str = ""            # guide | web
     event: Literal["", "arrived", "left", "skipped", "done"] = ""   # set once, on the change it names
     reason: str = ""                # why paused / skipped, in words
+    out_of_service: str = ""        # the operator's pause (a battery change, §6): why new requests are refused
 
 
 class DistanceQuery(Message):
@@ -414,6 +420,7 @@ class DistanceReply(Message):
     query_id: str
     matrix: F64_2D
     error: str = ""                 # non-empty: the query failed, matrix is empty
+    blocked: list[bool] = []        # per pose: occupied on the map (not the static map), costs via the cells beside it
 
 
 # --- on-board interaction (§5.1; buttons, sound, showpic, pantilt) ----------------------------------

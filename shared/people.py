@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from shared.people_kernels import people_parts
+
 _ADD = np.add.reduce
 
 @dataclass(frozen=True)
@@ -77,10 +79,30 @@ def people_from_endpoints(xy: np.ndarray, sensor: tuple[float, float], params: P
     """People (M, 2) from unexpected endpoints (N, 2, scan order, world frame) seen from `sensor`: each group
     of at least min_points and at most max_width across, its centre body_radius behind the seen surface.
     with_size: also each one's fitted radius (M,), NaN with fewer than size_points endpoints."""
-    p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    p = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
     labels = cluster_endpoints(p, params.gap)
     if not len(labels):
         return (np.zeros((0, 2)), np.zeros(0)) if with_size else np.zeros((0, 2))
+    # groups in label order, each split where consecutive points jump most, every part's mean: one numba pass
+    q, means, starts, ends, ok = people_parts(p, labels, int(params.min_points), float(params.max_width),
+                                              float(params.person_width))
+    if not ok:       # a width too near its limit to be sure libm's hypot decides as Python's would
+        return _people_numpy(p, labels, sensor, params, with_size)
+    sx, sy = (float(v) for v in sensor)
+    out, size = [], []
+    for (cx, cy), a, b in zip(means.tolist(), starts.tolist(), ends.tolist(), strict=True):
+        dx, dy = cx - sx, cy - sy
+        n = math.hypot(dx, dy)
+        out.append((cx + (dx / n) * params.body_radius, cy + (dy / n) * params.body_radius) if n > 1e-9
+                   else (cx, cy))
+        size.append(fit_radius(q[a:b]) if b - a >= params.size_points else math.nan)
+    people = np.asarray(out, dtype=np.float64).reshape(-1, 2)
+    return (people, np.asarray(size, dtype=np.float64)) if with_size else people
+
+
+def _people_numpy(p: np.ndarray, labels: np.ndarray, sensor: tuple[float, float], params: PeopleParams,
+                  with_size: bool) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """people_from_endpoints in numpy, group by group (what the numba pass does, with Python's hypot)."""
     order = np.argsort(labels, kind="stable")       # each group's points in scan order: p[labels == k]
     ends = np.flatnonzero(np.diff(labels[order])) + 1
     sx, sy = (float(v) for v in sensor)
@@ -143,6 +165,39 @@ def match_nearest(pred: np.ndarray, det: np.ndarray, gate: np.ndarray | float) -
             if not left:
                 break
     return out
+
+
+def split_labels(xy: np.ndarray, labels: np.ndarray, width: float) -> np.ndarray:
+    """Labels (N,) of cluster_endpoints with every group wider than one person split as split_people splits
+    it (people standing side by side, or one walking past another, are two groups, not one whose centre
+    jumps between them); each part keeps its points' scan order; the labels are renumbered 0..M-1."""
+    p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    lab = np.asarray(labels, dtype=np.int64).ravel()
+    if len(lab) < 4:
+        return lab.copy()
+    out = lab.copy()
+    nxt = int(lab.max()) + 1
+    # groups are runs in scan order (the wrapped one excepted): only those wider than a person are looked at
+    start = np.flatnonzero(np.r_[True, lab[1:] != lab[:-1]])
+    end = np.r_[start[1:], len(lab)] - 1
+    wide = np.hypot(p[end, 0] - p[start, 0], p[end, 1] - p[start, 1]) > width
+    wrapped = lab[-1] == lab[0] and len(start) > 1
+    for k in np.unique(np.r_[lab[start[wide]], [lab[0]] if wrapped else []]).astype(np.int64).tolist():
+        idx = np.flatnonzero(lab == k)
+        if len(idx) < 4:
+            continue
+        cut = np.flatnonzero(np.diff(idx) > 1)
+        if len(cut):                        # the group the scan's wrap joined: its tail comes first
+            idx = np.roll(idx, -(int(cut[0]) + 1))
+        parts = split_people(p[idx], width)
+        if len(parts) < 2:
+            continue
+        start = len(parts[0])
+        for part in parts[1:]:
+            out[idx[start:start + len(part)]] = nxt
+            nxt += 1
+            start += len(part)
+    return np.unique(out, return_inverse=True)[1].astype(np.int64) if nxt > int(lab.max()) + 1 else out
 
 
 @dataclass

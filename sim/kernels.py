@@ -458,3 +458,24 @@ def ring_echoes(x, y, theta, rim_radius, mount_angles, cone, n_sub, min_range, m
         if shortest < np.inf:
             out[k] = min(max_range, max(min_range, shortest))
     return out
+
+
+@njit(cache=True)
+def laser_noise(r, gauss, u_drop, u_short, u_where, sigma_fixed, sigma_rel, dropout_prob, short_prob, min_range,
+                max_range):
+    """Noisy laser ranges from the true ones r and the scan's variates (sensors.Laser.add_noise): Gaussian
+    noise on returns (sigma_fixed + sigma_rel r), a return dropped to max_range where u_drop < dropout_prob,
+    a spurious short reading between min_range and the reading where u_short < short_prob; clipped to
+    [min_range, max_range]. Element by element the arithmetic of the array form, so the same values."""
+    n = r.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        ri = r[i]
+        hit = ri < max_range
+        o = ri + gauss[i] * (sigma_fixed + sigma_rel * ri) if hit else max_range
+        if hit and u_drop[i] < dropout_prob:
+            o = max_range
+        if u_short[i] < short_prob:
+            o = min_range + u_where[i] * (min(ri, o) - min_range)
+        out[i] = min(max(o, min_range), max_range)
+    return out

@@ -64,7 +64,7 @@ class SimSettings(Settings):
 
 SETTINGS = SimSettings
 CAMERA_STREAM_LEN = 40          # frames kept on the bus (each some 10 kB)
-MOTOR_TIMEOUT_S = 1.0           # the firmware stops the motors without a set-point for this long (base: 0.5 s)
+MOTOR_TIMEOUT_S = 0.5           # the firmware stops the motors without a set-point for this long (as base: 0.5 s)
 
 
 def validate_mix(mix: dict[str, float]) -> dict[str, float]:
@@ -89,6 +89,8 @@ class SimNode(HmiHardware, Node):
         if s.start is not None:
             self.world.kidnap(*s.start)
         self.segs, self.seg_cls = static_segments(self.museum)
+        self.segs.setflags(write=False)          # fixed: the sensors check them once (sim.sensors._StaticCheck)
+        self.seg_cls.setflags(write=False)
         self.laser = Laser(self.robot.laser)
         self.sonar = Sonar(self.robot.sonar, self.robot.radius)
         self.ir = Infrared(self.robot.infrared, self.robot.radius)
@@ -165,12 +167,14 @@ class SimNode(HmiHardware, Node):
             trans, rot = self.world.encoder_ticks()
             await self.publish("hw.encoders", EncoderTicks(t=now, trans_ticks=int(trans), rot_ticks=int(rot)))
         pressed = np.asarray(self.world.bumpers(), dtype=bool)
-        if "bumpers" in due or (pressed != self._bumpers).any():
+        if "bumpers" in due or pressed.tobytes() != self._bumpers.tobytes():
             self._bumpers = pressed.copy()
             await self.publish("hw.bumpers", RawBumpers(t=now, pressed=pressed))
         if {"laser", "sonar", "ir"} & set(due):
             pose = self.world.pose()
-            circles, circ_cls = self.world.geometry()[:2]
+            circles, circ_cls = (a.copy() for a in self.world.geometry()[:2])
+            circles.setflags(write=False)        # this instant's, read by every sensor: checked once (sim.sensors)
+            circ_cls.setflags(write=False)
             if "laser" in due:
                 front, rear = self.laser.scan(pose, self.segs, self.seg_cls, circles, circ_cls, self.rng_laser)
                 step = math.pi / self.robot.laser.beams_per_device

@@ -93,6 +93,33 @@ def _as_circles(circles: np.ndarray, circ_cls: np.ndarray) -> tuple[np.ndarray, 
     return k, _as_classes(circ_cls, k.shape[0], "circles")
 
 
+class _Checked:
+    """One pair of arrays validated by `check`, reused while a caller passes the same read-only arrays again
+    (they cannot have changed; anything else is checked anew): the sim node's static segments, and each
+    tick's dynamic circles, which three sensors read."""
+
+    def __init__(self, check) -> None:
+        self._check = check
+        self._key: tuple | None = None
+        self._checked: tuple[np.ndarray, np.ndarray] | None = None
+
+    def same(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Whether these are the read-only arrays checked last."""
+        key = self._key
+        return (key is not None and key[0] is a and key[1] is b and isinstance(a, np.ndarray)
+                and isinstance(b, np.ndarray) and not a.flags.writeable and not b.flags.writeable)
+
+    def __call__(self, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.same(a, b):
+            return self._checked
+        self._checked = self._check(a, b)
+        self._key = (a, b)
+        return self._checked
+
+
+_CIRCLES = _Checked(lambda k, c: _as_circles(k, c))
+
+
 def _as_pose(pose: Pose) -> tuple[float, float, float]:
     x, y, theta = (float(v) for v in pose)
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(theta)):
@@ -171,21 +198,24 @@ class Laser:
         self.grid_cell = grid_cell
         self._angles = spec.angles()
         self._grid: SegmentGrid | None = None
+        self._static = _Checked(_as_segments)
         self.max_mm = int(round(spec.max_range * 1000.0))
 
     def true_ranges(self, pose: Pose, segs: np.ndarray, seg_cls: np.ndarray, circles: np.ndarray,
                     circ_cls: np.ndarray) -> np.ndarray:
         """Noise-free ranges (360,) in spec.angles() order, max_range where nothing is hit."""
         x, y, theta = _as_pose(pose)
-        k, kc = _as_circles(circles, circ_cls)
+        k, kc = _CIRCLES(circles, circ_cls)
         world = normalize_angle(theta + self._angles)
         if self.use_grid:
-            # The static geometry rarely changes: rebuild the grid only when it does.
-            if self._grid is None or not self._grid.matches(segs, seg_cls):
+            # The static geometry rarely changes: rebuild the grid only when it does (the same read-only
+            # arrays as last time have not).
+            if self._grid is None or not (self._static.same(segs, seg_cls) or self._grid.matches(segs, seg_cls)):
                 self._grid = SegmentGrid.build(segs, seg_cls, self.grid_cell)
+                self._static(segs, seg_cls)
             r, _, _ = self._grid.cast(x, y, world, self.spec.max_range, k, kc, LASER_MASK)
         else:
-            s, sc = _as_segments(segs, seg_cls)
+            s, sc = self._static(segs, seg_cls)
             r, _, _ = kernels.cast_rays(x, y, world, self.spec.max_range, s, sc, k, kc, LASER_MASK)
         return r
 
@@ -198,12 +228,9 @@ class Laser:
         u_drop = rng.random(n)
         u_short = rng.random(n)
         u_where = rng.random(n)
-        hit = r < sp.max_range
-        out = np.where(hit, r + gauss * (sp.sigma_fixed + sp.sigma_rel * r), sp.max_range)
-        out = np.where(hit & (u_drop < sp.dropout_prob), sp.max_range, out)
-        short = u_short < sp.short_prob
-        out = np.where(short, sp.min_range + u_where * (np.minimum(r, out) - sp.min_range), out)
-        return np.clip(out, sp.min_range, sp.max_range)
+        return kernels.laser_noise(np.ascontiguousarray(r, dtype=np.float64), gauss, u_drop, u_short, u_where,
+                                   sp.sigma_fixed, sp.sigma_rel, sp.dropout_prob, sp.short_prob, sp.min_range,
+                                   sp.max_range)
 
     def scan(self, pose: Pose, segs: np.ndarray, seg_cls: np.ndarray, circles: np.ndarray,
              circ_cls: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -228,13 +255,14 @@ class Sonar:
         lim[GLASS] = spec.glass_max_incidence
         lim[PLATE] = -1.0     # never echoes (and is masked out anyway)
         self._max_incidence = lim
+        self._static = _Checked(_as_segments)
 
     def true_ranges(self, pose: Pose, segs: np.ndarray, seg_cls: np.ndarray, circles: np.ndarray,
                     circ_cls: np.ndarray) -> np.ndarray:
         """Noise-free readings (count,) from each transducer, max_range where nothing echoes."""
         x, y, theta = _as_pose(pose)
-        s, sc = _as_segments(segs, seg_cls)
-        k, kc = _as_circles(circles, circ_cls)
+        s, sc = self._static(segs, seg_cls)
+        k, kc = _CIRCLES(circles, circ_cls)
         sp = self.spec
         return kernels.ring_echoes(x, y, theta, self.robot_radius, self._angles, sp.cone, self.n_sub,
                                    sp.min_range, sp.max_range, self._max_incidence, s, sc, k, kc,
@@ -260,13 +288,14 @@ class Infrared:
         self._angles = spec.angles()
         # Diffuse reflection: any incidence returns light.
         self._max_incidence = np.full(N_CLASSES, np.inf)
+        self._static = _Checked(_as_segments)
 
     def true_ranges(self, pose: Pose, segs: np.ndarray, seg_cls: np.ndarray, circles: np.ndarray,
                     circ_cls: np.ndarray) -> np.ndarray:
         """Noise-free readings (count,) from each sensor, max_range where nothing is close."""
         x, y, theta = _as_pose(pose)
-        s, sc = _as_segments(segs, seg_cls)
-        k, kc = _as_circles(circles, circ_cls)
+        s, sc = self._static(segs, seg_cls)
+        k, kc = _CIRCLES(circles, circ_cls)
         return kernels.ring_echoes(x, y, theta, self.robot_radius, self._angles, 0.0, 1, 0.0,
                                    self.spec.max_range, self._max_incidence, s, sc, k, kc, IR_MASK)
 

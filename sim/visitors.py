@@ -179,6 +179,8 @@ class Crowd:
         n = len(beh)
         self.n = n
         self.behaviour = beh
+        self._seekers = bool((beh != WANDER).any())     # anyone who walks toward the robot (its flow field)
+        self._names: tuple[str, ...] | None = None       # behaviour_names, made at the first call
         self.radius = rng.uniform(*p.radius, n)
         self.mass = rng.uniform(*p.mass, n)
         pref = rng.uniform(*p.speed, n)
@@ -247,7 +249,10 @@ class Crowd:
 
     def behaviour_names(self) -> list[str]:
         """Each visitor's behaviour by name, in visitor order."""
-        return [BEHAVIOURS[b] for b in self.behaviour]
+        names = self._names
+        if names is None or len(names) != len(self.behaviour):
+            names = self._names = tuple(BEHAVIOURS[b] for b in self.behaviour)     # fixed per crowd
+        return list(names)
 
     # ---------------------------------------------------------------------------------------------
     def steer(self, t: float, pos: np.ndarray, robot: tuple[float, float, float, float, float],
@@ -265,7 +270,7 @@ class Crowd:
         self._update_wall(rx, ry, rth)
         hx, hy, has_h = self._hazard_near(rx, ry)
         rob_ok = self._update_robot_field(t, rx, ry)
-        _steer(pos, self.radius, self.vmax, self.behaviour, self.phase, self.target, self.timer,
+        pending = _steer(pos, self.radius, self.vmax, self.behaviour, self.phase, self.target, self.timer,
                self.pa, self.pb, rx, ry, rth, rvx, rvy, robot_radius, hx, hy, has_h,
                self._wall_anchor[0], self._wall_anchor[1], self._wall_anchor[2],
                self.fields.dist, self.fields.flow, self._robot_dist, self._robot_flow, rob_ok,
@@ -274,7 +279,7 @@ class Crowd:
         if self.params.horn_heed > 0:
             self._make_room(t, pos)
         actions: list[Action] = []
-        if self.events.any():
+        if pending:
             actions = self._handle_events(t, pos, stools, carrier)
         return actions
 
@@ -333,7 +338,7 @@ class Crowd:
 
     def _update_robot_field(self, t: float, rx: float, ry: float, force: bool = False) -> bool:
         """Refresh the flow field toward the robot once it moved > 0.75 m (or 2 s passed); False if unused."""
-        if not (self.behaviour != WANDER).any():
+        if not self._seekers:
             return False
         at = self._robot_field_at
         if force or at is None or math.hypot(rx - at[0], ry - at[1]) > 0.75 or (
@@ -464,7 +469,8 @@ def _pass_robot(gx, gy, qx, qy, rvx, rvy, need):
 def _steer(pos, radius, vmax, beh, phase, target, timer, pa, pb, rx, ry, rth, rvx, rvy, rr,
            hx, hy, has_h, ax, ay, ath, ex_dist, ex_flow, rob_dist, rob_flow, rob_ok,
            clear, grad, gp, stools, carrier, stool_r, push, t, out, events):
-    """Desired velocity of every visitor: goal term + separation + wall and robot avoidance."""
+    """Desired velocity of every visitor: goal term + separation + wall and robot avoidance; returns how many
+    visitors have an event waiting (events != EV_NONE)."""
     n = pos.shape[0]
     ch, sh = math.cos(rth), math.sin(rth)
     ach, ash = math.cos(ath), math.sin(ath)
@@ -566,12 +572,15 @@ def _steer(pos, radius, vmax, beh, phase, target, timer, pa, pb, rx, ry, rth, rv
                             gy = tany * vmax[i] + qy / ql * radial * K_ARRIVE
         # Personal space from other visitors and from stools on the floor.
         sx, sy = 0.0, 0.0
+        # (the squared distance first: hypot only for the few within reach, the same sums)
         for j in range(n):
             if j == i:
                 continue
             dx, dy = px - pos[j, 0], py - pos[j, 1]
-            d = math.hypot(dx, dy)
             lim = radius[i] + radius[j] + SEPARATION_GAP
+            if dx * dx + dy * dy > lim * lim * (1.0 + 1e-9):
+                continue
+            d = math.hypot(dx, dy)
             if 1e-9 < d < lim:
                 sx += dx / d * (lim - d)
                 sy += dy / d * (lim - d)
@@ -579,8 +588,10 @@ def _steer(pos, radius, vmax, beh, phase, target, timer, pa, pb, rx, ry, rth, rv
             if carrier[j] >= 0:
                 continue
             dx, dy = px - stools[j, 0], py - stools[j, 1]
-            d = math.hypot(dx, dy)
             lim = radius[i] + stool_r + SEPARATION_GAP
+            if dx * dx + dy * dy > lim * lim * (1.0 + 1e-9):
+                continue
+            d = math.hypot(dx, dy)
             if 1e-9 < d < lim:
                 sx += dx / d * (lim - d)
                 sy += dy / d * (lim - d)
@@ -604,3 +615,8 @@ def _steer(pos, radius, vmax, beh, phase, target, timer, pa, pb, rx, ry, rth, rv
             gx, gy = gx * vmax[i] / sp, gy * vmax[i] / sp
         out[i, 0] = gx
         out[i, 1] = gy
+    pending = 0
+    for i in range(n):
+        if events[i] != EV_NONE:
+            pending += 1
+    return pending

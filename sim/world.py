@@ -110,6 +110,7 @@ class World:
         self._odo_rng, self._crowd_seed_rng = root.spawn(2)
         self.t = 0.0
         self._t_contact = 0.0
+        self._touching = 0                  # the robot's arbiters: begun and not yet separated (bumpers)
         self.contacts: list[dict[str, Any]] = []
         self.all_contacts: list[dict[str, Any]] = []
         self.hazards: list[dict[str, Any]] = []
@@ -213,7 +214,8 @@ class World:
         self._robot, self._robot_shape = body, shape
         self._moment = body.moment
         for kind, ct in _CT.items():
-            self._space.on_collision(_CT_ROBOT, ct, begin=self._on_robot_contact, data=kind)
+            self._space.on_collision(_CT_ROBOT, ct, begin=self._on_robot_contact, separate=self._on_robot_separate,
+                                     data=kind)
 
     def _build_stools(self) -> None:
         self._stool_bodies: list[pymunk.Body] = []
@@ -233,6 +235,7 @@ class World:
             self._stool_bodies.append(body)
             self._stool_shapes.append(shape)
         self._carrier = np.full(len(self._stool_bodies), -1, dtype=np.int64)
+        self._n_carried = 0                # stools with a carrier (_carrier >= 0), counted where it changes
 
     def _index_bodies(self) -> None:
         """Map our bodies to pymunk's native iteration order, used by the batch get/set calls."""
@@ -244,11 +247,17 @@ class World:
         self._i_robot = where[self._robot.id]
         self._i_stools = np.array([where[b.id] for b in self._stool_bodies], dtype=np.int64)
         self._i_vis = np.array([where[b.id] for b in self._vis_bodies], dtype=np.int64)
-        self._state_buf = pb.Buffer()
         self._force = np.zeros(self._n_bodies * _F)
         self._force_buf = pb.Buffer()
         self._force_buf.set_float_buf(self._force)
-        self._state = np.zeros((self._n_bodies, _S))
+        # The state records are written straight into self._state: its storage is the buffer's array, with a
+        # spare record so that the buffer never needs to grow (it must not: numpy owns the memory).
+        self._state_store = np.zeros((self._n_bodies + 1, _S))
+        self._state = self._state_store[:self._n_bodies]
+        self._state_buf = pb.Buffer()
+        self._state_buf.set_float_buf(self._state_store.reshape(-1))
+        self._get_state = _BatchCall(self._space, _STATE_FIELDS, self._state_buf, "pmSpaceBodyGetIteratorFuncBatched")
+        self._set_force = _BatchCall(self._space, _FORCE_FIELDS, self._force_buf, "pmSpaceBodySetIteratorFuncBatched")
         self._read_state()
         n, s = len(self._vis_bodies), len(self._stool_bodies)
         self._circles = np.zeros((n + s, 3))
@@ -258,9 +267,8 @@ class World:
         self._circle_ids = np.concatenate([np.arange(n), np.arange(s)]).astype(np.int32)
 
     def _read_state(self) -> None:
-        self._state_buf.clear()
-        pb.get_space_bodies(self._space, _STATE_FIELDS, self._state_buf)
-        self._state[:] = np.frombuffer(self._state_buf.float_buf(), dtype=np.float64).reshape(-1, _S)
+        """Every body's record into self._state (pymunk.batch.get_space_bodies, in place)."""
+        self._get_state.get()
 
     # ---------------------------------------------------------------------------------------------
     # Commands
@@ -296,10 +304,10 @@ class World:
                     p.acc_trans, p.acc_rot, LATERAL_GRIP * p.acc_trans, h, self._i_vis, crowd.v_des,
                     crowd.mass, vp.max_acc, vp.tau, self._i_stools, STOOL_MASS, STOOL_FRICTION_ACC,
                     self._carrier, self._force)
-            pb.set_space_bodies(self._space, _FORCE_FIELDS, self._force_buf)
+            self._set_force.set()
             self._space.step(h)
             self._read_state()
-        if (self._carrier >= 0).any():
+        if self._n_carried:
             self._carry_stools()
         self.t += dt
         self._update_odometry()
@@ -384,8 +392,13 @@ class World:
     # ---------------------------------------------------------------------------------------------
     # Contacts and bumpers
     # ---------------------------------------------------------------------------------------------
+    def _on_robot_separate(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
+        """pymunk separate callback: one contact of the robot fewer (see bumpers)."""
+        self._touching -= 1
+
     def _on_robot_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: Any) -> None:
         """pymunk begin callback: record the robot's new contact once, with its impact speed."""
+        self._touching += 1
         a, b = arbiter.shapes
         robot_shape, other = (a, b) if a is self._robot_shape else (b, a)
         kind, ident = self._labels.get(other, (int(data), "?"))
@@ -424,6 +437,8 @@ class World:
         """Which tactile segments touch something now (segment k centred at k * 360° / count, robot frame)."""
         count = self.profile.bumpers.count
         out = np.zeros(count, dtype=bool)
+        if self._touching <= 0:      # no arbiter began without separating: the robot's list is empty
+            return out
         body = self._robot
         r = self._state[self._i_robot]          # the body's position and angle as the last step left them
         x, y, th = float(r[1]), float(r[2]), float(r[0])
@@ -612,6 +627,7 @@ class World:
         c = int(self._carrier[s])
         if c >= 0:
             self.crowd.carry[c] = -1
+            self._n_carried -= 1
         self._carrier[s] = -1
         body = self._stool_bodies[s]
         body.position = (float(x), float(y))
@@ -624,6 +640,7 @@ class World:
         for a in actions:
             if a.kind == "pick" and self._carrier[a.stool] < 0 and self.crowd.carry[a.visitor] < 0:
                 self._carrier[a.stool] = a.visitor
+                self._n_carried += 1
                 self.crowd.carry[a.visitor] = a.stool
                 self._stool_shapes[a.stool].filter = _NO_COLLISION
                 pos = self._vis_bodies[a.visitor].position
@@ -660,6 +677,36 @@ class World:
                 "x": cx, "y": cy, "exhibit": self.crowd.fields.ids[a.exhibit] if a.exhibit >= 0 else None})
             return True
         return False
+
+
+class _BatchCall:
+    """pymunk.batch.get_space_bodies / set_space_bodies for one space, fields and buffer, prepared once: each
+    call of those allocates its C arguments anew, which cost as much as the physics of a substep. The same
+    C iterator runs over the same records (pymunk.batch's own, of the pinned pymunk version)."""
+
+    def __init__(self, space: pymunk.Space, fields: pb.BodyFields, buffer: pb.Buffer, iterator: str) -> None:
+        from pymunk._chipmunk import ffi, lib
+
+        self._lib, self._space, self._buffer = lib, space._space, buffer
+        self._data = ffi.new("pmBatchedData *")
+        self._data.fields = fields.value
+        self._data.floatArray = buffer._float_arr
+        self._data.intArray = buffer._int_arr
+        self._iterator = ffi.addressof(lib, iterator)
+
+    def get(self) -> None:
+        """Append every body's record to the buffer, from its start (the buffer is cleared first)."""
+        self._buffer._float_arr.num = 0
+        self._buffer._int_arr.num = 0
+        self._lib.cpSpaceEachBody(self._space, self._iterator, self._data)
+
+    def set(self) -> None:
+        """Apply the buffer's records to the bodies (native order)."""
+        arr = self._buffer._float_arr
+        num = arr.num
+        arr.num = 0
+        self._lib.cpSpaceEachBody(self._space, self._iterator, self._data)
+        arr.num = num
 
 
 # --------------------------------------------------------------------------------------------------

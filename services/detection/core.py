@@ -55,8 +55,11 @@ class ClearanceLookup:
         iy = np.rint((pts[:, 1] - self.y0) / self.h).astype(np.int64)
         inside = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
         ixc, iyc = np.clip(ix, 0, self.nx - 1), np.clip(iy, 0, self.ny - 1)
-        need = np.unique(np.column_stack([iyc[inside] // self.tile, ixc[inside] // self.tile]), axis=0)
-        if len(need):
+        ty, tx = iyc[inside] // self.tile, ixc[inside] // self.tile
+        if not self.done[ty, tx].all():     # tiles not known yet, once each in (row, column) order
+            ntx = self.done.shape[1]
+            key = np.unique(ty * ntx + tx)
+            need = np.column_stack([key // ntx, key % ntx])
             self._fill(need[~self.done[need[:, 0], need[:, 1]]])
         r = np.hypot(pts[:, 0] - (self.x0 + ixc * self.h), pts[:, 1] - (self.y0 + iyc * self.h))
         cq = self.c[iyc, ixc]

@@ -141,10 +141,9 @@ class OccupancyGrid:
     # --- changing environments -----------------------------------------------------------------
     def decay(self, dt: float) -> None:
         """Cells not observed since the last call relax toward their prior: l <- l0 + (l - l0) exp(-dt / tau)."""
-        if dt > 0:
-            f = np.float32(math.exp(-dt / self.params.decay_tau))
-            stale = ~self.touched
-            self.logodds[stale] = self.target[stale] + (self.logodds[stale] - self.target[stale]) * f
+        if dt > 0:      # l0 + (l - l0) f in float32 where not touched, in one pass (kernels.decay_toward)
+            kernels.decay_toward(self.logodds, self.target, self.touched,
+                                 self.logodds.dtype.type(math.exp(-dt / self.params.decay_tau)))
         self.touched[:] = False
 
 
@@ -222,6 +221,20 @@ def unexplained_readings(explains: np.ndarray, grid: GridSpec, pose: tuple[float
     return echo & ~hit.any(axis=1)
 
 
+def arcs_on_laser(lo: np.ndarray, l_occ: np.floating, grid: GridSpec, pose: tuple[float, float, float],
+                  angles: np.ndarray, ranges: np.ndarray, range_max: float, half_cone: float, rays: int,
+                  rim: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per reading, whether its echo's arc lies on the laser's obstacles (lo > l_occ) and on what may be a
+    person (0 < lo <= l_occ), each mask grown by one cell: exactly ~unexplained_readings(dilate(mask, 1),
+    ...) for the two masks (non-echoes: True), in one pass over the arcs instead of two over the grid."""
+    x, y, theta = (float(v) for v in pose)
+    a = np.ascontiguousarray(angles, dtype=np.float64).reshape(-1)
+    r = np.ascontiguousarray(ranges, dtype=np.float64).reshape(-1)
+    offs = np.linspace(-half_cone, half_cone, rays) if rays > 1 else np.zeros(1)
+    return kernels.arcs_on_laser(lo, l_occ, grid.origin_x, grid.origin_y, grid.resolution, x, y, theta, a, r,
+                                 float(range_max), offs, float(rim))
+
+
 @dataclass(frozen=True)
 class LaserRayModel:
     """The hand-made laser model the beam walker applies (cf. interpretation.HandLaserModel)."""
@@ -284,6 +297,11 @@ class Persistence:
     def forget(self, iy: np.ndarray, ix: np.ndarray) -> None:
         """End the runs of cells (iy, ix), where a tracked person moves: people never become obstacles."""
         self.since[iy, ix] = np.nan
+
+    def forget_near(self, xy: np.ndarray, radius: float, grid: GridSpec) -> None:
+        """End the runs of the cells whose centre lies within radius + half a cell of the points xy (K, 2)."""
+        kernels.forget_discs(self.since, np.ascontiguousarray(xy, dtype=np.float64), float(radius),
+                             grid.origin_x, grid.origin_y, grid.resolution)
 
     def persistent(self, t: float) -> np.ndarray:
         """Cells whose run is at least persist_s long and still going at time t."""

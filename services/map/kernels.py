@@ -268,3 +268,87 @@ def ring_cells(x, y, theta, ranges, gx0, gy0, res, nx, ny, ox, oy, pr, angle0, s
         out_k0[n] = k0
         n += 1
     return out_iy[:n], out_ix[:n], feats[:n], out_k0[:n]
+
+
+@njit(cache=True)
+def arcs_on_laser(lo, l_occ, gx0, gy0, res, x, y, theta, angles, ranges, range_max, offs, rim):
+    """Per sonar reading, whether its echo's arc (the points of `unexplained`) lies on the laser map's
+    obstacles grown by one cell (the 4-neighbourhood: core.dilate(mask, 1)), with mask lo > l_occ (`occ`)
+    and 0 < lo <= l_occ (`person`): ~unexplained(dilate(mask, 1), ...) for both masks in one pass,
+    without growing the whole grid. `l_occ` has lo's dtype (numpy compares a float32 grid in float32)."""
+    ny, nx = lo.shape
+    n = ranges.shape[0]
+    occ = np.ones(n, dtype=np.bool_)
+    person = np.ones(n, dtype=np.bool_)
+    zero = lo.dtype.type(0.0)
+    for i in range(n):
+        r = ranges[i]
+        if not (math.isfinite(r) and r < range_max - 1e-6):
+            continue                       # no echo: explained (True), as ~unexplained says
+        rr = r + rim
+        hit_o = False
+        hit_p = False
+        for j in range(offs.shape[0]):
+            phi = theta + angles[i] + offs[j]
+            px = (x + rr * math.cos(phi) - gx0) / res
+            py = (y + rr * math.sin(phi) - gy0) / res
+            if not (math.isfinite(px) and math.isfinite(py)):
+                hit_o = True
+                hit_p = True
+                break
+            ix = int(math.floor(px))
+            iy = int(math.floor(py))
+            if ix < 0 or iy < 0 or ix >= nx or iy >= ny:
+                hit_o = True
+                hit_p = True
+                break
+            for k in range(5):
+                cx = ix + (0, 1, -1, 0, 0)[k]
+                cy = iy + (0, 0, 0, 1, -1)[k]
+                if cx < 0 or cy < 0 or cx >= nx or cy >= ny:
+                    continue
+                v = lo[cy, cx]
+                if v > l_occ:
+                    hit_o = True
+                elif v > zero:
+                    hit_p = True
+            if hit_o and hit_p:
+                break
+        occ[i] = hit_o
+        person[i] = hit_p
+    return occ, person
+
+
+@njit(cache=True)
+def decay_toward(logodds, target, touched, f):
+    """core.OccupancyGrid.decay in place: l <- l0 + (l - l0) f where not touched (the same float32
+    arithmetic as numpy's); touched cleared."""
+    ny, nx = logodds.shape
+    for iy in range(ny):
+        for ix in range(nx):
+            if touched[iy, ix]:
+                touched[iy, ix] = False
+            else:
+                t = target[iy, ix]
+                logodds[iy, ix] = t + (logodds[iy, ix] - t) * f
+
+
+@njit(cache=True)
+def forget_discs(since, xy, radius, gx0, gy0, res):
+    """The node's on_people for every moving person at once: the runs (`since` = nan) of the cells whose
+    centre lies within radius + res / 2 of a person (xy (K, 2)), the same cells as the numpy form."""
+    ny, nx = since.shape
+    k = int(math.ceil(radius / res))
+    lim = radius + 0.5 * res
+    for j in range(xy.shape[0]):
+        x = xy[j, 0]
+        y = xy[j, 1]
+        cx = int(math.floor((x - gx0) / res))
+        cy = int(math.floor((y - gy0) / res))
+        x0, y0, x1, y1 = max(cx - k, 0), max(cy - k, 0), min(cx + k + 1, nx), min(cy + k + 1, ny)
+        for iy in range(y0, y1):
+            wy = gy0 + (iy + 0.5) * res
+            for ix in range(x0, x1):
+                wx = gx0 + (ix + 0.5) * res
+                if math.hypot(wx - x, wy - y) <= lim:
+                    since[iy, ix] = math.nan

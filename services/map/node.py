@@ -36,6 +36,7 @@ from services.map.core import (
     PoseHistory,
     RingMapper,
     UnknownLayer,
+    arcs_on_laser,
     changed_region,
     dilate,
     integrate_maps,
@@ -262,18 +263,8 @@ class MapNode(Node):
             return
         tr = tr.reshape(-1, 6)
         moving = tr[self.movers.update(msg.t, tr[:, :2], tr[:, 5], ids)]
-        r = self.settings.track_radius
-        g = self.grid
-        k = int(math.ceil(r / g.resolution))
-        for x, y in moving[:, :2]:
-            cx, cy = g.world_to_cell(x, y)
-            x0, y0, x1, y1 = max(cx - k, 0), max(cy - k, 0), min(cx + k + 1, g.nx), min(cy + k + 1, g.ny)
-            if x0 >= x1 or y0 >= y1:
-                continue
-            xs, ys = g.cell_to_world(np.arange(x0, x1)[None, :], np.arange(y0, y1)[:, None])
-            near = np.hypot(xs - x, ys - y) <= r + 0.5 * g.resolution
-            yy, xx = np.nonzero(near)
-            self.persistence.forget(yy + y0, xx + x0)
+        if len(moving):      # the cells within track_radius (+ half a cell) of each mover forget their runs
+            self.persistence.forget_near(moving[:, :2], self.settings.track_radius, self.grid)
         self.tracked_people = len(moving)
 
     @on("laser.scan")
@@ -382,8 +373,11 @@ class MapNode(Node):
         if s.laser_veto and s.use_laser:
             lo = self.laser_grid.logodds
             l_occ = logit(s.laser_veto_occ_p)
-            by_laser = echo & on_arc(dilate(lo > l_occ, 1))
-            by_person = echo & on_arc(dilate((lo > 0.0) & (lo <= l_occ), 1))   # may be a person: capped
+            # on_arc(dilate(lo > l_occ, 1)) and on_arc(dilate((lo > 0) & (lo <= l_occ), 1)) in one pass
+            on_occ, on_person = arcs_on_laser(lo, lo.dtype.type(l_occ), self.grid, pose, msg.angles, msg.ranges,
+                                              msg.range_max, half, 5, ring.rim_radius)
+            by_laser = echo & on_occ
+            by_person = echo & on_person   # may be a person: capped
             if s.cap_unexplained:
                 people = people | by_person
             explained = by_laser | by_person

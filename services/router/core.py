@@ -210,8 +210,21 @@ class RadioLink:
         yield from ((a, b) for a, b in self.commanded)
         yield from ((a, b) for a, b in self._random_outages(t))
 
+    def _no_outages(self) -> bool:
+        """No outage at all, scheduled, commanded or random (the common case: the generators are not worth
+        starting). Commanded outages over a minute before the channel's time and the latest send's start are
+        forgotten: every instant asked about lies after those two."""
+        c = self.commanded
+        if c:
+            old = min(self.t, self.send_start) - 60.0
+            if c[0][1] < old:
+                self.commanded = c = [o for o in c if o[1] >= old]
+        return not c and not self.params.outages and not self.params.outage_rate_per_h > 0
+
     def down_until(self, t: float) -> float | None:
         """If the link is down at t: when it comes back (inf: not known yet); else None."""
+        if self._no_outages():
+            return None
         end, probe = None, t
         while True:                   # back-to-back outages count as one
             hit = max((b for a, b in self._intervals(probe) if a <= probe < b), default=None)
@@ -221,7 +234,7 @@ class RadioLink:
 
     def _cut(self, a: float, b: float) -> bool:
         """Did an outage overlap the sending interval [a, b]?"""
-        return any(s < b and e > a for s, e in self._intervals(a))
+        return False if self._no_outages() else any(s < b and e > a for s, e in self._intervals(a))
 
     def is_up(self, now: float) -> bool:
         return self.down_until(now) is None

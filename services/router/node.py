@@ -104,6 +104,12 @@ class RouterNode(Node):
         self.since: dict[str, dict[str, str]] = {d: {} for d in DIRECTIONS}
         self.delivered: dict[tuple[str, str], tuple[int, int]] = {}     # newest source id on the far side
         self.inflight: set[tuple[str, str, str]] = set()
+        # On an in-memory bus, which topics a direction reads got an entry since its last read (the bus's
+        # listeners tell); None: not known (a Redis bus), every topic is read. _read_all: read every topic next.
+        self._news: dict[str, set[str] | None] = {d: None for d in DIRECTIONS}
+        self._read_all: dict[str, bool] = {d: True for d in DIRECTIONS}
+        self._cmd_news = True
+        self._listen()
         self.outbox: dict[str, deque[Packet]] = {"onboard": deque(), "offboard": deque()}
         self.acks: dict[str, list[tuple[str, str]]] = {"onboard": [], "offboard": []}
         self.rejected: dict[str, int] = {}
@@ -130,6 +136,8 @@ class RouterNode(Node):
         bus = self.buses[side]
         if hasattr(bus, "ping"):
             await bus.ping()
+        for d in self._sources(side):
+            self._read_all[d] = True
         for d in self._sources(side):
             for topic in self.routes.streams(d):
                 if topic not in self.since[d]:
@@ -217,18 +225,55 @@ class RouterNode(Node):
         self.link.offer(d, topic, rid, data, float(t_msg), now)
         return True
 
+    def _listen(self) -> None:
+        """Hear the appends of the topics each direction reads on in-memory source buses (their `listeners`)."""
+        if self.single:
+            return
+        for d in DIRECTIONS:
+            bus = self.buses[ENDS[d][0]]
+            if not isinstance(getattr(bus, "listeners", None), list):
+                continue
+            topics = frozenset((*self.routes.streams(d), *self.routes.work(d)))
+            news: set[str] = set()
+            cmd = d == "to_onboard"          # router.cmd is read off board, the source of to_onboard
+
+            def heard(topic: str, topics=topics, news=news, cmd=cmd) -> None:
+                if topic in topics:
+                    news.add(topic)
+                elif cmd and topic == CMD_TOPIC:
+                    self._cmd_news = True
+
+            bus.listeners.append(heard)
+            self._news[d] = news
+
     async def _read(self, d: str, now: float) -> int:
         src = ENDS[d][0]
         bus = self.buses[src]
-        n = 0
-        streams = {t: i for t, i in self.since[d].items()}
+        n, batch, since, work = 0, self.settings.batch, self.since[d], self.routes.work(d)
+        news = self._news[d]
+        streams = since
+        if news is not None:      # only the topics that got an entry since the last read: the same rows
+            if self._read_all[d]:
+                self._read_all[d] = False
+            elif not news:
+                return 0
+            else:
+                streams = {t: since[t] for t in news if t in since}
+                work = [t for t in work if t in news]
+            news.clear()
         if streams:
-            for topic, rid, fields in await bus.read_raw(streams, count=self.settings.batch):
-                self.since[d][topic] = rid
+            rows = await bus.read_raw(streams, count=batch)
+            if len(rows) >= batch:
+                self._read_all[d] = True      # a topic may have more: every one is read again next time
+            for topic, rid, fields in rows:
+                since[topic] = rid
                 n += 1
                 self._take(d, topic, rid, fields, now)
-        for topic in self.routes.work(d):
-            for rid, fields in await bus.consume_raw(topic, GROUP, GROUP, count=self.settings.batch):
+        for topic in work:
+            rows = await bus.consume_raw(topic, GROUP, GROUP, count=batch)
+            if len(rows) >= batch:
+                self._read_all[d] = True
+            for rid, fields in rows:
                 n += 1
                 self._take(d, topic, rid, fields, now)
         return n
@@ -307,7 +352,12 @@ class RouterNode(Node):
         bus = self.buses["offboard"]
         if self.cmd_since is None:
             self.cmd_since = await bus.last_id(CMD_TOPIC)     # commands from before the router started are old
+        elif self._news["to_onboard"] is not None and not self._cmd_news:
+            return 0                                           # an in-memory bus: no command since the last read
+        self._cmd_news = False
         envs = await bus.read({CMD_TOPIC: self.cmd_since}, count=50)
+        if len(envs) >= 50:
+            self._cmd_news = True
         for e in envs:
             self.cmd_since = e.id
             if not e.ok:

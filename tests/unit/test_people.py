@@ -5,7 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from shared.people import PeopleParams, PeopleTracker, cluster_endpoints, match_nearest, people_from_endpoints
+from shared.people import (
+    PeopleParams,
+    PeopleTracker,
+    cluster_endpoints,
+    match_nearest,
+    people_from_endpoints,
+    split_labels,
+)
 
 
 def arc(cx: float, cy: float, sensor=(0.0, 0.0), r: float = 0.25, step_deg: float = 1.0) -> np.ndarray:
@@ -98,3 +105,22 @@ def test_a_stool_sized_object_is_not_reported_once_its_size_is_known():
     tracks, ids = tr.tracks()
     assert ids.tolist() == [2] and tr.objects().tolist() == [True, False]
     assert np.hypot(tracks[0, 0] - 2.0, tracks[0, 1] - 1.5) < 0.1
+
+
+def test_split_labels_splits_groups_wider_than_a_person_also_across_the_scan_wrap():
+    """Per point: one contour two people wide gets two labels, split where split_people splits it; a narrow
+    group and one the scan's wrap joined (its tail at the scan's end) are handled alike."""
+    a = np.column_stack([np.full(9, 1.0), np.linspace(-0.6, -0.2, 9)])
+    b = np.column_stack([np.full(9, 1.0), np.linspace(0.05, 0.45, 9)])
+    one = np.vstack([a, b])                               # 0.25 m jump between them, gap 0.35 m not exceeded
+    lab = cluster_endpoints(one, 0.35)
+    assert lab.max() == 0
+    assert split_labels(one, lab, 0.65).tolist() == [0] * 9 + [1] * 9
+    assert split_labels(a, cluster_endpoints(a, 0.35), 0.65).tolist() == [0] * 9       # 0.4 m: one person
+    far = np.array([[5.0, 5.0], [5.0, 5.1]])
+    wrapped = np.vstack([b, far, a])                      # b continues a across the wrap
+    lab = cluster_endpoints(wrapped, 0.35)
+    assert lab.tolist() == [0] * 9 + [1] * 2 + [0] * 9
+    out = split_labels(wrapped, lab, 0.65)
+    assert len(set(out[:9].tolist())) == 1 and len(set(out[11:].tolist())) == 1
+    assert len({out[0], out[9], out[11]}) == 3

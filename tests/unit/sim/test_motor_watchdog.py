@@ -47,7 +47,7 @@ async def _drive(until: float, seconds: float) -> tuple[np.ndarray, np.ndarray]:
 
 async def test_set_points_expire_when_the_driver_stops_sending():
     t, v = await _drive(until=1.6, seconds=5.0)
-    assert v[(t > 1.0) & (t < 2.4)].min() > 0.25                  # the last set-point holds for its timeout
+    assert v[(t > 1.0) & (t < 1.5 + MOTOR_TIMEOUT_S)].min() > 0.25   # the last set-point holds for its timeout
     assert np.all(np.abs(v[t > 1.5 + MOTOR_TIMEOUT_S + 1.0]) < 0.01)   # then the motors stop by themselves
 
 
