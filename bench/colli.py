@@ -90,7 +90,7 @@ HORN_HEED = 0.8                          # chance a visitor in the way makes roo
 MOVED = 0.05                             # m/s: slower than this toward a contact is not moving into it
 DRIVE_LAG = 0.25                         # s a command may take to reach the wheels (one colli cycle)
 BASELINE = {"virtual_sensors": False, "predict_people": False, "people_space": 0.0, "people_space_gain": 0.0,
-            "passage_wait": False}
+            "people_turn": 0.0, "passage_wait": False}
 
 
 def log(msg: str) -> None:
@@ -166,7 +166,9 @@ def build(variant: str, start, goal, seed: int, record: bool = False, museum: st
     sim = SimNode(bus, clock, SimSettings(seed=seed, visitors=visitors, mix=dict(DEFAULT_MIX), start=list(start),
                                           horn_heed=HORN_HEED, **m))
     cls = RecordingColli if record else ColliNode
-    colli = cls(bus, clock, ColliSettings(seed=seed, **m, **({} if variant == "mudwa" else BASELINE)))
+    # Only the sensor-only variant is the baseline: the corridor trials are µDWA's too (they ran with the
+    # baseline's settings until 2026-12-25: no virtual sensors, prediction, personal space or passage waiting).
+    colli = cls(bus, clock, ColliSettings(seed=seed, **m, **(BASELINE if variant == "sensor-only" else {})))
     harness = Harness(bus, clock, goal)
     nodes = [sim, BaseNode(bus, clock, BaseSettings(**m)), LaserNode(bus, clock, LaserSettings(**m)),
              LocalizeNode(bus, clock, LocalizeSettings(initial_pose=list(start), seed=seed, **m)),

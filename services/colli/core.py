@@ -18,6 +18,7 @@ Pure: arrays and dataclasses in and out; the hot loops are in `services.colli.ke
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from typing import Protocol
@@ -89,8 +90,11 @@ class DwaParams:
     people_margin: float = 0.05           # m the robot keeps from a person on top of its stopping distance
     people_cone: float = math.radians(88.0)   # people within this of straight ahead slow it
     people_corridor: float = 0.8          # m either side of the line ahead: the nearest person "ahead"
+    people_turn: float = 0.0              # m/s a person ahead, standing or walking away, may turn back toward it at
+    #                                       (0.3 held the robot among the corridor museum's crowd: 180 s, not 38 s)
     people_space: float = 0.0             # m of personal space kept round people at a standstill (§5.3) ...
-    people_space_gain: float = 0.25       # ... plus this many m per m/s of the robot's speed
+    people_space_gain: float = 0.25       # ... plus this many m per m/s of the robot's speed toward them ...
+    people_space_side: float = 0.5        # ... and this share of it beside the robot (none straight behind)
     predict_noise: float = 0.3            # m/s: a person tracked slower than this is standing (no sweep)
     predict_speed: float = 1.6            # m/s: the fastest a person is predicted to walk
     predict_step: float = 0.25            # s between the predicted positions of a walking person
@@ -119,6 +123,7 @@ class DwaParams:
                      "heading_weight",
                      "clearance_weight", "velocity_weight", "people_margin", "people_corridor",
                      "goal_creep", "touch_tolerance", "people_space", "people_space_gain", "predict_noise",
+                     "people_space_side", "people_turn",
                      "predict_speed"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -129,6 +134,8 @@ class DwaParams:
                 raise InvalidParameters(f"{name}: expected an int in [2, 401], got {v!r}")
         if not (math.isfinite(self.brake_factor) and 0.1 <= self.brake_factor <= 1.0):
             raise InvalidParameters(f"brake_factor: expected a fraction in [0.1, 1], got {self.brake_factor!r}")
+        if self.people_space_side > 1.0:
+            raise InvalidParameters(f"people_space_side: expected a share in [0, 1], got {self.people_space_side!r}")
         if self.people_cone > math.pi / 2:
             raise InvalidParameters(f"people_cone: expected an angle up to 90 degrees, got {self.people_cone!r}")
 
@@ -144,13 +151,17 @@ class DwaParams:
 
     def personal_space_at(self, xy: np.ndarray, v: float) -> np.ndarray:
         """The personal space (m, beyond the margin) kept round each person point (N, 2, robot frame) when
-        driving at v: it grows with the speed the robot approaches the point at, v cos(bearing), so a person
-        ahead gets personal_space(v) and one beside or behind, whom driving on does not approach, only the
-        standstill room (an escort walking beside a fast robot does not make it brake)."""
+        driving at v: personal_space(v) straight ahead, people_space_side of its speed share straight beside
+        (s + (1 - s) cos(bearing) in between), fading to the standstill room straight behind (s (1 + cos)).
+        Beside the robot, driving on approaches nobody, but the robot passes them at its speed and a person
+        who sways or steps out would meet it at that speed: the faster it passes, the wider (an escort
+        walking half a metre beside a robot at 0.8 m/s keeps 0.1 m more and does not make it brake)."""
         q = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         rho = np.hypot(q[:, 0], q[:, 1])
-        toward = np.clip(q[:, 0] / np.maximum(rho, 1e-9), 0.0, 1.0)
-        return self.people_space + self.people_space_gain * max(float(v), 0.0) * toward
+        c = np.clip(q[:, 0] / np.maximum(rho, 1e-9), -1.0, 1.0)
+        side = self.people_space_side
+        share = np.where(c >= 0.0, side + (1.0 - side) * c, side * (1.0 + c))
+        return self.people_space + self.people_space_gain * max(float(v), 0.0) * share
 
     def stopping_time(self, v: float) -> float:
         """s until the robot, driving at v now, could stand still: the reaction plus braking as planned."""
@@ -202,16 +213,39 @@ def dynamic_window(v: float, w: float, params: DwaParams, v_limit: float | None 
     return Window(v_lo, v_hi, w_lo, w_hi)
 
 
+def _linspace(lo: float, hi: float, n: int) -> np.ndarray:
+    """np.linspace(lo, hi, n) for n >= 2, the same values without its generality (it costs 10-20 µs a call)."""
+    y = np.arange(n, dtype=np.float64)
+    delta = float(hi) - float(lo)
+    step = delta / (n - 1)
+    if step == 0:
+        y /= n - 1
+        y *= delta
+    else:
+        y *= step
+    y += lo
+    y[-1] = hi
+    return y
+
+
 def window_grid(window: Window, params: DwaParams) -> tuple[np.ndarray, np.ndarray]:
     """The velocities evaluated inside the window: window_n_v x window_n_w, edges included."""
-    return (np.linspace(window.v_lo, window.v_hi, params.window_n_v),
-            np.linspace(window.w_lo, window.w_hi, params.window_n_w))
+    return (_linspace(window.v_lo, window.v_hi, params.window_n_v),
+            _linspace(window.w_lo, window.w_hi, params.window_n_w))
+
+
+@functools.lru_cache(maxsize=8)
+def _space_grid(params: DwaParams) -> tuple[np.ndarray, np.ndarray]:
+    vs, ws = _linspace(0.0, params.v_max, params.space_n_v), _linspace(-params.w_max, params.w_max, params.space_n_w)
+    vs.setflags(write=False)
+    ws.setflags(write=False)
+    return vs, ws
 
 
 def space_grid(params: DwaParams) -> tuple[np.ndarray, np.ndarray]:
-    """The whole velocity space 0..v_max x -w_max..w_max (the collgraph picture, Fig. 17)."""
-    return (np.linspace(0.0, params.v_max, params.space_n_v),
-            np.linspace(-params.w_max, params.w_max, params.space_n_w))
+    """The whole velocity space 0..v_max x -w_max..w_max (the collgraph picture, Fig. 17); read-only arrays,
+    one pair per parameter set."""
+    return _space_grid(params)
 
 
 def controlled_stop(v: float, w: float, params: DwaParams) -> tuple[float, float]:
@@ -257,7 +291,9 @@ def merge(parts: list[Obstacles], reach: float) -> Obstacles:
     xy = np.vstack([p.xy for p in parts])
     radius = np.concatenate([p.radius for p in parts])
     kind = np.concatenate([p.kind for p in parts])
-    keep = np.hypot(xy[:, 0], xy[:, 1]) <= reach + radius
+    keep = np.empty(len(radius), dtype=np.bool_)
+    if kernels.within_reach(xy, radius, float(reach), keep) == len(keep):
+        return Obstacles(xy, radius, kind)       # all of them: the new arrays above as they are
     return Obstacles(np.ascontiguousarray(xy[keep]), radius[keep], kind[keep])
 
 
@@ -326,12 +362,20 @@ def laser_points(ranges: np.ndarray, angles: np.ndarray, range_max: float, param
     return _points(out[:n], params.obstacle_radius, LASER)
 
 
+@functools.lru_cache(maxsize=16)
+def _cone_offsets(cone: float, n_arc: int) -> np.ndarray:
+    """The n_arc bearings across a sonar cone (read-only; one array per cone)."""
+    offsets = np.linspace(-cone / 2, cone / 2, n_arc) if cone > 0 and n_arc > 1 else np.zeros(1)
+    offsets.setflags(write=False)
+    return offsets
+
+
 def ring_points(ranges: np.ndarray, angles: np.ndarray, range_max: float, params: DwaParams, kind: int,
                 cone: float = 0.0, n_arc: int = 5, motion: np.ndarray | None = None) -> Obstacles:
     """Sonar or infrared echoes: sensors on the rim measure from it; a sonar echo may come from anywhere
     in its cone, so it becomes n_arc points across the cone at the measured range (conservative)."""
     r, a = _check_ring(ranges, angles, KIND_NAMES[kind])
-    offsets = np.linspace(-cone / 2, cone / 2, n_arc) if cone > 0 and n_arc > 1 else np.zeros(1)
+    offsets = _cone_offsets(float(cone), int(n_arc))
     out = np.empty((len(r) * len(offsets), 2))
     n = kernels.rim_echo_points(np.ascontiguousarray(r), np.ascontiguousarray(a), float(range_max), params.radius,
                                 offsets, *_motion3(motion), out)
@@ -344,6 +388,8 @@ def tactile_points(pressed: np.ndarray, angles: np.ndarray, params: DwaParams) -
     a = np.asarray(angles, dtype=np.float64).ravel()
     if p.shape != a.shape:
         raise InvalidReading(f"tactile: {p.shape[0]} segments but {a.shape[0]} angles")
+    if not p.any():
+        return Obstacles.empty()          # nothing pressed (most cycles)
     a = a[p]
     return _points(np.column_stack([params.radius * np.cos(a), params.radius * np.sin(a)]),
                    params.obstacle_radius, TACTILE)
@@ -536,12 +582,26 @@ class KnownSolids:
     def unexpected(self, world_xy: np.ndarray, tolerance: float) -> np.ndarray:
         """Points (N, 2, world frame) farther than `tolerance` from every known solid (beyond the map: no)."""
         xy = np.asarray(world_xy, dtype=np.float64).reshape(-1, 2)
-        ix, iy = self.grid.world_to_cell(xy[:, 0], xy[:, 1])
-        inside = self.grid.contains_cell(ix, iy)
-        out = np.zeros(len(xy), dtype=bool)
         if tolerance + self.grid.resolution >= self.reach:
             raise InvalidParameters(f"tolerance {tolerance} m: the known solids' clearance reaches {self.reach} m")
-        out[inside] = self._clear[iy[inside], ix[inside]] > tolerance + self.grid.resolution
+        return self.unexpected_from(None, xy, tolerance)
+
+    def unexpected_from(self, pose: np.ndarray | None, xy: np.ndarray, tolerance: float) -> np.ndarray:
+        """unexpected() of points (N, 2) given in the frame of `pose` (None: the world frame), without the
+        transform's arrays: shared.geometry.transform_points's arithmetic in kernels.far_from_solids."""
+        if tolerance + self.grid.resolution >= self.reach:
+            raise InvalidParameters(f"tolerance {tolerance} m: the known solids' clearance reaches {self.reach} m")
+        q = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+        g = self.grid
+        if pose is None:
+            x, y, c, s, moved = 0.0, 0.0, 1.0, 0.0, False
+        else:
+            x, y, t = pose
+            x, y, t = float(x), float(y), float(t)
+            c, s, moved = math.cos(t), math.sin(t), True
+        out = np.empty(len(q), dtype=np.bool_)
+        kernels.far_from_solids(self._clear, g.origin_x, g.origin_y, g.resolution, x, y, c, s, moved, q,
+                                tolerance + g.resolution, out)
         return out
 
 
@@ -937,24 +997,31 @@ class Evaluation:
         return np.isfinite(self.score)
 
 
+def sorted_points(obstacles: Obstacles, params: DwaParams) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The points as kernels.evaluate_grid takes them: x, y, effective radius and |p| - radius, nearest first
+    (so that each arc's scan can stop early, see kernels.arc_distance)."""
+    radius = effective_radius(obstacles, params)
+    near = np.hypot(obstacles.xy[:, 0], obstacles.xy[:, 1]) - radius
+    order = np.argsort(near, kind="stable")
+    return (np.ascontiguousarray(obstacles.xy[order, 0]), np.ascontiguousarray(obstacles.xy[order, 1]),
+            np.ascontiguousarray(radius[order], dtype=np.float64), np.ascontiguousarray(near[order]))
+
+
 def evaluate(vs: np.ndarray, ws: np.ndarray, obstacles: Obstacles, target: np.ndarray | None,
-             params: DwaParams) -> Evaluation:
-    """Hard and soft constraints for every pair (vs[i], ws[j]) (§4.1.1); target in the robot frame or None."""
-    vs = np.ascontiguousarray(vs, dtype=np.float64).ravel()
-    ws = np.ascontiguousarray(ws, dtype=np.float64).ravel()
-    if not (np.isfinite(vs).all() and np.isfinite(ws).all()) or (vs < 0).any():
-        raise InvalidReading("velocity grid: expected finite values, v >= 0")
+             params: DwaParams, points: tuple | None = None, grids_checked: bool = False) -> Evaluation:
+    """Hard and soft constraints for every pair (vs[i], ws[j]) (§4.1.1); target in the robot frame or None.
+    points: sorted_points(obstacles, params) when the caller has them already (one cycle's two grids);
+    grids_checked: vs and ws are float64 grids known finite with v >= 0 (decide's own)."""
+    if not grids_checked:
+        vs = np.ascontiguousarray(vs, dtype=np.float64).ravel()
+        ws = np.ascontiguousarray(ws, dtype=np.float64).ravel()
+        if not (np.isfinite(vs).all() and np.isfinite(ws).all()) or (vs < 0).any():
+            raise InvalidReading("velocity grid: expected finite values, v >= 0")
     has_target = target is not None
     tx, ty = (float(target[0]), float(target[1])) if has_target else (0.0, 0.0)
     if not (math.isfinite(tx) and math.isfinite(ty)):
         raise InvalidReading(f"target must be finite, got {target!r}")
-    radius = effective_radius(obstacles, params)
-    # Nearest first, so that each arc's scan can stop early (see kernels.arc_distance).
-    near = np.hypot(obstacles.xy[:, 0], obstacles.xy[:, 1]) - radius
-    order = np.argsort(near, kind="stable")
-    px, py = np.ascontiguousarray(obstacles.xy[order, 0]), np.ascontiguousarray(obstacles.xy[order, 1])
-    pr = np.ascontiguousarray(radius[order], dtype=np.float64)
-    pn = np.ascontiguousarray(near[order])
+    px, py, pr, pn = sorted_points(obstacles, params) if points is None else points
     dist = np.empty((len(vs), len(ws)))
     score = np.empty((len(vs), len(ws)))
     p = params
@@ -984,9 +1051,9 @@ class Decision:
 
 def choose(ev: Evaluation) -> tuple[int, int] | None:
     """The index of the best admissible pair (the cross of Fig. 17), None if every pair is ruled out."""
-    if not ev.admissible.any():
+    flat = kernels.best_pair(ev.score)       # np.nanargmax's pair (the first of equal maxima), -1: none
+    if flat < 0:
         return None
-    flat = int(np.nanargmax(ev.score))
     i, j = divmod(flat, ev.score.shape[1])
     return i, j
 
@@ -996,8 +1063,11 @@ def decide(v_now: float, w_now: float, obstacles: Obstacles, target: np.ndarray 
     """One µDWA cycle: window, evaluation, choice. Without a target the robot stops under control."""
     window = dynamic_window(v_now, w_now, params, v_limit)
     vs, ws = window_grid(window, params)
-    local = evaluate(vs, ws, obstacles, target, params)
-    space = evaluate(*space_grid(params), obstacles, target, params) if whole_space else None
+    points = sorted_points(obstacles, params)
+    # the window's grid: finite (dynamic_window checks the velocity), v >= 0; the space's: the parameters'
+    local = evaluate(vs, ws, obstacles, target, params, points, grids_checked=True)
+    space = evaluate(*space_grid(params), obstacles, target, params, points, grids_checked=True) \
+        if whole_space else None
     if target is None:
         v, w = controlled_stop(v_now, w_now, params)
         v, w = min(max(v, window.v_lo), window.v_hi), min(max(w, window.w_lo), window.w_hi)

@@ -27,6 +27,45 @@ _SQRT2 = math.sqrt(2.0)
 # Hard and soft constraints over a grid of velocities (§4.1.1)
 
 @njit(inline="always", **JIT)
+def _contact(x, y, r, straight, big_r, best):
+    """The arc length (< best) at which the robot's centre, driving the arc of radius big_r (a left turn; a
+    straight line if `straight`), comes within r of the point (x, y) outside r; else best."""
+    if straight:
+        if x > 0.0 and abs(y) <= r:
+            d = x - math.sqrt(r * r - y * y)
+            if d < best:
+                best = d
+        return best
+    # On the circle about (0, R) the centre comes within r of the point iff | |p - c| - R | <= r,
+    # i.e. | |p|^2 - r^2 - 2 y R | <= 2 R r.
+    rho2 = x * x + y * y
+    q = rho2 - r * r - 2.0 * y * big_r
+    if abs(q) > 2.0 * big_r * r:
+        return best
+    # The centre enters the point's disc where the circle meets it first, turning counter-clockwise
+    # from the start (0, -R) about the circle's centre: a circle-circle intersection, no trigonometry.
+    ux, uy = x, y - big_r
+    dc = math.sqrt(ux * ux + uy * uy)
+    if dc < 1e-12:
+        return best
+    ux, uy = ux / dc, uy / dc
+    a = (big_r * big_r - r * r + dc * dc) / (2.0 * dc)
+    h = math.sqrt(max(big_r * big_r - a * a, 0.0))
+    qx = a * ux + h * uy
+    qy = a * uy - h * ux
+    chord2 = qx * qx + (qy + big_r) * (qy + big_r)
+    if chord2 >= best * best:
+        return best           # the arc is never shorter than its chord
+    alpha = math.atan2(qx, -qy)
+    if alpha < -1e-9:
+        alpha += 2.0 * math.pi
+    elif alpha < 0.0:
+        alpha = 0.0
+    s = big_r * alpha
+    return s if s < best else best
+
+
+@njit(inline="always", **JIT)
 def arc_distance(v, w, px, py, pr, pn, cap):
     """Distance along the arc of (v, w) until the robot's centre comes within pr[k] of point k, <= cap.
 
@@ -44,47 +83,152 @@ def arc_distance(v, w, px, py, pr, pn, cap):
     for k in range(n):
         if pn[k] >= best:
             break
-        x, y, r = px[k], sgn * py[k], pr[k]
+        x = px[k]
         if pn[k] <= 0.0:
             if x > 0.0:
                 best = 0.0
                 break
             continue
-        if straight:
-            if x > 0.0 and abs(y) <= r:
-                d = x - math.sqrt(r * r - y * y)
-                if d < best:
-                    best = d
-            continue
-        # On the circle about (0, R) the centre comes within r of the point iff | |p - c| - R | <= r,
-        # i.e. | |p|^2 - r^2 - 2 y R | <= 2 R r.
-        rho2 = x * x + y * y
-        q = rho2 - r * r - 2.0 * y * big_r
-        if abs(q) > 2.0 * big_r * r:
-            continue
-        # The centre enters the point's disc where the circle meets it first, turning counter-clockwise
-        # from the start (0, -R) about the circle's centre: a circle-circle intersection, no trigonometry.
-        ux, uy = x, y - big_r
-        dc = math.sqrt(ux * ux + uy * uy)
-        if dc < 1e-12:
-            continue
-        ux, uy = ux / dc, uy / dc
-        a = (big_r * big_r - r * r + dc * dc) / (2.0 * dc)
-        h = math.sqrt(max(big_r * big_r - a * a, 0.0))
-        qx = a * ux + h * uy
-        qy = a * uy - h * ux
-        chord2 = qx * qx + (qy + big_r) * (qy + big_r)
-        if chord2 >= best * best:
-            continue          # the arc is never shorter than its chord
-        alpha = math.atan2(qx, -qy)
-        if alpha < -1e-9:
-            alpha += 2.0 * math.pi
-        elif alpha < 0.0:
-            alpha = 0.0
-        s = big_r * alpha
-        if s < best:
-            best = s
+        best = _contact(x, sgn * py[k], pr[k], straight, big_r, best)
     return best
+
+
+@njit(inline="always", **JIT)
+def _arc_distance_among(v, w, px, py, pr, pn, items, lo, hi, lb_l, lb_r, cap):
+    """arc_distance over the points items[lo:hi] only (indices in ascending pn): the same value when every
+    point the arc can reach is among them (see curvature_bins). A point is also passed over where the arc
+    reaches it only beyond the best contact so far by the least bearing it lies at (lb_l for left turns,
+    lb_r for right ones: 2 R lb along the arc, _bearing_lb, less _REACH_SLACK for rounding): arc_distance
+    would find it no nearer."""
+    best = cap
+    if v <= 0.0:
+        hi = lo
+    straight = w == 0.0 or abs(v / w) > _STRAIGHT_R
+    big_r = 0.0 if straight else abs(v / w)
+    sgn = 1.0 if w >= 0.0 else -1.0
+    for m in range(lo, hi):
+        k = items[m]
+        if pn[k] >= best:
+            break
+        x = px[k]
+        if pn[k] <= 0.0:
+            if x > 0.0:
+                best = 0.0
+                break
+            continue
+        if 2.0 * big_r * (lb_l[k] if sgn > 0.0 else lb_r[k]) - _REACH_SLACK >= best:
+            continue
+        best = _contact(x, sgn * py[k], pr[k], straight, big_r, best)
+    return best
+
+
+@njit(inline="always", **JIT)
+def _squash(k):
+    """A curvature mapped monotonically onto (-1, 1): k / (1 + |k|) (the bins' axis; cheaper than atan)."""
+    return k / (1.0 + abs(k))
+
+
+@njit(inline="always", **JIT)
+def _unsquash(f):
+    """|k| of a squashed curvature f (inf at |f| >= 1)."""
+    a = abs(f)
+    return a / (1.0 - a) if a < 1.0 else math.inf
+
+
+_BINS = 48               # curvature bins of the velocity grid (evaluate_grid)
+_BIN_SLACK = 1e-6        # of the squashed curvature (_squash) each point's bin range is widened by (rounding)
+_REACH_SLACK = 0.01      # m: a point is left out of a bin only if every arc of it reaches it this far beyond cap
+
+
+@njit(inline="always", **JIT)
+def _bearing_lb(x, y, r, rho):
+    """The least bearing (rad, in [0, pi)) from the origin of a point within r of (x, y) (rho = |(x, y)| > r)
+    that lies on a left-turning circle through the origin (heading +x, so the circle lies in y >= 0 and a
+    point on it at bearing b was reached after turning 2 b)."""
+    beta = math.atan2(y, x)
+    delta = math.asin(min(r / rho, 1.0))
+    if beta - delta > 0.0:
+        return beta - delta
+    if beta + delta >= 0.0:
+        return 0.0
+    return beta - delta + 2.0 * math.pi        # below the x axis: only its far side, past a half turn
+
+
+@njit(**JIT)
+def curvature_bins(vs, ws, px, py, pr, pn, cap, nbins):
+    """The points each curved arc of the grid can reach within cap, binned by the arc's curvature k = w / v.
+
+    The centre on the circle of signed curvature k (radius 1 / |k| about (0, 1 / k)) comes within r of a
+    point p outside r only if | |p|^2 - r^2 - 2 y / k | <= 2 r / |k|, i.e. k in [2 (y - r), 2 (y + r)] /
+    (|p|^2 - r^2): each point is listed in the bins of _squash(k) this interval overlaps (widened for
+    rounding), except where every arc of the bin meets it only beyond cap (a point on the circle at bearing
+    b from the start lies 2 b / |k| along it: _bearing_lb); points within their radius are in every bin.
+    Each bin's points are in ascending pn (the order arc_distance scans), so arc_distance over them gives
+    the same value. Returns (lo, scale, start, items, lb_l, lb_r): the pair's bin is int((_squash(w / v) - lo) *
+    scale) clipped to [0, nbins), its points items[start[b]:start[b + 1]]; lb_l, lb_r: each point's least
+    bearing on a left and a right turn (_bearing_lb; 0 for points within their radius)."""
+    lo, hi = math.inf, -math.inf
+    for i in range(vs.shape[0]):
+        v = vs[i]
+        if v <= 0.0:
+            continue
+        for j in range(ws.shape[0]):
+            w = ws[j]
+            if w == 0.0 or abs(v / w) > _STRAIGHT_R:
+                continue
+            f = _squash(w / v)
+            lo = min(lo, f)
+            hi = max(hi, f)
+    if not lo <= hi:
+        lo, hi = 0.0, 0.0
+    scale = nbins / (hi - lo) if hi > lo else 0.0
+    # each bin's largest |k| (its arcs' smallest radius) and which way its arcs turn
+    k_max = np.empty(nbins)
+    turn = np.empty(nbins, dtype=np.int64)        # 1 left, -1 right, 0 both
+    for b in range(nbins):
+        fa = lo + b / scale - _BIN_SLACK if scale > 0.0 else lo - _BIN_SLACK
+        fb = lo + (b + 1) / scale + _BIN_SLACK if scale > 0.0 else hi + _BIN_SLACK
+        fa, fb = max(fa, -1.0), min(fb, 1.0)
+        k_max[b] = max(_unsquash(fa), _unsquash(fb)) * (1.0 + 1e-6) + 1e-6
+        turn[b] = 1 if fa > 0.0 else (-1 if fb < 0.0 else 0)
+    n = px.shape[0]
+    b0 = np.empty(n, dtype=np.int64)
+    b1 = np.empty(n, dtype=np.int64)
+    lb_l = np.zeros(n)
+    lb_r = np.zeros(n)
+    for k in range(n):
+        a2 = px[k] * px[k] + py[k] * py[k] - pr[k] * pr[k]
+        if pn[k] <= 0.0 or a2 < 1e-6:
+            b0[k], b1[k] = 0, nbins - 1
+            continue
+        k_lo, k_hi = 2.0 * (py[k] - pr[k]) / a2, 2.0 * (py[k] + pr[k]) / a2
+        f_lo = _squash(k_lo - 1e-9 * (abs(k_lo) + 1.0)) - _BIN_SLACK
+        f_hi = _squash(k_hi + 1e-9 * (abs(k_hi) + 1.0)) + _BIN_SLACK
+        if f_hi < lo or f_lo > hi:
+            b0[k], b1[k] = 0, -1
+            continue
+        b0[k] = min(max(int(math.floor((f_lo - lo) * scale)), 0), nbins - 1)
+        b1[k] = min(max(int(math.floor((f_hi - lo) * scale)), 0), nbins - 1)
+        rho = pn[k] + pr[k]
+        lb_l[k] = _bearing_lb(px[k], py[k], pr[k], rho)
+        lb_r[k] = _bearing_lb(px[k], -py[k], pr[k], rho)
+    reach = cap + _REACH_SLACK
+    count = np.zeros(nbins + 1, dtype=np.int64)
+    for k in range(n):
+        for b in range(b0[k], b1[k] + 1):
+            lb = lb_l[k] if turn[b] == 1 else (lb_r[k] if turn[b] == -1 else min(lb_l[k], lb_r[k]))
+            if 2.0 * lb < reach * k_max[b]:
+                count[b + 1] += 1
+    start = np.cumsum(count)
+    fill = start[:nbins].copy()
+    items = np.empty(start[nbins], dtype=np.int64)
+    for k in range(n):
+        for b in range(b0[k], b1[k] + 1):
+            lb = lb_l[k] if turn[b] == 1 else (lb_r[k] if turn[b] == -1 else min(lb_l[k], lb_r[k]))
+            if 2.0 * lb < reach * k_max[b]:
+                items[fill[b]] = k
+                fill[b] += 1
+    return lo, scale, start, items, lb_l, lb_r
 
 
 @njit(inline="always", **JIT)
@@ -116,11 +260,17 @@ def evaluate_grid(vs, ws, px, py, pr, pn, cap, tx, ty, has_target, dt, t_react, 
     (acc_comfort) within the free arc allows; beyond it, it counts against the pair (slow down early
     rather than brake hard at the last moment).
     """
+    # Each curved arc scans only the points its curvature can reach (curvature_bins): the same distances.
+    f_lo, scale, start, items, lb_l, lb_r = curvature_bins(vs, ws, px, py, pr, pn, cap, _BINS)
     for i in range(vs.shape[0]):
         v = vs[i]
         for j in range(ws.shape[0]):
             w = ws[j]
-            d = arc_distance(v, w, px, py, pr, pn, cap)
+            if v <= 0.0 or w == 0.0 or abs(v / w) > _STRAIGHT_R:
+                d = arc_distance(v, w, px, py, pr, pn, cap)
+            else:
+                b = min(max(int((_squash(w / v) - f_lo) * scale), 0), _BINS - 1)
+                d = _arc_distance_among(v, w, px, py, pr, pn, items, start[b], start[b + 1], lb_l, lb_r, cap)
             dist[i, j] = d
             t_stop = max(v / acc_t, abs(w) / acc_w)
             need = v * t_react + 0.5 * v * t_stop
@@ -292,3 +442,86 @@ def conservative_readings(dists, weights, tail, out):
             if c > tail + 1e-12:
                 out[b] = dists[k, b]
                 break
+
+
+# --------------------------------------------------------------------------------------------------
+# People (§5.3): the speed that stops short of every person ahead
+
+@njit(**JIT)
+def stop_short_speeds(x, y, closing, keep, stop, t, a, v_hi, iters):
+    """The least over people k of the highest v with left_k(v) >= 0 (people.stop_short_speed), found by
+    `iters` bisections of [0, v_hi]; inf if v_hi itself is fine for everyone, 0 for those already too close
+    (left_k(0) < 0) or to stop for (stop[k]). left_k(v): the distance still left to person k (ahead at x[k],
+    |y[k]| beside the line) when the robot stands after driving at v, less what they walk meanwhile at
+    closing[k] and the room kept[k]: d(v) = v t + v^2 / 2a, left = (|y| if d >= x else |(x - d, y)|)
+    - closing (t + v / a) - keep. Per person the same arithmetic as the vectorised form, so the same value."""
+    best = math.inf
+    for k in range(x.shape[0]):
+        xk, yk, ck, kk = x[k], y[k], closing[k], keep[k]
+        d = v_hi * t + v_hi * v_hi / (2.0 * a)
+        left = (yk if d >= xk else math.hypot(xk - d, yk)) - ck * (t + v_hi / a) - kk
+        if left >= 0.0:
+            continue                       # free: inf
+        left0 = (yk if 0.0 >= xk else math.hypot(xk - 0.0, yk)) - ck * (t + 0.0 / a) - kk
+        if left0 < 0.0 or stop[k]:
+            v = 0.0
+        else:
+            lo, hi = 0.0, v_hi
+            for _ in range(iters):
+                mid = 0.5 * (lo + hi)
+                d = mid * t + mid * mid / (2.0 * a)
+                left = (yk if d >= xk else math.hypot(xk - d, yk)) - ck * (t + mid / a) - kk
+                if left >= 0.0:
+                    lo = mid
+                else:
+                    hi = mid
+            v = lo
+        if v < best:
+            best = v
+    return best
+
+
+
+# --------------------------------------------------------------------------------------------------
+# Small per-cycle helpers
+
+@njit(**JIT)
+def far_from_solids(clear, x0, y0, res, x, y, c, s, moved, xy, above, out):
+    """out[k]: point k lies in the grid and its cell's clearance (m to the nearest known solid) exceeds
+    `above`; the points are given in the frame of the pose (x, y) with heading cos c, sin s (moved) or in the
+    grid's frame. The transform and the cell are shared.geometry's transform_points and world_to_cell, term
+    by term."""
+    ny, nx = clear.shape
+    for k in range(xy.shape[0]):
+        px, py = xy[k, 0], xy[k, 1]
+        if moved:
+            wx = x + c * px - s * py
+            wy = y + s * px + c * py
+        else:
+            wx, wy = px, py
+        ix = int(math.floor((wx - x0) / res))
+        iy = int(math.floor((wy - y0) / res))
+        out[k] = 0 <= ix < nx and 0 <= iy < ny and clear[iy, ix] > above
+
+
+@njit(**JIT)
+def best_pair(score):
+    """The flat index of the largest score, the first of equal ones, NaN (inadmissible) passed over: that of
+    np.nanargmax; -1 if every score is NaN."""
+    best, at = -np.inf, -1
+    flat = score.ravel()
+    for k in range(flat.shape[0]):
+        v = flat[k]
+        if v > best:
+            best, at = v, k
+    return at
+
+
+@njit(**JIT)
+def within_reach(xy, radius, reach, keep):
+    """keep[k]: |xy[k]| <= reach + radius[k] (np.hypot's distance; NaN: no); returns how many are kept."""
+    n = 0
+    for k in range(xy.shape[0]):
+        keep[k] = math.hypot(xy[k, 0], xy[k, 1]) <= reach + radius[k]
+        n += keep[k]
+    return n

@@ -101,12 +101,15 @@ class ColliSettings(Settings):
     people_margin: float = Field(0.05, ge=0, le=1, description="m kept from a person beyond the stopping distance")
     people_cone: float = Field(88.0, gt=0, le=90, description="degrees either side of ahead people slow it")
     people_corridor: float = Field(0.8, gt=0, le=5, description="m either side of the way: the nearest person ahead")
+    people_turn: float = Field(0.0, ge=0, le=2, description="m/s a person ahead may turn back toward the robot at")
     predict_people: bool = Field(True, description="walking people's positions over the stopping time are "
                                  "obstacles too (§5.3); False: only where they are now")
     passage_wait: bool = Field(True, description="when the planner finds no way and the route is blocked ahead, "
                                "wait before the blockage (and say why) instead of following the last path into it")
     people_space: float = Field(0.0, ge=0, le=1, description="m of personal space round people at a standstill")
     people_space_gain: float = Field(0.25, ge=0, le=2, description="m more personal space per m/s of speed")
+    people_space_side: float = Field(0.5, ge=0, le=1, description="share of the speed's personal space kept "
+                                                                  "beside the robot (none straight behind)")
 
 
 SETTINGS = ColliSettings
@@ -136,8 +139,9 @@ class ColliNode(Node):
                                 heading_weight=s.heading_weight, clearance_weight=s.clearance_weight,
                                 velocity_weight=s.velocity_weight, people_slow=s.people_slow,
                                 people_margin=s.people_margin, people_cone=math.radians(s.people_cone),
-                                people_corridor=s.people_corridor, people_space=s.people_space,
-                                people_space_gain=s.people_space_gain)
+                                people_corridor=s.people_corridor, people_turn=s.people_turn,
+                                people_space=s.people_space,
+                                people_space_gain=s.people_space_gain, people_space_side=s.people_space_side)
         self.museum = load_museum(museum_path(s.museum))
         reach = self.params.clearance_cap + self.params.obstacle_radius
         cad = cad_map(self.museum, s.map_resolution)
@@ -176,6 +180,8 @@ class ColliNode(Node):
                                   brace_enabled=s.brace_pushes, predict=s.predict_people)
         self.turn: TurnRequest | None = None       # colli.turn: the heading to face once arrived
         self._own_modes: set[int] = set()          # seq of colli.mode messages published here, not yet read
+        self._angles_key: tuple | None = None       # the laser's beam angles, for _beam_angles
+        self._angles = np.zeros(0)
 
     # --- modes -----------------------------------------------------------------------------------
     @property
@@ -413,7 +419,8 @@ class ColliNode(Node):
                                                 p.personal_space_at(obstacles.xy, v_now))
         if not reason:
             # People move: what hides the path is the map's solids, not a visitor in front (§5.3, 4.2).
-            static = Obstacles(obstacles.xy[~is_person], obstacles.radius[~is_person], obstacles.kind[~is_person])
+            solid = ~is_person
+            static = Obstacles(obstacles.xy[solid], obstacles.radius[solid], obstacles.kind[solid])
             target, goal_dist, reason, steer = self._target(pose_now, static, now, view)
             self.path_target = target
             if view.brace_target is not None:     # even at the goal: people must not push it about (§5.3)
@@ -497,7 +504,7 @@ class ColliNode(Node):
         self.laser_far = np.zeros((0, 2))
         if self.scan is not None:
             sc = self.scan
-            angles = sc.angle_min + sc.angle_increment * np.arange(sc.ranges.size)
+            angles = self._beam_angles(sc.angle_min, sc.angle_increment, sc.ranges.size)
             # Farther than any obstacle matters to the evaluation: people are watched from further off.
             far = core.laser_points(sc.ranges, angles, sc.range_max, p, self._motion(odom_now, sc.odom, sc.t),
                                     reach=max(p.clearance_cap, p.people_slow) + p.obstacle_radius)
@@ -510,6 +517,15 @@ class ColliNode(Node):
         if self.tactile is not None:
             parts.append(core.tactile_points(self.tactile.pressed, self.tactile.angles, p))
         return core.merge(parts, reach)
+
+    def _beam_angles(self, angle_min: float, increment: float, n: int) -> np.ndarray:
+        """The scan's beam angles (read-only, kept while the scan's geometry stays the same)."""
+        key = (angle_min, increment, n)
+        if self._angles_key != key:
+            self._angles = angle_min + increment * np.arange(n)
+            self._angles.setflags(write=False)
+            self._angles_key = key
+        return self._angles
 
     def _motion(self, odom_now, odom_then: Pose | None, t: float) -> np.ndarray | None:
         if odom_now is None:

@@ -21,10 +21,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.colli import core
+from services.colli import core, kernels
 from services.colli.core import DwaParams, KnownSolids, Obstacles, VirtualReadings
 from shared.geometry import angle_diff, normalize_angle, transform_points
-from shared.people import cluster_endpoints, match_nearest
+from shared.people import PeopleParams, cluster_endpoints, match_nearest, split_labels
 
 
 def press_bearing(obstacles: Obstacles, params: DwaParams) -> float | None:
@@ -73,6 +73,9 @@ def stop_short_speed(nearest: np.ndarray, velocity: np.ndarray, params: DwaParam
     one straight ahead as before: (v T + v^2 / 2a) + c (T + v / a) <= g - margin. A person already within the
     margin stops the robot, unless its line passes them no more than touch_tolerance nearer than now (as
     effective_radius lets the safety check): driving on past someone standing close beside stays possible.
+    Whoever stands or walks away ahead may stop and come back: each closes at people_turn cos^2(bearing) at
+    least, so a robot that follows a walker closely stops short should they turn round, one passing close
+    to a person ahead slows, and nobody straight beside it is held by this.
     Only people within people_cone of straight ahead and people_slow of the rim count: the robot does not
     drive into the others.
     """
@@ -95,21 +98,14 @@ def stop_short_speed(nearest: np.ndarray, velocity: np.ndarray, params: DwaParam
     passing = y >= rho - params.touch_tolerance
     keep = np.where(inside, rho - params.touch_tolerance, params.radius + params.people_margin)
 
-    def left(v: np.ndarray) -> np.ndarray:
-        d = v * t + v * v / (2.0 * a)
-        return np.where(d >= x, y, np.hypot(x - d, y)) - closing * (t + v / a) - keep
+    # Whoever stands or walks away ahead may turn round: they close at people_turn at least, the more the
+    # straighter ahead they are (cos^2 of the bearing: half of it at 45 degrees, none beside).
+    closing = np.maximum(closing, params.people_turn * cos_b[ahead] ** 2)
 
-    # left() falls with v: bisection per person between 0 and a speed beyond any the robot drives
-    hi = np.full(len(x), 4.0 * params.v_max)
-    free = left(hi) >= 0.0
-    lo = np.zeros(len(x))
-    stuck = left(lo) < 0.0
-    for _ in range(48):
-        mid = 0.5 * (lo + hi)
-        ok = left(mid) >= 0.0
-        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-    v = np.where(free, math.inf, np.where(stuck | (inside & ~passing), 0.0, lo))
-    return float(max(v.min(), 0.0))
+    # left() falls with v: bisection per person between 0 and a speed beyond any the robot drives (48 steps;
+    # kernels.stop_short_speeds)
+    return float(kernels.stop_short_speeds(np.ascontiguousarray(x), np.ascontiguousarray(y), closing, keep,
+                                           inside & ~passing, t, a, 4.0 * params.v_max, 48))
 
 
 def nearest_person(points: np.ndarray, params: DwaParams) -> float:
@@ -148,7 +144,7 @@ def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horiz
     keep = np.zeros(len(xy), dtype=bool)
     keep[np.unique(lab, return_index=True)[1]] = True                           # first in scan order
     keep[len(lab) - 1 - np.unique(lab[::-1], return_index=True)[1]] = True       # last
-    keep[order[np.r_[True, np.diff(lab[order]) != 0]]] = True                    # nearest the robot
+    keep[order[np.concatenate(([True], np.diff(lab[order]) != 0))]] = True                   # nearest the robot
     xy, lab = xy[keep], lab[keep]
     walking = (speed >= params.predict_noise)[lab]
     if not walking.any():
@@ -188,6 +184,7 @@ class PeopleWatch:
     params: DwaParams
     unexpected_m: float = 0.3           # a reading this far from every known solid is unexpected
     group_gap: float = 0.2              # m between consecutive laser points of two different people
+    person_width: float = PeopleParams.person_width   # m: a wider group is people side by side (split)
     max_speed: float = 2.0              # m/s: a faster "person" is a new one (two people merged or parted)
     smoothing: float = 0.5              # share of the last velocity estimate kept each cycle
     brace_enabled: bool = True
@@ -211,7 +208,7 @@ class PeopleWatch:
         real = np.flatnonzero(obstacles.kind <= core.TACTILE)
         if pose is None or not len(real):
             return mask
-        mask[real] = self.known.unexpected(transform_points(pose, obstacles.xy[real]), self.unexpected_m)
+        mask[real] = self.known.unexpected_from(pose, obstacles.xy[real], self.unexpected_m)
         return mask
 
     def unexpected(self, obstacles: Obstacles, pose: np.ndarray | None) -> Obstacles:
@@ -229,7 +226,8 @@ class PeopleWatch:
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """track(), and which person (N,) each point belongs to."""
         xy = np.asarray(laser_xy, dtype=np.float64).reshape(-1, 2)
-        labels = cluster_endpoints(xy, self.group_gap)          # shared.people: one grouping of endpoints
+        # shared.people: one grouping of endpoints, groups wider than a person split into people
+        labels = split_labels(xy, cluster_endpoints(xy, self.group_gap), self.person_width)
         m = int(labels.max()) + 1 if len(labels) else 0
         count = np.bincount(labels, minlength=m)
         centroid = np.column_stack([np.bincount(labels, xy[:, 0], m), np.bincount(labels, xy[:, 1], m)]
@@ -237,7 +235,8 @@ class PeopleWatch:
         centroid /= np.maximum(count, 1)[:, None]
         # each person's point nearest the robot: the first of each label, ordered by label then distance
         order = np.lexsort((np.hypot(xy[:, 0], xy[:, 1]), labels))
-        first = np.flatnonzero(np.r_[True, np.diff(labels[order]) != 0]) if m else np.zeros(0, dtype=np.int64)
+        first = (np.flatnonzero(np.concatenate(([True], np.diff(labels[order]) != 0))) if m
+                 else np.zeros(0, dtype=np.int64))
         nearest = xy[order[first]]
         vel = np.zeros((m, 2))
         moved = np.zeros(m, dtype=bool)
@@ -249,11 +248,25 @@ class PeopleWatch:
         prev_t, prev_c, prev_v, prev_moved = self._prev
         dt = now - prev_t
         if 0.0 < dt <= 1.0 and len(prev_c):
-            j = match_nearest(prev_c, world, self.max_speed * dt)
+            # Each person is looked for where their track says they are now (constant velocity), not where
+            # they were: a walker beside a fast robot moves 0.2 m a cycle.
+            pred = prev_c + prev_v * dt
+            gate = self.max_speed * dt
+            j = match_nearest(pred, world, gate)
             ok = j >= 0
             measured = (world[ok] - prev_c[j[ok]]) / dt
             vel[ok] = self.smoothing * prev_v[j[ok]] + (1.0 - self.smoothing) * measured
             moved[ok] = prev_moved[j[ok]]
+            # A group that parts (two people who walked as one cluster), or a person the nearest-first
+            # matching gave away to a neighbour, is no new person standing still: they walk on as the
+            # track nearest their position did.
+            lost = np.flatnonzero(~ok)
+            if len(lost):
+                d = np.hypot(world[lost, None, 0] - pred[None, :, 0], world[lost, None, 1] - pred[None, :, 1])
+                k = np.argmin(d, axis=1)
+                near = d[np.arange(len(lost)), k] <= gate
+                vel[lost[near]] = prev_v[k[near]]
+                moved[lost[near]] = prev_moved[k[near]]
         moved |= np.hypot(vel[:, 0], vel[:, 1]) >= self.moved_speed
         self.moved = moved
         self._prev = (now, world, vel.copy(), moved.copy())
@@ -277,7 +290,7 @@ class PeopleWatch:
         if laser_far is not None and pose is not None:
             far = np.asarray(laser_far, dtype=np.float64).reshape(-1, 2)
             if len(far):
-                odd = self.known.unexpected(transform_points(pose, far), self.unexpected_m)
+                odd = self.known.unexpected_from(pose, far, self.unexpected_m)
                 far, explained = far[odd], far[~odd]
         else:
             far = laser

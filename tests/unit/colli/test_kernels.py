@@ -196,6 +196,34 @@ def test_evaluate_grid_matches_reference():
     assert np.isfinite(score[0]).all()       # v = 0 is always admissible
 
 
+def test_evaluate_grid_bins_give_the_per_pair_scan_exactly():
+    """evaluate_grid scans each curved arc's points by curvature bin (curvature_bins): the distances must be
+    arc_distance's over all points to the bit, in cluttered random scenes, with points touching the robot,
+    windows of every width and straight, turning-on-the-spot and nearly straight arcs."""
+    rng = np.random.default_rng(5)
+    checked = 0
+    for trial in range(60):
+        n = int(rng.integers(0, 200))
+        pts = rng.uniform(-3.0, 3.0, (n, 2))
+        if trial % 3 == 0 and n:                         # a few points at or inside the robot's rim
+            pts[:3] *= 0.12
+        radii = rng.uniform(0.2, 0.5, n)
+        px, py, pr, pn = sorted_points(pts, radii)
+        v0, w0 = rng.uniform(0.0, 0.9), rng.uniform(-1.5, 1.5)
+        span_v, span_w = rng.choice([0.0, 0.01, 0.2, 0.9]), rng.choice([0.0, 1e-6, 0.1, 1.5])
+        vs = np.linspace(max(v0 - span_v, 0.0), v0 + span_v, int(rng.integers(2, 32)))
+        ws = np.linspace(w0 - span_w, w0 + span_w, int(rng.integers(2, 32)))
+        if trial % 4 == 0:
+            ws = np.append(ws, [0.0, 1e-7, -1e-7])          # straight, and radii beyond _STRAIGHT_R
+        dist, score = np.empty((len(vs), len(ws))), np.empty((len(vs), len(ws)))
+        kernels.evaluate_grid(vs, ws, px, py, pr, pn, CAP, 1.0, 0.5, True, 0.25, 0.25, 0.56, 1.67, 0.9,
+                              1.0, 0.1, 0.5, 0.35, dist, score)
+        ref = np.array([[kernels.arc_distance(v, w, px, py, pr, pn, CAP) for w in ws] for v in vs])
+        assert np.array_equal(dist, ref), trial
+        checked += int((ref < CAP).sum())
+    assert checked > 1000            # the scenes do block arcs
+
+
 # ------------------------------------------------------------------------------------------------
 # the clearance transform (shared.gridmaps, to cell centres) and cast_beams
 
@@ -389,3 +417,64 @@ def test_segments_clear_matches_distance_to_segments():
     assert np.array_equal(clear, ref)
     kernels.segments_clear(np.zeros(0), np.zeros(0), np.zeros(0), cand[:, 0].copy(), cand[:, 1].copy(), clear)
     assert clear.all()
+
+
+# ------------------------------------------------------------------------------------------------
+# stop_short_speeds (people.stop_short_speed's bisection)
+
+def ref_stop_short(x, y, closing, keep, stop, t, a, v_hi, iters):
+    """The vectorised bisection people.stop_short_speed ran before the kernel (all people at once)."""
+    def left(v):
+        d = v * t + v * v / (2.0 * a)
+        return np.where(d >= x, y, np.hypot(x - d, y)) - closing * (t + v / a) - keep
+
+    hi = np.full(len(x), v_hi)
+    free = left(hi) >= 0.0
+    lo = np.zeros(len(x))
+    stuck = left(lo) < 0.0
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        ok = left(mid) >= 0.0
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    v = np.where(free, math.inf, np.where(stuck | stop, 0.0, lo))
+    return float(max(v.min(), 0.0))
+
+
+def test_stop_short_speeds_equal_the_vectorised_bisection():
+    rng = np.random.default_rng(8)
+    finite = 0
+    for _ in range(400):
+        m = int(rng.integers(1, 8))
+        x, y = rng.uniform(0.05, 4.0, m), np.abs(rng.uniform(-2.0, 2.0, m))
+        closing = np.maximum(rng.normal(0.2, 0.6, m), 0.0)
+        keep = rng.uniform(0.25, 0.5, m)
+        stop = rng.random(m) < 0.1
+        args = (x, y, closing, keep, stop, 0.25, 0.56, 3.6, 48)
+        got = kernels.stop_short_speeds(*args)
+        assert got == ref_stop_short(*args)
+        finite += math.isfinite(got) and got > 0.0
+    assert finite > 100              # most cases are limited, neither free nor stopped
+
+
+def test_far_from_solids_and_best_pair_match_their_numpy_forms():
+    """KnownSolids.unexpected_from (kernels.far_from_solids) gives transform_points + world_to_cell's mask to
+    the bit; best_pair np.nanargmax's index, -1 where every pair is ruled out."""
+    from services.colli.core import KnownSolids
+    from shared.geometry import transform_points
+    from shared.museum import cad_map, load_default_museum
+
+    known = KnownSolids.from_cad(cad_map(load_default_museum(), 0.05))
+    rng = np.random.default_rng(2)
+    x0, x1, y0, y1 = known.grid.extent
+    hits = 0
+    for _ in range(50):
+        pose = np.array([rng.uniform(x0, x1), rng.uniform(y0, y1), rng.uniform(-4.0, 4.0)])
+        xy = rng.uniform(-6.0, 6.0, (200, 2))
+        ref = known.unexpected(transform_points(pose, xy), 0.3)
+        assert np.array_equal(known.unexpected_from(pose, xy, 0.3), ref)
+        hits += int(ref.sum())
+    assert 0 < hits < 50 * 200          # both answers occur
+    for _ in range(200):
+        score = rng.choice([np.nan, 0.5, 0.7, 1.0], size=(int(rng.integers(1, 9)), int(rng.integers(1, 9))))
+        want = int(np.nanargmax(score)) if np.isfinite(score).any() else -1
+        assert kernels.best_pair(score) == want

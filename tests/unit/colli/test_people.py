@@ -14,6 +14,7 @@ from shared.museum import cad_map, load_default_museum
 from shared.people import cluster_endpoints, match_nearest
 
 P = DwaParams()
+P0 = DwaParams(people_turn=0.0)
 
 
 def pts(xy, radius=P.obstacle_radius, kind=core.LASER) -> Obstacles:
@@ -47,6 +48,8 @@ def test_people_matching_one_to_one_nearest_first():
 
 
 def test_stop_short_speed_hand_computed():
+    """The radial rule alone (people_turn 0: nobody ahead is taken to turn round)."""
+    P = P0
     a, t = P.brake_factor * P.acc_trans, P.reaction
     # a person standing 1 m ahead of the rim: v T + v^2 / 2a = 1 - margin
     g = 1.0 - P.people_margin
@@ -80,6 +83,35 @@ def test_stop_short_speed_hand_computed():
     beside = np.array([[0.0, 0.5], [-1.0, 0.0], [P.radius + P.people_slow + 0.1, 0.0]])
     assert people.stop_short_speed(beside, np.array([[0.0, -2.0], [2.0, 0.0], [-2.0, 0.0]]), P) == math.inf
     assert people.stop_short_speed(np.zeros((0, 2)), np.zeros((0, 2)), P) == math.inf
+
+
+def test_stop_short_speed_counts_on_people_ahead_turning_back():
+    """A person ahead who stands or walks away may turn round: they are taken to close on the robot at
+    people_turn cos^2(bearing) at least, so it stops short of them then too (a walker it followed closely at
+    the standing bound turned back and met it at 0.26 m/s, corridor trial 15); straight beside: no change."""
+    P = DwaParams(people_turn=0.3)          # off by default (see DwaParams.people_turn)
+    a, t, c = P.brake_factor * P.acc_trans, P.reaction, P.people_turn
+
+    def v_for(g: float, closing: float) -> float:        # v^2 / 2a + v (T + c / a) + c T = g
+        b = t + closing / a
+        return (-b + math.sqrt(b * b + 2 * (g - closing * t) / a)) * a
+
+    g = 1.0 - P.people_margin
+    ahead = np.array([[1.0 + P.radius, 0.0]])
+    standing = people.stop_short_speed(ahead, np.zeros((1, 2)), P)
+    assert standing == pytest.approx(v_for(g, c))
+    assert standing < people.stop_short_speed(ahead, np.zeros((1, 2)), P0) - 0.2      # 0.64 against 0.90 m/s
+    assert people.stop_short_speed(ahead, np.array([[1.0, 0.0]]), P) == pytest.approx(standing)   # walking away
+    # one walking toward it faster than people_turn: the radial rule as before
+    coming = people.stop_short_speed(ahead, np.array([[-1.0, 0.0]]), P)
+    assert coming == pytest.approx(people.stop_short_speed(ahead, np.array([[-1.0, 0.0]]), P0))
+    # at 45 degrees half of it: about to pass 0.15 m outside the robot's rim, it slows to 0.38 m/s
+    diag = np.array([[0.41, 0.41]])
+    half = people.stop_short_speed(diag, np.zeros((1, 2)), P)
+    assert half == pytest.approx(people.stop_short_speed(diag, np.array([[-0.5 * c, -0.5 * c]]) / math.sqrt(2), P0))
+    assert 0.3 < half < 0.45 and people.stop_short_speed(diag, np.zeros((1, 2)), P0) == math.inf
+    # straight beside: nothing more
+    assert people.stop_short_speed(np.array([[0.0, 0.35]]), np.zeros((1, 2)), P) == math.inf
 
 
 def test_press_bearing_and_brace_heading():
@@ -191,3 +223,42 @@ def test_track_gives_each_person_their_nearest_point_and_velocity(known):
     # east in the world is -y in the turned robot frame; half the measured 0.4 m/s (smoothing with 0)
     assert vel[0] == pytest.approx([0.0, -0.4 * (1 - watch.smoothing)], abs=1e-9)
     assert vel[1] == pytest.approx([0.0, 0.0], abs=1e-9)
+
+
+def _blob(x: float, y: float) -> np.ndarray:
+    return np.array([[x, y - 0.1], [x - 0.03, y], [x, y + 0.1]])
+
+
+def test_track_splits_people_side_by_side(known):
+    """Two visitors shoulder to shoulder are one contour of laser points (no gap of 0.2 m between them) but
+    0.9 m wide: two people, each with their own nearest point (one group whose centre jumps between them,
+    as they part and join, is how a blocker cutting in beside the robot lost its velocity)."""
+    watch = PeopleWatch(known, P)
+    ys = np.arange(-0.45, 0.451, 0.05)                       # two bodies of radius 0.25 at y = -0.25, 0.25
+    side_by_side = np.column_stack([2.25 - np.sqrt(np.maximum(0.0625 - (np.abs(ys) - 0.25) ** 2, 0.0)), ys])
+    assert people.cluster_endpoints(side_by_side, watch.group_gap).max() == 0      # one contour
+    nearest, _, labels = watch.track_labelled(0.0, side_by_side, (0.0, 0.0, 0.0))
+    assert len(nearest) == 2
+    left, right = labels[ys > 0.01], labels[ys < -0.01]
+    assert len(set(left.tolist())) == 1 and len(set(right.tolist())) == 1 and left[0] != right[0]
+    # one person (0.4 m across) stays one
+    assert len(watch.track(0.25, _blob(2.0, 0.0), (0.0, 0.0, 0.0))[0]) == 1
+
+
+def test_track_a_group_that_parts_keeps_its_velocity(known):
+    """A person walking left at 1 m/s is followed; next cycle their points are two groups (a neighbour
+    came apart from them, or the scan broke them up): the one the track continues and the other both walk
+    on as the track did — the other is no new visitor standing still (which the old tracker made it)."""
+    watch = PeopleWatch(known, P)
+    odom = (0.0, 0.0, 0.0)
+    watch.track(0.0, _blob(2.0, 0.0), odom)
+    _, vel = watch.track(0.25, _blob(2.0, 0.25), odom)
+    walking = vel[0].copy()
+    assert walking == pytest.approx([0.0, 1.0 * (1 - watch.smoothing)], abs=1e-9)
+    nearest, vel = watch.track(0.5, np.vstack([_blob(2.0, 0.35), _blob(2.0, 0.8)]), odom)
+    assert len(nearest) == 2
+    assert vel[1] == pytest.approx(walking, abs=1e-9)              # the part no track continued
+    assert vel[0][1] > 0.0                                        # the continued one: its own measurement
+    # a group far from every track is new: it stands until it is seen to move
+    _, vel = watch.track(0.75, np.vstack([_blob(2.0, 0.45), _blob(2.0, 0.95), _blob(-3.0, 0.0)]), odom)
+    assert vel[2] == pytest.approx([0.0, 0.0], abs=1e-12)

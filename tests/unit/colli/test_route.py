@@ -151,13 +151,35 @@ def test_personal_space_grows_with_speed_and_people_points_keep_it():
     assert mask.tolist() == [True, False, True] and out.kind[-1] == core.PREDICTED
     with pytest.raises(core.InvalidReading):
         core.with_people(obs, np.array([True]), pred, 0.2)
-    # the room grows with the speed toward each point: full ahead, none beside or behind (standstill room)
-    at = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 0.7], [-1.0, 0.3]])
+    # the room grows with the speed: full ahead, people_space_side of it beside, fading to none straight behind
+    at = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 0.7], [-1.0, 0.3], [-1.0, 0.0]])
+    s, c = P.people_space_side, -1.0 / math.hypot(1.0, 0.3)
+    assert 0.0 < s < 1.0
     assert P.personal_space_at(at, 0.8) == pytest.approx(
-        P.people_space + 0.8 * P.people_space_gain * np.array([1.0, math.sqrt(0.5), 0.0, 0.0]))
-    assert P.personal_space_at(at, -0.2) == pytest.approx(np.full(4, P.people_space))
+        P.people_space + 0.8 * P.people_space_gain * np.array([1.0, s + (1 - s) * math.sqrt(0.5), s, s * (1 + c), 0]))
+    assert P.personal_space_at(at, -0.2) == pytest.approx(np.full(5, P.people_space))
+    flat = DwaParams(people_space_side=0.0)          # by the bearing alone: none beside
+    assert flat.personal_space_at(at, 0.8) == pytest.approx(
+        flat.people_space + 0.8 * flat.people_space_gain * np.array([1.0, math.sqrt(0.5), 0.0, 0.0, 0.0]))
     per, _ = core.with_people(obs, np.array([True, True]), pred, np.array([0.1, 0.3]))
     assert per.radius.tolist() == pytest.approx([P.obstacle_radius + 0.1, P.obstacle_radius + 0.3, 0.5])
+
+
+def test_a_person_beside_the_way_is_passed_slowly_not_at_full_speed():
+    """A visitor standing 0.45 m beside the line, a little ahead (bearing 61 degrees): at 0.8 m/s the robot
+    would pass 0.13 m from them, which the personal space beside it rules out (the side-swipes at 0.55 and
+    0.8 m/s); at 0.3 m/s it passes. By the bearing alone (people_space_side 0) 0.8 m/s was admissible."""
+    xy = np.array([[0.25, 0.45]])
+    obs = Obstacles(xy, np.full(1, P.obstacle_radius), np.zeros(1, np.uint8))
+    vs, ws, target = np.array([0.3, 0.8]), np.array([0.0]), np.array([3.0, 0.0])
+
+    def admissible(params: DwaParams, v: float) -> bool:
+        near, _ = core.with_people(obs, np.array([True]), Obstacles.empty(), params.personal_space_at(xy, v))
+        ev = core.evaluate(vs, ws, near, target, params)
+        return bool(ev.admissible[list(vs).index(v), 0])
+
+    assert not admissible(P, 0.8) and admissible(P, 0.3)
+    assert admissible(DwaParams(people_space_side=0.0), 0.8)
 
 
 def test_swept_people_over_the_stopping_time():
