@@ -66,6 +66,7 @@ INTEL_OFFSET = 976052857.337284
 MATCH_S = 0.005
 GLOBAL_POS, GLOBAL_ANG = 0.3, math.radians(10.0)
 WINDOW = 150
+WARM = 3                    # scans of each warm-up replay (not measured)
 TRUTH_NEAR, TRUTH_BETTER, TRUTH_TURN = 0.1, 0.15, 20   # m, fraction of endpoints, degrees (truth_outlier)
 CACHE = Path("var") / "cache"
 
@@ -160,8 +161,24 @@ def fit_model(ds: Dataset, occ, base) -> BeamModel:
     return fit_beam_model(o, d, init, rng=np.random.default_rng(0), spread=spread)
 
 
+def warm_up(occ, model: BeamModel, scans: list[ScanRecord], start) -> None:
+    """Not measured: WARM scans tracked from `start` and WARM from a uniform belief on a throwaway localizer of
+    the same map and model (nothing shared with the measured run), so the numba kernels' one-time load from
+    their on-disk cache, a process start's cost, is not counted as an update (as in global_vs_truth)."""
+    asm = build_occupancy_localizer(occ, model, REAL_GRID, REAL_CONFIG, REAL_MOTION, np.random.default_rng(0),
+                                    REAL_BEAM_WEIGHT, CACHE, home=start[:2])
+    c0 = time.process_time()
+    first = replay(asm.localizer, scans[:WARM], start).cpu_ms
+    replay(asm.localizer, scans[:WARM], None)
+    log(f"  warm-up (not measured): {2 * WARM} updates in {(time.process_time() - c0) * 1000:.0f} ms CPU, "
+        f"the first {first[0]:.1f} ms")
+    del asm
+    gc.collect()
+
+
 def track(ds: Dataset, occ, model: BeamModel, scans: list[ScanRecord], start, label: str):
     """Tracking from the first corrected pose: (replay, relation score)."""
+    warm_up(occ, model, scans, start)
     t1 = time.perf_counter()
     asm = build_occupancy_localizer(occ, model, REAL_GRID, REAL_CONFIG, REAL_MOTION, np.random.default_rng(0),
                                     REAL_BEAM_WEIGHT, CACHE, home=start[:2])
@@ -176,7 +193,8 @@ def track(ds: Dataset, occ, model: BeamModel, scans: list[ScanRecord], start, la
         f"scan (median; max {rep.cpu_ms.max():.1f}; wall {np.median(rep.ms):.2f}, max {rep.ms.max():.1f}), "
         f"{rep.relocalizations} re-localizations, {rep.odometry_jumps} odometry "
         f"jumps; relations {sc.n}/{len(ds.relations)}: {sc.trans_abs[0]:.4f} ± {sc.trans_abs[1]:.4f} m, "
-        f"{sc.rot_abs[0]:.3f} ± {sc.rot_abs[1]:.3f} deg")
+        f"{sc.rot_abs[0]:.3f} ± {sc.rot_abs[1]:.3f} deg; longest update: scan {int(np.argmax(rep.cpu_ms))} "
+        f"(CPU), scan {int(np.argmax(rep.ms))} (wall)")
     return rep, sc, asm
 
 
@@ -222,7 +240,7 @@ def truth_outlier(setup, scan: ScanRecord) -> bool:
 
 
 def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
-                    rng: np.random.Generator) -> tuple[list[int], list[float]]:
+                    rng: np.random.Generator) -> tuple[list[int], list[float], list[float]]:
     """From `starts` random scans: a uniform belief, WINDOW scans; the number of scans until the estimate is
     within GLOBAL_POS / GLOBAL_ANG of the next corrected pose and stays there (WINDOW + 1: never)."""
     st = np.array([s.t for s in scans])
@@ -234,7 +252,7 @@ def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
     log(f"{ds.name}: {len(left)} of {int(ok.sum())} corrected poses left out of the global checks: their own scan "
         f"fits the map built from them {TRUTH_BETTER:.0%} better beyond the tolerance (raw scans {left})")
     truth_at = {int(i): ds.corrected[k].odom for k, i in enumerate(idx) if good[k]}
-    counts, ms = [], []
+    counts, ms, wall = [], [], []
     # not measured: the global search's numba kernels load from their on-disk cache on first use (a process
     # start's cost: 120-380 ms CPU in the first window otherwise), as the tracking runs' kernels did before
     replay(loc, scans[:3], None)
@@ -254,11 +272,12 @@ def global_vs_truth(ds: Dataset, loc, scans: list[ScanRecord], starts: int,
         n = WINDOW + 1 if first is None else checks[first - 1][0] + 1
         counts.append(n)
         ms.append(float(rep.cpu_ms.max()))
+        wall.append(float(rep.ms.max()))
         log(f"{ds.name}: global from raw scan {g0}: within {GLOBAL_POS} m / {math.degrees(GLOBAL_ANG):.0f} deg of "
             f"the corrected poses, staying, after {n} scans ({len(checks)} corrected poses in the window); CPU: "
             f"first (global) update {rep.cpu_ms[0]:.0f} ms, longest {rep.cpu_ms.max():.0f} ms, median "
             f"{np.median(rep.cpu_ms[1:]):.1f} ms (wall: first {rep.ms[0]:.0f}, longest {rep.ms.max():.0f})")
-    return counts, ms
+    return counts, ms, wall
 
 
 def run(ds: Dataset, models: dict[str, BeamModel], quick: bool, starts: int) -> dict:
@@ -291,14 +310,16 @@ def run(ds: Dataset, models: dict[str, BeamModel], quick: bool, starts: int) -> 
     log(f"{ds.name}: every 5th scan ({len(sparse)}, median {np.median(moved):.2f} m, max {moved.max():.2f} m apart): "
         f"{np.median(srep.cpu_ms):.2f} ms CPU per scan median, max {srep.cpu_ms.max():.1f} ms (wall "
         f"{np.median(srep.ms):.2f}, max {srep.ms.max():.1f})")
-    counts, gms = global_vs_truth(ds, asm.localizer, scans, 2 if quick else starts,
+    counts, gms, gwall = global_vs_truth(ds, asm.localizer, scans, 2 if quick else starts,
                                   np.random.default_rng(7))
     del asm
     gc.collect()
     return {"trans": sc.trans_abs[0], "rot": sc.rot_abs[0], "ms": rep.cpu_ms, "trans_x": sc_x.trans_abs[0],
             "rot_x": sc_x.rot_abs[0], "ms_x": rep_x.cpu_ms, "wall": np.concatenate([rep.ms, rep_x.ms]),
+            "wall_own": rep.ms, "wall_x": rep_x.ms,
             "global_p90": float(np.percentile(counts, 90)),
-            "global_median": float(np.median(counts)), "global_first_ms": gms, "odo_trans": odo.trans_abs[0],
+            "global_median": float(np.median(counts)), "global_first_ms": gms, "global_wall_ms": gwall,
+            "odo_trans": odo.trans_abs[0],
             "odo_rot": odo.rot_abs[0], "relations": sc.n}
 
 
@@ -318,6 +339,28 @@ def main() -> int:
         m = models[name]
         log(f"{name}: laser model fitted at the corrected poses: z_hit {m.z_hit:.3f} z_short {m.z_short:.3f} "
             f"z_rand {m.z_rand:.3f} z_max {m.z_max:.3f} sigma {m.sigma0 * 100:.2f} cm + {m.sigma1 * 100:.2f} cm/m")
+    # the logs in memory are millions of tracked objects: a full (generation 2) collection then takes tens of
+    # milliseconds and lands inside whichever update triggers it; the harness's objects are not the localizer's
+    # work, so they are frozen out of the collector (gc.freeze), and the collections that remain are timed
+    c0 = time.process_time()
+    gc.collect()
+    full_ms = (time.process_time() - c0) * 1000.0
+    gc.freeze()
+    c0 = time.process_time()
+    gc.collect()
+    log(f"a full collection: {full_ms:.1f} ms CPU with the logs tracked, {(time.process_time() - c0) * 1000.0:.1f} ms "
+        f"with them frozen (gc.freeze)")
+    gen2: list[float] = []
+    gc_t0 = [0.0]
+
+    def on_gc(phase: str, info: dict) -> None:
+        if info.get("generation") == 2:
+            if phase == "start":
+                gc_t0[0] = time.process_time()
+            else:
+                gen2.append((time.process_time() - gc_t0[0]) * 1000.0)
+
+    gc.callbacks.append(on_gc)
     out = {}
     for name, ds in data.items():
         out[name] = run(ds, models, args.quick, args.starts)
@@ -326,8 +369,18 @@ def main() -> int:
     ms_all = np.concatenate([ms, out["intel"]["ms_x"], out["csail"]["ms_x"], out["intel"]["global_first_ms"],
                              out["csail"]["global_first_ms"]])
     wall = np.concatenate([out["intel"]["wall"], out["csail"]["wall"]])
+    wall_all = np.concatenate([wall, out["intel"]["global_wall_ms"], out["csail"]["global_wall_ms"]])
     log(f"CPU per scan: median {np.median(ms):.2f} ms, longest update {ms_all.max():.1f} ms; wall: tracking median "
-        f"{np.median(wall):.2f} ms, longest {wall.max():.1f} ms (load {os.getloadavg()[0]:.1f})")
+        f"{np.median(wall):.2f} ms, longest tracking update {wall.max():.1f} ms, longest update of all runs "
+        f"{wall_all.max():.1f} ms (load {os.getloadavg()[0]:.1f})")
+    gc.callbacks.remove(on_gc)
+    log(f"full collections during the runs (the explicit ones between runs included): {len(gen2)}, longest "
+        f"{max(gen2, default=0.0):.1f} ms CPU")
+    for k in out:
+        o = out[k]
+        log(f"{k}: longest update, CPU / wall: tracking {o['ms'].max():.1f} / {o['wall_own'].max():.1f} ms (own "
+            f"model), {o['ms_x'].max():.1f} / {o['wall_x'].max():.1f} ms (cross-fitted); global runs "
+            f"{max(o['global_first_ms']):.1f} / {max(o['global_wall_ms']):.1f} ms")
     for k in out:
         log(f"{k}: own model {out[k]['trans']:.4f} m / {out[k]['rot']:.3f} deg, cross-fitted "
             f"{out[k]['trans_x']:.4f} m / {out[k]['rot_x']:.3f} deg ({out[k]['trans_x'] / out[k]['trans']:.2f}x); "

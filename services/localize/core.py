@@ -86,6 +86,7 @@ class LocalizerConfig:
     scan_match_cutoff: float = 0.3   # m: endpoints farther than this from any solid are left out of the match
     scan_match_radius: float = 2.0   # cells (and heading cells): a matched pose farther from the mode is refused
     scan_match_all: bool = True      # match every reading of something (False: only those incorporated)
+    scan_match_hold: bool = False    # no match: the estimate carried by odometry, if near the mode
 
 
 @dataclass
@@ -662,8 +663,8 @@ class MarkovLocalizer:
                 states, p = states[order[:k]], p[order[:k]]
         p = p / p.sum()
         beams = np.flatnonzero(candidates)
-        acc = kernels.beam_stats(states, p, self.grid.n_theta, setup.dist, dir_idx[:, beams], zbins[beams],
-                                 setup.tables.stats, N_CHUNKS)
+        acc = kernels.beam_stats(states, p, self.grid.n_theta, setup.dist, dir_idx, zbins, setup.tables.stats,
+                                 N_CHUNKS, beams)
         acc = acc.sum(axis=0)
         with np.errstate(divide="ignore", invalid="ignore"):
             h0 = float(-np.sum(p * np.log(p)))
@@ -704,10 +705,17 @@ class MarkovLocalizer:
         if pose is None:
             refined = self._refine(s_best, cell_pose)
             pose = self._matched(refined, cell_pose)
-            pose = refined if pose is None else pose
+            if pose is None:
+                # no match (most readings far from the map's solids: a person close by, a scan taken while
+                # turning fast) from either start: the estimate carried by odometry, if near the mode, is
+                # a better answer than the mode's cell (Intel raw 6132: the mode one cell off, refined
+                # 0.27 m from where the scans before and after place the robot)
+                pose = self._carried.copy() if self.config.scan_match_hold and self._near_mode(
+                    self._carried, cell_pose) else refined
         pose = self._smoothed(pose)
         w = self.p / self.p.sum()
-        if len(self.states) > 2_000_000:
+        every = len(self.states) <= 2_000_000
+        if not every:
             pick = np.argpartition(w, len(w) - 200_000)[len(w) - 200_000:]
         else:
             pick = slice(None)
@@ -717,21 +725,23 @@ class MarkovLocalizer:
         mt = float(math.atan2(ww @ np.sin(ps[:, 2]), ww @ np.cos(ps[:, 2])))
         dev = np.column_stack([ps[:, 0] - mx, ps[:, 1] - my, normalize_angle(ps[:, 2] - mt)])
         cov = (dev * ww[:, None]).T @ dev
-        hyp = self._hypotheses()
-        peak = self.peak_mass(cell_pose) if len(self.states) <= 2_000_000 else float(self.p[j])
+        # every listed state's pose, computed once for the mean, the hypotheses and the peak's mass
+        hyp = self._hypotheses(ps if every and len(self.states) <= 200_000 else None)
+        peak = self.peak_mass(cell_pose, ps if every else None) if every else float(self.p[j])
         return BeliefSummary(pose, cell_pose, np.array([mx, my, mt]), cov, self.entropy(), len(self.states),
                              self.updated_states, hyp, max(0.0, 1.0 - float(hyp[:, 3].sum())), float(self.p[j]),
                              peak)
 
-    def _hypotheses(self) -> np.ndarray:
+    def _hypotheses(self, poses: np.ndarray | None = None) -> np.ndarray:
         """The belief as a compact sample for the virtual sensors (§4.1.2, eq. 22): its mass gathered per
         spatial cell of the grid and heading sector of `hypothesis_angle`, at each bin's centroid, the
         heaviest bins first until they hold `hypothesis_mass` of all the mass (at most `hypotheses` bins).
-        A belief spread over a metre is hundreds of bins, not one cluster: it reads as uncertain."""
+        A belief spread over a metre is hundreds of bins, not one cluster: it reads as uncertain.
+        `poses`: every listed state's pose (self.poses()), if at hand (at most 200,000 states)."""
         cfg, g = self.config, self.grid
         n = len(self.states)
         m = min(n, 200_000)
-        pick = np.argpartition(self.p, n - m)[n - m:] if m < n else np.arange(n)
+        pick = np.argpartition(self.p, n - m)[n - m:] if m < n else slice(None)
         p = self.p[pick]
         sectors = max(1, int(round(cfg.hypothesis_angle / g.dtheta)))
         c, k = np.divmod(self.states[pick], g.n_theta)
@@ -739,7 +749,7 @@ class MarkovLocalizer:
         key = c * n_sec + k // sectors
         uniq, inv = np.unique(key, return_inverse=True)
         w = np.bincount(inv, weights=p)
-        ps = self.poses(pick)
+        ps = self.poses(pick) if poses is None else poses
         # headings: the mean offset from each sector's first heading centre (a sector spans under 180°)
         ref = g.theta((uniq % n_sec) * sectors)
         dth = normalize_angle(ps[:, 2] - ref[inv])
@@ -753,9 +763,10 @@ class MarkovLocalizer:
         k_max = int(np.searchsorted(np.cumsum(w[order]), need) + 1)
         return out[order[:min(k_max, cfg.hypotheses, len(order))]]
 
-    def peak_mass(self, pose: np.ndarray) -> float:
-        """The mass within nms_radius and nms_angle of a pose (how concentrated the belief is around it)."""
-        ps = self.poses()
+    def peak_mass(self, pose: np.ndarray, poses: np.ndarray | None = None) -> float:
+        """The mass within nms_radius and nms_angle of a pose (how concentrated the belief is around it);
+        `poses`: every listed state's pose (self.poses()), if at hand."""
+        ps = self.poses() if poses is None else poses
         near = ((ps[:, 0] - pose[0]) ** 2 + (ps[:, 1] - pose[1]) ** 2 <= self.config.nms_radius ** 2) & \
             (np.abs(normalize_angle(ps[:, 2] - pose[2])) <= self.config.nms_angle)
         return float(self.p[near].sum())
@@ -787,16 +798,8 @@ class MarkovLocalizer:
         setup, zbins, _, beams, _, r, a = self._last
         if setup.distance is None or setup.distance_grid is None:
             return None
-        g = self.grid
-        lim, lim_t = cfg.scan_match_radius * g.resolution, cfg.scan_match_radius * g.dtheta
-
-        def near(p: np.ndarray | None) -> bool:
-            return p is not None and bool(np.all(np.isfinite(p[:3])) and abs(p[0] - cell_pose[0]) <= lim
-                                          and abs(p[1] - cell_pose[1]) <= lim
-                                          and abs(float(normalize_angle(p[2] - cell_pose[2]))) <= lim_t)
-
         start = self._carried if start is None else start
-        if not near(start):
+        if not self._near_mode(start, cell_pose):
             return None
         use = np.flatnonzero(zbins < setup.tables.n_bins) if cfg.scan_match_all else \
             beams[zbins[beams] < setup.tables.n_bins]     # readings of something, not max range
@@ -808,9 +811,17 @@ class MarkovLocalizer:
         kernels.scan_match(setup.distance, fg.origin_x, fg.origin_y, fg.resolution, lx, ly, float(start[0]),
                            float(start[1]), float(start[2]), cfg.scan_match_huber, cfg.scan_match_cutoff,
                            cfg.scan_match_iters, out)
-        if not (near(out) and out[4] >= 0.5 * len(use)):
+        if not (self._near_mode(out, cell_pose) and out[4] >= 0.5 * len(use)):
             return None
         return np.array([out[0], out[1], float(normalize_angle(out[2]))])
+
+    def _near_mode(self, p: np.ndarray | None, cell_pose: np.ndarray) -> bool:
+        """A pose within scan_match_radius cells and heading cells of the mode's centre."""
+        g = self.grid
+        lim, lim_t = self.config.scan_match_radius * g.resolution, self.config.scan_match_radius * g.dtheta
+        return p is not None and bool(np.all(np.isfinite(p[:3])) and abs(p[0] - cell_pose[0]) <= lim
+                                      and abs(p[1] - cell_pose[1]) <= lim
+                                      and abs(float(normalize_angle(p[2] - cell_pose[2]))) <= lim_t)
 
     def _refine(self, s_best: int, cell_pose: np.ndarray) -> np.ndarray:
         """Sub-cell estimate: the peak of a quadratic fitted to the last scan's log-likelihood over the
@@ -820,43 +831,63 @@ class MarkovLocalizer:
         setup, zbins, dir_idx, beams, weight = self._last[:5]
         g = self.grid
         ix, iy, k = (int(v[0]) for v in g.cells(np.array([s_best])))
-        offs, sts = [], []
-        for dk in (-1, 0, 1):
-            for dy in (-1, 0, 1):
-                for dx in (-1, 0, 1):
-                    s = g.state_at(ix + dx, iy + dy, k + dk)
-                    if s >= 0:
-                        offs.append((dx, dy, dk))
-                        sts.append(s)
-        if len(sts) < 15:
+        # the stencil's states at once (dk, dy, dx order, as _STENCIL): -1 outside the free space
+        x, y = ix + _STENCIL[:, 0], iy + _STENCIL[:, 1]
+        inside = (x >= 0) & (y >= 0) & (x < g.grid.nx) & (y < g.grid.ny)
+        c = np.full(len(_STENCIL), -1, dtype=np.int64)
+        c[inside] = g.index[y[inside], x[inside]]
+        ok = c >= 0
+        if int(ok.sum()) < 15:
             return cell_pose
+        sts = c[ok] * g.n_theta + (k + _STENCIL[ok, 2]) % g.n_theta
         ll = np.empty(len(sts))
-        kernels.scan_loglik(np.array(sts, dtype=np.int64), g.n_theta, setup.dist, dir_idx, zbins, beams,
-                            setup.tables.logp, ll)
-        u = np.array(offs, dtype=np.float64)
-        peak = _quadratic_peak(u, ll - ll.max())
+        kernels.scan_loglik(sts, g.n_theta, setup.dist, dir_idx, zbins, beams, setup.tables.logp, ll)
+        peak = _quadratic_peak(_STENCIL_F[ok], ll - ll.max(), _STENCIL_PINV if ok.all() else None)
         if peak is None:
             return cell_pose
         return np.array([cell_pose[0] + peak[0] * g.resolution, cell_pose[1] + peak[1] * g.resolution,
                          float(normalize_angle(cell_pose[2] + peak[2] * g.dtheta))])
 
 
-def _quadratic_peak(u: np.ndarray, f: np.ndarray) -> np.ndarray | None:
+def _design(u: np.ndarray) -> np.ndarray:
+    """The quadratic's design matrix at offsets u (N, 3): 1, x, y, t, x², y², t², xy, xt, yt."""
+    x, y, t = u[:, 0], u[:, 1], u[:, 2]
+    return np.column_stack([np.ones(len(u)), x, y, t, x * x, y * y, t * t, x * y, x * t, y * t])
+
+
+# the 3 x 3 x 3 stencil of _refine (dk outermost, then dy, dx) and, for the full stencil, the least-squares
+# solution's matrix (the design has full rank: lstsq's answer to a few ulp, without its per-call cost)
+_STENCIL = np.array([(dx, dy, dk) for dk in (-1, 0, 1) for dy in (-1, 0, 1) for dx in (-1, 0, 1)], dtype=np.int64)
+_STENCIL_F = _STENCIL.astype(np.float64)
+_STENCIL_PINV = np.linalg.pinv(_design(_STENCIL_F))
+
+
+def _peak3(bx: float, by: float, bt: float, cxx: float, cyy: float, ctt: float, cxy: float, cxt: float,
+           cyt: float) -> tuple[float, float, float] | None:
+    """The stationary point -H⁻¹ b of the quadratic b·u + ½ uᵀ H u (H from the coefficients of x², y², t²,
+    xy, xt, yt) when H is negative definite (Sylvester's criterion), by the adjugate; None otherwise (also
+    for NaN). The 3 x 3 case in closed form: numpy's eigvalsh and solve cost ~40 µs a call in Python."""
+    a11, a22, a33, a12, a13, a23 = 2.0 * cxx, 2.0 * cyy, 2.0 * ctt, cxy, cxt, cyt
+    m11, m12, m13 = a22 * a33 - a23 * a23, a13 * a23 - a12 * a33, a12 * a23 - a13 * a22
+    det = a11 * m11 + a12 * m12 + a13 * m13
+    if not (a11 < 0.0 and a11 * a22 - a12 * a12 > 0.0 and det < 0.0):
+        return None
+    m22, m23, m33 = a11 * a33 - a13 * a13, a12 * a13 - a11 * a23, a11 * a22 - a12 * a12
+    return (-(m11 * bx + m12 * by + m13 * bt) / det, -(m12 * bx + m22 * by + m23 * bt) / det,
+            -(m13 * bx + m23 * by + m33 * bt) / det)
+
+
+def _quadratic_peak(u: np.ndarray, f: np.ndarray, pinv: np.ndarray | None = None) -> np.ndarray | None:
     """Offset (in cells, clipped to ±0.5) of the maximum of a quadratic fitted to f at offsets u (N, 3).
 
     The full quadratic when its Hessian is negative definite; otherwise, axis by axis, a parabola along
-    each axis where it is concave (no offset along the others)."""
-    x, y, t = u[:, 0], u[:, 1], u[:, 2]
-    design = np.column_stack([np.ones(len(u)), x, y, t, x * x, y * y, t * t, x * y, x * t, y * t])
-    coef, *_ = np.linalg.lstsq(design, f, rcond=None)
+    each axis where it is concave (no offset along the others). `pinv`: the design's pseudo-inverse, if known."""
+    coef = pinv @ f if pinv is not None else np.linalg.lstsq(_design(u), f, rcond=None)[0]
     b = coef[1:4]
-    h = np.array([[2 * coef[4], coef[7], coef[8]], [coef[7], 2 * coef[5], coef[9]], [coef[8], coef[9], 2 * coef[6]]])
-    try:
-        if np.max(np.linalg.eigvalsh(h)) < 0:
-            return np.clip(-np.linalg.solve(h, b), -REFINE_LIMIT, REFINE_LIMIT)
-    except np.linalg.LinAlgError:
-        pass
-    diag = np.diag(h)
+    peak = _peak3(*(float(v) for v in coef[1:]))
+    if peak is not None:
+        return np.clip(np.array(peak), -REFINE_LIMIT, REFINE_LIMIT)
+    diag = np.array([2 * coef[4], 2 * coef[5], 2 * coef[6]])
     if not np.all(np.isfinite(diag)):
         return None
     out = np.zeros(3)

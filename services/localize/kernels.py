@@ -374,8 +374,8 @@ def scan_loglik(states, n_theta, dist, dir_idx, zbins, beams, logp, out):
 # --------------------------------------------------------------------------------------------------
 
 @numba.njit(**JIT)
-def _beam_stats_chunk(states, p, n_theta, dist, dir_idx, zbins, stats, lo, hi, acc):
-    nb = zbins.shape[0]
+def _beam_stats_chunk(states, p, n_theta, dist, dir_idx, zbins, beams, stats, lo, hi, acc):
+    nb = beams.shape[0]
     for j in range(lo, hi):
         ps = p[j]
         if ps <= 0.0:
@@ -385,8 +385,9 @@ def _beam_stats_chunk(states, p, n_theta, dist, dir_idx, zbins, stats, lo, hi, a
         c = s // n_theta
         k = s - c * n_theta
         for i in range(nb):
-            z = zbins[i]
-            d = dist[c, dir_idx[k, i]]
+            b = beams[i]
+            z = zbins[b]
+            d = dist[c, dir_idx[k, b]]
             q = ps * stats[z, d, 0]
             acc[i, 0] += q
             acc[i, 1] += q * (lps + stats[z, d, 1])
@@ -395,31 +396,35 @@ def _beam_stats_chunk(states, p, n_theta, dist, dir_idx, zbins, stats, lo, hi, a
 
 
 @numba.njit(**PARALLEL)
-def _beam_stats_par(states, p, n_theta, dist, dir_idx, zbins, stats, n_chunks):
+def _beam_stats_par(states, p, n_theta, dist, dir_idx, zbins, beams, stats, n_chunks):
     n = states.shape[0]
-    acc = np.zeros((n_chunks, zbins.shape[0], 4))
+    acc = np.zeros((n_chunks, beams.shape[0], 4))
     size = (n + n_chunks - 1) // n_chunks
     for ch in prange(n_chunks):
         lo = ch * size
-        _beam_stats_chunk(states, p, n_theta, dist, dir_idx, zbins, stats, lo, min(n, lo + size), acc[ch])
+        _beam_stats_chunk(states, p, n_theta, dist, dir_idx, zbins, beams, stats, lo, min(n, lo + size), acc[ch])
     return acc
 
 
 @numba.njit(**JIT)
-def _beam_stats_seq(states, p, n_theta, dist, dir_idx, zbins, stats):
-    acc = np.zeros((1, zbins.shape[0], 4))
-    _beam_stats_chunk(states, p, n_theta, dist, dir_idx, zbins, stats, 0, states.shape[0], acc[0])
+def _beam_stats_seq(states, p, n_theta, dist, dir_idx, zbins, beams, stats):
+    acc = np.zeros((1, beams.shape[0], 4))
+    _beam_stats_chunk(states, p, n_theta, dist, dir_idx, zbins, beams, stats, 0, states.shape[0], acc[0])
     return acc
 
 
-def beam_stats(states, p, n_theta, dist, dir_idx, zbins, stats, n_chunks=16):
-    """Per beam i, summed over states weighted by p: [P^w, P^w * log(p P^w), P_short, P_long].
+def beam_stats(states, p, n_theta, dist, dir_idx, zbins, stats, n_chunks=16, beams=None):
+    """Per beam i of `beams` (default: every beam of zbins), summed over states weighted by p:
+    [P^w, P^w * log(p P^w), P_short, P_long]. The beams are indices into zbins and dir_idx's columns (not
+    a copy of those columns: a belief of a few states costs little more than the call).
 
-    Returns (chunks, n_beams, 4) partial sums (one row per parallel chunk; the caller adds them up).
+    Returns (chunks, len(beams), 4) partial sums (one row per parallel chunk; the caller adds them up).
     """
+    if beams is None:
+        beams = np.arange(zbins.shape[0], dtype=np.int64)
     if states.shape[0] >= PARALLEL_MIN:
-        return _beam_stats_par(states, p, n_theta, dist, dir_idx, zbins, stats, n_chunks)
-    return _beam_stats_seq(states, p, n_theta, dist, dir_idx, zbins, stats)
+        return _beam_stats_par(states, p, n_theta, dist, dir_idx, zbins, beams, stats, n_chunks)
+    return _beam_stats_seq(states, p, n_theta, dist, dir_idx, zbins, beams, stats)
 
 
 # --------------------------------------------------------------------------------------------------

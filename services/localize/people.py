@@ -65,9 +65,21 @@ class PeopleGate:
         clear[inside] = self.clearance[iy[inside], ix[inside]]
         return pts[clear > self.wall_margin + 0.5 * self.grid.resolution]
 
+    def external_fresh(self, t: float) -> bool:
+        """detection's tracks are at hand for time t (received within `horizon` of it)."""
+        return self._external is not None and abs(t - self._external[0]) <= self.horizon
+
     def observe(self, t: float, pose: np.ndarray, ranges: np.ndarray, angles: np.ndarray, p_short: np.ndarray,
                 range_max: float) -> None:
-        """Take in one scan's short readings, seen from the estimated pose, into the own tracks."""
+        """Take in one scan's short readings, seen from the estimated pose, into the own tracks. While
+        detection's tracks are at hand, they stand for the own ones (made from the same short readings of
+        the same scans: detection.people carries localize.beams' people), and the own tracker rests: it
+        is the stand-in for a system without detection, and following the same people twice cost more than
+        the rest of a tracking update (a crowd's 120 short readings a scan: ~0.5 ms of 3 ms)."""
+        if self.external_fresh(t):
+            if self.tracker.t is not None:
+                self.forget_own()
+            return
         pts = self.endpoints(pose, ranges, angles, p_short, range_max)
         # no size fits: a stool is not in the map either, and its readings must stay out as a person's do
         people = people_from_endpoints(pts, (float(pose[0]), float(pose[1])), self.params)
@@ -87,7 +99,7 @@ class PeopleGate:
     def at(self, t: float) -> np.ndarray:
         """Where the tracked people stand at time t (M, 2): every source, carried by its velocity."""
         out = []
-        own, _ = self.tracker.tracks()
+        own, _ = self.tracker.tracks() if len(self.tracker.ids) else (np.zeros((0, 6)), None)
         if len(own) and self.tracker.t is not None and t - self.tracker.t <= self.params.keep_s:
             own = own[own[:, 5] > 0.0]                    # confidence 0: unseen for keep_s, about to go
             out.append(own[:, :2] + own[:, 2:4] * max(0.0, t - self.tracker.t))

@@ -45,7 +45,12 @@ from shared.robot import DEFAULT_ROBOT
 # up to ~20° (Intel), with the sign alternating.
 REAL_GRID = GridParams(resolution=0.1, angular_resolution_deg=2.0, raytrace_resolution=0.05, min_clearance=0.15)
 REAL_MOTION = MotionModel(trans_per_m=0.03, rot_per_rad=0.4, rot_per_m=0.01, jitter_xy=0.1, jitter_theta=0.03)
-REAL_BEAM_WEIGHT = 0.2
+# beam_weight 0.1 (was 0.2): along Intel's corridors a stretch of scans fits the map best up to 0.6 m behind
+# where the relations put the robot (raw 13298-13309: at most 46 % of the endpoints within 5 cm there, 84 % a
+# few scans on), and at 0.2 they pulled the belief back by 0.35-0.57 m, where the selective update then held
+# it (the place ahead stays at the floor); at 0.1 odometry carries the belief through: Intel 0.0248 -> 0.0236 m,
+# CSAIL 0.0306 -> 0.0300 m (0.08: 0.0244, 0.14: 0.0252 on Intel)
+REAL_BEAM_WEIGHT = 0.1
 # a sparse log's metre between scans spreads the belief wide: at most 100,000 node deposits per motion update
 # (every 5th Intel scan, ~1 m apart: 21 ms of CPU per scan, 3.8 cm median error against the corrected poses;
 # 20,000: 7 ms, 4.9 cm; the default 1,000,000, which re-localization's samples need in the simulator: ~0.4 s)
@@ -54,9 +59,12 @@ REAL_BEAM_WEIGHT = 0.2
 # explore_sure_scans 10: exploring stops after 10 sure scans (30 in the simulator): on Intel a random state
 # won the belief 45 scans into a global start from raw 739 (people took most readings away), sure for 26;
 # global p90 against the truth over 10 starts: Intel 61 -> 33, CSAIL 69 -> 4 scans
+# scan_match_hold: a scan that matches nowhere (Intel's fast on-the-spot turns, raw 6132 and 7727: the mode a
+# cell off, its refined pose 0.23-0.27 m from the scans before and after) leaves the estimate where odometry
+# carries it: Intel 0.0236 -> 0.0233 m, CSAIL 0.0300 -> 0.0299 m
 REAL_CONFIG = LocalizerConfig(pose_gain=1.0, motion_deposits=100_000, global_sample=8000, stats_mass=0.999,
                               scan_match_iters=20, scan_match_huber=0.02, scan_match_cutoff=0.2,
-                              scan_match_radius=3.0, explore_sure_scans=10)
+                              scan_match_radius=3.0, explore_sure_scans=10, scan_match_hold=True)
 REAL_MODEL_PATH = MODELS_DIR / "real_laser.json"    # SICK LMS, fitted on Intel (rhino fit-map-model)
 
 
@@ -171,7 +179,11 @@ def stamps_broken(stamps: np.ndarray) -> str:
 
 
 NOMINAL_DT = 0.2        # s between scans assumed when a log's stamps are unusable (a SICK's 5 Hz in CARMEN)
-FOLLOW_M, FOLLOW_RAD = 1.5, math.pi / 2   # an odometry jump within this much is followed, not ignored
+# an odometry jump within this much is followed, not ignored. 3 m (was 1.5): replaying every 5th CSAIL scan,
+# the 0.95 m catch-up after four frozen scans (raw 737-741) falls into one 2.2 m step; left behind, the belief
+# was 4-6 m off for 25 sparse scans (mean error 0.42 m over the corrected poses, 1 re-localization); followed,
+# 1.6 cm mean, 8.4 cm max. No step of the full-rate logs is beyond 0.95 m, so they are unchanged
+FOLLOW_M, FOLLOW_RAD = 3.0, math.pi / 2
 
 
 def _mounted(pose: tuple[float, float, float], mount: tuple[float, float, float], sign: float) -> tuple:

@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from services.localize import kernels
-from services.localize.core import odometry_delta, validate_scan
+from services.localize.core import (
+    _STENCIL_F,
+    _STENCIL_PINV,
+    _peak3,
+    _quadratic_peak,
+    odometry_delta,
+    validate_scan,
+)
 from services.localize.errors import InvalidScan, OdometryJump, OutsideMap
 from services.localize.filters import LABEL_FILTERED, LABEL_SKIPPED, LABEL_UNEXPECTED
 from services.localize.motion import MotionModel, quadrature
@@ -341,3 +348,51 @@ def test_the_estimate_inside_the_mode_is_the_scan_matched_pose(room):
     # a start more than scan_match_radius cells from the mode is refused (the grid's own estimate then)
     assert loc._matched(truth + np.array([0.7, 0.0, 0.0]), est.cell_pose) is None
     assert loc._matched(truth, est.cell_pose) is not None
+
+
+def test_refine_full_stencil_fit_is_the_least_squares_fit():
+    """The sub-cell refinement's precomputed solve for the full 3 x 3 x 3 stencil gives lstsq's peak."""
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        c = rng.normal(size=3) * 0.3
+        f = -((_STENCIL_F - c) ** 2 * rng.uniform(0.5, 3.0, 3)).sum(axis=1) + 0.05 * rng.normal(size=27)
+        fast, slow = _quadratic_peak(_STENCIL_F, f, _STENCIL_PINV), _quadratic_peak(_STENCIL_F, f)
+        assert fast is not None and np.allclose(fast, slow, atol=1e-9)
+
+
+def test_without_a_match_the_estimate_carried_by_odometry_holds(room):
+    """A scan that matches nowhere (a crowd right in front: every reading 0.4 m) leaves the estimate where
+    odometry carries it (scan_match_hold), not at the mode's refined cell."""
+    kw = dict(scan_match_iters=20, scan_match_huber=0.02, scan_match_cutoff=0.2, scan_match_radius=3.0)
+    for hold in (True, False):
+        asm = make_localizer(room, scan_match_hold=hold, **kw)
+        loc = asm.localizer
+        truth = np.array([1.53, 1.07, 0.31])
+        loc.reset_pose(*truth)
+        loc.correct("laser", scan_at(asm, *truth), ANGLES, 10.0)
+        before = loc.summary().pose
+        move = (0.05, 0.0, 0.02)
+        loc.predict(np.array(move), 0.2)
+        loc.correct("laser", np.full(len(ANGLES), 0.4), ANGLES, 10.0)
+        est = loc.summary().pose
+        carried = np.array(compose(tuple(before), move))
+        if hold:
+            assert np.allclose(est, carried, atol=1e-12)
+        else:
+            assert not np.allclose(est, carried, atol=1e-3)      # the mode's refined cell instead
+
+
+def test_the_closed_form_peak_is_numpys_solve_where_the_hessian_is_negative_definite():
+    rng = np.random.default_rng(8)
+    seen = {True: 0, False: 0}
+    for _ in range(300):
+        c = rng.normal(size=9)
+        h = np.array([[2 * c[3], c[6], c[7]], [c[6], 2 * c[4], c[8]], [c[7], c[8], 2 * c[5]]])
+        neg = bool(np.max(np.linalg.eigvalsh(h)) < 0)
+        peak = _peak3(*c)
+        seen[neg] += 1
+        assert (peak is not None) == neg
+        if neg:
+            assert np.allclose(peak, -np.linalg.solve(h, c[:3]), rtol=1e-9, atol=1e-9)
+    assert min(seen.values()) > 10
+    assert _peak3(*([math.nan] * 9)) is None

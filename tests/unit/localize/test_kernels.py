@@ -206,6 +206,10 @@ def test_beam_stats_matches_numpy(n_states):
             b = np.where(p > 0, q * (np.log(np.where(p > 0, p, 1)) + e[:, 1]), 0.0)
         ref = [q.sum(), b.sum(), (p * e[:, 2]).sum(), (p * e[:, 3]).sum()]
         assert np.allclose(acc[i], ref, rtol=1e-5, atol=1e-9)
+    # a subset of the beams, by index: each row is that beam's row of the full statistics
+    sub = np.array([len(zb) - 1, 0, 3], dtype=np.int64)
+    part = kernels.beam_stats(states, p, n_theta, dist, dir_idx, zb, stats, 4, sub).sum(axis=0)
+    assert np.allclose(part, acc[sub], rtol=1e-12, atol=1e-15)
 
 
 def _deposit_reference(states, mass, off, n_theta, cell_x, cell_y, index, ox, oy, res, th0, dth, tx, ty, trans,

@@ -112,6 +112,13 @@ def test_the_gate_tracks_people_from_short_readings_and_takes_detections(room):
     gate.external(0.5, np.array([[4.0, 3.0, 1.0, 0.0, 0.0, 0.9]]))
     both = gate.at(0.75)
     assert len(both) == 2 and both[1, 0] == pytest.approx(4.25)
+    # while detection's tracks are at hand they stand for the own ones: the own tracker rests
+    gate.observe(0.625, pose, r, ANGLES, p_short, 10.0)
+    only = gate.at(0.75)
+    assert len(only) == 1 and only[0, 0] == pytest.approx(4.25)
     assert len(gate.at(2.0)) == 0                                # stale tracks are dropped
+    for t in (2.0, 2.125):                                       # detection silent: own tracking resumes
+        gate.observe(t, pose, r, ANGLES, p_short, 10.0)
+    assert len(gate.at(2.125)) == 1
     with pytest.raises(ValueError):
         gate.external(1.0, np.array([[1.0, np.nan, 0.0, 0.0]]))

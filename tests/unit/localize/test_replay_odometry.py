@@ -6,8 +6,10 @@ import math
 
 import numpy as np
 
-from services.localize.realmap import THAW_SCANS, thaw_frozen
+from services.localize.realmap import THAW_SCANS, replay, thaw_frozen
 from shared.logs import ScanRecord
+from tests.unit.localize.conftest import make_localizer
+from tests.unit.localize.test_core import ANGLES, scan_at
 
 
 def _scan(t: float, odom: tuple[float, float, float]) -> ScanRecord:
@@ -39,3 +41,18 @@ def test_standing_still_and_long_stalls_stay_as_recorded():
     assert k == 0 and [s.odom for s in out] == [s.odom for s in long]
     ends = [_scan(0.0, (0.0, 0, 0)), _scan(0.2, (0.1, 0, 0)), _scan(0.4, (0.1, 0, 0))]
     assert thaw_frozen(ends)[1] == 0                     # no catch-up in the log: nothing to interpolate to
+
+
+def test_a_long_catch_up_of_a_sparse_log_is_followed(room):
+    """Every 5th scan of a log: odometry that stalled and then caught up shows as one 2.2 m step in 1 s,
+    beyond the robot's speed. The belief follows it (as CSAIL replayed sparse needs: left behind, it was
+    4-6 m off) and the scans at the far end confirm it."""
+    asm = make_localizer(room)
+    loc = asm.localizer
+    poses = [(1.2, 2.5, 0.0), (1.3, 2.5, 0.0), (3.5, 2.5, 0.0), (3.6, 2.5, 0.0)]
+    stamps = [0.0, 0.2, 1.2, 1.4]
+    scans = [ScanRecord("laser", t, scan_at(asm, *p).astype(np.float64), ANGLES, 10.0, p)
+             for t, p in zip(stamps, poses, strict=True)]
+    rep = replay(loc, scans, poses[0])
+    assert rep.odometry_jumps == 1
+    assert math.hypot(rep.poses[-1][0] - 3.6, rep.poses[-1][1] - 2.5) < 0.15
