@@ -36,3 +36,9 @@ class NotReady(RhinoError):
 class Conflict(RhinoError):
     code = "conflict"
     status = 409
+
+
+class OutOfService(RhinoError):
+    """The operator paused the robot (a battery change, §6): requests are refused with the reason."""
+    code = "out_of_service"
+    status = 409

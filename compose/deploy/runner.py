@@ -4,8 +4,9 @@ Every node of compose/museum.toml runs in one process on simulated time, the rou
 buses. At each event's instant the runner acts as the world around the robot does: it draws the crowd
 anew (sim/world), moves a stool, kidnaps the robot, presses a button on the simulated robot, queues a
 web user's request through the web service's own request path (validated by web_position's
-`tour_request`, put on tasks.request by its `submit`), changes the batteries (open requests cancelled
-through tasks.request, web users told the robot is out of service), cuts the radio link (the router's
+`tour_request`, put on tasks.request by its `submit`), changes the batteries (the operator's pause on
+tasks.request: the queue is kept and served after the change, the requests made during it refused by tasks
+with the reason, as the paper's were, §6), cuts the radio link (the router's
 outage). Two observer nodes, one per bus, watch the truth, the beliefs, the journal and the horns.
 """
 
@@ -159,6 +160,7 @@ class Deployment:
             self.ls.nodes.append(self.recorder)
         self.mcap = mcap
         self.battery_until = -math.inf
+        self.op_seq = 0                                  # the operator's commands to tasks (pause / resume)
         self.counts: dict[str, int] = {}
 
     # --- the world around the robot --------------------------------------------------------------
@@ -188,6 +190,7 @@ class Deployment:
             await self._battery_change(now)
         elif ev.kind == "battery_end":
             self.battery_until = -math.inf
+            await self._operator("resume", now)
         elif ev.kind == "press":
             colour = choose_press(d.mode, list(self.sim.hmi.lit), float(ev.args["u"]))
             if colour is not None and world.crowd.n > 0:
@@ -225,20 +228,20 @@ class Deployment:
             return
 
     async def _battery_change(self, now: float) -> None:
-        """The robot goes out of service: every open request is cancelled through tasks.request."""
-        await self.watches[1].read_journal()           # the newest journal entry lists what is open
-        for rid in self.day.requests.open_ids():       # as the newest journal entry lists them
-            self.day.requests.why[rid] = BATTERY
-            await self.web.bus.enqueue("tasks.request", TourRequest(t=now, kind="cancel", request_id=rid,
-                                                                    origin="operator", source="deploy"))
+        """The robot goes out of service: the operator pauses tasks (the queue is kept, new requests refused)."""
+        await self._operator("pause", now, BATTERY)
+
+    async def _operator(self, kind: str, now: float, reason: str = "") -> None:
+        """The operator's pause or resume, on tasks.request as the operator's commands reach tasks."""
+        self.op_seq += 1
+        rid = f"op-{kind}-{self.op_seq}"
+        await self.web.bus.enqueue("tasks.request", TourRequest(t=now, kind=kind, request_id=rid, reason=reason,
+                                                                origin="operator", source="deploy"))
 
     async def _web(self, ev: Event, now: float) -> None:
         from services.web_position.core import tour_request
 
         rid = ev.args["request_id"]
-        if now < self.battery_until:
-            self.day.requests.refuse(now, rid, "web", BATTERY)
-            return
         req = tour_request({"user": ev.args["user"], "items": ev.args["items"]}, rid, now, self.museum,
                            origin="web")
         await self.web.submit(req)

@@ -39,8 +39,9 @@ class ScenarioParams:
     episodes_per_h: float = 1.5       # blockers, herders, walls
     episode_s: tuple[float, float] = (60.0, 150.0)
     episode_size: tuple[int, int] = (3, 8)
-    web_every_s: float = 150.0        # mean time between web requests by day ...
-    night_web_every_s: float = 45.0   # ... and at night
+    # §6: 2,060 web visitors in 47 hours, one every 82 s; web users queue items all the time, more at night
+    web_every_s: float = 82.0         # mean time between web requests by day ...
+    night_web_every_s: float = 30.0   # ... and at night
     press_every_s: float = 40.0       # mean time between visitors' presses at the robot (visitors present)
     battery_at_h: tuple[float, ...] = (2.5, 5.0)   # battery changes (hours from the opening, if within the day)
     battery_s: float = 600.0

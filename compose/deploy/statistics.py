@@ -2,7 +2,7 @@
 
 What happened physically comes from the simulator's truth (distance, speed, collisions, hazard entries,
 the localization error); what became of the requests comes from the task control's journal on the bus
-and from the web side (requests refused during a battery change never reach the queue).
+(a request made during a battery change is refused by tasks, journalled failed with that reason).
 """
 
 from __future__ import annotations

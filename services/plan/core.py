@@ -34,6 +34,7 @@ from shared.robot import DEFAULT_ROBOT
 SQRT2 = math.sqrt(2.0)
 UNREACHABLE = "no path from the robot to any goal: passages blocked or the robot is enclosed"
 SMOOTH_SPACING = 0.1     # m; the post-processing pulls the string over descent points about this far apart
+APPROACH_BAND = 0.3      # m: a blocked goal's free cells this much farther than its nearest are tried first
 
 
 # --- errors ----------------------------------------------------------------------------------------
@@ -490,6 +491,7 @@ class PlanResult:
     direction: float | None = None  # world angle of the first step, rad
     cells: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
     reason: str = ""
+    goal_blocked: bool = False      # the goal is occupied on the map: the path leads beside it, then straight on
 
 
 class MotionPlanner:
@@ -522,7 +524,8 @@ class MotionPlanner:
 
     # goals ---------------------------------------------------------------------------------------
     def check_goal(self, k: int, x: float, y: float, theta: float = 0.0) -> Goal:
-        """A goal pose validated against the map: inside the grid, the operational boundary and free space."""
+        """A goal pose validated against the map: inside the grid, the operational boundary and free space of
+        the static map (CAD solids; the first map without one)."""
         if not all(math.isfinite(v) for v in (x, y, theta)):
             raise InvalidGoal(f"goal {k}: expected finite numbers, got ({x}, {y}, {theta})")
         g = self.grid
@@ -534,7 +537,10 @@ class MotionPlanner:
         if self.boundary is not None and not points_in_polygon(np.array([[x, y]]), self.boundary)[0]:
             raise OutsideBoundary(f"goal {k} ({x:.2f}, {y:.2f}) lies outside the operational boundary")
         cm = self.costmap
-        if not cm.passable[iy, ix]:
+        if not cm.passable[iy, ix] and not self.static_passable[iy, ix]:
+            # Only what never moves makes a goal invalid. Mapped obstacles (visitors standing at the exhibit,
+            # a stool) leave it a goal: plan leads as near as the map allows (approach_cells) and colli, the
+            # horn and the visitors do the rest (§5.3); they move on, and the map with them.
             p = self.params
             what = "inside an obstacle" if cm.occupied[iy, ix] else (
                 f"{cm.cspace_clearance[iy, ix]:.2f} m from an obstacle, closer than the robot's radius "
@@ -629,6 +635,10 @@ class MotionPlanner:
                                   tiles=(cm._clear, cm._tiles, cm.tile))
             if res.state == "ok":
                 return res
+            if any(not cm.passable[gl.cell[1], gl.cell[0]] for gl in self.goals):
+                res = self._plan_to_blocked(x, y)
+                if res is not None:
+                    return res
         vf = self.values()
         start = self.start_cell(x, y)
         lead: tuple[int, int] | None = None
@@ -661,6 +671,70 @@ class MotionPlanner:
         direction = math.atan2(pts[1, 1] - pts[0, 1], pts[1, 0] - pts[0, 0]) if len(pts) > 1 else None
         return PlanResult("ok", pts, goal=k_goal, cost=cost, converged=True,
                           direction=direction, cells=cells, reason=reason)
+
+    def approach_cells(self, x: float, y: float) -> tuple[np.ndarray, np.ndarray]:
+        """Where to stand for a pose that mapped (non-static) obstacles make impassable, e.g. visitors at an
+        exhibit (§5.3): the passable cells within near_field of it from which the straight line to it crosses
+        no static obstacle, as (K, 2) cells (ix, iy) and their distances to the pose, nearest first (empty
+        when the static map itself rules the pose out)."""
+        g, cm = self.grid, self.costmap
+        none = np.zeros((0, 2), dtype=np.int64), np.zeros(0)
+        ix, iy = g.world_to_cell(x, y)
+        if not g.contains_cell(ix, iy) or not self.static_passable[iy, ix] or self.params.near_field <= 0:
+            return none
+        r = int(math.ceil(self.params.near_field / g.resolution))
+        x0, y0, x1, y1 = max(ix - r, 0), max(iy - r, 0), min(ix + r, g.nx - 1), min(iy + r, g.ny - 1)
+        yy, xx = np.nonzero(cm.passable[y0:y1 + 1, x0:x1 + 1])
+        xx, yy = xx + x0, yy + y0
+        cx, cy = g.cell_to_world(xx, yy)
+        d = np.hypot(np.atleast_1d(cx) - x, np.atleast_1d(cy) - y)
+        near = d <= self.params.near_field
+        xx, yy, d = xx[near], yy[near], d[near]
+        if not len(xx):
+            return none
+        n = max(int(math.ceil(self.params.near_field / (0.5 * g.resolution))), 2)
+        t = np.linspace(0.0, 1.0, n + 1)[None, :]
+        cx, cy = (np.atleast_1d(v).astype(np.float64) for v in g.cell_to_world(xx, yy))
+        sx, sy = g.world_to_cell(x + t * (cx - x)[:, None], y + t * (cy - y)[:, None])
+        clear = self.static_passable[np.clip(sy, 0, g.ny - 1), np.clip(sx, 0, g.nx - 1)].all(axis=1)
+        order = np.argsort(d[clear], kind="stable")
+        return np.column_stack([xx[clear], yy[clear]])[order].astype(np.int64), d[clear][order]
+
+    def _plan_to_blocked(self, x: float, y: float) -> PlanResult | None:
+        """The path toward goals mapped obstacles block: to the free cells nearest each blocked goal
+        (APPROACH_BAND of the nearest first, then any within near_field), then straight on to the goal,
+        where colli meets what is really there. None when no such cell can be reached either."""
+        g, cm = self.grid, self.costmap
+        near: list[tuple[np.ndarray, np.ndarray]] = []
+        for gl in self.goals:
+            if cm.passable[gl.cell[1], gl.cell[0]]:
+                near.append((np.array([gl.cell], dtype=np.int64), np.zeros(1)))
+            else:
+                near.append(self.approach_cells(gl.x, gl.y))
+        for band in (APPROACH_BAND, math.inf):
+            owner, xy, dist = [], [], []
+            for k, (cells, d) in enumerate(near):
+                keep = d <= d[0] + band if len(d) else d > 0
+                cx, cy = g.cell_to_world(cells[keep, 0], cells[keep, 1])
+                xy += list(zip(np.atleast_1d(cx).tolist(), np.atleast_1d(cy).tolist(), strict=True))
+                owner += [k] * int(keep.sum())
+                dist += d[keep].tolist()
+            if not xy:
+                return None
+            res = self.query.plan(g, cm.c, cm.occupied, (x, y), xy, tiles=(cm._clear, cm._tiles, cm.tile))
+            if res.state != "ok":
+                continue
+            k = owner[res.goal]
+            gl = self.goals[k]
+            if dist[res.goal] == 0.0:
+                return PlanResult("ok", res.points, goal=k, cost=res.cost, converged=True, direction=res.direction,
+                                  cells=res.cells)
+            pts = resample(np.vstack([res.points, [[gl.x, gl.y]]]), self.params.path_spacing)
+            direction = math.atan2(pts[1, 1] - pts[0, 1], pts[1, 0] - pts[0, 0]) if len(pts) > 1 else None
+            return PlanResult("ok", pts, goal=k, cost=res.cost + dist[res.goal], converged=True, direction=direction,
+                              cells=res.cells, reason=f"goal {k} occupied on the map (people?): the path leads to "
+                              f"{dist[res.goal]:.2f} m from it, then straight on", goal_blocked=True)
+        return None
 
     def near_field_escape(self, x: float, y: float) -> tuple[int, int] | None:
         """Where to plan from when mapped obstacles near the robot cut it off (§3.2, §4.1): the cell within
@@ -703,6 +777,15 @@ class MotionPlanner:
         return int(xx[k] + x0), int(yy[k] + y0)
 
     # distances -----------------------------------------------------------------------------------
+    def blocked(self, poses: list[tuple[float, float, float]]) -> list[bool]:
+        """Per pose: impassable on the current map although free on the static one (people standing there)."""
+        g, cm = self.grid, self.costmap
+        out = []
+        for p in poses:
+            ix, iy = g.world_to_cell(float(p[0]), float(p[1]))
+            out.append(bool(g.contains_cell(ix, iy) and not cm.passable[iy, ix] and self.static_passable[iy, ix]))
+        return out
+
     def distances(self, poses: list[tuple[float, float, float]], max_cache: int = 64) -> np.ndarray:
         """Cost from each pose to every other (matrix[i, j]: from i to j; inf when unreachable), one value
         function per target (the planner's search, as far as the poses need), kept while the configuration
@@ -719,21 +802,49 @@ class MotionPlanner:
             cells.append((ix, iy))
         n = len(cells)
         out = np.full((n, n), np.inf)
-        version = self.costmap.cspace_version
+        cm = self.costmap
+        version = cm.cspace_version
+        # A pose mapped obstacles make impassable (visitors at an exhibit, people round the robot) stands in
+        # by the free cells near it (approach_cells): from it, the best of them plus the straight way there;
+        # to it, the search starts from all of them, plus the way from the nearest (plan leads the same way).
+        near: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+        def near_cells(i: int) -> tuple[np.ndarray, np.ndarray]:
+            if i not in near:
+                near[i] = self.approach_cells(float(poses[i][0]), float(poses[i][1]))
+            return near[i]
+
+        blocked = [i for i, (ix, iy) in enumerate(cells) if not cm.passable[iy, ix]]
+        extra = [tuple(c) for i in blocked for c in near_cells(i)[0].tolist()]
         for j, (jx, jy) in enumerate(cells):
-            if not self.costmap.passable[jy, jx]:
-                continue
-            key = (version, jx, jy)
+            if cm.passable[jy, jx]:
+                seeds, offset = [(jx, jy)], 0.0
+            else:
+                ac, ad = near_cells(j)
+                if not len(ac):
+                    continue
+                seeds, offset = [tuple(c) for c in ac.tolist()], float(ad[0])
+            key = (version, *seeds[0], len(seeds)) if len(seeds) > 1 else (version, jx, jy)
             V = self._distance_cache.get(key)
-            if V is None or any(math.isnan(V[iy, ix]) for ix, iy in cells):
+            want = cells + extra
+            if V is None or any(math.isnan(V[iy, ix]) for ix, iy in want):
                 # searched only as far as these poses need (NaN beyond): the same values as the whole search
-                V = ValueFunction(self.costmap, [(jx, jy)]).values_at(cells)
+                V = ValueFunction(cm, seeds).values_at(want)
                 self.distance_computed += 1
                 self._distance_cache[key] = V
                 while len(self._distance_cache) > max_cache:
                     self._distance_cache.popitem(last=False)
             for i, (ix, iy) in enumerate(cells):
-                out[i, j] = V[iy, ix]
+                v = V[iy, ix]
+                if i == j:
+                    v = 0.0
+                elif not math.isfinite(v) and (i in blocked or v == math.inf):
+                    # blocked, or enclosed by mapped obstacles (a finished search: V is known round it)
+                    ac, ad = near_cells(i)
+                    vals = V[ac[:, 1], ac[:, 0]] + ad if len(ac) else np.zeros(0)
+                    vals = vals[np.isfinite(vals)]
+                    v = float(vals.min()) if len(vals) else math.inf
+                out[i, j] = v + offset if i != j else 0.0
         return out
 
 

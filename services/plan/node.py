@@ -191,18 +191,19 @@ class PlanNode(Node):
     async def on_distances(self, msg: DistanceQuery) -> None:
         """The task planner's question (§4.3): the cost between every pair of poses on the current map, as
         POST /distances answers it; a bad query is answered with the reason instead of a matrix."""
-        poses, error, m = msg.poses, "", np.zeros((0, 0))
+        poses, error, m, blocked = msg.poses, "", np.zeros((0, 0)), []
         if poses.ndim != 2 or poses.shape[1] != 3 or not 1 <= len(poses) <= 64:
             error = f"poses must be (N, 3) with 1 <= N <= 64, got {poses.shape}"
         else:
             try:
                 m = self.planner.distances([tuple(p) for p in poses])
+                blocked = self.planner.blocked([tuple(p) for p in poses])
             except PlanError as e:
                 error = f"{e.code}: {e}"
         if error:
             self.log.warning("plan.distances.request %s refused: %s", msg.query_id, error)
         await self.publish("plan.distances.reply", DistanceReply(t=self.clock.now(), query_id=msg.query_id,
-                                                                 matrix=m, error=error))
+                                                                 matrix=m, error=error, blocked=blocked))
 
     # --- commands (also used by the HTTP routes) -----------------------------------------------
     def set_goals(self, poses: list[tuple[float, float, float]], tolerance: float | None = None,
@@ -288,6 +289,7 @@ class PlanNode(Node):
         detour = state == "ok" and now - self._detour_t <= 1.0      # said for a second: no reader misses it
         return PlanPath(state=state, goal=goal, cost=res.cost, converged=res.converged,
                         direction=res.direction, reason=reason or ("detour: the way ahead is closed" if detour else ""),
+                        goal_blocked=state == "ok" and res.goal_blocked,
                         detour=detour, **base)
 
     @periodic("value_period")

@@ -11,7 +11,7 @@ from fastapi import Body, Depends, FastAPI, Header, Request
 from fastapi.responses import JSONResponse
 
 from services.tasks.node import REQUESTS, SETTINGS, TasksNode, TasksSettings, make_node
-from shared.errors import Conflict, NotFound, NotReady
+from shared.errors import Conflict, NotFound, NotReady, OutOfService
 from shared.messages import TourRequest
 from shared.requests import InvalidRequest, split_key, validate_request, validate_tour
 from shared.service import create_service, get_node, load_settings_or_exit
@@ -85,6 +85,8 @@ def routes(app: FastAPI) -> None:
         await node.bus.enqueue(REQUESTS, msg)
         res = await _wait_for(node, rid)
         if not res["ok"]:
+            if res.get("code") == OutOfService.code:
+                raise OutOfService(res["reason"], id=res["id"], reason=res["reason"])
             raise InvalidRequest(res.get("field", "request"), res.get("reason", "refused"))
         return JSONResponse(_answer(node, res["id"], duplicate=res["duplicate"]), status_code=202)
 
@@ -120,7 +122,29 @@ def routes(app: FastAPI) -> None:
                 "schedule": [i.model_dump() for i in items],
                 "schedule_cost": s.cost if s else 0.0, "schedule_bound": s.bound if s else 0.0,
                 "exact": s.exact if s else True, "method": s.method if s else "", "mode": c.mode(), "text": c.text,
-                "program": c.program, "distances": c.dist_source}
+                "program": c.program, "distances": c.dist_source, "held": c.queue.held}
+
+    @app.post("/pause", tags=["tasks"])
+    async def post_pause(node: TasksDep, body: Annotated[Any, Body()] = None) -> dict:
+        """The operator's pause (§6, a battery change): `{"reason": "battery change"}`. The queue is kept, no
+        item is started (the one in progress ends), new requests get 409 `out_of_service` with the reason."""
+        reason = (body or {}).get("reason", "") if isinstance(body, dict) else None
+        if reason is None or not isinstance(reason, str) or len(reason) > 80 or set(body) - {"reason"}:
+            raise InvalidRequest("reason", "expected {\"reason\": \"...\"} (at most 80 characters)")
+        rid = uuid.uuid4().hex
+        await node.bus.enqueue(REQUESTS, TourRequest(t=node.clock.now(), kind="pause", request_id=rid,
+                                                     reason=reason, origin="operator", source="tasks-http"))
+        res = await _wait_for(node, rid)
+        return {"paused": True, "reason": res["held"]}
+
+    @app.delete("/pause", tags=["tasks"])
+    async def delete_pause(node: TasksDep) -> dict:
+        """The pause is over: the kept queue is served."""
+        rid = uuid.uuid4().hex
+        await node.bus.enqueue(REQUESTS, TourRequest(t=node.clock.now(), kind="resume", request_id=rid,
+                                                     origin="operator", source="tasks-http"))
+        await _wait_for(node, rid)
+        return {"paused": False}
 
     @app.post("/tours/{name}", tags=["tasks"], status_code=202)
     async def post_tour(name: str, node: TasksDep) -> JSONResponse:

@@ -7,8 +7,10 @@ with a reason. One visit of an item is credited to every request that asked for 
 drops its items unless someone else also asked for them. A request id or idempotency key seen before
 is not queued twice; a new request id repeated under a known idempotency key (a retry whose first answer
 was lost, e.g. web_position restarted in between) becomes an alias of the first request, so that the id the
-client holds finds that request. The whole queue, aliases included, round-trips through
-`snapshot`/`restore` (the journal).
+client holds finds that request. The operator's pause (a battery change, §6) holds the queue: nothing of
+it is lost or started, and a new request is refused with the pause's reason (kept as a failed record, its
+items skipped with that reason, so that its client learns why); `release` serves the kept queue again. The
+whole queue, aliases and the pause included, round-trips through `snapshot`/`restore` (the journal).
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ class Added:
     record: Record
     duplicate: bool            # the id or idempotency key was seen before: nothing was queued
     merged: tuple[str, ...]    # items somebody else had asked for already (one visit for all)
+    refused: str = ""          # non-empty: the queue is held (an operator's pause) and this is why
 
 
 class Queue:
@@ -66,6 +69,7 @@ class Queue:
         self.by_key: dict[str, str] = {}          # idempotency key -> request id
         self.aliases: OrderedDict[str, str] = OrderedDict()   # deduplicated request id -> the first one's id
         self.history = history
+        self.held = ""                            # why the operator paused the queue ("" serving)
 
     # --- changes ---------------------------------------------------------------------------------
     def add(self, request_id: str, user: str, keys: list[str], origin: str, t: float,
@@ -75,6 +79,14 @@ class Queue:
             if first.id != request_id and request_id not in self.aliases:
                 self.aliases[request_id] = first.id       # journalled: the client may hold this id only
             return Added(first, True, ())
+        if self.held:
+            # refused, but recorded: its client finds it failed with the reason (as a skipped item's)
+            rec = Record(request_id, user, origin, t, {k: "skipped" for k in dict.fromkeys(keys)})
+            rec.reasons = dict.fromkeys(rec.items, self.held)
+            rec.done_t = dict.fromkeys(rec.items, t)
+            self.records[request_id] = rec     # without its idempotency key: a retry after the resume is queued
+            self._trim()
+            return Added(rec, False, (), refused=self.held)
         rec = Record(request_id, user, origin, t, {k: "pending" for k in dict.fromkeys(keys)},
                      idempotency_key=idempotency_key)
         states = self._open_states(rec.items)
@@ -88,6 +100,14 @@ class Queue:
             self.by_key[idempotency_key] = request_id
         self._trim()
         return Added(rec, False, tuple(k for k in rec.items if k in states))
+
+    def hold(self, reason: str) -> None:
+        """The operator's pause (§6: a battery change): the queue is kept, new requests are refused."""
+        self.held = reason or "paused by the operator"
+
+    def release(self) -> None:
+        """The pause is over: the kept queue is served again."""
+        self.held = ""
 
     def cancel(self, request_id: str, t: float) -> list[str]:
         """Withdraw a request; returns the items nobody else wants any more (they leave the queue)."""
@@ -184,7 +204,8 @@ class Queue:
 
     # --- the journal -----------------------------------------------------------------------------
     def snapshot(self) -> dict:
-        return {"records": [r.as_dict() for r in self.records.values()], "aliases": dict(self.aliases)}
+        return {"records": [r.as_dict() for r in self.records.values()], "aliases": dict(self.aliases),
+                "held": self.held}
 
     @classmethod
     def restore(cls, snap: dict, history: int = 500) -> Queue:
@@ -195,4 +216,5 @@ class Queue:
             if rec.idempotency_key:
                 q.by_key[rec.idempotency_key] = rec.id
         q.aliases.update({str(a): str(rid) for a, rid in snap.get("aliases", {}).items() if rid in q.records})
+        q.held = str(snap.get("held", ""))
         return q

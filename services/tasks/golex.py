@@ -88,10 +88,12 @@ class GolexParams:
     belief_stale_s: float = 5.0
     distance_wait_s: float = 20.0        # then straight-line estimates stand in for the planner's costs
     distance_max_age_s: float = 300.0
-    defer_s: float = 180.0               # an item without a path this long is skipped
+    defer_s: float = 600.0               # an item without a path this long is skipped
     retry_s: float = 15.0                # distances to such items are asked for again this often
     goal_tolerance: float = 0.3
     alt_after_s: float = 2.0             # plan refusing a goal this long: look for a free pose near it
+    near_m: float = 1.0                  # this close to an item's pose ...
+    near_wait_s: float = 10.0            # ... and no nearer for this long (visitors on it): explain from there
     robot_radius: float = 0.26           # candidates nearer a CAD solid than this + 0.1 m are not asked for
     exact_limit: int = 12
     k: int = 3
@@ -103,6 +105,7 @@ class PathInfo:
     label: str
     cost: float
     t: float
+    blocked: bool = False      # plan: the goal is occupied on the map, the path ends beside it
 
 
 @dataclass
@@ -177,6 +180,8 @@ class TaskControl:
         self.location = HOME                  # robotLocation: the last place reached
         self.tour = ""                        # the museum-file tour running on board
         self.tour_left: list[str] = []
+        self.tour_next = ""                   # a tour pressed for during web items: it starts after the next one
+        self.web_since_tour = 0               # web items explained since the last tour began
         self.wants_more: set[str] = set()
         self.todo: list[tuple] = []
         self.remaining: Program | None = None  # what is left of the GOLOG program being executed
@@ -214,12 +219,16 @@ class TaskControl:
             return f"tour {self.tour} is running"
         if self.program == "internet_tourguide" and self.queue.pending():
             return self.busy_text()
+        self._begin_tour(name)
+        return ""
+
+    def _begin_tour(self, name: str) -> None:
         self.tour, self.tour_left = name, list(self.museum.tours[name])
+        self.tour_next, self.web_since_tour = "", 0
         self.wants_more.clear()
         self.dirty, self.remaining = True, None
         if self.current is not None and self.current.action == ("drive", HOME):
             self.current = None               # it was going home: the tour starts from here
-        return ""
 
     def busy_text(self) -> str:
         n = len(self.queue.pending())
@@ -227,13 +236,14 @@ class TaskControl:
                 f"{'are' if n != 1 else 'is'} queued; please try again in a few minutes")
 
     # --- distances (plan.distances.reply) ---------------------------------------------------------
-    def on_distances(self, query_id: str, matrix: np.ndarray, now: float, error: str = "") -> bool:
+    def on_distances(self, query_id: str, matrix: np.ndarray, now: float, error: str = "",
+                     blocked: list[bool] | None = None) -> bool:
         """plan.distances.reply: the planner's costs between the queried places (straight lines if it failed),
         or from the robot to the candidate poses near an item (see _look_for_alternative)."""
         aq = self.alt_query
         if aq is not None and aq["id"] == query_id:
             self.alt_query = None
-            self._alternative(aq, matrix, error, now)
+            self._alternative(aq, matrix, error, now, blocked or [])
             return True
         q = self.query
         if q is None or q["id"] != query_id:
@@ -294,10 +304,14 @@ class TaskControl:
         out += self._monitor_localization(now, inputs.pose)
         if self.paused:
             return out
+        if self.queue.held and self.current is None:
+            return out                     # the operator's pause: the kept queue waits, no item is started
         for k in [k for k, t in self.retry_at.items() if t <= now]:
             del self.retry_at[k]               # its wait is over: plan it in again
             self.dirty = True
         for _ in range(8):                 # zero-time actions (offer done, skips) follow at once
+            if self.queue.held and self.current is None:
+                break                      # the action in progress ended; the next waits for the resume
             before = (self.current, len(self.todo))
             out += self._advance(now, inputs)
             if (self.current, len(self.todo)) == before:
@@ -309,6 +323,9 @@ class TaskControl:
         if cur is not None and cur.action == ("drive", HOME) and self.dirty and self._work_waiting():
             self.current = None            # new requests while going home: re-plan at once
             cur = None
+        if cur is None and self.tour_next and not self.tour and self._tour_due():
+            self._begin_tour(self.tour_next)     # §5.1 between web items: the visitors at the robot get their tour
+            self.reason = f"{self.tour}: the visitors at the robot asked for it; the web's items wait"
         if cur is None:
             out: list[Directive] = []
             if self.dirty or not self.todo:
@@ -321,6 +338,12 @@ class TaskControl:
         if not cur.started:
             return self._restart(cur, now)
         return _PHASES[cur.phase](self, cur, now, inputs)
+
+    def _tour_due(self) -> bool:
+        """Whether a tour asked for during web items starts now: between two items (not between a drive and its
+        explanation), once a web item was explained since the last tour (web users are not starved)."""
+        boundary = not self.todo or self.todo[0][0] == "drive"
+        return boundary and (self.web_since_tour >= 1 or not self.queue.pending())
 
     def _work_waiting(self) -> bool:
         return bool(self.queue.pending()) or bool(self.tour_left)
@@ -344,6 +367,10 @@ class TaskControl:
                 self.dirty = False
                 return self._idle_screen() if self.lamps != IDLE_LAMPS else []
             self.program, self.remaining = program, Call(program)
+            if program != "visitor_tour" and self.tour and not self.tour_left:
+                # the tour is over (web items came before its drive home): what follows is the web's, with its
+                # camera stops and lamps; it was flagged a tour until the robot got home
+                self.tour = ""
         pending = [k for k in self.queue.pending() if k in self.poses and self.retry_at.get(k, 0.0) <= now]
         keys = [self.location, HOME] + pending + list(self.tour_left)
         here = self._here()
@@ -498,7 +525,8 @@ class TaskControl:
         cur.label = f"tasks-say-{self.seq}"
         cur.until = now + speech_seconds(text) + self.p.explain_margin_s
         self.text = ticker
-        self.lamps = ["blue"] if self.tour else []
+        # during a web item the visitors at the robot may ask for a tour after it (red, yellow)
+        self.lamps = ["blue"] if self.tour else ([] if self.tour_next else ["red", "yellow"])
         return [("interaction.screen", ScreenRequest(t=now, title=title, text=text[:4000], image=image,
                                                      lit=self.lamps)),
                 ("interaction.say", SayRequest(t=now, text=text, id=cur.label))]
@@ -550,15 +578,49 @@ class TaskControl:
             elif now - cur.unreachable_t >= limit:
                 what = "unreachable" if path.state == "unreachable" else "the goal occupied on the map"
                 return self._drive_failed(cur, now, f"{what} for {limit:.0f} s", defer=True)
+            near = self._near_arrival(cur, now, inputs.pose, path.state)
+            if near:
+                return near
             if now - cur.unreachable_t >= self.p.alt_after_s and target != HOME:
                 return self._look_for_alternative(target, now)
             return []
         cur.unreachable_t = None
         if math.isfinite(path.cost) and path.cost < cur.progress_cost - 0.25:
             cur.progress_cost, cur.progress_t = path.cost, now
-        elif now - cur.progress_t > self.p.stall_s:
-            return self._drive_failed(cur, now, f"no progress for {self.p.stall_s:.0f} s")
+        near = self._near_arrival(cur, now, inputs.pose, path.state)
+        if near:
+            return near
+        if path.blocked and now - cur.t >= self.p.alt_after_s and target != HOME:
+            alt = self._look_for_alternative(target, now)      # people on its pose: a free pose near it?
+            if alt:
+                return alt
+        if now - cur.progress_t > self.p.stall_s:
+            return self._drive_failed(cur, now, f"no progress for {self.p.stall_s:.0f} s", defer=True)
         return []
+
+    def _near_arrival(self, cur: Current, now: float, pose: PoseInfo | None, state: str) -> list[Directive]:
+        """Visitors standing on the item's pose (§5.3): the robot got within near_m of it and no nearer for
+        near_wait_s (or plan has no way on from there): it explains from where it is, facing the pose's way."""
+        target = cur.action[1]
+        if pose is None or pose.t < cur.t:
+            return []
+        x, y, th = self.poses[target]
+        if math.hypot(pose.x - x, pose.y - y) > self.p.near_m:
+            return []
+        stuck = (now - cur.progress_t >= self.p.near_wait_s if state == "ok" else
+                 cur.unreachable_t is not None and now - cur.unreachable_t >= self.p.alt_after_s)
+        if not stuck:
+            return []
+        self.event = "arrived"
+        off = math.hypot(pose.x - x, pose.y - y)
+        self.reason = f"{target}: visitors at its pose; explaining from {off:.2f} m away"
+        out: list[Directive] = [("interaction.sound", SoundRequest(t=now, name="stop")),
+                                ("plan.goal", PlanGoal(t=now, goals=[], label=cur.label))]
+        if target == HOME:
+            return out + self._done(cur, now)
+        cur.phase, cur.t = "turn", now
+        self.text = self.text.replace("approaching", "arrived at")
+        return out + [("colli.turn", TurnRequest(t=now, theta=th, tolerance=self.p.turn_tolerance, id=cur.label))]
 
     def _phase_turn(self, cur: Current, now: float, inputs: Inputs) -> list[Directive]:
         theta = self.poses[cur.action[1]][2]
@@ -595,6 +657,8 @@ class TaskControl:
             self.location = arg
         elif name == "explain":
             self.counts["visits"] += 1
+            if not self.tour:
+                self.web_since_tour += 1
             self.deferred.pop(arg, None)
             self.queue.mark(arg, "explained", now)
             if arg in self.tour_left:
@@ -661,7 +725,7 @@ class TaskControl:
         poses = np.array([start, *cands], dtype=np.float64)
         return [("plan.distances.request", DistanceQuery(t=now, query_id=qid, poses=poses))]
 
-    def _alternative(self, aq: dict, matrix: np.ndarray, error: str, now: float) -> None:
+    def _alternative(self, aq: dict, matrix: np.ndarray, error: str, now: float, blocked: list[bool]) -> None:
         """The planner's costs to the candidates: the reachable one nearest the file's pose becomes the item's
         pose (kept, journalled); the drive to it, if in progress, is sent again."""
         key, cands = aq["key"], aq["cands"]
@@ -669,7 +733,9 @@ class TaskControl:
             self.reason = f"{key}: no free pose near it ({error or 'a matrix of the wrong shape'})"
             return
         cost = matrix[0, 1:]
-        ok = [i for i in range(len(cands)) if math.isfinite(cost[i])]
+        # a candidate people stand on has a cost too (plan leads beside it): not a free pose
+        occupied = blocked[1:] if len(blocked) == len(cands) + 1 else [False] * len(cands)
+        ok = [i for i in range(len(cands)) if math.isfinite(cost[i]) and not occupied[i]]
         if not ok:
             self.reason = f"{key}: no free pose near it on the map either; waiting"
             return
@@ -775,21 +841,35 @@ class TaskControl:
                 self.reason = "the visitors ended the tour"
                 return [("interaction.sound", SoundRequest(t=now, name="stop"))]
             return []
-        if self.program == "internet_tourguide" or self.queue.pending():
+        busy = self.program == "internet_tourguide" or self.queue.pending()
+        if busy and colour in ("red", "yellow"):
+            # between web items (§5.1/§5.2: both the visitors and the web are guided): after the next one
+            self.tour_next = self.tour_next or self._tour_of(colour)
+            self.lamps = [] if self.current is not None and self.current.phase in ("explain", "camera") else self.lamps
+            n = len(self.queue.pending())
+            return [("interaction.screen", ScreenRequest(
+                t=now, title=f"{self.tour_next}: next", lit=self.lamps,
+                text=f"Your tour starts after the exhibit I am showing to web visitors ({n} item"
+                     f"{'s are' if n != 1 else ' is'} queued for them)."))]
+        if busy:
             return [("interaction.screen", ScreenRequest(t=now, title="Busy", text=self.busy_text(),
                                                          lit=self.lamps))]
         if colour in ("red", "yellow"):
-            names = sorted(self.museum.tours)
-            name = "tour1" if colour == "red" else "tour2"
-            if name not in self.museum.tours:
-                name = names[0] if colour == "red" or len(names) < 2 else names[1]
-            why = self.start_tour(name, now)
+            why = self.start_tour(self._tour_of(colour), now)
             return [] if not why else [("interaction.screen", ScreenRequest(t=now, title="Busy", text=why))]
         if colour == "green":
             return [("interaction.say", SayRequest(t=now, text=HELP_TEXT, id="help")),
                     ("interaction.screen", ScreenRequest(t=now, title="About me", text=HELP_TEXT, lit=IDLE_LAMPS))]
         return [("interaction.screen", ScreenRequest(t=now, title="What I am doing", text=self.queue_text(),
                                                      lit=IDLE_LAMPS))]
+
+    def _tour_of(self, colour: str) -> str:
+        """Red: tour 1, yellow: tour 2 (or the museum's first and second tours)."""
+        names = sorted(self.museum.tours)
+        name = "tour1" if colour == "red" else "tour2"
+        if name not in self.museum.tours:
+            name = names[0] if colour == "red" or len(names) < 2 else names[1]
+        return name
 
     def queue_text(self) -> str:
         pend = self.queue.pending()
@@ -804,7 +884,7 @@ class TaskControl:
 
     def mode(self) -> str:
         cur = self.current
-        if self.paused:
+        if self.paused or (self.queue.held and cur is None):
             return "paused"
         if cur is None:
             return "waiting" if self.dirty and self.query is not None else "idle"
@@ -854,14 +934,14 @@ class TaskControl:
                           schedule_bound=s.bound if s is not None and math.isfinite(s.bound) else 0.0,
                           pending_items=len(self.queue.pending()), pending_requests=len(self.queue.open_requests()),
                           tour=self.tour, speed_mode=self.speed_mode, event=self.event,
-                          reason=self.paused or self.reason)
+                          reason=self.paused or self.queue.held or self.reason, out_of_service=self.queue.held)
 
     def signature(self) -> tuple:
         """What tasks.state shows, without the clock: a change of it is published at once."""
         cur = self.current
         return (self.mode(), self.text, None if cur is None else (cur.action, cur.phase), tuple(self.todo),
-                len(self.queue.pending()), len(self.queue.open_requests()), self.tour, self.paused, self.reason,
-                self.event)
+                len(self.queue.pending()), len(self.queue.open_requests()), self.tour, self.paused, self.queue.held,
+                self.reason, self.event)
 
     # --- the journal ------------------------------------------------------------------------------
     def snapshot(self) -> dict:
@@ -870,6 +950,7 @@ class TaskControl:
                 "here": list(self.poses[HERE]) if HERE in self.poses else None,
                 "moved": {k: list(v) for k, v in self.moved.items()},
                 "tour": self.tour, "tour_left": list(self.tour_left), "wants_more": sorted(self.wants_more),
+                "tour_next": self.tour_next, "web_since_tour": self.web_since_tour,
                 "todo": [list(a) for a in self.todo],
                 "remaining": program_text(self.remaining) if self.remaining is not None else None,
                 "current": self.current.as_dict() if self.current is not None else None,
@@ -890,6 +971,8 @@ class TaskControl:
                 self.poses[k] = self.moved[k] = tuple(v)
         self.tour, self.tour_left = snap.get("tour", ""), list(snap.get("tour_left", []))
         self.wants_more = set(snap.get("wants_more", []))
+        self.tour_next = snap.get("tour_next", "") if snap.get("tour_next", "") in self.museum.tours else ""
+        self.web_since_tour = int(snap.get("web_since_tour", 0))
         self.todo = [tuple(a) for a in snap.get("todo", [])]
         text = snap.get("remaining")
         self.remaining = None

@@ -1,7 +1,8 @@
 """tasks node: GOLOG/GOLEX task control on the bus (§4.3, §5.1, §5.2).
 
-In: tasks.request (work topic, consumer group `tasks`: add, cancel, tour), interaction.buttons (work topic,
-group `tasks`), plan.path and localize.belief (monitoring), plan.distances.reply (the travel costs).
+In: tasks.request (work topic, consumer group `tasks`: add, cancel, tour, the operator's pause/resume),
+interaction.buttons (work topic, group `tasks`), plan.path and localize.belief (monitoring),
+plan.distances.reply (the travel costs).
 Out: the directives of GOLEX's macros (interaction.pantilt/sound/say/screen, colli.mode, colli.turn,
 plan.goal, plan.distances.request), tasks.state on every change and every second, and tasks.journal.
 
@@ -13,6 +14,7 @@ service takes the action in progress up again (no item lost, none visited twice)
 
 from __future__ import annotations
 
+import asyncio
 import math
 from typing import ClassVar, Literal
 
@@ -49,6 +51,8 @@ class TasksSettings(Settings):
     offer_s: float = Field(5.0, gt=0, le=60, description="s the visitors have to press 'more' (§5.1)")
     unreachable_s: float = Field(15.0, gt=0, le=600, description="plan unreachable this long: skip the item")
     alt_after_s: float = Field(2.0, gt=0, le=600, description="a goal refused this long: a free pose near it")
+    near_m: float = Field(1.0, ge=0, le=3, description="this close to an item's pose and no nearer ...")
+    near_wait_s: float = Field(10.0, gt=0, le=300, description="... for this long (visitors on it): explain there")
     tour_wait_s: float = Field(60.0, gt=0, le=600, description="a tour's exhibit without room: wait this long")
     stall_s: float = Field(90.0, gt=0, le=3600, description="no progress this long: skip the item")
     drive_timeout_s: float = Field(900.0, gt=0, le=7200)
@@ -58,7 +62,7 @@ class TasksSettings(Settings):
     exact_limit: int = Field(12, ge=0, le=14, description="pending items planned exactly (A*)")
     k: int = Field(3, ge=1, le=20, description="beyond: GOLOG's choice limited to the k nearest")
     distance_wait_s: float = Field(20.0, gt=0, le=600)
-    defer_s: float = Field(180.0, ge=0, le=3600, description="an item without a path this long is skipped")
+    defer_s: float = Field(600.0, ge=0, le=3600, description="an item without a path this long is skipped")
     retry_s: float = Field(15.0, gt=0, le=600, description="distances to such items asked for again this often")
     journal_keep: int = Field(20, ge=2, le=1000, description="snapshots kept on tasks.journal")
 
@@ -79,7 +83,8 @@ class TasksNode(Node):
                                   drive_timeout_s=s.drive_timeout_s, turn_timeout_s=s.turn_timeout_s,
                                   entropy_max=s.entropy_max, entropy_ok=s.entropy_ok, exact_limit=s.exact_limit,
                                   k=s.k, distance_wait_s=s.distance_wait_s, defer_s=s.defer_s, retry_s=s.retry_s,
-                                  alt_after_s=s.alt_after_s, tour_wait_s=s.tour_wait_s,
+                                  alt_after_s=s.alt_after_s, tour_wait_s=s.tour_wait_s, near_m=s.near_m,
+                                  near_wait_s=s.near_wait_s,
                                   robot_radius=DEFAULT_ROBOT.radius)
         library(Places([HOME], np.zeros((1, 1))))      # the GOLOG programs load, or the service does not start
         self.control = TaskControl(self.museum, self.params)
@@ -94,7 +99,21 @@ class TasksNode(Node):
         self._sig: tuple | None = None
         self._state_t = -math.inf
         self.counts = {"requests": 0, "duplicates": 0, "refused": 0, "presses": 0, "malformed": 0,
-                       "journal_writes": 0, "restored": 0}
+                       "journal_writes": 0, "restored": 0, "refused_paused": 0, "operator_pauses": 0}
+        # In real time GOLEX's step (GOLOG's search: up to ~100 ms CPU with a long queue) runs in a worker
+        # thread, so the HTTP answers on this event loop are not held up by it; what changes the control is
+        # serialised by the lock. In lockstep (`rhino deploy`) it runs inline: the same result, no thread hop.
+        self.threaded = False
+        self._lock: asyncio.Lock | None = None
+
+    async def start(self) -> None:
+        self.threaded = True
+        await super().start()
+
+    def _control_lock(self) -> asyncio.Lock:
+        if self._lock is None:
+            self._lock = asyncio.Lock()
+        return self._lock
 
     async def setup(self) -> None:
         for q in (REQUESTS, BUTTONS):
@@ -114,7 +133,7 @@ class TasksNode(Node):
         if not isinstance(msg.label, str) or (msg.cost == msg.cost) is False:
             self._malformed("plan.path with a NaN cost")
             return
-        self.path = PathInfo(msg.state, msg.label, float(msg.cost), msg.t)
+        self.path = PathInfo(msg.state, msg.label, float(msg.cost), msg.t, bool(msg.goal_blocked))
 
     @on("localize.belief", latest_only=True, start="latest")
     def on_belief(self, msg: Belief) -> None:
@@ -125,8 +144,9 @@ class TasksNode(Node):
         self.pose = PoseInfo(p.x, p.y, p.theta, msg.entropy, msg.t)
 
     @on("plan.distances.reply")
-    def on_distances(self, msg: DistanceReply) -> None:
-        self.control.on_distances(msg.query_id, msg.matrix, self.clock.now(), msg.error)
+    async def on_distances(self, msg: DistanceReply) -> None:
+        async with self._control_lock():       # not while a step runs in the worker thread
+            self.control.on_distances(msg.query_id, msg.matrix, self.clock.now(), msg.error, list(msg.blocked))
 
     def _malformed(self, why: str) -> None:
         self.counts["malformed"] += 1
@@ -144,8 +164,23 @@ class TasksNode(Node):
                 user = validate_user(req.user)
                 keys = keys_of(validate_items(self.museum, [i.model_dump() for i in req.items], req.origin))
                 added = self.control.add_request(req.request_id, user, keys, req.origin, now, req.idempotency_key)
-                self.counts["duplicates" if added.duplicate else "requests"] += 1
-                res = {"ok": True, "id": added.record.id, "duplicate": added.duplicate, "merged": list(added.merged)}
+                if added.refused:
+                    self.counts["refused_paused"] += 1
+                    res = {"ok": False, "id": added.record.id, "field": "request", "reason": added.refused,
+                           "code": "out_of_service"}
+                else:
+                    self.counts["duplicates" if added.duplicate else "requests"] += 1
+                    res = {"ok": True, "id": added.record.id, "duplicate": added.duplicate,
+                           "merged": list(added.merged)}
+            elif req.kind == "pause":
+                self.control.queue.hold(req.reason)
+                self.counts["operator_pauses"] += 1
+                self.log.info("paused by the operator: %s", self.control.queue.held)
+                res = {"ok": True, "id": req.request_id, "held": self.control.queue.held}
+            elif req.kind == "resume":
+                self.control.queue.release()
+                self.control.dirty = True          # plan the kept queue from where the robot is now
+                res = {"ok": True, "id": req.request_id, "held": ""}
             elif req.kind == "cancel":
                 if self.control.queue.get(req.request_id) is None:
                     raise InvalidRequest("request_id", f"no request {req.request_id!r}")
@@ -177,6 +212,10 @@ class TasksNode(Node):
     @periodic("period")
     async def cycle(self) -> None:
         """Take requests and presses, let GOLEX decide, publish its directives, journal, then acknowledge."""
+        async with self._control_lock():
+            await self._cycle()
+
+    async def _cycle(self) -> None:
         now = self.clock.now()
         reqs = await self._take(REQUESTS)
         for env in reqs:
@@ -184,7 +223,11 @@ class TasksNode(Node):
         presses = await self._take(BUTTONS)
         colours = [env.msg.colour for env in presses]
         self.counts["presses"] += len(colours)
-        directives = self.control.step(now, Inputs(self.path, self.pose, colours))
+        inputs = Inputs(self.path, self.pose, colours)
+        if self.threaded:
+            directives = await asyncio.to_thread(self.control.step, now, inputs)
+        else:
+            directives = self.control.step(now, inputs)
         for topic, msg in directives:
             msg.t = now
             await self.publish(topic, msg)
@@ -212,6 +255,7 @@ class TasksNode(Node):
                 "pending_items": len(c.queue.pending()), "open_requests": len(c.queue.open_requests()),
                 "current": list(c.current.action) if c.current else None, "todo": [list(a) for a in c.todo],
                 "distances": c.dist_source, "last_plan_ms": round(c.last_plan_ms, 3), "paused": c.paused,
+                "held": c.queue.held,
                 **c.counts, **self.counts}
 
     def report(self) -> dict:

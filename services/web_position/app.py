@@ -39,7 +39,7 @@ from services.web_position.core import (
 )
 from services.web_position.fanout import Client, ClientGone
 from services.web_position.node import SETTINGS, WebPositionNode, WebPositionSettings, make_node
-from shared.errors import Conflict, InvalidInput, NotFound, NotReady
+from shared.errors import Conflict, InvalidInput, NotFound, NotReady, OutOfService
 from shared.link import LinkChange
 from shared.messages import (
     BUTTON_COLOURS,
@@ -48,6 +48,7 @@ from shared.messages import (
     ForumPost,
     LinkCommand,
     ObstacleCommand,
+    TourRequest,
     VelocityCommand,
 )
 from shared.museum import museum_to_json
@@ -184,6 +185,11 @@ class ModeIn(BaseModel):
     v_max: Real | None = Field(None, gt=0, le=1.5)
 
 
+class PauseIn(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+    reason: str = Field("battery change", min_length=1, max_length=80)
+
+
 class DriveIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     v: Real = Field(ge=-DRIVE_V_MAX, le=DRIVE_V_MAX, allow_inf_nan=False)
@@ -288,9 +294,13 @@ def routes(app: FastAPI) -> None:
         """Queue exhibits for a visitor: `{"user": "ada", "items": [{"exhibit": "9", "viewpoint": 3},
         {"exhibit": "crew"}]}`, validated exactly as tasks validates (shared/requests.py), then put on the
         durable tasks.request stream (202). 422 names the field and the reason; 429 beyond the client's rate;
-        the same `Idempotency-Key` (header, or `idempotency_key` in the body) again queues nothing new."""
+        the same `Idempotency-Key` (header, or `idempotency_key` in the body) again queues nothing new; 409
+        `out_of_service` with the reason while the operator has paused the robot (a battery change, §6)."""
         rid = uuid.uuid4().hex[:16]
         req = tour_request(body, rid, node.clock.now(), node.museum, idempotency_key or "", origin="web")
+        held = node.tasks.out_of_service if node.tasks is not None else ""
+        if held:                               # the operator paused tasks (a battery change): tasks would refuse it
+            raise OutOfService(held, reason=held)
         limit(limits.requests, request)        # what reaches the bus is limited (invalid ones cost a 422 only)
         rid, new = await node.submit(req)
         return JSONResponse({"request_id": rid, "queued": new, "user": req.user,
@@ -432,6 +442,23 @@ def routes(app: FastAPI) -> None:
         """colli's mode (guide, web, stop, manual for tele-operation), on colli.mode."""
         await node.publish("colli.mode", ColliModeRequest(t=node.clock.now(), mode=body.mode, v_max=body.v_max))
         return {"mode": body.mode, "v_max": body.v_max}
+
+    @app.post("/api/operator/pause", tags=["operator"], status_code=202, dependencies=[OperatorDep])
+    async def post_pause(body: PauseIn, node: WebDep) -> JSONResponse:
+        """The operator's pause (a battery change, §6) on tasks.request: tasks keeps its queue, starts no item
+        and refuses new requests with `reason` (202; tasks.state then names it in `out_of_service`)."""
+        rid = uuid.uuid4().hex[:16]
+        await node.bus.enqueue("tasks.request", TourRequest(t=node.clock.now(), kind="pause", request_id=rid,
+                                                            reason=body.reason, origin="operator"))
+        return JSONResponse({"command": rid, "paused": True, "reason": body.reason}, status_code=202)
+
+    @app.delete("/api/operator/pause", tags=["operator"], status_code=202, dependencies=[OperatorDep])
+    async def delete_pause(node: WebDep) -> JSONResponse:
+        """The pause is over: tasks serves the queue it kept."""
+        rid = uuid.uuid4().hex[:16]
+        await node.bus.enqueue("tasks.request", TourRequest(t=node.clock.now(), kind="resume", request_id=rid,
+                                                            origin="operator"))
+        return JSONResponse({"command": rid, "paused": False}, status_code=202)
 
     @app.post("/api/operator/drive", tags=["operator"], dependencies=[OperatorDep])
     async def drive(body: DriveIn, node: WebDep) -> dict:

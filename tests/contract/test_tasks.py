@@ -127,6 +127,24 @@ def test_idempotency_key_and_cancellation(service):
     assert client.get(f"/requests/{other['id']}").json()["cancelled"]
 
 
+def test_an_operator_pause_keeps_the_queue_and_refuses_new_requests_with_409_and_the_reason(service):
+    client, probe = service
+    kept = client.post("/requests", json={"user": "ada", "items": [{"exhibit": "5"}]}).json()["id"]
+    assert client.post("/pause", json={"reason": "battery change"}).json() == {"paused": True,
+                                                                               "reason": "battery change"}
+    r = client.post("/requests", json={"user": "bob", "items": [{"exhibit": "12"}]})
+    assert r.status_code == 409 and r.json()["error"] == "out_of_service" and r.json()["reason"] == "battery change"
+    refused = client.get(f"/requests/{r.json()['id']}").json()["items"]             # the failure, on the bus too
+    assert [(i["exhibit"], i["state"], i["reason"]) for i in refused] == [("12", "skipped", "battery change")]
+    q = client.get("/queue").json()
+    assert q["held"] == "battery change" and [p["exhibit"] for p in q["pending"]] == ["5"]
+    assert client.post("/pause", json={"reason": 3}).status_code == 422
+    assert client.delete("/pause").json() == {"paused": False}
+    assert client.post("/requests", json={"user": "bob", "items": [{"exhibit": "12"}]}).status_code == 202
+    assert [p["exhibit"] for p in client.get("/queue").json()["pending"]] == ["5", "12"]
+    assert client.get(f"/requests/{kept}").json()["items"][0]["state"] in ("pending", "scheduled", "visiting")
+
+
 def test_tours_and_a_button_press_during_a_web_tour(service):
     client, probe = service
     client.post("/requests", json={"user": "ada", "items": [{"exhibit": "2"}]})
@@ -135,7 +153,8 @@ def test_tours_and_a_button_press_during_a_web_tour(service):
     since = probe.last_id("interaction.screen")
     probe.r.xadd("interaction.buttons", {b"d": __import__("shared.codec", fromlist=["x"]).encode(
         ButtonPress(t=time.time(), colour="red", source="interaction"))})
-    screen = probe.wait_for("interaction.screen", lambda m: m.title == "Busy", since=since, timeout=5)
+    # the visitors at the robot get their tour after the web's item in progress (§5.1 between web items)
+    screen = probe.wait_for("interaction.screen", lambda m: m.title == "tour1: next", since=since, timeout=5)
     assert "1 item is queued" in screen.text
 
 

@@ -257,7 +257,8 @@ def test_forum_stores_text_as_text(web):
 def test_operator_routes_need_the_token(web):
     base, probe = web
     routes = [("GET", "/api/operator/check"), ("GET", "/api/operator/health"), ("POST", "/api/operator/mode"),
-              ("POST", "/api/operator/drive"), ("PUT", "/api/operator/boundary"), ("GET", "/api/operator/belief")]
+              ("POST", "/api/operator/drive"), ("PUT", "/api/operator/boundary"), ("GET", "/api/operator/belief"),
+              ("POST", "/api/operator/pause"), ("DELETE", "/api/operator/pause")]
     for method, path in routes:
         for headers in ({}, {"x-operator-token": "wrong"}, {"authorization": "Bearer nope"}):
             r = httpx.request(method, base + path, headers=headers, json={})
@@ -422,3 +423,29 @@ def test_demo_queues_through_the_rest_api_and_presses_buttons(redis_server_url, 
         probe.close()
         proc.terminate()
         proc.wait(10)
+
+
+def _tasks_state(base: str, probe, **kw) -> None:
+    """Publish a tasks.state (standing in for tasks) and wait until web_position has it (its pending_requests)."""
+    probe.publish("tasks.state", TasksState(t=time.time(), source="tasks", **kw))
+    deadline = time.monotonic() + 5
+    while httpx.get(base + "/api/queue").json()["pending_requests"] != kw.get("pending_requests", 0):
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+
+
+def test_while_tasks_is_paused_for_a_battery_change_a_request_gets_409_with_the_reason(web):
+    base, probe = web
+    ok = {"x-operator-token": TOKEN}
+    since = probe.last_id("tasks.request")
+    assert httpx.post(base + "/api/operator/pause", json={"reason": 3}, headers=ok).status_code == 422
+    assert httpx.post(base + "/api/operator/pause", json={}, headers=ok).status_code == 202
+    assert httpx.delete(base + "/api/operator/pause", headers=ok).status_code == 202
+    sent = [m for _, m in probe.read("tasks.request", since)]
+    assert [(m.kind, m.reason, m.origin) for m in sent] == [("pause", "battery change", "operator"),
+                                                            ("resume", "", "operator")]
+    _tasks_state(base, probe, mode="paused", reason="battery change", out_of_service="battery change",
+                 pending_requests=3)
+    r = httpx.post(base + "/api/requests", json={"user": "ada", "items": [{"exhibit": "5"}]})
+    assert r.status_code == 409 and r.json()["error"] == "out_of_service" and r.json()["reason"] == "battery change"
+    _tasks_state(base, probe, mode="idle")                              # resumed

@@ -227,6 +227,54 @@ def test_the_journal_round_trip_continues_mid_drive_without_revisiting():
     assert ctl2.queue.get("r1").items == {"1": "explained", "12": "explained", "5": "explained"}
 
 
+def test_a_battery_change_pause_keeps_the_queue_and_refuses_new_requests_with_the_reason():
+    """§6: the requests that failed for battery changes were the ones made during the change."""
+    q = Queue()
+    q.add("a", "ada", ["1", "2"], "web", 0.0)
+    q.hold("battery change")
+    late = q.add("b", "bob", ["5"], "web", 10.0, idempotency_key="kb")
+    assert late.refused == "battery change" and not late.duplicate
+    assert q.get("b").items == {"5": "skipped"} and q.get("b").reasons == {"5": "battery change"}
+    assert q.pending() == ["1", "2"] and q.get("a").items == {"1": "pending", "2": "pending"}   # kept
+    assert q.add("a", "ada", ["1", "2"], "web", 11.0).duplicate          # a retry of a kept one: still queued
+    q2 = Queue.restore(q.snapshot())                                    # the journal (a kill -9 while paused)
+    assert q2.held == "battery change" and q2.pending() == ["1", "2"] and q2.get("b").items == {"5": "skipped"}
+    q2.release()
+    retry = q2.add("c", "bob", ["5"], "web", 20.0, idempotency_key="kb")     # bob tries again after the change
+    assert retry.refused == "" and not retry.duplicate and q2.pending() == ["1", "2", "5"]
+
+
+def test_while_paused_no_item_is_started_and_on_resume_the_kept_queue_is_served():
+    ctl = control()
+    bot = FakeRobot(ctl)
+    ctl.add_request("r1", "ada", ["1", "12"], "web", 0.0)
+    ctl.queue.hold("battery change")
+    bot.run(300)
+    assert bot.actions() == [] and ctl.mode() == "paused"
+    assert ctl.state_message(bot.t).reason == "battery change"
+    assert ctl.add_request("r2", "bob", ["5"], "web", bot.t).refused == "battery change"
+    ctl.queue.release()
+    bot.run(300)
+    assert bot.actions() == ["drive(1)", "explain(1)", "drive(12)", "explain(12)", "drive(home)"]
+    assert ctl.queue.get("r1").items == {"1": "explained", "12": "explained"}
+    assert ctl.queue.get("r2").items == {"5": "skipped"}                 # refused during the change: not visited
+
+
+def test_a_pause_mid_visit_ends_the_action_in_progress_and_starts_no_other():
+    ctl = control()
+    bot = FakeRobot(ctl)
+    ctl.add_request("r1", "ada", ["1", "12"], "web", 0.0)
+    while not bot.actions():
+        bot.run(0.5)
+    assert bot.actions() == ["drive(1)"]
+    ctl.queue.hold("battery change")
+    bot.run(300)
+    assert bot.actions() == ["drive(1)"] and ctl.queue.pending() == ["1", "12"] and ctl.mode() == "paused"
+    ctl.queue.release()
+    bot.run(300)
+    assert bot.actions() == ["drive(1)", "explain(1)", "drive(12)", "explain(12)", "drive(home)"]
+
+
 def press(bot: FakeRobot, colour: str, then: float = 0.5) -> None:
     bot.presses.append(colour)
     bot.run(then)
@@ -280,9 +328,87 @@ def test_idle_buttons_help_and_queue_and_a_press_during_a_web_tour_is_answered()
     assert any(t == "interaction.screen" and m.title == "What I am doing" for t, m in bot.log)
     ctl.add_request("r1", "ada", ["13", "8"], "web", bot.t)
     bot.run(3)
-    press(bot, "red")
+    press(bot, "green")
     answer = [m for t, m in bot.log if t == "interaction.screen" and m.title == "Busy"]
     assert answer and "2 items are queued" in answer[-1].text and ctl.tour == ""
+    press(bot, "red")                                       # a tour: after the web item in progress (below)
+    answer = [m for t, m in bot.log if t == "interaction.screen" and m.title == "tour1: next"]
+    assert answer and "2 items are queued" in answer[-1].text and ctl.tour == "" and ctl.tour_next == "tour1"
+
+
+def test_visitors_at_the_robot_get_their_tour_between_two_web_items():
+    """Issue 18: tasks took the tour buttons only while idle, so with web users queueing all day the visitors
+    on board never got a tour. A press during web items starts the tour after the item in progress (its
+    explanation and camera stop are not cut short), the web's items wait and are served after the tour."""
+    ctl = control(offer_s=1.0, camera_stop_s=5.0)
+    bot = FakeRobot(ctl, drive_s=3.0)
+    ctl.add_request("r1", "ada", ["13", "8", "5"], "web", 0.0)
+    while ctl.mode() != "explaining":
+        bot.run(0.5)
+    first = ctl.current.action[1]
+    say = [m for t, m in bot.log if t == "interaction.screen"][-1]
+    assert say.lit == ["red", "yellow"]                      # the tours offered during a web item
+    press(bot, "yellow")
+    assert ctl.tour == "" and ctl.current.action == ("explain", first)
+    bot.run(600)
+    acts = bot.actions()
+    tour = list(MUSEUM.tours["tour2"])
+    explained = [a[8:-1] for a in acts if a.startswith("explain(")]
+    assert explained[0] == first
+    assert explained[1:1 + len(tour)] == tour                # the whole tour right after it, then the web's items
+    # the web's items the tour passed were explained there (one visit for all, §5.2); the others after it
+    assert sorted(explained[1 + len(tour):]) == sorted({"13", "8", "5"} - {first} - set(tour))
+    assert ctl.queue.get("r1").items == {"13": "explained", "8": "explained", "5": "explained"}
+    assert ctl.tour == "" and ctl.location == "home"
+
+
+def test_tours_and_web_items_alternate():
+    """A second press right after a tour does not starve the web: one web item comes first."""
+    ctl = control(offer_s=1.0, camera_stop_s=2.0)
+    bot = FakeRobot(ctl, drive_s=3.0)
+    ctl.add_request("r1", "ada", ["13", "8", "5", "2"], "web", 0.0)
+    while ctl.mode() != "explaining":
+        bot.run(0.5)
+    press(bot, "red")
+    while not ctl.tour:
+        bot.run(0.5)
+    while ctl.tour:
+        bot.run(0.5)
+    press(bot, "red")                                        # again, as soon as the tour is over
+    bot.run(900)
+    acts = [a for a in bot.actions() if a.startswith("explain(")]
+    tour = [f"explain({e})" for e in MUSEUM.tours["tour1"]]
+    k = len(tour)
+    assert acts[1:1 + k] == tour and acts[1 + k] not in tour and acts[2 + k:2 + 2 * k] == tour
+
+
+def test_visitors_standing_on_the_pose_the_robot_explains_from_nearby():
+    """The robot got within near_m of the item's pose and no nearer for near_wait_s (visitors on it): it
+    explains from there instead of failing the drive after stall_s (issue 18: failures only for batteries)."""
+    ctl = control(camera_stop_s=1.0, near_m=1.0, near_wait_s=10.0, stall_s=90.0)
+    bot = FakeRobot(ctl)
+    ex = MUSEUM.exhibit("5").approach
+    ctl.add_request("r1", "ada", ["5"], "web", 0.0)
+
+    plain = bot.inputs
+
+    def stuck_inputs() -> Inputs:                             # plan leads on, the robot stays 0.7 m short
+        inp = plain()
+        g = bot.goal
+        if g is not None and g.goals and g.label.endswith("-5"):
+            inp.path = PathInfo("ok", g.label, 0.7, bot.t)
+            bot.at = (ex[0] - 0.7, ex[1])
+            inp.pose = PoseInfo(ex[0] - 0.7, ex[1], 0.0, 1.0, bot.t)
+        return inp
+
+    bot.inputs = stuck_inputs
+    bot.run(200)
+    rec = ctl.queue.get("r1")
+    assert rec.items == {"5": "explained"} and ctl.counts["skipped"] == 0
+    goals = [m for t, m in bot.log if t == "plan.goal"]
+    i_clear = next(i for i, m in enumerate(goals) if not m.goals)
+    assert goals[i_clear - 1].label.endswith("-5")           # the goal withdrawn there, then the turn
+    assert any(t == "colli.turn" and math.isclose(m.theta, ex[2]) for t, m in bot.log)
 
 
 def test_cancelling_the_item_driven_to_turns_the_robot_to_the_next():

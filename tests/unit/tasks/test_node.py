@@ -91,3 +91,39 @@ async def test_a_retry_under_a_known_idempotency_key_is_found_by_its_id_after_a_
     assert [r.id for r in again.control.queue.records.values()] == ["first"]   # queued once
     with pytest.raises(NotFound):
         _record(again, "never-sent")                                        # an unknown id stays a 404
+
+
+async def test_a_slow_golex_step_does_not_hold_up_the_event_loop():
+    """Issue 18: the cycle and the HTTP answers share one event loop; in real time GOLEX's step (GOLOG's
+    search with a long queue) runs in a worker thread. A step that takes 0.6 s of CPU here leaves the loop
+    answering within a few ms (it blocked the loop for the whole 0.6 s before)."""
+    import asyncio
+    import time
+
+    from shared.clock import WallClock
+
+    bus = InMemoryBus()
+    node = TasksNode(bus, WallClock(), TasksSettings(period=0.05))
+    real_step = node.control.step
+    entered = asyncio.Event()
+    loop = asyncio.get_running_loop()
+
+    def slow_step(now, inputs):
+        loop.call_soon_threadsafe(entered.set)
+        t_end = time.perf_counter() + 0.6
+        while time.perf_counter() < t_end:         # CPU work, as GOLOG's search is
+            sum(range(200))
+        return real_step(now, inputs)
+
+    node.control.step = slow_step
+    await node.start()
+    try:
+        await asyncio.wait_for(entered.wait(), 5.0)
+        worst = 0.0
+        for _ in range(20):                          # the loop goes on while the step runs
+            t0 = loop.time()
+            await asyncio.sleep(0.01)
+            worst = max(worst, loop.time() - t0 - 0.01)
+        assert worst < 0.3
+    finally:
+        await node.stop()
