@@ -186,6 +186,19 @@ def persistence_observe(t, iy, ix, hit, since, last, gap_s, persist_s, hits, see
     return out, True
 
 
+@njit(cache=True, inline="always")
+def _arc_cell(x, y, phi, rr, gx0, gy0, res, nx, ny):
+    """The cell of the echo-arc point at bearing phi and range rr from (x, y), shared by `unexplained` and
+    `arcs_on_laser`: (ix, iy, inside); a point beyond the grid (or not finite) is not inside."""
+    px = (x + rr * math.cos(phi) - gx0) / res
+    py = (y + rr * math.sin(phi) - gy0) / res
+    if not (math.isfinite(px) and math.isfinite(py)):
+        return 0, 0, False
+    ix = int(math.floor(px))
+    iy = int(math.floor(py))
+    return ix, iy, not (ix < 0 or iy < 0 or ix >= nx or iy >= ny)
+
+
 @njit(cache=True)
 def unexplained(explains, gx0, gy0, res, x, y, theta, angles, ranges, range_max, offs, rim):
     """core.unexplained_readings per reading: an echo none of whose arc points (angles + offs, at range +
@@ -200,15 +213,8 @@ def unexplained(explains, gx0, gy0, res, x, y, theta, angles, ranges, range_max,
         rr = r + rim
         odd = True
         for j in range(offs.shape[0]):
-            phi = theta + angles[i] + offs[j]
-            px = (x + rr * math.cos(phi) - gx0) / res
-            py = (y + rr * math.sin(phi) - gy0) / res
-            if not (math.isfinite(px) and math.isfinite(py)):
-                odd = False
-                break
-            ix = int(math.floor(px))
-            iy = int(math.floor(py))
-            if ix < 0 or iy < 0 or ix >= nx or iy >= ny or explains[iy, ix]:
+            ix, iy, inside = _arc_cell(x, y, theta + angles[i] + offs[j], rr, gx0, gy0, res, nx, ny)
+            if not inside or explains[iy, ix]:
                 odd = False
                 break
         out[i] = odd
@@ -289,16 +295,8 @@ def arcs_on_laser(lo, l_occ, gx0, gy0, res, x, y, theta, angles, ranges, range_m
         hit_o = False
         hit_p = False
         for j in range(offs.shape[0]):
-            phi = theta + angles[i] + offs[j]
-            px = (x + rr * math.cos(phi) - gx0) / res
-            py = (y + rr * math.sin(phi) - gy0) / res
-            if not (math.isfinite(px) and math.isfinite(py)):
-                hit_o = True
-                hit_p = True
-                break
-            ix = int(math.floor(px))
-            iy = int(math.floor(py))
-            if ix < 0 or iy < 0 or ix >= nx or iy >= ny:
+            ix, iy, inside = _arc_cell(x, y, theta + angles[i] + offs[j], rr, gx0, gy0, res, nx, ny)
+            if not inside:                 # beyond the grid: explained
                 hit_o = True
                 hit_p = True
                 break
