@@ -59,9 +59,8 @@ class Lockstep:
         self.steps = 0                # node steps taken (the rest were skipped: nothing to do)
         self.poll_all = False         # True: step every node every round (the old way, to compare)
         self.timing = False           # True: CPU time spent in each node's steps, in time_in (s; see time_in)
-        self.wall_in: dict[str, float] = {}   # wall time of each node's steps (a step's share includes the
-        #                                       runner's look at the nodes it skipped before it)
-        self._cpu_wall = [0.0, 0.0]   # this thread's CPU and the wall time over the timed settles
+        self.cpu_in: dict[str, float] = {}    # this thread's CPU time in each node's steps (time.thread_time)
+        self._cpu_total = 0.0         # this thread's CPU time over the timed runs and settles
         self._timed = False
         self._wired = -1               # how many nodes the wake-up index covers (rebuilt when nodes are added)
         self._dirty: set[int] = set()
@@ -171,39 +170,37 @@ class Lockstep:
             self._wire()
         now = self.clock.now() + 1e-9
         if not self.timing:
-            return await self._settle(now, False, 0.0)
-        # one wall-clock read per step (no system call): a step's time runs from the last one
-        if self._timed:            # within run_until, which keeps the CPU and wall clocks
-            return await self._settle(now, True, time.perf_counter())
+            return await self._settle(now, False)
+        if self._timed:            # within run_until, which keeps the thread's CPU clock
+            return await self._settle(now, True)
         with self._clocks():
-            return await self._settle(now, True, time.perf_counter())
+            return await self._settle(now, True)
 
     @contextlib.contextmanager
     def _clocks(self):
-        """This thread's CPU time and the wall time of what runs inside, added to _cpu_wall."""
-        cpu0, wall0 = time.thread_time(), time.perf_counter()
+        """This thread's CPU time of what runs inside, added to _cpu_total."""
+        cpu0 = time.thread_time()
         self._timed = True
         try:
             yield
         finally:
             self._timed = False
-            self._cpu_wall[0] += time.thread_time() - cpu0
-            self._cpu_wall[1] += time.perf_counter() - wall0
+            self._cpu_total += time.thread_time() - cpu0
 
     @property
     def time_in(self) -> dict[str, float]:
-        """CPU seconds of each node's steps: its wall time, scaled by this thread's CPU time over the wall
-        time of the runs and settles (per step, a CPU clock is a system call, which cost 4-6 % of a deployment's
-        time; preemption by other processes lands on the steps in proportion to their CPU time)."""
-        cpu, wall = self._cpu_wall
-        k = cpu / wall if wall > 0 else 1.0
-        return {name: w * k for name, w in self.wall_in.items()}
+        """CPU seconds of each node's steps (this thread's CPU clock around each step: what other processes
+        take of the machine is not counted) and, as "lockstep", the runner's own between the steps."""
+        out = dict(self.cpu_in)
+        if self._cpu_total > 0:
+            out["lockstep"] = max(0.0, self._cpu_total - sum(self.cpu_in.values()))
+        return out
 
-    async def _settle(self, now: float, timing: bool, t_last: float) -> int:
+    async def _settle(self, now: float, timing: bool) -> int:
         total = 0
         dirty, due, fresh, always = self._dirty, self._due, self._fresh, self._always
         nodes, plain, poll_all = self.nodes, self._plain, self.poll_all
-        wall_in = self.wall_in
+        cpu_in, clock = self.cpu_in, time.thread_time
         for _ in range(self.max_rounds):
             n = 0
             for i, node in enumerate(nodes):
@@ -215,13 +212,13 @@ class Lockstep:
                 if woken:
                     dirty.discard(i)
                 self.steps += 1
+                if timing:
+                    c0 = clock()
                 # a plain node woken only by its clock has nothing to read: the bus is not asked
                 k = await (node.step(woken or poll_all or i in always) if plain[i] else node.step())
                 n += k
                 if timing:
-                    t = time.perf_counter()
-                    wall_in[node.name] = wall_in.get(node.name, 0.0) + t - t_last
-                    t_last = t
+                    cpu_in[node.name] = cpu_in.get(node.name, 0.0) + clock() - c0
                 if i not in fresh:
                     due[i] = node.next_due()
             total += n

@@ -1,5 +1,7 @@
 """compose/lockstep: only nodes with something to do are stepped, and the results are those of stepping all."""
 
+import time
+
 from compose.lockstep import Lockstep
 from shared.bus import InMemoryBus
 from shared.clock import SimClock
@@ -68,3 +70,38 @@ async def test_skipping_idle_nodes_changes_nothing_but_the_steps():
     assert l2.seen == l1.seen and [k for _, k in l2.seen] == list(range(3, 52, 3))
     assert l2.ticks == l1.ticks == 6
     assert ls_wake.steps < ls_all.steps / 2
+
+
+class Sleeper(Node):
+    """Waits 20 ms of wall time at each tick without using the CPU (as a preempted step would)."""
+
+    name = "sleeper"
+
+    @periodic(0.5)
+    def nap(self) -> None:
+        time.sleep(0.02)
+
+
+class Spinner(Node):
+    """Uses 20 ms of this thread's CPU at each tick."""
+
+    name = "spinner"
+
+    @periodic(0.5)
+    def spin(self) -> None:
+        t0 = time.thread_time()
+        while time.thread_time() - t0 < 0.02:
+            pass
+
+
+async def test_time_in_counts_each_nodes_cpu_not_its_wall_time():
+    clock = SimClock()
+    bus = InMemoryBus(clock=clock)
+    ls = Lockstep([Sleeper(bus, clock), Spinner(bus, clock)], bus, clock)
+    ls.timing = True
+    await ls.start()
+    await ls.run_until(2.0)          # 5 ticks each (t = 0, 0.5, ..., 2.0)
+    t = ls.time_in
+    assert t["spinner"] >= 5 * 0.02
+    assert t["sleeper"] < 0.02       # 100 ms asleep: no CPU time
+    assert "lockstep" in t and t["lockstep"] >= 0.0
