@@ -59,8 +59,9 @@ class Lockstep:
         self.steps = 0                # node steps taken (the rest were skipped: nothing to do)
         self.poll_all = False         # True: step every node every round (the old way, to compare)
         self.timing = False           # True: CPU time spent in each node's steps, in time_in (s; see time_in)
-        self.cpu_in: dict[str, float] = {}    # this thread's CPU time in each node's steps (time.thread_time)
-        self._cpu_total = 0.0         # this thread's CPU time over the timed runs and settles
+        self.cpu_in: dict[str, float] = {}    # this thread's CPU time in each node's steps (time.thread_time;
+        #                                       a step's share includes the runner's look at the nodes before it)
+        self._cpu_last = 0.0          # the thread's CPU clock at the end of the last timed step
         self._timed = False
         self._wired = -1               # how many nodes the wake-up index covers (rebuilt when nodes are added)
         self._dirty: set[int] = set()
@@ -178,29 +179,27 @@ class Lockstep:
 
     @contextlib.contextmanager
     def _clocks(self):
-        """This thread's CPU time of what runs inside, added to _cpu_total."""
-        cpu0 = time.thread_time()
+        """Time the steps of what runs inside (from this thread's CPU clock now)."""
+        self._cpu_last = time.thread_time()
         self._timed = True
         try:
             yield
         finally:
             self._timed = False
-            self._cpu_total += time.thread_time() - cpu0
 
     @property
     def time_in(self) -> dict[str, float]:
-        """CPU seconds of each node's steps (this thread's CPU clock around each step: what other processes
-        take of the machine is not counted) and, as "lockstep", the runner's own between the steps."""
-        out = dict(self.cpu_in)
-        if self._cpu_total > 0:
-            out["lockstep"] = max(0.0, self._cpu_total - sum(self.cpu_in.values()))
-        return out
+        """CPU seconds of each node's steps: this thread's CPU clock (what other processes take of the machine
+        is not counted), read once after each step (a system call, ~0.6 us), the runner's own work before a
+        step counted with it."""
+        return dict(self.cpu_in)
 
     async def _settle(self, now: float, timing: bool) -> int:
         total = 0
         dirty, due, fresh, always = self._dirty, self._due, self._fresh, self._always
         nodes, plain, poll_all = self.nodes, self._plain, self.poll_all
         cpu_in, clock = self.cpu_in, time.thread_time
+        c_last = self._cpu_last
         for _ in range(self.max_rounds):
             n = 0
             for i, node in enumerate(nodes):
@@ -212,20 +211,23 @@ class Lockstep:
                 if woken:
                     dirty.discard(i)
                 self.steps += 1
-                if timing:
-                    c0 = clock()
                 # a plain node woken only by its clock has nothing to read: the bus is not asked
                 k = await (node.step(woken or poll_all or i in always) if plain[i] else node.step())
                 n += k
                 if timing:
-                    cpu_in[node.name] = cpu_in.get(node.name, 0.0) + clock() - c0
+                    c = clock()
+                    cpu_in[node.name] = cpu_in.get(node.name, 0.0) + c - c_last
+                    c_last = c
                 if i not in fresh:
                     due[i] = node.next_due()
             total += n
             if n == 0:
-                return total
-        self.unsettled += 1
-        log.warning("t=%.3f: messages still flowing after %d rounds", self.clock.now(), self.max_rounds)
+                break
+        else:
+            self.unsettled += 1
+            log.warning("t=%.3f: messages still flowing after %d rounds", self.clock.now(), self.max_rounds)
+        if timing:
+            self._cpu_last = c_last
         return total
 
     async def run_until(self, t_end: float, progress: Callable[[float], None] | None = None,
