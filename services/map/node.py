@@ -10,6 +10,7 @@ the planner can reset selectively (§4.2 step 4).
 A scan waits (at most `scan_wait_s`) until a belief at or after its time has arrived, and for a laser
 scan also its beam labels; it is mapped at the belief nearest in time, moved there by odometry, and
 skipped when that belief is too far away in time or too uncertain (entropy over `max_entropy`).
+Sonar scans are mapped at most one every `sonar_period_s` (every 2nd of the ring's 8 a second).
 """
 
 from __future__ import annotations
@@ -138,6 +139,10 @@ class MapSettings(Settings):
     max_pose_dt: float = Field(0.5, gt=0, le=5, description="s; a scan needs a belief this close in time")
     scan_wait_s: float = Field(0.3, ge=0, le=5, description="s a scan waits for its belief and beam labels")
     max_pending: int = Field(64, ge=4, le=10000, description="scans waiting at most; older ones are dropped")
+    # Resource flexibility (§2): the ring's 8 scans/s overlap by far (cones of 15° or more, the robot moves a few
+    # cm between two), and the map goes out at 2 Hz; mapping every 2nd halves the sonar's cost.
+    sonar_period_s: float = Field(0.2, ge=0, le=5, description="s at least between two sonar scans mapped (0: "
+                                  "every scan; 0.2 at 8 scans/s: every 2nd)")
 
     @model_validator(mode="after")
     def _limits(self) -> MapSettings:
@@ -192,7 +197,8 @@ class MapNode(Node):
         self.last_decay_t: float | None = None
         self.last_update: MapUpdate | None = None
         self.integrated_scans = {"laser": 0, "sonar": 0}
-        self.skipped = {"uncertain": 0, "no_pose": 0, "invalid": 0, "dropped": 0}
+        self.skipped = {"uncertain": 0, "no_pose": 0, "invalid": 0, "dropped": 0, "sonar_rate": 0}
+        self.last_sonar_t = -math.inf          # the newest sonar scan mapped
         self.people_beams = 0
         self.tracked_people = 0
         self.movers = Movers(s.mover_window_s, s.mover_dist_m, s.mover_confidence)
@@ -303,6 +309,9 @@ class MapNode(Node):
             (due if waited or self._ready(p, latest) else keep).append(p)
         self.pending = keep            # before mapping: a scan that fails is never retried
         for p in due:
+            if p.sensor == "sonar" and p.t - self.last_sonar_t < self.settings.sonar_period_s - 1e-6:
+                self.skipped["sonar_rate"] += 1
+                continue
             try:
                 self._integrate(p)
             except (InvalidScan, InterpretationError) as e:
@@ -332,6 +341,7 @@ class MapNode(Node):
             self._integrate_laser(p.msg, pose)
         else:
             self._integrate_sonar(p.msg, pose)
+            self.last_sonar_t = p.t
         ms = (time.perf_counter() - t0) * 1000.0
         n = self.integrated_scans[p.sensor] = self.integrated_scans[p.sensor] + 1
         self.ms[p.sensor] += (ms - self.ms[p.sensor]) / min(n, 20)

@@ -105,7 +105,9 @@ async def test_a_stool_in_a_passage_appears_within_2_s_closes_it_and_goes_within
     assert gone is not None, f"still in the map 60 s after removal: {view.map[footprint].max()}"
     assert gone <= 60.0
     f = mapper.figures()
-    assert f["scans_integrated"]["laser"] > 100 and f["scans_integrated"]["sonar"] > 100
+    assert f["scans_integrated"]["laser"] > 100 and f["scans_integrated"]["sonar"] > 50
+    # every 2nd sonar scan of the ring's 8 a second is mapped (sonar_period_s 0.2)
+    assert abs(f["scans_skipped"]["sonar_rate"] - f["scans_integrated"]["sonar"]) <= 2
     # only the few scans while the localizer re-checked its start (high entropy) were not mapped
     assert f["scans_skipped"]["uncertain"] <= 5 and f["scans_skipped"]["no_pose"] == 0
     tr = view.truth.pose
