@@ -61,7 +61,7 @@ class Lockstep:
         self.timing = False           # True: CPU time spent in each node's steps, in time_in (s; see time_in)
         self.cpu_in: dict[str, float] = {}    # this thread's CPU time in each node's steps (time.thread_time;
         #                                       a step's share includes the runner's look at the nodes before it)
-        self._cpu_last = 0.0          # the thread's CPU clock at the end of the last timed step
+        self._cpu_total = 0.0         # this thread's CPU time over the timed runs and settles
         self._timed = False
         self._wired = -1               # how many nodes the wake-up index covers (rebuilt when nodes are added)
         self._dirty: set[int] = set()
@@ -179,27 +179,32 @@ class Lockstep:
 
     @contextlib.contextmanager
     def _clocks(self):
-        """Time the steps of what runs inside (from this thread's CPU clock now)."""
-        self._cpu_last = time.thread_time()
+        """Time the steps of what runs inside; this thread's CPU time of all of it added to _cpu_total."""
+        cpu0 = time.thread_time()
         self._timed = True
         try:
             yield
         finally:
             self._timed = False
+            self._cpu_total += time.thread_time() - cpu0
 
     @property
     def time_in(self) -> dict[str, float]:
         """CPU seconds of each node's steps: this thread's CPU clock (what other processes take of the machine
-        is not counted), read once after each step (a system call, ~0.6 us), the runner's own work before a
-        step counted with it."""
-        return dict(self.cpu_in)
+        is not counted), read at the start of each settle and after each step (a system call, ~0.6 us; the
+        runner's look at the nodes before a step counts with it); "lockstep": the runner's own time between
+        the settles (the next instant, the progress bar)."""
+        out = dict(self.cpu_in)
+        if self._cpu_total > 0:
+            out["lockstep"] = max(0.0, self._cpu_total - sum(self.cpu_in.values()))
+        return out
 
     async def _settle(self, now: float, timing: bool) -> int:
         total = 0
         dirty, due, fresh, always = self._dirty, self._due, self._fresh, self._always
         nodes, plain, poll_all = self.nodes, self._plain, self.poll_all
         cpu_in, clock = self.cpu_in, time.thread_time
-        c_last = self._cpu_last
+        c_last = clock() if timing else 0.0
         for _ in range(self.max_rounds):
             n = 0
             for i, node in enumerate(nodes):
@@ -226,8 +231,6 @@ class Lockstep:
         else:
             self.unsettled += 1
             log.warning("t=%.3f: messages still flowing after %d rounds", self.clock.now(), self.max_rounds)
-        if timing:
-            self._cpu_last = c_last
         return total
 
     async def run_until(self, t_end: float, progress: Callable[[float], None] | None = None,

@@ -104,3 +104,4 @@ async def test_time_in_counts_each_nodes_cpu_not_its_wall_time():
     t = ls.time_in
     assert t["spinner"] >= 5 * 0.02
     assert t["sleeper"] < 0.02       # 100 ms asleep: no CPU time
+    assert t["lockstep"] >= 0.0
