@@ -17,6 +17,7 @@ import importlib
 import logging
 import math
 import os
+import random
 import sys
 import time
 from collections.abc import Callable
@@ -29,6 +30,8 @@ from shared.config import Settings
 from shared.node import Node
 
 log = logging.getLogger("rhino.lockstep")
+
+CPU_SAMPLE_EVERY = 16    # Lockstep.timing: one step in this many (at random) is timed on the thread's CPU clock
 
 
 def _import(path: str) -> Any:
@@ -59,8 +62,10 @@ class Lockstep:
         self.steps = 0                # node steps taken (the rest were skipped: nothing to do)
         self.poll_all = False         # True: step every node every round (the old way, to compare)
         self.timing = False           # True: CPU time spent in each node's steps, in time_in (s; see time_in)
-        self.cpu_in: dict[str, float] = {}    # this thread's CPU time in each node's steps (time.thread_time;
-        #                                       a step's share includes the runner's look at the nodes before it)
+        self.cpu_in: dict[str, float] = {}    # this thread's CPU time in each node's steps (time.thread_time,
+        #                                       around a random sample of them: see time_in)
+        self.sample_every = CPU_SAMPLE_EVERY
+        self._sampler = random.Random(0x5EED)  # its own: which steps are timed changes no result
         self._cpu_total = 0.0         # this thread's CPU time over the timed runs and settles
         self._timed = False
         self._wired = -1               # how many nodes the wake-up index covers (rebuilt when nodes are added)
@@ -190,10 +195,11 @@ class Lockstep:
 
     @property
     def time_in(self) -> dict[str, float]:
-        """CPU seconds of each node's steps: this thread's CPU clock (what other processes take of the machine
-        is not counted), read at the start of each settle and after each step (a system call, ~0.6 us; the
-        runner's look at the nodes before a step counts with it); "lockstep": the runner's own time between
-        the settles (the next instant, the progress bar)."""
+        """CPU seconds of each node's steps, estimated: this thread's CPU clock (what other processes take of the
+        machine is not counted) read before and after a random one in `sample_every` of the steps, each timed
+        step's CPU counted `sample_every` times (unbiased; a clock read is a system call, and one around every
+        step made a deployment 10-13 % slower here); "lockstep": the rest of the thread's time in the runs (the
+        runner itself, and the sampling's error)."""
         out = dict(self.cpu_in)
         if self._cpu_total > 0:
             out["lockstep"] = max(0.0, self._cpu_total - sum(self.cpu_in.values()))
@@ -204,7 +210,9 @@ class Lockstep:
         dirty, due, fresh, always = self._dirty, self._due, self._fresh, self._always
         nodes, plain, poll_all = self.nodes, self._plain, self.poll_all
         cpu_in, clock = self.cpu_in, time.thread_time
-        c_last = clock() if timing else 0.0
+        every = self.sample_every
+        p = 1.0 / every
+        draw = self._sampler.random
         for _ in range(self.max_rounds):
             n = 0
             for i, node in enumerate(nodes):
@@ -216,13 +224,14 @@ class Lockstep:
                 if woken:
                     dirty.discard(i)
                 self.steps += 1
+                timed = timing and draw() < p
+                if timed:
+                    c0 = clock()
                 # a plain node woken only by its clock has nothing to read: the bus is not asked
                 k = await (node.step(woken or poll_all or i in always) if plain[i] else node.step())
                 n += k
-                if timing:
-                    c = clock()
-                    cpu_in[node.name] = cpu_in.get(node.name, 0.0) + c - c_last
-                    c_last = c
+                if timed:
+                    cpu_in[node.name] = cpu_in.get(node.name, 0.0) + (clock() - c0) * every
                 if i not in fresh:
                     due[i] = node.next_due()
             total += n

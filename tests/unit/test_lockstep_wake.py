@@ -99,6 +99,7 @@ async def test_time_in_counts_each_nodes_cpu_not_its_wall_time():
     bus = InMemoryBus(clock=clock)
     ls = Lockstep([Sleeper(bus, clock), Spinner(bus, clock)], bus, clock)
     ls.timing = True
+    ls.sample_every = 1              # every step timed (a deployment times a random 1 in 16)
     await ls.start()
     await ls.run_until(2.0)          # 5 ticks each (t = 0, 0.5, ..., 2.0)
     t = ls.time_in
