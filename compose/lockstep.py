@@ -31,7 +31,10 @@ from shared.node import Node
 
 log = logging.getLogger("rhino.lockstep")
 
-CPU_SAMPLE_EVERY = 16    # Lockstep.timing: one step in this many (at random) is timed on the thread's CPU clock
+# Lockstep.timing: one step in this many (at random) is timed on the thread's CPU clock. A clock read is a system
+# call, and here (a VM) one costs 10-100 us of the CPU time after it (the TLB refilled): one around every step made
+# a 0.04 h deploy 21.2 -> 23.9 CPU s (+13 %), one in 16 still +6 %, and overstated the timed steps by a third.
+CPU_SAMPLE_EVERY = 64
 
 
 def _import(path: str) -> Any:
@@ -196,14 +199,12 @@ class Lockstep:
     @property
     def time_in(self) -> dict[str, float]:
         """CPU seconds of each node's steps, estimated: this thread's CPU clock (what other processes take of the
-        machine is not counted) read before and after a random one in `sample_every` of the steps, each timed
-        step's CPU counted `sample_every` times (unbiased; a clock read is a system call, and one around every
-        step made a deployment 10-13 % slower here); "lockstep": the rest of the thread's time in the runs (the
-        runner itself, and the sampling's error)."""
-        out = dict(self.cpu_in)
-        if self._cpu_total > 0:
-            out["lockstep"] = max(0.0, self._cpu_total - sum(self.cpu_in.values()))
-        return out
+        machine is not counted) read before and after a random one in `sample_every` of the steps, the timed
+        steps' CPU per node in proportion, scaled to the thread's CPU time over all the runs and settles (the
+        runner's own share, a few per cent, spread over the nodes; the clock's cost on the timed steps too)."""
+        est = sum(self.cpu_in.values())
+        k = self._cpu_total / est if est > 0 and self._cpu_total > 0 else 1.0
+        return {name: c * k for name, c in self.cpu_in.items()}
 
     async def _settle(self, now: float, timing: bool) -> int:
         total = 0

@@ -99,10 +99,10 @@ async def test_time_in_counts_each_nodes_cpu_not_its_wall_time():
     bus = InMemoryBus(clock=clock)
     ls = Lockstep([Sleeper(bus, clock), Spinner(bus, clock)], bus, clock)
     ls.timing = True
-    ls.sample_every = 1              # every step timed (a deployment times a random 1 in 16)
+    ls.sample_every = 1              # every step timed (a deployment times a random 1 in 64)
     await ls.start()
     await ls.run_until(2.0)          # 5 ticks each (t = 0, 0.5, ..., 2.0)
     t = ls.time_in
     assert t["spinner"] >= 5 * 0.02
     assert t["sleeper"] < 0.02       # 100 ms asleep: no CPU time
-    assert t["lockstep"] >= 0.0
+    assert sum(t.values()) <= 0.2 + 0.02   # the thread's CPU in the runs: the spinning and the runner's own
