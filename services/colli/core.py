@@ -1060,7 +1060,10 @@ def choose(ev: Evaluation) -> tuple[int, int] | None:
 
 def decide(v_now: float, w_now: float, obstacles: Obstacles, target: np.ndarray | None, v_limit: float,
            params: DwaParams, whole_space: bool = True) -> Decision:
-    """One µDWA cycle: window, evaluation, choice. Without a target the robot stops under control."""
+    """One µDWA cycle: window, evaluation, choice. Without a target the robot stops under control (a cycle's
+    braking a cycle). With no admissible velocity it commands v = 0, and the drive brakes toward it at its
+    torque limit: the window's lowest speed is the measured one less a cycle's braking, and commanded, a robot
+    that people push toward someone would drive on with the push instead of braking against it."""
     window = dynamic_window(v_now, w_now, params, v_limit)
     vs, ws = window_grid(window, params)
     points = sorted_points(obstacles, params)
@@ -1074,9 +1077,10 @@ def decide(v_now: float, w_now: float, obstacles: Obstacles, target: np.ndarray 
         return Decision(v, w, window, local, space, "no target", _clearance_at(local, v, w))
     best = choose(local)
     if best is None:
-        # Everything in reach is unsafe: brake as hard as the torque allows, on the freest arc.
+        # Everything in reach is unsafe: brake as hard as the torque allows (command 0), on the arc that is
+        # freest at the speed the braking reaches within the cycle.
         j = int(np.argmax(local.dist[0]))
-        return Decision(float(vs[0]), float(ws[j]), window, local, space, "no admissible velocity: braking",
+        return Decision(0.0, float(ws[j]), window, local, space, "no admissible velocity: braking",
                         float(local.dist[0, j]))
     i, j = best
     return Decision(float(vs[i]), float(ws[j]), window, local, space, "", float(local.dist[i, j]))

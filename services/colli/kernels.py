@@ -66,46 +66,25 @@ def _contact(x, y, r, straight, big_r, best):
 
 
 @njit(inline="always", **JIT)
-def arc_distance(v, w, px, py, pr, pn, cap):
-    """Distance along the arc of (v, w) until the robot's centre comes within pr[k] of point k, <= cap.
+def arc_distance_among(v, w, px, py, pr, pn, items, lo, hi, lb_l, lb_r, cap):
+    """Distance along the arc of (v, w) until the robot's centre comes within pr[k] of point k, <= cap, over
+    the points items[lo:hi] (indices in ascending pn): every point when the items are all of them in order;
+    a curvature bin's (curvature_bins) gives the same value, every point the arc can reach being among them.
 
     Points must be sorted by pn = |p| - pr (ascending): no arc reaches a point sooner than that, so the
-    scan stops at the first point that cannot beat the best contact found so far. Turning on the spot
-    (v <= 0) moves no part of a round robot toward anything: cap. A point already within its radius
-    blocks only motion toward it (x > 0): a robot touched from behind may drive off.
-    One exit only: numba inlines it into the per-pair loops then.
+    scan stops at the first point that cannot beat the best contact found so far. A point is also passed
+    over where the arc reaches it only beyond the best contact so far by the least bearing it lies at (lb_l
+    for left turns, lb_r for right ones: 2 R lb along the arc, _bearing_lb, less _REACH_SLACK for rounding;
+    bearings of 0 pass nothing over). Turning on the spot (v <= 0) moves no part of a round robot toward
+    anything: cap. A point already within its radius blocks only motion toward it (x > 0): a robot touched
+    from behind may drive off. One exit only: numba inlines it into the per-pair loops then.
     """
-    best = cap
-    n = px.shape[0] if v > 0.0 else 0
-    straight = w == 0.0 or abs(v / w) > _STRAIGHT_R
-    big_r = 0.0 if straight else abs(v / w)
-    sgn = 1.0 if w >= 0.0 else -1.0      # mirror right turns onto left turns
-    for k in range(n):
-        if pn[k] >= best:
-            break
-        x = px[k]
-        if pn[k] <= 0.0:
-            if x > 0.0:
-                best = 0.0
-                break
-            continue
-        best = _contact(x, sgn * py[k], pr[k], straight, big_r, best)
-    return best
-
-
-@njit(inline="always", **JIT)
-def _arc_distance_among(v, w, px, py, pr, pn, items, lo, hi, lb_l, lb_r, cap):
-    """arc_distance over the points items[lo:hi] only (indices in ascending pn): the same value when every
-    point the arc can reach is among them (see curvature_bins). A point is also passed over where the arc
-    reaches it only beyond the best contact so far by the least bearing it lies at (lb_l for left turns,
-    lb_r for right ones: 2 R lb along the arc, _bearing_lb, less _REACH_SLACK for rounding): arc_distance
-    would find it no nearer."""
     best = cap
     if v <= 0.0:
         hi = lo
     straight = w == 0.0 or abs(v / w) > _STRAIGHT_R
     big_r = 0.0 if straight else abs(v / w)
-    sgn = 1.0 if w >= 0.0 else -1.0
+    sgn = 1.0 if w >= 0.0 else -1.0      # mirror right turns onto left turns
     for m in range(lo, hi):
         k = items[m]
         if pn[k] >= best:
@@ -120,6 +99,13 @@ def _arc_distance_among(v, w, px, py, pr, pn, items, lo, hi, lb_l, lb_r, cap):
             continue
         best = _contact(x, sgn * py[k], pr[k], straight, big_r, best)
     return best
+
+
+@njit(**JIT)
+def arc_distance(v, w, px, py, pr, pn, cap):
+    """arc_distance_among over every point (in their order, no bearing bound)."""
+    n = px.shape[0]
+    return arc_distance_among(v, w, px, py, pr, pn, np.arange(n), 0, n, np.zeros(n), np.zeros(n), cap)
 
 
 @njit(inline="always", **JIT)
@@ -163,8 +149,8 @@ def curvature_bins(vs, ws, px, py, pr, pn, cap, nbins):
     (|p|^2 - r^2): each point is listed in the bins of _squash(k) this interval overlaps (widened for
     rounding), except where every arc of the bin meets it only beyond cap (a point on the circle at bearing
     b from the start lies 2 b / |k| along it: _bearing_lb); points within their radius are in every bin.
-    Each bin's points are in ascending pn (the order arc_distance scans), so arc_distance over them gives
-    the same value. Returns (lo, scale, start, items, lb_l, lb_r): the pair's bin is int((_squash(w / v) - lo) *
+    Each bin's points are in ascending pn (the order arc_distance_among scans), so the scan over them gives
+    arc_distance's value. Returns (lo, scale, start, items, lb_l, lb_r): the pair's bin is int((_squash(w / v) - lo) *
     scale) clipped to [0, nbins), its points items[start[b]:start[b + 1]]; lb_l, lb_r: each point's least
     bearing on a left and a right turn (_bearing_lb; 0 for points within their radius)."""
     lo, hi = math.inf, -math.inf
@@ -262,15 +248,17 @@ def evaluate_grid(vs, ws, px, py, pr, pn, cap, tx, ty, has_target, dt, t_react, 
     """
     # Each curved arc scans only the points its curvature can reach (curvature_bins): the same distances.
     f_lo, scale, start, items, lb_l, lb_r = curvature_bins(vs, ws, px, py, pr, pn, cap, _BINS)
+    n = px.shape[0]
+    every, no_lb = np.arange(n), np.zeros(n)      # straight arcs (and turns on the spot) scan every point
     for i in range(vs.shape[0]):
         v = vs[i]
         for j in range(ws.shape[0]):
             w = ws[j]
             if v <= 0.0 or w == 0.0 or abs(v / w) > _STRAIGHT_R:
-                d = arc_distance(v, w, px, py, pr, pn, cap)
+                d = arc_distance_among(v, w, px, py, pr, pn, every, 0, n, no_lb, no_lb, cap)
             else:
                 b = min(max(int((_squash(w / v) - f_lo) * scale), 0), _BINS - 1)
-                d = _arc_distance_among(v, w, px, py, pr, pn, items, start[b], start[b + 1], lb_l, lb_r, cap)
+                d = arc_distance_among(v, w, px, py, pr, pn, items, start[b], start[b + 1], lb_l, lb_r, cap)
             dist[i, j] = d
             t_stop = max(v / acc_t, abs(w) / acc_w)
             need = v * t_react + 0.5 * v * t_stop

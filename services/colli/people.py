@@ -125,7 +125,9 @@ def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horiz
     their velocity every params.predict_step up to the horizon (the robot's stopping time), as obstacle
     points of kind PREDICTED with the personal space kept at v_robot (DwaParams.personal_space_at). People
     slower than params.predict_noise stand (their points are there already), motion in the robot's direction of
-    travel is left out (escorts walk along with it) and speeds are capped at params.predict_speed.
+    travel is left out (escorts walk along with it) and speeds are capped at params.predict_speed. Whether a
+    person walks is told by their whole speed: a walker pacing beside the robot and drifting in toward it
+    drifts slower than the noise, but is swept along that drift.
     Positions within half the robot's radius of its centre are left out: they would rule out every
     motion, escape included."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
@@ -135,9 +137,11 @@ def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horiz
         return Obstacles.empty()
     # The robot drives forward: what people walk in its direction (ahead of it: away; beside or behind it:
     # along with it, as escorts do) brings nobody into its way. Their motion toward it and across stays.
+    walks = np.hypot(u[:, 0], u[:, 1]) >= params.predict_noise
     u = np.column_stack([np.minimum(u[:, 0], 0.0), u[:, 1]])
     speed = np.hypot(u[:, 0], u[:, 1])
     u = u * (np.minimum(speed, params.predict_speed) / np.maximum(speed, 1e-9))[:, None]
+    walks &= speed > 0.0            # walking only in the robot's direction of travel: never in its way
     # Each person's outline by three points (its ends and the point nearest the robot; they are a person's
     # width apart at most, and swept along they cover the way the person takes): fewer points to check.
     order = np.lexsort((np.hypot(xy[:, 0], xy[:, 1]), lab))
@@ -146,7 +150,7 @@ def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horiz
     keep[len(lab) - 1 - np.unique(lab[::-1], return_index=True)[1]] = True       # last
     keep[order[np.concatenate(([True], np.diff(lab[order]) != 0))]] = True                   # nearest the robot
     xy, lab = xy[keep], lab[keep]
-    walking = (speed >= params.predict_noise)[lab]
+    walking = walks[lab]
     if not walking.any():
         return Obstacles.empty()
     taus = np.arange(1, int(math.floor(horizon / params.predict_step + 1e-9)) + 1) * params.predict_step
@@ -197,9 +201,11 @@ class PeopleWatch:
     yield_until: float = -math.inf
     yields: int = 0
     moved_speed: float = 0.4            # m/s: a track once this fast is a person, never an obstacle that stays put
-    # last cycle's people: time, centroids and velocities in the odometry frame, whether each has moved
-    _prev: tuple[float, np.ndarray, np.ndarray, np.ndarray] = field(
-        default=(-math.inf, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool)), repr=False)
+    # last cycle's people: time, centroids and velocities in the odometry frame, whether each has moved, and
+    # whether each has a velocity yet (seen twice)
+    _prev: tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray] = field(
+        default=(-math.inf, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)),
+        repr=False)
     moved: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)   # per person now
 
     def unexpected_mask(self, obstacles: Obstacles, pose: np.ndarray | None) -> np.ndarray:
@@ -240,12 +246,14 @@ class PeopleWatch:
         nearest = xy[order[first]]
         vel = np.zeros((m, 2))
         moved = np.zeros(m, dtype=bool)
+        timed = np.zeros(m, dtype=bool)
         if odom is None:
-            self._prev = (-math.inf, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool))
+            self._prev = (-math.inf, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool),
+                          np.zeros(0, dtype=bool))
             self.moved = moved
             return nearest, vel, labels
         world = transform_points(odom, centroid)
-        prev_t, prev_c, prev_v, prev_moved = self._prev
+        prev_t, prev_c, prev_v, prev_moved, prev_timed = self._prev
         dt = now - prev_t
         if 0.0 < dt <= 1.0 and len(prev_c):
             # Each person is looked for where their track says they are now (constant velocity), not where
@@ -255,8 +263,12 @@ class PeopleWatch:
             j = match_nearest(pred, world, gate)
             ok = j >= 0
             measured = (world[ok] - prev_c[j[ok]]) / dt
-            vel[ok] = self.smoothing * prev_v[j[ok]] + (1.0 - self.smoothing) * measured
+            # A track's first velocity is its first measurement: smoothed with the 0 it started from, a walker
+            # would be half as fast as they are for a cycle and three quarters for the next (two cycles late).
+            keep = np.where(prev_timed[j[ok]], self.smoothing, 0.0)[:, None]
+            vel[ok] = keep * prev_v[j[ok]] + (1.0 - keep) * measured
             moved[ok] = prev_moved[j[ok]]
+            timed[ok] = True
             # A group that parts (two people who walked as one cluster), or a person the nearest-first
             # matching gave away to a neighbour, is no new person standing still: they walk on as the
             # track nearest their position did.
@@ -267,9 +279,10 @@ class PeopleWatch:
                 near = d[np.arange(len(lost)), k] <= gate
                 vel[lost[near]] = prev_v[k[near]]
                 moved[lost[near]] = prev_moved[k[near]]
+                timed[lost[near]] = prev_timed[k[near]]
         moved |= np.hypot(vel[:, 0], vel[:, 1]) >= self.moved_speed
         self.moved = moved
-        self._prev = (now, world, vel.copy(), moved.copy())
+        self._prev = (now, world, vel.copy(), moved.copy(), timed)
         c, s = math.cos(odom[2]), math.sin(odom[2])
         return nearest, np.column_stack([c * vel[:, 0] + s * vel[:, 1], -s * vel[:, 0] + c * vel[:, 1]]), labels
 

@@ -92,11 +92,14 @@ class Scenario:
         return np.array([[m.pose.x, m.pose.y] for m in self.observer.truths])
 
     def assert_commands_in_window(self) -> None:
-        """Every chosen velocity lies inside its dynamic window (the torque constraint, §4.1.1)."""
+        """Every chosen velocity lies inside its dynamic window (the torque constraint, §4.1.1); braking with
+        nothing admissible commands v = 0 (the drive brakes toward it at its torque limit: the window's lowest
+        speed would carry a pushed robot on with the push)."""
         assert len(self.observer.states) > 10
         for s in self.observer.states:
             lo, hi, wlo, whi = s.window
-            assert lo - 1e-9 <= s.v <= hi + 1e-9 and wlo - 1e-9 <= s.w <= whi + 1e-9, s.reason
+            braking = s.reason.startswith("no admissible") and s.v == 0.0
+            assert (lo - 1e-9 <= s.v <= hi + 1e-9 or braking) and wlo - 1e-9 <= s.w <= whi + 1e-9, s.reason
 
 
 # The Ziegler catalysts' glass case: the robot 1.8 m west-north-west of it, facing it, its goal as far beyond.

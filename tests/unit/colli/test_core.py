@@ -94,14 +94,14 @@ def test_choice_is_in_the_window_and_admissible_on_random_scenes():
         xy = xy[np.hypot(xy[:, 0], xy[:, 1]) > 0.4]
         v, w = float(rng.uniform(0, 0.9)), float(rng.uniform(-1.5, 1.5))
         d = core.decide(v, w, pts(xy), rng.uniform(-4, 4, 2), float(rng.uniform(0.3, 0.9)), P)
-        assert d.window.contains(d.v, d.w)
+        assert d.window.contains(d.v, d.w) or (d.v == 0.0 and d.window.w_lo <= d.w <= d.window.w_hi)
         if d.reason == "":
             i = int(np.argmin(np.abs(d.local.vs - d.v)))
             j = int(np.argmin(np.abs(d.local.ws - d.w)))
             assert d.local.admissible[i, j]
             assert P.braking_need(d.v, d.w) <= d.clearance + 1e-9
         else:
-            assert d.reason.startswith("no admissible") and d.v == pytest.approx(d.window.v_lo)
+            assert d.reason.startswith("no admissible") and d.v == 0.0     # braking: the drive toward 0
 
 
 def test_heading_turns_toward_the_target_and_avoids_the_obstacle():
@@ -159,7 +159,17 @@ def test_no_target_stops_under_control_and_everything_blocked_brakes():
     a = np.linspace(-math.pi, math.pi, 72, endpoint=False)
     ring = pts(np.column_stack([0.5 * np.cos(a), 0.5 * np.sin(a)]))
     d = core.decide(0.6, 0.0, ring, np.array([3.0, 0.0]), 0.8, P)
-    assert d.reason.startswith("no admissible") and d.v == pytest.approx(0.6 - DV)
+    assert d.reason.startswith("no admissible") and d.v == 0.0
+
+
+def test_a_robot_pushed_toward_a_person_commands_zero_not_the_push():
+    """Visitors push the standing robot forward at 0.4 m/s toward a person 0.1 m ahead of its rim: no velocity
+    is admissible, and the command is 0, not the window's lowest speed 0.4 - 0.175 m/s (with which the drive
+    itself would carry on into the person)."""
+    person = pts([[P.radius + 0.1, 0.0], [P.radius + 0.1, 0.1], [P.radius + 0.1, -0.1]])
+    d = core.decide(0.4, 0.0, person, np.array([3.0, 0.0]), 0.8, P)
+    assert d.window.v_lo == pytest.approx(0.4 - DV)
+    assert d.reason.startswith("no admissible") and d.v == 0.0
 
 
 def test_touching_from_behind_does_not_block_driving_off():

@@ -220,9 +220,24 @@ def test_track_gives_each_person_their_nearest_point_and_velocity(known):
     a2 = np.array([[0.9, -1.1], [1.0, -1.1], [1.1, -1.1]])     # robot frame after the turn
     b2 = np.array([[-0.1, 2.0], [0.0, 1.9], [0.1, 2.0]])
     nearest, vel = watch.track(0.25, np.vstack([a2, b2]), (0.0, 0.0, math.pi / 2))
-    # east in the world is -y in the turned robot frame; half the measured 0.4 m/s (smoothing with 0)
-    assert vel[0] == pytest.approx([0.0, -0.4 * (1 - watch.smoothing)], abs=1e-9)
+    # east in the world is -y in the turned robot frame; a track's first velocity is its measurement, 0.4 m/s
+    assert vel[0] == pytest.approx([0.0, -0.4], abs=1e-9)
     assert vel[1] == pytest.approx([0.0, 0.0], abs=1e-9)
+    # from then on measurements are smoothed: the first person stops (world), the second walks 0.1 m north
+    a3, b3 = a2 + [0.0, 0.0], b2 + [0.1, 0.0]
+    nearest, vel = watch.track(0.5, np.vstack([a3, b3]), (0.0, 0.0, math.pi / 2))
+    assert vel[0] == pytest.approx([0.0, -0.4 * watch.smoothing], abs=1e-9)
+    assert vel[1] == pytest.approx([0.4 * (1 - watch.smoothing), 0.0], abs=1e-9)
+
+
+def test_track_of_a_steady_walker_does_not_lag(known):
+    """A visitor walking across 2 m ahead at 1 m/s: the velocity is theirs from the second sighting on (a track
+    that started from 0 and smoothed made them 0.5, then 0.75 m/s: two cycles late for the prediction)."""
+    watch = PeopleWatch(known, P)
+    odom = (0.0, 0.0, 0.0)
+    for k in range(4):
+        _, vel = watch.track(0.25 * k, _blob(2.0, -0.5 + 0.25 * k), odom)
+        assert vel[0] == pytest.approx([0.0, 1.0 if k else 0.0], abs=1e-9)
 
 
 def _blob(x: float, y: float) -> np.ndarray:
@@ -254,7 +269,7 @@ def test_track_a_group_that_parts_keeps_its_velocity(known):
     watch.track(0.0, _blob(2.0, 0.0), odom)
     _, vel = watch.track(0.25, _blob(2.0, 0.25), odom)
     walking = vel[0].copy()
-    assert walking == pytest.approx([0.0, 1.0 * (1 - watch.smoothing)], abs=1e-9)
+    assert walking == pytest.approx([0.0, 1.0], abs=1e-9)
     nearest, vel = watch.track(0.5, np.vstack([_blob(2.0, 0.35), _blob(2.0, 0.8)]), odom)
     assert len(nearest) == 2
     assert vel[1] == pytest.approx(walking, abs=1e-9)              # the part no track continued

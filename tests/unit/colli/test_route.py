@@ -201,6 +201,22 @@ def test_swept_people_over_the_stopping_time():
     assert (np.hypot(into.xy[:, 0], into.xy[:, 1]) > 0.5 * P.radius).all()
 
 
+def test_swept_people_follow_a_walker_pacing_beside_and_drifting_in():
+    """An escort walking beside the robot at 0.7 m/s and drifting in toward it at 0.2 m/s (slower than
+    predict_noise, once the motion along the robot's heading is left out) walks: swept along the drift over
+    the whole horizon, toward the robot's side. Standing still with the same 0.2 m/s of tracker noise
+    they stand."""
+    xy = np.array([[0.1, 0.75], [0.2, 0.7], [0.3, 0.75]])
+    labels = np.zeros(3, dtype=np.int64)
+    out = people.swept_people(xy, labels, np.array([[0.7, -0.2]]), 1.5, 0.7, P)
+    assert len(out) > 0 and (out.kind == core.PREDICTED).all()
+    assert out.xy[:, 1].min() == pytest.approx(0.7 - 0.2 * 1.5)          # the nearest point, drifted in
+    assert np.allclose(np.unique(np.round(out.xy[:, 0], 9)), [0.1, 0.2, 0.3])   # no motion along the heading
+    assert len(people.swept_people(xy, labels, np.array([[0.0, -0.2]]), 1.5, 0.7, P)) == 0
+    # walking the robot's way and no more: nothing to sweep
+    assert len(people.swept_people(xy, labels, np.array([[0.7, 0.0]]), 1.5, 0.7, P)) == 0
+
+
 def test_a_walker_crossing_ahead_slows_the_evaluation_only_with_prediction():
     """Straight ahead at 0.8 m/s the robot could stop before a walker 2.5 m off its line now; swept over the
     stopping time the walker stands on the line and the fastest straight pairs lose their clearance."""
