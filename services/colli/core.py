@@ -110,6 +110,7 @@ class DwaParams:
     yield_after: float = 3.0              # s standing still with people pressing before it makes way
     yield_hold: float = 4.0               # s it drives away from them ...
     yield_speed: float = 0.3              # ... at most this fast (m/s): people stand all round it
+    yield_clear: float = 1.0              # m toward its target free of people: it goes on rather than makes way
 
     def __post_init__(self) -> None:
         positive = ("radius", "v_max", "w_max", "acc_trans", "acc_rot", "dt", "clearance_cap", "people_slow",
@@ -120,7 +121,7 @@ class DwaParams:
                 raise InvalidParameters(f"{name}: expected a positive number, got {v!r}")
         for name in ("margin", "boundary_clearance", "pose_slack", "reaction", "spacing", "brace", "brace_range",
                      "press", "pushed_speed", "push_speed", "brace_hold", "yield_after", "yield_hold", "yield_speed",
-                     "heading_weight",
+                     "yield_clear", "heading_weight",
                      "clearance_weight", "velocity_weight", "people_margin", "people_corridor",
                      "goal_creep", "touch_tolerance", "people_space", "people_space_gain", "predict_noise",
                      "people_space_side", "people_turn",

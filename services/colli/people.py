@@ -118,6 +118,24 @@ def nearest_person(points: np.ndarray, params: DwaParams) -> float:
     return float(max(np.hypot(ahead[:, 0], ahead[:, 1]).min() - params.radius, 0.0))
 
 
+def way_to_target_blocked(people_xy: np.ndarray, target: np.ndarray, params: DwaParams) -> bool:
+    """Whether people stand in the straight way toward `target` (robot frame): a person point (N, 2, robot
+    frame) ahead of the centre along that way, within its first params.yield_clear metres (and the room),
+    and nearer the line than the robot's radius and people_margin (driving along it the robot would come
+    within the margin of them; stop_short_speed's rule). People behind or beside do not block it. §5.3: it
+    makes way while they block it, and goes on as soon as they step aside (at its horn, say)."""
+    q = np.asarray(people_xy, dtype=np.float64).reshape(-1, 2)
+    t = np.asarray(target, dtype=np.float64).ravel()
+    n = math.hypot(float(t[0]), float(t[1]))
+    if not len(q) or n < 1e-9:
+        return False
+    d = t / n
+    room = params.radius + params.people_margin
+    along = q[:, 0] * d[0] + q[:, 1] * d[1]
+    perp = np.abs(q[:, 1] * d[0] - q[:, 0] * d[1])
+    return bool(((along > 0.0) & (along <= params.yield_clear + room) & (perp < room)).any())
+
+
 def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horizon: float, v_robot: float,
                  params: DwaParams) -> Obstacles:
     """Where walking people will be over the next `horizon` seconds (§5.3: predict, do not only react):
@@ -350,9 +368,11 @@ class PeopleWatch:
     def _make_way(self, now: float, people: Obstacles, v_odom: float, target: np.ndarray | None,
                   room: Callable[[float], float] | None = None, odom: tuple | None = None) -> np.ndarray | None:
         """A target (robot frame) away from people who press on a robot that has stood still for
-        params.yield_after seconds: walkers whose way it blocks cannot pass until it moves aside (§5.3's
-        local detour when the way stays blocked); held for params.yield_hold seconds. target: where it
-        wants to go (robot frame), or None. room: how far the operational boundary lies along a bearing
+        params.yield_after seconds while they stand in its way to the target: walkers whose way it blocks
+        cannot pass until it moves aside (§5.3's local detour when the way stays blocked); held for
+        params.yield_hold seconds, or until nobody stands in the way to the target (way_to_target_blocked).
+        target: where it wants to go (robot frame), or None (held for yield_hold). room: how far the
+        operational boundary lies along a bearing
         (a hazard beyond it): it never makes way toward a boundary nearer than params.brace_range, which
         is where visitors who push it toward the staircase would have it go. odom: the odometry pose now; the
         way away is held in its frame (a target fixed to the turning robot would lead it round in circles)."""
@@ -360,12 +380,17 @@ class PeopleWatch:
         if odom is None:
             self.yield_heading = None
             return None
+        # Making way while nobody stands in its way to the target wastes the gap (a visitor who stepped aside
+        # at the horn comes back); with no target it holds the way away for yield_hold.
+        open_way = target is not None and not way_to_target_blocked(people.xy, target, p)
         if now <= self.yield_until and self.yield_heading is not None:
-            rel = float(angle_diff(self.yield_heading, odom[2]))
-            return 3.0 * np.array([math.cos(rel), math.sin(rel)])
+            if not open_way:
+                rel = float(angle_diff(self.yield_heading, odom[2]))
+                return 3.0 * np.array([math.cos(rel), math.sin(rel)])
+            self.yield_until, self.still_since = -math.inf, now       # the way opened: on toward the target
         self.yield_heading = None
         push_from = press_bearing(people, p)
-        if abs(v_odom) > p.pushed_speed or push_from is None:
+        if abs(v_odom) > p.pushed_speed or push_from is None or open_way:
             self.still_since = now
             return None
         if now - self.still_since < p.yield_after:

@@ -210,6 +210,46 @@ def test_watch_makes_way_for_people_pressing_on_a_robot_that_stands(known):
     assert all(moving.update(0.25 * k, press, pose, (0, 0, 0), 0.3, None).make_way is None for k in range(20))
 
 
+def test_making_way_in_a_corridor_ends_when_the_way_to_the_target_opens(known):
+    """The single corridor's loop (bench/colli: making way, waiting, making way for a minute): a visitor stands
+    pressing on the front of the robot, whose target lies straight ahead. It makes way after yield_after s; the
+    visitor steps aside to the wall (at the horn): it goes on toward its target at once, not yield_hold s later
+    (the visitor comes back then). Standing beside its way, off the line to the target, a visitor who presses
+    on it does not make it turn away; with no target the way away is held for yield_hold as before."""
+    pose = np.array([10.0, 8.5, 0.0])
+    target = np.array([1.2, 0.0])
+    front = pts([[0.34, 0.05], [0.33, -0.05]])
+    aside = pts([[0.2, 0.75], [0.3, 0.75]])                       # stepped aside to the wall, 0.75 m off the line
+    watch = PeopleWatch(known, P)
+    t = 0.0
+    while t < P.yield_after - 0.01:
+        assert watch.update(t, front, pose, (0, 0, 0), 0.0, None, target=target).make_way is None
+        t += 0.25
+    assert watch.update(P.yield_after, front, pose, (0, 0, 0), 0.0, None, target=target).make_way is not None
+    t = P.yield_after + 0.5
+    assert watch.update(t, front, pose, (0, 0, 0), 0.0, None, target=target).make_way is not None   # still there
+    assert watch.update(t + 0.25, aside, pose, (0, 0, 0), 0.0, None, target=target).make_way is None
+    assert watch.yields == 1 and watch.yield_heading is None
+    # back in front: the yield_after wait starts again from when the way opened
+    assert watch.update(t + 0.5, front, pose, (0, 0, 0), 0.0, None, target=target).make_way is None
+    # pressing on its flank, beside its way (0.36 m off the line to the target): no turning away
+    beside = pts([[0.02, 0.36], [-0.05, 0.36]])
+    assert people.press_bearing(beside, P) is not None
+    side_watch = PeopleWatch(known, P)
+    for k in range(int(3 * P.yield_after / 0.25)):
+        assert side_watch.update(0.25 * k, beside, pose, (0, 0, 0), 0.0, None, target=target).make_way is None
+    assert people.way_to_target_blocked(front.xy, target, P) and not people.way_to_target_blocked(aside.xy, target, P)
+    assert not people.way_to_target_blocked(beside.xy, target, P)
+    assert not people.way_to_target_blocked(np.array([[-0.33, 0.0]]), target, P)          # pressing from behind
+    assert people.way_to_target_blocked(np.array([[1.2, 0.2]]), target, P)                 # standing ahead
+    assert not people.way_to_target_blocked(np.array([[1.6, 0.0]]), target, P)             # beyond yield_clear
+    # with no target: held for yield_hold whoever stands where
+    held = PeopleWatch(known, P)
+    for k in range(int(P.yield_after / 0.25) + 1):
+        held.update(0.25 * k, front, pose, (0, 0, 0), 0.0, None)
+    assert held.update(P.yield_after + 0.5, aside, pose, (0, 0, 0), 0.0, None).make_way is not None
+
+
 def test_track_gives_each_person_their_nearest_point_and_velocity(known):
     watch = PeopleWatch(known, P)
     a = np.array([[1.0, 0.9], [1.0, 1.0], [1.0, 1.1]])         # one person ahead-left ...
