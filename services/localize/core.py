@@ -80,7 +80,8 @@ class LocalizerConfig:
     global_sample: int = 0           # > 0: a global start searches this many cells per scan (a bounded update)
     global_sample_scans: int = 20    # ... for this many scans (the belief is uniform but for what they found)
     people_radius: float = 0.6       # m: a reading ending this close to a tracked person's centre is the person
-    people_max_fraction: float = 0.5  # people may take at most this fraction of a scan's candidate readings
+    people_max_fraction: float = 0.5  # people may take at most this fraction of the readings a scan would use
+    people_short_min: float = 0.1    # ... those of them shorter than the map allows under more than this mass
     scan_match_iters: int = 0        # > 0: the estimate inside the mode's cell is the scan matched to the map
     scan_match_huber: float = 0.05   # m: Huber width of the match's distances
     scan_match_cutoff: float = 0.3   # m: endpoints farther than this from any solid are left out of the match
@@ -162,6 +163,11 @@ def _scratch(n_states: int, deposits: int) -> tuple[np.ndarray, np.ndarray, np.n
             _SCRATCH.clear()
         sc = (np.zeros(n_states), np.zeros((n_states, 3)), np.zeros(n_states, dtype=np.bool_),
               np.empty(0, dtype=np.int64))
+        # written once here, so that the pages are mapped now: np.zeros leaves them to the first write, and
+        # a motion update that first scatters a belief over the whole map (the end of a global search on a
+        # real log's 9.5 million states, 315 MB of scratch) took a page fault per deposit, 0.7-0.85 s
+        for a in sc[:3]:
+            a.fill(0)
     acc, mom, mark, touched = sc
     need = min(n_states, deposits)
     if len(touched) < need:
@@ -229,6 +235,7 @@ class MarkovLocalizer:
         n = grid.n_states
         self.threshold = config.selective_threshold / n
         self._all = np.arange(n, dtype=np.int64)
+        _scratch(n, config.motion_deposits)       # the motion update's scratch, mapped before the first update
         self.off: np.ndarray | None = None     # (listed, 3) centroid offsets from the cell centres; None: all 0
         self._carried: np.ndarray | None = None   # the last pose estimate, carried along by odometry
         self._last: tuple | None = None     # (setup, zbins, dir_idx, used beams, weight) of the last scan
@@ -537,9 +544,9 @@ class MarkovLocalizer:
             used, probe = candidates.copy(), candidates
         n_people = 0
         if people is not None and not global_mode and not self.lost and self.filter.name != "none":
-            on_person = self._on_people(r, a, range_max, people) & candidates
+            on_person = self._people_gate(r, a, range_max, people, stats.p_short) & candidates
             n_people = int((on_person & used).sum())
-            if n_people and on_person.sum() <= cfg.people_max_fraction * candidates.sum():
+            if n_people and n_people <= cfg.people_max_fraction * int(used.sum()):
                 used = used & ~on_person
                 probe = probe & ~on_person
             else:
@@ -607,6 +614,20 @@ class MarkovLocalizer:
         near = self.peak_mass(self.poses(slice(j, j + 1))[0]) / max(float(self.p.sum()), 1e-300)
         self._sure = self._sure + 1 if near >= cfg.explore_sure_mass else 0
         return self._sure >= cfg.explore_sure_scans
+
+    def _people_gate(self, r: np.ndarray, a: np.ndarray, range_max: float, people: np.ndarray,
+                     p_short: np.ndarray) -> np.ndarray:
+        """The readings the people gate leaves out (§3.1.6): those ending on a tracked person that part of the
+        belief's mass (P_short > people_short_min) finds shorter than the map allows. A person can read like
+        a wall end seen from farther away, and such a reading, expected under some of the mass only, pulls
+        the belief toward that part (the crowd's slide along a wall); one the belief expects under nearly
+        all of its mass (a wall right behind the person) cannot pull it and stays. In a crowd most readings
+        end near someone (300 of 360 at 40 visitors): gating them all left too few to judge by, and the
+        gate was switched off exactly where it is needed."""
+        on = self._on_people(r, a, range_max, people)
+        with np.errstate(invalid="ignore"):
+            sure = np.asarray(p_short) <= self.config.people_short_min     # NaN (not computed): gated
+        return on & ~sure
 
     def _on_people(self, r: np.ndarray, a: np.ndarray, range_max: float, people: np.ndarray) -> np.ndarray:
         """Which readings end within people_radius of a person (M, 2), seen from the pose the belief had

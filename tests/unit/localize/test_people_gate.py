@@ -122,3 +122,41 @@ def test_the_gate_tracks_people_from_short_readings_and_takes_detections(room):
     assert len(gate.at(2.125)) == 1
     with pytest.raises(ValueError):
         gate.external(1.0, np.array([[1.0, np.nan, 0.0, 0.0]]))
+
+
+def _ring():
+    """Tracked people along every wall of the room (every 0.5 m): nearly every reading ends near one."""
+    return np.array([(x, y) for x in np.arange(0.5, 5.6, 0.5) for y in (0.35, 3.65)] +
+                    [(0.35, y) for y in np.arange(0.5, 3.6, 0.5)])
+
+
+def test_readings_on_people_that_the_belief_expects_stay(room):
+    asm = make_localizer(room, filter="distance")
+    loc = asm.localizer
+    _, row, people = _row_scan(asm)
+    true = scan_at(asm, *POSE).astype(np.float64)
+    loc.reset_pose(*POSE)
+    loc.summary()
+    near = loc._on_people(true, ANGLES, 10.0, people)
+    assert near[row].all()                                 # the wall behind the row's people ends near them ...
+    corr = loc.correct("laser", true, ANGLES, 10.0, people=people)
+    # ... but the belief expects it under all of its mass: it cannot pull the belief, and it stays
+    assert corr.on_people == 0 and corr.used[row].all()
+
+
+def test_the_gate_holds_where_people_surround_the_robot(room):
+    asm = make_localizer(room, filter="distance")
+    loc = asm.localizer
+    ranges, row, people = _row_scan(asm)
+    crowd = np.vstack([people, _ring()])
+    loc.reset_pose(*POSE)
+    loc.predict(np.zeros(3), 4.0)                          # a belief a few centimetres wide
+    loc.summary()
+    near = loc._on_people(ranges, ANGLES, 10.0, crowd)
+    assert near.sum() > 0.8 * len(ranges)                  # people around nearly every reading's end
+    corr = loc.correct("laser", ranges, ANGLES, 10.0, people=crowd)
+    # the readings on people that part of the belief finds short are left out all the same (the row's among
+    # them), the expected ones stay: most of the scan is still used
+    assert not corr.used[row].any() and corr.on_people > row.sum() // 2
+    assert corr.n_used > 0.6 * len(ranges)
+    assert corr.on_people < near.sum() // 2
