@@ -87,6 +87,8 @@ class LocalizeSettings(Settings):
     max_stride: int = Field(8, ge=1, le=64)
     people: bool = Field(True, description="readings ending on a tracked person are not incorporated (§3.1.6)")
     people_radius: float = Field(0.6, ge=0.1, le=2.0, description="a reading ending this close to a person is one")
+    people_short_min: float = Field(0.1, ge=0.0, le=1.0,
+                                    description="... and is left out if shorter than the map under more mass than this")
 
     @field_validator("angular_resolution_deg")
     @classmethod
@@ -116,7 +118,8 @@ class LocalizeSettings(Settings):
                                inject_states=self.inject_states, inject_repeat=self.inject_repeat,
                                motion_states=self.motion_states, explore_states=self.explore_states,
                                monitor_fraction=self.monitor_fraction, monitor_scans=self.monitor_scans,
-                               people_radius=self.people_radius, global_sample=self.global_sample,
+                               people_radius=self.people_radius, people_short_min=self.people_short_min,
+                               global_sample=self.global_sample,
                                global_sample_scans=self.global_sample_scans)
 
     def motion(self) -> MotionModel:
