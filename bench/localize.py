@@ -9,9 +9,9 @@
   same scan incorporated into every state, as without §3.1.5);
 - accuracy in a crowd: 40 visitors around the robot for 10 simulated minutes, more than half of all
   readings corrupted (measured against the truth and printed), mean and max error for no filter,
-  the entropy gain filter and the distance filter (with the people tracks: readings ending on a tracked
-  person left out, the default) and, as the baseline of that, the distance filter without them (all
-  localize the same scans);
+  the entropy gain filter and the distance filter (with the people tracks, the localizer's own here: readings
+  ending on a tracked person that part of the belief finds short left out, the default) and, as the baseline
+  of that, the distance filter without them (all localize the same scans);
 - kidnapping: scans until the estimate is back within 15 cm and 5°, per filter (median of several
   kidnaps; the plain entropy filter without its random readings is shown on stderr too).
 

@@ -107,7 +107,9 @@ class DistanceFilter:
     of the mass) gave a max error of 30 cm against 56 cm among 40 visitors for 10 simulated minutes but
     36 cm against 25 cm along a featureless corridor (wall readings the grid's cell centres make look short
     were dropped); the crowd is handled instead by leaving out the readings that end on tracked people
-    (MarkovLocalizer.correct's `people`): 28.6 cm max, 4.4 cm mean in the same 10 minutes at 0.6."""
+    and that part of the belief finds short (MarkovLocalizer._people_gate): at 0.6, in bench/localize.py's
+    10 minutes among 40 visitors with the localizer's own tracks, 5.8 cm mean and 45 cm max (the gate as
+    it was, off wherever people took most of a scan: 52 cm mean, 28 m max after a re-localization)."""
 
     threshold: float = 0.6
     name: str = "distance"
