@@ -17,6 +17,7 @@ import importlib
 import logging
 import math
 import os
+import random
 import sys
 import time
 from collections.abc import Callable
@@ -29,6 +30,8 @@ from shared.config import Settings
 from shared.node import Node
 
 log = logging.getLogger("rhino.lockstep")
+
+CPU_SAMPLE_EVERY = 16    # Lockstep.timing: one step in this many (at random) is timed on the thread's CPU clock
 
 
 def _import(path: str) -> Any:
@@ -59,9 +62,11 @@ class Lockstep:
         self.steps = 0                # node steps taken (the rest were skipped: nothing to do)
         self.poll_all = False         # True: step every node every round (the old way, to compare)
         self.timing = False           # True: CPU time spent in each node's steps, in time_in (s; see time_in)
-        self.wall_in: dict[str, float] = {}   # wall time of each node's steps (a step's share includes the
-        #                                       runner's look at the nodes it skipped before it)
-        self._cpu_wall = [0.0, 0.0]   # this thread's CPU and the wall time over the timed settles
+        self.cpu_in: dict[str, float] = {}    # this thread's CPU time in each node's steps (time.thread_time,
+        #                                       around a random sample of them: see time_in)
+        self.sample_every = CPU_SAMPLE_EVERY
+        self._sampler = random.Random(0x5EED)  # its own: which steps are timed changes no result
+        self._cpu_total = 0.0         # this thread's CPU time over the timed runs and settles
         self._timed = False
         self._wired = -1               # how many nodes the wake-up index covers (rebuilt when nodes are added)
         self._dirty: set[int] = set()
@@ -171,39 +176,43 @@ class Lockstep:
             self._wire()
         now = self.clock.now() + 1e-9
         if not self.timing:
-            return await self._settle(now, False, 0.0)
-        # one wall-clock read per step (no system call): a step's time runs from the last one
-        if self._timed:            # within run_until, which keeps the CPU and wall clocks
-            return await self._settle(now, True, time.perf_counter())
+            return await self._settle(now, False)
+        if self._timed:            # within run_until, which keeps the thread's CPU clock
+            return await self._settle(now, True)
         with self._clocks():
-            return await self._settle(now, True, time.perf_counter())
+            return await self._settle(now, True)
 
     @contextlib.contextmanager
     def _clocks(self):
-        """This thread's CPU time and the wall time of what runs inside, added to _cpu_wall."""
-        cpu0, wall0 = time.thread_time(), time.perf_counter()
+        """Time the steps of what runs inside; this thread's CPU time of all of it added to _cpu_total."""
+        cpu0 = time.thread_time()
         self._timed = True
         try:
             yield
         finally:
             self._timed = False
-            self._cpu_wall[0] += time.thread_time() - cpu0
-            self._cpu_wall[1] += time.perf_counter() - wall0
+            self._cpu_total += time.thread_time() - cpu0
 
     @property
     def time_in(self) -> dict[str, float]:
-        """CPU seconds of each node's steps: its wall time, scaled by this thread's CPU time over the wall
-        time of the runs and settles (per step, a CPU clock is a system call, which cost 4-6 % of a deployment's
-        time; preemption by other processes lands on the steps in proportion to their CPU time)."""
-        cpu, wall = self._cpu_wall
-        k = cpu / wall if wall > 0 else 1.0
-        return {name: w * k for name, w in self.wall_in.items()}
+        """CPU seconds of each node's steps, estimated: this thread's CPU clock (what other processes take of the
+        machine is not counted) read before and after a random one in `sample_every` of the steps, each timed
+        step's CPU counted `sample_every` times (unbiased; a clock read is a system call, and one around every
+        step made a deployment 10-13 % slower here); "lockstep": the rest of the thread's time in the runs (the
+        runner itself, and the sampling's error)."""
+        out = dict(self.cpu_in)
+        if self._cpu_total > 0:
+            out["lockstep"] = max(0.0, self._cpu_total - sum(self.cpu_in.values()))
+        return out
 
-    async def _settle(self, now: float, timing: bool, t_last: float) -> int:
+    async def _settle(self, now: float, timing: bool) -> int:
         total = 0
         dirty, due, fresh, always = self._dirty, self._due, self._fresh, self._always
         nodes, plain, poll_all = self.nodes, self._plain, self.poll_all
-        wall_in = self.wall_in
+        cpu_in, clock = self.cpu_in, time.thread_time
+        every = self.sample_every
+        p = 1.0 / every
+        draw = self._sampler.random
         for _ in range(self.max_rounds):
             n = 0
             for i, node in enumerate(nodes):
@@ -215,20 +224,22 @@ class Lockstep:
                 if woken:
                     dirty.discard(i)
                 self.steps += 1
+                timed = timing and draw() < p
+                if timed:
+                    c0 = clock()
                 # a plain node woken only by its clock has nothing to read: the bus is not asked
                 k = await (node.step(woken or poll_all or i in always) if plain[i] else node.step())
                 n += k
-                if timing:
-                    t = time.perf_counter()
-                    wall_in[node.name] = wall_in.get(node.name, 0.0) + t - t_last
-                    t_last = t
+                if timed:
+                    cpu_in[node.name] = cpu_in.get(node.name, 0.0) + (clock() - c0) * every
                 if i not in fresh:
                     due[i] = node.next_due()
             total += n
             if n == 0:
-                return total
-        self.unsettled += 1
-        log.warning("t=%.3f: messages still flowing after %d rounds", self.clock.now(), self.max_rounds)
+                break
+        else:
+            self.unsettled += 1
+            log.warning("t=%.3f: messages still flowing after %d rounds", self.clock.now(), self.max_rounds)
         return total
 
     async def run_until(self, t_end: float, progress: Callable[[float], None] | None = None,
