@@ -40,6 +40,7 @@ from sim.navfield import (
 
 BEHAVIOURS = ("wander", "follow", "crowd", "block", "wall", "herd")
 WANDER, FOLLOW, CROWD, BLOCK, WALL, HERD = range(6)
+CHALLENGERS = (BLOCK, WALL, HERD)    # §5.3: out to "break the system", they do not make room at the horn
 DEFAULT_MIX = {"wander": 0.8, "follow": 0.1, "crowd": 0.05, "block": 0.05}
 
 WALKING, LINGERING = 0, 1            # wander phases
@@ -286,7 +287,8 @@ class Crowd:
     def hear_horn(self, t: float, pos: np.ndarray, robot: tuple[float, float, float], robot_radius: float
                   ) -> int:
         """The robot blew its horn (§5.3): each visitor ahead of it within horn_reach (and 1.5 m of its line)
-        heeds with chance horn_heed and steps sideways off the robot's line for horn_yield_s; returns how many."""
+        heeds with chance horn_heed and steps sideways off the robot's line for horn_yield_s (not the
+        CHALLENGERS, who block, line up or herd it on purpose); returns how many."""
         p = self.params
         if self.n == 0 or p.horn_heed <= 0:
             return 0
@@ -296,6 +298,7 @@ class Crowd:
         ahead, side = c * dx + s * dy, -s * dx + c * dy
         asked = (ahead > -robot_radius) & (ahead < p.horn_reach) & (np.abs(side) < 1.5)
         heed = asked & (self._horn_rng.random(self.n) < p.horn_heed) & (self.yield_until < t)
+        heed &= ~np.isin(self.behaviour, CHALLENGERS)
         # off the line by the robot's radius, one's own and a step more, on the side one stands (a coin if on it)
         sign = np.where(np.abs(side) > 0.05, np.sign(side), np.where(self._horn_rng.random(self.n) < 0.5, -1, 1))
         off = sign * (robot_radius + self.radius + 0.45)

@@ -56,6 +56,18 @@ def test_a_visitor_in_the_way_makes_room_at_the_horn_only_if_heeding(heed):
         assert abs(left - 0.1) < 0.05 and abs(ahead - 1.2) < 0.05
 
 
+@pytest.mark.parametrize("behaviour", ["block", "wall", "herd"])
+def test_visitors_out_to_challenge_the_robot_do_not_make_room(behaviour):
+    w = World(load_default_museum(), seed=5, visitors=1, mix={behaviour: 1.0},
+              visitor_params=VisitorParams(horn_heed=1.0))
+    w.kidnap(OPEN_SPOT[0], OPEN_SPOT[1], 0.0)
+    for _ in range(750):                      # 15 s: they walk up to the robot and take their places
+        w.step()
+    ahead, left = line_offset(w, 0)
+    assert 0 < ahead < 4.0 and abs(left) < 1.5, (ahead, left)      # where the horn asks
+    assert w.hear_horn() == 0 and w.crowd.yield_until[0] == -np.inf
+
+
 def test_the_sim_node_passes_its_horn_to_the_visitors():
     clock = SimClock()
     settings = SimSettings(museum="bonn", seed=5, visitors=1, mix={"wander": 1.0}, horn_heed=1.0,
