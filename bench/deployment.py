@@ -10,7 +10,11 @@ steps every node at every round (`Lockstep.poll_all`), for the speed-up of the s
 s per CPU s; CPU time because the machine is shared); the paper's Table 6 figures on stderr beside ours.
 One day per museum (a day is one long run, not repeated). `chaos_requests_lost`: acknowledged requests lost
 in a short `rhino chaos` run (`--chaos-minutes`, services killed with SIGKILL, Redis restarted, the link cut,
-under `rhino up` on offset ports); null when it is skipped (0) or fails. Last line: one JSON object.
+under `rhino up` on offset ports); null when it is skipped (0) or fails. `requests_served_ratio`: served over
+served and failed, the failures for battery changes left out (the target: served >= 99.75 %, failures only for
+battery changes; requests still open at the end of a day count neither way); the ratio with every failure
+(Table 6 counted its five battery-change failures among six: 2,394 of 2,400) and the failures by reason on
+stderr. Last line: one JSON object.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from compose.deploy.runner import Deployment  # noqa: E402
 from compose.deploy.scenario import ScenarioParams  # noqa: E402
+from compose.deploy.statistics import served_ratio  # noqa: E402
 
 PAPER = {"hours": 47, "distance_km": 18.6, "collisions": 6, "served": 0.9975, "mean_speed_mps": 0.366}
 
@@ -38,8 +43,9 @@ def log(msg: str) -> None:
 
 
 async def day(museum: str, hours: float, seed: int, poll_all: bool = False, report: str | None = None,
-              progress: bool = False) -> dict:
-    dep = Deployment(museum, ScenarioParams(hours=hours), seed)
+              progress: bool = False, battery_at: tuple[float, ...] | None = None) -> dict:
+    params = ScenarioParams(hours=hours) if battery_at is None else ScenarioParams(hours=hours, battery_at_h=battery_at)
+    dep = Deployment(museum, params, seed)
     dep.ls.poll_all = poll_all
     t0 = time.monotonic()
     result = await dep.run(progress=progress)
@@ -51,9 +57,9 @@ async def day(museum: str, hours: float, seed: int, poll_all: bool = False, repo
     return result
 
 
-def run_day(museum: str, hours: float, seed: int, report: str | None) -> dict:
+def run_day(museum: str, hours: float, seed: int, report: str | None, battery_at: tuple[float, ...] | None) -> dict:
     """One museum's day in this process (the unit of --parallel)."""
-    return asyncio.run(day(museum, hours, seed, report=report, progress=True))
+    return asyncio.run(day(museum, hours, seed, report=report, progress=True, battery_at=battery_at))
 
 
 def chaos_lost(minutes: float, seed: int) -> int | None:
@@ -91,22 +97,26 @@ def main() -> None:
     ap.add_argument("--chaos-minutes", type=float, default=2.0, help="length of the rhino chaos run (0: none)")
     ap.add_argument("--json", default=None, help="also write every museum's full result here")
     ap.add_argument("--report", default=None, help="write each museum's HTML report into DIR/<museum>")
+    ap.add_argument("--battery-at", default=None,
+                    help="battery changes at these hours from the opening, e.g. 0.5 (default: the scenario's 2.5,5)")
     ap.add_argument("--parallel", action="store_true",
                     help="each museum's day in its own process at once (wall_minutes stays the sum of the days)")
     a = ap.parse_args()
+    battery_at = tuple(float(h) for h in a.battery_at.split(",")) if a.battery_at else None
     results = {}
     museums = a.museums.split(",")
     reports = {m: f"{a.report}/{m}" if a.report else None for m in museums}
-    log(f"== {', '.join(museums)}: {a.hours:g} h each, seed {a.seed}{' (in parallel)' if a.parallel else ''}")
+    log(f"== {', '.join(museums)}: {a.hours:g} h each, seed {a.seed}{' (in parallel)' if a.parallel else ''}, "
+        f"battery changes at {battery_at or ScenarioParams().battery_at_h} h")
     # progress on stderr: a line every 5 % of the day (simulated hours, speed-up, counts, peak memory)
     if a.parallel:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=len(museums)) as pool:
-            futures = {m: pool.submit(run_day, m, a.hours, a.seed, reports[m]) for m in museums}
+            futures = {m: pool.submit(run_day, m, a.hours, a.seed, reports[m], battery_at) for m in museums}
             days = {m: f.result() for m, f in futures.items()}
     else:
-        days = {m: run_day(m, a.hours, a.seed, reports[m]) for m in museums}
+        days = {m: run_day(m, a.hours, a.seed, reports[m], battery_at) for m in museums}
     for m, r in days.items():
         log(f"== {m}:")
         results[m] = r
@@ -117,6 +127,10 @@ def main() -> None:
             f"mean speed {s['mean_speed_mps']} m/s (by colli's mode {s['speed_by_mode']}), "
             f"loc {s['localization']}, local/global detours "
             f"{s['local_detours']}/{s['global_detours']}, tours on board {s['tours_onboard']}")
+        r_ = s["requests"]
+        log(f"   requests served {r_['served_ratio']} of all done, {r_['served_ratio_excused']} but battery changes "
+            f"({r_['failed_excused']} failed for them, {r_['refused_before_tasks']} of those by web_position's 409), "
+            f"{r_['open_at_end']} open at the end; battery changes {s['scenario']['battery_changes']}")
         log(f"   time per module (s): {t['module_s']}")
     if a.baseline_minutes > 0:
         hb = a.baseline_minutes / 60.0
@@ -135,7 +149,11 @@ def main() -> None:
                  if s["mean_speed_mps"])
     cols = sum(s["collisions_total"] for s in stats)
     served = sum(s["requests"]["served"] for s in stats)
-    done = served + sum(s["requests"]["failed"] for s in stats)
+    failed = sum(s["requests"]["failed"] for s in stats)
+    excused = sum(s["requests"]["failed_excused"] for s in stats)
+    log(f"== requests: served {served}, failed {failed} ({excused} for battery changes): served ratio "
+        f"{served_ratio(served, failed)} with every failure (Table 6's way), {served_ratio(served, failed, excused)} "
+        f"with those for battery changes left out (the target's)")
     errs = [(s["localization"]["mean_cm"], s["localization"]["samples"]) for s in stats if s["localization"]["samples"]]
     wall = sum(r["timing"]["wall_total_s"] for r in results.values()) / 60.0
     log(f"== paper (Table 6): {PAPER}")
@@ -145,7 +163,7 @@ def main() -> None:
            "collisions_per_km": round(cols / km, 4) if km > 0 else None,
            "invisible_collisions": sum(s["invisible_collisions"] for s in stats),
            "hazard_entries": sum(s["hazard_entries"] for s in stats),
-           "requests_served_ratio": round(served / done, 6) if done else None,
+           "requests_served_ratio": served_ratio(served, failed, excused),
            "mean_speed_mps": round(km * 1000.0 / moving, 4) if moving > 0 else None,
            "loc_err_cm_mean": round(sum(m * n for m, n in errs) / sum(n for _, n in errs), 3) if errs else None,
            "times_lost": sum(s["localization"]["times_lost"] for s in stats),

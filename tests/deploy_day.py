@@ -15,6 +15,9 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 HOURS = 10 / 60       # 10 simulated minutes (issue 18): visitors, presses, web tours served, the Internet night
 SEED = 11
+# a battery change of 2 minutes from 4.8 simulated minutes on: the web request of seed 11 at 301 s falls in it,
+# the one of 261 s is being served when it begins (the operator's pause keeps it and serves it after)
+BATTERY_AT_H, BATTERY_MIN = 0.08, 2.0
 
 
 @pytest.fixture(scope="session")
@@ -25,7 +28,8 @@ def deployed_day(tmp_path_factory):
     procs = []
     for k in range(2):
         cmd = [sys.executable, "-m", "compose.cli", "deploy", "--museum", "bonn", "--hours", str(HOURS),
-               "--seed", str(SEED), "--json", str(out / f"run{k}.json"), "--quiet"]
+               "--seed", str(SEED), "--json", str(out / f"run{k}.json"), "--quiet",
+               "--battery-at", str(BATTERY_AT_H), "--battery-minutes", str(BATTERY_MIN)]
         if k == 0:
             cmd += ["--report", str(out / "report")]
         procs.append(subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT))

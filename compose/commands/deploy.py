@@ -36,9 +36,22 @@ def _run(args: argparse.Namespace) -> int:
     if args.mcap and not args.mcap.endswith(".mcap"):
         print(f"rhino deploy: --mcap: expected a file name ending in .mcap, got {args.mcap}", file=sys.stderr)
         return 2
+    params = {}
+    try:
+        if args.battery_at is not None:
+            params["battery_at_h"] = tuple(float(h) for h in args.battery_at.split(",") if h.strip())
+    except ValueError:
+        print(f"rhino deploy: --battery-at: expected hours separated by commas, got {args.battery_at!r}",
+              file=sys.stderr)
+        return 2
+    if args.battery_minutes is not None:
+        if not args.battery_minutes > 0:
+            print(f"rhino deploy: --battery-minutes: expected > 0, got {args.battery_minutes}", file=sys.stderr)
+            return 2
+        params["battery_s"] = args.battery_minutes * 60.0
     t0 = time.monotonic()
     result = asyncio.run(deploy(args.museum, args.hours, args.seed, progress=not args.quiet, mcap=args.mcap,
-                                report=args.report))
+                                report=args.report, **params))
     wall = time.monotonic() - t0
     text = json.dumps(result, indent=1, sort_keys=True)
     if args.json:
@@ -61,5 +74,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", default=None, help="write the result to this file instead of stdout")
     p.add_argument("--report", default=None, help="write a static HTML report with plots into this directory")
     p.add_argument("--mcap", default=None, help="also record the bus to this MCAP file (Foxglove schemas)")
+    p.add_argument("--battery-at", default=None,
+                   help="battery changes at these hours from the opening, e.g. 2.5,5 (the default)")
+    p.add_argument("--battery-minutes", type=float, default=None, help="how long a battery change takes (10)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)

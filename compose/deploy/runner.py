@@ -4,10 +4,11 @@ Every node of compose/museum.toml runs in one process on simulated time, the rou
 buses. At each event's instant the runner acts as the world around the robot does: it draws the crowd
 anew (sim/world), moves a stool, kidnaps the robot, presses a button on the simulated robot, queues a
 web user's request through the web service's own request path (validated by web_position's
-`tour_request`, put on tasks.request by its `submit`), changes the batteries (the operator's pause on
-tasks.request: the queue is kept and served after the change, the requests made during it refused by tasks
-with the reason, as the paper's were, §6), cuts the radio link (the router's
-outage). Two observer nodes, one per bus, watch the truth, the beliefs, the journal and the horns.
+`tour_request`, turned away as its POST /api/requests does while tasks.state says the robot is out of
+service, put on tasks.request by its `submit`), changes the batteries (the operator's pause on tasks.request:
+the queue is kept and served after the change, the requests made during it fail with the reason, as the
+paper's did, §6: refused by web_position once tasks.state tells it, by tasks before), cuts the radio link
+(the router's outage). Two observer nodes, one per bus, watch the truth, the beliefs, the journal and the horns.
 """
 
 from __future__ import annotations
@@ -141,7 +142,7 @@ class Deployment:
         # The robot opens the day at home, where the staff switched it on: localize starts from there
         # (global localization is tried by the kidnappings).
         overrides = {"museum": museum, "seed": seed, "visitors": visitors, "mix": mix,
-                     "initial_pose": list(m.home)}
+                     "initial_pose": list(m.home), "horn_heed": params.horn_heed}
         self.ls = Lockstep.from_deployment(overrides=overrides)
         self.ls.timing = True
         self.day = Day()
@@ -244,8 +245,12 @@ class Deployment:
         rid = ev.args["request_id"]
         req = tour_request({"user": ev.args["user"], "items": ev.args["items"]}, rid, now, self.museum,
                            origin="web")
-        await self.web.submit(req)
         self.day.web_sent += 1
+        held = self.web.out_of_service()
+        if held:            # POST /api/requests answers 409 out_of_service: the request never reaches tasks
+            self.day.requests.refuse(now, rid, "web", held, req.user)
+            return
+        await self.web.submit(req)
 
     # --- running ----------------------------------------------------------------------------------
     async def run(self, progress: bool = True) -> dict:
@@ -278,7 +283,7 @@ class Deployment:
         table = collision_table(cols)
         km = d.motion.distance / 1000.0
         robot_people = table["person"]
-        req = d.requests.summary()
+        req = d.requests.summary(excused=(BATTERY,))     # the target allows failures for battery changes
         colli = self.ls.node("colli")
         visitors_peak = max((n for _, n in d.visitors), default=0)
         hours = self.ls.clock.now() / 3600.0
@@ -291,7 +296,8 @@ class Deployment:
         n_cols = sum(v for k, v in table.items() if k != "person_walked_into_robot")   # the robot's doing
         by_origin = req["by_origin"]
         web = by_origin.get("web", {"served": 0, "failed": 0, "open": 0})
-        users = {r.get("user") for r in d.requests.records.values() if r.get("origin") == "web"}
+        users = {r.get("user") for r in (*d.requests.records.values(), *d.requests.refused.values())
+                 if r.get("origin") == "web"}
         statistics = {
             "hours": round(hours, 4),
             "visitors_peak": visitors_peak, "visitor_hours": round(visitor_hours, 2),
@@ -309,6 +315,7 @@ class Deployment:
             "requests": req,
             "localization": loc,
             "horns": d.horns,
+            "horns_heeded": int(getattr(self.sim, "horns_heeded", 0)),     # visitors who made room (sim's count)
             "local_detours": d.detours.local,
             "global_detours": d.detours.global_,
             "route_switches": int(colli.route.switches),      # colli's own: every change of the route followed
@@ -348,8 +355,7 @@ class DeployProgress:
         frac = min(1.0, t / self.total) if self.total > 0 else 1.0
         wall = time.monotonic() - self.t0
         d = self.day
-        served = sum(1 for r in d.requests._outcome.values() if r == "served")
-        failed = sum(1 for r in d.requests._outcome.values() if r == "failed") + len(d.requests.refused)
+        served, failed = d.requests.counts()
         text = (f"{t / 3600:5.2f}/{self.total / 3600:.2f} h {t / wall if wall > 0 else 0:5.1f}x  "
                 f"{d.motion.distance:7.1f} m  served {served} failed {failed}  horns {d.horns}  "
                 f"visitors {d.visitors[-1][1] if d.visitors else 0}")

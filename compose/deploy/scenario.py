@@ -49,6 +49,9 @@ class ScenarioParams:
     outages_per_h: float = 1.0
     outage_s: tuple[float, float] = (3.0, 20.0)
     start_s: float = 5.0              # nothing is asked of the robot before this
+    # §5.3: the robot "asks" for clearance with its horn and people make room; not all of them (many stepped
+    # in its way again for the "acoustic reward"), so a chance (sim.visitors; bench/colli.py's HORN_HEED)
+    horn_heed: float = 0.8
 
     def __post_init__(self) -> None:
         checks = (("hours", 0 < self.hours <= 200, "0 < hours <= 200"),
@@ -57,7 +60,8 @@ class ScenarioParams:
                   ("crowd_every_s", self.crowd_every_s >= 60, ">= 60 s"),
                   ("web_every_s", self.web_every_s > 0 and self.night_web_every_s > 0, "> 0 s"),
                   ("press_every_s", self.press_every_s > 0, "> 0 s"),
-                  ("battery_s", self.battery_s > 0, "> 0 s"))
+                  ("battery_s", self.battery_s > 0, "> 0 s"),
+                  ("horn_heed", 0 <= self.horn_heed <= 1, "a chance in [0, 1]"))
         for name, ok, what in checks:
             if not ok:
                 raise ValueError(f"{name}: expected {what}")

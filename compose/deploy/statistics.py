@@ -2,7 +2,11 @@
 
 What happened physically comes from the simulator's truth (distance, speed, collisions, hazard entries,
 the localization error); what became of the requests comes from the task control's journal on the bus
-(a request made during a battery change is refused by tasks, journalled failed with that reason).
+(a request made during a battery change is refused by tasks, journalled failed with that reason) and, for
+the requests web_position turned away itself (409 out_of_service while tasks.state says the operator paused
+tasks), from the runner (`Requests.refuse`). The served ratio is given both ways: with every failure (Table 6
+counted the five requests lost to battery changes among its six) and with the failures other than battery
+changes only (the issue's target: served >= 99.75 %, failures only for battery changes).
 """
 
 from __future__ import annotations
@@ -211,7 +215,7 @@ def request_outcome(rec: dict) -> tuple[str, str]:
     items, reasons = rec.get("items", {}), rec.get("reasons", {})
     states = list(items.values())
     if rec.get("cancelled") or "cancelled" in states:
-        return "failed", rec.get("_why", "cancelled")
+        return "failed", "cancelled"
     if any(s in ("pending", "scheduled", "visiting") for s in states):
         return "open", ""
     skipped = [k for k, s in items.items() if s == "skipped"]
@@ -220,18 +224,25 @@ def request_outcome(rec: dict) -> tuple[str, str]:
     return "served", ""
 
 
+def served_ratio(served: int, failed: int, excused: int = 0) -> float | None:
+    """Requests served over those served or failed, the `excused` failures (battery changes) left out of both."""
+    done = served + failed - excused
+    return round(served / done, 6) if done > 0 else None
+
+
 @dataclass
 class Requests:
-    """Every request of the day by id: where it came from, when, and its latest state in the journal."""
+    """Every request of the day by id: where it came from, when, and its latest state in the journal; and the
+    requests web_position refused before they reached tasks (409 out_of_service: a battery change)."""
 
     records: dict[str, dict] = field(default_factory=dict)
-    refused: dict[str, dict] = field(default_factory=dict)      # never queued (battery change)
+    refused: dict[str, dict] = field(default_factory=dict)      # never queued: web_position's 409 (battery change)
     timeline: list[tuple[float, str, str]] = field(default_factory=list)   # (t, id, what) for the plot
-    why: dict[str, str] = field(default_factory=dict)           # request id -> reason it was cancelled
     _outcome: dict[str, str] = field(default_factory=dict)
 
-    def refuse(self, t: float, rid: str, origin: str, reason: str) -> None:
-        self.refused[rid] = {"t": t, "origin": origin, "reason": reason}
+    def refuse(self, t: float, rid: str, origin: str, reason: str, user: str = "") -> None:
+        """A request turned away before tasks saw it (web_position's 409 with tasks' out-of-service reason)."""
+        self.refused[rid] = {"t": t, "origin": origin, "reason": reason, "user": user}
         self.timeline.append((t, rid, "refused"))
 
     def journal(self, t: float, snapshot: dict) -> None:
@@ -240,7 +251,7 @@ class Requests:
             if not rid:
                 continue
             self.records[rid] = rec
-            out, _ = request_outcome({**rec, "_why": self.why.get(rid, "cancelled")})
+            out, _ = request_outcome(rec)
             if self._outcome.get(rid) != out:
                 if rid not in self._outcome:
                     self.timeline.append((float(rec.get("t", t)), rid, "queued"))
@@ -252,13 +263,20 @@ class Requests:
         """The requests still open in the newest journal entry, oldest first."""
         return [rid for rid, out in self._outcome.items() if out == "open"]
 
-    def summary(self) -> dict:
+    def counts(self) -> tuple[int, int]:
+        """(served, failed) so far, the refused ones among the failed (the progress bar's running counts)."""
+        served = sum(1 for r in self._outcome.values() if r == "served")
+        return served, sum(1 for r in self._outcome.values() if r == "failed") + len(self.refused)
+
+    def summary(self, excused: tuple[str, ...] = ()) -> dict:
+        """Served / failed by origin and reason; `excused`: the failure reasons the target allows (battery
+        change), left out of `served_ratio_excused` (`served_ratio` counts every failure, as Table 6 did)."""
         by: dict[str, dict] = {}
         reasons: dict[str, int] = {}
         explained: set[tuple[str, str]] = set()
-        for rid, rec in self.records.items():
+        for rec in self.records.values():
             origin = rec.get("origin", "?")
-            out, why = request_outcome({**rec, "_why": self.why.get(rid, "cancelled")})
+            out, why = request_outcome(rec)
             d = by.setdefault(origin, {"served": 0, "failed": 0, "open": 0})
             d[out] += 1
             if out == "failed":
@@ -272,8 +290,10 @@ class Requests:
             reasons[r["reason"]] = reasons.get(r["reason"], 0) + 1
         served = sum(d["served"] for d in by.values())
         failed = sum(d["failed"] for d in by.values())
-        done = served + failed
+        n_excused = sum(n for why, n in reasons.items() if why in excused)
         return {"by_origin": dict(sorted(by.items())), "served": served, "failed": failed,
+                "failed_excused": n_excused, "refused_before_tasks": len(self.refused),
                 "open_at_end": sum(d["open"] for d in by.values()),
-                "served_ratio": round(served / done, 6) if done else None,
+                "served_ratio": served_ratio(served, failed),
+                "served_ratio_excused": served_ratio(served, failed, n_excused),
                 "failed_reasons": dict(sorted(reasons.items())), "items_explained": len(explained)}

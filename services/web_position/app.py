@@ -298,7 +298,7 @@ def routes(app: FastAPI) -> None:
         `out_of_service` with the reason while the operator has paused the robot (a battery change, §6)."""
         rid = uuid.uuid4().hex[:16]
         req = tour_request(body, rid, node.clock.now(), node.museum, idempotency_key or "", origin="web")
-        held = node.tasks.out_of_service if node.tasks is not None else ""
+        held = node.out_of_service()
         if held:                               # the operator paused tasks (a battery change): tasks would refuse it
             raise OutOfService(held, reason=held)
         limit(limits.requests, request)        # what reaches the bus is limited (invalid ones cost a 422 only)

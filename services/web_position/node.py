@@ -256,6 +256,11 @@ class WebPositionNode(Node):
         for c in list(self.fanout.clients):
             await c.send(frame)
 
+    def out_of_service(self) -> str:
+        """Why the robot takes no requests now (tasks.state: the operator paused tasks for a battery change, §6);
+        "" when it does."""
+        return self.tasks.out_of_service if self.tasks is not None else ""
+
     # --- outputs ---------------------------------------------------------------------------------
     async def submit(self, req: TourRequest) -> tuple[str, bool]:
         """Enqueue a validated request on tasks.request (durable); (request_id, False) for a repeated key."""

@@ -27,7 +27,7 @@ def test_the_day_happened(deployed_day):
     assert s["max_speed_mps"] <= 0.8 + 1e-6
     loc = s["localization"]
     assert loc["samples"] > 100 and loc["mean_cm"] < 30 and loc["times_lost"] == 0
-    # every web request the scenario sent was queued by tasks (the journal lists it), none refused
+    # every web request the scenario sent is accounted for: in the journal of tasks or refused by web_position
     assert s["requests"]["by_origin"]["web"]["served"] + s["requests"]["by_origin"]["web"]["failed"] + \
         s["requests"]["by_origin"]["web"]["open"] == s["scenario"]["web_sent"]
     assert s["hazard_entries"] == 0 and s["invisible_collisions"] == 0
@@ -36,3 +36,18 @@ def test_the_day_happened(deployed_day):
     # every node ran without a handler error
     assert all(n["errors"] == 0 for n in a["nodes"].values()), {k: n["errors"] for k, n in a["nodes"].items()}
     assert a["timing"]["node_steps"] > 0 and report.is_dir()
+
+
+def test_a_battery_change_pauses_tasks_and_the_requests_made_then_fail_with_that_reason(deployed_day):
+    (a, _), _ = deployed_day
+    s, tasks = a["statistics"], a["nodes"]["tasks"]["tasks"]
+    assert s["scenario"]["battery_changes"] == 1 and s["scenario"]["events"]["battery_end"] == 1
+    assert tasks["operator_pauses"] == 1
+    r = s["requests"]
+    # the web request made during the change failed with the reason (refused by web_position or by tasks) ...
+    assert r["failed_reasons"].get("battery change", 0) >= 1, r
+    assert r["failed_excused"] == r["failed_reasons"]["battery change"]
+    assert r["refused_before_tasks"] + tasks["refused_paused"] == r["failed_reasons"]["battery change"]
+    # ... and those failures only: the one being served when it began was kept and served after it
+    assert set(r["failed_reasons"]) == {"battery change"} and r["served_ratio_excused"] == 1.0, r
+    assert r["served_ratio"] < 1.0

@@ -11,6 +11,7 @@ from compose.deploy.statistics import (
     collision_table,
     collisions,
     request_outcome,
+    served_ratio,
     way_blocked,
 )
 
@@ -72,20 +73,35 @@ def test_request_outcomes_from_the_journal():
     assert request_outcome({"items": {"a": "explained", "b": "explained"}}) == ("served", "")
     assert request_outcome({"items": {"a": "explained", "b": "visiting"}}) == ("open", "")
     assert request_outcome({"items": {"a": "skipped"}, "reasons": {"a": "unreachable"}}) == ("failed", "unreachable")
-    assert request_outcome({"items": {"a": "cancelled"}, "cancelled": True, "_why": "battery change"}) == \
-        ("failed", "battery change")
+    assert request_outcome({"items": {"a": "cancelled"}, "cancelled": True}) == ("failed", "cancelled")
+    # what tasks journals for a request made while the operator paused it (core.Queue.add while held)
+    assert request_outcome({"items": {"a": "skipped", "b": "skipped"},
+                            "reasons": {"a": "battery change", "b": "battery change"}}) == ("failed", "battery change")
+
+
+def test_battery_change_failures_are_failures_with_the_reason_and_left_out_of_the_targets_ratio():
     r = Requests()
-    snap = {"queue": {"records": [{"id": "r1", "origin": "web", "t": 1.0, "items": {"a": "pending"}}]}}
+    recs = [{"id": "r1", "origin": "web", "t": 1.0, "items": {"a": "pending"}},
+            {"id": "r2", "origin": "web", "t": 1.5, "items": {"b": "skipped"}, "reasons": {"b": "battery change"}}]
+    snap = {"queue": {"records": recs}}
     r.journal(2.0, snap)
-    assert r.open_ids() == ["r1"]
-    r.why["r1"] = "battery change"
-    snap["queue"]["records"][0] = {"id": "r1", "origin": "web", "t": 1.0, "items": {"a": "cancelled"},
-                                   "cancelled": True}
+    assert r.open_ids() == ["r1"] and r.counts() == (0, 1)
+    recs[0] = {"id": "r1", "origin": "web", "t": 1.0, "items": {"a": "explained"}, "done_t": {"a": 3.0}}
+    recs.append({"id": "r3", "origin": "button", "t": 2.5, "items": {"c": "skipped"}, "reasons": {"c": "unreachable"}})
     r.journal(3.0, snap)
-    r.refuse(4.0, "r2", "web", "battery change")
-    s = r.summary()
-    assert s["served"] == 0 and s["failed"] == 2 and s["failed_reasons"] == {"battery change": 2}
-    assert [w for _, _, w in r.timeline] == ["queued", "failed", "refused"]
+    r.refuse(4.0, "r4", "web", "battery change", "ada")        # web_position's 409: tasks never saw it
+    assert r.counts() == (1, 3)
+    s = r.summary(excused=("battery change",))
+    assert s["served"] == 1 and s["failed"] == 3 and s["failed_excused"] == 2 and s["refused_before_tasks"] == 1
+    assert s["failed_reasons"] == {"battery change": 2, "unreachable": 1}
+    assert s["by_origin"] == {"button": {"served": 0, "failed": 1, "open": 0},
+                              "web": {"served": 1, "failed": 2, "open": 0}}
+    assert s["served_ratio"] == 0.25 and s["served_ratio_excused"] == 0.5 and s["items_explained"] == 1
+    assert r.summary()["served_ratio_excused"] == 0.25          # nothing excused unless named
+    assert [(rid, w) for _, rid, w in r.timeline] == [("r1", "queued"), ("r2", "queued"), ("r2", "failed"),
+                                                      ("r1", "served"), ("r3", "queued"), ("r3", "failed"),
+                                                      ("r4", "refused")]
+    assert served_ratio(0, 2, 2) is None and served_ratio(0, 0) is None and served_ratio(399, 5, 4) == 0.9975
 
 
 def test_way_blocked_only_by_what_the_sensors_see_on_the_straight_way():
