@@ -259,10 +259,6 @@ class Requests:
                     self.timeline.append((t, rid, out))
                 self._outcome[rid] = out
 
-    def open_ids(self) -> list[str]:
-        """The requests still open in the newest journal entry, oldest first."""
-        return [rid for rid, out in self._outcome.items() if out == "open"]
-
     def counts(self) -> tuple[int, int]:
         """(served, failed) so far, the refused ones among the failed (the progress bar's running counts)."""
         served = sum(1 for r in self._outcome.values() if r == "served")

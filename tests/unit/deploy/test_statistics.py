@@ -85,7 +85,7 @@ def test_battery_change_failures_are_failures_with_the_reason_and_left_out_of_th
             {"id": "r2", "origin": "web", "t": 1.5, "items": {"b": "skipped"}, "reasons": {"b": "battery change"}}]
     snap = {"queue": {"records": recs}}
     r.journal(2.0, snap)
-    assert r.open_ids() == ["r1"] and r.counts() == (0, 1)
+    assert r.counts() == (0, 1) and r.summary()["open_at_end"] == 1
     recs[0] = {"id": "r1", "origin": "web", "t": 1.0, "items": {"a": "explained"}, "done_t": {"a": 3.0}}
     recs.append({"id": "r3", "origin": "button", "t": 2.5, "items": {"c": "skipped"}, "reasons": {"c": "unreachable"}})
     r.journal(3.0, snap)
