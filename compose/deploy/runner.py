@@ -307,6 +307,10 @@ class Deployment:
             "max_speed_mps": motion["max_speed_mps"], "mean_speed_mps": motion["mean_speed_mps"],
             "speed_by_mode": motion["by_mode"],          # guide (on-board tours, 0.8 m/s) and web (0.3-0.5 m/s)
             "collisions": table, "collisions_total": n_cols,
+            # each collision, to judge it: when, where, with what, the speeds, who moved (people: robot | other)
+            "collision_list": [{k: round(v, 3) if isinstance(v, float) else v for k, v in c.items()
+                                if k in ("t", "what", "id", "x", "y", "speed", "robot_v", "robot_toward",
+                                         "other_toward", "by")} for c in cols],
             "collisions_people_per_km": round(robot_people / km, 4) if km > 0 else None,
             "collisions_per_km": round(n_cols / km, 4) if km > 0 else None,
             "invisible_collisions": invisible,
