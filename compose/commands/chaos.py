@@ -28,7 +28,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from compose.deploy.statistics import collision_table, collisions
+from compose.deploy.statistics import collision_table, collisions, robot_collisions
 from shared.museum import load_default_museum
 
 # what a web tour needs, and the router that joins the two buses (interaction, detection, pic_server and the
@@ -482,7 +482,7 @@ class Chaos:
             "requests_unacknowledged": len(self.requests) - len(acked),
             "acknowledged_while_tasks_down": len(down_acked),
             "taken_after_tasks_back": sum(r.outcome in ("served", "failed", "open") for r in down_acked),
-            "collisions": sum(v for k, v in table.items() if k != "person_walked_into_robot"),
+            "collisions": robot_collisions(table),
             "contacts": truth.get("contacts"), "hazard_entries": truth.get("hazard_entries"),
             "longest_without_pose_onboard_s": round(self.fig.pose_gap_s, 2),
             "viewer_frames": self.fig.viewer_frames, "viewer_longest_gap_s": round(self.fig.viewer_gap_s, 2),

@@ -30,6 +30,7 @@ from compose.deploy.statistics import (
     Requests,
     collision_table,
     collisions,
+    robot_collisions,
     way_blocked,
 )
 from shared.messages import Belief, ColliState, PlanPath, SoundRequest, TasksState, TourRequest, Truth
@@ -293,7 +294,7 @@ class Deployment:
         loc = d.loc.summary()
         motion = d.motion.summary()
         invisible = sum(table[k] for k in INVISIBLE)
-        n_cols = sum(v for k, v in table.items() if k != "person_walked_into_robot")   # the robot's doing
+        n_cols = robot_collisions(table)                 # the robot's doing
         by_origin = req["by_origin"]
         web = by_origin.get("web", {"served": 0, "failed": 0, "open": 0})
         users = {r.get("user") for r in (*d.requests.records.values(), *d.requests.refused.values())

@@ -57,15 +57,25 @@ def collisions(contacts: list[dict]) -> list[dict]:
 
 
 def collision_table(cols: list[dict]) -> dict:
-    """Collisions by kind; people only when the robot moved toward them (the paper's count)."""
+    """Collisions by kind; people only when the robot moved toward them (the paper's count), stools only
+    unless a visitor carried one into the robot (it came toward the robot faster than the robot toward it)."""
     kinds = {"glass": 0, "plate": 0, "person": 0, "wall": 0, "stool": 0, "exhibit": 0}
-    people_by_them = 0
+    people_by_them = stools_by_them = 0
     for c in cols:
         if c["what"] == "person" and c["by"] != "robot":
             people_by_them += 1
             continue
+        ot = c.get("other_toward", 0.0)
+        if c["what"] == "stool" and ot > TOWARD and ot > c.get("robot_toward", 0.0):
+            stools_by_them += 1
+            continue
         kinds[c["what"]] = kinds.get(c["what"], 0) + 1
-    return {**kinds, "person_walked_into_robot": people_by_them}
+    return {**kinds, "person_walked_into_robot": people_by_them, "stool_carried_into_robot": stools_by_them}
+
+
+def robot_collisions(table: dict) -> int:
+    """The collisions of a collision_table that were the robot's doing (not those others brought about)."""
+    return sum(v for k, v in table.items() if not k.endswith("_into_robot"))
 
 
 def way_blocked(target: tuple[float, float] | None, obstacles: np.ndarray, kinds: np.ndarray,

@@ -11,6 +11,7 @@ from compose.deploy.statistics import (
     collision_table,
     collisions,
     request_outcome,
+    robot_collisions,
     served_ratio,
     way_blocked,
 )
@@ -29,6 +30,15 @@ def test_contacts_merged_and_people_only_when_the_robot_drove_into_them():
     t = collision_table(cols)
     assert t["person"] == 1 and t["person_walked_into_robot"] == 1
     assert t["glass"] == 1 and t["wall"] == 1 and t["plate"] == 0
+    assert robot_collisions(t) == 3
+
+
+def test_a_stool_carried_into_the_standing_robot_is_not_its_collision():
+    # carnegie seed 2026 at 249 s: a visitor brought stool s1 at 0.47 m/s against the robot standing still
+    cols = collisions([_c(249.37, "stool", "s1", rt=0.0, ot=0.467, v=0.0), _c(300.0, "stool", "s2", rt=0.2, v=0.2),
+                       _c(310.0, "stool", "s3", rt=0.2, ot=0.1, v=0.2)])     # the robot faster toward it: its own
+    t = collision_table(cols)
+    assert t["stool"] == 2 and t["stool_carried_into_robot"] == 1 and robot_collisions(t) == 2
 
 
 def test_lost_and_recovered():
