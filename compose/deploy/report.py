@@ -166,7 +166,7 @@ def table_rows(result: dict) -> list[tuple[str, str, str]]:
         ("hazard entries", str(s["hazard_entries"]), "0"),
         ("exhibits explained", str(s["exhibits_explained"]), PAPER["exhibits_explained"]),
         ("requests served / failed / open at the end", f"{r['served']} / {r['failed']} / {r['open_at_end']}", ""),
-        ("requests served (every failure counted, as Table 6)",
+        ("requests served",                        # every failure counted, as Table 6 did
          f"{r['served_ratio'] * 100:.2f} %" if r["served_ratio"] is not None else "–", PAPER["served_ratio"]),
         ("requests served, battery-change failures left out (the target)",
          f"{r['served_ratio_excused'] * 100:.2f} %" if r["served_ratio_excused"] is not None else "–", ">= 99.75 %"),
