@@ -217,7 +217,8 @@ episodes {e(str(sc["episodes"]))}; {sc["kidnaps"]} kidnappings, {sc["battery_cha
 </tbody></table>
 {figs}
 <h2>Time per module</h2>
-<p>CPU time spent in each node's steps (s; this thread's CPU clock around a random 1 in 16 of the steps; "lockstep": the rest), {e(str(timing.get("speed_up")))}x real time over the run.</p>
+<p>CPU time spent in each node's steps (s; this thread's CPU clock around a random 1 in 16 of the steps;
+"lockstep": the rest), {e(str(timing.get("speed_up")))}x real time over the run.</p>
 <table id="modules"><tbody>
 {mods}
 </tbody></table>
