@@ -159,14 +159,19 @@ def table_rows(result: dict) -> list[tuple[str, str, str]]:
         ("collisions (all kinds)", f(s["collisions_total"]), PAPER["collisions_total"]),
         ("… glass / plate / person (robot moving) / wall / stool / exhibit",
          " / ".join(str(col[k]) for k in ("glass", "plate", "person", "wall", "stool", "exhibit")), ""),
-        ("… people who walked into the robot", str(col["person_walked_into_robot"]), ""),
+        ("… people who walked into the robot / stools carried into it",
+         f"{col['person_walked_into_robot']} / {col.get('stool_carried_into_robot', 0)}", ""),
         ("collisions per km (with people the robot drove into)",
          f"{f(s['collisions_per_km'])} ({f(s['collisions_people_per_km'])})", "0.32"),
         ("hazard entries", str(s["hazard_entries"]), "0"),
         ("exhibits explained", str(s["exhibits_explained"]), PAPER["exhibits_explained"]),
         ("requests served / failed / open at the end", f"{r['served']} / {r['failed']} / {r['open_at_end']}", ""),
-        ("requests served", f"{r['served_ratio'] * 100:.2f} %" if r["served_ratio"] is not None else "–",
-         PAPER["served_ratio"]),
+        ("requests served",                        # every failure counted, as Table 6 did
+         f"{r['served_ratio'] * 100:.2f} %" if r["served_ratio"] is not None else "–", PAPER["served_ratio"]),
+        ("requests served, battery-change failures left out (the target)",
+         f"{r['served_ratio_excused'] * 100:.2f} %" if r["served_ratio_excused"] is not None else "–", ">= 99.75 %"),
+        ("… failed for battery changes / refused by web_position (409)",
+         f"{r['failed_excused']} / {r['refused_before_tasks']}", "5 of the 6 failures"),
         ("failed, by reason", ", ".join(f"{k}: {v}" for k, v in r["failed_reasons"].items()) or "–",
          "battery changes"),
         ("localization error mean / p99 (cm)", f"{f(loc['mean_cm'], 1)} / {f(loc['p99_cm'], 1)}", ""),
@@ -212,7 +217,8 @@ episodes {e(str(sc["episodes"]))}; {sc["kidnaps"]} kidnappings, {sc["battery_cha
 </tbody></table>
 {figs}
 <h2>Time per module</h2>
-<p>CPU time spent in each node's steps (s; this thread's CPU clock around a random 1 in 64 of the steps, scaled to the thread's CPU time), {e(str(timing.get("speed_up")))}x real time over the run.</p>
+<p>CPU time spent in each node's steps (s; this thread's CPU clock around a random 1 in 64 of the steps,
+scaled to the thread's CPU time), {e(str(timing.get("speed_up")))}x real time over the run.</p>
 <table id="modules"><tbody>
 {mods}
 </tbody></table>

@@ -110,6 +110,7 @@ class DwaParams:
     yield_after: float = 3.0              # s standing still with people pressing before it makes way
     yield_hold: float = 4.0               # s it drives away from them ...
     yield_speed: float = 0.3              # ... at most this fast (m/s): people stand all round it
+    yield_clear: float = 1.0              # m toward its target free of people: it goes on rather than makes way
 
     def __post_init__(self) -> None:
         positive = ("radius", "v_max", "w_max", "acc_trans", "acc_rot", "dt", "clearance_cap", "people_slow",
@@ -120,7 +121,7 @@ class DwaParams:
                 raise InvalidParameters(f"{name}: expected a positive number, got {v!r}")
         for name in ("margin", "boundary_clearance", "pose_slack", "reaction", "spacing", "brace", "brace_range",
                      "press", "pushed_speed", "push_speed", "brace_hold", "yield_after", "yield_hold", "yield_speed",
-                     "heading_weight",
+                     "yield_clear", "heading_weight",
                      "clearance_weight", "velocity_weight", "people_margin", "people_corridor",
                      "goal_creep", "touch_tolerance", "people_space", "people_space_gain", "predict_noise",
                      "people_space_side", "people_turn",
@@ -1060,7 +1061,10 @@ def choose(ev: Evaluation) -> tuple[int, int] | None:
 
 def decide(v_now: float, w_now: float, obstacles: Obstacles, target: np.ndarray | None, v_limit: float,
            params: DwaParams, whole_space: bool = True) -> Decision:
-    """One µDWA cycle: window, evaluation, choice. Without a target the robot stops under control."""
+    """One µDWA cycle: window, evaluation, choice. Without a target the robot stops under control (a cycle's
+    braking a cycle). With no admissible velocity it commands v = 0, and the drive brakes toward it at its
+    torque limit: the window's lowest speed is the measured one less a cycle's braking, and commanded, a robot
+    that people push toward someone would drive on with the push instead of braking against it."""
     window = dynamic_window(v_now, w_now, params, v_limit)
     vs, ws = window_grid(window, params)
     points = sorted_points(obstacles, params)
@@ -1074,9 +1078,10 @@ def decide(v_now: float, w_now: float, obstacles: Obstacles, target: np.ndarray 
         return Decision(v, w, window, local, space, "no target", _clearance_at(local, v, w))
     best = choose(local)
     if best is None:
-        # Everything in reach is unsafe: brake as hard as the torque allows, on the freest arc.
+        # Everything in reach is unsafe: brake as hard as the torque allows (command 0), on the arc that is
+        # freest at the speed the braking reaches within the cycle.
         j = int(np.argmax(local.dist[0]))
-        return Decision(float(vs[0]), float(ws[j]), window, local, space, "no admissible velocity: braking",
+        return Decision(0.0, float(ws[j]), window, local, space, "no admissible velocity: braking",
                         float(local.dist[0, j]))
     i, j = best
     return Decision(float(vs[i]), float(ws[j]), window, local, space, "", float(local.dist[i, j]))

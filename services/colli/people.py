@@ -118,6 +118,24 @@ def nearest_person(points: np.ndarray, params: DwaParams) -> float:
     return float(max(np.hypot(ahead[:, 0], ahead[:, 1]).min() - params.radius, 0.0))
 
 
+def way_to_target_blocked(people_xy: np.ndarray, target: np.ndarray, params: DwaParams) -> bool:
+    """Whether people stand in the straight way toward `target` (robot frame): a person point (N, 2, robot
+    frame) ahead of the centre along that way, within its first params.yield_clear metres (and the room),
+    and nearer the line than the robot's radius and people_margin (driving along it the robot would come
+    within the margin of them; stop_short_speed's rule). People behind or beside do not block it. §5.3: it
+    makes way while they block it, and goes on as soon as they step aside (at its horn, say)."""
+    q = np.asarray(people_xy, dtype=np.float64).reshape(-1, 2)
+    t = np.asarray(target, dtype=np.float64).ravel()
+    n = math.hypot(float(t[0]), float(t[1]))
+    if not len(q) or n < 1e-9:
+        return False
+    d = t / n
+    room = params.radius + params.people_margin
+    along = q[:, 0] * d[0] + q[:, 1] * d[1]
+    perp = np.abs(q[:, 1] * d[0] - q[:, 0] * d[1])
+    return bool(((along > 0.0) & (along <= params.yield_clear + room) & (perp < room)).any())
+
+
 def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horizon: float, v_robot: float,
                  params: DwaParams) -> Obstacles:
     """Where walking people will be over the next `horizon` seconds (§5.3: predict, do not only react):
@@ -125,7 +143,9 @@ def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horiz
     their velocity every params.predict_step up to the horizon (the robot's stopping time), as obstacle
     points of kind PREDICTED with the personal space kept at v_robot (DwaParams.personal_space_at). People
     slower than params.predict_noise stand (their points are there already), motion in the robot's direction of
-    travel is left out (escorts walk along with it) and speeds are capped at params.predict_speed.
+    travel is left out (escorts walk along with it) and speeds are capped at params.predict_speed. Whether a
+    person walks is told by their whole speed: a walker pacing beside the robot and drifting in toward it
+    drifts slower than the noise, but is swept along that drift.
     Positions within half the robot's radius of its centre are left out: they would rule out every
     motion, escape included."""
     xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
@@ -135,9 +155,11 @@ def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horiz
         return Obstacles.empty()
     # The robot drives forward: what people walk in its direction (ahead of it: away; beside or behind it:
     # along with it, as escorts do) brings nobody into its way. Their motion toward it and across stays.
+    walks = np.hypot(u[:, 0], u[:, 1]) >= params.predict_noise
     u = np.column_stack([np.minimum(u[:, 0], 0.0), u[:, 1]])
     speed = np.hypot(u[:, 0], u[:, 1])
     u = u * (np.minimum(speed, params.predict_speed) / np.maximum(speed, 1e-9))[:, None]
+    walks &= speed > 0.0            # walking only in the robot's direction of travel: never in its way
     # Each person's outline by three points (its ends and the point nearest the robot; they are a person's
     # width apart at most, and swept along they cover the way the person takes): fewer points to check.
     order = np.lexsort((np.hypot(xy[:, 0], xy[:, 1]), lab))
@@ -146,7 +168,7 @@ def swept_people(xy: np.ndarray, labels: np.ndarray, velocity: np.ndarray, horiz
     keep[len(lab) - 1 - np.unique(lab[::-1], return_index=True)[1]] = True       # last
     keep[order[np.concatenate(([True], np.diff(lab[order]) != 0))]] = True                   # nearest the robot
     xy, lab = xy[keep], lab[keep]
-    walking = (speed >= params.predict_noise)[lab]
+    walking = walks[lab]
     if not walking.any():
         return Obstacles.empty()
     taus = np.arange(1, int(math.floor(horizon / params.predict_step + 1e-9)) + 1) * params.predict_step
@@ -197,9 +219,11 @@ class PeopleWatch:
     yield_until: float = -math.inf
     yields: int = 0
     moved_speed: float = 0.4            # m/s: a track once this fast is a person, never an obstacle that stays put
-    # last cycle's people: time, centroids and velocities in the odometry frame, whether each has moved
-    _prev: tuple[float, np.ndarray, np.ndarray, np.ndarray] = field(
-        default=(-math.inf, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool)), repr=False)
+    # last cycle's people: time, centroids and velocities in the odometry frame, whether each has moved, and
+    # whether each has a velocity yet (seen twice)
+    _prev: tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray] = field(
+        default=(-math.inf, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)),
+        repr=False)
     moved: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool), repr=False)   # per person now
 
     def unexpected_mask(self, obstacles: Obstacles, pose: np.ndarray | None) -> np.ndarray:
@@ -240,12 +264,14 @@ class PeopleWatch:
         nearest = xy[order[first]]
         vel = np.zeros((m, 2))
         moved = np.zeros(m, dtype=bool)
+        timed = np.zeros(m, dtype=bool)
         if odom is None:
-            self._prev = (-math.inf, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool))
+            self._prev = (-math.inf, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=bool),
+                          np.zeros(0, dtype=bool))
             self.moved = moved
             return nearest, vel, labels
         world = transform_points(odom, centroid)
-        prev_t, prev_c, prev_v, prev_moved = self._prev
+        prev_t, prev_c, prev_v, prev_moved, prev_timed = self._prev
         dt = now - prev_t
         if 0.0 < dt <= 1.0 and len(prev_c):
             # Each person is looked for where their track says they are now (constant velocity), not where
@@ -255,8 +281,12 @@ class PeopleWatch:
             j = match_nearest(pred, world, gate)
             ok = j >= 0
             measured = (world[ok] - prev_c[j[ok]]) / dt
-            vel[ok] = self.smoothing * prev_v[j[ok]] + (1.0 - self.smoothing) * measured
+            # A track's first velocity is its first measurement: smoothed with the 0 it started from, a walker
+            # would be half as fast as they are for a cycle and three quarters for the next (two cycles late).
+            keep = np.where(prev_timed[j[ok]], self.smoothing, 0.0)[:, None]
+            vel[ok] = keep * prev_v[j[ok]] + (1.0 - keep) * measured
             moved[ok] = prev_moved[j[ok]]
+            timed[ok] = True
             # A group that parts (two people who walked as one cluster), or a person the nearest-first
             # matching gave away to a neighbour, is no new person standing still: they walk on as the
             # track nearest their position did.
@@ -267,9 +297,10 @@ class PeopleWatch:
                 near = d[np.arange(len(lost)), k] <= gate
                 vel[lost[near]] = prev_v[k[near]]
                 moved[lost[near]] = prev_moved[k[near]]
+                timed[lost[near]] = prev_timed[k[near]]
         moved |= np.hypot(vel[:, 0], vel[:, 1]) >= self.moved_speed
         self.moved = moved
-        self._prev = (now, world, vel.copy(), moved.copy())
+        self._prev = (now, world, vel.copy(), moved.copy(), timed)
         c, s = math.cos(odom[2]), math.sin(odom[2])
         return nearest, np.column_stack([c * vel[:, 0] + s * vel[:, 1], -s * vel[:, 0] + c * vel[:, 1]]), labels
 
@@ -337,9 +368,11 @@ class PeopleWatch:
     def _make_way(self, now: float, people: Obstacles, v_odom: float, target: np.ndarray | None,
                   room: Callable[[float], float] | None = None, odom: tuple | None = None) -> np.ndarray | None:
         """A target (robot frame) away from people who press on a robot that has stood still for
-        params.yield_after seconds: walkers whose way it blocks cannot pass until it moves aside (§5.3's
-        local detour when the way stays blocked); held for params.yield_hold seconds. target: where it
-        wants to go (robot frame), or None. room: how far the operational boundary lies along a bearing
+        params.yield_after seconds while they stand in its way to the target: walkers whose way it blocks
+        cannot pass until it moves aside (§5.3's local detour when the way stays blocked); held for
+        params.yield_hold seconds, or until nobody stands in the way to the target (way_to_target_blocked).
+        target: where it wants to go (robot frame), or None (held for yield_hold). room: how far the
+        operational boundary lies along a bearing
         (a hazard beyond it): it never makes way toward a boundary nearer than params.brace_range, which
         is where visitors who push it toward the staircase would have it go. odom: the odometry pose now; the
         way away is held in its frame (a target fixed to the turning robot would lead it round in circles)."""
@@ -347,12 +380,17 @@ class PeopleWatch:
         if odom is None:
             self.yield_heading = None
             return None
+        # Making way while nobody stands in its way to the target wastes the gap (a visitor who stepped aside
+        # at the horn comes back); with no target it holds the way away for yield_hold.
+        open_way = target is not None and not way_to_target_blocked(people.xy, target, p)
         if now <= self.yield_until and self.yield_heading is not None:
-            rel = float(angle_diff(self.yield_heading, odom[2]))
-            return 3.0 * np.array([math.cos(rel), math.sin(rel)])
+            if not open_way:
+                rel = float(angle_diff(self.yield_heading, odom[2]))
+                return 3.0 * np.array([math.cos(rel), math.sin(rel)])
+            self.yield_until, self.still_since = -math.inf, now       # the way opened: on toward the target
         self.yield_heading = None
         push_from = press_bearing(people, p)
-        if abs(v_odom) > p.pushed_speed or push_from is None:
+        if abs(v_odom) > p.pushed_speed or push_from is None or open_way:
             self.still_since = now
             return None
         if now - self.still_since < p.yield_after:
