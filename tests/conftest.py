@@ -16,7 +16,24 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from tests.deploy_day import deployed_day  # noqa: E402, F401  (one `rhino deploy` day shared by two test files)
+from tests.deploy_day import RUNS, deployed_day, start_runs, stop_runs  # noqa: E402, F401  (one `rhino deploy` day)
+
+
+@pytest.hookimpl(trylast=True)          # after -k, -m and --deselect have chosen the tests
+def pytest_collection_modifyitems(session, config, items):
+    """The tests on the deployed day go last, and its two runs start now, in the background: they take
+    minutes of CPU and the rest of the suite does not wait for them."""
+    users = [it for it in items if "deployed_day" in getattr(it, "fixturenames", ())]
+    if not users or config.option.collectonly:
+        return
+    items[:] = [it for it in items if "deployed_day" not in getattr(it, "fixturenames", ())] + users
+    config.stash[RUNS] = start_runs(config._tmp_path_factory.mktemp("deploy"))
+
+
+def pytest_unconfigure(config):
+    started = config.stash.get(RUNS, None)
+    if started is not None:
+        stop_runs(started[1])
 
 
 @pytest.fixture(scope="session")

@@ -1,6 +1,10 @@
 """One short simulated deployment (`rhino deploy`), run twice with the same seed as two processes at once,
 shared by tests/integration/test_deploy.py and tests/browser/test_deploy_report.py (session scope: registered
-once, in tests/conftest.py; a fixture imported into two test modules would be two fixtures and run twice)."""
+once, in tests/conftest.py; a fixture imported into two test modules would be two fixtures and run twice).
+
+The two runs take minutes of CPU each and need nothing from the tests: tests/conftest.py starts them in the
+background as soon as the session has collected a test that uses them, and runs those tests last, so that
+the runs go on beside the rest of the suite instead of before it."""
 
 from __future__ import annotations
 
@@ -20,10 +24,11 @@ SEED = 11
 BATTERY_AT_H, BATTERY_MIN = 0.08, 2.0
 
 
-@pytest.fixture(scope="session")
-def deployed_day(tmp_path_factory):
-    """Two `rhino deploy` runs of the same seed; the first also writes the HTML report. (results, report dir)."""
-    out = tmp_path_factory.mktemp("deploy")
+RUNS = pytest.StashKey[tuple[Path, list[subprocess.Popen]]]()
+
+
+def start_runs(out: Path) -> tuple[Path, list[subprocess.Popen]]:
+    """Start the two `rhino deploy` runs into `out` (each one's output in run<k>.out)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT), OPENBLAS_NUM_THREADS="1")
     procs = []
     for k in range(2):
@@ -32,9 +37,26 @@ def deployed_day(tmp_path_factory):
                "--battery-at", str(BATTERY_AT_H), "--battery-minutes", str(BATTERY_MIN)]
         if k == 0:
             cmd += ["--report", str(out / "report")]
-        procs.append(subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT))
+        with open(out / f"run{k}.out", "wb") as log:       # a file, not a pipe nobody reads while it runs
+            procs.append(subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=log, stderr=subprocess.STDOUT))
+    return out, procs
+
+
+def stop_runs(procs: list[subprocess.Popen]) -> None:
+    """Kill runs still going (the session ended before a test waited for them)."""
     for p in procs:
-        text, _ = p.communicate(timeout=1800)
-        assert p.returncode == 0, text.decode()[-3000:]
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+
+
+@pytest.fixture(scope="session")
+def deployed_day(request, tmp_path_factory):
+    """Two `rhino deploy` runs of the same seed; the first also writes the HTML report. (results, report dir)."""
+    started = request.config.stash.get(RUNS, None)
+    out, procs = started if started is not None else start_runs(tmp_path_factory.mktemp("deploy"))
+    for k, p in enumerate(procs):
+        p.wait(timeout=1800)
+        assert p.returncode == 0, (out / f"run{k}.out").read_text(errors="replace")[-3000:]
     runs = [json.loads((out / f"run{k}.json").read_text()) for k in range(2)]
     return runs, out / "report"
