@@ -53,8 +53,9 @@ def stop_runs(procs: list[subprocess.Popen]) -> None:
 @pytest.fixture(scope="session")
 def deployed_day(request, tmp_path_factory):
     """Two `rhino deploy` runs of the same seed; the first also writes the HTML report. (results, report dir)."""
-    started = request.config.stash.get(RUNS, None)
-    out, procs = started if started is not None else start_runs(tmp_path_factory.mktemp("deploy"))
+    if RUNS not in request.config.stash:               # not started after collection: now (killed at the end)
+        request.config.stash[RUNS] = start_runs(tmp_path_factory.mktemp("deploy"))
+    out, procs = request.config.stash[RUNS]
     for k, p in enumerate(procs):
         p.wait(timeout=1800)
         assert p.returncode == 0, (out / f"run{k}.out").read_text(errors="replace")[-3000:]
