@@ -582,10 +582,7 @@ class KnownSolids:
 
     def unexpected(self, world_xy: np.ndarray, tolerance: float) -> np.ndarray:
         """Points (N, 2, world frame) farther than `tolerance` from every known solid (beyond the map: no)."""
-        xy = np.asarray(world_xy, dtype=np.float64).reshape(-1, 2)
-        if tolerance + self.grid.resolution >= self.reach:
-            raise InvalidParameters(f"tolerance {tolerance} m: the known solids' clearance reaches {self.reach} m")
-        return self.unexpected_from(None, xy, tolerance)
+        return self.unexpected_from(None, world_xy, tolerance)
 
     def unexpected_from(self, pose: np.ndarray | None, xy: np.ndarray, tolerance: float) -> np.ndarray:
         """unexpected() of points (N, 2) given in the frame of `pose` (None: the world frame), without the
