@@ -559,14 +559,7 @@ class TaskControl:
                 return self._drive_failed(cur, now, "the planner does not answer")
             return []
         if path.state == "arrived":
-            self.event = "arrived"
-            out: list[Directive] = [("interaction.sound", SoundRequest(t=now, name="stop"))]
-            if target == HOME:
-                return out + self._done(cur, now)
-            cur.phase, cur.t = "turn", now
-            self.text = self.text.replace("approaching", "arrived at")
-            return out + [("colli.turn", TurnRequest(t=now, theta=self.poses[target][2],
-                                                     tolerance=self.p.turn_tolerance, id=cur.label))]
+            return self._arrive(cur, now)
         if path.state in ("unreachable", "invalid_goal"):
             # invalid_goal: the goal cell is occupied on the map, often by visitors standing there.
             # First a free pose near it (the nearest facing the exhibit); if there is none, wait for the
@@ -604,23 +597,29 @@ class TaskControl:
         target = cur.action[1]
         if pose is None or pose.t < cur.t:
             return []
-        x, y, th = self.poses[target]
-        if math.hypot(pose.x - x, pose.y - y) > self.p.near_m:
+        x, y, _ = self.poses[target]
+        off = math.hypot(pose.x - x, pose.y - y)
+        if off > self.p.near_m:
             return []
         stuck = (now - cur.progress_t >= self.p.near_wait_s if state == "ok" else
                  cur.unreachable_t is not None and now - cur.unreachable_t >= self.p.alt_after_s)
         if not stuck:
             return []
-        self.event = "arrived"
-        off = math.hypot(pose.x - x, pose.y - y)
         self.reason = f"{target}: visitors at its pose; explaining from {off:.2f} m away"
-        out: list[Directive] = [("interaction.sound", SoundRequest(t=now, name="stop")),
-                                ("plan.goal", PlanGoal(t=now, goals=[], label=cur.label))]
+        return self._arrive(cur, now, [("plan.goal", PlanGoal(t=now, goals=[], label=cur.label))])
+
+    def _arrive(self, cur: Current, now: float, also: list[Directive] | None = None) -> list[Directive]:
+        """At the item's pose (or as near as visitors let it): the sound stops, then home is done, or the robot
+        turns to the pose's heading before it explains (§5.1)."""
+        target = cur.action[1]
+        self.event = "arrived"
+        out: list[Directive] = [("interaction.sound", SoundRequest(t=now, name="stop")), *(also or [])]
         if target == HOME:
             return out + self._done(cur, now)
         cur.phase, cur.t = "turn", now
         self.text = self.text.replace("approaching", "arrived at")
-        return out + [("colli.turn", TurnRequest(t=now, theta=th, tolerance=self.p.turn_tolerance, id=cur.label))]
+        return out + [("colli.turn", TurnRequest(t=now, theta=self.poses[target][2],
+                                                 tolerance=self.p.turn_tolerance, id=cur.label))]
 
     def _phase_turn(self, cur: Current, now: float, inputs: Inputs) -> list[Directive]:
         theta = self.poses[cur.action[1]][2]
