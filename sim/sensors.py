@@ -117,7 +117,7 @@ class _Checked:
         return self._checked
 
 
-_CIRCLES = _Checked(lambda k, c: _as_circles(k, c))
+_CIRCLES = _Checked(_as_circles)
 
 
 def _as_pose(pose: Pose) -> tuple[float, float, float]:
