@@ -294,12 +294,9 @@ class Persistence:
         self.last[iy[near], ix[near]] = t
         return hit & (t - since >= self.persist_s - 1e-9)
 
-    def forget(self, iy: np.ndarray, ix: np.ndarray) -> None:
-        """End the runs of cells (iy, ix), where a tracked person moves: people never become obstacles."""
-        self.since[iy, ix] = np.nan
-
     def forget_near(self, xy: np.ndarray, radius: float, grid: GridSpec) -> None:
-        """End the runs of the cells whose centre lies within radius + half a cell of the points xy (K, 2)."""
+        """End the runs of the cells whose centre lies within radius + half a cell of the points xy (K, 2),
+        where tracked people move: people never become obstacles."""
         kernels.forget_discs(self.since, np.ascontiguousarray(xy, dtype=np.float64), float(radius),
                              grid.origin_x, grid.origin_y, grid.resolution)
 

@@ -195,8 +195,10 @@ def test_persistence_runs_break_on_a_free_view_or_a_gap():
     assert pe.observe(3.5, iy[2:3], ix[2:3], np.array([True])).tolist() == [False]   # 1.5 s gap: a new run
     assert pe.since[3, 5] == 3.5
     assert not pe.persistent(4.6)[0, 0]                                            # no echo for 1.6 s
-    pe.forget(np.array([3]), np.array([5]))
+    grid = GridSpec(0.0, 0.0, 1.0, 6, 4)                  # where a tracked person moves: runs end
+    pe.forget_near(np.array([grid.cell_to_world(5, 3)], dtype=np.float64), 0.0, grid)
     assert np.isnan(pe.since[3, 5])
+    assert pe.since[0, 0] == 0.0                          # a cell away: its run goes on
     with pytest.raises(MapError):
         Persistence((2, 2), persist_s=0.0)
 
